@@ -1,0 +1,5 @@
+import sys
+
+from fishtrack.cli import main
+
+sys.exit(main())

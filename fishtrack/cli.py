@@ -1,0 +1,400 @@
+"""The ``fishtrack`` command line: argparse subcommands, thin.
+
+Each subcommand parses its options and calls one function of `fishtrack.pipeline`.
+Errors print one line on stderr and exit 1 (bad data) or 2 (bad usage); a traceback
+only with ``--debug``. Warnings print as one ``warning:`` line each.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+import warnings
+
+from fishtrack import __version__
+from fishtrack.config import CalibrationConfig, SelectionConfig
+from fishtrack.errors import FishtrackError, UsageError
+from fishtrack.schema import DEFAULT_BODY_LENGTH_M, DEFAULT_BODY_WIDTH_M
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that keeps its error to one line (exit 2)."""
+
+    def error(self, message):
+        self.exit(2, f"fishtrack {self.prog.split(' ', 1)[-1]}: error: {message}\n"
+                     if " " in self.prog else f"fishtrack: error: {message}\n")
+
+
+def _progress() -> bool:
+    """Progress bars only on a terminal."""
+    return sys.stderr.isatty()
+
+
+# -- shared option groups ---------------------------------------------------------
+def _add_selection(p):
+    g = p.add_argument_group("frame selection (0-based, --end inclusive)")
+    g.add_argument("--start", type=int, default=0, help="first frame (default 0)")
+    g.add_argument("--end", type=int, default=None, help="last frame, inclusive (default: the last)")
+    g.add_argument("--step", type=int, default=1, help="use every STEP-th frame (the 2007 'interval'; default 1)")
+    g.add_argument("--fps", type=float, default=None,
+                   help="frame rate, overriding the container's (required for image sequences)")
+
+
+def _selection(args) -> SelectionConfig:
+    return SelectionConfig(start=args.start, end=args.end, step=args.step, fps=args.fps)
+
+
+def _ref_segment(text):
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected X1,Y1,X2,Y2 in pixels, but got {text!r}") from None
+    if len(values) != 4:
+        raise argparse.ArgumentTypeError(f"expected 4 numbers X1,Y1,X2,Y2, but got {len(values)}")
+    return values
+
+
+def _fraction(text):
+    try:
+        if "/" in text:
+            num, den = text.split("/")
+            return float(num) / float(den)
+        return float(text)
+    except (ValueError, ZeroDivisionError):
+        raise argparse.ArgumentTypeError(f"expected a number or a ratio such as 10/11, but got {text!r}") from None
+
+
+def _add_calibration(p):
+    g = p.add_argument_group("calibration (pixels to metres)")
+    g.add_argument("--body-width-m", type=float, default=None,
+                   help=f"true body width at its widest, m (default {DEFAULT_BODY_WIDTH_M}, the 2-inch prototypes)")
+    g.add_argument("--body-length-m", type=float, default=None,
+                   help=f"true body length, m (default {DEFAULT_BODY_LENGTH_M}, the script's 10 inches); "
+                        "with --calibrate body-length it also sets the scale")
+    g.add_argument("--scale-px-per-m", type=float, default=None, help="a known scale, pixels per metre")
+    g.add_argument("--ref-segment", type=_ref_segment, default=None, metavar="X1,Y1,X2,Y2",
+                   help="two image points (px) a known distance apart (with --ref-length-m)")
+    g.add_argument("--ref-length-m", type=float, default=None, help="true length of --ref-segment, m")
+    g.add_argument("--calibrate", choices=("body-width", "body-length", "scale", "ref-segment"), default=None,
+                   help="which calibration to use (default: the one implied by the options given, else body-width)")
+    g.add_argument("--pixel-aspect", type=_fraction, default=1.0,
+                   help="pixel width / height, e.g. 10/11 for NTSC DV (default 1)")
+    g.add_argument("--field", choices=("top", "bottom"), default=None,
+                   help="analyse one field of interlaced video (halves the height, doubles the rate)")
+
+
+def _calibration(args) -> CalibrationConfig:
+    for name in ("body_width_m", "body_length_m", "scale_px_per_m", "ref_length_m"):
+        value = getattr(args, name)
+        if value is not None and not value > 0:
+            raise UsageError(f"--{name.replace('_', '-')} must be positive, but got {value}")
+    if not args.pixel_aspect > 0:
+        raise UsageError(f"--pixel-aspect must be positive, but got {args.pixel_aspect}")
+    method = args.calibrate
+    if method is None:
+        if args.scale_px_per_m is not None:
+            method = "scale"
+        elif args.ref_segment is not None or args.ref_length_m is not None:
+            method = "ref-segment"
+        else:
+            method = "body-width"
+    if method == "ref-segment" and (args.ref_segment is None or args.ref_length_m is None):
+        raise UsageError("--ref-segment and --ref-length-m go together; give both")
+    if method == "scale" and args.scale_px_per_m is None:
+        raise UsageError("--calibrate scale needs --scale-px-per-m")
+    return CalibrationConfig(
+        body_width_m=args.body_width_m if args.body_width_m is not None else DEFAULT_BODY_WIDTH_M,
+        body_length_m=args.body_length_m if args.body_length_m is not None else DEFAULT_BODY_LENGTH_M,
+        scale_px_per_m=args.scale_px_per_m, ref_segment_px=args.ref_segment, ref_length_m=args.ref_length_m,
+        method=method, pixel_aspect=args.pixel_aspect, field=args.field,
+    )
+
+
+def _threshold(text):
+    if text == "auto":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected 'auto' or a number, but got {text!r}") from None
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"expected a threshold >= 0, but got {value}")
+    return value
+
+
+# -- subcommands ---------------------------------------------------------------------
+def _cmd_info(args):
+    from fishtrack import pipeline
+
+    info = pipeline.run_info(args.video, fps=args.fps)
+    if args.json:
+        print(json.dumps(info.to_dict(), indent=2, allow_nan=True).replace("NaN", "null"))
+    else:
+        for key, value in info.to_dict().items():
+            print(f"{key:>18}: {value}")
+
+
+def _add_info(sub):
+    p = sub.add_parser("info", help="describe a video or image sequence")
+    p.add_argument("video")
+    p.add_argument("--fps", type=float, default=None, help="frame rate, overriding the container's")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=_cmd_info)
+
+
+def _cmd_edges(args):
+    from fishtrack import pipeline
+
+    if args.sigma <= 0:
+        raise UsageError(f"--sigma must be positive, but got {args.sigma}")
+    pipeline.run_edges(args.video, frame_idx=args.frame, out=args.out, sigma=args.sigma,
+                       threshold=args.threshold, fps=args.fps, trajectory_map=args.trajectory_map,
+                       selection=_selection(args) if args.trajectory_map else None)
+
+
+def _add_edges(sub):
+    p = sub.add_parser("edges", help="MATLAB edge(I,'log') of one frame, or the trajectory map of many")
+    p.add_argument("video")
+    p.add_argument("--frame", type=int, default=0, help="0-based frame index (default 0)")
+    p.add_argument("--out", required=True, help="output PNG (edges white on black)")
+    p.add_argument("--sigma", type=float, default=2.0, help="LoG sigma, px (default 2)")
+    p.add_argument("--threshold", type=_threshold, default=None, help="'auto' (default) or a value")
+    p.add_argument("--trajectory-map", action="store_true",
+                   help="sum the edge maps of the selected frames (the 2007 imlincomb map) instead of one frame")
+    _add_selection(p)
+    p.set_defaults(func=_cmd_edges)
+
+
+def _cmd_track(args):
+    from fishtrack import pipeline
+
+    pipeline.run_track(args.video, out_dir=args.out, selection=_selection(args),
+                       calibration=_calibration(args), progress=_progress())
+
+
+def _add_track(sub):
+    p = sub.add_parser("track", help="find head, mid and tail automatically -> OUT/points.csv")
+    p.add_argument("video")
+    p.add_argument("--out", required=True, help="output folder")
+    _add_selection(p)
+    _add_calibration(p)
+    p.set_defaults(func=_cmd_track)
+
+
+def _cmd_pick(args):
+    from fishtrack import pipeline
+
+    pipeline.run_pick(args.video, points_path=args.points, selection=_selection(args), port=args.port,
+                      open_browser=not args.no_browser)
+
+
+def _add_pick(sub):
+    p = sub.add_parser("pick", help="digitize head / mid / tail by hand in a local web page")
+    p.add_argument("video")
+    p.add_argument("--points", required=True, help="points CSV to write (resumed when it exists)")
+    _add_selection(p)
+    p.add_argument("--port", type=int, default=0, help="port on 127.0.0.1 (default: a free one)")
+    p.add_argument("--no-browser", action="store_true", help="do not open a browser; just print the URL")
+    p.set_defaults(func=_cmd_pick)
+
+
+def _cmd_analyze(args):
+    from fishtrack import pipeline
+
+    if args.video is None and args.points is None:
+        raise UsageError("analyze needs a VIDEO, or --points FILE (with --fps and a calibration)")
+    if (args.h1 is None) != (args.h2 is None):
+        raise UsageError("--h1 and --h2 go together; give both")
+    if args.bias is not None and args.h1 is not None:
+        raise UsageError("give either --bias or --h1/--h2, not both")
+    pipeline.run_analyze(
+        args.video, out_dir=args.out, points_path=args.points, selection=_selection(args),
+        calibration=_calibration(args), bias=args.bias, h1_m=args.h1, h2_m=args.h2,
+        params_path=args.params, make_report=not args.no_report, self_contained=args.self_contained,
+        smoothing=args.smoothing, lateral_method=args.lateral, bodypart_map=args.map,
+        trial_name=args.trial_name, progress=_progress(),
+    )
+
+
+def _add_analyze(sub):
+    p = sub.add_parser("analyze", help="points -> kinematics, model comparison and report")
+    p.add_argument("video", nargs="?", default=None)
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--points", default=None,
+                   help="points CSV (fishtrack or single-animal DeepLabCut); default: track the video")
+    p.add_argument("--map", default=None, metavar="HEAD=NAME,MID=NAME,TAIL=NAME",
+                   help="DeepLabCut bodypart names for head, mid and tail")
+    _add_selection(p)
+    _add_calibration(p)
+    g = p.add_argument_group("model comparison")
+    g.add_argument("--bias", type=float, default=None, help="the trial's tail bias B (runs the model)")
+    g.add_argument("--h1", type=float, default=None, help="tail deflection H1, m (instead of --bias)")
+    g.add_argument("--h2", type=float, default=None, help="tail deflection H2, m (instead of --bias)")
+    g.add_argument("--params", default=None, help="model parameters TOML (default: the thesis's Appendix A)")
+    g = p.add_argument_group("analysis")
+    g.add_argument("--smoothing", default="auto", choices=("auto", "poly4", "butter", "spline"),
+                   help="trajectory smoothing (default auto: poly4 for short clips, butter for long)")
+    g.add_argument("--lateral", default="path", choices=("path", "line"),
+                   help="lateral deflection reference (default path)")
+    g.add_argument("--trial-name", default=None, help="title for figures (default: the video's name)")
+    p.add_argument("--no-report", action="store_true", help="skip report.html and figures")
+    p.add_argument("--self-contained", action="store_true", help="inline the figures into report.html")
+    p.set_defaults(func=_cmd_analyze)
+
+
+def _cmd_simulate(args):
+    from fishtrack import pipeline
+
+    if (args.h1 is None) != (args.h2 is None):
+        raise UsageError("--h1 and --h2 go together; give both")
+    if args.duration is not None and not args.duration > 0:
+        raise UsageError(f"--duration must be positive, but got {args.duration}")
+    if args.sample_hz is not None and not args.sample_hz > 0:
+        raise UsageError(f"--sample-hz must be positive, but got {args.sample_hz}")
+    if args.closed_loop and args.heading_ref is None:
+        raise UsageError("--closed-loop needs --heading-ref DEG")
+    pipeline.run_simulate(
+        out=args.out, bias=args.bias, h1_m=args.h1, h2_m=args.h2, duration_s=args.duration,
+        closed_loop=args.closed_loop, heading_ref_deg=args.heading_ref, heading0_deg=args.heading0_deg,
+        sample_hz=args.sample_hz, params_path=args.params, output_hz=args.output_hz,
+    )
+
+
+def _add_simulate(sub):
+    p = sub.add_parser("simulate", help="simulate the swimmer model (open or closed loop) -> SIM.csv")
+    p.add_argument("--out", required=True, help="output CSV")
+    p.add_argument("--bias", type=float, default=None, help="tail bias B (default 0)")
+    p.add_argument("--h1", type=float, default=None, help="tail deflection H1, m")
+    p.add_argument("--h2", type=float, default=None, help="tail deflection H2, m")
+    p.add_argument("--duration", type=float, default=None, help="seconds (default 30)")
+    p.add_argument("--closed-loop", action="store_true", help="compass heading control (Ch. 3)")
+    p.add_argument("--heading-ref", type=float, default=None, help="reference heading, deg (world, CCW from +x)")
+    p.add_argument("--heading0-deg", type=float, default=0.0, help="initial heading, deg (default 0)")
+    p.add_argument("--sample-hz", type=float, default=None, help="compass rate, Hz (default 0.25, the prototype's)")
+    p.add_argument("--output-hz", type=float, default=50.0, help="rows per second in SIM.csv (default 50)")
+    p.add_argument("--params", default=None, help="model parameters TOML")
+    p.set_defaults(func=_cmd_simulate)
+
+
+def _cmd_synth(args):
+    from fishtrack import pipeline
+
+    pipeline.run_synth(args.out, preset=args.preset, seed=args.seed, options=args.set or [], bias=args.bias)
+
+
+def _add_synth(sub):
+    p = sub.add_parser("synth", help="render a synthetic swimming-fish video with exact ground truth")
+    p.add_argument("out", help="output video (.avi or .mp4); writes OUT.truth.csv and OUT.truth.json beside it")
+    p.add_argument("--preset", default="straight", help="scene preset (see `fishtrack synth --list`)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--bias", type=float, default=None, help="tail bias B")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override one scene option, e.g. --set noise_std=4 (repeatable)")
+    p.set_defaults(func=_cmd_synth)
+
+
+def _cmd_fit_model(args):
+    from fishtrack import pipeline
+
+    pipeline.run_fit_model(args.trials, out=args.out, params_path=args.params)
+
+
+def _add_fit_model(sub):
+    p = sub.add_parser("fit-model", help="fit the model's correction factors to analysed trials")
+    p.add_argument("trials", nargs="+", metavar="TRIAL_DIR", help="folders written by `analyze` with --bias")
+    p.add_argument("--out", required=True, help="output MODEL.toml")
+    p.add_argument("--params", default=None, help="starting parameters TOML")
+    p.set_defaults(func=_cmd_fit_model)
+
+
+def _cmd_batch(args):
+    from fishtrack import pipeline
+
+    n_failed = pipeline.run_batch(args.videos, out_dir=args.out, workers=args.workers,
+                                  scheduler=args.scheduler, manifest=args.manifest, force=args.force,
+                                  selection=_selection(args), calibration=_calibration(args),
+                                  progress=_progress())
+    if n_failed:
+        raise SystemExit(1)
+
+
+def _add_batch(sub):
+    p = sub.add_parser("batch", help="analyze many trials (local processes or a Dask cluster)")
+    p.add_argument("videos", nargs="*", metavar="VIDEO")
+    p.add_argument("--out", required=True, help="output folder: one sub-folder per trial + summary")
+    p.add_argument("--workers", type=int, default=1, help="local worker processes (default 1)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler, e.g. tcp://host:8786")
+    p.add_argument("--manifest", default=None, help="CSV or TOML of per-trial options")
+    p.add_argument("--force", action="store_true", help="redo trials whose outputs are complete")
+    _add_selection(p)
+    _add_calibration(p)
+    p.set_defaults(func=_cmd_batch)
+
+
+def _cmd_report(args):
+    from fishtrack import pipeline
+
+    pipeline.run_report(args.trials, out=args.out)
+
+
+def _add_report(sub):
+    p = sub.add_parser("report", help="multi-trial summary of analysed trial folders")
+    p.add_argument("trials", nargs="+", metavar="DIR")
+    p.add_argument("--out", required=True, help="output SUMMARY.html")
+    p.set_defaults(func=_cmd_report)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="fishtrack", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"fishtrack {__version__}")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks and debug logging")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for add in (_add_info, _add_edges, _add_track, _add_pick, _add_analyze, _add_simulate, _add_synth,
+                _add_fit_model, _add_batch, _add_report):
+        add(sub)
+    return parser
+
+
+def _one_line(message) -> str:
+    return " ".join(str(message).split())
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    # --debug may come anywhere on the line
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv
+    if debug:
+        argv.remove("--debug")
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 2
+    logging.basicConfig(level=logging.DEBUG if debug else logging.WARNING,
+                        format="%(levelname)s: %(name)s: %(message)s")
+
+    def show_warning(message, category, filename, lineno, file=None, line=None):
+        print(f"fishtrack: warning: {_one_line(message)}", file=sys.stderr)
+
+    warnings.showwarning = show_warning
+    try:
+        args.func(args)
+    except FishtrackError as exc:
+        if debug:
+            raise
+        print(f"fishtrack {args.command}: error: {_one_line(exc)}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print(f"fishtrack {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except MemoryError:
+        if debug:
+            raise
+        print(f"fishtrack {args.command}: error: out of memory", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

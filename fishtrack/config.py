@@ -1,0 +1,115 @@
+"""Frozen dataclasses for every tunable, and TOML load / save.
+
+One dataclass per stage. Every report records the configuration it ran with
+(`config_to_dict`). TOML files are read with the standard library (`tomllib`); unknown
+keys and values of the wrong type are errors that name the file and the key.
+"""
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from fishtrack.errors import ConfigError
+from fishtrack.schema import DEFAULT_BODY_LENGTH_M, DEFAULT_BODY_WIDTH_M
+
+
+@dataclass(frozen=True)
+class SelectionConfig:
+    """Which frames: 0-based, ``end`` inclusive; ``step`` is the 2007 ``interval``."""
+
+    start: int = 0
+    end: int | None = None
+    step: int = 1
+    fps: float | None = None  # overrides the container's rate
+
+
+@dataclass(frozen=True)
+class CalibrationConfig:
+    """How pixels become metres (see `fishtrack.calibrate`)."""
+
+    body_width_m: float = DEFAULT_BODY_WIDTH_M
+    body_length_m: float = DEFAULT_BODY_LENGTH_M
+    scale_px_per_m: float | None = None
+    ref_segment_px: tuple[float, float, float, float] | None = None
+    ref_length_m: float | None = None
+    method: str = "body-width"  # 'body-width' | 'body-length' | 'scale' | 'ref-segment'
+    pixel_aspect: float = 1.0  # pixel width / pixel height (10/11 for NTSC DV)
+    field: str | None = None  # None | 'top' | 'bottom': analyse one field of interlaced video
+
+
+def config_to_dict(config) -> dict:
+    """A dataclass (or nested dataclasses) as plain dicts, for reports and JSON."""
+    if dataclasses.is_dataclass(config):
+        return {f.name: config_to_dict(getattr(config, f.name)) for f in dataclasses.fields(config)}
+    if isinstance(config, (list, tuple)):
+        return [config_to_dict(v) for v in config]
+    if isinstance(config, dict):
+        return {k: config_to_dict(v) for k, v in config.items()}
+    return config
+
+
+def read_toml(path) -> dict:
+    """Parse a TOML file, with one-line errors naming the file."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except FileNotFoundError:
+        raise ConfigError(f"no such file: '{path}'") from None
+    except PermissionError:
+        raise ConfigError(f"cannot read '{path}': permission denied") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"'{path}' is not valid TOML: {exc}") from None
+
+
+def dataclass_from_dict(cls, values: dict, *, source: str = "config"):
+    """Build dataclass `cls` from `values`; unknown keys and wrong types are errors."""
+    names = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - set(names))
+    if unknown:
+        raise ConfigError(
+            f"'{source}': unknown key(s) {unknown} for {cls.__name__}; expected some of {sorted(names)}"
+        )
+    kwargs = {}
+    for key, value in values.items():
+        default = getattr(cls(), key) if _has_defaults(cls) else None
+        if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        if default is not None and not isinstance(value, type(default)):
+            raise ConfigError(
+                f"'{source}': key '{key}' expected {type(default).__name__}, but got {value!r}"
+            )
+        kwargs[key] = value
+    return cls(**kwargs)
+
+
+def _has_defaults(cls) -> bool:
+    return all(f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING
+               for f in dataclasses.fields(cls))
+
+
+def to_toml(values: dict) -> str:
+    """Write a flat or one-level-nested dict as TOML (the subset fishtrack needs)."""
+    def fmt(v):
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, (int, float)):
+            return repr(float(v)) if isinstance(v, float) else str(v)
+        if isinstance(v, str):
+            return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        if isinstance(v, (list, tuple)):
+            return "[" + ", ".join(fmt(x) for x in v) + "]"
+        raise TypeError(f"cannot write {v!r} to TOML")
+
+    lines, tables = [], []
+    for key, value in values.items():
+        if isinstance(value, dict):
+            tables.append((key, value))
+        elif value is not None:
+            lines.append(f"{key} = {fmt(value)}")
+    for name, table in tables:
+        lines.append(f"\n[{name}]")
+        lines.extend(f"{k} = {fmt(v)}" for k, v in table.items() if v is not None and not isinstance(v, dict))
+    return "\n".join(lines) + "\n"
