@@ -25,7 +25,42 @@ def run_info(video, *, fps=None) -> VideoInfo:
 # == edges (LoG) ========================================================================
 def run_edges(video, *, frame_idx: int, out, sigma: float = 2.0, threshold=None, fps=None,
               trajectory_map: bool = False, selection: SelectionConfig | None = None) -> Path:
-    raise NotImplementedError("edges: not built yet")
+    """MATLAB ``edge(I, 'log')`` of one frame, or the 2007 trajectory map, as a PNG.
+
+    One frame: edges white (255) on black (0). The 2007 script displayed
+    ``imshow(~BW1)``, black on white; invert the PNG to compare.
+    Trajectory map (``trajectory_map=True``): the per-pixel count of edge frames over
+    the selection (the script's ``imlincomb`` sum), scaled so the largest count is 255.
+    """
+    import numpy as np
+
+    from fishtrack import edges as edges_mod
+    from fishtrack.errors import UsageError, VideoError
+    from fishtrack.io.video import rgb_to_gray, write_image
+
+    sigma = edges_mod._check_sigma(sigma)
+    with open_video(video, fps=fps if selection is None or selection.fps is None else selection.fps) as v:
+        if trajectory_map:
+            sel = selection or SelectionConfig()
+            maps = (edges_mod.log_edges(rgb_to_gray(frame), sigma=sigma, threshold=threshold)[0]
+                    for _, frame in v.iter_frames(start=sel.start, end=sel.end, step=sel.step))
+            counts = edges_mod.trajectory_map(maps)
+            peak = counts.max()
+            image = np.round(255.0 * counts / peak).astype(np.uint8) if peak > 0 else counts.astype(np.uint8)
+        else:
+            if frame_idx is None or int(frame_idx) != frame_idx or frame_idx < 0:
+                raise UsageError(f"--frame must be a frame index >= 0, but got {frame_idx}")
+            try:
+                frame = v.read_frame(frame_idx)
+            except VideoError:
+                n = v.count_frames()
+                if frame_idx >= n:
+                    raise UsageError(f"--frame {frame_idx} is past the last frame of '{video}' "
+                                     f"(it has {n} frames, 0 to {n - 1})") from None
+                raise
+            edge_map, _ = edges_mod.log_edges(rgb_to_gray(frame), sigma=sigma, threshold=threshold)
+            image = edge_map.astype(np.uint8) * 255
+    return write_image(out, image)
 
 
 # == synth ================================================================================

@@ -442,6 +442,32 @@ CODECS = {
 }
 
 
+def write_image(path, image: np.ndarray) -> Path:
+    """Write one image (PNG, TIFF, JPEG by the suffix) atomically.
+
+    Parameters
+    ----------
+    path : str or Path
+    image : ndarray of shape (H, W) gray, or (H, W, 3) RGB; uint8 or uint16 (PNG, TIFF)
+    """
+    from fishtrack.io.tables import write_bytes
+
+    path = Path(path)
+    image = np.asarray(image)
+    if image.dtype == np.bool_:
+        image = image.astype(np.uint8) * 255
+    if image.ndim == 3:
+        image = cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2BGR)
+    suffix = path.suffix.lower() or ".png"
+    try:
+        ok, buf = cv2.imencode(suffix, np.ascontiguousarray(image))
+    except cv2.error:
+        ok = False
+    if not ok:
+        raise UsageError(f"cannot encode an image as '{path}': expected a .png, .tif or .jpg name")
+    return write_bytes(buf.tobytes(), path)
+
+
 def write_video(path, frames, *, fps: float, codec: str = "mjpg", is_color: bool = True) -> Path:
     """Write frames (RGB uint8, or gray when ``is_color=False``) to a video file.
 
