@@ -13,6 +13,23 @@ shape ``(height, width, 3)`` in RGB order, or ``(height, width)`` for single-cha
 image sequences.
 
 Coordinates: x to the right, y down, (0, 0) at the centre of the top-left pixel.
+
+Interlaced video
+----------------
+``field='top'`` keeps rows 0, 2, 4, ... of every frame and ``field='bottom'`` rows 1, 3,
+5, ...: one field per frame, half the height, the same frame rate and frame indices.
+Field row ``j`` is frame row ``2*j`` (top) or ``2*j + 1`` (bottom), so a field pixel is
+twice as tall as a frame pixel (multiply the source pixel aspect, width / height, by
+1/2 when calibrating). Use it for interlaced DV, where the two fields of a frame were
+exposed 1/(2 fps) apart and a moving fish is combed in the full frame.
+
+Damaged input
+-------------
+Decoding stops at the first frame the decoder rejects or at the end of the data; a
+file cut short (or damaged mid-stream) yields the frames before the damage, with a
+warning naming the frame where decoding stopped and the count the container claimed.
+A file with no decodable frame, an empty file, a non-video and a directory without
+images are `VideoError` s with one-line messages.
 """
 from __future__ import annotations
 
@@ -34,6 +51,12 @@ IMAGE_EXTENSIONS = (".tif", ".tiff", ".png", ".jpg", ".jpeg", ".bmp")
 # MATLAB rgb2gray: the luminance row of the inverse NTSC (YIQ) matrix, as rgb2gray.m
 # computes it, so LoG edges match MATLAB's pixel for pixel.
 RGB2GRAY_WEIGHTS = (0.298936021293775, 0.587043074451121, 0.114020904255103)
+
+FIELDS = ("top", "bottom")
+
+
+class _EndOfStream(VideoError):
+    """Decoding stopped before the requested frame (end of data or damage)."""
 
 
 @dataclass(frozen=True)
@@ -65,6 +88,8 @@ class VideoInfo:
     n_frames_exact : bool
         Whether ``n_frames`` was established by decoding.
     kind : {'video', 'images'}
+    field : {None, 'top', 'bottom'}
+        The interlaced field read (``height`` is then the field's height).
     """
 
     path: str
@@ -79,6 +104,7 @@ class VideoInfo:
     container_fps: float
     n_frames_exact: bool
     kind: str
+    field: str | None = None
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -93,8 +119,8 @@ def rgb_to_gray(frame: np.ndarray) -> np.ndarray:
 
     Returns
     -------
-    ndarray of shape (H, W), same dtype as `frame` (rounded, as MATLAB does for
-    integer images); float input stays float.
+    ndarray of shape (H, W), same dtype as `frame` (rounded half away from zero, as
+    MATLAB converts to integer types); float input stays float.
     """
     if frame.ndim == 2:
         return frame
@@ -104,7 +130,7 @@ def rgb_to_gray(frame: np.ndarray) -> np.ndarray:
     gray = rgb @ np.asarray(RGB2GRAY_WEIGHTS)
     if np.issubdtype(frame.dtype, np.integer):
         info = np.iinfo(frame.dtype)
-        return np.clip(np.round(gray), info.min, info.max).astype(frame.dtype)
+        return np.clip(np.floor(gray + 0.5), info.min, info.max).astype(frame.dtype)
     return gray.astype(frame.dtype)
 
 
@@ -193,11 +219,17 @@ class Video:
     fps : float, optional
         Overrides the container's frame rate (required to get times from an image
         sequence).
+    field : {None, 'top', 'bottom'}, optional
+        Read one field of interlaced video: rows 0, 2, 4, ... ('top') or 1, 3, 5, ...
+        ('bottom'), half the height (module docstring).
     """
 
-    def __init__(self, source, *, fps: float | None = None):
+    def __init__(self, source, *, fps: float | None = None, field: str | None = None):
         self.source = str(source)
         self._fps_override = _check_fps(fps)
+        if field is not None and field not in FIELDS:
+            raise UsageError(f"Invalid field '{field}'. Must be one of: {', '.join(FIELDS)} (or none)")
+        self.field = field
         self._images = _list_images(self.source)
         self._cap = None
         self._pos = 0  # index of the next frame the capture will decode
@@ -227,15 +259,21 @@ class Video:
         if os.path.getsize(path) == 0:
             raise VideoError(f"'{path}' is empty (0 bytes); expected a video file")
         cap = self._open_capture()
-        self._container_n_frames = int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or -1)
+        claimed = float(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0.0)
+        # FFmpeg returns 0 or garbage (even negative) when the container has no count
+        self._container_n_frames = int(claimed) if np.isfinite(claimed) and 0 < claimed < 2**31 else -1
         fps = float(cap.get(cv2.CAP_PROP_FPS) or 0.0)
         self._container_fps = fps if fps > 0 and np.isfinite(fps) else float("nan")
         fourcc = int(cap.get(cv2.CAP_PROP_FOURCC) or 0)
-        self._codec = "".join(chr((fourcc >> 8 * i) & 0xFF) for i in range(4)).strip("\x00 ") or "unknown"
+        # FourCC 0 is an uncompressed (BI_RGB) AVI
+        self._codec = ("".join(chr((fourcc >> 8 * i) & 0xFF) for i in range(4)).strip("\x00 ")
+                       if fourcc else "raw")
         first = self._decode_next()
         if first is None:
             self.close()
-            raise VideoError(f"'{path}' contains no decodable frames; expected a video with at least one frame")
+            claim = (f" (the container reports {self._container_n_frames} frames; the file may be truncated)"
+                     if self._container_n_frames > 0 else "")
+            raise VideoError(f"'{path}' contains no decodable frames{claim}; expected a video with at least one frame")
         self._first_shape = first.shape
         self._is_color = _is_color(first)
         self._pending = first  # keep the decoded first frame for the first read
@@ -244,9 +282,12 @@ class Video:
     def _open_capture(self):
         cap = cv2.VideoCapture(self.source, cv2.CAP_FFMPEG)
         if not cap.isOpened():
+            hint = ""
+            if Path(self.source).suffix.lower() in (".mp4", ".mov", ".m4v"):
+                hint = "; an MP4/MOV cut short loses the index written at its end and cannot be read"
             raise VideoError(
                 f"'{self.source}' is not a video that OpenCV/FFmpeg can decode "
-                f"(expected AVI, MP4, MOV, ... or a folder of numbered images)"
+                f"(expected AVI, MP4, MOV, ... or a folder of numbered images){hint}"
             )
         # Decode every frame in order; ask the backend not to convert colour spaces on
         # its own beyond BGR.
@@ -296,14 +337,14 @@ class Video:
     def info(self, *, exact: bool = True) -> VideoInfo:
         """Describe the source; with ``exact`` the frame count comes from decoding."""
         n = self.count_frames() if exact or self._exact_n_frames is not None else self._container_n_frames
-        height, width = self._first_shape[:2]
+        height, width = self.frame_shape[:2]
         fps = self.fps
         return VideoInfo(
             path=self.source, n_frames=int(n), fps=float(fps), width=int(width), height=int(height),
             codec=self._codec, duration_s=float(n / fps) if fps and np.isfinite(fps) else float("nan"),
             is_color=bool(self._is_color), container_n_frames=int(self._container_n_frames),
             container_fps=float(self._container_fps), n_frames_exact=self._exact_n_frames is not None,
-            kind=self.kind,
+            kind=self.kind, field=self.field,
         )
 
     @property
@@ -313,11 +354,29 @@ class Video:
 
     @property
     def frame_shape(self) -> tuple:
-        return tuple(self._first_shape)
+        """Shape of the frames read: ``(H, W, 3)`` or ``(H, W)``; H is the field's with `field`."""
+        shape = tuple(self._first_shape)
+        if self.field is None:
+            return shape
+        offset = FIELDS.index(self.field)
+        return (len(range(offset, shape[0], 2)),) + shape[1:]
+
+    def _apply_field(self, frame: np.ndarray) -> np.ndarray:
+        if self.field is None:
+            return frame
+        return np.ascontiguousarray(frame[FIELDS.index(self.field)::2])
 
     # -- reading -------------------------------------------------------------------
     def read_frame(self, index: int) -> np.ndarray:
-        """Frame `index` (0-based), decoded in order from the stream's start."""
+        """Frame `index` (0-based), decoded in order from the stream's start.
+
+        Reading forwards continues the decoder; reading backwards re-opens the file and
+        decodes from frame 0 again (never a seek), so random access is frame-exact but
+        costs up to one pass over the stream.
+        """
+        return self._apply_field(self._read_full(index))
+
+    def _read_full(self, index: int) -> np.ndarray:
         index = int(index)
         if index < 0:
             raise VideoError(f"frame index {index} out of range for '{self.source}'; expected >= 0")
@@ -336,19 +395,27 @@ class Video:
             self._pending = None
         while self._pos < index:
             if not self._cap.grab():
-                raise VideoError(self._eof_message(index))
+                self._end_of_stream()
+                raise _EndOfStream(self._eof_message(index))
             self._pos += 1
         frame = self._decode_next()
         if frame is None:
-            raise VideoError(self._eof_message(index))
+            self._end_of_stream()
+            raise _EndOfStream(self._eof_message(index))
         return self._checked(frame, index)
+
+    def _end_of_stream(self):
+        """The decoder stopped: the frames decoded so far are all there are."""
+        if self._exact_n_frames is None:
+            self._exact_n_frames = self._pos
 
     def _eof_message(self, index: int) -> str:
         claimed = self._container_n_frames
         decoded = self._pos
         if claimed > decoded:
-            return (f"could not read frame {index} of '{self.source}': decoding stopped after {decoded} frames "
-                    f"(the container reports {claimed}); the file may be truncated")
+            return (f"could not read frame {index} of '{self.source}': decoding stopped at frame {decoded} "
+                    f"(frames 0 to {decoded - 1} decoded; the container reports {claimed}); "
+                    f"the file may be truncated or damaged")
         return f"frame index {index} out of range for '{self.source}' (it has {decoded} frames)"
 
     def _checked(self, frame: np.ndarray, index: int) -> np.ndarray:
@@ -364,36 +431,66 @@ class Video:
         """Yield ``(frame_idx, frame)`` for the selected frames, in order.
 
         Give either an increasing sequence of indices `frames`, or ``start/end/step``
-        (end inclusive, clamped with a warning past the last frame). Decoding stops with
-        a warning at the first undecodable frame (a truncated file yields the frames
-        before the damage) or the first frame whose size differs from frame 0.
+        (end inclusive; an end past the last frame is clamped with a warning, as the 2007
+        script did; a start past the last frame is a `UsageError`). Videos are decoded
+        in one pass, without counting their frames first. Decoding stops with a warning
+        at the first undecodable frame (a truncated file yields the frames before the
+        damage) or the first frame whose size differs from frame 0.
         """
-        if frames is None:
-            if self._images is not None:
-                frames = select_frames(len(self._images), start=start, end=end, step=step, source=self.source)
-            else:
-                frames = self._stream_selection(start, end, step)
-        frames = list(frames)
-        if any(b <= a for a, b in zip(frames, frames[1:])):
-            raise ValueError("frame indices must be strictly increasing")
-        for index in frames:
+        if frames is None and (self._images is not None or self._exact_n_frames is not None):
+            n = len(self._images) if self._images is not None else self._exact_n_frames
+            frames = select_frames(n, start=start, end=end, step=step, source=self.source)
+            if self._images is None and self._container_n_frames > n:
+                self._warn_short_stream(None)
+        if frames is not None:
+            frames = list(frames)
+            if any(b <= a for a, b in zip(frames, frames[1:])):
+                raise ValueError("frame indices must be strictly increasing")
+            for index in frames:
+                try:
+                    frame = self.read_frame(index)
+                except VideoError as exc:
+                    warnings.warn(f"{exc}; stopped before frame {index}")
+                    return
+                yield index, frame
+            return
+        yield from self._stream(start, end, step)
+
+    def _stream(self, start, end, step):
+        """start/end/step over a video whose length is not known yet: decode until it ends."""
+        # the same checks as select_frames, before anything is decoded
+        select_frames(max(int(start or 0), int(end) if end is not None else 0) + 1,
+                      start=start, end=end, step=step, source=self.source)
+        index, step = int(start or 0), int(step or 1)
+        while end is None or index <= end:
             try:
                 frame = self.read_frame(index)
+            except _EndOfStream:
+                n = self._exact_n_frames
+                if n == 0:
+                    raise VideoError(f"'{self.source}' contains no frames") from None
+                if index == int(start or 0):
+                    raise UsageError(f"--start {index} is past the last frame of '{self.source}' "
+                                     f"(it has {n} frames, 0 to {n - 1})") from None
+                self._warn_short_stream(end)
+                return
             except VideoError as exc:
-                warnings.warn(f"{exc}; stopped at frame {index}")
+                warnings.warn(f"{exc}; stopped before frame {index}")
                 return
             yield index, frame
+            index += step
 
-    def _stream_selection(self, start, end, step) -> range:
-        """Resolve start/end/step against the decoded length, clamping as the 2007 script."""
-        n = self.count_frames()
+    def _warn_short_stream(self, end):
+        n = self._exact_n_frames
         claimed = self._container_n_frames
         if claimed > n:
             warnings.warn(
-                f"'{self.source}': decoding stopped after {n} frames, but the container reports {claimed}; "
-                f"the file may be truncated (using frames 0 to {n - 1})"
+                f"'{self.source}': decoding stopped at frame {n}, but the container reports {claimed} frames; "
+                f"the file may be truncated or damaged (using frames 0 to {n - 1})"
             )
-        return select_frames(n, start=start, end=end, step=step, source=self.source)
+        if end is not None and end > n - 1:
+            warnings.warn(f"--end {end} is past the last frame of '{self.source}' ({n - 1}); "
+                          f"using frames up to {n - 1}")
 
     def close(self):
         if self._cap is not None:
@@ -420,14 +517,15 @@ def _is_color(frame: np.ndarray) -> bool:
     return bool(np.abs(sample[..., 0] - sample[..., 1]).max() > 2 or np.abs(sample[..., 1] - sample[..., 2]).max() > 2)
 
 
-def open_video(source, *, fps: float | None = None) -> Video:
+def open_video(source, *, fps: float | None = None, field: str | None = None) -> Video:
     """Open a video file, a folder of numbered images or a glob (see `Video`)."""
-    return Video(source, fps=fps)
+    return Video(source, fps=fps, field=field)
 
 
-def read_video_info(source, *, fps: float | None = None, exact: bool = True) -> VideoInfo:
+def read_video_info(source, *, fps: float | None = None, exact: bool = True,
+                    field: str | None = None) -> VideoInfo:
     """`VideoInfo` of a source; ``exact`` counts the frames by decoding."""
-    with open_video(source, fps=fps) as video:
+    with open_video(source, fps=fps, field=field) as video:
         return video.info(exact=exact)
 
 
