@@ -1,0 +1,917 @@
+"""Synthetic top-view videos of a swimming fish, with exact ground truth.
+
+Pure rendering: scenes in, frames and DataFrames out. Writing the video and the truth
+files is `fishtrack.pipeline.run_synth`'s job.
+
+Geometry
+--------
+The body is described in its own axis coordinate ``s`` (metres from the snout, 0 at
+the snout tip, ``body_length_m`` at the tail tip = the middle of the caudal fin's
+trailing edge, i.e. the *fork length* for a forked fin). The midline carries a
+travelling wave (Lighthill's small-amplitude form, carangiform envelope)::
+
+    h(s, t) = A(s) * sin(k s - 2 pi f t) + b(s)
+    A(s) = L * (c0 + c1 s/L + c2 (s/L)^2),   k = 2 pi / (wavelength_bl * L)
+    b(s) = offset_tail * (s/L)^2             (bias: a steady bend to one side)
+
+``h`` is positive to the fish's left. The bias offset makes the tail's peak excursion
+to the left (H2) differ from the one to the right (H1), as in Table 5.1 of the thesis:
+``H2 = A(L) + offset_tail``, ``H1 = A(L) - offset_tail``. A positive bias bends the
+tail to the left, the side a counter-clockwise turn needs.
+
+The reference point of the body (``ref_at``, by default the widest cross-section,
+i.e. the ``mid`` keypoint) moves along the path; with ``body_follows_path`` the body
+axis lies *along* the curved path (follow-the-leader, as a swimming fish does), so every
+axis point traces the same curve; otherwise (and always for an explicit trajectory,
+whose heading is given) the axis is a straight segment along the heading.
+
+Pixels
+------
+x to the right, y down, (0, 0) at the centre of the top-left pixel: pixel ``(i, j)``
+covers ``[j - 0.5, j + 0.5] x [i - 0.5, i + 0.5]``. World metres follow DESIGN.md::
+
+    x_px = x_m * px_per_m / pixel_aspect,   y_px = -y_m * px_per_m
+
+with ``pixel_aspect`` = pixel width / pixel height (10/11 for NTSC DV). ``px_per_m`` is
+therefore the scale along image y, and lengths quoted "in px" (``width_px``, amplitudes)
+are in units of the pixel height, i.e. after stretching x by ``pixel_aspect``; with
+square pixels this is the plain pixel.
+
+Rendering is anti-aliased by exact horizontal coverage of the outline polygon on
+``supersample`` sub-rows per pixel row (analytic in x, sampled in y), so the sub-pixel
+truth is meaningful.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import typing
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from fishtrack.errors import UsageError
+from fishtrack.schema import DEFAULT_BODY_LENGTH_M, DEFAULT_BODY_WIDTH_M, POINT_COLUMNS
+
+PATHS = ("straight", "arc", "s-curve", "arrays")
+FINS = ("forked", "truncated", "none")
+POLARITIES = ("dark-on-light", "light-on-dark")
+CODECS = ("mjpg", "ffv1", "png", "raw", "mp4v", "xvid")
+
+#: Tail offset per unit bias, as a fraction of the tail amplitude. From Table 5.1 at
+#: B = 1.4: H1 = 0.0010 m, H2 = 0.0188 m -> offset / amplitude = 0.0089 / 0.0099 = 0.90,
+#: i.e. 0.64 per unit bias.
+BIAS_OFFSET_PER_UNIT = 0.64
+
+_DEFAULT_COLOURS = {
+    "dark-on-light": ((190, 190, 190), (55, 55, 55)),
+    "light-on-dark": ((45, 45, 45), (205, 205, 205)),
+}
+
+
+@dataclass(frozen=True)
+class SynthScene:
+    """Every option of a synthetic scene. Lengths in metres unless the name says px.
+
+    Frame
+        ``width_px, height_px, fps, n_frames, pixel_aspect`` (pixel width / height),
+        ``codec`` (used by the writer), ``px_per_m`` (None: fit the whole path into the
+        frame with ``margin_px`` to spare).
+    Body
+        ``body_length_m`` (snout to the middle of the fin's trailing edge),
+        ``body_width_m`` (widest cross-section, at ``widest_at`` body lengths from the
+        snout), ``peduncle_at`` / ``peduncle_width_frac`` (narrowest point, fraction of
+        the width), ``fin`` in {'forked', 'truncated', 'none'}, ``fin_span_frac``
+        (span / body width), ``fork_depth_bl``, ``fin_alpha`` (opacity of the fin).
+    Colour
+        ``polarity`` picks default colours; ``background_rgb``, ``fish_rgb``,
+        ``fin_rgb`` override them.
+    Wave
+        ``tail_beat_hz``, ``wavelength_bl``, envelope ``amp_c0/c1/c2`` in body lengths
+        (scaled so that A(L) = ``tail_amplitude_m`` when that is set), ``bias``
+        (tail offset ``bias * bias_offset_per_unit * A(L)``), or explicit ``h1_m`` and
+        ``h2_m`` (both or neither; they override amplitude and bias).
+    Path
+        ``path`` in {'straight', 'arc', 's-curve', 'arrays'}; ``speed_m_per_s``
+        (steady), ``ramp_s`` (speed = U tanh(t / ramp_s): from rest), ``still_s`` (fish
+        motionless, no beat, before that), ``turn_radius_m`` (arc; > 0 turns
+        counter-clockwise), ``s_amplitude_deg`` / ``s_wavelength_m`` (s-curve heading
+        oscillation), ``heading0_deg``, ``start_x_px`` / ``start_y_px`` (reference point
+        at t = 0; None: centre the path), ``body_follows_path``, ``ref_at``.
+        ``path_time_s, path_x_m, path_y_m, path_heading_rad``: an explicit trajectory
+        (world frame, y up) of the reference point for ``path='arrays'``;
+        ``trajectory`` a CSV path (SIM columns) that `pipeline.run_synth` loads into them.
+    Nuisances
+        ``noise_std`` (grey levels), ``gradient`` (relative illumination change across
+        the frame) at ``gradient_angle_deg``, ``n_reflections`` static bright blobs of
+        ``reflection_radius_px`` / ``reflection_strength``, ``flicker`` (relative s.d. of
+        the global gain per frame), ``blur_sigma_px``, ``caustics`` (relative amplitude of
+        a moving light pattern, scale ``caustics_scale_px``), ``text`` (burnt-in
+        timestamp).
+    """
+
+    # frame
+    width_px: int = 320
+    height_px: int = 240
+    fps: float = 30.0
+    n_frames: int = 90
+    pixel_aspect: float = 1.0
+    codec: str = "mjpg"
+    px_per_m: float | None = None
+    margin_px: float = 10.0
+    supersample: int = 8
+    # body
+    body_length_m: float = DEFAULT_BODY_LENGTH_M
+    body_width_m: float = DEFAULT_BODY_WIDTH_M
+    widest_at: float = 0.25
+    peduncle_at: float = 0.84
+    peduncle_width_frac: float = 0.14
+    fin: str = "forked"
+    fin_span_frac: float = 0.9
+    fork_depth_bl: float = 0.04
+    fin_alpha: float = 1.0
+    # colour
+    polarity: str = "dark-on-light"
+    background_rgb: tuple[int, int, int] | None = None
+    fish_rgb: tuple[int, int, int] | None = None
+    fin_rgb: tuple[int, int, int] | None = None
+    # wave
+    tail_beat_hz: float = 2.0
+    wavelength_bl: float = 2.5
+    amp_c0: float = 0.02
+    amp_c1: float = -0.08
+    amp_c2: float = 0.16
+    tail_amplitude_m: float | None = None
+    bias: float = 0.0
+    bias_offset_per_unit: float = BIAS_OFFSET_PER_UNIT
+    h1_m: float | None = None
+    h2_m: float | None = None
+    # path
+    path: str = "straight"
+    speed_m_per_s: float = 0.12
+    ramp_s: float = 0.4
+    still_s: float = 0.0
+    turn_radius_m: float = 0.35
+    s_amplitude_deg: float = 35.0
+    s_wavelength_m: float = 0.6
+    heading0_deg: float = 15.0
+    start_x_px: float | None = None
+    start_y_px: float | None = None
+    body_follows_path: bool = True
+    ref_at: float | None = None
+    path_time_s: tuple[float, ...] | None = None
+    path_x_m: tuple[float, ...] | None = None
+    path_y_m: tuple[float, ...] | None = None
+    path_heading_rad: tuple[float, ...] | None = None
+    trajectory: str | None = None
+    # nuisances
+    noise_std: float = 0.0
+    gradient: float = 0.0
+    gradient_angle_deg: float = 30.0
+    n_reflections: int = 0
+    reflection_radius_px: float = 6.0
+    reflection_strength: float = 60.0
+    flicker: float = 0.0
+    blur_sigma_px: float = 0.0
+    caustics: float = 0.0
+    caustics_scale_px: float = 40.0
+    text: bool = False
+
+
+#: Named scenes. 'straight' (the default) renders in well under a second.
+PRESETS: dict[str, SynthScene] = {
+    "straight": SynthScene(),
+    "arc": SynthScene(path="arc", n_frames=120, turn_radius_m=0.35, heading0_deg=-30.0, fin="truncated"),
+    "s-curve": SynthScene(path="s-curve", n_frames=120, heading0_deg=-10.0, s_amplitude_deg=35.0,
+                          s_wavelength_m=0.5),
+    "colour-robot": SynthScene(path="arc", n_frames=120, turn_radius_m=-0.4, heading0_deg=200.0,
+                               background_rgb=(40, 80, 170), fish_rgb=(205, 45, 40), fin="truncated",
+                               fin_span_frac=1.1, caustics=0.25, noise_std=2.0),
+    "light-on-dark": SynthScene(polarity="light-on-dark", heading0_deg=160.0, fin_alpha=0.6),
+    "nuisance": SynthScene(path="arc", n_frames=120, turn_radius_m=0.4, heading0_deg=60.0,
+                           noise_std=6.0, gradient=0.35, n_reflections=4, flicker=0.04, text=True,
+                           blur_sigma_px=0.7, fin_alpha=0.7),
+    "leaving": SynthScene(px_per_m=500.0, start_x_px=140.0, start_y_px=150.0, heading0_deg=5.0,
+                          speed_m_per_s=0.2, ramp_s=0.2, n_frames=90),
+    "still": SynthScene(still_s=1.0, n_frames=120),
+    "from-model": SynthScene(path="arrays", n_frames=150),
+}
+
+
+# == options ================================================================================
+def _field_types() -> dict:
+    return typing.get_type_hints(SynthScene)
+
+
+def _convert(key: str, text: str, typ):
+    """Convert a --set value string to the dataclass field type (one-line errors)."""
+    origin = typing.get_origin(typ)
+    args = typing.get_args(typ)
+    if origin in (typing.Union, getattr(__import__("types"), "UnionType", None)) and type(None) in args:
+        if text.strip().lower() in ("none", "null", ""):
+            return None
+        (inner,) = [a for a in args if a is not type(None)]
+        return _convert(key, text, inner)
+    try:
+        if typ is bool:
+            low = text.strip().lower()
+            if low in ("1", "true", "yes", "on"):
+                return True
+            if low in ("0", "false", "no", "off"):
+                return False
+            raise ValueError
+        if typ is int:
+            value = float(text)
+            if value != int(value):
+                raise ValueError
+            return int(value)
+        if typ is float:
+            return float(text)
+        if typ is str:
+            return text
+        if origin is tuple:
+            parts = [p for p in text.replace(";", ",").split(",") if p.strip()]
+            if len(args) == 2 and args[1] is Ellipsis:
+                return tuple(_convert(key, p, args[0]) for p in parts)
+            if len(parts) != len(args):
+                raise ValueError
+            return tuple(_convert(key, p, a) for p, a in zip(parts, args))
+    except (ValueError, UsageError):
+        pass
+    else:
+        raise UsageError(f"synth option '{key}': cannot take a value of type {typ}")
+    raise UsageError(f"synth option '{key}': expected {_type_name(typ)}, but got {text!r}")
+
+
+def _type_name(typ) -> str:
+    origin = typing.get_origin(typ)
+    if origin is tuple:
+        args = typing.get_args(typ)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return "a comma-separated list of numbers"
+        return f"{len(args)} comma-separated numbers"
+    if typing.get_args(typ) and type(None) in typing.get_args(typ):
+        inner = [a for a in typing.get_args(typ) if a is not type(None)][0]
+        return f"{_type_name(inner)} or 'none'"
+    return {bool: "true or false", int: "an integer", float: "a number", str: "a string"}.get(typ, str(typ))
+
+
+def parse_options(options, base: SynthScene | None = None) -> SynthScene:
+    """Apply ``KEY=VALUE`` strings (``fishtrack synth --set``) to a scene.
+
+    Values are converted to the field's type; an unknown key or a bad value raises
+    `UsageError` naming the key and listing the valid ones.
+    """
+    base = SynthScene() if base is None else base
+    types = _field_types()
+    changes = {}
+    for item in options or ():
+        if "=" not in item:
+            raise UsageError(f"--set expects KEY=VALUE, but got {item!r}")
+        key, value = item.split("=", 1)
+        key = key.strip().replace("-", "_")
+        if key not in types:
+            raise UsageError(f"unknown synth option '{key}'; valid keys: {', '.join(types)}")
+        changes[key] = _convert(key, value.strip(), types[key])
+    scene = dataclasses.replace(base, **changes)
+    validate_scene(scene)
+    return scene
+
+
+def get_preset(name: str) -> SynthScene:
+    """The named preset scene; an unknown name raises `UsageError` listing the valid ones."""
+    if name not in PRESETS:
+        raise UsageError(f"Invalid synth preset '{name}'. Must be one of: {', '.join(PRESETS)}")
+    return PRESETS[name]
+
+
+def validate_scene(scene: SynthScene) -> SynthScene:
+    """Check a scene's options; raise `UsageError` naming the option and the value."""
+    def bad(key, expected):
+        raise UsageError(f"synth option '{key}': expected {expected}, but got {getattr(scene, key)!r}")
+
+    for key in ("width_px", "height_px", "n_frames"):
+        if getattr(scene, key) < 1:
+            bad(key, "a positive integer")
+    if scene.width_px < 16 or scene.height_px < 16:
+        raise UsageError(f"synth frame size {scene.width_px}x{scene.height_px}: expected at least 16x16 pixels")
+    for key in ("fps", "pixel_aspect", "body_length_m", "body_width_m", "tail_beat_hz", "wavelength_bl",
+                "caustics_scale_px", "reflection_radius_px"):
+        v = getattr(scene, key)
+        if not (np.isfinite(v) and v > 0):
+            bad(key, "a positive number")
+    for key in ("noise_std", "gradient", "flicker", "blur_sigma_px", "caustics", "ramp_s", "still_s",
+                "margin_px", "fork_depth_bl", "speed_m_per_s", "n_reflections"):
+        v = getattr(scene, key)
+        if not (np.isfinite(v) and v >= 0):
+            bad(key, "a number >= 0")
+    if scene.px_per_m is not None and not (np.isfinite(scene.px_per_m) and scene.px_per_m > 0):
+        bad("px_per_m", "a positive number or none")
+    if not 1 <= scene.supersample <= 32:
+        bad("supersample", "an integer in [1, 32]")
+    if not 0.05 <= scene.widest_at <= 0.6:
+        bad("widest_at", "a fraction of body length in [0.05, 0.6]")
+    if not scene.widest_at + 0.1 <= scene.peduncle_at <= 0.97:
+        bad("peduncle_at", f"a fraction in [widest_at + 0.1, 0.97] = [{scene.widest_at + 0.1:.2f}, 0.97]")
+    if not 0 < scene.peduncle_width_frac < 1:
+        bad("peduncle_width_frac", "a fraction in (0, 1)")
+    if not 0 <= scene.fin_span_frac <= 3:
+        bad("fin_span_frac", "a number in [0, 3]")
+    if not 0 <= scene.fin_alpha <= 1:
+        bad("fin_alpha", "an opacity in [0, 1]")
+    if scene.ref_at is not None and not 0 <= scene.ref_at <= 1:
+        bad("ref_at", "a fraction of body length in [0, 1] or none")
+    if scene.fin not in FINS:
+        raise UsageError(f"Invalid synth fin '{scene.fin}'. Must be one of: {', '.join(FINS)}")
+    if scene.polarity not in POLARITIES:
+        raise UsageError(f"Invalid synth polarity '{scene.polarity}'. Must be one of: {', '.join(POLARITIES)}")
+    if scene.path not in PATHS:
+        raise UsageError(f"Invalid synth path '{scene.path}'. Must be one of: {', '.join(PATHS)}")
+    if scene.codec.lower() not in CODECS:
+        raise UsageError(f"Invalid codec '{scene.codec}'. Must be one of: {', '.join(CODECS)}")
+    for key in ("background_rgb", "fish_rgb", "fin_rgb"):
+        v = getattr(scene, key)
+        if v is not None and (len(v) != 3 or any(not 0 <= c <= 255 for c in v)):
+            bad(key, "three values in [0, 255] (R,G,B)")
+    if scene.path == "arc" and (not np.isfinite(scene.turn_radius_m) or abs(scene.turn_radius_m) < 0.05):
+        bad("turn_radius_m", "a radius with |R| >= 0.05 m (positive: counter-clockwise)")
+    if (scene.h1_m is None) != (scene.h2_m is None):
+        raise UsageError("synth options 'h1_m' and 'h2_m': expected both or neither, but got only one")
+    if scene.h1_m is not None and (scene.h1_m < 0 or scene.h2_m < 0):
+        raise UsageError(f"synth options 'h1_m', 'h2_m': expected deflections >= 0, "
+                         f"but got {scene.h1_m!r}, {scene.h2_m!r}")
+    if scene.path == "arrays":
+        arrays = (scene.path_time_s, scene.path_x_m, scene.path_y_m, scene.path_heading_rad)
+        if any(a is None for a in arrays):
+            raise UsageError("synth path 'arrays' needs a trajectory: give --set trajectory=SIM.csv "
+                             "(columns time_s,x_m,y_m,heading_rad) or path_time_s/path_x_m/path_y_m/"
+                             "path_heading_rad")
+        n = len(scene.path_time_s)
+        if n < 2 or any(len(a) != n for a in arrays):
+            raise UsageError(f"synth trajectory: expected >= 2 samples and equal lengths, but got lengths "
+                             f"{[len(a) for a in arrays]}")
+        t = np.asarray(scene.path_time_s, float)
+        if not np.all(np.isfinite(np.r_[t, scene.path_x_m, scene.path_y_m, scene.path_heading_rad])):
+            raise UsageError("synth trajectory: expected finite numbers, but got NaN or inf")
+        if np.any(np.diff(t) <= 0):
+            raise UsageError("synth trajectory: expected strictly increasing time_s")
+    return scene
+
+
+def scene_from_trajectory(time_s, x_m, y_m, heading_rad, *, base: SynthScene | None = None,
+                          **overrides) -> SynthScene:
+    """A scene whose reference point (the ``mid`` keypoint by default) follows a trajectory.
+
+    This is the 'from-model' hook: render a `fishtrack.model.simulate` result.
+
+    Parameters
+    ----------
+    time_s, x_m, y_m, heading_rad : array_like of shape (N,)
+        The trajectory in the world frame (x right, y up, heading counter-clockwise from
+        +x), e.g. the SIM columns. It is placed in the frame by translation (and scaled
+        to fit when ``px_per_m`` is None); the translation is in ``geometry(scene)``.
+        Frames after the last sample hold the last pose.
+    base : SynthScene, optional
+        Starting options (default ``PRESETS['from-model']``).
+    **overrides
+        Any other `SynthScene` field, e.g. ``h1_m``, ``h2_m``, ``bias``, ``n_frames``.
+    """
+    base = PRESETS["from-model"] if base is None else base
+    t = np.asarray(time_s, float)
+    scene = dataclasses.replace(
+        base, path="arrays",
+        path_time_s=tuple(t.tolist()), path_x_m=tuple(np.asarray(x_m, float).tolist()),
+        path_y_m=tuple(np.asarray(y_m, float).tolist()),
+        path_heading_rad=tuple(np.asarray(heading_rad, float).tolist()), **overrides)
+    return validate_scene(scene)
+
+
+# == geometry ===============================================================================
+@dataclass(frozen=True)
+class Geometry:
+    """Derived, fixed quantities of a scene (scale, placement, wave)."""
+
+    px_per_m: float
+    offset_m: tuple  # added to the path's world coordinates to place it in the frame
+    tail_amplitude_m: float  # A(L)
+    tail_offset_m: float  # b(L), positive to the fish's left
+    amp_scale: float  # multiplies c0, c1, c2
+    ref_s_m: float  # reference point's axis coordinate
+    widest_s_m: float
+
+
+def _amp_scale(scene: SynthScene) -> float:
+    nominal = scene.amp_c0 + scene.amp_c1 + scene.amp_c2  # A(L) / L
+    if scene.h1_m is not None:
+        target = 0.5 * (scene.h1_m + scene.h2_m)
+    elif scene.tail_amplitude_m is not None:
+        target = scene.tail_amplitude_m
+    else:
+        return 1.0
+    if nominal <= 0:
+        raise UsageError(f"synth amplitude envelope: expected amp_c0 + amp_c1 + amp_c2 > 0 to scale it, "
+                         f"but got {nominal!r}")
+    return target / (nominal * scene.body_length_m)
+
+
+def _tail_offset(scene: SynthScene, tail_amp: float) -> float:
+    if scene.h1_m is not None:
+        return 0.5 * (scene.h2_m - scene.h1_m)
+    return scene.bias * scene.bias_offset_per_unit * tail_amp
+
+
+def motion_time(scene: SynthScene, time_s):
+    """Time since the fish started to move (0 while it is still)."""
+    return np.maximum(np.asarray(time_s, float) - scene.still_s, 0.0)
+
+
+def arc_length_travelled(scene: SynthScene, time_s):
+    """Arc length (m) of the reference point along the path: U * tau * ln cosh(t / tau)."""
+    t = motion_time(scene, time_s)
+    if scene.ramp_s <= 0:
+        return scene.speed_m_per_s * t
+    tau = scene.ramp_s
+    x = t / tau
+    # ln cosh x, stable for large x
+    return scene.speed_m_per_s * tau * (np.abs(x) + np.log1p(np.exp(-2 * np.abs(x))) - math.log(2))
+
+
+def _path_local(scene: SynthScene, sigma):
+    """Path point and heading at arc length sigma (m), before placement (start at 0, 0)."""
+    sigma = np.asarray(sigma, float)
+    h0 = math.radians(scene.heading0_deg)
+    if scene.path == "straight":
+        return sigma * math.cos(h0), sigma * math.sin(h0), np.full_like(sigma, h0)
+    if scene.path == "arc":
+        r = scene.turn_radius_m
+        h = h0 + sigma / r
+        return r * (np.sin(h) - math.sin(h0)), -r * (np.cos(h) - math.cos(h0)), h
+    if scene.path == "s-curve":
+        amp = math.radians(scene.s_amplitude_deg)
+        lam = scene.s_wavelength_m
+        heading = lambda s: h0 + amp * np.sin(2 * np.pi * s / lam)  # noqa: E731
+        # exact to quadrature precision: integrate on a fine grid from 0
+        lo, hi = min(float(sigma.min()), 0.0), max(float(sigma.max()), 0.0)
+        n = int(np.ceil((hi - lo) / 2e-4)) + 2
+        grid = np.linspace(lo, hi, n)
+        hg = heading(grid)
+        cx = np.concatenate([[0], np.cumsum(0.5 * (np.cos(hg[1:]) + np.cos(hg[:-1])) * np.diff(grid))])
+        cy = np.concatenate([[0], np.cumsum(0.5 * (np.sin(hg[1:]) + np.sin(hg[:-1])) * np.diff(grid))])
+        x0, y0 = np.interp(0.0, grid, cx), np.interp(0.0, grid, cy)
+        return np.interp(sigma, grid, cx) - x0, np.interp(sigma, grid, cy) - y0, heading(sigma)
+    raise AssertionError(scene.path)
+
+
+def _arrays_pose(scene: SynthScene, time_s):
+    """Reference-point pose from the explicit trajectory (held at its ends)."""
+    t = np.asarray(scene.path_time_s, float)
+    h = np.unwrap(np.asarray(scene.path_heading_rad, float))
+    tt = np.asarray(time_s, float)
+    return (np.interp(tt, t, scene.path_x_m), np.interp(tt, t, scene.path_y_m), np.interp(tt, t, h))
+
+
+def _half_width_profile(scene: SynthScene, u):
+    """Half-width (m) of body + fin at axis fraction u = s / L (0 snout, 1 tail tip)."""
+    u = np.asarray(u, float)
+    a, p = scene.widest_at, scene.peduncle_at
+    half = 0.5 * scene.body_width_m
+    pw = scene.peduncle_width_frac
+    out = np.zeros_like(u)
+    head = u <= a
+    # blunt rounded head: an ellipse quadrant, widest at u = a
+    out[head] = np.sqrt(np.clip(1 - ((a - u[head]) / a) ** 2, 0, 1))
+    mid = (u > a) & (u <= p)
+    v = (u[mid] - a) / (p - a)
+    out[mid] = pw + (1 - pw) * np.cos(0.5 * np.pi * v) ** 2
+    tail = u > p
+    if scene.fin == "none":
+        out[tail] = pw * np.clip(1 - (u[tail] - p) / (1 - p), 0, 1) ** 0.5 + 0.0
+    else:
+        v = (u[tail] - p) / (1 - p)
+        span = 0.5 * scene.fin_span_frac
+        out[tail] = pw + (span - pw) * v
+    return half * out
+
+
+def geometry(scene: SynthScene) -> Geometry:
+    """Scale and placement of the scene in the frame (see `SynthScene.px_per_m`)."""
+    validate_scene(scene)
+    L = scene.body_length_m
+    amp_scale = _amp_scale(scene)
+    tail_amp = amp_scale * (scene.amp_c0 + scene.amp_c1 + scene.amp_c2) * L
+    tail_off = _tail_offset(scene, tail_amp)
+    ref_s = (scene.widest_at if scene.ref_at is None else scene.ref_at) * L
+    g0 = Geometry(px_per_m=1.0, offset_m=(0.0, 0.0), tail_amplitude_m=tail_amp, tail_offset_m=tail_off,
+                  amp_scale=amp_scale, ref_s_m=ref_s, widest_s_m=scene.widest_at * L)
+    if scene.px_per_m is not None and scene.start_x_px is not None and scene.start_y_px is not None:
+        ppm = scene.px_per_m
+        x_ref, y_ref = _ref_world(scene, g0, np.array([0.0]))
+        x0 = scene.start_x_px * scene.pixel_aspect / ppm - x_ref[0]
+        y0 = -scene.start_y_px / ppm - y_ref[0]
+        return dataclasses.replace(g0, px_per_m=ppm, offset_m=(float(x0), float(y0)))
+    # extent of every body point over the clip, in unplaced world metres
+    times = np.linspace(0, (scene.n_frames - 1) / scene.fps, min(scene.n_frames, 60))
+    xs, ys = [], []
+    for t in times:
+        mx, my, _ = _midline_world(scene, g0, float(t), n=24)
+        xs.append(mx)
+        ys.append(my)
+    xs, ys = np.concatenate(xs), np.concatenate(ys)
+    pad = 0.6 * scene.body_width_m + tail_amp
+    x_lo, x_hi = xs.min() - pad, xs.max() + pad
+    y_lo, y_hi = ys.min() - pad, ys.max() + pad
+    if scene.px_per_m is None:
+        avail_x = scene.width_px * scene.pixel_aspect - 2 * scene.margin_px
+        avail_y = scene.height_px - 2 * scene.margin_px
+        if avail_x <= 0 or avail_y <= 0:
+            raise UsageError(f"synth option 'margin_px': expected less than half the frame, "
+                             f"but got {scene.margin_px!r}")
+        ppm = min(avail_x / (x_hi - x_lo), avail_y / (y_hi - y_lo))
+    else:
+        ppm = scene.px_per_m
+    # centre of the frame, in world metres (pixel centres run 0 .. W-1)
+    cx = 0.5 * (scene.width_px - 1) * scene.pixel_aspect / ppm
+    cy = -0.5 * (scene.height_px - 1) / ppm
+    x0 = cx - 0.5 * (x_lo + x_hi)
+    y0 = cy - 0.5 * (y_lo + y_hi)
+    if scene.start_x_px is not None or scene.start_y_px is not None:
+        x_ref, y_ref = _ref_world(scene, g0, np.array([0.0]))
+        if scene.start_x_px is not None:
+            x0 = scene.start_x_px * scene.pixel_aspect / ppm - x_ref[0]
+        if scene.start_y_px is not None:
+            y0 = -scene.start_y_px / ppm - y_ref[0]
+    return dataclasses.replace(g0, px_per_m=float(ppm), offset_m=(float(x0), float(y0)))
+
+
+def _ref_world(scene, geo, time_s):
+    if scene.path == "arrays":
+        x, y, _ = _arrays_pose(scene, time_s)
+    else:
+        x, y, _ = _path_local(scene, arc_length_travelled(scene, time_s))
+    return x + geo.offset_m[0], y + geo.offset_m[1]
+
+
+def lateral_m(scene: SynthScene, geo: Geometry, s_m, time_s: float):
+    """Lateral displacement h(s, t) (m, positive to the fish's left) of the midline."""
+    L = scene.body_length_m
+    u = np.asarray(s_m, float) / L
+    amp = geo.amp_scale * L * (scene.amp_c0 + scene.amp_c1 * u + scene.amp_c2 * u ** 2)
+    k = 2 * np.pi / (scene.wavelength_bl * L)
+    t = float(motion_time(scene, time_s))  # 0 while still: the pose of the first moving instant
+    return amp * np.sin(k * np.asarray(s_m, float) - 2 * np.pi * scene.tail_beat_hz * t) + geo.tail_offset_m * u ** 2
+
+
+def _midline_world(scene, geo, time_s: float, *, s_m=None, n: int = 120):
+    """Midline points (world metres, placed) at axis coordinates s_m (default n samples)."""
+    L = scene.body_length_m
+    if s_m is None:
+        s_m = np.linspace(0, L, n)
+    s_m = np.asarray(s_m, float)
+    h = lateral_m(scene, geo, s_m, time_s)
+    if scene.path == "arrays" or not scene.body_follows_path:
+        if scene.path == "arrays":
+            xr, yr, hr = (float(v[0]) for v in _arrays_pose(scene, [time_s]))
+        else:
+            xr, yr, hr = (float(v[0]) for v in _path_local(scene, arc_length_travelled(scene, [time_s])))
+        along = geo.ref_s_m - s_m  # forward of the reference point is positive
+        x = xr + along * math.cos(hr) - h * math.sin(hr)
+        y = yr + along * math.sin(hr) + h * math.cos(hr)
+    else:
+        sigma = float(arc_length_travelled(scene, time_s)) + geo.ref_s_m - s_m
+        px, py, ph = _path_local(scene, sigma)
+        x = px - h * np.sin(ph)
+        y = py + h * np.cos(ph)
+    return x + geo.offset_m[0], y + geo.offset_m[1], s_m
+
+
+def _to_px(scene, geo, x_m, y_m):
+    return np.asarray(x_m) * geo.px_per_m / scene.pixel_aspect, -np.asarray(y_m) * geo.px_per_m
+
+
+def _outline_px(scene: SynthScene, geo: Geometry, time_s: float, n: int = 160):
+    """Body and fin outline polygons in pixel coordinates, and the midline samples."""
+    L = scene.body_length_m
+    u_nodes = np.unique(np.concatenate([
+        np.linspace(0, scene.widest_at, n // 3) ** 1.0,
+        np.linspace(scene.widest_at, 1.0, n - n // 3),
+        [scene.peduncle_at, scene.widest_at],
+    ]))
+    # denser near the rounded snout, where the ellipse turns fast
+    u_nodes = np.unique(np.concatenate([u_nodes, scene.widest_at * (1 - np.cos(np.linspace(0, np.pi / 2, 24)))]))
+    keep = np.concatenate([[True], np.diff(u_nodes) > 1e-6])
+    keep |= np.isin(u_nodes, [scene.widest_at, scene.peduncle_at])  # exact nodes where truth is taken
+    u_nodes = u_nodes[keep]
+    u_nodes = u_nodes[np.concatenate([np.diff(u_nodes) > 1e-9, [True]])]
+    s = u_nodes * L
+    x, y, _ = _midline_world(scene, geo, time_s, s_m=s)
+    X, Y = _to_px(scene, geo, x, y)
+    # normals of the midline in the *square* (metre-proportional) frame, to stay perpendicular
+    xs = X * scene.pixel_aspect
+    tx, ty = np.gradient(xs, s), np.gradient(Y, s)
+    norm = np.hypot(tx, ty)
+    tx, ty = tx / norm, ty / norm
+    # left of the fish (world y up) is, in image coordinates (y down), the normal (ty, -tx)
+    nx, ny = ty, -tx
+    w = _half_width_profile(scene, u_nodes) * geo.px_per_m
+    left = np.c_[xs + w * nx, Y + w * ny]
+    right = np.c_[xs - w * nx, Y - w * ny]
+    ped = np.searchsorted(u_nodes, scene.peduncle_at)
+
+    def outline(start, stop):
+        """Polygon of the ribbon between nodes start..stop, with the fork lobes at the end."""
+        pl, pr = left[start: stop + 1], right[start: stop + 1]
+        if stop == len(u_nodes) - 1 and scene.fin == "forked" and scene.fork_depth_bl > 0:
+            tip = np.array([xs[-1], Y[-1]])
+            t_end = np.array([tx[-1], ty[-1]])  # points from snout to tail
+            n_end = np.array([nx[-1], ny[-1]])
+            depth = scene.fork_depth_bl * L * geo.px_per_m
+            span = 0.5 * scene.fin_span_frac * scene.body_width_m * geo.px_per_m
+            lobes = [tip + depth * t_end + span * n_end, tip, tip + depth * t_end - span * n_end]
+            poly = np.vstack([pl, *lobes, pr[::-1]])
+        else:
+            poly = np.vstack([pl, pr[::-1]])
+        poly[:, 0] /= scene.pixel_aspect
+        return poly
+
+    last = len(u_nodes) - 1
+    if scene.fin == "none" or scene.fin_alpha >= 1:
+        return outline(0, last), None  # one opaque outline: no seam between body and fin
+    # a see-through fin starts a little inside the body, which is drawn over it: no seam
+    return outline(0, ped), outline(int(np.searchsorted(u_nodes, scene.peduncle_at - 0.03)), last)
+
+
+# == anti-aliased coverage ====================================================================
+def polygon_coverage(poly_px, *, x0: int, y0: int, width: int, height: int, supersample: int = 8):
+    """Fraction of each pixel covered by a polygon (even-odd rule).
+
+    Exact horizontal coverage on ``supersample`` sub-rows per pixel row.
+
+    Parameters
+    ----------
+    poly_px : ndarray of shape (V, 2)
+        Vertices (x, y) in pixel coordinates ((0, 0) = centre of the top-left pixel).
+    x0, y0, width, height : int
+        The window of pixels to compute: columns ``x0 .. x0 + width - 1``, rows
+        ``y0 .. y0 + height - 1``.
+
+    Returns
+    -------
+    ndarray of shape (height, width), float64 in [0, 1]
+    """
+    poly = np.asarray(poly_px, float)
+    ax, ay = poly[:, 0], poly[:, 1]
+    bx, by = np.roll(ax, -1), np.roll(ay, -1)
+    ss = int(supersample)
+    rows = y0 - 0.5 + (np.arange(height * ss) + 0.5) / ss  # sub-row centres
+    Yr = rows[:, None]
+    lo, hi = np.minimum(ay, by), np.maximum(ay, by)
+    cross = (Yr >= lo) & (Yr < hi)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xi = ax + (Yr - ay) * (bx - ax) / (by - ay)
+    xi = np.where(cross, xi, np.inf)
+    xi.sort(axis=1)
+    n_cross = cross.sum(axis=1)
+    max_c = int(n_cross.max()) if n_cross.size else 0
+    cov = np.zeros((height * ss, width + 2))
+    if max_c >= 2:
+        xi = xi[:, :max_c - max_c % 2]
+        starts, ends = xi[:, 0::2], xi[:, 1::2]
+        valid = np.isfinite(ends)
+        r_idx = np.broadcast_to(np.arange(height * ss)[:, None], starts.shape)[valid]
+        for edge, sign in ((starts[valid], 1.0), (ends[valid], -1.0)):
+            e = np.clip(edge - x0 + 0.5, 0, width)  # in units where pixel j spans [j, j+1)
+            p = np.floor(e).astype(int)
+            f = e - p
+            np.add.at(cov, (r_idx, p), sign * (1 - f))
+            np.add.at(cov, (r_idx, p + 1), sign * f)
+    cov = np.cumsum(cov, axis=1)[:, :width]
+    return np.clip(cov.reshape(height, ss, width).mean(axis=1), 0.0, 1.0)
+
+
+def fish_coverage(scene: SynthScene, geo: Geometry, time_s: float):
+    """Coverage of body and fin over the whole frame.
+
+    Returns
+    -------
+    body, fin : ndarray of shape (H, W), float in [0, 1]
+    """
+    H, W = scene.height_px, scene.width_px
+    body_c = np.zeros((H, W))
+    fin_c = np.zeros((H, W))
+    body, fin = _outline_px(scene, geo, time_s)
+    for poly, out in ((body, body_c), (fin, fin_c)):
+        if poly is None:
+            continue
+        x_lo = max(int(np.floor(poly[:, 0].min() + 0.5)) - 1, 0)
+        x_hi = min(int(np.floor(poly[:, 0].max() + 0.5)) + 2, W)
+        y_lo = max(int(np.floor(poly[:, 1].min() + 0.5)) - 1, 0)
+        y_hi = min(int(np.floor(poly[:, 1].max() + 0.5)) + 2, H)
+        if x_hi <= x_lo or y_hi <= y_lo:
+            continue
+        out[y_lo:y_hi, x_lo:x_hi] = polygon_coverage(poly, x0=x_lo, y0=y_lo, width=x_hi - x_lo,
+                                                     height=y_hi - y_lo, supersample=scene.supersample)
+    return body_c, fin_c
+
+
+# == rendering ==============================================================================
+def colours(scene: SynthScene):
+    """(background, fish, fin) RGB as float arrays of shape (3,)."""
+    bg, fish = _DEFAULT_COLOURS[scene.polarity]
+    bg = np.array(scene.background_rgb if scene.background_rgb is not None else bg, float)
+    fish = np.array(scene.fish_rgb if scene.fish_rgb is not None else fish, float)
+    fin = np.array(scene.fin_rgb, float) if scene.fin_rgb is not None else fish
+    return bg, fish, fin
+
+
+def render(scene: SynthScene, *, rng: np.random.Generator | None = None, frames=None):
+    """Render the scene's frames.
+
+    Parameters
+    ----------
+    scene : SynthScene
+    rng : numpy.random.Generator, optional
+        Source of all randomness (reflection positions, caustics, flicker, noise); the
+        geometry does not depend on it. Default ``np.random.default_rng(0)``.
+    frames : iterable of int, optional
+        Subset of frame indices (the random stream still advances per frame, so frame k
+        is the same whether rendered alone or in sequence).
+
+    Yields
+    ------
+    frame_idx : int
+    frame : ndarray of shape (height_px, width_px, 3), uint8, RGB
+    """
+    import cv2
+
+    validate_scene(scene)
+    rng = np.random.default_rng(0) if rng is None else rng
+    geo = geometry(scene)
+    H, W = scene.height_px, scene.width_px
+    bg, fish, fin = colours(scene)
+    yy, xx = np.mgrid[0:H, 0:W].astype(np.float32)
+    # static parts drawn first from rng, so they do not depend on the frame subset
+    theta = math.radians(scene.gradient_angle_deg)
+    ramp = ((xx - 0.5 * (W - 1)) * math.cos(theta) + (yy - 0.5 * (H - 1)) * math.sin(theta))
+    ramp /= max(float(np.abs(ramp).max()), 1.0)
+    illum = 1.0 + 0.5 * scene.gradient * ramp
+    refl = np.zeros((H, W), np.float32)
+    for _ in range(scene.n_reflections):
+        cx, cy = rng.uniform(0, W), rng.uniform(0, H)
+        r = scene.reflection_radius_px * rng.uniform(0.6, 1.4)
+        refl += np.exp(-((xx - cx) ** 2 + (yy - cy) ** 2) / (2 * r * r)).astype(np.float32)
+    refl *= scene.reflection_strength
+    caus_dirs = rng.uniform(0, 2 * np.pi, 3)
+    caus_phase = rng.uniform(0, 2 * np.pi, 3)
+    caus_speed = rng.uniform(0.5, 1.5, 3)
+    wanted = None if frames is None else set(int(f) for f in frames)
+    last = scene.n_frames - 1 if wanted is None else min(max(wanted), scene.n_frames - 1)
+    for k in range(last + 1):
+        gain = 1.0 + scene.flicker * rng.standard_normal() if scene.flicker > 0 else 1.0
+        noise_seed = rng.integers(2**63)
+        if wanted is not None and k not in wanted:
+            continue
+        t = k / scene.fps
+        body_c, fin_c = fish_coverage(scene, geo, t)
+        body_c = body_c.astype(np.float32)[..., None]
+        fin_c = (fin_c * scene.fin_alpha).astype(np.float32)[..., None]
+        img = bg.astype(np.float32) * (1 - fin_c) + fin.astype(np.float32) * fin_c
+        img = img * (1 - body_c) + fish.astype(np.float32) * body_c
+        light = illum.copy()
+        if scene.caustics > 0:
+            kk = 2 * np.pi / scene.caustics_scale_px
+            pat = np.zeros((H, W), np.float32)
+            for d, ph, sp in zip(caus_dirs, caus_phase, caus_speed):
+                pat += np.cos(kk * (xx * math.cos(d) + yy * math.sin(d)) - 2 * np.pi * sp * t + ph)
+            pat = (pat / 3.0) ** 2  # sharp bright ridges, in [0, 1]
+            light = light * (1 + scene.caustics * (2 * pat - 0.5))
+        img = img * light[..., None] + refl[..., None]
+        img *= gain
+        if scene.blur_sigma_px > 0:
+            img = cv2.GaussianBlur(img, (0, 0), scene.blur_sigma_px, borderType=cv2.BORDER_REPLICATE)
+        if scene.noise_std > 0:
+            img += np.random.default_rng(noise_seed).normal(0, scene.noise_std, img.shape).astype(np.float32)
+        out = np.clip(np.rint(img), 0, 255).astype(np.uint8)
+        if scene.text:
+            label = f"{t:08.3f} s  #{k:05d}"
+            cv2.putText(out, label, (4, H - 6), cv2.FONT_HERSHEY_SIMPLEX, max(0.3, H / 600), (255, 255, 255), 1,
+                        cv2.LINE_AA)
+        yield k, out
+
+
+# == truth ==================================================================================
+def truth(scene: SynthScene) -> pd.DataFrame:
+    """Exact keypoints per frame, in points.csv columns (pixel coordinates).
+
+    ``head`` = snout tip, ``tail`` = tail tip (middle of the fin's trailing edge, on the
+    midline), ``mid`` = midline point at the widest cross-section, ``width_px`` = body
+    width there perpendicular to the midline (in pixel-height units, see the module
+    docstring). ``source='auto'``, ``quality=1``. Points outside the frame keep their
+    true coordinates. Extra columns: ``heading_rad`` (world, of the body axis at mid),
+    ``head_lateral_m``, ``tail_lateral_m`` (relative to the swimming path, positive
+    left), ``in_view_frac`` (fraction of outline vertices inside the frame).
+    """
+    geo = geometry(scene)
+    L = scene.body_length_m
+    s_key = np.array([0.0, geo.widest_s_m, L])
+    rows = []
+    for k in range(scene.n_frames):
+        t = k / scene.fps
+        x, y, _ = _midline_world(scene, geo, t, s_m=s_key)
+        X, Y = _to_px(scene, geo, x, y)
+        xh, yh, _ = _midline_world(scene, geo, t, s_m=geo.widest_s_m + np.array([-1e-4, 1e-4]))
+        heading = math.atan2(yh[0] - yh[1], xh[0] - xh[1])
+        body, fin = _outline_px(scene, geo, t, n=60)
+        pts = body if fin is None else np.vstack([body, fin])
+        inside = ((pts[:, 0] >= -0.5) & (pts[:, 0] <= scene.width_px - 0.5)
+                  & (pts[:, 1] >= -0.5) & (pts[:, 1] <= scene.height_px - 0.5))
+        lat = lateral_m(scene, geo, np.array([0.0, L]), t)
+        rows.append((k, t, X[0], Y[0], X[1], Y[1], X[2], Y[2], scene.body_width_m * geo.px_per_m, "auto", 1.0,
+                     heading, lat[0], lat[1], float(inside.mean())))
+    columns = list(POINT_COLUMNS) + ["heading_rad", "head_lateral_m", "tail_lateral_m", "in_view_frac"]
+    return pd.DataFrame(rows, columns=columns)
+
+
+def truth_summary(scene: SynthScene) -> dict:
+    """The true kinematics of a scene (contract-style keys, SI units, plus px).
+
+    ``tail_amplitude_m`` is A(L) (half the peak-to-peak excursion about the mean),
+    ``tail_h1_m`` / ``tail_h2_m`` the peak excursions to the right / left of the
+    swimming path (Table 5.1), ``head_tail_phase_deg`` the phase by which the tail lags
+    the head (k L, wrapped to (-180, 180]).
+    """
+    geo = geometry(scene)
+    L = scene.body_length_m
+    ppm = geo.px_per_m
+    head_amp = abs(geo.amp_scale * scene.amp_c0 * L)
+    tail_amp = geo.tail_amplitude_m
+    h1 = tail_amp - geo.tail_offset_m
+    h2 = tail_amp + geo.tail_offset_m
+    lag = math.degrees(2 * np.pi / scene.wavelength_bl) % 360.0
+    lag_wrapped = lag - 360.0 if lag > 180.0 else lag
+    duration = (scene.n_frames - 1) / scene.fps
+    if scene.path == "arrays":
+        t = np.asarray(scene.path_time_s)
+        x, y = np.asarray(scene.path_x_m), np.asarray(scene.path_y_m)
+        dist_samples = np.concatenate([[0], np.cumsum(np.hypot(np.diff(x), np.diff(y)))])
+        tt = np.linspace(0, duration, scene.n_frames)
+        dist = float(np.interp(duration, t, dist_samples))
+        speed = np.gradient(np.interp(tt, t, dist_samples), tt) if scene.n_frames > 2 else np.array([np.nan])
+        steady = float(np.median(speed[len(speed) // 2:]))
+        radius = float("nan")
+    else:
+        dist = float(arc_length_travelled(scene, duration))
+        steady = scene.speed_m_per_s
+        radius = {"straight": float("inf"), "arc": abs(scene.turn_radius_m)}.get(scene.path, float("nan"))
+    tr = truth(scene)
+    full = int((tr["in_view_frac"] >= 1.0).sum())
+    return {
+        "fps": scene.fps,
+        "n_frames": scene.n_frames,
+        "duration_s": duration,
+        "px_per_m": ppm,
+        "pixel_aspect": scene.pixel_aspect,
+        "body_length_m": L,
+        "body_length_px": L * ppm,
+        "body_width_m": scene.body_width_m,
+        "width_px": scene.body_width_m * ppm,
+        "tail_beat_hz": scene.tail_beat_hz,
+        "tail_amplitude_m": tail_amp,
+        "tail_amplitude_px": tail_amp * ppm,
+        "tail_h1_m": h1,
+        "tail_h2_m": h2,
+        "tail_h1_px": h1 * ppm,
+        "tail_h2_px": h2 * ppm,
+        "tail_offset_m": geo.tail_offset_m,
+        "head_amplitude_m": head_amp,
+        "head_amplitude_px": head_amp * ppm,
+        "head_tail_phase_deg": lag_wrapped,
+        "head_tail_phase_unwrapped_deg": math.degrees(2 * np.pi / scene.wavelength_bl),
+        "wavelength_m": scene.wavelength_bl * L,
+        "bias": scene.bias,
+        "path": scene.path,
+        "path_radius_m": radius,
+        "turn_radius_m": radius,
+        "turn_radius_bl": radius / L,
+        "turn_direction": ("ccw" if scene.turn_radius_m > 0 else "cw") if scene.path == "arc" else None,
+        "steady_speed_m_per_s": steady,
+        "steady_speed_bl_per_s": steady / L,
+        "ramp_s": scene.ramp_s,
+        "still_s": scene.still_s,
+        "distance_m": dist,
+        "curvature_per_m": (1 / scene.turn_radius_m if scene.path == "arc" else 0.0 if scene.path == "straight"
+                            else float("nan")),
+        "world_offset_m": list(geo.offset_m),
+        "n_frames_fully_in_view": full,
+        "n_frames_partly_in_view": int(((tr["in_view_frac"] > 0) & (tr["in_view_frac"] < 1)).sum()),
+        "n_frames_out_of_view": int((tr["in_view_frac"] <= 0).sum()),
+    }
+
+
+def scene_to_dict(scene: SynthScene) -> dict:
+    """The scene's options as plain JSON-able values (trajectory arrays as lists)."""
+    out = {}
+    for f in dataclasses.fields(scene):
+        v = getattr(scene, f.name)
+        out[f.name] = list(v) if isinstance(v, tuple) else v
+    return out
