@@ -64,8 +64,96 @@ def run_edges(video, *, frame_idx: int, out, sigma: float = 2.0, threshold=None,
 
 
 # == synth ================================================================================
+def synth_outputs(out) -> tuple[Path, Path, Path]:
+    """(video, truth CSV, truth JSON) paths: ``c.avi`` -> ``c.truth.csv``, ``c.truth.json``."""
+    out = Path(out)
+    return out, out.with_name(out.stem + ".truth.csv"), out.with_name(out.stem + ".truth.json")
+
+
+def _read_trajectory_csv(path):
+    """A SIM.csv-like trajectory (time_s, x_m, y_m, heading_rad) as float arrays."""
+    import numpy as np
+    import pandas as pd
+
+    from fishtrack.errors import UsageError
+
+    path = Path(path)
+    try:
+        df = pd.read_csv(path)
+    except FileNotFoundError:
+        raise UsageError(f"synth option 'trajectory': no such file: '{path}'") from None
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError, IsADirectoryError) as exc:
+        raise UsageError(f"synth option 'trajectory': '{path}' is not a readable CSV ({type(exc).__name__})") from None
+    need = ["time_s", "x_m", "y_m", "heading_rad"]
+    missing = [c for c in need if c not in df.columns]
+    if missing:
+        raise UsageError(f"synth option 'trajectory': '{path}' lacks column(s) {missing}; expected {need}")
+    try:
+        return [df[c].to_numpy(dtype=float) for c in need] + [
+            df[c].to_numpy(dtype=float) if c in df.columns else None for c in ("bias",)]
+    except ValueError:
+        raise UsageError(f"synth option 'trajectory': '{path}' has non-numeric values in {need}") from None
+
+
+def synth_scene(preset: str = "straight", *, options=(), bias=None):
+    """The `SynthScene` for a preset, ``--set KEY=VALUE`` options and ``--bias``."""
+    import dataclasses
+
+    from fishtrack import synth
+
+    scene = synth.parse_options(options, synth.get_preset(preset))
+    if bias is not None:
+        scene = dataclasses.replace(scene, bias=float(bias))
+    if scene.trajectory is not None:
+        t, x, y, h, _ = _read_trajectory_csv(scene.trajectory)
+        scene = synth.scene_from_trajectory(t, x, y, h, base=scene)
+    if scene.path == "arrays" and scene.path_time_s is None:
+        from fishtrack.errors import UsageError
+
+        raise UsageError(f"synth preset '{preset}' needs a trajectory: give --set trajectory=SIM.csv "
+                         "(from `fishtrack simulate`)")
+    return synth.validate_scene(scene)
+
+
 def run_synth(out, *, preset: str = "straight", seed: int = 0, options=(), bias=None) -> Path:
-    raise NotImplementedError("synth: not built yet")
+    """Render a synthetic video and its exact truth: OUT, OUT.truth.csv, OUT.truth.json.
+
+    Parameters
+    ----------
+    out : str or Path
+        The video, ``.avi`` (codec from the scene, MJPG by default) or ``.mp4`` (mp4v).
+    preset : str
+        A key of `fishtrack.synth.PRESETS`.
+    seed : int
+        Seed of the `numpy.random.Generator` behind every random nuisance.
+    options : list of str
+        ``KEY=VALUE`` overrides of `fishtrack.synth.SynthScene` fields.
+    bias : float, optional
+        Tail bias B (overrides the scene's).
+    """
+    import numpy as np
+
+    from fishtrack import synth
+    from fishtrack.errors import UsageError
+    from fishtrack.io.tables import write_csv, write_json
+    from fishtrack.io.video import write_video
+
+    video_path, truth_csv, truth_json = synth_outputs(out)
+    suffix = video_path.suffix.lower()
+    if suffix not in (".avi", ".mp4", ".mkv", ".mov"):
+        raise UsageError(f"synth output '{video_path}': expected a .avi or .mp4 file name, but got '{suffix}'")
+    scene = synth_scene(preset, options=options, bias=bias)
+    codec = scene.codec.lower()
+    if suffix == ".mp4" and codec == "mjpg":
+        codec = "mp4v"
+    truth_df = synth.truth(scene)
+    summary = synth.truth_summary(scene)
+    rng = np.random.default_rng(seed)
+    write_video(video_path, (frame for _, frame in synth.render(scene, rng=rng)), fps=scene.fps, codec=codec)
+    write_csv(truth_df, truth_csv)
+    write_json({"preset": preset, "seed": seed, "video": video_path.name, "codec": codec,
+                "truth": summary, "scene": synth.scene_to_dict(scene)}, truth_json)
+    return video_path
 
 
 # == track (automatic points) ============================================================
