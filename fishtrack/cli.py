@@ -185,8 +185,17 @@ def _add_track(sub):
 def _cmd_pick(args):
     from fishtrack import pipeline
 
-    pipeline.run_pick(args.video, points_path=args.points, selection=_selection(args), port=args.port,
-                      open_browser=not args.no_browser)
+    server = pipeline.run_pick(args.video, points_path=args.points, selection=_selection(args), port=args.port,
+                               open_browser=not args.no_browser)
+    done, total = server.session.state.progress()
+    print(f"fishtrack pick: {done} of {total} frames done in '{args.points}'", flush=True)
+    print(f"fishtrack pick: open {server.url}", flush=True)
+    print("fishtrack pick: every click is saved at once; press Ctrl-C to stop", flush=True)
+    try:
+        server.serve()
+    except KeyboardInterrupt:
+        done, total = server.session.state.progress()
+        print(f"fishtrack pick: stopped; {done} of {total} frames done, saved in '{args.points}'", flush=True)
 
 
 def _add_pick(sub):

@@ -165,7 +165,22 @@ def run_track(video, *, out_dir, selection: SelectionConfig = SelectionConfig(),
 # == pick (manual points) ==================================================================
 def run_pick(video, *, points_path, selection: SelectionConfig = SelectionConfig(), port: int = 0,
              open_browser: bool = True):
-    raise NotImplementedError("pick: not built yet")
+    """Open a picking session and bind its local server (127.0.0.1), not serving yet.
+
+    Returns a `fishtrack.picker.server.PickerServer`: ``.url`` (with the session token),
+    ``.serve()`` blocks until Ctrl-C (opening the browser first when `open_browser`),
+    ``.close()``. Raises `PointsError` for a points file of another video or selection
+    (refused, never merged), `OutputError` when the points file cannot be written.
+    """
+    from fishtrack.picker.server import start_picker
+
+    if port and not 0 < int(port) < 65536:
+        from fishtrack.errors import UsageError
+
+        raise UsageError(f"--port must be between 1 and 65535, but got {port}")
+    server = start_picker(video, points_path, selection=selection, port=port)
+    server.open_browser = bool(open_browser)
+    return server
 
 
 # == analyze ================================================================================
