@@ -210,5 +210,12 @@ def run_batch(videos, *, out_dir, workers: int = 1, scheduler=None, manifest=Non
     raise NotImplementedError("batch: not built yet")
 
 
-def run_report(trial_dirs, *, out) -> Path:
-    raise NotImplementedError("report: not built yet")
+def run_report(trial_dirs, *, out, failures=None) -> Path:
+    """Multi-trial summary: ``out`` (HTML), its table as CSV beside it, the trajectories figure.
+
+    Trial folders with an ``error.txt`` (or no ``summary.json``) are listed as failed;
+    `failures` adds ``(name, message)`` pairs (e.g. from a batch run).
+    """
+    from fishtrack.report import write_summary_report
+
+    return write_summary_report(trial_dirs, out, failures=failures)

@@ -1,0 +1,673 @@
+"""HTML + PNG reports: one per trial (``DIR/report.html``) and one across trials.
+
+The per-trial report has a header (video, calibration, points, version, the full
+configuration), a results table with every key of ``summary.json`` and its unit, the
+figures of `fishtrack.plotting` (PNG at 300 dpi under ``DIR/figures/``, with a caption
+each) and links to the trial's data files. ``self_contained=True`` inlines the figures
+as base64 ``data:`` URIs so the one HTML file can be mailed.
+
+The multi-trial summary has one row per trial with the quantities of the thesis's
+Tables 5.1 and 5.2 (bias, H1, H2, RMS error in metres and percent) plus tail-beat
+frequency, speed and turning radius, the trials' trajectories overlaid on one figure,
+a CSV of the table beside the HTML, and the list of trials that failed.
+
+Nothing here computes physics; every number shown comes from ``summary.json``,
+``kinematics.csv`` or the model comparison.
+"""
+from __future__ import annotations
+
+import base64
+import dataclasses
+import datetime as _dt
+import html
+import json
+import math
+import os
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+import fishtrack
+from fishtrack import plotting
+from fishtrack.errors import FishtrackError, PointsError, UsageError
+from fishtrack.io.figures import save_figure
+from fishtrack.io.tables import write_csv, write_text
+from fishtrack.io.trials import present_data_files, read_trial_dir
+from fishtrack.schema import KEYPOINTS
+
+# == units and descriptions of summary keys ==============================================
+#: Units by key suffix, longest first (see the conventions in the README).
+_UNIT_SUFFIXES = (
+    ("_deg_per_s", "deg/s"), ("_rad_per_s", "rad/s"), ("_bl_per_s", "BL/s"), ("_m_per_s2", "m/s²"),
+    ("_m_per_s", "m/s"), ("_per_m", "1/m"), ("_hz", "Hz"), ("_deg", "deg"), ("_rad", "rad"),
+    ("_pct", "%"), ("_bl", "BL (body lengths)"), ("_px", "px"), ("_m", "m"), ("_s", "s"), ("_n", "N"),
+    ("_kg", "kg"),
+)
+_UNITS_EXACT = {
+    "px_per_m": "px/m", "fps": "frames/s", "n_frames": "frames", "n_frames_missing": "frames",
+    "bias": "(dimensionless, -1.4 to 1.4)", "model_bias": "(dimensionless)", "pixel_aspect": "(width/height)",
+    "px_per_m_spread": "(relative)", "version": "", "method": "",
+}
+DESCRIPTIONS = {
+    "px_per_m": "Calibration: pixels per metre",
+    "fps": "Frame rate",
+    "n_frames": "Frames analysed",
+    "n_frames_missing": "Frames without points",
+    "body_length_m": "Body length used for BL units",
+    "tail_beat_hz": "Tail-beat frequency",
+    "tail_amplitude_m": "Tail lateral amplitude",
+    "tail_h1_m": "Tail deflection H1 (Table 5.1)",
+    "tail_h2_m": "Tail deflection H2 (Table 5.1)",
+    "head_amplitude_m": "Head lateral amplitude",
+    "head_tail_phase_deg": "Phase of the tail relative to the head",
+    "distance_m": "Distance along the trajectory",
+    "mean_speed_m_per_s": "Mean speed",
+    "mean_speed_bl_per_s": "Mean speed in body lengths",
+    "turn_radius_m": "Turning radius",
+    "turn_radius_bl": "Turning radius in body lengths",
+    "mean_turn_rate_deg_per_s": "Mean turn rate (+ = left)",
+    "model_rms_error_m": "Model RMS position error (Table 5.2)",
+    "model_rms_error_pct": "Model RMS error / distance (Table 5.2)",
+    "model_heading_rms_deg": "Model RMS heading error",
+    "thrust_n": "Model thrust",
+}
+
+
+def unit_of(key: str) -> str:
+    """The unit of a summary key, from fishtrack's naming convention ('' if none)."""
+    leaf = key.rsplit(".", 1)[-1]
+    if leaf in _UNITS_EXACT:
+        return _UNITS_EXACT[leaf]
+    if leaf.startswith("n_"):
+        return "count"
+    for suffix, unit in _UNIT_SUFFIXES:
+        if leaf.endswith(suffix):
+            return unit
+    return ""
+
+
+def format_value(value) -> str:
+    """A summary value as shown in the tables: floats to 6 significant digits."""
+    if value is None:
+        return "n/a"
+    if isinstance(value, (bool, np.bool_)):
+        return "true" if value else "false"
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    if isinstance(value, (float, np.floating)):
+        value = float(value)
+        return f"{value:.6g}" if math.isfinite(value) else "n/a"
+    if isinstance(value, (list, tuple, dict)):
+        text = json.dumps(value, default=str)
+        return text if len(text) <= 160 else text[:157] + "..."
+    return str(value)
+
+
+def flatten_summary(summary: dict, *, skip=("config",)) -> list[tuple[str, object]]:
+    """``(dotted_key, value)`` for every key of `summary`; nested dicts are flattened."""
+    rows = []
+
+    def walk(prefix, obj):
+        for key, value in obj.items():
+            name = f"{prefix}{key}"
+            if isinstance(value, dict) and value:
+                walk(name + ".", value)
+            else:
+                rows.append((name, value))
+
+    for key, value in summary.items():
+        if key in skip:
+            continue
+        if isinstance(value, dict) and value:
+            walk(f"{key}.", value)
+        else:
+            rows.append((key, value))
+    return rows
+
+
+# == helpers ============================================================================
+def _esc(text) -> str:
+    return html.escape(str(text), quote=True)
+
+
+def _num(value) -> float | None:
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        return None
+    return value if math.isfinite(value) else None
+
+
+def _lookup(mapping: dict | None, names, *, nested=("model", "comparison", "calibration", "config")):
+    """First of `names` found in `mapping` or one of its `nested` dicts."""
+    if not mapping:
+        return None
+    for name in names:
+        if name in mapping and not isinstance(mapping[name], dict):
+            return mapping[name]
+    for sub in nested:
+        inner = mapping.get(sub)
+        if isinstance(inner, dict):
+            found = _lookup(inner, names, nested=())
+            if found is not None:
+                return found
+    return None
+
+
+def _as_dict(obj) -> dict:
+    if obj is None:
+        return {}
+    if isinstance(obj, dict):
+        return dict(obj)
+    if dataclasses.is_dataclass(obj):
+        return dataclasses.asdict(obj)
+    if hasattr(obj, "to_dict"):
+        return dict(obj.to_dict())
+    return {k: getattr(obj, k) for k in dir(obj) if not k.startswith("_") and not callable(getattr(obj, k))}
+
+
+def trial_name(*, config: dict | None = None, summary: dict | None = None, video_path=None, out_dir=None) -> str:
+    """The trial's name: ``trial_name`` from the config or summary, else the video's stem, else the folder."""
+    name = _lookup(config, ["trial_name", "trial"]) or _lookup(summary, ["trial_name", "trial"])
+    if name:
+        return str(name)
+    if video_path:
+        return Path(str(video_path)).stem
+    if out_dir is not None:
+        return Path(out_dir).resolve().name
+    return "trial"
+
+
+def trial_title(name: str, tail_beat_hz) -> str:
+    """The lateral-deflection figure's title, as the script's 'Clear Bass F 5.0 Hz'."""
+    f = _num(tail_beat_hz)
+    return f"{name} {f:.1f} Hz" if f is not None else name
+
+
+@dataclass
+class FigureEntry:
+    """One figure of a report: the figure (or why it is absent) and its caption."""
+
+    number: int
+    slug: str
+    title: str
+    caption: str
+    figure: object | None = None
+    note: str | None = None
+    src: str | None = None
+    width_px: int = 0
+    height_px: int = 0
+
+
+def _try(entry: FigureEntry, build) -> FigureEntry:
+    try:
+        entry.figure = build()
+    except PointsError as exc:
+        entry.note = f"Not drawn: {exc}."
+    return entry
+
+
+# == background image of figure 1 =========================================================
+def _composite_background(video_path, frames, *, n_frames: int = 6):
+    """Up to `n_frames` frames spread over `frames`, composited into one image.
+
+    Each pixel comes from the frame where it differs most from the per-pixel median, so
+    the fish shows at each sampled position (as the thesis's Figure 5.2, right). Returns
+    ``(image, label)`` or ``(None, reason)``.
+    """
+    from fishtrack.io.video import open_video
+
+    frames = sorted({int(f) for f in frames})
+    if not frames:
+        return None, "no frames"
+    picks = sorted({frames[int(round(i))] for i in np.linspace(0, len(frames) - 1, min(n_frames, len(frames)))})
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            with open_video(video_path) as video:
+                images = [frame for _, frame in video.iter_frames(picks)]
+    except (FishtrackError, OSError, ValueError) as exc:
+        return None, f"the video could not be read ({exc})"
+    if not images:
+        return None, "the video could not be read"
+    stack = np.stack(images).astype(np.int16)
+    if len(images) >= 3:
+        median = np.median(stack, axis=0)
+        deviation = np.abs(stack - median).sum(axis=-1) if stack.ndim == 4 else np.abs(stack - median)
+        choice = np.argmax(deviation, axis=0)
+        image = np.take_along_axis(stack, choice[None, ..., None] if stack.ndim == 4 else choice[None], axis=0)[0]
+    else:
+        image = stack[0]
+    label = (f"frame {picks[0]}" if len(picks) == 1 else
+             f"frames {', '.join(str(p) for p in picks)} composited")
+    return image.astype(np.uint8), label
+
+
+def _fits_in_pixels(points: pd.DataFrame, kinematics: pd.DataFrame) -> dict:
+    """Fitted world positions mapped to pixels by the affine map that takes the measured
+    world positions to the measured pixel positions (a display transform, fitted per axis
+    by least squares, so it holds whatever origin or pixel aspect the calibration used)."""
+    if "frame" not in points.columns or "frame" not in kinematics.columns:
+        return {}
+    merged = pd.merge(points, kinematics, on="frame", how="inner", suffixes=("", "_kin"))
+    fits = {}
+    for key in KEYPOINTS:
+        fx = plotting._find_column(kinematics, plotting.FIT_X_COLUMNS, key)
+        fy = plotting._find_column(kinematics, plotting.FIT_Y_COLUMNS, key)
+        if not fx or not fy or f"{key}_x_m" not in merged.columns:
+            continue
+        mapped = []
+        for axis, fit_col in (("x", fx), ("y", fy)):
+            world = pd.to_numeric(merged[f"{key}_{axis}_m"], errors="coerce").to_numpy(float)
+            pixel = pd.to_numeric(merged[f"{key}_{axis}_px"], errors="coerce").to_numpy(float)
+            ok = np.isfinite(world) & np.isfinite(pixel)
+            if ok.sum() < 2 or np.ptp(world[ok]) == 0:
+                break
+            slope, intercept = np.polyfit(world[ok], pixel[ok], 1)
+            mapped.append(slope * pd.to_numeric(kinematics[fit_col], errors="coerce").to_numpy(float) + intercept)
+        if len(mapped) == 2:
+            fits[key] = (mapped[0], mapped[1])
+    return fits
+
+
+# == per-trial figures ======================================================================
+def _plot_tracks(points, **kwargs):
+    if points is None:
+        raise PointsError("there is no points table")
+    return plotting.plot_tracks_px(points, **kwargs)
+
+
+def build_trial_figures(*, points, kinematics, summary, video_info=None, video_path=None, comparison=None,
+                        name="trial", config=None) -> list[FigureEntry]:
+    """Every figure of the per-trial report (or a note why it is absent). No file output."""
+    summary = summary or {}
+    config = config or {}
+    body_length_m = _num(summary.get("body_length_m")) or _num(_lookup(config, ["body_length_m"])) or 0.254
+    entries = []
+
+    # 1. tracks over the video
+    background, bg_label = (None, "no video")
+    if video_path is not None and points is not None and "frame" in points.columns:
+        background, bg_label = _composite_background(video_path, points["frame"].to_numpy())
+    size = None
+    vi = _as_dict(video_info)
+    if vi.get("width") and vi.get("height"):
+        size = (int(vi["width"]), int(vi["height"]))
+    fits_px = _fits_in_pixels(points, kinematics) if points is not None else {}
+    over = bg_label if background is not None else f"blank axes ({bg_label})"
+    entries.append(_try(FigureEntry(
+        1, "tracks", "Tracks in the image",
+        f"Head (blue), mid-body (green) and tail (red) points of every analysed frame over {over}, "
+        f"in pixels (y down){', with their fitted curves' if fits_px else ''}."),
+        lambda: _plot_tracks(points, background=background,
+                             background_label=bg_label if background is not None else None,
+                             fits_px=fits_px, image_size_px=size)))
+
+    title = trial_title(name, summary.get("tail_beat_hz"))
+    entries.append(_try(FigureEntry(
+        2, "lateral", "Lateral deflection",
+        "Lateral deflection of head, tail and mid body from the swimming path versus time "
+        "(positive to the fish's left; the 2007 script's figure 5)."),
+        lambda: plotting.plot_lateral(kinematics, title=title)))
+    entries.append(_try(FigureEntry(
+        3, "distance", "Distance", "Distance travelled along the trajectory by head, mid body and tail."),
+        lambda: plotting.plot_distance(kinematics)))
+    entries.append(_try(FigureEntry(
+        4, "speed", "Speed", "Speed along the trajectory versus time."),
+        lambda: plotting.plot_speed(kinematics)))
+    entries.append(_try(FigureEntry(
+        5, "acceleration", "Acceleration", "Acceleration along the trajectory versus time."),
+        lambda: plotting.plot_acceleration(kinematics)))
+    entries.append(_try(FigureEntry(
+        6, "heading", "Heading", "Heading (counter-clockwise from +x) versus time, measured and fitted."),
+        lambda: plotting.plot_heading(kinematics)))
+    entries.append(_try(FigureEntry(
+        7, "turn_rate", "Turn rate", "Turn rate versus time (positive = left turn); dashed: the trial's mean."),
+        lambda: plotting.plot_turn_rate(kinematics,
+                                        mean_turn_rate_deg_per_s=summary.get("mean_turn_rate_deg_per_s"))))
+    entries.append(_try(FigureEntry(
+        8, "turn_radius", "Turning radius",
+        f"Turning radius in body lengths (1 BL = {body_length_m:g} m) versus time, log scale; "
+        "dashed: the trial's turning radius."),
+        lambda: plotting.plot_turn_radius(kinematics, body_length_m=body_length_m,
+                                          turn_radius_bl=summary.get("turn_radius_bl"))))
+    entries.append(_try(FigureEntry(
+        9, "fit", "Fitted versus measured positions",
+        "Measured positions (circles) and fitted positions (lines) of head, mid body and tail, in metres "
+        "(the 2007 script's figure 12)."),
+        lambda: plotting.plot_fit_vs_measured(kinematics)))
+    f0 = _num(summary.get("tail_beat_hz"))
+    entries.append(_try(FigureEntry(
+        10, "spectrum", "Tail-deflection spectrum",
+        "Amplitude spectrum of the tail's lateral deflection (Hann window, gaps interpolated); "
+        + (f"the marker is the trial's tail-beat frequency, {f0:.3g} Hz." if f0 is not None
+           else "the tail-beat frequency could not be determined.")),
+        lambda: plotting.plot_tail_spectrum(kinematics, tail_beat_hz=summary.get("tail_beat_hz"))))
+
+    # 11. model versus measurement
+    comp_summary = dict(getattr(comparison, "summary", None) or {}) if comparison is not None else {}
+    simulated = getattr(comparison, "simulated", None) if comparison is not None else None
+    reference_deg = (_num(_lookup(comp_summary, ["heading_ref_deg"])) if comp_summary else None)
+    if reference_deg is None:
+        reference_deg = _num(_lookup(config, ["heading_ref_deg"]))
+    if simulated is not None:
+        rms_m = comp_summary.get("model_rms_error_m", summary.get("model_rms_error_m"))
+        rms_pct = comp_summary.get("model_rms_error_pct", summary.get("model_rms_error_pct"))
+        bias = _lookup(comp_summary, ["bias"])
+        bias_text = f" (bias B = {format_value(bias)})" if bias is not None else ""
+        entries.append(_try(FigureEntry(
+            11, "model_trajectory", "Model: trajectory",
+            f"Measured mid-body trajectory and the model's prediction{bias_text} (as the thesis's Figures "
+            "5.7-5.10 and 6.6); the RMS position error is on the figure."),
+            lambda: plotting.plot_model_trajectory(kinematics, simulated, rms_error_m=rms_m, rms_error_pct=rms_pct)))
+        entries.append(_try(FigureEntry(
+            11, "model_heading", "Model: orientation",
+            f"Measured heading and the model's prediction{bias_text} versus time (as the thesis's Figures 5.6 and "
+            "6.7)."),
+            lambda: plotting.plot_model_heading(kinematics, simulated,
+                                                heading_rms_deg=comp_summary.get("model_heading_rms_deg"),
+                                                reference_deg=reference_deg)))
+    else:
+        entries.append(FigureEntry(11, "model", "Model", "", note="No model comparison ran for this trial "
+                                   "(give --bias B or --h1 M --h2 M to 'fishtrack analyze')."))
+
+    # 12. closed-loop heading against its reference
+    ref_rad = None
+    if "heading_ref_rad" in kinematics.columns:
+        ref_rad = pd.to_numeric(kinematics["heading_ref_rad"], errors="coerce").to_numpy(float)
+    elif reference_deg is not None:
+        ref_rad = math.radians(reference_deg)
+    if ref_rad is not None and "heading_rad" in kinematics.columns:
+        entries.append(_try(FigureEntry(
+            12, "closed_loop", "Closed-loop heading",
+            "Measured heading versus time against the reference heading of the closed-loop controller "
+            "(as the thesis's Figures 6.2 and 6.4)."),
+            lambda: plotting.plot_heading_reference(kinematics["time_s"].to_numpy(float),
+                                                    kinematics["heading_rad"].to_numpy(float),
+                                                    reference_rad=ref_rad, simulated=simulated)))
+    return entries
+
+
+# == HTML ====================================================================================
+_CSS = """
+body { font-family: system-ui, -apple-system, 'Segoe UI', Roboto, sans-serif; margin: 0 auto; max-width: 1400px;
+       padding: 1rem 2rem 3rem; color: #1b1b1b; line-height: 1.4; }
+h1 { margin-bottom: 0.2rem; } h2 { border-bottom: 1px solid #ccc; padding-bottom: 0.2rem; margin-top: 2rem; }
+.meta { color: #555; margin-top: 0; }
+table { border-collapse: collapse; margin: 0.5rem 0; font-size: 0.95rem; }
+th, td { border: 1px solid #d0d0d0; padding: 0.25rem 0.6rem; text-align: left; vertical-align: top; }
+th { background: #f0f3f6; }
+td.value { font-family: ui-monospace, 'DejaVu Sans Mono', monospace; text-align: right; white-space: nowrap; }
+table.header th { width: 12rem; }
+.figures { display: grid; grid-template-columns: repeat(auto-fill, minmax(520px, 1fr)); gap: 1.2rem; }
+figure { margin: 0; border: 1px solid #e2e2e2; border-radius: 6px; padding: 0.6rem; background: #fff; }
+figure img { width: 100%; height: auto; display: block; }
+figcaption { font-size: 0.9rem; color: #333; margin-top: 0.4rem; }
+.note { color: #8a5300; background: #fff7e6; border: 1px solid #f0d9a8; border-radius: 6px; padding: 0.5rem; }
+pre { background: #f6f8fa; padding: 0.8rem; overflow-x: auto; font-size: 0.85rem; border-radius: 6px; }
+.failed td { color: #a00; }
+"""
+
+
+def _page(title: str, body: str) -> str:
+    return (f"<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
+            f"<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">\n"
+            f"<title>{_esc(title)}</title>\n<link rel=\"icon\" href=\"data:,\">\n<style>{_CSS}</style>\n</head>\n"
+            f"<body>\n{body}\n</body>\n</html>\n")
+
+
+def _header_rows(rows) -> str:
+    return "<table class=\"header\">\n" + "\n".join(
+        f"<tr><th>{_esc(k)}</th><td>{v}</td></tr>" for k, v in rows) + "\n</table>"
+
+
+def _results_table(summary: dict) -> str:
+    rows = []
+    for key, value in flatten_summary(summary):
+        unit = unit_of(key)
+        desc = DESCRIPTIONS.get(key, DESCRIPTIONS.get(key.rsplit(".", 1)[-1], ""))
+        raw = json.dumps(value, default=str) if not isinstance(value, (list, dict)) else ""
+        rows.append(f"<tr data-key=\"{_esc(key)}\" data-raw=\"{_esc(raw)}\"><td><code>{_esc(key)}</code></td>"
+                    f"<td class=\"value\">{_esc(format_value(value))}</td><td>{_esc(unit)}</td>"
+                    f"<td>{_esc(desc)}</td></tr>")
+    if "config" in summary:
+        rows.append("<tr data-key=\"config\"><td><code>config</code></td><td class=\"value\">"
+                    "<a href=\"#configuration\">see below</a></td><td></td><td>Configuration of the run</td></tr>")
+    return ("<table class=\"results\" id=\"results\">\n<thead><tr><th>Key</th><th>Value</th><th>Unit</th>"
+            "<th>Meaning</th></tr></thead>\n<tbody>\n" + "\n".join(rows) + "\n</tbody>\n</table>")
+
+
+def _figure_html(entry: FigureEntry) -> str:
+    label = f"Figure {entry.number}" + (f" ({entry.title})" if entry.title else "")
+    if entry.note:
+        return (f"<figure id=\"fig-{_esc(entry.slug)}\" class=\"missing\"><div class=\"note\"><b>{_esc(label)}.</b> "
+                f"{_esc(entry.note)}</div></figure>")
+    return (f"<figure id=\"fig-{_esc(entry.slug)}\"><img src=\"{entry.src}\" alt=\"{_esc(label)}\" "
+            f"width=\"{entry.width_px}\" height=\"{entry.height_px}\">"
+            f"<figcaption><b>{_esc(label)}.</b> {_esc(entry.caption)}</figcaption></figure>")
+
+
+def _source_text(points) -> str:
+    if points is None or "source" not in points.columns:
+        return "n/a"
+    counts = points["source"].astype(str).value_counts()
+    return ", ".join(f"{name}: {int(n)} frames" for name, n in counts.items()) or "n/a"
+
+
+def write_trial_report(out_dir, *, points, kinematics, summary, config: dict, video_info=None, video_path=None,
+                       comparison=None, legacy=None, self_contained: bool = False, svg: bool = False,
+                       dpi: int = 300) -> Path:
+    """Write ``out_dir/report.html`` and its figures under ``out_dir/figures/``.
+
+    Parameters
+    ----------
+    out_dir : str or Path
+        The trial folder (``analyze --out``); the data files already in it are linked.
+    points : DataFrame
+        points.csv columns (pixels); used for figure 1 and the points' source.
+    kinematics : DataFrame
+        kinematics.csv columns (see `fishtrack.schema.KINEMATICS_COLUMNS`); optional
+        columns (distance, acceleration, turn rate, fits) add figures when present.
+    summary : dict
+        The contents of ``summary.json``: every key is shown with its unit.
+    config : dict
+        The configuration the trial ran with, shown in full.
+    video_info : VideoInfo or dict, optional
+    video_path : str or Path, optional
+        When given, figure 1 draws frames of the video under the tracks.
+    comparison : ComparisonResult, optional
+        ``.summary`` (dict) and ``.simulated`` (SIM columns on the measured times) of
+        `fishtrack.compare.compare_with_model`; adds the model figures.
+    legacy : dict, optional
+        The 2007 script's numbers (``legacy.json``); only linked.
+    self_contained : bool
+        Inline the figures as base64 so that ``report.html`` stands alone.
+    svg : bool
+        Also write each figure as SVG.
+    dpi : int
+        PNG resolution.
+
+    Returns
+    -------
+    Path of ``report.html``.
+    """
+    out_dir = Path(out_dir)
+    summary = dict(summary or {})
+    config = dict(config or {})
+    if kinematics is None:
+        raise PointsError(f"cannot write a report in '{out_dir}' without a kinematics table")
+    name = trial_name(config=config, summary=summary, video_path=video_path, out_dir=out_dir)
+    entries = build_trial_figures(points=points, kinematics=kinematics, summary=summary, video_info=video_info,
+                                  video_path=video_path, comparison=comparison, name=name, config=config)
+    figures_dir = out_dir / "figures"
+    for entry in entries:
+        if entry.figure is None:
+            continue
+        saved = save_figure(entry.figure, figures_dir / f"fig{entry.number:02d}_{entry.slug}.png", svg=svg, dpi=dpi)
+        entry.width_px, entry.height_px = saved.width_px, saved.height_px
+        if self_contained:
+            entry.src = "data:image/png;base64," + base64.b64encode(saved.png_bytes).decode("ascii")
+        else:
+            entry.src = _esc(f"figures/{saved.png.name}")
+        entry.figure = None  # let matplotlib free it
+
+    vi = _as_dict(video_info)
+    calibration = summary.get("calibration") if isinstance(summary.get("calibration"), dict) else {}
+    px_per_m = _num(summary.get("px_per_m")) or _num(calibration.get("px_per_m"))
+    method = calibration.get("method") or _lookup(config, ["method"])
+    spread = calibration.get("px_per_m_spread", summary.get("px_per_m_spread"))
+    n_frames = summary.get("n_frames", len(kinematics))
+    frames_text = f"{format_value(n_frames)} analysed"
+    if "frame" in kinematics.columns and len(kinematics):
+        frames_text += f" (frames {int(kinematics['frame'].min())} to {int(kinematics['frame'].max())}"
+        selection = config.get("selection") if isinstance(config.get("selection"), dict) else {}
+        if selection.get("step"):
+            frames_text += f", step {selection['step']}"
+        frames_text += ")"
+    video_text = "none (analysed from a points file)"
+    if video_path is not None or vi:
+        video_text = _esc(Path(str(video_path or vi.get("path", ""))).name)
+        if vi:
+            video_text += (f" &mdash; {vi.get('width', '?')}&times;{vi.get('height', '?')} px, "
+                           f"{format_value(vi.get('fps'))} frames/s, {format_value(vi.get('n_frames'))} frames"
+                           f"{', codec ' + _esc(vi['codec']) if vi.get('codec') else ''}")
+    calib_text = (f"{format_value(px_per_m)} px/m" if px_per_m else "n/a")
+    if method:
+        calib_text += f", method: {_esc(method)}"
+    if spread is not None:
+        calib_text += f", spread: {_esc(format_value(spread))}"
+    header = _header_rows([
+        ("Video", video_text),
+        ("Frames used", _esc(frames_text)),
+        ("Frame rate", _esc(f"{format_value(summary.get('fps', vi.get('fps')))} frames/s")),
+        ("Calibration", calib_text),
+        ("Points source", _esc(_source_text(points))),
+        ("Missing frames", _esc(format_value(summary.get("n_frames_missing")))),
+        ("Model comparison", "yes" if comparison is not None else "no"),
+        ("fishtrack version", _esc(fishtrack.__version__)),
+        ("Generated", _esc(_dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"))),
+    ])
+    files = present_data_files(out_dir)
+    links = "".join(f"<li><a href=\"{_esc(f)}\">{_esc(f)}</a></li>" for f in files) or "<li>none found</li>"
+    figures_html = "\n".join(_figure_html(e) for e in entries)
+    body = (
+        f"<h1>{_esc(name)}</h1>\n<p class=\"meta\">fishtrack trial report</p>\n{header}\n"
+        f"<h2 id=\"results-heading\">Results</h2>\n{_results_table(summary)}\n"
+        f"<h2>Figures</h2>\n<div class=\"figures\">\n{figures_html}\n</div>\n"
+        f"<h2>Data</h2>\n<ul class=\"data\">{links}</ul>\n"
+        + ("<p class=\"meta\">This page is self-contained (figures inlined); the data links work next to the "
+           "trial folder.</p>\n" if self_contained else "")
+        + f"<h2 id=\"configuration\">Configuration</h2>\n<pre>{_esc(json.dumps(config, indent=2, default=str))}</pre>\n"
+    )
+    return write_text(_page(f"{name}: fishtrack report", body), out_dir / "report.html")
+
+
+# == multi-trial summary ===========================================================================
+#: Columns of the multi-trial table: (CSV column, header, where to find it in summary.json).
+SUMMARY_TABLE_COLUMNS = (
+    ("bias", "Bias B", ("bias", "model_bias")),
+    ("tail_h1_m", "H1 [m]", ("tail_h1_m",)),
+    ("tail_h2_m", "H2 [m]", ("tail_h2_m",)),
+    ("model_rms_error_m", "RMS error [m]", ("model_rms_error_m",)),
+    ("model_rms_error_pct", "RMS error [%]", ("model_rms_error_pct",)),
+    ("tail_beat_hz", "Tail beat [Hz]", ("tail_beat_hz",)),
+    ("mean_speed_m_per_s", "Speed [m/s]", ("mean_speed_m_per_s",)),
+    ("mean_speed_bl_per_s", "Speed [BL/s]", ("mean_speed_bl_per_s",)),
+    ("turn_radius_m", "Turn radius [m]", ("turn_radius_m",)),
+    ("turn_radius_bl", "Turn radius [BL]", ("turn_radius_bl",)),
+    ("distance_m", "Distance [m]", ("distance_m",)),
+    ("n_frames", "Frames", ("n_frames",)),
+)
+
+
+def summary_table(trials) -> pd.DataFrame:
+    """One row per analysed trial: the columns of `SUMMARY_TABLE_COLUMNS` (NaN when absent)."""
+    rows = []
+    for trial in trials:
+        row = {"trial": trial["name"]}
+        for column, _, names in SUMMARY_TABLE_COLUMNS:
+            value = _num(_lookup(trial["summary"], names))
+            row[column] = np.nan if value is None else value
+        rows.append(row)
+    return pd.DataFrame(rows, columns=["trial", *[c for c, _, _ in SUMMARY_TABLE_COLUMNS]])
+
+
+def write_summary_report(trial_dirs, out, *, failures=None, dpi: int = 300) -> Path:
+    """Write the multi-trial summary `out` (HTML), a CSV of its table beside it and the
+    overlaid trajectories under ``<stem>_figures/``.
+
+    Parameters
+    ----------
+    trial_dirs : sequence of str or Path
+        Trial folders written by ``fishtrack analyze`` (or ``batch``). A folder with an
+        ``error.txt`` (a failed batch trial) or without ``summary.json`` is listed as
+        failed.
+    out : str or Path
+        The HTML file, e.g. ``SUMMARY.html``; the CSV is ``SUMMARY.csv``.
+    failures : sequence of (name, message), optional
+        Further failed trials (e.g. from a batch run) to list.
+
+    Returns
+    -------
+    Path of the HTML file.
+    """
+    out = Path(out)
+    trial_dirs = list(trial_dirs)
+    if not trial_dirs and not failures:
+        raise UsageError("report: expected at least one trial folder, but got none")
+    if out.suffix.lower() not in (".html", ".htm"):
+        raise UsageError(f"report --out: expected an .html file, but got '{out}'")
+    trials = [read_trial_dir(d) for d in trial_dirs]
+    ok = [t for t in trials if t["error"] is None and t["summary"] is not None]
+    failed = [(t["name"], t["error"]) for t in trials if t not in ok]
+    failed += [(str(n), " ".join(str(m).split())) for n, m in (failures or [])]
+
+    table = summary_table(ok)
+    csv_path = write_csv(table, out.with_suffix(".csv"), float_format="%.6g")
+    figure_html = "<p class=\"note\">No analysed trial has a kinematics table to draw.</p>"
+    with_kin = [(t["name"], t["kinematics"]) for t in ok if t["kinematics"] is not None]
+    if with_kin:
+        fig = plotting.plot_trial_trajectories(with_kin)
+        saved = save_figure(fig, out.parent / f"{out.stem}_figures" / "trajectories.png", dpi=dpi)
+        src = os.path.relpath(saved.png, out.parent).replace(os.sep, "/")
+        figure_html = (f"<figure id=\"fig-trajectories\" style=\"max-width: 900px\"><img src=\"{_esc(src)}\" "
+                       f"alt=\"Trajectories\" width=\"{saved.width_px}\" height=\"{saved.height_px}\">"
+                       "<figcaption><b>Trajectories.</b> Mid-body paths of all trials, each shifted to start at "
+                       "(0, 0) (dot); y up.</figcaption></figure>")
+
+    head = "".join(f"<th>{_esc(h)}</th>" for _, h, _ in SUMMARY_TABLE_COLUMNS)
+    body_rows = []
+    for trial, (_, row) in zip(ok, table.iterrows()):
+        report = trial["path"] / "report.html"
+        name = _esc(trial["name"])
+        if report.is_file():
+            name = f"<a href=\"{_esc(os.path.relpath(report, out.parent).replace(os.sep, '/'))}\">{name}</a>"
+        cells = "".join(f"<td class=\"value\" data-col=\"{c}\">{_esc(format_value(row[c]))}</td>"
+                        for c, _, _ in SUMMARY_TABLE_COLUMNS)
+        body_rows.append(f"<tr data-trial=\"{_esc(trial['name'])}\"><td>{name}</td>{cells}</tr>")
+    table_html = (f"<table class=\"results\" id=\"trials\"><thead><tr><th>Trial</th>{head}</tr></thead>\n<tbody>\n"
+                  + "\n".join(body_rows) + "\n</tbody></table>")
+    failed_html = ""
+    if failed:
+        failed_html = ("<h2 id=\"failed\">Failed trials</h2>\n<table class=\"failed\"><thead><tr><th>Trial</th>"
+                       "<th>Error</th></tr></thead><tbody>"
+                       + "".join(f"<tr><td>{_esc(n)}</td><td>{_esc(m)}</td></tr>" for n, m in failed)
+                       + "</tbody></table>")
+    csv_rel = os.path.relpath(csv_path, out.parent).replace(os.sep, "/")
+    body = (
+        f"<h1>fishtrack summary: {len(ok)} trial{'s' if len(ok) != 1 else ''}"
+        f"{f', {len(failed)} failed' if failed else ''}</h1>\n"
+        f"<p class=\"meta\">fishtrack {_esc(fishtrack.__version__)}, generated "
+        f"{_esc(_dt.datetime.now(_dt.timezone.utc).strftime('%Y-%m-%d %H:%M UTC'))}. Bias, H1 and H2 as the "
+        "thesis's Table 5.1; RMS error as its Table 5.2 (n/a: no model comparison ran).</p>\n"
+        f"<h2>Trials</h2>\n{table_html}\n<p><a href=\"{_esc(csv_rel)}\">{_esc(csv_path.name)}</a> (this table as CSV)"
+        f"</p>\n{failed_html}\n<h2>Trajectories</h2>\n{figure_html}\n"
+    )
+    return write_text(_page("fishtrack summary", body), out)
+
+
+__all__ = ["write_trial_report", "write_summary_report", "build_trial_figures", "summary_table", "unit_of",
+           "format_value", "flatten_summary", "trial_name", "trial_title"]

@@ -1,0 +1,349 @@
+"""Per-trial and multi-trial reports: files written, every summary value shown, links, errors."""
+import base64
+import json
+import re
+import subprocess
+import sys
+from html.parser import HTMLParser
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import fishtrack
+from fishtrack import report
+from fishtrack.errors import OutputError, PointsError, UsageError
+from fishtrack.io.tables import write_csv, write_json, write_text
+from fishtrack.io.video import write_video
+from fishtrack.schema import SUMMARY_KEYS
+
+try:
+    from tests.test_plotting import A_M, F_HZ, FPS, L_M, PPM, R_M, U_M_PER_S, circle_trial
+except ImportError:  # tests/ is not a package
+    from test_plotting import A_M, F_HZ, FPS, L_M, PPM, R_M, U_M_PER_S, circle_trial
+
+FAST_DPI = 60
+
+
+def circle_summary(n, **extra):
+    t_end = (n - 1) / FPS
+    summary = {
+        "px_per_m": PPM, "fps": FPS, "n_frames": n, "n_frames_missing": 0, "body_length_m": L_M,
+        "tail_beat_hz": F_HZ, "tail_amplitude_m": A_M, "tail_h1_m": 0.01026, "tail_h2_m": 0.0130,
+        "head_amplitude_m": 0.3 * A_M, "head_tail_phase_deg": 114.59155902616465, "distance_m": U_M_PER_S * t_end,
+        "mean_speed_m_per_s": U_M_PER_S, "mean_speed_bl_per_s": U_M_PER_S / L_M, "turn_radius_m": R_M,
+        "turn_radius_bl": R_M / L_M, "mean_turn_rate_deg_per_s": 11.459155902616464,
+        "calibration": {"px_per_m": PPM, "method": "body-width", "px_per_m_spread": 0.0123},
+    }
+    summary.update(extra)
+    return summary
+
+
+class _Collect(HTMLParser):
+    """Rows of the results table (data-key -> value cell text) and every img src / a href."""
+
+    def __init__(self):
+        super().__init__()
+        self.rows, self.imgs, self.links, self._key, self._in_value = {}, [], [], None, False
+
+    def handle_starttag(self, tag, attrs):
+        attrs = dict(attrs)
+        if tag == "tr" and "data-key" in attrs:
+            self._key = attrs["data-key"]
+        if tag == "td" and self._key and attrs.get("class") == "value":
+            self._in_value = True
+            self.rows[self._key] = ""
+        if tag == "img":
+            self.imgs.append(attrs["src"])
+        if tag == "a":
+            self.links.append(attrs["href"])
+
+    def handle_endtag(self, tag):
+        if tag == "td":
+            self._in_value = False
+        if tag == "tr":
+            self._key = None
+
+    def handle_data(self, data):
+        if self._in_value:
+            self.rows[self._key] += data
+
+
+def parse(path):
+    collector = _Collect()
+    collector.feed(Path(path).read_text(encoding="utf-8"))
+    return collector
+
+
+def _trial(tmp_path, n=90, name="trial", **kwargs):
+    kin, pts = circle_trial(n)
+    out = tmp_path / name
+    summary = circle_summary(n)
+    path = report.write_trial_report(out, points=pts, kinematics=kin, summary=summary,
+                                     config={"trial_name": "Clear Bass F", "selection": {"start": 0, "step": 1}},
+                                     dpi=FAST_DPI, **kwargs)
+    return path, summary, kin, pts
+
+
+def test_units_follow_the_naming_convention():
+    assert report.unit_of("tail_beat_hz") == "Hz"
+    assert report.unit_of("mean_speed_bl_per_s") == "BL/s"
+    assert report.unit_of("mean_speed_m_per_s") == "m/s"
+    assert report.unit_of("turn_radius_bl").startswith("BL")
+    assert report.unit_of("thrust_n") == "N"
+    assert report.unit_of("n_frames_missing") == "frames"
+    assert report.unit_of("model_rms_error_pct") == "%"
+    assert report.unit_of("calibration.px_per_m") == "px/m"
+    assert report.unit_of("mean_turn_rate_deg_per_s") == "deg/s"
+
+
+def test_every_contract_summary_key_has_a_unit_or_is_a_count():
+    for key in SUMMARY_KEYS:
+        assert report.unit_of(key), key
+
+
+def test_trial_report_shows_every_summary_value(tmp_path):
+    path, summary, _, _ = _trial(tmp_path)
+    assert path == tmp_path / "trial" / "report.html"
+    page = parse(path)
+    flat = dict(report.flatten_summary(summary))
+    assert set(SUMMARY_KEYS) <= set(page.rows)
+    for key, value in flat.items():
+        shown = page.rows[key].strip()
+        if isinstance(value, str):
+            assert shown == value
+        else:
+            assert float(shown) == pytest.approx(value, rel=1e-5), key
+
+
+def test_trial_report_figures_exist_and_are_pngs(tmp_path):
+    path, _, _, _ = _trial(tmp_path)
+    page = parse(path)
+    assert len(page.imgs) == 10  # figures 1-10 (no model, no closed loop)
+    for src in page.imgs:
+        png = (path.parent / src).read_bytes()
+        assert png[:8] == b"\x89PNG\r\n\x1a\n"
+    assert sorted(p.name for p in (path.parent / "figures").glob("*.png"))[0] == "fig01_tracks.png"
+
+
+def test_png_at_300_dpi(tmp_path):
+    kin, pts = circle_trial(60)
+    path = report.write_trial_report(tmp_path, points=pts, kinematics=kin, summary=circle_summary(60), config={})
+    png = (tmp_path / "figures" / "fig02_lateral.png").read_bytes()
+    width = int.from_bytes(png[16:20], "big")
+    assert width == round(6.4 * 300)
+    assert path.is_file()
+
+
+def test_lateral_figure_titled_with_trial_and_frequency(tmp_path):
+    kin, pts = circle_trial(60)
+    entries = report.build_trial_figures(points=pts, kinematics=kin, summary=circle_summary(60), name="Clear Bass F")
+    lateral = next(e for e in entries if e.slug == "lateral")
+    assert lateral.figure.axes[0].get_title() == "Clear Bass F 2.0 Hz"
+
+
+def test_header_names_video_calibration_source_version_and_config(tmp_path):
+    path, _, _, _ = _trial(tmp_path, video_info={"path": "runs/clear_bass.avi", "width": 720, "height": 480,
+                                                 "fps": 29.97, "n_frames": 400, "codec": "MJPG"})
+    text = path.read_text(encoding="utf-8")
+    assert "clear_bass.avi" in text and "720&times;480 px" in text and "29.97 frames/s" in text
+    assert "method: body-width" in text and "spread: 0.0123" in text
+    assert "auto: 90 frames" in text
+    assert f"<td>{fishtrack.__version__}</td>" in text
+    assert "&quot;trial_name&quot;: &quot;Clear Bass F&quot;" in text  # the full config, escaped JSON
+
+
+def test_missing_optional_columns_leave_a_note_not_a_crash(tmp_path):
+    kin, pts = circle_trial(60, extra=False)
+    path = report.write_trial_report(tmp_path, points=pts, kinematics=kin, summary=circle_summary(60), config={},
+                                     dpi=FAST_DPI)
+    text = path.read_text(encoding="utf-8")
+    assert "Not drawn: the distance figure needs one of the columns" in text
+    assert "Not drawn: the acceleration figure" in text
+    assert "No model comparison ran" in text
+    assert len(parse(path).imgs) == 6  # tracks, lateral, speed, heading, turn radius, spectrum
+
+
+def test_fits_are_mapped_to_pixels_by_the_measured_points(tmp_path):
+    kin, pts = circle_trial(60)
+    fits = report._fits_in_pixels(pts, kin)
+    # points were made as x_px = 500 x_m + 400, y_px = -500 y_m + 300
+    np.testing.assert_allclose(fits["mid"][0], kin["mid_x_fit_m"] * PPM + 400.0, atol=1e-6)
+    np.testing.assert_allclose(fits["tail"][1], -kin["tail_y_fit_m"] * PPM + 300.0, atol=1e-6)
+
+
+def test_data_links_only_for_present_files(tmp_path):
+    out = tmp_path / "t"
+    write_text("frame\n", out / "points.csv")
+    write_json({"a": 1}, out / "legacy.json")
+    path, _, _, _ = _trial(tmp_path, name="t")
+    links = parse(path).links
+    assert "points.csv" in links and "legacy.json" in links
+    assert "kinematics.csv" not in links and "points_dlc.csv" not in links
+
+
+def test_self_contained_inlines_the_same_pngs(tmp_path):
+    path, _, _, _ = _trial(tmp_path, self_contained=True)
+    srcs = parse(path).imgs
+    assert srcs and all(s.startswith("data:image/png;base64,") for s in srcs)
+    first = base64.b64decode(srcs[0].split(",", 1)[1])
+    assert first == (path.parent / "figures" / "fig01_tracks.png").read_bytes()
+
+
+def test_model_figures_with_rms_error(tmp_path):
+    kin, pts = circle_trial(60)
+    sim = pd.DataFrame({"time_s": kin["time_s"], "x_m": kin["mid_x_m"] * 1.1, "y_m": kin["mid_y_m"],
+                        "heading_rad": kin["heading_rad"] * 0.9, "u_m_per_s": 0.1, "v_m_per_s": 0.0,
+                        "r_rad_per_s": 0.2, "thrust_n": 0.06, "bias": 1.2})
+    comparison = SimpleNamespace(summary={"model_rms_error_m": 0.0311, "model_rms_error_pct": 5.2,
+                                          "model_heading_rms_deg": 3.3, "bias": 1.2}, simulated=sim)
+    entries = report.build_trial_figures(points=pts, kinematics=kin, summary=circle_summary(60),
+                                         comparison=comparison)
+    by_slug = {e.slug: e for e in entries}
+    ax = by_slug["model_trajectory"].figure.axes[0]
+    assert "0.0311 m" in ax.texts[0].get_text() and "5.2 %" in ax.texts[0].get_text()
+    assert "bias B = 1.2" in by_slug["model_heading"].caption
+    assert "closed_loop" not in by_slug
+
+
+def test_closed_loop_figure_when_a_reference_exists(tmp_path):
+    kin, pts = circle_trial(60)
+    entries = report.build_trial_figures(points=pts, kinematics=kin, summary=circle_summary(60),
+                                         config={"heading_ref_deg": 90.0})
+    closed = next(e for e in entries if e.slug == "closed_loop")
+    ref = next(line for line in closed.figure.axes[0].get_lines() if line.get_label() == "Reference")
+    np.testing.assert_allclose(ref.get_ydata(), 90.0)
+
+
+def test_figure_one_draws_the_video_under_the_tracks(tmp_path):
+    """A dark disc moving right on a light background: the composite shows it at several places."""
+    n, h, w = 30, 96, 160
+    xs = 20 + 4 * np.arange(n)
+    yy, xx = np.mgrid[0:h, 0:w]
+    frames = []
+    for x in xs:
+        f = np.full((h, w, 3), 220, np.uint8)
+        f[(xx - x) ** 2 + (yy - 48) ** 2 <= 36] = 30
+        frames.append(f)
+    video = write_video(tmp_path / "disc.avi", frames, fps=FPS, codec="ffv1")
+    kin, pts = circle_trial(n)
+    for key in ("head", "mid", "tail"):
+        pts[f"{key}_x_px"], pts[f"{key}_y_px"] = xs.astype(float), 48.0
+    entries = report.build_trial_figures(points=pts, kinematics=kin, summary=circle_summary(n), video_path=video)
+    tracks = entries[0]
+    image = tracks.figure.axes[0].get_images()[0].get_array()
+    assert image.shape == (h, w, 3)
+    sampled = [0, 6, 12, 17, 23, 29]  # 6 frames spread over 0..29
+    for k in sampled:
+        assert image[48, xs[k], 0] < 80, k  # the disc is there
+    assert image[10, 10, 0] > 180  # background
+    assert "frames 0, 6, 12, 17, 23, 29 composited" in tracks.caption
+
+
+def test_unreadable_video_falls_back_to_blank_axes(tmp_path):
+    kin, pts = circle_trial(30)
+    bad = tmp_path / "broken.avi"
+    bad.write_bytes(b"not a video")
+    entries = report.build_trial_figures(points=pts, kinematics=kin, summary=circle_summary(30), video_path=bad)
+    assert entries[0].figure is not None and not entries[0].figure.axes[0].get_images()
+    assert "blank axes (the video could not be read" in entries[0].caption
+
+
+def test_report_write_failure_is_one_line_and_keeps_the_old_report(tmp_path):
+    out = tmp_path / "t"
+    old = write_text("<html>old</html>", out / "report.html")
+    write_text("I am a file, not a folder", out / "figures")
+    kin, pts = circle_trial(30)
+    with pytest.raises(OutputError, match="cannot write '.*figures/fig01_tracks.png'"):
+        report.write_trial_report(out, points=pts, kinematics=kin, summary=circle_summary(30), config={},
+                                  dpi=FAST_DPI)
+    assert old.read_text() == "<html>old</html>"
+
+
+def test_report_without_kinematics_is_an_error(tmp_path):
+    with pytest.raises(PointsError, match="without a kinematics table"):
+        report.write_trial_report(tmp_path, points=None, kinematics=None, summary={}, config={})
+
+
+# == multi-trial summary =============================================================================
+def _write_trial_dir(root, name, bias, radius_m, n=60):
+    kin, pts = circle_trial(n)
+    kin = kin.assign(mid_x_m=kin["mid_x_m"] * radius_m / R_M, mid_y_m=kin["mid_y_m"] * radius_m / R_M)
+    summary = circle_summary(n, bias=bias, turn_radius_m=radius_m, model_rms_error_m=0.02 + bias / 100,
+                             model_rms_error_pct=3.5 + bias)
+    d = root / name
+    write_json(summary, d / "summary.json")
+    write_csv(kin, d / "kinematics.csv")
+    write_text("<html></html>", d / "report.html")
+    return d, summary
+
+
+def test_summary_report_table_csv_trajectories_and_failures(tmp_path):
+    dirs, summaries = [], []
+    for i, bias in enumerate((0.0, 1.0, 1.2, 1.4)):
+        d, s = _write_trial_dir(tmp_path, f"B{bias}", bias, 0.3 + 0.1 * i)
+        dirs.append(d)
+        summaries.append(s)
+    failed = tmp_path / "broken"
+    write_text("VideoError: could not read frame 12 of 'broken.avi'\n", failed / "error.txt")
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    out = tmp_path / "SUMMARY.html"
+    path = report.write_summary_report([*dirs, failed, empty], out, failures=[("lost.avi", "worker died")])
+    assert path == out
+    table = pd.read_csv(tmp_path / "SUMMARY.csv")
+    assert list(table["trial"]) == ["B0.0", "B1.0", "B1.2", "B1.4"]
+    np.testing.assert_allclose(table["bias"], [0.0, 1.0, 1.2, 1.4])
+    np.testing.assert_allclose(table["tail_h1_m"], 0.01026)
+    np.testing.assert_allclose(table["turn_radius_m"], [0.3, 0.4, 0.5, 0.6])
+    np.testing.assert_allclose(table["model_rms_error_pct"], [3.5, 4.5, 4.7, 4.9], rtol=1e-6)
+    text = out.read_text(encoding="utf-8")
+    assert "could not read frame 12 of &#x27;broken.avi&#x27;" in text
+    assert "no summary.json" in text and "worker died" in text
+    assert "4 trials, 3 failed" in text
+    page = parse(out)
+    assert page.imgs == ["SUMMARY_figures/trajectories.png"]
+    assert (tmp_path / "SUMMARY_figures" / "trajectories.png").read_bytes()[:4] == b"\x89PNG"
+    assert "B0.0/report.html" in page.links and "SUMMARY.csv" in page.links
+
+
+def test_summary_trial_without_model_shows_na(tmp_path):
+    d = tmp_path / "plain"
+    write_json(circle_summary(30), d / "summary.json")
+    table = report.summary_table([report.read_trial_dir(d)])
+    assert np.isnan(table.loc[0, "model_rms_error_m"]) and np.isnan(table.loc[0, "bias"])
+    report.write_summary_report([d], tmp_path / "S.html")
+    assert "n/a" in (tmp_path / "S.html").read_text()
+
+
+def test_summary_report_bad_input(tmp_path):
+    with pytest.raises(UsageError, match="at least one trial folder, but got none"):
+        report.write_summary_report([], tmp_path / "S.html")
+    with pytest.raises(PointsError, match="no such trial folder: '.*nowhere'"):
+        report.write_summary_report([tmp_path / "nowhere"], tmp_path / "S.html")
+    with pytest.raises(UsageError, match=r"expected an \.html file, but got '.*S\.csv'"):
+        report.write_summary_report([tmp_path], tmp_path / "S.csv")
+
+
+def test_corrupt_kinematics_lists_the_trial_as_failed(tmp_path):
+    d = tmp_path / "bad"
+    write_json(circle_summary(30), d / "summary.json")
+    write_text("x,y\n1,2\n", d / "kinematics.csv")
+    report.write_summary_report([d], tmp_path / "S.html")
+    assert "lacks column &#x27;time_s&#x27;" in (tmp_path / "S.html").read_text()
+
+
+def test_cli_report(tmp_path):
+    d, _ = _write_trial_dir(tmp_path, "one", 1.0, 0.4)
+    out = tmp_path / "S.html"
+    ok = subprocess.run([sys.executable, "-m", "fishtrack", "report", str(d), "--out", str(out)],
+                        capture_output=True, text=True)
+    assert ok.returncode == 0, ok.stderr
+    assert out.is_file() and (tmp_path / "S.csv").is_file()
+    bad = subprocess.run([sys.executable, "-m", "fishtrack", "report", str(tmp_path / "missing"), "--out", str(out)],
+                         capture_output=True, text=True)
+    assert bad.returncode == 1
+    lines = bad.stderr.strip().splitlines()
+    assert len(lines) == 1 and "no such trial folder" in lines[0] and "Traceback" not in bad.stderr
