@@ -21,6 +21,11 @@ The rule (``variant='2009'``, the default)
    kernel sums to zero.
 3. ``b = imfilter(a, op, 'replicate')``: correlation (the kernel is symmetric, so also
    convolution), the image extended by repeating its border pixels.
+   Values of ``b`` within floating-point rounding of zero (``|b| <= 4 n^2 eps max|a|
+   sum|op|``, about 1e-14 for sigma 2) are set to exactly 0: that is what exact
+   arithmetic gives on flat patches. Without it the sign of rounding noise decides edges
+   beside every clean step (MATLAB's own output there depends on its rounding, in
+   single precision); on camera frames, where ``|b|`` is about 1e-3, it changes nothing.
 4. Threshold ``T = 0.75 * mean(|b|)`` over the whole image (``0.75*mean2(abs(b))``),
    unless the user gives ``T``.
 5. Pixel ``p`` (not on the outer one-pixel border) is an edge when
@@ -145,8 +150,23 @@ def log_response(gray: np.ndarray, *, sigma: float = 2.0, variant: str = "2009")
     op = log_kernel(sigma)
     a = _to_unit(gray)
     if variant == "2009":
-        return ndimage.correlate(a, op, mode="nearest")
-    return ndimage.correlate(a, op, mode="constant", cval=0.0)
+        b = ndimage.correlate(a, op, mode="nearest")
+    else:
+        b = ndimage.correlate(a, op, mode="constant", cval=0.0)
+    b[np.abs(b) <= rounding_floor(a, op)] = 0.0
+    return b
+
+
+def rounding_floor(a: np.ndarray, op: np.ndarray) -> float:
+    """The largest ``|b|`` that floating-point rounding alone can produce: ``4 n^2 eps max|a| sum|op|``.
+
+    In exact arithmetic a flat patch gives ``b = 0`` (the kernel sums to zero); in
+    floating point it gives ``+-1e-17``-sized noise whose sign would decide edges
+    (``b(p) = -1e-18`` next to a real ``b(q) > T`` is a crossing). `log_response`
+    sets ``|b|`` up to this bound to exactly 0, which is the exact-arithmetic answer.
+    """
+    a_max = float(np.abs(a).max()) if a.size else 0.0
+    return 4.0 * op.size * np.finfo(np.float64).eps * a_max * float(np.abs(op).sum())
 
 
 def log_threshold(b: np.ndarray, *, variant: str = "2009") -> float:

@@ -54,10 +54,10 @@ def run_edges(video, *, frame_idx: int, out, sigma: float = 2.0, threshold=None,
                 frame = v.read_frame(frame_idx)
             except VideoError:
                 n = v.count_frames()
-                if frame_idx >= n:
+                if frame_idx >= n and v.info(exact=False).container_n_frames <= n:
                     raise UsageError(f"--frame {frame_idx} is past the last frame of '{video}' "
                                      f"(it has {n} frames, 0 to {n - 1})") from None
-                raise
+                raise  # truncated or damaged: the decoder's message says where it stopped
             edge_map, _ = edges_mod.log_edges(rgb_to_gray(frame), sigma=sigma, threshold=threshold)
             image = edge_map.astype(np.uint8) * 255
     return write_image(out, image)

@@ -72,7 +72,11 @@ def ref_rule(b, t):
 
 def ref_edges(gray_u8, sigma, threshold=None, border="replicate"):
     a = [[int(v) / 255.0 for v in row] for row in gray_u8.tolist()]
-    b = ref_filter(a, ref_kernel(sigma), border)
+    k = ref_kernel(sigma)
+    b = ref_filter(a, k, border)
+    # |b| within rounding of zero is zero (exact arithmetic): 4 n^2 eps max|a| sum|k|
+    floor = 4 * len(k) ** 2 * 2.220446049250313e-16 * max(max(row) for row in a) * sum(abs(v) for r in k for v in r)
+    b = [[0.0 if abs(v) <= floor else v for v in row] for row in b]
     if threshold is None:
         if border == "replicate":
             vals = [abs(v) for row in b for v in row]
@@ -144,6 +148,20 @@ def test_step_edge_is_marked_on_first_bright_column_only():
     expected = np.zeros_like(edges)
     expected[1:-1, 20] = True
     np.testing.assert_array_equal(edges, expected)
+
+
+@pytest.mark.parametrize("low,high,col", [(40, 210, 30), (1, 254, 17), (100, 101, 25)])
+def test_step_between_grey_levels_marks_one_column(low, high, col):
+    # by hand as above, scaled by (high - low) / 255: b(col - 1 - j) = -b(col + j), nonzero
+    # only for j < 6; beyond, flat patches give b = 0 in exact arithmetic, hence one column
+    img = np.full((24, 60), low, np.uint8)
+    img[:, col:] = high
+    edges, _ = log_edges(img)
+    expected = np.zeros_like(edges)
+    expected[1:-1, col] = True
+    np.testing.assert_array_equal(edges, expected)
+    b = log_response(img)
+    assert (b[5, :col - 6] == 0).all() and (b[5, col + 6:] == 0).all()
 
 
 def test_dark_on_bright_step_moves_edge_to_the_bright_side():

@@ -337,6 +337,9 @@ class Video:
     def info(self, *, exact: bool = True) -> VideoInfo:
         """Describe the source; with ``exact`` the frame count comes from decoding."""
         n = self.count_frames() if exact or self._exact_n_frames is not None else self._container_n_frames
+        if exact and self.kind == "video" and self._container_n_frames > n:
+            warnings.warn(f"'{self.source}': decoding stopped at frame {n}, but the container reports "
+                          f"{self._container_n_frames} frames; the file may be truncated or damaged")
         height, width = self.frame_shape[:2]
         fps = self.fps
         return VideoInfo(
