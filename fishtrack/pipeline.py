@@ -184,12 +184,236 @@ def run_pick(video, *, points_path, selection: SelectionConfig = SelectionConfig
 
 
 # == analyze ================================================================================
+#: Files `run_analyze` writes into its output folder (besides the report).
+ANALYZE_OUTPUTS = ("points.csv", "kinematics.csv", "summary.json", "legacy.json", "legacy_data.txt",
+                   "points_dlc.csv")
+
+
+def _analyze_read_points(points_path, bodypart_map):
+    """A points file: fishtrack points.csv or a single-animal DeepLabCut CSV."""
+    import warnings
+
+    from fishtrack.io import dlc
+    from fishtrack.io.tables import read_points_csv
+
+    if dlc.is_dlc_csv(points_path):
+        return dlc.read_dlc_csv(points_path, bodypart_map=bodypart_map), "deeplabcut"
+    if bodypart_map:
+        warnings.warn(f"--map applies to DeepLabCut files only; '{points_path}' is a fishtrack points CSV, "
+                      f"so --map is ignored")
+    return read_points_csv(points_path), "fishtrack"
+
+
+def _analyze_select(points, selection: SelectionConfig, source):
+    """Apply --start/--end/--step to the rows of a points file (0-based, end inclusive)."""
+    from fishtrack.errors import PointsError, UsageError
+
+    if selection.step is not None and selection.step < 1:
+        raise UsageError(f"--step must be at least 1, but got {selection.step}")
+    if selection.start is not None and selection.start < 0:
+        raise UsageError(f"--start must be >= 0, but got {selection.start}")
+    frames = points["frame"].to_numpy()
+    start = selection.start or 0
+    keep = frames >= start
+    if selection.end is not None:
+        keep &= frames <= selection.end
+    if (selection.step or 1) > 1:
+        keep &= (frames - start) % selection.step == 0
+    if not keep.any():
+        raise PointsError(f"'{source}': no frame in the selection --start {start} --end {selection.end} "
+                          f"--step {selection.step} (the file has frames {int(frames.min())} to {int(frames.max())})")
+    return points.loc[keep].reset_index(drop=True)
+
+
+def _analyze_model_params(params_path):
+    from fishtrack.errors import ConfigError
+
+    if params_path is None:
+        return None
+    from fishtrack import model
+
+    reader = getattr(model, "read_model_params", None)
+    if reader is None:
+        try:
+            from fishtrack.io.params import read_model_params as reader  # noqa: F811
+        except ImportError:
+            reader = None
+    if reader is not None:
+        return reader(params_path)
+    from fishtrack.config import read_toml
+
+    values = read_toml(params_path)
+    try:
+        return model.params_from_dict(values.get("model", values), source=str(params_path))
+    except TypeError:
+        return model.params_from_dict(values.get("model", values))
+    except ConfigError:
+        raise
+
+
 def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionConfig = SelectionConfig(),
                 calibration: CalibrationConfig = CalibrationConfig(), bias=None, h1_m=None, h2_m=None,
                 params_path=None, make_report: bool = True, self_contained: bool = False,
                 smoothing: str = "auto", lateral_method: str = "path", bodypart_map=None,
-                trial_name=None, progress: bool = False):
-    raise NotImplementedError("analyze: not built yet")
+                trial_name=None, progress: bool = False, kinematics_config=None) -> Path:
+    """Points -> calibration -> kinematics (+ legacy numbers, model comparison) -> files + report.
+
+    Points come from `points_path` (fishtrack points.csv or a single-animal DeepLabCut
+    CSV, bodyparts by name or `bodypart_map`) or, without it, from tracking `video`
+    (`track_points`). Without a video, ``selection.fps`` is required. Everything is
+    computed and checked before the first file is written, and every file is written
+    atomically, so a bad input leaves `out_dir` as it was.
+
+    Writes into `out_dir`: ``points.csv``, ``kinematics.csv``, ``summary.json``,
+    ``legacy.json``, ``legacy_data.txt`` (the 2007 script's data file, 8 columns),
+    ``points_dlc.csv`` (DeepLabCut layout) and, unless ``make_report=False``,
+    ``report.html`` with ``figures/``. Returns `out_dir`.
+    """
+    import math
+    import warnings
+
+    import numpy as np
+
+    from fishtrack import __version__, calibrate, kinematics as kin_mod, legacy as legacy_mod
+    from fishtrack.config import KinematicsConfig, config_to_dict
+    from fishtrack.errors import FishtrackError, PointsError, UsageError
+    from fishtrack.io import dlc
+    from fishtrack.io.tables import write_csv, write_json, write_text
+    from fishtrack.schema import KINEMATICS_COLUMNS, POINT_COLUMNS, SUMMARY_KEYS
+
+    out_dir = Path(out_dir)
+    if video is None and points_path is None:
+        raise UsageError("analyze needs a VIDEO, or --points FILE (with --fps and a calibration)")
+    if smoothing not in kin_mod.SMOOTHING_METHODS:
+        raise UsageError(f"invalid --smoothing {smoothing!r}; must be one of {list(kin_mod.SMOOTHING_METHODS)}")
+    if lateral_method not in kin_mod.LATERAL_METHODS:
+        raise UsageError(f"invalid --lateral {lateral_method!r}; must be one of {list(kin_mod.LATERAL_METHODS)}")
+    if (h1_m is None) != (h2_m is None):
+        raise UsageError("--h1 and --h2 go together; give both")
+    if bias is not None and h1_m is not None:
+        raise UsageError("give either --bias or --h1/--h2, not both")
+    if selection.fps is not None and not (math.isfinite(selection.fps) and selection.fps > 0):
+        raise UsageError(f"--fps must be a positive number, but got {selection.fps}")
+    if out_dir.exists() and not out_dir.is_dir():
+        raise UsageError(f"--out '{out_dir}' is a file; expected a folder")
+    kin_config = kinematics_config or KinematicsConfig(smoothing=smoothing, lateral_method=lateral_method)
+
+    # -- inputs ---------------------------------------------------------------------------
+    video_info = None
+    fps = selection.fps
+    if video is not None:
+        with open_video(video, fps=selection.fps) as v:
+            video_info = v.info(exact=False)
+        if fps is None:
+            fps = video_info.fps
+    if fps is None or not (math.isfinite(fps) and fps > 0):
+        if video is None:
+            raise UsageError(f"analyze --points '{points_path}' without a VIDEO needs --fps (the frame rate "
+                             f"of the points' frames)")
+        raise UsageError(f"'{video}' has no frame rate; give --fps")
+    if points_path is not None:
+        points, points_format = _analyze_read_points(points_path, bodypart_map)
+        source = str(points_path)
+        points = _analyze_select(points, selection, source)
+    else:
+        if "track_points" not in globals():
+            raise FishtrackError("automatic tracking is not available in this version; give --points FILE")
+        points = track_points(video, selection=selection, progress=progress)  # noqa: F821 (TRACK's)
+        points_format = "tracked"
+        source = str(video)
+    points = points.copy()
+    time_from_frames = points["frame"].to_numpy(float) / fps
+    given = points["time_s"].to_numpy(float)
+    both = np.isfinite(given)
+    if both.any() and np.max(np.abs(given[both] - time_from_frames[both])) > 0.5 / fps:
+        warnings.warn(f"'{source}': its time_s disagrees with frame / fps at {fps:g} frames/s; "
+                      f"using frame / fps")
+    points["time_s"] = time_from_frames
+
+    # -- analysis (nothing is written until all of it has worked) -----------------------------------
+    cal = calibrate.compute_calibration(points, calibration, source=source)
+    world = calibrate.points_to_world(points, cal)
+    kin_df, kin_summary = kin_mod.compute_kinematics(world, fps=fps, body_length_m=calibration.body_length_m,
+                                                     config=kin_config, source=source)
+    step = int(kin_summary.get("frame_step", selection.step or 1))
+    legacy_scale = None if calibration.method == "body-width" else cal.px_per_m
+    try:
+        legacy = legacy_mod.compute_legacy(points, fps=fps, step=step, body_width_m=calibration.body_width_m,
+                                           scale_px_per_m=legacy_scale, source=source)
+    except PointsError as exc:
+        if legacy_scale is None and "scaleFactor" in str(exc):
+            legacy = legacy_mod.compute_legacy(points, fps=fps, step=step, body_width_m=calibration.body_width_m,
+                                               scale_px_per_m=cal.px_per_m, source=source)
+            legacy["scaleFactor_source"] = "fishtrack calibration (no width in the first frame)"
+        else:
+            warnings.warn(f"legacy (2007 script) numbers not computed: {exc}")
+            legacy = {"error": str(exc)}
+    legacy_text = legacy_mod.format_legacy_data(legacy) if "dataM" in legacy else ""
+
+    comparison = None
+    model_summary = {}
+    if bias is not None or h1_m is not None:
+        try:
+            from fishtrack import compare as compare_mod
+        except ImportError:
+            warnings.warn("the model comparison is not available in this version; skipped --bias / --h1 --h2")
+        else:
+            params = _analyze_model_params(params_path)
+            comparison = compare_mod.compare_with_model(kin_df, bias=bias, h1_m=h1_m, h2_m=h2_m, params=params)
+            model_summary = dict(getattr(comparison, "summary", {}) or {})
+
+    name = trial_name or Path(video if video is not None else points_path).stem
+    config = {
+        "selection": config_to_dict(selection),
+        "calibration": config_to_dict(calibration),
+        "kinematics": config_to_dict(kin_config),
+        "model": {"bias": bias, "h1_m": h1_m, "h2_m": h2_m,
+                  "params_path": str(params_path) if params_path is not None else None},
+        "make_report": make_report,
+    }
+    summary = {key: kin_summary.get(key, math.nan) for key in SUMMARY_KEYS}
+    summary["px_per_m"] = cal.px_per_m
+    summary.update({k: v for k, v in kin_summary.items() if k not in summary})
+    summary.update(model_summary)
+    summary.update({
+        "trial_name": name,
+        "calibration": cal.to_dict(),
+        "px_per_m_spread": cal.px_per_m_spread,
+        "legacy_turnRad": legacy.get("turnRad", math.nan),
+        "legacy_totalDist_m": legacy.get("totalDist", math.nan),
+        "inputs": {"video": str(video) if video is not None else None,
+                   "points": str(points_path) if points_path is not None else None,
+                   "points_format": points_format},
+        "video_info": video_info.to_dict() if video_info is not None else None,
+        "config": config,
+        "fishtrack_version": __version__,
+        "outputs": list(ANALYZE_OUTPUTS),
+    })
+    if comparison is not None:
+        summary["model"] = model_summary
+    points_out = points[list(POINT_COLUMNS)]
+    dlc_text = dlc.format_dlc_csv(points_out)
+    legacy_json = dict(legacy)
+    legacy_json["notes"] = legacy_mod.__doc__.split("\n\n")[0].replace("\n", " ")
+
+    # -- outputs ---------------------------------------------------------------------------------------
+    write_csv(points_out, out_dir / "points.csv")
+    ordered = list(KINEMATICS_COLUMNS) + [c for c in kin_df.columns if c not in KINEMATICS_COLUMNS]
+    write_csv(kin_df[ordered], out_dir / "kinematics.csv", float_format="%.9g")
+    write_json(legacy_json, out_dir / "legacy.json")
+    write_text(legacy_text, out_dir / "legacy_data.txt")
+    write_text(dlc_text, out_dir / "points_dlc.csv")
+    write_json(summary, out_dir / "summary.json")
+    if make_report:
+        try:
+            from fishtrack import report
+        except ImportError:
+            warnings.warn("the report is not available in this version; skipped report.html")
+        else:
+            report.write_trial_report(out_dir, points=points_out, kinematics=kin_df[ordered], summary=summary,
+                                      config=config, video_info=video_info, video_path=video,
+                                      comparison=comparison, legacy=legacy, self_contained=self_contained)
+    return out_dir
 
 
 # == simulate / fit-model =====================================================================

@@ -1,0 +1,774 @@
+"""Kinematics of a swimming fish from head / mid / tail points in world units.
+
+The corrected, orientation-independent version of the 2007 script's analysis (thesis
+Appendix D, Sec. 5.3), plus the swimming metrics the thesis needs (tail-beat frequency,
+the tail deflections H1 / H2 of Table 5.1, the head-tail phase).
+
+Conventions (DESIGN.md): world x right, y up, metres, seconds; angles counter-clockwise
+from +x; a left (counter-clockwise) turn has positive curvature, turn rate and turning
+radius; lateral deflection is positive to the fish's left.
+
+Pipeline of `compute_kinematics`
+--------------------------------
+1. The rows are put on a regular grid of frames (missing frames become NaN rows).
+   Interior NaN gaps of at most ``max_gap_frames`` samples are bridged by a cubic spline
+   through the keypoint's valid samples (counted in the summary); longer gaps are never
+   filled: the analysis then runs on the longest stretch without one, with a warning.
+2. Each keypoint's x(t), y(t) is smoothed (``smoothing``): the script's 4th-order
+   polynomial in centred and scaled time (``poly4``), a zero-phase Butterworth filter
+   whose cut-off is chosen by the residual-autocorrelation rule (``butter``), or a
+   smoothing spline with its smoothing chosen by generalised cross-validation
+   (``spline``). ``auto`` (the default) uses ``poly4`` for short clips whose path turns
+   less than ``auto_poly4_max_turn_deg`` (what the 2007 script did, and exact for the
+   smooth paths of its 4-14 s clips), else ``butter``.
+3. Speed, acceleration, curvature and arc length of the mid point come from that fit.
+4. The tail-beat frequency comes from the tail's lateral position in the body frame; a
+   *swimming reference* per keypoint (its trajectory with the tail beat removed) is a
+   local quadratic + two-harmonic regression over ``path_window_periods`` beat periods,
+   exact for a steady periodic beat on a smoothly curving path.
+5. Lateral deflection (``lateral_method``):
+
+   - ``path`` (default): the keypoint's signed distance from its own swimming reference,
+     measured across the body axis. A turning fish does not read as deflection, and it
+     works for a fish swimming in place in a flume.
+   - ``line``: the signed distance from a straight line fitted to the keypoint's points
+     by total least squares (orientation-free). Right only for a straight swim.
+
+The 2007 script's own numbers are in `fishtrack.legacy`.
+"""
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pandas as pd
+from numpy.polynomial import Polynomial
+from scipy import interpolate, optimize, signal
+
+from fishtrack.config import KinematicsConfig
+from fishtrack.errors import PointsError, UsageError
+from fishtrack.schema import KEYPOINTS
+
+SMOOTHING_METHODS = ("auto", "poly4", "butter", "spline")
+LATERAL_METHODS = ("path", "line")
+_GAUSS_X, _GAUSS_W = np.polynomial.legendre.leggauss(5)
+
+
+# == input checks, grid and gaps ========================================================
+def _world_columns():
+    return [f"{k}_{a}_m" for k in KEYPOINTS for a in ("x", "y")]
+
+
+def _check_inputs(world_df, fps, body_length_m, smoothing, lateral_method, source):
+    try:
+        fps = float(fps)
+    except (TypeError, ValueError):
+        raise UsageError(f"--fps must be a positive number, but got {fps!r}") from None
+    if not (math.isfinite(fps) and fps > 0):
+        raise UsageError(f"--fps must be a positive number, but got {fps}")
+    if not (body_length_m is not None and math.isfinite(float(body_length_m)) and body_length_m > 0):
+        raise UsageError(f"--body-length-m must be a positive number, but got {body_length_m}")
+    if smoothing not in SMOOTHING_METHODS:
+        raise UsageError(f"invalid --smoothing {smoothing!r}; must be one of {list(SMOOTHING_METHODS)}")
+    if lateral_method not in LATERAL_METHODS:
+        raise UsageError(f"invalid --lateral {lateral_method!r}; must be one of {list(LATERAL_METHODS)}")
+    required = ["frame", *_world_columns()]
+    missing = [c for c in required if c not in world_df.columns]
+    if missing:
+        raise PointsError(f"'{source}' lacks column(s) {missing}; expected at least {required}")
+    if len(world_df) == 0:
+        raise PointsError(f"'{source}' has no rows; expected one row per frame")
+    frames = pd.to_numeric(world_df["frame"], errors="coerce").to_numpy(float)
+    if not np.all(np.isfinite(frames)) or np.any(frames != np.round(frames)):
+        row = int(np.flatnonzero(~np.isfinite(frames) | (frames != np.round(frames)))[0])
+        raise PointsError(f"'{source}' column 'frame' row {row + 2}: expected a whole frame index, "
+                          f"but got {world_df['frame'].iloc[row]!r}")
+    d = np.diff(frames)
+    if np.any(d <= 0):
+        row = int(np.flatnonzero(d <= 0)[0]) + 1
+        raise PointsError(f"'{source}' frames are not strictly increasing: frame {int(frames[row])} "
+                          f"follows frame {int(frames[row - 1])}; expected sorted, unique frames")
+    coords = {}
+    for c in _world_columns():
+        column = world_df[c]
+        if not pd.api.types.is_numeric_dtype(column):
+            numeric = pd.to_numeric(column, errors="coerce")
+            bad = numeric.isna() & column.notna() & (column.astype(str).str.strip() != "")
+            if bad.any():
+                row = int(np.flatnonzero(bad.to_numpy())[0])
+                raise PointsError(f"'{source}' column '{c}' row {row + 2}: expected a number, "
+                                  f"but got {column.iloc[row]!r}")
+            column = numeric
+        values = column.to_numpy(float)
+        coords[c] = np.where(np.isfinite(values), values, np.nan)
+    return fps, float(body_length_m), frames.astype(np.int64), coords
+
+
+def _regular_grid(frames: np.ndarray):
+    """A regular frame grid covering `frames` (step = gcd of the differences)."""
+    if len(frames) == 1:
+        return frames.copy(), 1
+    step = int(np.gcd.reduce(np.diff(frames)))
+    grid = np.arange(frames[0], frames[-1] + 1, step, dtype=np.int64)
+    return grid, step
+
+
+def _runs(mask: np.ndarray):
+    """(start, stop) of the runs of True in a boolean array."""
+    padded = np.concatenate([[False], mask, [False]])
+    edges = np.flatnonzero(np.diff(padded.astype(np.int8)))
+    return list(zip(edges[::2], edges[1::2]))
+
+
+def _bridge(values: np.ndarray, t: np.ndarray, max_gap: int):
+    """Fill interior NaN runs of at most `max_gap` samples by a cubic spline.
+
+    Returns the filled array and a boolean mask of the filled samples. Leading and
+    trailing NaN and longer gaps stay NaN.
+    """
+    out = values.copy()
+    filled = np.zeros(len(values), bool)
+    valid = np.isfinite(values)
+    if valid.sum() < 2:
+        return out, filled
+    gaps = [(a, b) for a, b in _runs(~valid) if a > 0 and b < len(values) and b - a <= max_gap]
+    if not gaps:
+        return out, filled
+    kind = interpolate.CubicSpline(t[valid], values[valid]) if valid.sum() >= 4 else None
+    for a, b in gaps:
+        if kind is None:
+            out[a:b] = np.interp(t[a:b], t[valid], values[valid])
+        else:
+            out[a:b] = kind(t[a:b])
+        filled[a:b] = True
+    return out, filled
+
+
+# == smoothing fits ======================================================================
+class _Fit:
+    """A smoothed 1-D signal v(t) with its first two derivatives, callable on any t."""
+
+    def __init__(self, f0, f1, f2, method, cutoff_hz=math.nan):
+        self.f0, self.f1, self.f2 = f0, f1, f2
+        self.method = method
+        self.cutoff_hz = cutoff_hz
+
+
+def _fit_poly4(t, v):
+    # numpy.polynomial maps t onto [-1, 1] (centred, scaled): well conditioned for long
+    # clips, unlike the script's polyfit in absolute time (seed note 14).
+    p = Polynomial.fit(t, v, 4)
+    d1 = p.deriv(1)
+    d2 = p.deriv(2)
+    return _Fit(p, d1, d2, "poly4")
+
+
+def _fit_spline(t, v):
+    spline = interpolate.make_smoothing_spline(t, v)  # lam by generalised cross-validation
+    return _Fit(spline, spline.derivative(1), spline.derivative(2), "spline")
+
+
+def _butter_smooth(v, fs, cutoff_hz, order=2):
+    sos = signal.butter(order, cutoff_hz, btype="low", fs=fs, output="sos")
+    padlen = min(len(v) - 1, 3 * (2 * len(sos) + 1) * 4)
+    return signal.sosfiltfilt(sos, v, padtype="odd", padlen=padlen)
+
+
+def _residual_autocorrelation_cutoff(signals, fs):
+    """Butterworth cut-off whose residuals look most like white noise.
+
+    The residual-autocorrelation rule (Challis 1999) that Kinovea uses: for each
+    candidate cut-off, filter, take the residuals ``raw - filtered``, and score them by
+    the sum of their squared autocorrelation coefficients over the first lags; the
+    cut-off with the lowest score leaves residuals that are closest to white noise.
+    The score is summed over all `signals` (x and y of one keypoint).
+    """
+    n = len(signals[0])
+    duration = (n - 1) / fs
+    f_lo = max(0.5 / duration, 0.01 * fs)
+    f_hi = 0.45 * fs
+    if not f_hi > f_lo:
+        return f_hi
+    n_lags = max(1, min(10, n // 4))
+    best, best_score = f_hi, math.inf
+    for fc in np.geomspace(f_lo, f_hi, 40):
+        score = 0.0
+        for v in signals:
+            r = v - _butter_smooth(v, fs, fc)
+            r = r - r.mean()
+            denom = float(np.dot(r, r))
+            if denom <= 1e-30:
+                continue
+            acf = np.array([np.dot(r[:-k], r[k:]) for k in range(1, n_lags + 1)]) / denom
+            score += float(np.sum(acf ** 2))
+        if score < best_score:
+            best, best_score = fc, score
+    return float(best)
+
+
+def _fit_butter(t, v, fs, cutoff_hz):
+    smoothed = _butter_smooth(v, fs, cutoff_hz)
+    spline = interpolate.CubicSpline(t, smoothed)
+    return _Fit(spline, spline.derivative(1), spline.derivative(2), "butter", cutoff_hz)
+
+
+def _path_turn_deg(fit_x, fit_y, t):
+    """Total change of direction of a fitted path, degrees."""
+    dx, dy = fit_x.f1(t), fit_y.f1(t)
+    angle = np.unwrap(np.arctan2(dy, dx))
+    return float(np.degrees(np.ptp(angle)))
+
+
+def _fit_keypoints(t, xy, fs, smoothing, config):
+    """Smooth every keypoint's x(t), y(t). Returns (fits dict, method used, cutoff)."""
+    method = smoothing
+    if method == "auto":
+        method = "butter"
+        if len(t) <= config.auto_poly4_max_frames:
+            fx, fy = _fit_poly4(t, xy["mid"][0]), _fit_poly4(t, xy["mid"][1])
+            if _path_turn_deg(fx, fy, t) <= config.auto_poly4_max_turn_deg:
+                method = "poly4"
+    fits = {}
+    cutoffs = []
+    for k in KEYPOINTS:
+        x, y = xy[k]
+        if method == "poly4":
+            fits[k] = (_fit_poly4(t, x), _fit_poly4(t, y))
+        elif method == "spline":
+            fits[k] = (_fit_spline(t, x), _fit_spline(t, y))
+        else:
+            cutoff = config.butter_cutoff_hz
+            if cutoff is None:
+                cutoff = _residual_autocorrelation_cutoff([x, y], fs)
+            elif not 0 < cutoff < fs / 2:
+                raise UsageError(f"butter_cutoff_hz must lie in (0, {fs / 2:g}) Hz (half the frame rate), "
+                                 f"but got {cutoff}")
+            cutoffs.append(cutoff)
+            fits[k] = (_fit_butter(t, x, fs, cutoff), _fit_butter(t, y, fs, cutoff))
+    mid_cutoff = cutoffs[1] if cutoffs else math.nan
+    return fits, method, mid_cutoff
+
+
+def _arc_length(fit_x, fit_y, t):
+    """Cumulative arc length at each t (from t[0]), by 5-point Gauss-Legendre per interval."""
+    a, b = t[:-1], t[1:]
+    half = (b - a) / 2
+    nodes = (a + b)[:, None] / 2 + half[:, None] * _GAUSS_X[None, :]
+    speed = np.hypot(fit_x.f1(nodes), fit_y.f1(nodes))
+    pieces = (speed * _GAUSS_W[None, :]).sum(axis=1) * half
+    return np.concatenate([[0.0], np.cumsum(pieces)])
+
+
+# == tail beat: frequency, sinusoid fits, peaks ===========================================
+def _sinusoid_fit(t, s, f_hz):
+    """Least-squares ``c0 + c1 t + a cos(wt) + b sin(wt)``: (amplitude, phase_rad, r2).
+
+    The phase ``theta`` is that of ``A cos(w t - theta)``: a later peak has a larger theta.
+    """
+    tc = t - t.mean()
+    w = 2 * math.pi * f_hz
+    design = np.column_stack([np.ones_like(tc), tc, np.cos(w * t), np.sin(w * t)])
+    coef, *_ = np.linalg.lstsq(design, s, rcond=None)
+    trend = design[:, :2] @ coef[:2]
+    detrended = s - trend
+    resid = s - design @ coef
+    denom = float(np.dot(detrended, detrended))
+    r2 = 1.0 - float(np.dot(resid, resid)) / denom if denom > 0 else 0.0
+    return float(math.hypot(coef[2], coef[3])), float(math.atan2(coef[3], coef[2])), r2
+
+
+def estimate_frequency(t, s, *, min_cycles: float = 1.5, min_r2: float = 0.2):
+    """Dominant frequency of an oscillating signal, to a small fraction of an FFT bin.
+
+    A Hann-windowed, 8x zero-padded FFT of the linearly detrended signal finds the peak;
+    the frequency is then refined by maximising the share of variance explained by a
+    least-squares sinusoid (with mean and trend), which is unbiased for a sinusoid even
+    over few cycles.
+
+    Parameters
+    ----------
+    t : ndarray of shape (N,)
+        Uniformly spaced times, s.
+    s : ndarray of shape (N,)
+        The signal (finite).
+    min_cycles : float
+        Fewer cycles than this in the record: NaN.
+    min_r2 : float
+        The sinusoid must explain at least this share of the detrended variance.
+
+    Returns
+    -------
+    f_hz : float
+        NaN when the signal does not oscillate clearly.
+    r2 : float
+        Share of variance the sinusoid explains.
+    """
+    n = len(t)
+    if n < 6:
+        return math.nan, 0.0
+    dt = float(np.median(np.diff(t)))
+    fs = 1.0 / dt
+    duration = n * dt
+    s = np.asarray(s, float)
+    detr = signal.detrend(s)
+    scale = float(np.max(np.abs(s - np.mean(s)))) if n else 0.0
+    if not np.std(detr) > 1e-9 * max(scale, 1e-300) or not np.std(detr) > 0:
+        return math.nan, 0.0
+    nfft = int(2 ** math.ceil(math.log2(8 * n)))
+    spectrum = np.abs(np.fft.rfft(detr * np.hanning(n), nfft))
+    freqs = np.fft.rfftfreq(nfft, dt)
+    allowed = (freqs >= min_cycles / duration * 0.8) & (freqs < fs / 2)
+    if not allowed.any():
+        return math.nan, 0.0
+    i = int(np.flatnonzero(allowed)[np.argmax(spectrum[allowed])])
+    f0 = float(freqs[i])
+    df = fs / nfft
+
+    def cost(f):
+        return -_sinusoid_fit(t, s, f)[2]
+
+    lo, hi = max(f0 - 2 * df, df * 0.5), min(f0 + 2 * df, fs / 2)
+    result = optimize.minimize_scalar(cost, bounds=(lo, hi), method="bounded",
+                                      options={"xatol": 1e-7 * f0})
+    f_hz = float(result.x)
+    r2 = -float(result.fun)
+    if f_hz * duration < min_cycles or r2 < min_r2:
+        return math.nan, r2
+    return f_hz, r2
+
+
+def _peaks(s, period_samples):
+    """Sub-sample values of the interior maxima and minima of `s` (parabolic interpolation)."""
+    distance = max(1, int(0.6 * period_samples))
+    p2p = float(np.percentile(s, 95) - np.percentile(s, 5))
+    prominence = 0.2 * p2p if p2p > 0 else None
+
+    def refine(idx, sign):
+        out = []
+        for i in idx:
+            if 0 < i < len(s) - 1:
+                a, b, c = s[i - 1], s[i], s[i + 1]
+                denom = a - 2 * b + c
+                out.append(b - (a - c) ** 2 / (8 * denom) if denom != 0 else b)
+        return np.asarray(out)
+
+    maxima, _ = signal.find_peaks(s, distance=distance, prominence=prominence)
+    minima, _ = signal.find_peaks(-s, distance=distance, prominence=prominence)
+    return refine(maxima, 1), refine(minima, -1)
+
+
+# == swimming reference (tail beat removed) ==================================================
+def _harmonic_trend(s, fs, f_hz, window_periods, *, degree=2, n_harmonics=2):
+    """Trend of `s` (and its slope) with a periodic beat at `f_hz` removed.
+
+    At each sample, fit ``poly(tau) + sum_k a_k cos(k w tau) + b_k sin(k w tau)`` by least
+    squares over a window of `window_periods` periods (tau = time from that sample); the
+    trend is the polynomial's value, the slope its derivative at tau = 0. On uniform
+    samples the interior estimate is a fixed linear filter; near the ends the window stops
+    at the record's edge and is fitted one sided.
+
+    Returns
+    -------
+    trend, slope : ndarray of shape (N,)
+    """
+    n = len(s)
+    w = 2 * math.pi * f_hz / fs  # rad per sample
+    m = int(round(window_periods * fs / f_hz))
+    n_params = degree + 1 + 2 * n_harmonics
+    m = max(m, n_params + 4)
+    if m % 2 == 0:
+        m += 1
+    m = min(m, n if n % 2 else n - 1) if m > n else m
+    half = m // 2
+
+    def design(tau):
+        cols = [tau ** p for p in range(degree + 1)]
+        for k in range(1, n_harmonics + 1):
+            cols += [np.cos(k * w * tau), np.sin(k * w * tau)]
+        return np.column_stack(cols)
+
+    trend = np.empty(n)
+    slope = np.empty(n)
+    if m >= n:  # short record: one window, every sample its own centre
+        idx = np.arange(n, dtype=float)
+        for i in range(n):
+            pinv = np.linalg.pinv(design(idx - i))
+            trend[i] = pinv[0] @ s
+            slope[i] = pinv[1] @ s * fs
+        return trend, slope
+    tau = np.arange(-half, half + 1, dtype=float)
+    pinv = np.linalg.pinv(design(tau))
+    # correlate with the first two rows of the pseudo-inverse (a fixed FIR filter)
+    trend[half:n - half] = np.correlate(s, pinv[0], mode="valid")
+    slope[half:n - half] = np.correlate(s, pinv[1], mode="valid") * fs
+    base = np.arange(m, dtype=float)
+    for i in list(range(half)) + list(range(n - half, n)):
+        start = 0 if i < half else n - m
+        p = np.linalg.pinv(design(base - (i - start)))
+        seg = s[start:start + m]
+        trend[i] = p[0] @ seg
+        slope[i] = p[1] @ seg * fs
+    return trend, slope
+
+
+def _tls_line(x, y):
+    """Centroid and unit direction of the total-least-squares line, and its singular values."""
+    c = np.array([x.mean(), y.mean()])
+    pts = np.column_stack([x, y]) - c
+    _, sv, vt = np.linalg.svd(pts, full_matrices=False)
+    return c, vt[0], sv
+
+
+def _unit(vx, vy):
+    norm = np.hypot(vx, vy)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return vx / norm, vy / norm
+
+
+def _cross(ax, ay, bx, by):
+    return ax * by - ay * bx
+
+
+# == circle fit ================================================================================
+def fit_circle(x, y):
+    """Geometric least-squares circle through points: (xc, yc, radius), radius inf if straight.
+
+    Starts from the algebraic (Kasa) fit and minimises the orthogonal distances.
+    """
+    x = np.asarray(x, float)
+    y = np.asarray(y, float)
+    xm, ym = x.mean(), y.mean()
+    u, v = x - xm, y - ym
+    extent = float(np.hypot(np.ptp(u), np.ptp(v)))
+    if not extent > 0:
+        return math.nan, math.nan, math.nan
+    us, vs = u / extent, v / extent
+    design = np.column_stack([us, vs, np.ones_like(us)])
+    rhs = -(us ** 2 + vs ** 2)
+    coef, *_ = np.linalg.lstsq(design, rhs, rcond=None)
+    d_, e_, f_ = coef
+    xc0, yc0 = -d_ / 2, -e_ / 2
+    r0_sq = xc0 ** 2 + yc0 ** 2 - f_
+    if not (np.isfinite(r0_sq) and r0_sq > 0) or math.sqrt(r0_sq) > 1e4:
+        return math.inf, math.inf, math.inf
+
+    def residuals(p):
+        return np.hypot(us - p[0], vs - p[1]) - p[2]
+
+    res = optimize.least_squares(residuals, [xc0, yc0, math.sqrt(r0_sq)], method="lm")
+    xc, yc, r = res.x
+    if not np.isfinite(r) or abs(r) > 1e4:
+        return math.inf, math.inf, math.inf
+    return float(xc * extent + xm), float(yc * extent + ym), float(abs(r) * extent)
+
+
+# == the analysis =============================================================================
+def compute_kinematics(world_df: pd.DataFrame, *, fps: float, body_length_m: float,
+                       smoothing: str | None = None, lateral_method: str | None = None,
+                       config: KinematicsConfig | None = None, source: str = "points table"):
+    """Kinematics of one trial from world-unit points.
+
+    Parameters
+    ----------
+    world_df : DataFrame
+        One row per frame with ``frame`` and ``{head,mid,tail}_{x,y}_m`` (x right, y up,
+        metres), e.g. from `fishtrack.calibrate.points_to_world`. Other columns are ignored.
+        Frames must be strictly increasing; missing frames and NaN points are gaps.
+    fps : float
+        Frame rate of ``frame``, Hz. ``time_s = frame / fps``.
+    body_length_m : float
+        For the ``_bl`` quantities.
+    smoothing : {'auto', 'poly4', 'butter', 'spline'}, optional
+        Trajectory smoothing (default: ``config.smoothing``, 'auto').
+    lateral_method : {'path', 'line'}, optional
+        Reference of the lateral deflection (default: ``config.lateral_method``, 'path').
+    config : KinematicsConfig, optional
+    source : str
+        Name of the input for messages.
+
+    Returns
+    -------
+    kinematics : DataFrame
+        One row per frame of the regular frame grid; the columns of
+        `fishtrack.schema.KINEMATICS_COLUMNS` and more (see the README, "Output files").
+        Rows outside the analysed stretch have NaN kinematics.
+    summary : dict
+        The kinematics keys of `fishtrack.schema.SUMMARY_KEYS` (all but ``px_per_m``) and
+        more: ``tail_beat_r2``, ``turn_radius_curvature_m``, ``smoothing_used``, ...
+
+    Raises
+    ------
+    PointsError
+        Missing columns, unsorted frames, a keypoint missing in every frame, or fewer
+        usable frames than ``config.min_frames``.
+    UsageError
+        Bad fps, body length or method names.
+
+    Notes
+    -----
+    Curvature of the mid path ``k = (x'y'' - y'x'') / (x'^2 + y'^2)^1.5`` (the script's
+    numerator ``x'y' - y'x''`` is wrong, seed note 9). Distance, speed and acceleration are
+    stamped at the sample they belong to (the script stamps them one sample early, seed
+    note 6). Heading is ``atan2(dy, dx)`` from mid to head, unwrapped (the script's
+    ``atan2(dX, dY)`` in image axes is measured from image +y and never unwrapped, seed
+    note 12).
+
+    The tail deflections H1 and H2 (Table 5.1) are the mean peak excursions to the right
+    (H1) and to the left (H2) of the tail's *body-frame offset*: its signed distance from
+    the swimming reference of the mid point, across the mean body axis. Unlike the lateral
+    deflection, this keeps the mean offset of an asymmetric (biased) tail beat, which is
+    what the model's H1 / H2 describe (Sec. 2.3). ``tail_amplitude_m = (H1 + H2) / 2``,
+    half the mean peak-to-peak excursion; ``head_amplitude_m`` likewise from the head's
+    lateral deflection.
+    """
+    config = config or KinematicsConfig()
+    smoothing = smoothing or config.smoothing
+    lateral_method = lateral_method or config.lateral_method
+    fps, body_length_m, frames, coords = _check_inputs(world_df, fps, body_length_m, smoothing,
+                                                        lateral_method, source)
+    grid, step = _regular_grid(frames)
+    n_grid = len(grid)
+    pos = np.searchsorted(grid, frames)
+    time_s = grid / fps
+    values = {}
+    for c, v in coords.items():
+        full = np.full(n_grid, np.nan)
+        full[pos] = v
+        values[c] = full
+
+    present = {k: np.isfinite(values[f"{k}_x_m"]) & np.isfinite(values[f"{k}_y_m"]) for k in KEYPOINTS}
+    for k in KEYPOINTS:
+        if not present[k].any():
+            raise PointsError(f"'{source}': the {k} point is missing (NaN) in every one of the {len(frames)} "
+                              f"frames; expected at least {config.min_frames} frames with a {k} point")
+    missing_any = ~np.logical_and.reduce([present[k] for k in KEYPOINTS])
+    n_missing = int(missing_any.sum())
+
+    # bridge short gaps (never zero-fill)
+    bridged_any = np.zeros(n_grid, bool)
+    for k in KEYPOINTS:
+        ok = present[k]
+        for a in ("x", "y"):
+            c = f"{k}_{a}_m"
+            v = np.where(ok, values[c], np.nan)
+            values[c], filled = _bridge(v, time_s, config.max_gap_frames)
+            bridged_any |= filled
+    complete = np.logical_and.reduce([np.isfinite(values[c]) for c in _world_columns()])
+    runs = _runs(complete)
+    if not runs:
+        raise PointsError(f"'{source}': no frame has all of head, mid and tail; expected at least "
+                          f"{config.min_frames} frames with all three points")
+    a0, b0 = max(runs, key=lambda r: r[1] - r[0])
+    n_used = b0 - a0
+    if n_used < config.min_frames:
+        raise PointsError(
+            f"'{source}': only {n_used} consecutive usable frame(s) (frames {grid[a0]}-{grid[b0 - 1]}); "
+            f"expected at least {config.min_frames} for the trajectory fits"
+        )
+    if len(runs) > 1:
+        left_out = int(complete.sum()) - n_used
+        warnings.warn(f"'{source}': gaps longer than {config.max_gap_frames} frames split the clip; "
+                      f"analysing frames {grid[a0]}-{grid[b0 - 1]} and leaving {left_out} other usable "
+                      f"frame(s) out")
+    win = slice(a0, b0)
+    t = time_s[win]
+    fs = fps / step
+    xy = {k: (values[f"{k}_x_m"][win], values[f"{k}_y_m"][win]) for k in KEYPOINTS}
+
+    # -- trajectory fits -------------------------------------------------------------------
+    fits, method_used, cutoff_hz = _fit_keypoints(t, xy, fs, smoothing, config)
+    fx, fy = fits["mid"]
+    vx, vy, ax, ay = fx.f1(t), fy.f1(t), fx.f2(t), fy.f2(t)
+    speed = np.hypot(vx, vy)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        accel_t = (vx * ax + vy * ay) / speed
+        curvature = (vx * ay - vy * ax) / speed ** 3
+    curvature = np.where(speed >= config.min_speed_bl_per_s * body_length_m, curvature, np.nan)
+    distance = _arc_length(fx, fy, t)
+    duration = float(t[-1] - t[0])
+    other = {}
+    for k in KEYPOINTS:
+        kx, ky = fits[k]
+        kvx, kvy, kax, kay = kx.f1(t), ky.f1(t), kx.f2(t), ky.f2(t)
+        kspeed = np.hypot(kvx, kvy)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            kacc = (kvx * kax + kvy * kay) / kspeed
+        other[k] = (kspeed, _arc_length(kx, ky, t), kacc)
+
+    # -- body axis, tail beat -----------------------------------------------------------------
+    hx, hy = xy["head"]
+    mx, my = xy["mid"]
+    tx, ty = xy["tail"]
+    heading_raw = np.unwrap(np.arctan2(hy - my, hx - mx))
+    ux, uy = _unit(hx - mx, hy - my)
+    body_signal = _cross(ux, uy, tx - mx, ty - my)  # tail left of the head-mid axis
+    f_prov, _ = estimate_frequency(t, body_signal, min_cycles=config.min_beat_cycles, min_r2=config.min_beat_r2)
+
+    refs = {}
+    if np.isfinite(f_prov):
+        for k in KEYPOINTS:
+            rx, _ = _harmonic_trend(xy[k][0], fs, f_prov, config.path_window_periods)
+            ry, _ = _harmonic_trend(xy[k][1], fs, f_prov, config.path_window_periods)
+            refs[k] = (rx, ry)
+        heading_smooth, turn_rate = _harmonic_trend(heading_raw, fs, f_prov, config.path_window_periods)
+    else:
+        for k in KEYPOINTS:
+            kx, ky = fits[k]
+            refs[k] = (kx.f0(t), ky.f0(t))
+        h_fit = {"poly4": _fit_poly4, "spline": _fit_spline}.get(method_used)
+        if h_fit is None:
+            h_fit_obj = _fit_butter(t, heading_raw, fs, cutoff_hz if np.isfinite(cutoff_hz) else fs / 4)
+        else:
+            h_fit_obj = h_fit(t, heading_raw)
+        heading_smooth, turn_rate = h_fit_obj.f0(t), h_fit_obj.f1(t)
+    # mean body axis (tail beat removed): head reference - mid reference
+    bx, by = _unit(refs["head"][0] - refs["mid"][0], refs["head"][1] - refs["mid"][1])
+    nlx, nly = -by, bx  # left normal
+
+    lateral = {}
+    if lateral_method == "path":
+        for k in KEYPOINTS:
+            lateral[k] = (xy[k][0] - refs[k][0]) * nlx + (xy[k][1] - refs[k][1]) * nly
+    else:
+        mean_axis = np.array([np.nanmean(bx), np.nanmean(by)])
+        mean_axis /= np.linalg.norm(mean_axis)
+        for k in KEYPOINTS:
+            c, d, sv = _tls_line(*xy[k])
+            if not (sv[0] > 2 * sv[1]):  # not line-like (e.g. swimming in place): the body axis
+                d = mean_axis
+            if float(np.dot(d, mean_axis)) < 0:
+                d = -d
+            lateral[k] = _cross(d[0], d[1], xy[k][0] - c[0], xy[k][1] - c[1])
+    tail_offset = (tx - refs["mid"][0]) * nlx + (ty - refs["mid"][1]) * nly
+
+    f_tb, r2 = (math.nan, 0.0)
+    if np.isfinite(f_prov):
+        f_tb, r2 = estimate_frequency(t, lateral["tail"], min_cycles=config.min_beat_cycles,
+                                      min_r2=config.min_beat_r2)
+        if not np.isfinite(f_tb):
+            f_tb, r2 = f_prov, _sinusoid_fit(t, lateral["tail"], f_prov)[2]
+    if np.isfinite(f_tb):
+        period = fs / f_tb
+        maxima, minima = _peaks(tail_offset, period)
+        h2 = float(np.mean(maxima)) if len(maxima) else math.nan
+        h1 = float(-np.mean(minima)) if len(minima) else math.nan
+        tail_amp = (h1 + h2) / 2
+        head_max, head_min = _peaks(lateral["head"], period)
+        head_amp = (float(np.mean(head_max)) - float(np.mean(head_min))) / 2 if len(head_max) and len(head_min) \
+            else math.nan
+        mid_max, mid_min = _peaks(lateral["mid"], period)
+        mid_amp = (float(np.mean(mid_max)) - float(np.mean(mid_min))) / 2 if len(mid_max) and len(mid_min) \
+            else math.nan
+        _, th_head, _ = _sinusoid_fit(t, lateral["head"], f_tb)
+        _, th_tail, _ = _sinusoid_fit(t, lateral["tail"], f_tb)
+        phase = math.degrees(th_tail - th_head)
+        phase = (phase + 180.0) % 360.0 - 180.0
+        if phase == -180.0:
+            phase = 180.0
+        n_peaks = int(len(maxima) + len(minima))
+    else:
+        warnings.warn(f"'{source}': no clear tail beat (fewer than {config.min_beat_cycles} cycles, or the "
+                      f"tail does not oscillate); tail-beat frequency, amplitudes and phase are NaN")
+        h1 = h2 = tail_amp = head_amp = mid_amp = phase = math.nan
+        n_peaks = 0
+
+    # -- turning ------------------------------------------------------------------------------------
+    xc, yc, radius = fit_circle(refs["mid"][0], refs["mid"][1])
+    turn_deg = _path_turn_deg(fx, fy, t)
+    if np.isfinite(radius):
+        side = np.nanmean(_cross(vx, vy, xc - fx.f0(t), yc - fy.f0(t)))
+        radius = math.copysign(radius, side) if side != 0 else radius
+    mean_curv = float(np.nanmean(curvature)) if np.isfinite(curvature).any() else math.nan
+    # 1/mean curvature; a path that turns by less than a microradian in all is straight
+    straight = not np.isfinite(mean_curv) or abs(mean_curv) * float(distance[-1]) < 1e-6
+    radius_curv = math.inf if straight else 1.0 / mean_curv
+    heading_change = float(heading_smooth[-1] - heading_smooth[0])
+    mean_turn_rate_deg = math.degrees(heading_change / duration) if duration > 0 else math.nan
+
+    # -- table ---------------------------------------------------------------------------------------
+    def full(win_values):
+        out = np.full(n_grid, np.nan)
+        out[win] = win_values
+        return out
+
+    kin = {"frame": grid, "time_s": time_s}
+    for c in _world_columns():
+        kin[c] = values[c]
+    for k in KEYPOINTS:
+        kin[f"{k}_lateral_m"] = full(lateral[k])
+    kin["heading_rad"] = full(heading_raw)
+    kin["speed_m_per_s"] = full(speed)
+    kin["curvature_per_m"] = full(curvature)
+    kin["tail_offset_m"] = full(tail_offset)
+    kin["heading_fit_rad"] = full(heading_smooth)
+    kin["turn_rate_rad_per_s"] = full(turn_rate)
+    kin["turn_rate_deg_per_s"] = full(np.degrees(turn_rate))
+    kin["distance_m"] = full(distance)
+    kin["speed_bl_per_s"] = full(speed / body_length_m)
+    kin["accel_m_per_s2"] = full(accel_t)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        kin["turn_radius_m"] = full(1.0 / curvature)
+        kin["turn_radius_bl"] = full(1.0 / curvature / body_length_m)
+    kin["mid_vx_m_per_s"] = full(vx)
+    kin["mid_vy_m_per_s"] = full(vy)
+    kin["mid_ax_m_per_s2"] = full(ax)
+    kin["mid_ay_m_per_s2"] = full(ay)
+    for k in KEYPOINTS:
+        kin[f"{k}_distance_m"] = full(other[k][1])
+        kin[f"{k}_speed_m_per_s"] = full(other[k][0])
+        kin[f"{k}_accel_m_per_s2"] = full(other[k][2])
+    for k in KEYPOINTS:
+        kx, ky = fits[k]
+        kin[f"{k}_fit_x_m"] = full(kx.f0(t))
+        kin[f"{k}_fit_y_m"] = full(ky.f0(t))
+        kin[f"{k}_ref_x_m"] = full(refs[k][0])
+        kin[f"{k}_ref_y_m"] = full(refs[k][1])
+    kin["missing"] = missing_any
+    kin["bridged"] = bridged_any
+    analysed = np.zeros(n_grid, bool)
+    analysed[win] = True
+    kin["analysed"] = analysed
+    kinematics = pd.DataFrame(kin)
+
+    summary = {
+        "fps": fps,
+        "n_frames": int(n_grid),
+        "n_frames_missing": n_missing,
+        "body_length_m": body_length_m,
+        "tail_beat_hz": f_tb,
+        "tail_amplitude_m": tail_amp,
+        "tail_h1_m": h1,
+        "tail_h2_m": h2,
+        "head_amplitude_m": head_amp,
+        "head_tail_phase_deg": phase,
+        "distance_m": float(distance[-1]),
+        "mean_speed_m_per_s": float(distance[-1] / duration) if duration > 0 else math.nan,
+        "mean_speed_bl_per_s": float(distance[-1] / duration / body_length_m) if duration > 0 else math.nan,
+        "turn_radius_m": radius,
+        "turn_radius_bl": radius / body_length_m,
+        "mean_turn_rate_deg_per_s": mean_turn_rate_deg,
+        # more
+        "frame_step": int(step),
+        "n_frames_bridged": int(bridged_any[missing_any].sum()),
+        "n_frames_analysed": int(n_used),
+        "first_frame_analysed": int(grid[a0]),
+        "last_frame_analysed": int(grid[b0 - 1]),
+        "duration_s": duration,
+        "smoothing_used": method_used,
+        "butter_cutoff_hz": cutoff_hz,
+        "lateral_method": lateral_method,
+        "tail_beat_r2": r2,
+        "n_tail_peaks": n_peaks,
+        "mid_amplitude_m": mid_amp,
+        "tail_amplitude_bl": tail_amp / body_length_m,
+        "turn_radius_curvature_m": radius_curv,
+        "turn_radius_curvature_bl": radius_curv / body_length_m,
+        "mean_curvature_per_m": mean_curv,
+        "path_turn_deg": turn_deg,
+        "heading_change_deg": math.degrees(heading_change),
+        "turn_centre_x_m": xc,
+        "turn_centre_y_m": yc,
+        "max_speed_m_per_s": float(np.max(speed)),
+    }
+    return kinematics, summary
