@@ -306,7 +306,18 @@ def _add_synth(sub):
 def _cmd_fit_model(args):
     from fishtrack import pipeline
 
-    pipeline.run_fit_model(args.trials, out=args.out, params_path=args.params)
+    factors = None
+    if args.factors:
+        factors = [f.strip() for f in args.factors.split(",") if f.strip()]
+    result = pipeline.run_fit_model(args.trials, out=args.out, params_path=args.params, factors=factors,
+                                    holdout=args.holdout)
+    print(f"fitted on {len(result.fit_trials)} trial(s); rms position residual {result.cost:.4f} m")
+    for name, value in result.factors.items():
+        print(f"  {name:>20} = {value:.4g} +/- {result.std[name]:.2g}")
+    for label, errors in (("fit", result.train), ("held out", result.heldout)):
+        for name, pct in errors.items():
+            print(f"  {label:>9}: {name}: rms error {pct:.2f} % of distance")
+    print(f"wrote {args.out}")
 
 
 def _add_fit_model(sub):
@@ -314,6 +325,11 @@ def _add_fit_model(sub):
     p.add_argument("trials", nargs="+", metavar="TRIAL_DIR", help="folders written by `analyze` with --bias")
     p.add_argument("--out", required=True, help="output MODEL.toml")
     p.add_argument("--params", default=None, help="starting parameters TOML")
+    p.add_argument("--factors", default=None, metavar="NAME,...",
+                   help="factors to fit: inertia, surge_drag, sway_drag, rot_drag, rot_inertia, deflection "
+                        "(default inertia,surge_drag,rot_drag)")
+    p.add_argument("--holdout", action="append", default=None, metavar="TRIAL_DIR",
+                   help="a trial to judge but not fit (repeatable; default: leave-one-out cross-validation)")
     p.set_defaults(func=_cmd_fit_model)
 
 

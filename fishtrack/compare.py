@@ -1,0 +1,480 @@
+"""Measured versus simulated trajectories: alignment, errors, and fitted corrections.
+
+`compare_with_model` runs the swimmer model (`fishtrack.model.simulate`) from a trial's
+measured initial pose, on the measured times, and reports the errors of Table 5.2:
+the RMS of the position error in metres, and as a percentage of the distance travelled
+along the measured trajectory. `fit_corrections` fits the model's correction factors
+(translational inertia, surge / sway drag, rotational drag, optionally the deflection
+factor) to a set of trials by least squares, with uncertainties and the error on trials
+left out of the fit.
+
+Conventions: the measured centre of mass is the ``mid`` point (the thesis's Sec. 5.3);
+positions in metres, world frame (x right, y up); headings counter-clockwise.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+from scipy import optimize
+
+from fishtrack.errors import ModelError, PointsError
+from fishtrack.model.bias import bias_to_deflections, measured_to_deflections
+from fishtrack.model.params import ModelParams
+from fishtrack.model.simulate import simulate
+from fishtrack.model.thrust import thrust_components
+
+#: Correction factors `fit_corrections` can fit (fields of `ModelParams`).
+FIT_FACTORS = {"inertia": "inertia_factor", "surge_drag": "surge_drag_factor", "sway_drag": "sway_drag_factor",
+               "rot_drag": "rot_drag_factor", "rot_inertia": "rot_inertia_factor",
+               "deflection": "deflection_factor"}
+DEFAULT_FIT = ("inertia", "surge_drag", "rot_drag")
+
+
+@dataclass(frozen=True)
+class ComparisonResult:
+    """One trial against the model.
+
+    Attributes
+    ----------
+    summary : dict
+        ``model_rms_error_m``, ``model_rms_error_pct`` (Table 5.2), ``model_heading_rms_deg``,
+        ``model_final_error_m``, ``model_distance_m`` (the distance the percentage uses),
+        ``model_bias``, ``model_h1_m``, ``model_h2_m``, ``model_input`` ('bias' | 'h1h2'),
+        ``model_thrust_n`` (mean forward thrust of the run), ``model_n_samples``.
+    simulated : DataFrame
+        `schema.SIM_COLUMNS` on the measured times (plus ``frame``).
+    measured : DataFrame
+        ``time_s, x_m, y_m, heading_rad`` used for the comparison (NaN where missing),
+        plus ``error_m`` (position error per sample).
+    params : ModelParams
+    """
+
+    summary: dict
+    simulated: pd.DataFrame
+    measured: pd.DataFrame
+    params: ModelParams
+
+
+def _column(df, names, source):
+    for n in names:
+        if n in df.columns:
+            return pd.to_numeric(df[n], errors="coerce").to_numpy(float)
+    raise PointsError(f"'{source}': expected a column {' or '.join(repr(n) for n in names)}, "
+                      f"but the kinematics table has {list(df.columns)[:12]}")
+
+
+def measured_track(kinematics_df: pd.DataFrame, *, source: str = "kinematics") -> pd.DataFrame:
+    """The measured trajectory the model is compared with.
+
+    Position: ``mid_x_m, mid_y_m`` (the mid body stands for the centre of mass, Sec. 5.3).
+    Heading: ``heading_smooth_rad`` when present (tail beat removed), else ``heading_rad``.
+    Rows outside the analysed stretch (``analysed`` False) become NaN.
+    """
+    t = _column(kinematics_df, ["time_s"], source)
+    x = _column(kinematics_df, ["mid_x_m"], source)
+    y = _column(kinematics_df, ["mid_y_m"], source)
+    h = _column(kinematics_df, ["heading_smooth_rad", "heading_rad"], source)
+    if "analysed" in kinematics_df.columns:
+        bad = ~kinematics_df["analysed"].to_numpy(bool)
+        x, y, h = (np.where(bad, np.nan, a) for a in (x, y, h))
+    out = pd.DataFrame({"time_s": t, "x_m": x, "y_m": y, "heading_rad": h})
+    if "frame" in kinematics_df.columns:
+        out.insert(0, "frame", kinematics_df["frame"].to_numpy())
+    return out
+
+
+def _initial_state(kin: pd.DataFrame, track: pd.DataFrame, initial_velocity: str, source: str):
+    ok = np.isfinite(track["x_m"]) & np.isfinite(track["y_m"]) & np.isfinite(track["heading_rad"])
+    if ok.sum() < 2:
+        raise PointsError(f"'{source}': expected at least 2 frames with a position and heading to compare "
+                          f"with the model, but got {int(ok.sum())}")
+    i0 = int(np.flatnonzero(ok.to_numpy())[0])
+    x0, y0 = float(track["x_m"].iloc[i0]), float(track["y_m"].iloc[i0])
+    # the smooth fit removes click noise from the starting point when it exists
+    if "mid_fit_x_m" in kin.columns and np.isfinite(kin["mid_fit_x_m"].iloc[i0]):
+        x0, y0 = float(kin["mid_fit_x_m"].iloc[i0]), float(kin["mid_fit_y_m"].iloc[i0])
+    u0 = 0.0
+    if initial_velocity == "measured" and "speed_m_per_s" in kin.columns:
+        s = float(pd.to_numeric(kin["speed_m_per_s"], errors="coerce").iloc[i0])
+        u0 = s if math.isfinite(s) else 0.0
+    elif initial_velocity not in ("measured", "rest"):
+        raise ModelError(f"initial_velocity: expected 'measured' or 'rest', but got {initial_velocity!r}")
+    return i0, x0, y0, float(track["heading_rad"].iloc[i0]), u0
+
+
+def distance_travelled_m(track: pd.DataFrame, *, kinematics_df: pd.DataFrame | None = None,
+                         beat_hz: float = 2.0) -> float:
+    """Distance along the measured trajectory, m (the denominator of Table 5.2's percentage).
+
+    The kinematics' own arc length (``distance_m`` column, of the smoothed mid path) when
+    present; otherwise the polyline through the mid points taken once per tail beat, so
+    that the beat's side-to-side wobble and click noise do not inflate it.
+    """
+    if kinematics_df is not None and "distance_m" in kinematics_df.columns:
+        d = pd.to_numeric(kinematics_df["distance_m"], errors="coerce").to_numpy(float)
+        d = d[np.isfinite(d)]
+        if d.size >= 2:
+            return float(d[-1] - d[0])
+    ok = np.isfinite(track["x_m"]).to_numpy() & np.isfinite(track["y_m"]).to_numpy()
+    t = track["time_s"].to_numpy()[ok]
+    x, y = track["x_m"].to_numpy()[ok], track["y_m"].to_numpy()[ok]
+    if t.size < 2:
+        return math.nan
+    grid = np.arange(t[0], t[-1], 1.0 / beat_hz)
+    grid = np.append(grid, t[-1])
+    xs, ys = np.interp(grid, t, x), np.interp(grid, t, y)
+    return float(np.sum(np.hypot(np.diff(xs), np.diff(ys))))
+
+
+def compare_with_model(kinematics_df: pd.DataFrame, *, bias: float | None = None, h1_m: float | None = None,
+                       h2_m: float | None = None, params: ModelParams | None = None,
+                       initial_velocity: str = "measured", distance_m: float | None = None,
+                       source: str = "kinematics", rtol: float = 1e-8, atol: float = 1e-10) -> ComparisonResult:
+    """Simulate a trial's inputs from its measured initial pose and compare.
+
+    Parameters
+    ----------
+    kinematics_df : DataFrame
+        From `fishtrack.kinematics.compute_kinematics` (needs ``time_s, mid_x_m, mid_y_m``
+        and ``heading_smooth_rad`` or ``heading_rad``).
+    bias : float, optional
+        The trial's tail bias B (drives the model through Eqs. 2.9, 2.17).
+    h1_m, h2_m : float, optional
+        Measured tail deflections (Table 5.1: H1 right, H2 left), m; used instead of the
+        bias model when given (the thesis's Ch. 5 comparison does this).
+    params : ModelParams, optional
+        Default Appendix A.
+    initial_velocity : {'measured', 'rest'}
+        Start with the measured speed along the heading (default), or at rest (the
+        thesis's trials start at rest, so both agree for them).
+    distance_m : float, optional
+        Distance travelled for the percentage; default `distance_travelled_m`.
+
+    Returns
+    -------
+    ComparisonResult
+
+    Notes
+    -----
+    ``model_rms_error_m = sqrt(mean(|p_meas - p_sim|^2))`` over the samples with a
+    measured position, and ``model_rms_error_pct = 100 x rms / distance`` (Table 5.2).
+    ``model_heading_rms_deg`` is the RMS of the wrapped heading difference.
+    """
+    if bias is None and h1_m is None and h2_m is None:
+        raise ModelError("compare_with_model: give the trial's bias, or its measured h1_m and h2_m")
+    if (h1_m is None) != (h2_m is None):
+        raise ModelError("compare_with_model: h1_m and h2_m go together; give both")
+    p = ModelParams() if params is None else params
+    track = measured_track(kinematics_df, source=source)
+    i0, x0, y0, heading0, u0 = _initial_state(kinematics_df, track, initial_velocity, source)
+    times = track["time_s"].to_numpy(float)[i0:]
+    if not np.all(np.isfinite(times)) or np.any(np.diff(times) <= 0):
+        raise PointsError(f"'{source}': expected finite, strictly increasing time_s")
+    use_h = h1_m is not None
+    sim = simulate(p, time_s=times, t0_s=float(times[0]), bias=bias, h1_m=h1_m, h2_m=h2_m,
+                   heading0_deg=math.degrees(heading0), x0_m=x0, y0_m=y0, u0_m_per_s=u0, rtol=rtol, atol=atol)
+    # pad the rows before the start (not simulated) with NaN so both tables align
+    n_pad = i0
+    if n_pad:
+        pad = pd.DataFrame({c: np.full(n_pad, np.nan) for c in sim.columns})
+        pad["time_s"] = track["time_s"].to_numpy(float)[:i0]
+        sim = pd.concat([pad, sim], ignore_index=True)
+    if "frame" in track.columns:
+        sim.insert(0, "frame", track["frame"].to_numpy())
+    dx = track["x_m"].to_numpy() - sim["x_m"].to_numpy()
+    dy = track["y_m"].to_numpy() - sim["y_m"].to_numpy()
+    err = np.hypot(dx, dy)
+    ok = np.isfinite(err)
+    rms = float(np.sqrt(np.mean(err[ok] ** 2))) if ok.any() else math.nan
+    dh = track["heading_rad"].to_numpy() - sim["heading_rad"].to_numpy()
+    dh = (dh + math.pi) % (2 * math.pi) - math.pi
+    okh = np.isfinite(dh)
+    heading_rms = float(np.degrees(np.sqrt(np.mean(dh[okh] ** 2)))) if okh.any() else math.nan
+    dist = distance_travelled_m(track, kinematics_df=kinematics_df, beat_hz=p.tail_beat_hz) \
+        if distance_m is None else float(distance_m)
+    pct = 100.0 * rms / dist if dist and math.isfinite(dist) and dist > 0 else math.nan
+    if use_h:
+        h_low, h_high = measured_to_deflections(h1_m, h2_m)
+    else:
+        h_low, h_high = bias_to_deflections(bias, p)
+    measured = track.copy()
+    measured["error_m"] = err
+    summary = {
+        "model_rms_error_m": rms,
+        "model_rms_error_pct": pct,
+        "model_heading_rms_deg": heading_rms,
+        "model_final_error_m": float(err[ok][-1]) if ok.any() else math.nan,
+        "model_distance_m": dist,
+        "model_bias": math.nan if bias is None else float(bias),
+        "model_h1_m": -h_low,
+        "model_h2_m": h_high,
+        "model_input": "h1h2" if use_h else "bias",
+        "model_thrust_n": float(np.nanmean(sim["thrust_n"].to_numpy(float))),
+        "model_thrust_at_rest_n": thrust_components(h_low, h_high, 0.0, p)[0],
+        "model_n_samples": int(ok.sum()),
+        "model_initial_velocity": initial_velocity,
+    }
+    return ComparisonResult(summary=summary, simulated=sim, measured=measured, params=p)
+
+
+# == fitting ====================================================================================
+@dataclass(frozen=True)
+class Trial:
+    """One trial for `fit_corrections`: its kinematics and its tail input."""
+
+    kinematics: pd.DataFrame
+    bias: float | None = None
+    h1_m: float | None = None
+    h2_m: float | None = None
+    name: str = ""
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """Fitted correction factors.
+
+    Attributes
+    ----------
+    factors : dict
+        ``{param field: fitted value}`` (e.g. ``inertia_factor``), relative to the
+        starting parameters' values times the starting factor.
+    std : dict
+        One-sigma uncertainty of each factor (least-squares covariance, inflated for the
+        autocorrelation of the residuals; see `fit_corrections`).
+    params : ModelParams
+        The starting parameters with the fitted factors.
+    fit_trials : list of str
+    train : dict
+        ``{trial name: model_rms_error_pct}`` on the trials fitted.
+    heldout : dict
+        ``{trial name: model_rms_error_pct}`` on each trial left out (cross-validation).
+    cv_factors : dict
+        ``{left-out trial: factors of that fit}`` (leave-one-out only).
+    cost : float
+        Final RMS position residual over all fitted samples, m.
+    """
+
+    factors: dict
+    std: dict
+    params: ModelParams
+    fit_trials: list
+    train: dict
+    heldout: dict
+    cv_factors: dict = field(default_factory=dict)
+    cost: float = math.nan
+    n_samples: int = 0
+    n_effective: float = math.nan
+
+    def to_dict(self) -> dict:
+        return {"factors": dict(self.factors), "std": dict(self.std), "fit_trials": list(self.fit_trials),
+                "train_rms_error_pct": dict(self.train), "heldout_rms_error_pct": dict(self.heldout),
+                "cv_factors": {k: dict(v) for k, v in self.cv_factors.items()},
+                "rms_residual_m": self.cost, "n_samples": self.n_samples, "n_effective": self.n_effective}
+
+
+def _trial_name(trial: Trial, i: int) -> str:
+    return trial.name or f"trial{i}"
+
+
+def _check_trials(trials):
+    out = []
+    for i, t in enumerate(trials):
+        if not isinstance(t, Trial):
+            raise ModelError(f"fit_corrections: trial {i}: expected a compare.Trial, but got {type(t).__name__}")
+        if t.bias is None and t.h1_m is None:
+            raise ModelError(f"fit_corrections: trial '{_trial_name(t, i)}' has neither a bias nor h1_m/h2_m")
+        out.append(t)
+    if not out:
+        raise ModelError("fit_corrections: expected at least one trial, but got none")
+    return out
+
+
+def _trial_residuals(params: ModelParams, trial, prep, pose, rtol):
+    times, x, y, ok, (x0, y0, h0, u0) = prep
+    dx, dy, dh = pose
+    try:
+        sim = simulate(params, time_s=times, t0_s=float(times[0]), bias=trial.bias if trial.h1_m is None else None,
+                       h1_m=trial.h1_m, h2_m=trial.h2_m, heading0_deg=math.degrees(h0 + dh), x0_m=x0 + dx,
+                       y0_m=y0 + dy, u0_m_per_s=u0, rtol=rtol, atol=rtol * 1e-2)
+        rx = sim["x_m"].to_numpy() - x
+        ry = sim["y_m"].to_numpy() - y
+    except ModelError:
+        rx = ry = np.full(times.size, 1.0)
+    return np.concatenate([rx[ok], ry[ok]])
+
+
+def _prepare(trial: Trial, i: int, initial_velocity: str):
+    name = _trial_name(trial, i)
+    track = measured_track(trial.kinematics, source=name)
+    i0, x0, y0, h0, u0 = _initial_state(trial.kinematics, track, initial_velocity, name)
+    times = track["time_s"].to_numpy(float)[i0:]
+    x = track["x_m"].to_numpy(float)[i0:]
+    y = track["y_m"].to_numpy(float)[i0:]
+    ok = np.isfinite(x) & np.isfinite(y)
+    return times, x, y, ok, (x0, y0, h0, u0)
+
+
+def _n_effective(residuals_per_trial) -> float:
+    """Effective number of independent residuals: ``n (1 - rho) / (1 + rho)`` per series."""
+    n_eff = 0.0
+    for r in residuals_per_trial:
+        if r.size < 3:
+            n_eff += r.size
+            continue
+        r0 = r - r.mean()
+        denom = float(np.dot(r0, r0))
+        rho = float(np.dot(r0[:-1], r0[1:]) / denom) if denom > 0 else 0.0
+        rho = min(max(rho, 0.0), 0.999)
+        n_eff += r.size * (1 - rho) / (1 + rho)
+    return n_eff
+
+
+def _fit_once(trials, prepared, base: ModelParams, names, rtol, fit_pose):
+    """Least squares in (log factors, per-trial initial-pose offsets)."""
+    fields_ = [FIT_FACTORS[n] for n in names]
+    start = np.array([getattr(base, f) for f in fields_], float)
+    n_f, n_t = len(fields_), len(trials)
+    n_pose = 3 * n_t if fit_pose else 0
+    sizes = [2 * int(p[3].sum()) for p in prepared]
+    pose_scale = np.array([0.01, 0.01, 0.05])  # m, m, rad: typical start-pose errors
+
+    def make(v):
+        return dataclasses.replace(base, **{f: float(s * math.exp(x)) for f, s, x in zip(fields_, start, v[:n_f])})
+
+    def pose(v, k):
+        return v[n_f + 3 * k:n_f + 3 * k + 3] * pose_scale if fit_pose else (0.0, 0.0, 0.0)
+
+    def fun(v):
+        params = make(v)
+        return np.concatenate([_trial_residuals(params, t, p, pose(v, k), rtol)
+                               for k, (t, p) in enumerate(zip(trials, prepared))])
+
+    sparsity = None
+    if fit_pose:
+        sparsity = np.zeros((sum(sizes), n_f + n_pose), dtype=int)
+        row = 0
+        for k, m in enumerate(sizes):
+            sparsity[row:row + m, :n_f] = 1
+            sparsity[row:row + m, n_f + 3 * k:n_f + 3 * k + 3] = 1
+            row += m
+    lo = np.concatenate([np.full(n_f, -4.0), np.full(n_pose, -np.inf)])
+    hi = np.concatenate([np.full(n_f, 4.0), np.full(n_pose, np.inf)])
+    sol = optimize.least_squares(fun, np.zeros(n_f + n_pose), method="trf", bounds=(lo, hi),
+                                 jac_sparsity=sparsity, diff_step=1e-4, xtol=1e-10, ftol=1e-12, gtol=1e-10)
+    return sol, make, fields_, start
+
+
+def fit_corrections(trials, *, params: ModelParams | None = None, factors=DEFAULT_FIT, fit_on=None,
+                    cross_validate: bool = True, initial_velocity: str = "measured",
+                    fit_initial_pose: bool = True, rtol: float = 1e-7) -> FitResult:
+    """Fit the model's correction factors to trials by least squares on the positions.
+
+    Parameters
+    ----------
+    trials : sequence of Trial
+    params : ModelParams, optional
+        Starting parameters (default Appendix A); the fitted factors multiply its values
+        (a fitted ``inertia_factor`` of 1.1 means 10 % more translational inertia).
+    factors : sequence of str
+        Names from `FIT_FACTORS`: 'inertia', 'surge_drag', 'sway_drag', 'rot_drag',
+        'rot_inertia', 'deflection' (the last only matters for trials given by bias).
+        Default ('inertia', 'surge_drag', 'rot_drag'), the three the thesis tuned.
+    fit_on : sequence of int or str, optional
+        Trials (indices or names) to fit; the rest are held out and only judged -- the
+        thesis's procedure is to fit B = 0 and 1.4 and judge B = 1 and 1.2. Default: fit
+        all, and (``cross_validate``) judge each trial on a fit to the others.
+    cross_validate : bool
+        Leave-one-out cross-validation when `fit_on` is None (needs >= 2 trials).
+    fit_initial_pose : bool
+        Also fit each trial's starting position and heading (3 nuisance offsets per
+        trial, default True): an error of a few millimetres or degrees in the measured
+        start otherwise biases the factors, since the inertia shows only in the first
+        second's few millimetres of motion.
+
+    Returns
+    -------
+    FitResult
+
+    Notes
+    -----
+    Residuals are the x and y position differences, m, on every measured sample, starting
+    each trial from its measured initial pose (as `compare_with_model`). The factors are
+    fitted in log space (they stay positive). Their covariance is ``s^2 (J^T J)^-1`` with
+    ``s^2`` the residual variance; because consecutive residuals of a trajectory are
+    strongly correlated, it is inflated by ``n / n_eff`` (lag-1 autocorrelation), which
+    keeps the uncertainties honest rather than absurdly small.
+    """
+    trials = _check_trials(trials)
+    base = ModelParams() if params is None else params
+    names = list(factors)
+    for n in names:
+        if n not in FIT_FACTORS:
+            raise ModelError(f"fit_corrections: unknown factor {n!r}; expected some of {list(FIT_FACTORS)}")
+    trial_names = [_trial_name(t, i) for i, t in enumerate(trials)]
+    if fit_on is None:
+        fit_idx = list(range(len(trials)))
+    else:
+        fit_idx = []
+        for key in fit_on:
+            if isinstance(key, str):
+                if key not in trial_names:
+                    raise ModelError(f"fit_corrections: fit_on names unknown trial {key!r}; "
+                                     f"expected one of {trial_names}")
+                fit_idx.append(trial_names.index(key))
+            else:
+                fit_idx.append(int(key))
+    if not fit_idx:
+        raise ModelError("fit_corrections: no trial to fit")
+    prepared = [_prepare(t, i, initial_velocity) for i, t in enumerate(trials)]
+    fit_trials = [trials[i] for i in fit_idx]
+    fit_prep = [prepared[i] for i in fit_idx]
+    n_samples = int(sum(2 * p[3].sum() for p in fit_prep))
+    if n_samples <= len(names):
+        raise ModelError(f"fit_corrections: {n_samples} residuals cannot fix {len(names)} factors")
+
+    sol, make, fields_, start = _fit_once(fit_trials, fit_prep, base, names, rtol, fit_initial_pose)
+    fitted = make(sol.x)
+    r = sol.fun
+    # per-series residuals for the autocorrelation inflation
+    series, k = [], 0
+    for p_ in fit_prep:
+        m = int(p_[3].sum())
+        series.extend([r[k:k + m], r[k + m:k + 2 * m]])
+        k += 2 * m
+    n_eff = _n_effective(series)
+    jac = sol.jac.toarray() if hasattr(sol.jac, "toarray") else np.asarray(sol.jac)
+    dof = max(r.size - jac.shape[1], 1)
+    s2 = float(np.dot(r, r)) / dof
+    try:
+        cov = np.linalg.inv(jac.T @ jac) * s2 * max(r.size / max(n_eff, 1.0), 1.0)
+        std_log = np.sqrt(np.clip(np.diag(cov)[:len(names)], 0, None))
+    except np.linalg.LinAlgError:
+        std_log = np.full(len(names), np.inf)
+    factors_out = {f: float(getattr(fitted, f)) for f in fields_}
+    std_out = {f: float(getattr(fitted, f) * s) for f, s in zip(fields_, std_log)}
+
+    def rms_pct(params_, i):
+        t = trials[i]
+        return compare_with_model(t.kinematics, bias=t.bias, h1_m=t.h1_m, h2_m=t.h2_m, params=params_,
+                                  initial_velocity=initial_velocity, source=trial_names[i], rtol=rtol,
+                                  atol=rtol * 1e-2).summary["model_rms_error_pct"]
+
+    train = {trial_names[i]: rms_pct(fitted, i) for i in fit_idx}
+    heldout, cv_factors = {}, {}
+    if fit_on is not None:
+        heldout = {trial_names[i]: rms_pct(fitted, i) for i in range(len(trials)) if i not in fit_idx}
+    elif cross_validate and len(trials) >= 2:
+        for i in range(len(trials)):
+            others = [j for j in range(len(trials)) if j != i]
+            sol_i, make_i, _, _ = _fit_once([trials[j] for j in others], [prepared[j] for j in others], base,
+                                            names, rtol, fit_initial_pose)
+            p_i = make_i(sol_i.x)
+            cv_factors[trial_names[i]] = {f: float(getattr(p_i, f)) for f in fields_}
+            heldout[trial_names[i]] = rms_pct(p_i, i)
+    return FitResult(factors=factors_out, std=std_out, params=fitted, fit_trials=[trial_names[i] for i in fit_idx],
+                     train=train, heldout=heldout, cv_factors=cv_factors,
+                     cost=float(np.sqrt(np.mean(r ** 2))), n_samples=int(r.size), n_effective=float(n_eff))
