@@ -339,7 +339,8 @@ def _cmd_batch(args):
     n_failed = pipeline.run_batch(args.videos, out_dir=args.out, workers=args.workers,
                                   scheduler=args.scheduler, manifest=args.manifest, force=args.force,
                                   selection=_selection(args), calibration=_calibration(args),
-                                  progress=_progress())
+                                  progress=_progress(), timeout_s=args.timeout_s,
+                                  memory_limit_mb=args.max_memory_mb, make_report=not args.no_report)
     if n_failed:
         raise SystemExit(1)
 
@@ -352,6 +353,11 @@ def _add_batch(sub):
     p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler, e.g. tcp://host:8786")
     p.add_argument("--manifest", default=None, help="CSV or TOML of per-trial options")
     p.add_argument("--force", action="store_true", help="redo trials whose outputs are complete")
+    p.add_argument("--timeout-s", type=float, default=None,
+                   help="give up on a trial after this many seconds (default 3600; 0: never)")
+    p.add_argument("--max-memory-mb", type=float, default=None,
+                   help="address-space limit of each local worker, MB (default: 80%% of RAM / workers; 0: none)")
+    p.add_argument("--no-report", action="store_true", help="skip each trial's report.html (the summary is kept)")
     _add_selection(p)
     _add_calibration(p)
     p.set_defaults(func=_cmd_batch)

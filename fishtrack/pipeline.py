@@ -525,8 +525,53 @@ def _toml_safe_keys(d: dict) -> dict:
 # == batch / report ===========================================================================
 def run_batch(videos, *, out_dir, workers: int = 1, scheduler=None, manifest=None, force=False,
               selection: SelectionConfig = SelectionConfig(), calibration: CalibrationConfig = CalibrationConfig(),
-              progress: bool = False) -> int:
-    raise NotImplementedError("batch: not built yet")
+              progress: bool = False, timeout_s: float | None = None, memory_limit_mb: float | None = None,
+              make_report: bool = True, _analyze=None) -> int:
+    """Analyse every trial into ``out_dir/<trial>/`` as `run_analyze` does; return the number that failed.
+
+    Trials come from `videos` and / or the `manifest` (CSV or TOML, see
+    `fishtrack.io.manifest`), which sets per-trial start, end, step, fps, bias and body
+    width over `selection` / `calibration`. Trials run in `workers` local processes, or
+    on the Dask cluster at `scheduler`; complete, up-to-date trials are skipped unless
+    `force`. Writes ``out_dir/batch.json`` (every trial's status, time and warnings),
+    ``out_dir/failures.json`` (failed trials with their one-line errors) and the
+    multi-trial ``out_dir/summary.html`` (+ ``summary.csv``). Each trial's warnings are
+    re-issued as ``"trial 'NAME': ..."``. `_analyze` replaces `run_analyze` (tests).
+    """
+    import warnings
+
+    from fishtrack import batch
+    from fishtrack.errors import FishtrackError
+    from fishtrack.io.manifest import read_manifest
+    from fishtrack.io.tables import write_json
+
+    entries = read_manifest(manifest) if manifest else []
+    trials = batch.plan_trials(videos, manifest=entries, selection=selection, calibration=calibration)
+    results = batch.run_trials(
+        trials, out_dir, workers=workers, scheduler=scheduler, force=force,
+        timeout_s=batch.DEFAULT_TIMEOUT_S if timeout_s is None else timeout_s,
+        memory_limit_mb=memory_limit_mb, progress=progress, analyze=_analyze, make_report=make_report,
+    )
+    out_dir = Path(out_dir)
+    for result in results:
+        for message in result.warnings:
+            warnings.warn(f"trial '{result.name}': {message}")
+    failed = [r for r in results if r.status == "failed"]
+    write_json({"fishtrack_batch": 1, "trials": [r.to_dict() for r in results]}, out_dir / "batch.json")
+    write_json([{"trial": r.name, "video": r.video, "error": r.error} for r in failed], out_dir / "failures.json")
+    ok_dirs = [r.trial_dir for r in results if r.status != "failed"]
+    try:
+        from fishtrack.report import write_summary_report
+    except ImportError:
+        warnings.warn("the multi-trial summary report is not available in this install; skipped summary.html")
+    else:
+        try:
+            write_summary_report(ok_dirs, out_dir / "summary.html",
+                                 failures=[(r.name, r.error) for r in failed])
+        except FishtrackError as exc:
+            warnings.warn(f"could not write the summary report '{out_dir / 'summary.html'}': {exc}")
+            return len(failed) + 1
+    return len(failed)
 
 
 def run_report(trial_dirs, *, out, failures=None) -> Path:

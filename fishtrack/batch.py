@@ -1,0 +1,595 @@
+"""Many trials at once: a local process pool or a Dask cluster; resumable, fault tolerant.
+
+Each trial is analysed exactly as ``fishtrack analyze`` does it (`pipeline.run_analyze`),
+into ``OUT/<trial>/``. The work unit is one trial: `run_trial`, a plain picklable
+function that the local `concurrent.futures.ProcessPoolExecutor` and a Dask
+``distributed.Client`` both run unchanged.
+
+Resuming and idempotence
+------------------------
+A trial is written into ``OUT/.<trial>.partial/``; its completion marker ``done.json``
+(input size and modification time, the options, the list of files) is written last, and
+only then is the folder renamed to ``OUT/<trial>/``. So ``OUT/<trial>/`` is always
+complete or absent, whenever the batch is killed. A rerun skips a trial whose marker
+matches the current input and options and is newer than the input (``force`` redoes
+it), and redoes the rest.
+
+Faults
+------
+One failing trial never stops the others: its error becomes one line in the results.
+Every trial has a deadline (``timeout_s``): in a pool worker a ``SIGALRM`` timer raises
+`TrialTimeout` between two Python steps (at most one frame's decode late), and a
+`faulthandler` watchdog kills the worker process outright if it is stuck inside C code
+(a decoder that never returns) 30 s past the deadline. In a Dask worker thread the
+deadline is an asynchronous exception raised in that thread. Pool workers run under an
+address-space limit (``memory_limit_mb``, `resource.RLIMIT_AS`) so a pathological file
+fails its own trial with ``MemoryError`` instead of swapping the machine. A worker that
+dies (crash, kill, watchdog) fails only the trial that killed it: the trials that were
+in flight beside it are rerun one by one in fresh processes to find the culprit.
+"""
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import math
+import multiprocessing
+import os
+import re
+import signal
+import threading
+import time
+import traceback
+import warnings
+from collections import Counter
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from fishtrack import __version__
+from fishtrack.config import CalibrationConfig, SelectionConfig, config_to_dict
+from fishtrack.errors import FishtrackError, UsageError
+from fishtrack.io.manifest import (
+    ManifestEntry,
+    fresh_dir,
+    input_fingerprint,
+    marker_files_intact,
+    publish_dir,
+    read_done_marker,
+    remove_tree,
+    write_done_marker,
+)
+
+#: Default per-trial deadline, seconds (``--timeout-s``; 0 or None disables it).
+DEFAULT_TIMEOUT_S = 3600.0
+#: How long past the deadline the hard watchdog waits before killing a stuck worker.
+HARD_TIMEOUT_GRACE_S = 30.0
+
+
+class TrialTimeout(BaseException):
+    """Raised inside a trial that ran past its deadline.
+
+    A `BaseException`, so that ``except Exception`` blocks in the stages cannot swallow it.
+    """
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One trial of a batch: the video and everything `run_analyze` needs.
+
+    Attributes
+    ----------
+    name : str
+        The trial's folder name under the batch's output folder.
+    video : str
+        Video file, image folder or glob (on a path every worker can read).
+    selection : SelectionConfig
+    calibration : CalibrationConfig
+    bias : float or None
+        The tail bias B; when given the model comparison runs.
+    source : str
+        Where the options came from (a manifest line), for messages.
+    """
+
+    name: str
+    video: str
+    selection: SelectionConfig = SelectionConfig()
+    calibration: CalibrationConfig = CalibrationConfig()
+    bias: float | None = None
+    source: str = ""
+
+    def options(self) -> dict:
+        """The options that decide the trial's outputs (recorded in ``done.json``)."""
+        return json.loads(json.dumps({
+            "selection": config_to_dict(self.selection),
+            "calibration": config_to_dict(self.calibration),
+            "bias": self.bias,
+        }))
+
+
+@dataclass
+class TrialResult:
+    """What became of one trial.
+
+    ``status`` is ``'done'`` (analysed now), ``'skipped'`` (complete and up to date from
+    an earlier run) or ``'failed'`` (``error`` holds the one-line reason; ``traceback``
+    the developer's detail for unexpected errors, never shown to the user).
+    """
+
+    name: str
+    video: str
+    status: str
+    error: str | None = None
+    warnings: list = field(default_factory=list)
+    elapsed_s: float = float("nan")
+    trial_dir: str | None = None
+    traceback: str | None = None
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+# == planning =================================================================================
+_NAME_BAD = re.compile(r"[^A-Za-z0-9._+-]+")
+
+
+def trial_name_for(video: str) -> str:
+    """The default trial name: the video file's name without suffix.
+
+    A folder of images gives the folder's name; a glob such as ``run1/img_*.tif`` gives
+    ``run1``. Characters other than letters, digits and ``._+-`` become ``_``.
+    """
+    path = Path(str(video).rstrip("/\\"))
+    if any(ch in path.name for ch in "*?["):
+        base = path.parent.name or "images"
+    elif path.suffix and not path.is_dir():
+        base = path.stem
+    else:
+        base = path.name
+    name = _NAME_BAD.sub("_", base).strip("._") or "trial"
+    return name
+
+
+def plan_trials(videos=(), *, manifest: list[ManifestEntry] = (), selection: SelectionConfig = SelectionConfig(),
+                calibration: CalibrationConfig = CalibrationConfig()) -> list[Trial]:
+    """The trials of a batch: the VIDEOs (or, with none, the manifest's), with their options.
+
+    A manifest entry applies to the VIDEO with the same resolved path (or, failing that,
+    the same file name). Options it leaves out come from `selection` and `calibration`
+    (the command line).
+
+    Raises
+    ------
+    UsageError
+        When there are no trials, or two trials would share a folder name.
+    """
+    by_path = {os.path.realpath(e.video): e for e in manifest}
+    by_name = Counter(os.path.basename(e.video) for e in manifest)
+    used = set()
+    pairs = []
+    if videos:
+        seen = set()
+        for video in videos:
+            video = str(video)
+            real = os.path.realpath(video)
+            if real in seen:
+                warnings.warn(f"'{video}' is given twice; analysing it once")
+                continue
+            seen.add(real)
+            entry = by_path.get(real)
+            if entry is None and by_name[os.path.basename(video)] == 1:
+                entry = next(e for e in manifest if os.path.basename(e.video) == os.path.basename(video))
+            if entry is not None:
+                used.add(id(entry))
+            pairs.append((video, entry))
+        unused = [e for e in manifest if id(e) not in used]
+        if unused:
+            warnings.warn(
+                f"the manifest lists {len(unused)} video(s) not given on the command line, e.g. "
+                f"'{unused[0].video}' ({unused[0].line}); they are not analysed"
+            )
+    else:
+        pairs = [(e.video, e) for e in manifest]
+    if not pairs:
+        raise UsageError("batch needs VIDEO files, or a --manifest listing them")
+
+    trials = []
+    for video, entry in pairs:
+        opts = entry.options if entry is not None else {}
+        sel = dataclasses.replace(
+            selection,
+            **{k: opts[k] for k in ("start", "end", "step", "fps") if k in opts},
+        )
+        cal = dataclasses.replace(
+            calibration,
+            **{k: opts[k] for k in ("body_width_m", "body_length_m") if k in opts},
+        )
+        name = opts.get("name") or trial_name_for(video)
+        trials.append(Trial(name=name, video=video, selection=sel, calibration=cal, bias=opts.get("bias"),
+                            source=entry.line if entry is not None else "command line"))
+    names = Counter(t.name for t in trials)
+    for name, count in names.items():
+        if count > 1:
+            clash = [t.video for t in trials if t.name == name]
+            raise UsageError(
+                f"{count} videos would share the trial folder '{name}' ('{clash[0]}' and '{clash[1]}'); "
+                f"give them distinct 'name's in a --manifest"
+            )
+    return trials
+
+
+def check_up_to_date(trial: Trial, out_dir) -> tuple[bool, str]:
+    """Whether ``out_dir/<trial>`` holds complete outputs newer than the input, with the same options.
+
+    Returns
+    -------
+    (up_to_date, reason) : the reason says why not (or ``'complete'``).
+    """
+    final = Path(out_dir) / trial.name
+    marker = read_done_marker(final)
+    if marker is None:
+        return False, "not analysed yet"
+    if marker.get("options") != trial.options():
+        return False, "options changed"
+    now = input_fingerprint(trial.video)
+    recorded = marker.get("input") or {}
+    if now["size_bytes"] is None:
+        return False, "input missing"
+    if (recorded.get("size_bytes"), recorded.get("mtime_ns")) != (now["size_bytes"], now["mtime_ns"]):
+        return False, "input changed"
+    try:
+        marker_mtime_ns = (final / "done.json").stat().st_mtime_ns
+    except OSError:
+        return False, "not analysed yet"
+    if marker_mtime_ns < now["mtime_ns"]:
+        return False, "outputs older than the input"
+    if not marker_files_intact(final, marker):
+        return False, "outputs incomplete"
+    return True, "complete"
+
+
+# == one trial (the task every worker runs) ====================================================
+def _one_line(message) -> str:
+    return " ".join(str(message).split())
+
+
+def _default_analyze(video, **kwargs):
+    from fishtrack import pipeline
+
+    return pipeline.run_analyze(video, **kwargs)
+
+
+_IN_POOL_WORKER = False
+_DEVNULL = None
+
+
+def _init_pool_worker(memory_limit_mb):
+    """Pool-worker start-up: one OpenCV thread, the address-space limit, the hard watchdog's sink."""
+    global _IN_POOL_WORKER, _DEVNULL
+    _IN_POOL_WORKER = True
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
+    with contextlib.suppress(Exception):
+        import cv2
+
+        cv2.setNumThreads(1)
+    if memory_limit_mb:
+        import resource
+
+        limit = int(memory_limit_mb * 2**20)
+        _soft, hard = resource.getrlimit(resource.RLIMIT_AS)
+        if hard != resource.RLIM_INFINITY:
+            limit = min(limit, hard)
+        resource.setrlimit(resource.RLIMIT_AS, (limit, hard))
+    _DEVNULL = open(os.devnull, "w")  # noqa: SIM115 - the watchdog writes here for the worker's life
+
+
+@contextlib.contextmanager
+def _deadline(timeout_s, hard_grace_s=HARD_TIMEOUT_GRACE_S):
+    """Raise `TrialTimeout` in the current thread when `timeout_s` seconds have passed."""
+    if not timeout_s:
+        yield
+        return
+    if threading.current_thread() is threading.main_thread() and hasattr(signal, "setitimer"):
+        def on_alarm(signum, frame):
+            raise TrialTimeout(timeout_s)
+
+        previous = signal.signal(signal.SIGALRM, on_alarm)
+        signal.setitimer(signal.ITIMER_REAL, float(timeout_s))
+        if _IN_POOL_WORKER:
+            import faulthandler
+
+            faulthandler.dump_traceback_later(float(timeout_s) + float(hard_grace_s), exit=True,
+                                              file=_DEVNULL)
+        try:
+            yield
+        finally:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            signal.signal(signal.SIGALRM, previous)
+            if _IN_POOL_WORKER:
+                import faulthandler
+
+                faulthandler.cancel_dump_traceback_later()
+        return
+    # A worker thread (Dask): an asynchronous exception, raised at the thread's next Python step.
+    import ctypes
+
+    thread_id = threading.get_ident()
+    lock = threading.Lock()
+    finished = []
+
+    def fire():
+        with lock:
+            if not finished:
+                ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(thread_id), ctypes.py_object(TrialTimeout))
+
+    timer = threading.Timer(float(timeout_s), fire)
+    timer.daemon = True
+    timer.start()
+    try:
+        yield
+    finally:
+        with lock:
+            finished.append(True)
+        timer.cancel()
+
+
+def run_trial(trial: Trial, out_dir, *, timeout_s: float | None = DEFAULT_TIMEOUT_S, analyze=None,
+              make_report: bool = True, hard_grace_s: float = HARD_TIMEOUT_GRACE_S) -> TrialResult:
+    """Analyse one trial into ``out_dir/<trial.name>/`` (the task every worker runs).
+
+    Never raises for a bad trial: the error comes back, as one line, in the result.
+
+    Parameters
+    ----------
+    trial : Trial
+    out_dir : str or Path
+        The batch's output folder (shared by all workers).
+    timeout_s : float or None
+        The trial's deadline, seconds; None or 0 for none.
+    analyze : callable, optional
+        The analysis, called as ``analyze(video, out_dir=..., selection=..., calibration=...,
+        bias=..., make_report=..., trial_name=..., progress=False)``; default
+        `fishtrack.pipeline.run_analyze`. Must be picklable (a module-level function).
+    make_report : bool
+        Whether each trial writes its own ``report.html``.
+    hard_grace_s : float
+        In a pool worker, seconds past the deadline after which the watchdog kills the
+        process (for a decoder stuck in C code).
+
+    Returns
+    -------
+    TrialResult
+    """
+    started = time.perf_counter()
+    out_dir = Path(out_dir)
+    final = out_dir / trial.name
+    partial = out_dir / f".{trial.name}.partial"
+    analyze = analyze or _default_analyze
+    error = tb = None
+    caught: list = []
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            with _deadline(timeout_s, hard_grace_s):
+                before = input_fingerprint(trial.video)
+                fresh_dir(partial)
+                analyze(trial.video, out_dir=partial, selection=trial.selection, calibration=trial.calibration,
+                        bias=trial.bias, make_report=make_report, trial_name=trial.name, progress=False)
+                after = input_fingerprint(trial.video)
+                if before != after:
+                    raise FishtrackError(f"'{trial.video}' changed while it was being analysed; run the batch again")
+                write_done_marker(partial, {
+                    "fishtrack_version": __version__,
+                    "trial": trial.name,
+                    "video": trial.video,
+                    "input": before,
+                    "options": trial.options(),
+                    "finished_unix_s": time.time(),
+                })
+                publish_dir(partial, final)
+    except FishtrackError as exc:
+        error = _one_line(exc)
+    except TrialTimeout:
+        error = (f"'{trial.video}': gave up after {float(timeout_s):g} s (the per-trial timeout, --timeout-s); "
+                 f"the file may be damaged, or longer than expected")
+    except MemoryError:
+        error = (f"'{trial.video}': out of memory (the worker's limit is --max-memory-mb); "
+                 f"the file may be damaged, or its frames very large")
+    except Exception as exc:  # a bug, or a library failing on odd input: one line, details kept
+        error = f"'{trial.video}': unexpected {type(exc).__name__}: {_one_line(exc)}"
+        tb = traceback.format_exc()
+    if error is not None:
+        remove_tree(partial)
+        error = error.replace(str(partial), str(final))
+    messages = []
+    for w in caught or []:
+        text = _one_line(w.message).replace(str(partial), str(final))
+        if text not in messages:
+            messages.append(text)
+    return TrialResult(
+        name=trial.name, video=trial.video, status="failed" if error else "done", error=error,
+        warnings=messages, elapsed_s=time.perf_counter() - started,
+        trial_dir=None if error else str(final), traceback=tb,
+    )
+
+
+# == many trials ==================================================================================
+def default_memory_limit_mb(workers: int) -> float | None:
+    """80 % of the machine's memory shared among `workers` (None when unknown)."""
+    try:
+        total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        return None
+    return max(1024.0, 0.8 * total / 2**20 / max(1, workers))
+
+
+def _pool_context():
+    methods = multiprocessing.get_all_start_methods()
+    ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+    if ctx.get_start_method() == "forkserver":
+        ctx.set_forkserver_preload(["fishtrack.batch"])
+    return ctx
+
+
+def _died(trial: Trial) -> TrialResult:
+    return TrialResult(
+        name=trial.name, video=trial.video, status="failed",
+        error=(f"'{trial.video}': the worker process died while analysing it (a crash in the decoder, "
+               f"the memory limit, or the hard timeout)"),
+    )
+
+
+def _run_local(trials, out_dir, *, workers, timeout_s, memory_limit_mb, analyze, make_report, on_result,
+               hard_grace_s):
+    ctx = _pool_context()
+
+    def pool(n):
+        return ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_init_pool_worker,
+                                   initargs=(memory_limit_mb,))
+
+    suspects = []
+    with pool(min(workers, len(trials))) as executor:
+        futures = {executor.submit(run_trial, t, str(out_dir), timeout_s=timeout_s, analyze=analyze,
+                                   make_report=make_report, hard_grace_s=hard_grace_s): t for t in trials}
+        for future in as_completed(futures):
+            trial = futures[future]
+            try:
+                on_result(future.result())
+            except BrokenProcessPool:
+                suspects.append(trial)
+    # A worker died: every trial still in that pool was lost with it. Rerun them one at a
+    # time, each in a fresh process, so only the trial that kills its worker fails.
+    for trial in suspects:
+        with pool(1) as executor:
+            future = executor.submit(run_trial, trial, str(out_dir), timeout_s=timeout_s, analyze=analyze,
+                                     make_report=make_report, hard_grace_s=hard_grace_s)
+            try:
+                result = future.result()
+            except BrokenProcessPool:
+                remove_tree(Path(out_dir) / f".{trial.name}.partial")
+                result = _died(trial)
+        on_result(result)
+
+
+def _run_dask(trials, out_dir, *, scheduler, timeout_s, analyze, make_report, on_result, connect_timeout_s=20.0):
+    try:
+        from distributed import Client
+        from distributed import as_completed as dask_as_completed
+    except ImportError:
+        raise UsageError(
+            '--scheduler needs Dask distributed, which is not installed; run: pip install "fishtrack[dask]"'
+        ) from None
+    if not re.match(r"^[a-z]+://", str(scheduler)):
+        raise UsageError(f"--scheduler expected an address such as tcp://HOST:8786, but got {scheduler!r}")
+    try:
+        client = Client(scheduler, timeout=connect_timeout_s)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise UsageError(f"cannot connect to the Dask scheduler at '{scheduler}': {_one_line(exc)}") from None
+    with client:
+        token = f"{os.getpid()}-{time.time_ns()}"
+        futures = {}
+        for trial in trials:
+            future = client.submit(run_trial, trial, str(out_dir), timeout_s=timeout_s, analyze=analyze,
+                                   make_report=make_report, key=f"fishtrack-trial-{trial.name}-{token}",
+                                   pure=False, retries=0)
+            futures[future.key] = (future, trial)
+        for future in dask_as_completed([f for f, _ in futures.values()]):
+            trial = futures[future.key][1]
+            try:
+                result = future.result()
+            except Exception as exc:  # KilledWorker, CommClosedError, ...: the trial failed, not the batch
+                remove_tree(Path(out_dir) / f".{trial.name}.partial")
+                result = TrialResult(name=trial.name, video=trial.video, status="failed",
+                                     error=f"'{trial.video}': the Dask task failed ({type(exc).__name__}: "
+                                           f"{_one_line(exc)})")
+            on_result(result)
+
+
+def run_trials(trials, out_dir, *, workers: int = 1, scheduler: str | None = None, force: bool = False,
+               timeout_s: float | None = DEFAULT_TIMEOUT_S, memory_limit_mb: float | None = None,
+               progress: bool = False, analyze=None, make_report: bool = True,
+               hard_grace_s: float = HARD_TIMEOUT_GRACE_S) -> list[TrialResult]:
+    """Run `run_trial` for every trial: skipped when up to date, else on the pool or cluster.
+
+    Parameters
+    ----------
+    trials : list of Trial
+    out_dir : str or Path
+    workers : int
+        Local worker processes (ignored with `scheduler`).
+    scheduler : str, optional
+        A Dask scheduler address (``tcp://HOST:PORT``); workers must see `out_dir` and the
+        videos on the same paths.
+    force : bool
+        Redo trials whose outputs are complete and up to date.
+    timeout_s : float or None
+        Per-trial deadline, seconds.
+    memory_limit_mb : float or None
+        Address-space limit of each local worker, MB (None: `default_memory_limit_mb`;
+        0: none).
+    progress : bool
+        A tqdm bar over trials and one status line per trial (on a terminal).
+    analyze : callable, optional
+        See `run_trial`.
+    make_report, hard_grace_s
+        See `run_trial`.
+
+    Returns
+    -------
+    list of TrialResult, in the order of `trials`.
+    """
+    from tqdm.auto import tqdm
+
+    if int(workers) != workers or workers < 1:
+        raise UsageError(f"--workers must be a whole number >= 1, but got {workers}")
+    if timeout_s is not None and (not math.isfinite(timeout_s) or timeout_s < 0):
+        raise UsageError(f"--timeout-s must be >= 0 seconds (0: none), but got {timeout_s}")
+    out_dir = Path(out_dir)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        from fishtrack.errors import OutputError
+
+        raise OutputError(f"cannot create '{out_dir}': {exc.strerror or exc}") from exc
+    if memory_limit_mb is None:
+        memory_limit_mb = default_memory_limit_mb(workers)
+
+    results: dict[str, TrialResult] = {}
+    todo = []
+    for trial in trials:
+        up_to_date, _reason = check_up_to_date(trial, out_dir)
+        if up_to_date and not force:
+            results[trial.name] = TrialResult(name=trial.name, video=trial.video, status="skipped",
+                                              trial_dir=str(out_dir / trial.name), elapsed_s=0.0)
+        else:
+            todo.append(trial)
+
+    bar = tqdm(total=len(trials), unit="trial", desc="trials", disable=not progress, leave=True)
+    try:
+        for name, result in results.items():
+            bar.update(1)
+            if progress:
+                bar.write(f"{name}: skipped (complete and up to date; --force redoes it)")
+
+        def on_result(result: TrialResult):
+            results[result.name] = result
+            bar.update(1)
+            if progress:
+                if result.status == "failed":
+                    bar.write(f"{result.name}: FAILED: {result.error}")
+                else:
+                    extra = f", {len(result.warnings)} warning(s)" if result.warnings else ""
+                    bar.write(f"{result.name}: done in {result.elapsed_s:.1f} s{extra}")
+
+        if todo:
+            if scheduler:
+                _run_dask(todo, out_dir, scheduler=scheduler, timeout_s=timeout_s, analyze=analyze,
+                          make_report=make_report, on_result=on_result)
+            else:
+                _run_local(todo, out_dir, workers=workers, timeout_s=timeout_s, memory_limit_mb=memory_limit_mb,
+                           analyze=analyze, make_report=make_report, on_result=on_result,
+                           hard_grace_s=hard_grace_s)
+    finally:
+        bar.close()
+    return [results[t.name] for t in trials if t.name in results]

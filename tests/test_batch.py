@@ -1,0 +1,318 @@
+"""`fishtrack batch`: manifests, planning, the local pool, resuming, isolation of faults.
+
+The machinery tests (worker crash, deadlines) replace the analysis by small module-level
+functions of this file (`run_trials(analyze=...)` is the public hook for that); the
+end-to-end tests run the real `pipeline.run_analyze` through the CLI.
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fishtrack import batch, pipeline
+from fishtrack.config import CalibrationConfig, SelectionConfig
+from fishtrack.errors import ConfigError, UsageError
+from fishtrack.io.manifest import read_manifest
+from fishtrack.io.tables import read_json, write_json
+from fishtrack.io.video import open_video, write_video
+
+TESTS_DIR = Path(__file__).resolve().parent
+
+
+# -- helpers (module level: the pool's workers import them by name) ---------------------------
+def frames_analyze(video, *, out_dir, selection, calibration, bias, make_report, trial_name, progress):
+    """A stand-in analysis: records the frames it decoded and the options it got."""
+    with open_video(video, fps=selection.fps) as v:
+        frames = [int(i) for i, _ in v.iter_frames(start=selection.start, end=selection.end, step=selection.step)]
+        fps = v.fps
+    write_json({"frames": frames, "fps": fps, "bias": bias, "body_width_m": calibration.body_width_m,
+                "trial_name": trial_name, "pid": os.getpid()}, Path(out_dir) / "summary.json")
+
+
+def slow_analyze(video, **kwargs):
+    """The stand-in, 0.4 s slower per trial and writing in two steps (for the kill test)."""
+    time.sleep(0.2)
+    frames_analyze(video, **kwargs)
+    time.sleep(0.2)
+    write_json({"second": True}, Path(kwargs["out_dir"]) / "second.json")
+
+
+def crashing_analyze(video, **kwargs):
+    """Kills its own worker process for a video named crash*, like a segfaulting decoder."""
+    if Path(video).name.startswith("crash"):
+        os.kill(os.getpid(), signal.SIGKILL)
+    frames_analyze(video, **kwargs)
+
+
+def sleeping_analyze(video, **kwargs):
+    """Never finishes on its own for a video named hang* (a Python-level hang)."""
+    if Path(video).name.startswith("hang"):
+        time.sleep(600)
+    frames_analyze(video, **kwargs)
+
+
+def stuck_in_c_analyze(video, **kwargs):
+    """Blocks SIGALRM then sleeps: only the hard (faulthandler) watchdog can end it."""
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGALRM})
+    time.sleep(600)
+
+
+def _make_video(path, n_frames=12, value=100, size=(64, 48)):
+    width, height = size
+    frames = []
+    for i in range(n_frames):
+        frame = np.full((height, width, 3), value, np.uint8)
+        frame[10:20, 4 + 3 * i: 14 + 3 * i] = 20
+        frames.append(frame)
+    write_video(path, frames, fps=25.0, codec="mjpg")
+    return Path(path)
+
+
+@pytest.fixture(scope="module")
+def videos(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("batch_videos")
+    return [_make_video(folder / f"trial{i}.avi", n_frames=10 + i, value=80 + 20 * i) for i in range(3)]
+
+
+# -- manifests ------------------------------------------------------------------------------
+def test_csv_manifest_types_defaults_and_relative_paths(tmp_path):
+    (tmp_path / "m.csv").write_text(
+        "video,name,start,end,step,fps,bias,body_width_m\n"
+        "a.avi,,2,8,3,30,0.25,0.05\n"
+        "sub/b.avi,fast,,,,,,\n"
+        "/abs/c.avi,,0,,2,,-0.5,\n"
+    )
+    entries = read_manifest(tmp_path / "m.csv")
+    assert [e.video for e in entries] == [str(tmp_path / "a.avi"), str(tmp_path / "sub/b.avi"), "/abs/c.avi"]
+    assert entries[0].options == {"start": 2, "end": 8, "step": 3, "fps": 30.0, "bias": 0.25, "body_width_m": 0.05}
+    assert entries[1].options == {"name": "fast"}
+    assert entries[2].options == {"start": 0, "step": 2, "bias": -0.5}
+    assert isinstance(entries[0].options["start"], int) and isinstance(entries[0].options["fps"], float)
+
+
+def test_toml_manifest_defaults_are_overridden_per_trial(tmp_path):
+    (tmp_path / "m.toml").write_text(
+        '[defaults]\nfps = 30\nstep = 2\n\n'
+        '[[trial]]\nvideo = "a.avi"\nbias = 0.1\n\n'
+        '[[trial]]\nvideo = "b.avi"\nstep = 4\nbody_width_m = 0.0254\n'
+    )
+    entries = read_manifest(tmp_path / "m.toml")
+    assert entries[0].options == {"fps": 30.0, "step": 2, "bias": 0.1}
+    assert entries[1].options == {"fps": 30.0, "step": 4, "body_width_m": 0.0254}
+
+
+@pytest.mark.parametrize("text, match", [
+    ("video,body_width\na.avi,0.05\n", r"unknown key 'body_width'; did you mean 'body_width_m'"),
+    ("video,colour\na.avi,red\n", r"unknown key 'colour'; expected some of: video, name"),
+    ("video,body_width_m\na.avi,50.8\n", r"line 2: 'body_width_m' expected metres .* got '50.8' \(is it in millim"),
+    ("video,body_width_m\na.avi,5 cm\n", r"line 2: 'body_width_m' expected a number of metres, but got '5 cm'"),
+    ("video,step\na.avi,0\n", r"line 2: 'step' expected a whole number >= 1, but got '0'"),
+    ("video,start\na.avi,2.5\n", r"'start' expected a whole frame number, but got '2.5'"),
+    ("video,fps\na.avi,-30\n", r"'fps' expected a positive frame rate, but got '-30'"),
+    ("video,bias\na.avi,nan\n", r"'bias' expected a finite number, but got 'nan'"),
+    ("video,start,end\na.avi,9,3\n", r"'end' 3 is before 'start' 9"),
+    ("name,start\nx,1\n", r"has no 'video' column"),
+    ("video,name\na.avi,../up\n", r"'name' '../up' is not a usable folder name"),
+    ("video\n", r"lists no trials"),
+    ("", r"is empty; expected a CSV manifest"),
+])
+def test_bad_csv_manifest_is_one_clear_error(tmp_path, text, match):
+    path = tmp_path / "m.csv"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=match):
+        read_manifest(path)
+
+
+@pytest.mark.parametrize("text, match", [
+    ('[[trial]]\nvideo = "a.avi"\nbody_length = 0.25\n', r"trial 1: unknown key 'body_length'; did you mean 'body_length_m'"),
+    ('[[trial]]\nvideo = "a.avi"\nbody_width_m = "2 in"\n', r"'body_width_m' expected a number of metres, but got '2 in'"),
+    ('[[trial]]\nvideo = "a.avi"\nbody_length_m = 254\n', r"'body_length_m' expected metres between"),
+    ('[[trial]]\nvideo = "a.avi"\nstart = true\n', r"'start' expected a number, but got True"),
+    ('[[trial]]\nstart = 1\n', r"trial 1: no 'video'"),
+    ('[defaults]\nfps = 30\n[[trials]]\nvideo = "a.avi"\n', r"unknown top-level key 'trials'"),
+    ('[[trial]]\nvideo = "a.avi"\n[[trial\n', r"is not valid TOML"),
+])
+def test_bad_toml_manifest_is_one_clear_error(tmp_path, text, match):
+    path = tmp_path / "m.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=match):
+        read_manifest(path)
+
+
+def test_manifest_of_unknown_type_or_missing(tmp_path):
+    with pytest.raises(ConfigError, match=r"unknown manifest type '.yaml'; expected .csv or .toml"):
+        read_manifest(tmp_path / "m.yaml")
+    with pytest.raises(ConfigError, match=r"no such file: '.*nope.csv'"):
+        read_manifest(tmp_path / "nope.csv")
+
+
+# -- planning -------------------------------------------------------------------------------
+def test_plan_applies_manifest_rows_to_matching_videos_only(tmp_path):
+    (tmp_path / "m.csv").write_text("video,step,bias,body_width_m\na.avi,4,0.2,0.03\n")
+    entries = read_manifest(tmp_path / "m.csv")
+    sel = SelectionConfig(start=1, step=2, fps=50.0)
+    cal = CalibrationConfig(body_width_m=0.05)
+    trials = batch.plan_trials([tmp_path / "a.avi", tmp_path / "b.avi"], manifest=entries, selection=sel,
+                               calibration=cal)
+    a, b = trials
+    assert (a.name, a.selection, a.bias, a.calibration.body_width_m) == ("a", SelectionConfig(1, None, 4, 50.0),
+                                                                           0.2, 0.03)
+    assert (b.name, b.selection, b.bias, b.calibration.body_width_m) == ("b", sel, None, 0.05)
+    # with no VIDEOs the manifest is the list of trials
+    assert [t.name for t in batch.plan_trials([], manifest=entries)] == ["a"]
+
+
+def test_plan_names_and_clashes(tmp_path):
+    assert batch.trial_name_for("day1/run 3.avi") == "run_3"
+    assert batch.trial_name_for("day1/run3/img_*.tif") == "run3"
+    (tmp_path / "frames").mkdir()
+    assert batch.trial_name_for(str(tmp_path / "frames")) == "frames"
+    with pytest.raises(UsageError, match=r"2 videos would share the trial folder 't1' \('d1/t1.avi' and 'd2/t1.avi'\)"):
+        batch.plan_trials(["d1/t1.avi", "d2/t1.avi"])
+    with pytest.raises(UsageError, match=r"batch needs VIDEO files, or a --manifest"):
+        batch.plan_trials([])
+    with pytest.warns(UserWarning, match="is given twice"):
+        assert len(batch.plan_trials(["x.avi", "./x.avi"])) == 1
+
+
+# -- running --------------------------------------------------------------------------------
+def test_batch_selects_each_trials_frames_and_isolates_a_bad_file(tmp_path, videos):
+    bad = tmp_path / "broken.avi"
+    bad.write_text("this is not a video\n")
+    manifest = tmp_path / "m.csv"
+    manifest.write_text(f"video,start,end,step,bias\n{videos[0]},2,9,3,0.5\n{videos[2]},,,2,\n")
+    out = tmp_path / "out"
+    n_failed = pipeline.run_batch([*videos, bad], out_dir=out, workers=2, manifest=manifest,
+                                  selection=SelectionConfig(fps=50.0), _analyze=frames_analyze)
+    assert n_failed == 1
+    s0, s1, s2 = (read_json(out / f"trial{i}" / "summary.json") for i in range(3))
+    assert s0["frames"] == [2, 5, 8] and s0["bias"] == 0.5 and s0["fps"] == 50.0
+    assert s1["frames"] == list(range(11)) and s1["bias"] is None   # 11 frames, command-line options
+    assert s2["frames"] == list(range(0, 12, 2))
+    failures = read_json(out / "failures.json")
+    assert [f["trial"] for f in failures] == ["broken"]
+    assert "broken.avi' is not a video" in failures[0]["error"] and "\n" not in failures[0]["error"]
+    statuses = {t["name"]: t["status"] for t in read_json(out / "batch.json")["trials"]}
+    assert statuses == {"trial0": "done", "trial1": "done", "trial2": "done", "broken": "failed"}
+    assert not list(out.glob(".*partial*")) and not (out / "broken").exists()
+
+
+def test_rerun_skips_complete_trials_and_redoes_changed_ones(tmp_path, videos):
+    out = tmp_path / "out"
+    src = tmp_path / "v.avi"
+    src.write_bytes(videos[0].read_bytes())
+    args = dict(out_dir=out, _analyze=frames_analyze)
+    assert pipeline.run_batch([src, videos[1]], **args) == 0
+    marker = out / "v" / "done.json"
+    first_ns = marker.stat().st_mtime_ns
+    pid_1 = read_json(out / "trial1" / "summary.json")["pid"]
+
+    assert pipeline.run_batch([src, videos[1]], **args) == 0       # nothing to do
+    assert marker.stat().st_mtime_ns == first_ns
+    assert {t["status"] for t in read_json(out / "batch.json")["trials"]} == {"skipped"}
+
+    os.utime(src, ns=(time.time_ns() + 5 * 10**9,) * 2)            # the input is now newer
+    assert pipeline.run_batch([src, videos[1]], **args) == 0
+    statuses = {t["name"]: t["status"] for t in read_json(out / "batch.json")["trials"]}
+    assert statuses == {"v": "done", "trial1": "skipped"}
+    assert read_json(out / "trial1" / "summary.json")["pid"] == pid_1
+
+    assert pipeline.run_batch([videos[1]], selection=SelectionConfig(step=5), **args) == 0  # options changed
+    assert read_json(out / "trial1" / "summary.json")["frames"] == [0, 5, 10]
+    assert pipeline.run_batch([videos[1]], selection=SelectionConfig(step=5), force=True, **args) == 0
+    assert read_json(out / "batch.json")["trials"][0]["status"] == "done"
+
+    (out / "trial1" / "summary.json").write_text("{}")            # damaged by hand: redone
+    assert batch.check_up_to_date(batch.plan_trials([videos[1]], selection=SelectionConfig(step=5))[0],
+                                  out) == (False, "outputs incomplete")
+
+
+def test_a_worker_that_dies_fails_only_its_own_trial(tmp_path, videos):
+    crash = tmp_path / "crash.avi"
+    crash.write_bytes(videos[0].read_bytes())
+    out = tmp_path / "out"
+    trials = batch.plan_trials([videos[0], crash, videos[1], videos[2]])
+    results = batch.run_trials(trials, out, workers=2, analyze=crashing_analyze)
+    status = {r.name: (r.status, r.error) for r in results}
+    assert status["crash"][0] == "failed" and "worker process died" in status["crash"][1]
+    assert {status[n][0] for n in ("trial0", "trial1", "trial2")} == {"done"}
+    assert read_json(out / "trial2" / "summary.json")["frames"] == list(range(12))
+    assert not (out / "crash").exists() and not list(out.glob(".*partial*"))
+
+
+def test_a_hanging_trial_hits_its_deadline_and_the_rest_finish(tmp_path, videos):
+    hang = tmp_path / "hang.avi"
+    hang.write_bytes(videos[0].read_bytes())
+    results = batch.run_trials(batch.plan_trials([hang, videos[1]]), tmp_path / "out", workers=2,
+                               timeout_s=1.0, analyze=sleeping_analyze)
+    assert results[0].status == "failed"
+    assert results[0].error == (f"'{hang}': gave up after 1 s (the per-trial timeout, --timeout-s); "
+                                "the file may be damaged, or longer than expected")
+    assert results[1].status == "done"
+
+
+def test_the_hard_watchdog_kills_a_worker_stuck_past_its_deadline(tmp_path, videos, monkeypatch):
+    # SIGALRM is blocked, as in a C call that never returns to Python: only faulthandler's
+    # watchdog thread can end it. The grace is shortened through the worker's arguments.
+    results = batch.run_trials(batch.plan_trials([videos[0]]), tmp_path / "out", timeout_s=0.5,
+                               analyze=stuck_in_c_analyze, hard_grace_s=0.5)
+    assert results[0].status == "failed" and "worker process died" in results[0].error
+
+
+def test_bad_workers_and_timeout_options():
+    with pytest.raises(UsageError, match=r"--workers must be a whole number >= 1, but got 0"):
+        batch.run_trials([], "unused", workers=0)
+    with pytest.raises(UsageError, match=r"--timeout-s must be >= 0 seconds"):
+        batch.run_trials([], "unused", timeout_s=-1)
+
+
+# -- killed half-way, then rerun ---------------------------------------------------------------
+_KILL_DRIVER = """
+import sys
+sys.path.insert(0, {tests!r})
+import test_batch
+from fishtrack import pipeline
+if __name__ == "__main__":
+    sys.exit(1 if pipeline.run_batch(sys.argv[2:], out_dir=sys.argv[1], workers=1,
+                                     _analyze=test_batch.slow_analyze) else 0)
+"""
+
+
+def test_killed_batch_leaves_no_partial_trial_and_a_rerun_finishes_it(tmp_path, videos):
+    sources = []
+    for i in range(8):
+        path = tmp_path / f"k{i}.avi"
+        path.write_bytes(videos[i % 3].read_bytes())
+        sources.append(str(path))
+    out = tmp_path / "out"
+    driver = tmp_path / "driver.py"
+    driver.write_text(_KILL_DRIVER.format(tests=str(TESTS_DIR)))
+    proc = subprocess.Popen([sys.executable, str(driver), str(out), *sources], start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not list(out.glob("k*/done.json")):
+        time.sleep(0.01)
+    os.killpg(proc.pid, signal.SIGKILL)                             # the batch and its workers
+    proc.wait()
+    done_before = {p.parent.name: p.stat().st_mtime_ns for p in out.glob("k*/done.json")}
+    assert 1 <= len(done_before) < 8
+    for trial_dir in out.glob("k*"):                                # a visible trial folder is complete
+        assert (trial_dir / "done.json").exists() and (trial_dir / "second.json").exists()
+
+    assert pipeline.run_batch(sources, out_dir=out, workers=2, _analyze=slow_analyze) == 0
+    statuses = {t["name"]: t["status"] for t in read_json(out / "batch.json")["trials"]}
+    assert {n for n, s in statuses.items() if s == "skipped"} == set(done_before)
+    for i in range(8):
+        summary = read_json(out / f"k{i}" / "summary.json")
+        assert summary["frames"] == list(range(10 + i % 3))
+    assert {p.parent.name: p.stat().st_mtime_ns for p in out.glob("k*/done.json") if p.parent.name in done_before} \
+        == done_before
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]
