@@ -157,9 +157,81 @@ def run_synth(out, *, preset: str = "straight", seed: int = 0, options=(), bias=
 
 
 # == track (automatic points) ============================================================
+def track_points(video_path, *, selection: SelectionConfig = SelectionConfig(), progress: bool = False,
+                 config=None, field: str | None = None, diagnostics: dict | None = None):
+    """Automatic head / mid / tail points of the selected frames of a video.
+
+    Streams the video once (`fishtrack.points.auto.detect_points`); memory does not grow
+    with the clip's length.
+
+    Parameters
+    ----------
+    video_path : str or Path
+        Video file, folder of numbered images or glob.
+    selection : SelectionConfig
+        ``start/end/step`` (end inclusive) and ``fps`` (overrides the container's rate).
+    progress : bool
+        Show a tqdm bar (the CLI sets it on a terminal).
+    config : TrackConfig, optional
+    field : {None, 'top', 'bottom'}
+        Track one field of interlaced video (y in field rows).
+    diagnostics : dict, optional
+        Filled with what the tracker did (background method, polarity, frames missing).
+
+    Returns
+    -------
+    DataFrame with the points.csv columns, one row per selected frame.
+    """
+    from fishtrack.config import TrackConfig
+    from fishtrack.points.auto import detect_points
+
+    config = config if config is not None else TrackConfig()
+    kwargs = {"field": field} if field is not None else {}
+    with open_video(video_path, fps=selection.fps, **kwargs) as v:
+        frames = v.iter_frames(start=selection.start, end=selection.end, step=selection.step)
+        if progress:
+            from tqdm import tqdm
+
+            frames = tqdm(frames, desc="track", unit="frame", leave=False)
+        return detect_points(frames, config=config, fps=v.fps, diagnostics=diagnostics)
+
+
 def run_track(video, *, out_dir, selection: SelectionConfig = SelectionConfig(),
-              calibration: CalibrationConfig = CalibrationConfig(), progress: bool = False):
-    raise NotImplementedError("track: not built yet")
+              calibration: CalibrationConfig = CalibrationConfig(), progress: bool = False, config=None):
+    """`fishtrack track`: write OUT/points.csv (and OUT/track.json with diagnostics).
+
+    Returns the path of points.csv. Frames without a fish are rows of NaN points with
+    quality 0; their count is in track.json (``n_frames_missing``).
+    """
+    import dataclasses
+    import warnings
+
+    from fishtrack.config import TrackConfig, config_to_dict
+    from fishtrack.io.tables import write_json, write_points_csv
+
+    out_dir = Path(out_dir)
+    config = config if config is not None else TrackConfig()
+    diagnostics: dict = {}
+    points = track_points(video, selection=selection, progress=progress, config=config,
+                          field=calibration.field, diagnostics=diagnostics)
+    info = {"video": str(video), "tracker": diagnostics, "track_config": config_to_dict(config),
+            "selection": config_to_dict(selection)}
+    try:
+        from fishtrack.calibrate import compute_calibration
+
+        cal = compute_calibration(points, calibration, source=str(video))
+        info["calibration"] = cal.to_dict() if hasattr(cal, "to_dict") else (
+            dataclasses.asdict(cal) if dataclasses.is_dataclass(cal) else dict(cal))
+    except ImportError:
+        pass
+    except Exception as exc:  # calibration is a summary here; the points stand on their own
+        warnings.warn(f"'{video}': calibration could not be computed from the tracked points: {exc}")
+    path = write_points_csv(points, out_dir / "points.csv")
+    write_json(info, out_dir / "track.json")
+    if diagnostics.get("n_frames_missing"):
+        warnings.warn(f"'{video}': no fish found in {diagnostics['n_frames_missing']} of "
+                      f"{diagnostics['n_frames']} frames (NaN points, quality 0)")
+    return path
 
 
 # == pick (manual points) ==================================================================

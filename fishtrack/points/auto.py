@@ -1,0 +1,427 @@
+"""Automatic head / mid / tail points, head-tail identity and quality.
+
+`detect_points` streams frames once: the first `TrackConfig.warmup_frames` are buffered
+to build the background (`fishtrack.segment.estimate_background`), then every frame is
+segmented inside a window around the predicted fish (the whole frame when the fish is
+lost), its midline measured (`fishtrack.segment.measure_midline`), and a few numbers per
+frame are kept. Memory is bounded by the warm-up buffer, whatever the clip's length.
+
+Head-tail identity is decided once for the whole clip, not frame by frame:
+
+1. the two ends of consecutive frames are matched by distance (a slow 180 degree turn
+   is followed end by end);
+2. each frame gives log-odds that end A is the head, from shape (the head end is
+   blunter and wider, the widest section is in the front half) and from motion (fish
+   swim head-first: the centre moves along tail -> head);
+3. a two-state Viterbi pass over the clip, with a cost for changing identity between
+   frames (`TrackConfig.flip_cost`, lowered only where the end matching itself is
+   ambiguous, e.g. after a gap), chooses the consistent labelling. A single ambiguous
+   frame cannot flip the rest of the clip.
+
+Frames without a plausible fish (absent, lost, or touching the frame border so that one
+end may be cut off) get NaN points and quality 0; the run goes on.
+
+Departure from the 2007 script: the script had a person click head, tail and body width
+in every frame (Appendix D); this replaces the clicks, with the same definitions.
+"""
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+import pandas as pd
+
+from fishtrack.config import TrackConfig
+from fishtrack.schema import POINT_COLUMNS
+from fishtrack.segment import Background, difference_image, estimate_background, find_blobs, measure_midline
+
+__all__ = ["detect_points", "resolve_head_tail", "TrackDiagnostics"]
+
+
+class TrackDiagnostics(dict):
+    """What the tracker did (background method, polarity, frames missing, ...)."""
+
+
+def _blur(diff):
+    import cv2
+
+    return cv2.GaussianBlur(diff, (0, 0), 0.8)
+
+
+class _Tracker:
+    def __init__(self, background: Background, config: TrackConfig, frame_shape):
+        self.bg = background
+        self.cfg = config
+        self.H, self.W = frame_shape[:2]
+        self.areas = deque(maxlen=25)
+        self.lengths = deque(maxlen=25)
+        self.contrasts = deque(maxlen=25)
+        self.last_centre = None
+        self.last_bbox = None
+        self.velocity = np.zeros(2)
+        self.misses = 0
+        self.bg_work = background.image.copy()
+        self.n_since_update = 0
+
+    # expected fish
+    @property
+    def area0(self):
+        return float(np.median(self.areas)) if self.areas else None
+
+    @property
+    def length0(self):
+        return float(np.median(self.lengths)) if self.lengths else None
+
+    @property
+    def contrast0(self):
+        return float(np.median(self.contrasts)) if self.contrasts else None
+
+    def thresholds(self, contrast=None):
+        c = self.cfg
+        noise = self.bg.noise
+        contrast = contrast if contrast is not None else self.contrast0
+        high = c.high_sigma * noise
+        low = c.low_sigma * noise
+        if contrast is not None:
+            high = max(high, c.high_fraction * contrast)
+            low = max(low, c.low_fraction * contrast)
+        return high, min(low, high)
+
+    def _roi(self):
+        if self.last_bbox is None or self.misses > 0 or self.length0 is None:
+            return None
+        x0, y0, x1, y1 = self.last_bbox
+        m = self.cfg.roi_margin_bl * self.length0 + 8 + float(np.hypot(*self.velocity))
+        cx, cy = self.velocity
+        return (int(max(0, np.floor(x0 - m + min(cx, 0)))), int(max(0, np.floor(y0 - m + min(cy, 0)))),
+                int(min(self.W, np.ceil(x1 + m + max(cx, 0)))), int(min(self.H, np.ceil(y1 + m + max(cy, 0)))))
+
+    def _choose(self, blobs, *, windowed: bool):
+        if not blobs:
+            return None
+        a0, l0 = self.area0, self.length0
+        if a0 is None:
+            # no history: the strongest elongated component
+            def score(b):
+                return np.log(b.mass + 1) + np.log(min(1.0, b.elongation / 2.0)) - (1.0 if b.touches_border else 0.0)
+            best = max(blobs, key=score)
+            if best.area < self.cfg.min_area_px:
+                return None
+            return best
+        pred = self.last_centre + self.velocity if self.last_centre is not None else None
+        best, best_s = None, -np.inf
+        for b in blobs:
+            ratio = b.area / a0
+            if not (0.35 < ratio < 2.8):
+                continue
+            s = -2.0 * abs(np.log(ratio)) + 0.3 * np.log(b.mass + 1)
+            if pred is not None and self.misses < 10:
+                d = float(np.hypot(*(b.centroid - pred))) / max(l0, 1.0)
+                if d > 1.0 + 0.5 * self.misses:
+                    continue
+                s -= 3.0 * d * d
+            if s > best_s:
+                best, best_s = b, s
+        return best
+
+    def observe(self, frame):
+        """Measure one frame: dict of numbers, or None when no plausible fish."""
+        roi = self._roi()
+        blob = None
+        for attempt in (roi, None):
+            if attempt is None and roi is None and blob is None and attempt is not roi:
+                pass
+            window = attempt if attempt is not None else (0, 0, self.W, self.H)
+            diff = difference_image(frame, self.bg, window)
+            diffb = _blur(diff)
+            high, low = self.thresholds()
+            blobs = find_blobs(diffb, high=high, low=low, min_area=self.cfg.min_area_px,
+                               offset=window[:2], frame_shape=(self.H, self.W))
+            blob = self._choose(blobs, windowed=attempt is not None)
+            if blob is not None or attempt is None:
+                break
+        if blob is None:
+            self.misses += 1
+            return None
+        # membership: difference over the fish's own contrast
+        x0, y0 = window[0], window[1]
+        bx0, by0 = blob.x0 - x0, blob.y0 - y0
+        bh, bw = blob.mask.shape
+        pad = int(max(6, 0.25 * max(bh, bw)))
+        wx0, wy0 = max(0, bx0 - pad), max(0, by0 - pad)
+        wx1, wy1 = min(diff.shape[1], bx0 + bw + pad), min(diff.shape[0], by0 + bh + pad)
+        sub_mask = np.zeros((wy1 - wy0, wx1 - wx0), np.uint8)
+        sub_mask[by0 - wy0:by0 - wy0 + bh, bx0 - wx0:bx0 - wx0 + bw] = blob.mask
+        contrast = max(blob.contrast, 1e-6)
+        memb = np.clip(diff[wy0:wy1, wx0:wx1] / contrast, 0.0, 1.5)
+        # keep only this fish in the membership (other objects nearby would bias chords)
+        import cv2
+
+        near = cv2.dilate(sub_mask, np.ones((5, 5), np.uint8))
+        memb = np.where(near > 0, memb, 0.0).astype(np.float32)
+        ml = measure_midline(sub_mask, memb, offset=(x0 + wx0, y0 + wy0), n_points=self.cfg.n_midline_points)
+        if ml is None:
+            self.misses += 1
+            return None
+        centre = blob.centroid
+        touches = blob.touches_border
+        # history
+        plausible_first = self.area0 is None
+        self.areas.append(blob.area)
+        self.lengths.append(ml.length_px)
+        self.contrasts.append(blob.contrast)
+        if self.last_centre is not None and self.misses == 0:
+            self.velocity = 0.5 * self.velocity + 0.5 * (centre - self.last_centre)
+        elif self.last_centre is None or self.misses > 0:
+            self.velocity = np.zeros(2)
+        self.last_centre = centre
+        self.last_bbox = (blob.x0, blob.y0, blob.x0 + bw, blob.y0 + bh)
+        self.misses = 0
+        self._maybe_update_background(frame, blob)
+        a0 = self.area0
+        q_area = float(np.exp(-abs(np.log(blob.area / a0)))) if a0 else 0.5
+        q_contrast = float(min(1.0, blob.contrast / (10 * self.bg.noise)))
+        quality = q_area * q_contrast * (0.7 if plausible_first else 1.0)
+        return dict(end_a=ml.end_a, end_b=ml.end_b, axis_a=ml.axis_a, axis_b=ml.axis_b, mid=ml.mid, width=ml.width_px, evidence=ml.shape_evidence,
+                    length=ml.length_px, centre=centre, touches=touches, quality=quality, area=blob.area)
+
+    def _maybe_update_background(self, frame, blob):
+        c = self.cfg
+        if c.background_update_every <= 0:
+            return
+        self.n_since_update += 1
+        if self.n_since_update < c.background_update_every:
+            return
+        self.n_since_update = 0
+        import cv2
+
+        f = frame.astype(np.float32)
+        if f.ndim == 2:
+            f = f[..., None]
+        if not self.bg.is_color:
+            f = f[..., 1:2] if f.shape[-1] == 3 else f
+        keep = np.zeros((self.H, self.W), np.uint8)
+        bh, bw = blob.mask.shape
+        keep[blob.y0:blob.y0 + bh, blob.x0:blob.x0 + bw] = blob.mask
+        grow = int(max(5, 0.3 * (self.length0 or 20)))
+        keep = cv2.dilate(keep, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * grow + 1, 2 * grow + 1)))
+        # do not learn where anything currently differs strongly (other movers)
+        diff = difference_image(frame, self.bg)
+        moving = diff > self.thresholds()[1]
+        upd = (keep == 0) & ~moving
+        r = c.background_update_rate
+        img = self.bg.image
+        img[upd] = (1 - r) * img[upd] + r * f[upd]
+
+
+def _border_refusal(obs, shape, margin=1.0):
+    """True when an end lies on the frame border (the fish may be cut off there)."""
+    H, W = shape[:2]
+    for p in (obs["end_a"], obs["end_b"]):
+        if p[0] < margin or p[1] < margin or p[0] > W - 1 - margin or p[1] > H - 1 - margin:
+            return True
+    return False
+
+
+def resolve_head_tail(end_a, end_b, centre, evidence, length, *, flip_cost=40.0, motion_weight=1.0):
+    """Consistent head-tail labelling for a whole clip.
+
+    Parameters
+    ----------
+    end_a, end_b : ndarray of shape (N, 2)
+        The two midline ends per frame (NaN rows for frames without a fish).
+    centre : ndarray of shape (N, 2)
+        The fish's centre per frame (for motion evidence).
+    evidence : ndarray of shape (N,)
+        Shape evidence that end A is the head (> 0) or end B (< 0).
+    length : ndarray of shape (N,)
+        Body length per frame, px.
+    flip_cost : float
+        Cost (nats) of changing identity between consecutive frames whose ends match
+        unambiguously.
+
+    Returns
+    -------
+    head_is_a : ndarray of shape (N,), bool
+        For each frame, whether end A (as given) is the head.
+    """
+    end_a = np.asarray(end_a, float)
+    end_b = np.asarray(end_b, float)
+    n = len(end_a)
+    valid = np.isfinite(end_a).all(axis=1) & np.isfinite(end_b).all(axis=1)
+    idx = np.flatnonzero(valid)
+    head_is_a = np.ones(n, bool)
+    if idx.size == 0:
+        return head_is_a
+    A = end_a.copy()
+    B = end_b.copy()
+    ev = np.asarray(evidence, float).copy()
+    swapped = np.zeros(n, bool)
+    trans = np.zeros(idx.size)  # flip cost into each valid frame
+    L = np.nanmedian(np.asarray(length, float)[idx])
+    L = L if np.isfinite(L) and L > 0 else 1.0
+    # 1. end matching between consecutive found frames
+    for k in range(1, idx.size):
+        t, p = idx[k], idx[k - 1]
+        same = np.hypot(*(A[t] - A[p])) + np.hypot(*(B[t] - B[p]))
+        cross = np.hypot(*(A[t] - B[p])) + np.hypot(*(B[t] - A[p]))
+        if cross < same:
+            A[t], B[t] = B[t].copy(), A[t].copy()
+            ev[t] = -ev[t]
+            swapped[t] = True
+            same, cross = cross, same
+        margin = (cross - same) / L  # ~4 when the fish barely moved, 0 when ambiguous
+        gap = t - p
+        trans[k] = flip_cost * float(np.clip(margin / 1.0, 0.02, 1.0)) / (1.0 + 0.2 * (gap - 1))
+    # 2. per-frame log-odds that A is the head
+    lo_shape = np.clip(ev / 0.15, -3.0, 3.0)
+    c = np.asarray(centre, float)
+    lo_motion = np.zeros(n)
+    for k in range(idx.size):
+        t = idx[k]
+        lo_k, hi_k = max(0, k - 2), min(idx.size - 1, k + 2)
+        if hi_k == lo_k:
+            continue
+        t0, t1 = idx[lo_k], idx[hi_k]
+        v = (c[t1] - c[t0]) / (t1 - t0)
+        u = A[t] - B[t]
+        un = np.hypot(*u)
+        if un <= 0:
+            continue
+        along = float(np.dot(v, u / un))
+        lo_motion[t] = np.clip(along / (0.01 * L), -2.0, 2.0)
+    lo = lo_shape + motion_weight * lo_motion
+    lo = lo[idx]
+    # 3. Viterbi, states 0: A is head, 1: B is head
+    cost0 = np.logaddexp(0, -lo)  # -log sigmoid(lo)
+    cost1 = np.logaddexp(0, lo)
+    m = idx.size
+    back = np.zeros((m, 2), np.int8)
+    acc = np.array([cost0[0], cost1[0]])
+    for k in range(1, m):
+        stay0, flip0 = acc[0], acc[1] + trans[k]
+        stay1, flip1 = acc[1], acc[0] + trans[k]
+        back[k, 0] = 0 if stay0 <= flip0 else 1
+        back[k, 1] = 1 if stay1 <= flip1 else 0
+        acc = np.array([min(stay0, flip0) + cost0[k], min(stay1, flip1) + cost1[k]])
+    state = np.zeros(m, np.int8)
+    state[-1] = int(np.argmin(acc))
+    for k in range(m - 1, 0, -1):
+        state[k - 1] = back[k, state[k]]
+    a_head = state == 0
+    # back to the caller's A/B labels
+    head_is_a[idx] = np.where(swapped[idx], ~a_head, a_head)
+    return head_is_a
+
+
+def _sample_indices(n, k):
+    if n <= k:
+        return list(range(n))
+    return sorted(set(np.linspace(0, n - 1, k).round().astype(int).tolist()))
+
+
+def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = float("nan"),
+                  diagnostics: dict | None = None) -> pd.DataFrame:
+    """Head, mid and tail points of one fish in every frame.
+
+    Parameters
+    ----------
+    frames : iterable of (frame_idx, ndarray of shape (H, W, 3) or (H, W), uint8)
+        Frames in increasing order (e.g. `fishtrack.io.video.Video.iter_frames`), read
+        once.
+    config : TrackConfig
+    fps : float
+        Frame rate, for ``time_s = frame / fps`` (NaN when unknown).
+    diagnostics : dict, optional
+        Filled with what the tracker did: background method, polarity, noise,
+        ``n_frames``, ``n_frames_missing``, ``n_frames_border`` (refused because the
+        fish touched the border).
+
+    Returns
+    -------
+    DataFrame with the points.csv columns (`fishtrack.schema.POINT_COLUMNS`), one row
+    per frame; ``source`` = 'auto', NaN points and quality 0 where no fish was found.
+    """
+    it = iter(frames)
+    buffer = []
+    buf_bytes = 0
+    cap = max(1, int(config.warmup_frames))
+    for item in it:
+        buffer.append(item)
+        buf_bytes += item[1].nbytes
+        if len(buffer) >= cap or buf_bytes > 300e6:
+            break
+    rows_frame, obs_list = [], []
+    diag = diagnostics if diagnostics is not None else {}
+    if not buffer:
+        diag.update(n_frames=0, n_frames_missing=0)
+        return pd.DataFrame({c: pd.Series(dtype=float) for c in POINT_COLUMNS}).astype(
+            {"frame": np.int64, "source": str})
+    shape = buffer[0][1].shape
+    sample_idx = _sample_indices(len(buffer), max(1, int(config.background_samples)))
+    bg = estimate_background(np.stack([buffer[i][1] for i in sample_idx]), inpaint_static=config.inpaint_static)
+    tracker = _Tracker(bg, config, shape)
+    n_border = 0
+
+    def handle(idx, frame):
+        nonlocal n_border
+        obs = tracker.observe(frame)
+        if obs is not None and config.refuse_at_border and (obs["touches"] and _border_refusal(obs, shape, 1.5)):
+            n_border += 1
+            obs = None
+        rows_frame.append(idx)
+        obs_list.append(obs)
+
+    for idx, frame in buffer:
+        handle(idx, frame)
+    buffer.clear()
+    for idx, frame in it:
+        handle(idx, frame)
+
+    n = len(rows_frame)
+    nanp = np.full(2, np.nan)
+    end_a = np.array([o["end_a"] if o else nanp for o in obs_list])
+    end_b = np.array([o["end_b"] if o else nanp for o in obs_list])
+    mid = np.array([o["mid"] if o else nanp for o in obs_list])
+    centre = np.array([o["centre"] if o else nanp for o in obs_list])
+    width = np.array([o["width"] if o else np.nan for o in obs_list])
+    evidence = np.array([o["evidence"] if o else 0.0 for o in obs_list])
+    length = np.array([o["length"] if o else np.nan for o in obs_list])
+    quality = np.array([o["quality"] if o else 0.0 for o in obs_list])
+    # implausible length (a merged or broken mask) -> missing
+    if np.isfinite(length).any():
+        lmed = np.nanmedian(length)
+        bad = np.isfinite(length) & ((length < 0.6 * lmed) | (length > 1.5 * lmed))
+        for arr in (end_a, end_b, mid, centre):
+            arr[bad] = np.nan
+        width[bad] = np.nan
+        quality[bad] = 0.0
+        length[bad] = np.nan
+        quality = quality * np.where(np.isfinite(length), np.exp(-np.abs(np.log(np.where(
+            np.isfinite(length), length, lmed) / lmed)) * 2), 0.0)
+    head_is_a = resolve_head_tail(end_a, end_b, centre, evidence, length, flip_cost=config.flip_cost,
+                                  motion_weight=config.motion_weight)
+    axis_a = np.array([o["axis_a"] if o else nanp for o in obs_list])
+    axis_b = np.array([o["axis_b"] if o else nanp for o in obs_list])
+    axis_a[~np.isfinite(end_a).all(axis=1)] = np.nan
+    axis_b[~np.isfinite(end_b).all(axis=1)] = np.nan
+    # the snout on the body axis, the tail tip following the fin
+    head = np.where(head_is_a[:, None], axis_a, axis_b)
+    tail = np.where(head_is_a[:, None], end_b, end_a)
+    frames_arr = np.asarray(rows_frame, np.int64)
+    df = pd.DataFrame({
+        "frame": frames_arr,
+        "time_s": frames_arr / float(fps) if fps and np.isfinite(fps) else np.full(n, np.nan),
+        "head_x_px": head[:, 0], "head_y_px": head[:, 1],
+        "mid_x_px": mid[:, 0], "mid_y_px": mid[:, 1],
+        "tail_x_px": tail[:, 0], "tail_y_px": tail[:, 1],
+        "width_px": width,
+        "source": "auto",
+        "quality": np.clip(quality, 0.0, 1.0),
+    })
+    n_missing = int((~np.isfinite(head).all(axis=1)).sum())
+    diag.update(bg.to_dict())
+    diag.update(background_method=bg.method, polarity=bg.to_dict()["polarity"], n_frames=n,
+                n_frames_missing=n_missing, n_frames_border=n_border,
+                body_length_px=float(np.nanmedian(length)) if np.isfinite(length).any() else float("nan"))
+    return df[list(POINT_COLUMNS)]

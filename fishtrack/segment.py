@@ -1,0 +1,645 @@
+"""Background model, fish mask and midline: the pure image half of automatic tracking.
+
+Arrays in, arrays out; nothing here opens files, prints or draws.
+
+Coordinates: x to the right, y down, (0, 0) at the centre of the top-left pixel; all
+points are ``(x, y)`` in pixels of the full frame.
+
+Method
+------
+*Background.* The per-pixel median of frames sampled across the clip, with the
+per-pixel temporal spread (MAD) so that moving light (ripples, caustics) counts less.
+When the fish rests or swims in place (a flume), the median contains the fish; this is
+detected (a large, elongated static object in the median that the moving foreground
+does not explain) and that region is filled in from its surroundings (`cv2.inpaint`),
+a background that needs no motion.
+
+*Foreground.* The distance of each pixel from the background: signed along the
+detected polarity for grey video (dark-on-light or light-on-dark), the colour distance
+(all three channels, so a red robot on blue water of equal luminance still stands out)
+for colour video; divided by the local temporal spread where that exceeds the camera
+noise. A hysteresis threshold keeps faint, semi-transparent fins connected to the body.
+
+*Midline.* From the outline: the two ends are the strongest convex-curvature peaks
+about half a perimeter apart; the two sides between them, resampled by arc length,
+give a first midline, which is then refined with chords perpendicular to it, each
+centred on the half-contrast crossings of the grey-level profile (sub-pixel). The tips
+are the half-plateau crossings of the profile along the midline's end directions, so a
+semi-transparent caudal fin is kept. ``mid`` is the midline point of the widest chord.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+__all__ = [
+    "Background", "estimate_background", "difference_image", "Blob", "find_blobs",
+    "Midline", "measure_midline",
+]
+
+
+# == background ===========================================================================
+@dataclass(frozen=True)
+class Background:
+    """A background model.
+
+    Attributes
+    ----------
+    image : ndarray of shape (H, W, C), float32
+        Background intensity, C = 3 for colour video, 1 for grey.
+    spread : ndarray of shape (H, W), float32
+        Temporal spread of the background (robust sigma, intensity levels), floored at
+        the camera noise.
+    noise : float
+        Typical camera noise (intensity levels): the median of `spread`.
+    polarity : int
+        -1 for a fish darker than the background, +1 for brighter (grey differencing is
+        signed along it); 0 when differencing in colour (unsigned distance).
+    method : str
+        'median' or 'median+inpaint' (the fish stayed in place; its region filled in).
+    is_color : bool
+    """
+
+    image: np.ndarray
+    spread: np.ndarray
+    noise: float
+    polarity: int
+    method: str
+    is_color: bool
+    weight: np.ndarray | None = None  # noise / max(spread, noise): 1 on a still background
+
+    def to_dict(self) -> dict:
+        return {"method": self.method, "polarity": {-1: "dark-on-light", 1: "light-on-dark", 0: "colour"}[self.polarity]
+                if self.polarity in (-1, 0, 1) else str(self.polarity),
+                "noise_levels": float(self.noise), "is_color": bool(self.is_color)}
+
+
+def _as_float_stack(samples) -> tuple[np.ndarray, bool]:
+    """(K, H, W, C) float32 and whether the video is in colour."""
+    arr = np.asarray(samples)
+    if arr.ndim == 3:
+        arr = arr[..., None]
+    if arr.ndim != 4:
+        raise ValueError(f"Expected samples of shape (K, H, W[, C]), but got {arr.shape}")
+    if arr.shape[-1] == 3:
+        sub = arr[:, ::4, ::4].astype(np.int16)
+        is_color = bool(np.abs(sub[..., 0] - sub[..., 1]).max() > 8 or np.abs(sub[..., 1] - sub[..., 2]).max() > 8)
+        if not is_color:
+            arr = arr[..., 1:2]  # grey stored as RGB: one channel is enough
+    else:
+        is_color = False
+    return arr.astype(np.float32), is_color
+
+
+def _gray(img: np.ndarray) -> np.ndarray:
+    if img.shape[-1] == 1:
+        return img[..., 0]
+    return img @ np.asarray([0.298936, 0.587043, 0.114021], np.float32)
+
+
+def _static_object(median_gray: np.ndarray, polarity_hint: int | None):
+    """The largest elongated object of the median image that does not touch the border.
+
+    Returns (mask uint8 or None, polarity). Used to find a fish that stayed in place.
+    """
+    g = cv2.GaussianBlur(median_gray, (0, 0), 1.0)
+    g8 = np.clip(g, 0, 255).astype(np.uint8)
+    thr, _ = cv2.threshold(g8, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    dark = (g8 < thr).astype(np.uint8)
+    best = (None, 0, 0.0)
+    h, w = dark.shape
+    for pol, m in ((-1, dark), (1, 1 - dark)):
+        if polarity_hint is not None and polarity_hint != pol:
+            continue
+        if m.mean() > 0.5:  # the object is the minority class
+            continue
+        n, lab, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
+        for i in range(1, n):
+            x, y, bw, bh, area = stats[i]
+            if area < 50 or x <= 0 or y <= 0 or x + bw >= w or y + bh >= h:
+                continue
+            ys, xs = np.nonzero(lab[y:y + bh, x:x + bw] == i)
+            cov = np.cov(np.vstack([xs, ys]).astype(float))
+            ev = np.linalg.eigvalsh(cov)
+            elong = np.sqrt(ev[1] / max(ev[0], 1e-6))
+            if elong < 1.8:
+                continue
+            if area > best[2]:
+                best = ((lab == i).astype(np.uint8), pol, float(area))
+    return best[0], best[1]
+
+
+def _appearance_polarity(grays: np.ndarray, noise: float) -> tuple[int, float]:
+    """-1 when compact objects darker than their surroundings dominate, +1 when brighter.
+
+    Each sample is compared with a heavily smoothed copy of itself; the strongly deviating
+    pixels of either sign are summed. Returns (polarity, strength in [0, 1]).
+    """
+    neg = pos = 0.0
+    for g in grays[:: max(1, len(grays) // 8)]:
+        small = cv2.resize(g, None, fx=0.25, fy=0.25, interpolation=cv2.INTER_AREA) if min(g.shape) >= 64 else g
+        sigma = max(2.0, min(small.shape) / 12.0)
+        dev = small - cv2.GaussianBlur(small, (0, 0), sigma)
+        thr = max(6.0 * noise, 10.0)
+        neg += float(-dev[dev < -thr].sum())
+        pos += float(dev[dev > thr].sum())
+    total = neg + pos
+    if total <= 0:
+        return -1, 0.0
+    return (-1 if neg >= pos else 1), abs(neg - pos) / total
+
+
+def estimate_background(samples, *, moving_area_px=None, inpaint_static=True) -> Background:
+    """Background model from frames sampled across a clip.
+
+    Parameters
+    ----------
+    samples : array_like of shape (K, H, W, 3) or (K, H, W), uint8
+        Frames sampled across the clip (K >= 1; 15-50 is plenty).
+    moving_area_px : float, optional
+        Unused hint (kept for callers that know the fish area).
+    inpaint_static : bool
+        Detect a fish that stays in place (it is then part of the median) and fill its
+        region in from the surroundings.
+
+    Returns
+    -------
+    Background
+    """
+    stack, is_color = _as_float_stack(samples)
+    k = stack.shape[0]
+    med = np.median(stack, axis=0) if k > 1 else stack[0].copy()
+    if k >= 3:
+        mad = np.median(np.abs(stack - med[None]), axis=0).max(axis=-1) * 1.4826
+    else:
+        mad = np.zeros(med.shape[:2], np.float32)
+    grays = np.stack([_gray(s_) for s_ in stack])
+    # camera noise: robust sigma of the high-pass of one frame
+    resid = grays[0] - cv2.GaussianBlur(grays[0], (0, 0), 1.5)
+    noise = float(max(1.4826 * np.median(np.abs(resid - np.median(resid))), 0.75))
+    if k >= 3:
+        noise = float(max(noise, np.median(mad)))
+    polarity, pol_strength = _appearance_polarity(grays, noise)
+    method = "median"
+    if k >= 5 and (not is_color or pol_strength > 0.5):
+        # a pixel the fish covers in some samples: take the background from the samples
+        # where it is uncovered (the fish only ever darkens a dark-on-light scene).
+        # second brightest (dark fish) / second darkest (bright fish) sample: robust to
+        # one noisy sample, clean wherever the fish uncovered the pixel at least twice
+        kth = k - 2 if polarity < 0 else 1
+        q = np.partition(stack, kth, axis=0)[kth]
+        gap = (_gray(q) - _gray(med)) * (-polarity)
+        ghost = (gap > max(6.0 * noise, 8.0)).astype(np.uint8)
+        if ghost.any():
+            ghost = cv2.morphologyEx(ghost, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+            ghost = cv2.dilate(ghost, np.ones((5, 5), np.uint8))
+            if ghost.any():
+                med = np.where(ghost[..., None] > 0, q, med).astype(np.float32)
+                method = "median+percentile"
+    if inpaint_static:
+        obj, obj_pol = _static_object(_gray(med), polarity)
+        if obj is not None:
+            sign = float(polarity)
+            strong = ((grays - _gray(med)[None]) * sign) > max(6.0 * noise, 10.0)
+            moving_area = float(np.median(strong.sum(axis=(1, 2))))
+            ring = cv2.dilate(obj, np.ones((7, 7), np.uint8)) - obj
+            touching = float((ring.astype(bool) & strong.any(axis=0)).sum()) / max(float(ring.sum()), 1.0)
+        if obj is not None and (moving_area < 0.5 * float(obj.sum()) or touching > 0.25):
+            # the fish stayed put: it is in the background. Fill its region from around it.
+            dist = cv2.distanceTransform(obj, cv2.DIST_L2, 3)
+            half_width = float(dist.max())
+            grow = int(round(3 + 0.6 * half_width))
+            region = cv2.dilate(obj, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * grow + 1, 2 * grow + 1)))
+            med8 = np.clip(np.round(med), 0, 255).astype(np.uint8)
+            filled = cv2.inpaint(med8 if med8.shape[-1] == 3 else med8[..., 0], region, 5, cv2.INPAINT_TELEA)
+            filled = filled.astype(np.float32).reshape(med.shape)
+            med = np.where(region[..., None] > 0, filled, med)
+            mad = np.where(region > 0, 0.0, mad).astype(np.float32)
+            method = method + "+inpaint"
+    if k >= 5 and not is_color:
+        # spread of the background itself: from the deviations away from the fish's
+        # polarity only, so the fish passing by does not count as a fluctuating
+        # background (ripples and flicker deviate both ways)
+        dev = np.minimum((grays - _gray(med)[None]) * float(polarity), 0.0)
+        mad = (np.percentile(-dev, 75, axis=0) / 0.674).astype(np.float32)
+        if method.endswith("inpaint"):
+            mad = np.where(region > 0, 0.0, mad).astype(np.float32)
+    spread = np.maximum(mad, noise).astype(np.float32)
+    weight = (noise / spread).astype(np.float32)
+    return Background(image=med.astype(np.float32), spread=spread, noise=noise,
+                      polarity=0 if is_color else polarity, method=method, is_color=is_color,
+                      weight=weight)
+
+
+def difference_image(frame: np.ndarray, background: Background, roi=None) -> np.ndarray:
+    """Foreground strength of each pixel, in intensity levels (>= 0).
+
+    Parameters
+    ----------
+    frame : ndarray of shape (H, W, 3) or (H, W), uint8
+    background : Background
+    roi : (x0, y0, x1, y1), optional
+        Compute only inside this window (exclusive upper bounds).
+
+    Returns
+    -------
+    ndarray of shape (y1 - y0, x1 - x0), float32
+        Grey video: the signed difference along the fish's polarity (opposite-polarity
+        changes such as reflections give 0). Colour: the Euclidean RGB distance / sqrt(3).
+        Both scaled down where the background itself fluctuates (ripples, caustics).
+    """
+    h, w = background.image.shape[:2]
+    x0, y0, x1, y1 = roi if roi is not None else (0, 0, w, h)
+    bg = background.image[y0:y1, x0:x1]
+    f = frame[y0:y1, x0:x1]
+    if f.ndim == 2:
+        f = f[..., None]
+    if background.is_color:
+        d = f.astype(np.float32) - bg
+        diff = np.sqrt((d * d).sum(axis=-1) / 3.0)
+    else:
+        g = f[..., 1].astype(np.float32) if f.shape[-1] == 3 else f[..., 0].astype(np.float32)
+        diff = (g - bg[..., 0]) * float(background.polarity or -1)
+        np.maximum(diff, 0.0, out=diff)
+    if background.weight is not None:
+        diff *= background.weight[y0:y1, x0:x1]
+    return diff
+
+
+# == blobs ===============================================================================
+@dataclass
+class Blob:
+    """One connected foreground component (full-frame pixel coordinates)."""
+
+    mask: np.ndarray  # uint8 (h, w) of the bounding box
+    x0: int
+    y0: int
+    area: float
+    centroid: np.ndarray  # (2,) x, y
+    elongation: float  # sqrt of the ratio of the principal second moments
+    length_px: float  # ~ 4 sigma along the major axis
+    mass: float  # sum of the difference over the component
+    touches_border: bool
+    contrast: float  # 90th percentile of the difference inside
+
+
+def find_blobs(diff: np.ndarray, *, high: float, low: float, min_area: int = 12, offset=(0, 0),
+               frame_shape=None, max_blobs: int = 8) -> list[Blob]:
+    """Connected components by hysteresis: seeds above `high`, grown above `low`.
+
+    Parameters
+    ----------
+    diff : ndarray of shape (h, w), float32
+        `difference_image` of a frame or a window of it.
+    high, low : float
+        Thresholds in intensity levels (`low` <= `high`).
+    offset : (x0, y0)
+        Position of `diff` in the full frame.
+    frame_shape : (H, W), optional
+        Full frame size, to flag components touching its border.
+
+    Returns
+    -------
+    list of Blob, largest mass first (at most `max_blobs`)
+    """
+    lowm = (diff > low).astype(np.uint8)
+    if not lowm.any():
+        return []
+    n, lab, stats, cents = cv2.connectedComponentsWithStats(lowm, connectivity=8)
+    if n <= 1:
+        return []
+    # which low components contain a seed above `high`
+    seeded = np.zeros(n, bool)
+    seeded[np.unique(lab[diff > high])] = True
+    seeded[0] = False
+    idx = [i for i in range(1, n) if seeded[i] and stats[i, cv2.CC_STAT_AREA] >= min_area]
+    idx.sort(key=lambda i: -stats[i, cv2.CC_STAT_AREA])
+    H, W = frame_shape if frame_shape is not None else diff.shape
+    ox, oy = offset
+    blobs = []
+    for i in idx[: max_blobs * 2]:
+        x, y, bw, bh, area = (int(v) for v in stats[i])
+        sub = lab[y:y + bh, x:x + bw] == i
+        dsub = diff[y:y + bh, x:x + bw]
+        vals = dsub[sub]
+        ys, xs = np.nonzero(sub)
+        wts = vals.astype(np.float64)
+        mass = float(wts.sum())
+        if xs.size >= 3:
+            cov = np.cov(np.vstack([xs, ys]).astype(float))
+            ev = np.linalg.eigvalsh(cov)
+            elong = float(np.sqrt(ev[1] / max(ev[0], 0.25)))
+            length = float(4.0 * np.sqrt(max(ev[1], 0.0)))
+        else:
+            elong, length = 1.0, 1.0
+        touches = (ox + x <= 0) or (oy + y <= 0) or (ox + x + bw >= W) or (oy + y + bh >= H)
+        blobs.append(Blob(mask=sub.astype(np.uint8), x0=ox + x, y0=oy + y, area=float(area),
+                          centroid=np.array([ox + cents[i][0], oy + cents[i][1]]), elongation=elong,
+                          length_px=length, mass=mass, touches_border=bool(touches),
+                          contrast=float(np.percentile(vals, 90))))
+    blobs.sort(key=lambda b: -b.mass)
+    return blobs[:max_blobs]
+
+
+# == midline =============================================================================
+@dataclass
+class Midline:
+    """An ordered midline from end A to end B (which end is the head is decided later).
+
+    Attributes
+    ----------
+    points : ndarray of shape (M, 2)
+        Midline points from end A to end B, px (end points included).
+    widths : ndarray of shape (M,)
+        Chord width at each point (perpendicular to the midline), px; 0 at the ends.
+    end_a, end_b : ndarray of shape (2,)
+    mid : ndarray of shape (2,)
+        Midline point at the widest chord.
+    width_px : float
+    s_mid : float
+        Arc-length fraction (0 at A, 1 at B) of `mid`.
+    length_px : float
+        Midline arc length.
+    shape_evidence : float
+        > 0 when A looks like the head (blunter, wider front), < 0 when B does; about
+        in [-1, 1].
+    """
+
+    points: np.ndarray
+    widths: np.ndarray
+    end_a: np.ndarray
+    end_b: np.ndarray
+    mid: np.ndarray
+    width_px: float
+    s_mid: float
+    length_px: float
+    shape_evidence: float
+    axis_a: np.ndarray | None = None  # end A's tip on the body axis (used when A is the head)
+    axis_b: np.ndarray | None = None
+
+
+def _smooth_closed(pts: np.ndarray, sigma: float) -> np.ndarray:
+    if sigma <= 0.3:
+        return pts
+    r = int(np.ceil(3 * sigma))
+    k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
+    k /= k.sum()
+    n = len(pts)
+    if n <= 2 * r + 1:
+        return pts
+    ext = np.concatenate([pts[-r:], pts, pts[:r]])
+    return np.column_stack([np.convolve(ext[:, 0], k, "valid"), np.convolve(ext[:, 1], k, "valid")])
+
+
+def _resample(poly: np.ndarray, n: int) -> np.ndarray:
+    seg = np.hypot(*np.diff(poly, axis=0).T)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    if s[-1] <= 0:
+        return np.repeat(poly[:1], n, axis=0)
+    t = np.linspace(0, s[-1], n)
+    return np.column_stack([np.interp(t, s, poly[:, 0]), np.interp(t, s, poly[:, 1])])
+
+
+def _find_ends(contour: np.ndarray) -> tuple[int, int]:
+    """Indices of the two ends on a closed outline: convex curvature peaks ~half a perimeter apart."""
+    n = len(contour)
+    k = max(2, n // 16)
+    fwd = np.roll(contour, -k, axis=0) - contour
+    bwd = contour - np.roll(contour, k, axis=0)
+    a1 = np.arctan2(bwd[:, 1], bwd[:, 0])
+    a2 = np.arctan2(fwd[:, 1], fwd[:, 0])
+    turn = np.angle(np.exp(1j * (a2 - a1)))
+    # orientation of the outline: make convex turns positive
+    area2 = np.sum(contour[:, 0] * np.roll(contour[:, 1], -1) - np.roll(contour[:, 0], -1) * contour[:, 1])
+    if area2 < 0:
+        turn = -turn
+    # pointedness: turning plus reach from the centroid (ends stick out)
+    c = contour.mean(axis=0)
+    reach = np.hypot(*(contour - c).T)
+    reach = reach / max(reach.max(), 1e-9)
+    score = turn + 1.0 * reach
+    sm = np.convolve(np.concatenate([score[-2:], score, score[:2]]), np.ones(5) / 5, "valid")
+    i = int(np.argmax(sm))
+    idx = (i + np.arange(int(0.3 * n), int(0.7 * n) + 1)) % n
+    j = int(idx[np.argmax(sm[idx])])
+    return i, j
+
+
+def _sample(img: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+    """Bilinear samples of `img` at (xs, ys) (same shape), 0 outside."""
+    return cv2.remap(img, xs.astype(np.float32), ys.astype(np.float32), cv2.INTER_LINEAR,
+                     borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
+
+
+def _tangents(pts: np.ndarray) -> np.ndarray:
+    t = np.gradient(pts, axis=0)
+    norm = np.hypot(t[:, 0], t[:, 1])[:, None]
+    return t / np.maximum(norm, 1e-9)
+
+
+def _chords(memb: np.ndarray, pts: np.ndarray, normals: np.ndarray, half_len: float, step: float = 0.5):
+    """Centre and width of the body along normals, at the half-plateau crossings."""
+    r = np.arange(-half_len, half_len + step / 2, step)
+    xs = pts[:, 0:1] + normals[:, 0:1] * r[None]
+    ys = pts[:, 1:2] + normals[:, 1:2] * r[None]
+    prof = _sample(memb, xs, ys)  # (M, R)
+    c0 = len(r) // 2
+    m = prof.shape[0]
+    centres = np.zeros(m)
+    widths = np.zeros(m)
+    valid = np.zeros(m, bool)
+    for i in range(m):
+        p = prof[i]
+        # plateau around the centre (the body at this station)
+        lo_i, hi_i = max(0, c0 - 3), min(len(p), c0 + 4)
+        peak_idx = lo_i + int(np.argmax(p[lo_i:hi_i]))
+        peak = p[peak_idx]
+        if peak <= 0.05:
+            continue
+        # extend the search for the plateau (the centre may be off)
+        level = 0.5 * max(peak, float(p[max(0, peak_idx - 6):peak_idx + 7].max()))
+        above = p >= level
+        if not above[peak_idx]:
+            continue
+        a = peak_idx
+        while a > 0 and above[a - 1]:
+            a -= 1
+        b = peak_idx
+        while b < len(p) - 1 and above[b + 1]:
+            b += 1
+        # sub-pixel crossings by linear interpolation
+        if a > 0:
+            fa = (level - p[a - 1]) / max(p[a] - p[a - 1], 1e-9)
+            ra = r[a - 1] + fa * step
+        else:
+            ra = r[0]
+        if b < len(p) - 1:
+            fb = (p[b] - level) / max(p[b] - p[b + 1], 1e-9)
+            rb = r[b] + fb * step
+        else:
+            rb = r[-1]
+        centres[i] = 0.5 * (ra + rb)
+        widths[i] = rb - ra
+        valid[i] = a > 0 and b < len(p) - 1
+    return centres, widths, valid
+
+
+def _tip(memb: np.ndarray, start: np.ndarray, direction: np.ndarray, max_len: float, step: float = 0.25):
+    """Sub-pixel tip: the half-plateau crossing along a ray leaving the body.
+
+    The profile is followed while it stays above a tenth of the body contrast (gaps up
+    to 2 px bridged, for speckled fins); the tip is where it falls to half the level it
+    had in the last 3 px, so a semi-transparent fin's edge is found at its own half
+    contrast rather than cut off.
+    """
+    r = np.arange(0.0, max_len, step)
+    xs = (start[0] + direction[0] * r)[None]
+    ys = (start[1] + direction[1] * r)[None]
+    p = _sample(memb, xs, ys)[0].astype(np.float64)
+    p = np.convolve(p, np.ones(5) / 5.0, "same")
+    inside = np.flatnonzero(p > 0.1)
+    if inside.size == 0 or inside[0] > int(2.0 / step):
+        return start.copy()
+    gap = int(round(2.0 / step))
+    breaks = np.flatnonzero(np.diff(inside) > gap)
+    last = int(inside[breaks[0]] if breaks.size else inside[-1])
+    back = max(0, last - int(round(3.0 / step)))
+    plateau = float(np.max(p[back:last + 1]))
+    level = 0.5 * plateau
+    j = last
+    while j + 1 < len(p) and p[j + 1] >= level:
+        j += 1
+    if j >= len(p) - 1:
+        return start + direction * r[-1]
+    f = (p[j] - level) / max(p[j] - p[j + 1], 1e-9)
+    dist = r[j] + float(np.clip(f, 0, 1)) * step
+    return start + direction * dist
+
+
+def _end_tips(memb, pts, reach):
+    """(local tip, axis tip) of the end at ``pts[0]`` (pts ordered from that end inward).
+
+    The local tip follows the last few percent of the midline (a bent caudal fin); the
+    axis tip extends the body axis from 12-30 % of the length (a blunt snout, where the
+    outline's own end is ill-defined).
+    """
+    m = len(pts) - 1
+    i1 = max(1, int(round(0.04 * m)))
+    i2 = i1 + max(1, int(round(0.06 * m)))
+    j1 = max(1, int(round(0.12 * m)))
+    j2 = max(j1 + 1, int(round(0.30 * m)))
+    out = []
+    for a, b in ((i1, i2), (j1, j2)):
+        d = pts[a] - pts[b]
+        d = d / max(np.hypot(*d), 1e-9)
+        out.append(_tip(memb, pts[a], d, reach + float(np.hypot(*(pts[a] - pts[0])))))
+    return out
+
+
+def measure_midline(blob_mask: np.ndarray, memb: np.ndarray, *, offset=(0, 0), n_points: int = 41,
+                    n_iter: int = 2) -> Midline | None:
+    """Ordered midline, tips, widest point and width of one fish.
+
+    Parameters
+    ----------
+    blob_mask : ndarray of shape (h, w), uint8
+        The fish's pixels, in the same window as `memb`.
+    memb : ndarray of shape (h, w), float32
+        Foreground membership: the difference divided by the body's contrast (about 1 on
+        the body, 0 on the background, in between on semi-transparent fins and at edges).
+    offset : (x0, y0)
+        Position of the window in the frame; returned points are in frame pixels.
+    n_points : int
+        Number of midline stations.
+
+    Returns
+    -------
+    Midline or None when the outline is too small to measure.
+    """
+    mask = blob_mask.astype(np.uint8)
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        return None
+    cnt = max(contours, key=cv2.contourArea)[:, 0, :].astype(np.float64)
+    if len(cnt) < 12:
+        return None
+    cnt = _smooth_closed(cnt, max(1.0, len(cnt) / 150.0))
+    i, j = _find_ends(cnt)
+    n = len(cnt)
+    side1 = cnt[np.arange(i, i + ((j - i) % n) + 1) % n]
+    side2 = cnt[np.arange(i, i - ((i - j) % n) - 1, -1) % n]
+    s1 = _resample(side1, n_points)
+    s2 = _resample(side2, n_points)
+    pts = 0.5 * (s1 + s2)
+    half = 0.5 * np.hypot(*(s1 - s2).T)
+    max_half = float(max(half.max(), 2.0))
+    widths = 2 * half
+    memb = np.ascontiguousarray(memb, dtype=np.float32)
+    for _ in range(n_iter):
+        inner = pts[1:-1]
+        tang = _tangents(_resample(pts, n_points))[1:-1]
+        normals = np.column_stack([-tang[:, 1], tang[:, 0]])
+        centres, w, valid = _chords(memb, inner, normals, half_len=1.6 * max_half + 3)
+        if valid.sum() < max(3, n_points // 4):
+            break
+        new_inner = inner + normals * centres[:, None]
+        new_inner[~valid] = inner[~valid]
+        if (~valid).any():
+            w = w.copy()
+            w[~valid] = np.interp(np.flatnonzero(~valid), np.flatnonzero(valid), w[valid])
+        pts = np.vstack([pts[:1], new_inner, pts[-1:]])
+        # light smoothing of the midline along its length
+        sm = pts.copy()
+        sm[1:-1] = 0.25 * pts[:-2] + 0.5 * pts[1:-1] + 0.25 * pts[2:]
+        pts = _resample(sm, n_points)
+        widths = np.concatenate([[0.0], w, [0.0]])
+        max_half = float(max(0.5 * w.max(), 2.0))
+    # tips: the local (fin) tip and the body-axis (snout) tip of each end
+    reach = 4.0 * max_half + 10.0
+    end_a, axis_a = _end_tips(memb, pts, reach)
+    end_b, axis_b = _end_tips(memb, pts[::-1], reach)
+    k = max(1, int(round(0.04 * (n_points - 1))))
+    pts = np.vstack([end_a, pts[k:-k], end_b])
+    pts = _resample(pts, n_points)
+    # widths at the new stations
+    tang = _tangents(pts)
+    normals = np.column_stack([-tang[:, 1], tang[:, 0]])
+    centres, w, valid = _chords(memb, pts[1:-1], normals[1:-1], half_len=1.6 * max_half + 3)
+    widths = np.concatenate([[0.0], np.where(valid, w, 0.0), [0.0]])
+    seg = np.hypot(*np.diff(pts, axis=0).T)
+    length = float(seg.sum())
+    if length < 3:
+        return None
+    # widest cross-section (interior only), sub-station by a parabola
+    ws = np.convolve(widths, [0.25, 0.5, 0.25], "same")
+    lo, hi = max(1, n_points // 12), n_points - max(1, n_points // 12)
+    im = lo + int(np.argmax(ws[lo:hi]))
+    frac = 0.0
+    if 0 < im < n_points - 1:
+        y0, y1, y2 = ws[im - 1], ws[im], ws[im + 1]
+        den = y0 - 2 * y1 + y2
+        if den < 0:
+            frac = float(np.clip(0.5 * (y0 - y2) / den, -0.5, 0.5))
+    s_stations = np.concatenate([[0.0], np.cumsum(seg)]) / length
+    s_mid = float(np.interp(im + frac, np.arange(n_points), s_stations))
+    mid = np.array([np.interp(s_mid, s_stations, pts[:, 0]), np.interp(s_mid, s_stations, pts[:, 1])])
+    # width exactly at mid, from a chord there
+    t_mid = np.array([np.interp(s_mid, s_stations, tang[:, 0]), np.interp(s_mid, s_stations, tang[:, 1])])
+    t_mid /= max(np.hypot(*t_mid), 1e-9)
+    n_mid = np.array([[-t_mid[1], t_mid[0]]])
+    c_mid, w_mid, v_mid = _chords(memb, mid[None], n_mid, half_len=1.6 * max_half + 3, step=0.25)
+    width_px = float(w_mid[0]) if v_mid[0] else float(np.interp(s_mid, s_stations, widths))
+    if v_mid[0]:
+        mid = mid + n_mid[0] * c_mid[0]
+    # head evidence: the head end is blunt and wide within the first fifth
+    wmax = max(float(widths.max()), 1e-6)
+    q = n_points // 5
+    front = float(np.mean(widths[1:q + 1]))
+    back = float(np.mean(widths[-q - 1:-1]))
+    evidence = (front - back) / wmax + 0.5 * (0.5 - s_mid)
+    off = np.asarray(offset, float)
+    return Midline(points=pts + off, widths=widths, end_a=end_a + off, end_b=end_b + off, mid=mid + off,
+                   width_px=width_px, s_mid=s_mid, length_px=length, shape_evidence=float(evidence),
+                   axis_a=axis_a + off, axis_b=axis_b + off)
