@@ -44,6 +44,7 @@ truth is meaningful.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import typing
 from dataclasses import dataclass, field
@@ -193,7 +194,7 @@ PRESETS: dict[str, SynthScene] = {
                            noise_std=6.0, gradient=0.35, n_reflections=4, flicker=0.04, text=True,
                            blur_sigma_px=0.7, fin_alpha=0.7),
     "leaving": SynthScene(px_per_m=500.0, start_x_px=140.0, start_y_px=150.0, heading0_deg=5.0,
-                          speed_m_per_s=0.2, ramp_s=0.2, n_frames=90),
+                          speed_m_per_s=0.2, ramp_s=0.2, n_frames=110),
     "still": SynthScene(still_s=1.0, n_frames=120),
     "from-model": SynthScene(path="arrays", n_frames=150),
 }
@@ -341,8 +342,9 @@ def validate_scene(scene: SynthScene) -> SynthScene:
     if scene.h1_m is not None and (scene.h1_m < 0 or scene.h2_m < 0):
         raise UsageError(f"synth options 'h1_m', 'h2_m': expected deflections >= 0, "
                          f"but got {scene.h1_m!r}, {scene.h2_m!r}")
-    if scene.path == "arrays":
-        arrays = (scene.path_time_s, scene.path_x_m, scene.path_y_m, scene.path_heading_rad)
+    arrays = (scene.path_time_s, scene.path_x_m, scene.path_y_m, scene.path_heading_rad)
+    if scene.path == "arrays" and not (scene.trajectory is not None and all(a is None for a in arrays)):
+        # (a trajectory file not yet loaded is fine: pipeline.run_synth loads it)
         if any(a is None for a in arrays):
             raise UsageError("synth path 'arrays' needs a trajectory: give --set trajectory=SIM.csv "
                              "(columns time_s,x_m,y_m,heading_rad) or path_time_s/path_x_m/path_y_m/"
@@ -494,8 +496,24 @@ def _half_width_profile(scene: SynthScene, u):
     return half * out
 
 
+def _tail_excursions(scene, geo, n: int = 180):
+    """(H1, H2): the tail tip's peak excursions right / left of the path over one cycle."""
+    L = scene.body_length_m
+    times = scene.still_s + np.arange(n) / (n * scene.tail_beat_hz)
+    lat = np.array([_midline_world(scene, geo, float(t), s_m=np.array([L]))[2][0] for t in times])
+    return -float(lat.min()), float(lat.max())
+
+
+@functools.lru_cache(maxsize=32)
 def geometry(scene: SynthScene) -> Geometry:
-    """Scale and placement of the scene in the frame (see `SynthScene.px_per_m`)."""
+    """Scale, placement and wave constants of the scene (see `SynthScene.px_per_m`).
+
+    The envelope's scale and the bias offset are adjusted (a few fixed-point steps)
+    until the *measured* excursions of the inextensible midline's tail tip equal the
+    requested ones (``h1_m``/``h2_m``, or the amplitude A(L) from ``tail_amplitude_m`` or
+    the envelope, and the bias offset), to ~1e-5 relative: bending shortens the
+    axial reach of the tail, which would otherwise lower its amplitude by a few %.
+    """
     validate_scene(scene)
     L = scene.body_length_m
     amp_scale = _amp_scale(scene)
@@ -504,6 +522,17 @@ def geometry(scene: SynthScene) -> Geometry:
     ref_s = (scene.widest_at if scene.ref_at is None else scene.ref_at) * L
     g0 = Geometry(px_per_m=1.0, offset_m=(0.0, 0.0), tail_amplitude_m=tail_amp, tail_offset_m=tail_off,
                   amp_scale=amp_scale, ref_s_m=ref_s, widest_s_m=scene.widest_at * L)
+    if tail_amp > 0:
+        target_amp, target_off = tail_amp, tail_off
+        for _ in range(5):
+            h1, h2 = _tail_excursions(scene, g0)
+            amp_m, off_m = 0.5 * (h1 + h2), 0.5 * (h2 - h1)
+            if amp_m <= 0:
+                break
+            g0 = dataclasses.replace(g0, amp_scale=g0.amp_scale * target_amp / amp_m,
+                                     tail_offset_m=g0.tail_offset_m + target_off - off_m)
+            if abs(amp_m - target_amp) < 1e-5 * target_amp and abs(off_m - target_off) < 1e-5 * L:
+                break
     if scene.px_per_m is not None and scene.start_x_px is not None and scene.start_y_px is not None:
         ppm = scene.px_per_m
         x_ref, y_ref = _ref_world(scene, g0, np.array([0.0]))
@@ -552,37 +581,58 @@ def _ref_world(scene, geo, time_s):
     return x + geo.offset_m[0], y + geo.offset_m[1]
 
 
-def lateral_m(scene: SynthScene, geo: Geometry, s_m, time_s: float):
-    """Lateral displacement h(s, t) (m, positive to the fish's left) of the midline."""
+def lateral_m(scene: SynthScene, geo: Geometry, x_m, time_s: float):
+    """Lateral displacement h(x, t) (m, positive to the fish's left) at axial coordinate x."""
     L = scene.body_length_m
-    u = np.asarray(s_m, float) / L
+    x_m = np.asarray(x_m, float)
+    u = x_m / L
     amp = geo.amp_scale * L * (scene.amp_c0 + scene.amp_c1 * u + scene.amp_c2 * u ** 2)
     k = 2 * np.pi / (scene.wavelength_bl * L)
     t = float(motion_time(scene, time_s))  # 0 while still: the pose of the first moving instant
-    return amp * np.sin(k * np.asarray(s_m, float) - 2 * np.pi * scene.tail_beat_hz * t) + geo.tail_offset_m * u ** 2
+    return amp * np.sin(k * x_m - 2 * np.pi * scene.tail_beat_hz * t) + geo.tail_offset_m * u ** 2
 
 
-def _midline_world(scene, geo, time_s: float, *, s_m=None, n: int = 120):
-    """Midline points (world metres, placed) at axis coordinates s_m (default n samples)."""
-    L = scene.body_length_m
-    if s_m is None:
-        s_m = np.linspace(0, L, n)
-    s_m = np.asarray(s_m, float)
-    h = lateral_m(scene, geo, s_m, time_s)
+def _axial_world(scene, geo, time_s: float, x_m):
+    """World points (placed) of the midline at axial coordinates x_m, and h there."""
+    h = lateral_m(scene, geo, x_m, time_s)
     if scene.path == "arrays" or not scene.body_follows_path:
         if scene.path == "arrays":
             xr, yr, hr = (float(v[0]) for v in _arrays_pose(scene, [time_s]))
         else:
             xr, yr, hr = (float(v[0]) for v in _path_local(scene, arc_length_travelled(scene, [time_s])))
-        along = geo.ref_s_m - s_m  # forward of the reference point is positive
+        along = geo.ref_s_m - x_m  # forward of the reference point is positive
         x = xr + along * math.cos(hr) - h * math.sin(hr)
         y = yr + along * math.sin(hr) + h * math.cos(hr)
     else:
-        sigma = float(arc_length_travelled(scene, time_s)) + geo.ref_s_m - s_m
+        sigma = float(arc_length_travelled(scene, time_s)) + geo.ref_s_m - x_m
         px, py, ph = _path_local(scene, sigma)
         x = px - h * np.sin(ph)
         y = py + h * np.cos(ph)
-    return x + geo.offset_m[0], y + geo.offset_m[1], s_m
+    return x + geo.offset_m[0], y + geo.offset_m[1], h
+
+
+def _midline_world(scene, geo, time_s: float, *, s_m=None, n: int = 120):
+    """Midline points (world metres, placed) at arc lengths s_m from the snout.
+
+    The midline is inextensible: the point at arc length s is found on the bent curve
+    (fine polyline, 0.1 % of L per segment), so the snout-to-tail arc is always
+    ``body_length_m`` however the body bends.
+
+    Returns
+    -------
+    x_m, y_m : ndarray of shape (len(s_m),)
+    h_m : ndarray, the lateral displacement from the swimming path at those points
+    """
+    L = scene.body_length_m
+    if s_m is None:
+        s_m = np.linspace(0, L, n)
+    s_m = np.asarray(s_m, float)
+    grid = np.linspace(0, 1.25 * L, 1251)
+    gx, gy, _ = _axial_world(scene, geo, time_s, grid)
+    arc = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(gx), np.diff(gy)))])
+    x_axial = np.interp(s_m, arc, grid)
+    x, y, h = _axial_world(scene, geo, time_s, x_axial)
+    return x, y, h
 
 
 def _to_px(scene, geo, x_m, y_m):
@@ -825,7 +875,7 @@ def truth(scene: SynthScene) -> pd.DataFrame:
         pts = body if fin is None else np.vstack([body, fin])
         inside = ((pts[:, 0] >= -0.5) & (pts[:, 0] <= scene.width_px - 0.5)
                   & (pts[:, 1] >= -0.5) & (pts[:, 1] <= scene.height_px - 0.5))
-        lat = lateral_m(scene, geo, np.array([0.0, L]), t)
+        _, _, lat = _midline_world(scene, geo, t, s_m=np.array([0.0, L]))
         rows.append((k, t, X[0], Y[0], X[1], Y[1], X[2], Y[2], scene.body_width_m * geo.px_per_m, "auto", 1.0,
                      heading, lat[0], lat[1], float(inside.mean())))
     columns = list(POINT_COLUMNS) + ["heading_rad", "head_lateral_m", "tail_lateral_m", "in_view_frac"]
@@ -835,19 +885,33 @@ def truth(scene: SynthScene) -> pd.DataFrame:
 def truth_summary(scene: SynthScene) -> dict:
     """The true kinematics of a scene (contract-style keys, SI units, plus px).
 
-    ``tail_amplitude_m`` is A(L) (half the peak-to-peak excursion about the mean),
-    ``tail_h1_m`` / ``tail_h2_m`` the peak excursions to the right / left of the
-    swimming path (Table 5.1), ``head_tail_phase_deg`` the phase by which the tail lags
-    the head (k L, wrapped to (-180, 180]).
+    Amplitudes are measured on the true midline over one beat cycle (720 samples), as
+    lateral displacement from the swimming path (positive to the fish's left):
+    ``tail_amplitude_m`` half the peak-to-peak excursion of the tail tip (close to, but
+    because the midline is inextensible slightly below, the envelope's A(L)),
+    ``tail_h1_m`` / ``tail_h2_m`` its peak excursions to the right / left (Table 5.1;
+    H2 > H1 for a positive bias), ``head_amplitude_m`` the same for the snout, and
+    ``head_tail_phase_deg`` the phase of the fundamental by which the tail lags the head,
+    wrapped to (-180, 180] (nominally k L = 360 / wavelength_bl degrees).
+    ``px`` versions are in pixel-height units (times ``px_per_m``).
     """
     geo = geometry(scene)
     L = scene.body_length_m
     ppm = geo.px_per_m
-    head_amp = abs(geo.amp_scale * scene.amp_c0 * L)
-    tail_amp = geo.tail_amplitude_m
-    h1 = tail_amp - geo.tail_offset_m
-    h2 = tail_amp + geo.tail_offset_m
-    lag = math.degrees(2 * np.pi / scene.wavelength_bl) % 360.0
+    # measured on the true (inextensible) midline over one beat cycle, 720 samples
+    n_cyc = 720
+    times = scene.still_s + np.arange(n_cyc) / (n_cyc * scene.tail_beat_hz)
+    lat = np.array([_midline_world(scene, geo, float(t), s_m=np.array([0.0, L]))[2] for t in times])
+    head_lat, tail_lat = lat[:, 0], lat[:, 1]
+    head_amp = 0.5 * float(np.ptp(head_lat))
+    tail_amp = 0.5 * float(np.ptp(tail_lat))
+    h1, h2 = -float(tail_lat.min()), float(tail_lat.max())
+    w = 2 * np.pi * scene.tail_beat_hz
+    phase = {}
+    for key, y in (("head", head_lat), ("tail", tail_lat)):
+        c = np.sum(y * np.exp(-1j * w * times))  # fundamental Fourier coefficient
+        phase[key] = np.angle(c)
+    lag = math.degrees(phase["head"] - phase["tail"]) % 360.0  # > 0: the tail lags
     lag_wrapped = lag - 360.0 if lag > 180.0 else lag
     duration = (scene.n_frames - 1) / scene.fps
     if scene.path == "arrays":
@@ -883,10 +947,11 @@ def truth_summary(scene: SynthScene) -> dict:
         "tail_h1_px": h1 * ppm,
         "tail_h2_px": h2 * ppm,
         "tail_offset_m": geo.tail_offset_m,
+        "tail_mean_offset_m": float(tail_lat.mean()),
         "head_amplitude_m": head_amp,
         "head_amplitude_px": head_amp * ppm,
         "head_tail_phase_deg": lag_wrapped,
-        "head_tail_phase_unwrapped_deg": math.degrees(2 * np.pi / scene.wavelength_bl),
+        "head_tail_phase_nominal_deg": 360.0 / scene.wavelength_bl,  # k L of the wave
         "wavelength_m": scene.wavelength_bl * L,
         "bias": scene.bias,
         "path": scene.path,
