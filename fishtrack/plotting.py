@@ -43,12 +43,16 @@ FIGSIZE_SQUARE_IN = (6.4, 5.2)
 
 # Optional kinematics columns, per keypoint ({k} is head / mid / tail). The first name
 # found is used; the report omits a figure (with a note) when none is present.
-DISTANCE_COLUMNS = ("{k}_distance_m", "{k}_arc_length_m")
+# The mid body's columns may also go without a prefix (``distance_m`` is the mid body's
+# distance in `fishtrack.kinematics`): see `MID_FALLBACK`.
+DISTANCE_COLUMNS = ("{k}_distance_m",)
 SPEED_COLUMNS = ("{k}_speed_m_per_s",)
 ACCEL_COLUMNS = ("{k}_accel_m_per_s2", "{k}_acceleration_m_per_s2")
-FIT_X_COLUMNS = ("{k}_x_fit_m", "{k}_fit_x_m")
-FIT_Y_COLUMNS = ("{k}_y_fit_m", "{k}_fit_y_m")
-HEADING_FIT_COLUMNS = ("heading_fit_rad",)
+MID_FALLBACK = {DISTANCE_COLUMNS: "distance_m", SPEED_COLUMNS: "speed_m_per_s",
+                ACCEL_COLUMNS: "accel_m_per_s2"}
+FIT_X_COLUMNS = ("{k}_fit_x_m", "{k}_x_fit_m")
+FIT_Y_COLUMNS = ("{k}_fit_y_m", "{k}_y_fit_m")
+HEADING_FIT_COLUMNS = ("heading_smooth_rad", "heading_fit_rad")
 TURN_RATE_COLUMNS = ("turn_rate_rad_per_s", "yaw_rate_rad_per_s")
 TURN_RATE_FIT_COLUMNS = ("turn_rate_fit_rad_per_s",)
 TURN_RADIUS_BL_COLUMNS = ("turn_radius_bl",)
@@ -107,9 +111,12 @@ def _per_keypoint_plot(kinematics, templates, *, ylabel, title, what, scale=1.0,
     """One line per keypoint of the first column of `templates` found for it."""
     _require(kinematics, ["time_s"], what)
     columns = {k: _find_column(kinematics, templates, k) for k in order}
+    fallback = MID_FALLBACK.get(tuple(templates))
+    if columns.get("mid") is None and fallback in kinematics.columns:
+        columns["mid"] = fallback
     present = {k: c for k, c in columns.items() if c is not None}
     if not present:
-        names = [t.format(k=k) for t in templates for k in order]
+        names = [t.format(k=k) for t in templates for k in order] + ([fallback] if fallback else [])
         raise PointsError(f"{what} needs one of the columns {names} in the kinematics table, but none is present")
     fig = _new_figure()
     ax = fig.add_subplot()
@@ -200,23 +207,11 @@ def plot_distance(kinematics: pd.DataFrame) -> Figure:
 def plot_speed(kinematics: pd.DataFrame) -> Figure:
     """Speed along the trajectory versus time (the script's figure 7).
 
-    Uses ``{head,mid,tail}_speed_m_per_s`` when present, else the contract's
-    ``speed_m_per_s`` (the mid body's).
+    Uses ``{head,tail}_speed_m_per_s`` when present and the mid body's
+    ``mid_speed_m_per_s`` or the contract's ``speed_m_per_s``.
     """
-    if any(_find_column(kinematics, SPEED_COLUMNS, k) for k in KEYPOINTS):
-        return _per_keypoint_plot(kinematics, SPEED_COLUMNS, ylabel="Speed [m/s]", title="Speed",
-                                  what="the speed figure")
-    _require(kinematics, ["time_s", "speed_m_per_s"], "the speed figure")
-    fig = _new_figure()
-    ax = fig.add_subplot()
-    ax.plot(_values(kinematics, "time_s"), _values(kinematics, "speed_m_per_s"), color=KEYPOINT_COLORS["mid"],
-            label=KEYPOINT_LABELS["mid"], linewidth=1.5)
-    ax.set_xlabel("Time [s]")
-    ax.set_ylabel("Speed [m/s]")
-    ax.set_title("Speed")
-    ax.grid(True, alpha=0.4)
-    _legend_outside(ax)
-    return fig
+    return _per_keypoint_plot(kinematics, SPEED_COLUMNS, ylabel="Speed [m/s]", title="Speed",
+                              what="the speed figure")
 
 
 def plot_acceleration(kinematics: pd.DataFrame) -> Figure:
@@ -236,7 +231,7 @@ def plot_heading(kinematics: pd.DataFrame) -> Figure:
             markersize=4, label="Measured")
     fit = _find_column(kinematics, HEADING_FIT_COLUMNS)
     if fit:
-        ax.plot(t, np.degrees(_values(kinematics, fit)), color="tab:red", linewidth=1.5, label="Fit")
+        ax.plot(t, np.degrees(_values(kinematics, fit)), color="tab:red", linewidth=1.5, label="Smoothed (fit)")
     ax.set_xlabel("Time [s]")
     ax.set_ylabel("Heading [deg] (CCW from +x)")
     ax.set_title("Heading")
@@ -430,26 +425,34 @@ def _rms_text(rms_error_m, rms_error_pct) -> str | None:
 
 
 def plot_model_trajectory(kinematics: pd.DataFrame, simulated: pd.DataFrame, *, rms_error_m=None,
-                          rms_error_pct=None, title: str = "Predicted and measured trajectory") -> Figure:
-    """Measured mid-body path against the model's (Figures 5.7-5.10, 6.6), RMS error on it."""
-    _require(kinematics, ["mid_x_m", "mid_y_m"], "the model-trajectory figure")
+                          rms_error_pct=None, measured: pd.DataFrame | None = None,
+                          title: str = "Predicted and measured trajectory") -> Figure:
+    """Measured mid-body path against the model's (Figures 5.7-5.10, 6.6), RMS error on it.
+
+    `measured` (columns ``x_m, y_m``), when given, is the track the comparison used
+    (`ComparisonResult.measured`); otherwise the kinematics' ``mid_x_m, mid_y_m``.
+    """
+    if measured is not None and {"x_m", "y_m"} <= set(measured.columns):
+        mx, my = _values(measured, "x_m"), _values(measured, "y_m")
+    else:
+        _require(kinematics, ["mid_x_m", "mid_y_m"], "the model-trajectory figure")
+        mx, my = _values(kinematics, "mid_x_m"), _values(kinematics, "mid_y_m")
     for c in ("x_m", "y_m"):
         if c not in simulated.columns:
             raise PointsError(f"the model-trajectory figure needs column '{c}' in the simulation, but it is absent")
     fig = _new_figure(FIGSIZE_SQUARE_IN)
     ax = fig.add_subplot()
-    ax.plot(_values(kinematics, "mid_x_m"), _values(kinematics, "mid_y_m"), linestyle="none", marker="o",
+    ax.plot(mx, my, linestyle="none", marker="o",
             markersize=3, markerfacecolor="none", color=KEYPOINT_COLORS["mid"], label="Measured (mid body)")
     ax.plot(_values(simulated, "x_m"), _values(simulated, "y_m"), color=MODEL_COLOR, linewidth=2.0,
             label="Model")
+    ax.plot(mx[np.isfinite(mx)][:1], my[np.isfinite(mx)][:1], marker="s", color="k", linestyle="none",
+            label="Start")
     text = _rms_text(rms_error_m, rms_error_pct)
-    if text:
-        ax.text(0.02, 0.02, text, transform=ax.transAxes, fontsize="medium", va="bottom", ha="left",
-                bbox=dict(boxstyle="round", facecolor="white", alpha=0.85))
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m] (up)")
-    ax.set_title(title)
+    ax.set_title(f"{title}\n{text}" if text else title)
     ax.grid(True, alpha=0.4)
     ax.legend(loc="best")
     return fig
@@ -472,12 +475,31 @@ def plot_model_heading(kinematics: pd.DataFrame, simulated: pd.DataFrame, *, hea
     if ref is not None:
         ax.axhline(ref, color=REFERENCE_COLOR, linestyle="--", linewidth=1.2, label=f"Reference {ref:.3g} deg")
     rms = _finite_or_none(heading_rms_deg)
-    if rms is not None:
-        ax.text(0.02, 0.02, f"RMS heading error {rms:.3g} deg", transform=ax.transAxes, va="bottom", ha="left",
-                bbox=dict(boxstyle="round", facecolor="white", alpha=0.85))
     ax.set_xlabel("Time [s]")
     ax.set_ylabel("Heading [deg] (CCW from +x)")
-    ax.set_title(title)
+    ax.set_title(f"{title}\nRMS heading error {rms:.3g} deg" if rms is not None else title)
+    ax.grid(True, alpha=0.4)
+    _legend_outside(ax)
+    return fig
+
+
+def plot_model_error(measured: pd.DataFrame, *, rms_error_m=None, rms_error_pct=None) -> Figure:
+    """Position error of the model versus time (``measured.error_m`` of the comparison)."""
+    for c in ("time_s", "error_m"):
+        if c not in measured.columns:
+            raise PointsError(f"the model-error figure needs column '{c}' in the comparison's measured table, "
+                              "but it is absent")
+    fig = _new_figure()
+    ax = fig.add_subplot()
+    ax.plot(_values(measured, "time_s"), _values(measured, "error_m"), color=MODEL_COLOR, linewidth=1.5,
+            label="|measured - model|")
+    rms = _finite_or_none(rms_error_m)
+    if rms is not None:
+        ax.axhline(rms, color="0.3", linestyle="--", linewidth=1.0, label=f"RMS {rms:.4g} m")
+    text = _rms_text(rms_error_m, rms_error_pct)
+    ax.set_xlabel("Time [s]")
+    ax.set_ylabel("Position error [m]")
+    ax.set_title(f"Model position error\n{text}" if text else "Model position error")
     ax.grid(True, alpha=0.4)
     _legend_outside(ax)
     return fig

@@ -36,15 +36,15 @@ from fishtrack.errors import FishtrackError, PointsError, UsageError
 from fishtrack.io.figures import save_figure
 from fishtrack.io.tables import write_csv, write_text
 from fishtrack.io.trials import present_data_files, read_trial_dir
-from fishtrack.schema import KEYPOINTS
+from fishtrack.schema import KEYPOINTS, MODEL_SUMMARY_KEYS, SUMMARY_KEYS
 
 # == units and descriptions of summary keys ==============================================
 #: Units by key suffix, longest first (see the conventions in the README).
 _UNIT_SUFFIXES = (
     ("_deg_per_s", "deg/s"), ("_rad_per_s", "rad/s"), ("_bl_per_s", "BL/s"), ("_m_per_s2", "m/s²"),
     ("_m_per_s", "m/s"), ("_per_m", "1/m"), ("_hz", "Hz"), ("_deg", "deg"), ("_rad", "rad"),
-    ("_pct", "%"), ("_bl", "BL (body lengths)"), ("_px", "px"), ("_m", "m"), ("_s", "s"), ("_n", "N"),
-    ("_kg", "kg"),
+    ("_pct", "%"), ("_bl", "BL"), ("_px", "px"), ("_m", "m"), ("_s", "s"), ("_n", "N"),
+    ("_kg", "kg"), ("_r2", "(0 to 1)"),
 )
 _UNITS_EXACT = {
     "px_per_m": "px/m", "fps": "frames/s", "n_frames": "frames", "n_frames_missing": "frames",
@@ -73,6 +73,11 @@ DESCRIPTIONS = {
     "model_rms_error_pct": "Model RMS error / distance (Table 5.2)",
     "model_heading_rms_deg": "Model RMS heading error",
     "thrust_n": "Model thrust",
+    "model_thrust_n": "Model mean forward thrust",
+    "model_bias": "Swimming bias B given to the model",
+    "model_h1_m": "H1 given to the model",
+    "model_h2_m": "H2 given to the model",
+    "tail_beat_r2": "R² of the sinusoid fit at the tail-beat frequency",
 }
 
 
@@ -82,7 +87,11 @@ def unit_of(key: str) -> str:
     if leaf in _UNITS_EXACT:
         return _UNITS_EXACT[leaf]
     if leaf.startswith("n_"):
-        return "count"
+        return "frames" if "frames" in leaf else "count"
+    if leaf.startswith(("first_frame", "last_frame")):
+        return "frame index"
+    if leaf.endswith("_frame") or leaf.startswith("frame_") or "_frame_" in leaf:
+        return "frames"
     for suffix, unit in _UNIT_SUFFIXES:
         if leaf.endswith(suffix):
             return unit
@@ -200,6 +209,11 @@ class FigureEntry:
     src: str | None = None
     width_px: int = 0
     height_px: int = 0
+    sub: str = ""  # 'a', 'b', ... for the parts of figure 11
+
+    @property
+    def label(self) -> str:
+        return f"{self.number}{self.sub}"
 
 
 def _try(entry: FigureEntry, build) -> FigureEntry:
@@ -350,26 +364,34 @@ def build_trial_figures(*, points, kinematics, summary, video_info=None, video_p
     # 11. model versus measurement
     comp_summary = dict(getattr(comparison, "summary", None) or {}) if comparison is not None else {}
     simulated = getattr(comparison, "simulated", None) if comparison is not None else None
+    measured = getattr(comparison, "measured", None) if comparison is not None else None
     reference_deg = (_num(_lookup(comp_summary, ["heading_ref_deg"])) if comp_summary else None)
     if reference_deg is None:
         reference_deg = _num(_lookup(config, ["heading_ref_deg"]))
     if simulated is not None:
         rms_m = comp_summary.get("model_rms_error_m", summary.get("model_rms_error_m"))
         rms_pct = comp_summary.get("model_rms_error_pct", summary.get("model_rms_error_pct"))
-        bias = _lookup(comp_summary, ["bias"])
+        bias = _lookup(comp_summary, ["model_bias", "bias"])
         bias_text = f" (bias B = {format_value(bias)})" if bias is not None else ""
         entries.append(_try(FigureEntry(
-            11, "model_trajectory", "Model: trajectory",
+            11, "model_trajectory", "Model: trajectory", sub="a", caption=
             f"Measured mid-body trajectory and the model's prediction{bias_text} (as the thesis's Figures "
             "5.7-5.10 and 6.6); the RMS position error is on the figure."),
-            lambda: plotting.plot_model_trajectory(kinematics, simulated, rms_error_m=rms_m, rms_error_pct=rms_pct)))
+            lambda: plotting.plot_model_trajectory(kinematics, simulated, rms_error_m=rms_m, rms_error_pct=rms_pct,
+                                                   measured=measured)))
         entries.append(_try(FigureEntry(
-            11, "model_heading", "Model: orientation",
+            11, "model_heading", "Model: orientation", sub="b", caption=
             f"Measured heading and the model's prediction{bias_text} versus time (as the thesis's Figures 5.6 and "
             "6.7)."),
             lambda: plotting.plot_model_heading(kinematics, simulated,
                                                 heading_rms_deg=comp_summary.get("model_heading_rms_deg"),
                                                 reference_deg=reference_deg)))
+        if measured is not None and "error_m" in getattr(measured, "columns", ()):
+            entries.append(_try(FigureEntry(
+                11, "model_error", "Model: position error", sub="c", caption=
+                "Distance between the measured and the predicted mid-body position versus time; dashed: its RMS "
+                "(the thesis's Table 5.2)."),
+                lambda: plotting.plot_model_error(measured, rms_error_m=rms_m, rms_error_pct=rms_pct)))
     else:
         entries.append(FigureEntry(11, "model", "Model", "", note="No model comparison ran for this trial "
                                    "(give --bias B or --h1 M --h2 M to 'fishtrack analyze')."))
@@ -397,11 +419,17 @@ body { font-family: system-ui, -apple-system, 'Segoe UI', Roboto, sans-serif; ma
        padding: 1rem 2rem 3rem; color: #1b1b1b; line-height: 1.4; }
 h1 { margin-bottom: 0.2rem; } h2 { border-bottom: 1px solid #ccc; padding-bottom: 0.2rem; margin-top: 2rem; }
 .meta { color: #555; margin-top: 0; }
-table { border-collapse: collapse; margin: 0.5rem 0; font-size: 0.95rem; }
+table { border-collapse: collapse; margin: 0.5rem 0; font-size: 0.9rem; }
 th, td { border: 1px solid #d0d0d0; padding: 0.25rem 0.6rem; text-align: left; vertical-align: top; }
 th { background: #f0f3f6; }
-td.value { font-family: ui-monospace, 'DejaVu Sans Mono', monospace; text-align: right; white-space: nowrap; }
-table.header th { width: 12rem; }
+td.value { font-family: ui-monospace, 'DejaVu Sans Mono', monospace; }
+td.num { text-align: right; white-space: nowrap; }
+td.text { max-width: 22rem; overflow-wrap: anywhere; }
+.cols2 { display: grid; grid-template-columns: repeat(auto-fit, minmax(560px, 1fr)); gap: 0 1.5rem; align-items: start; }
+.top { display: grid; grid-template-columns: minmax(380px, 5fr) minmax(560px, 7fr); gap: 0 2rem; align-items: start; }
+@media (max-width: 1000px) { .top { grid-template-columns: 1fr; } }
+table.results { width: 100%; }
+table.header th { width: 9rem; }
 .figures { display: grid; grid-template-columns: repeat(auto-fill, minmax(520px, 1fr)); gap: 1.2rem; }
 figure { margin: 0; border: 1px solid #e2e2e2; border-radius: 6px; padding: 0.6rem; background: #fff; }
 figure img { width: 100%; height: auto; display: block; }
@@ -424,24 +452,55 @@ def _header_rows(rows) -> str:
         f"<tr><th>{_esc(k)}</th><td>{v}</td></tr>" for k, v in rows) + "\n</table>"
 
 
-def _results_table(summary: dict) -> str:
-    rows = []
-    for key, value in flatten_summary(summary):
-        unit = unit_of(key)
-        desc = DESCRIPTIONS.get(key, DESCRIPTIONS.get(key.rsplit(".", 1)[-1], ""))
-        raw = json.dumps(value, default=str) if not isinstance(value, (list, dict)) else ""
-        rows.append(f"<tr data-key=\"{_esc(key)}\" data-raw=\"{_esc(raw)}\"><td><code>{_esc(key)}</code></td>"
-                    f"<td class=\"value\">{_esc(format_value(value))}</td><td>{_esc(unit)}</td>"
-                    f"<td>{_esc(desc)}</td></tr>")
-    if "config" in summary:
-        rows.append("<tr data-key=\"config\"><td><code>config</code></td><td class=\"value\">"
-                    "<a href=\"#configuration\">see below</a></td><td></td><td>Configuration of the run</td></tr>")
-    return ("<table class=\"results\" id=\"results\">\n<thead><tr><th>Key</th><th>Value</th><th>Unit</th>"
+#: Results shown first: the contract's keys, then the model comparison's main ones.
+MAIN_RESULT_KEYS = (*SUMMARY_KEYS, *MODEL_SUMMARY_KEYS, "model_heading_rms_deg", "model_bias", "model_h1_m",
+                    "model_h2_m", "model_thrust_n")
+
+
+def _result_row(key: str, value) -> str:
+    unit = unit_of(key)
+    desc = DESCRIPTIONS.get(key, DESCRIPTIONS.get(key.rsplit(".", 1)[-1], ""))
+    numeric = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+    kind = "num" if numeric or value is None else "text"
+    return (f"<tr data-key=\"{_esc(key)}\"><td><code>{_esc(key)}</code></td>"
+            f"<td class=\"value {kind}\">{_esc(format_value(value))}</td><td>{_esc(unit)}</td>"
+            f"<td>{_esc(desc)}</td></tr>")
+
+
+def _table(rows, table_id=None) -> str:
+    ident = f" id=\"{table_id}\"" if table_id else ""
+    return (f"<table class=\"results\"{ident}>\n<thead><tr><th>Key</th><th>Value</th><th>Unit</th>"
             "<th>Meaning</th></tr></thead>\n<tbody>\n" + "\n".join(rows) + "\n</tbody>\n</table>")
 
 
+def _results_tables(summary: dict) -> tuple[str, str]:
+    """(main results table, further results) with every key of `summary` and its unit.
+
+    ``config`` and a ``model`` dict that repeats the ``model_*`` keys get one row
+    pointing to where their contents are shown.
+    """
+    main = [_result_row(k, summary[k]) for k in MAIN_RESULT_KEYS if k in summary]
+    model = summary.get("model")
+    skip = {"config", *MAIN_RESULT_KEYS}
+    pointers = []
+    if isinstance(model, dict) and all(summary.get(k) == v or (_num(v) is None and _num(summary.get(k)) is None)
+                                       for k, v in model.items()):
+        skip.add("model")
+        pointers.append("<tr data-key=\"model\"><td><code>model</code></td><td class=\"value text\">"
+                        "the model_* keys</td><td></td><td>The model comparison (same values)</td></tr>")
+    if "config" in summary:
+        pointers.append("<tr data-key=\"config\"><td><code>config</code></td><td class=\"value text\">"
+                        "<a href=\"#configuration\">see Configuration</a></td><td></td><td>Configuration of the run</td>"
+                        "</tr>")
+    rest = [_result_row(k, v) for k, v in flatten_summary(summary, skip=tuple(skip))] + pointers
+    half = (len(rest) + 1) // 2
+    more = "<div class=\"cols2\">" + _table(rest[:half], "more-results") + (
+        _table(rest[half:], "more-results-2") if rest[half:] else "") + "</div>"
+    return _table(main, "results"), (more if rest else "")
+
+
 def _figure_html(entry: FigureEntry) -> str:
-    label = f"Figure {entry.number}" + (f" ({entry.title})" if entry.title else "")
+    label = f"Figure {entry.label}" + (f" ({entry.title})" if entry.title else "")
     if entry.note:
         return (f"<figure id=\"fig-{_esc(entry.slug)}\" class=\"missing\"><div class=\"note\"><b>{_esc(label)}.</b> "
                 f"{_esc(entry.note)}</div></figure>")
@@ -506,7 +565,7 @@ def write_trial_report(out_dir, *, points, kinematics, summary, config: dict, vi
     for entry in entries:
         if entry.figure is None:
             continue
-        saved = save_figure(entry.figure, figures_dir / f"fig{entry.number:02d}_{entry.slug}.png", svg=svg, dpi=dpi)
+        saved = save_figure(entry.figure, figures_dir / f"fig{entry.number:02d}{entry.sub}_{entry.slug}.png", svg=svg, dpi=dpi)
         entry.width_px, entry.height_px = saved.width_px, saved.height_px
         if self_contained:
             entry.src = "data:image/png;base64," + base64.b64encode(saved.png_bytes).decode("ascii")
@@ -553,13 +612,16 @@ def write_trial_report(out_dir, *, points, kinematics, summary, config: dict, vi
     files = present_data_files(out_dir)
     links = "".join(f"<li><a href=\"{_esc(f)}\">{_esc(f)}</a></li>" for f in files) or "<li>none found</li>"
     figures_html = "\n".join(_figure_html(e) for e in entries)
+    main_table, more_tables = _results_tables(summary)
+    self_note = ("<p class=\"meta\">This page is self-contained (figures inlined); the data links work next to "
+                 "the trial folder.</p>\n" if self_contained else "")
     body = (
-        f"<h1>{_esc(name)}</h1>\n<p class=\"meta\">fishtrack trial report</p>\n{header}\n"
-        f"<h2 id=\"results-heading\">Results</h2>\n{_results_table(summary)}\n"
+        f"<h1>{_esc(name)}</h1>\n<p class=\"meta\">fishtrack trial report</p>\n"
+        f"<div class=\"top\">\n<section>\n<h2>Trial</h2>\n{header}\n"
+        f"<h2 id=\"data\">Data</h2>\n<ul class=\"data\">{links}</ul>\n{self_note}</section>\n"
+        f"<section>\n<h2 id=\"results-heading\">Results</h2>\n{main_table}\n</section>\n</div>\n"
         f"<h2>Figures</h2>\n<div class=\"figures\">\n{figures_html}\n</div>\n"
-        f"<h2>Data</h2>\n<ul class=\"data\">{links}</ul>\n"
-        + ("<p class=\"meta\">This page is self-contained (figures inlined); the data links work next to the "
-           "trial folder.</p>\n" if self_contained else "")
+        + (f"<h2 id=\"more\">All other results (summary.json)</h2>\n{more_tables}\n" if more_tables else "")
         + f"<h2 id=\"configuration\">Configuration</h2>\n<pre>{_esc(json.dumps(config, indent=2, default=str))}</pre>\n"
     )
     return write_text(_page(f"{name}: fishtrack report", body), out_dir / "report.html")

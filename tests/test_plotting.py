@@ -34,14 +34,16 @@ def circle_trial(n=120, *, extra=True):
     for key in ("head", "mid", "tail"):
         k[f"{key}_lateral_m"] = lat[key]
     k.update(heading_rad=heading, speed_m_per_s=np.full(n, U_M_PER_S), curvature_per_m=np.full(n, 1 / R_M))
-    if extra:
-        for key in ("head", "mid", "tail"):
+    if extra:  # optional columns, named as fishtrack.kinematics names them (mid: no prefix)
+        k["distance_m"] = U_M_PER_S * t
+        k["accel_m_per_s2"] = np.zeros(n)
+        for key in ("head", "tail"):
             k[f"{key}_distance_m"] = U_M_PER_S * t
             k[f"{key}_speed_m_per_s"] = np.full(n, U_M_PER_S)
-            k[f"{key}_accel_m_per_s2"] = np.zeros(n)
-            k[f"{key}_x_fit_m"] = mx + along[key] * dx
-            k[f"{key}_y_fit_m"] = my + along[key] * dy
-        k["heading_fit_rad"] = heading
+        for key in ("head", "mid", "tail"):
+            k[f"{key}_fit_x_m"] = mx + along[key] * dx
+            k[f"{key}_fit_y_m"] = my + along[key] * dy
+        k["heading_smooth_rad"] = heading
         k["turn_rate_rad_per_s"] = np.full(n, U_M_PER_S / R_M)
     kin = pd.DataFrame(k)
     pts = pd.DataFrame({"frame": kin["frame"], "time_s": t})
@@ -76,19 +78,28 @@ def test_lateral_lines_are_the_input_columns_with_script_title_and_units():
     assert ax.get_legend() is not None
 
 
-@pytest.mark.parametrize("func, template, unit", [
-    (plotting.plot_distance, "{k}_distance_m", "[m]"),
-    (plotting.plot_speed, "{k}_speed_m_per_s", "[m/s]"),
-    (plotting.plot_acceleration, "{k}_accel_m_per_s2", "[m/s²]"),
+@pytest.mark.parametrize("func, columns, unit", [
+    (plotting.plot_distance, {"Head": "head_distance_m", "Mid body": "distance_m", "Tail": "tail_distance_m"}, "[m]"),
+    (plotting.plot_speed, {"Head": "head_speed_m_per_s", "Mid body": "speed_m_per_s", "Tail": "tail_speed_m_per_s"},
+     "[m/s]"),
+    (plotting.plot_acceleration, {"Mid body": "accel_m_per_s2"}, "[m/s²]"),
 ])
-def test_per_keypoint_time_series(func, template, unit):
+def test_per_keypoint_time_series(func, columns, unit):
     kin, _ = circle_trial()
     ax = func(kin).axes[0]
     lines = _lines_by_label(ax)
-    assert {"Head", "Mid body", "Tail"} <= set(lines)
-    for label, key in (("Head", "head"), ("Mid body", "mid"), ("Tail", "tail")):
-        np.testing.assert_array_equal(lines[label].get_ydata(), kin[template.format(k=key)].to_numpy())
+    assert set(lines) == set(columns)
+    for label, column in columns.items():
+        np.testing.assert_array_equal(lines[label].get_xdata(), kin["time_s"].to_numpy())
+        np.testing.assert_array_equal(lines[label].get_ydata(), kin[column].to_numpy())
     assert unit in ax.get_ylabel() and "[s]" in ax.get_xlabel()
+
+
+def test_prefixed_mid_column_wins_over_the_fallback():
+    kin, _ = circle_trial()
+    kin["mid_distance_m"] = 2 * kin["distance_m"]
+    line = _lines_by_label(plotting.plot_distance(kin).axes[0])["Mid body"]
+    np.testing.assert_array_equal(line.get_ydata(), kin["mid_distance_m"].to_numpy())
 
 
 def test_distance_is_straight_line_u_t_on_the_circle():
@@ -122,7 +133,7 @@ def test_heading_in_degrees_with_fit():
     # CCW circle starting at (R, 0): heading = 90 deg + U t / R in degrees
     expected = 90.0 + np.degrees(U_M_PER_S * kin["time_s"].to_numpy() / R_M)
     np.testing.assert_allclose(lines["Measured"].get_ydata(), expected, atol=1e-9)
-    np.testing.assert_allclose(lines["Fit"].get_ydata(), expected, atol=1e-9)
+    np.testing.assert_allclose(lines["Smoothed (fit)"].get_ydata(), expected, atol=1e-9)
     assert "[deg]" in ax.get_ylabel()
 
 
@@ -156,7 +167,7 @@ def test_fit_vs_measured_draws_markers_and_lines_in_metres():
     ax = plotting.plot_fit_vs_measured(kin).axes[0]
     lines = _lines_by_label(ax)
     np.testing.assert_array_equal(lines["Actual data mid body"].get_xdata(), kin["mid_x_m"].to_numpy())
-    np.testing.assert_array_equal(lines["Fitted data tail"].get_ydata(), kin["tail_y_fit_m"].to_numpy())
+    np.testing.assert_array_equal(lines["Fitted data tail"].get_ydata(), kin["tail_fit_y_m"].to_numpy())
     assert ax.get_title() == "Compare fit" and "[m]" in ax.get_xlabel() and "[m]" in ax.get_ylabel()
 
 
@@ -219,8 +230,8 @@ def test_model_trajectory_shows_rms_error_text():
     lines = _lines_by_label(ax)
     np.testing.assert_array_equal(lines["Model"].get_xdata(), sim["x_m"].to_numpy())
     np.testing.assert_array_equal(lines["Measured (mid body)"].get_ydata(), kin["mid_y_m"].to_numpy())
-    texts = " ".join(t.get_text() for t in ax.texts)
-    assert "0.024 m" in texts and "3.5 %" in texts
+    title = ax.get_title()
+    assert "RMS position error 0.024 m" in title and "3.5 %" in title
 
 
 def test_model_heading_in_degrees():
@@ -229,7 +240,7 @@ def test_model_heading_in_degrees():
                         "heading_rad": np.zeros(len(kin))})
     ax = plotting.plot_model_heading(kin, sim, heading_rms_deg=4.2).axes[0]
     np.testing.assert_array_equal(_lines_by_label(ax)["Model"].get_ydata(), np.zeros(len(kin)))
-    assert "4.2 deg" in " ".join(t.get_text() for t in ax.texts)
+    assert "RMS heading error 4.2 deg" in ax.get_title()
 
 
 def test_closed_loop_heading_against_reference():

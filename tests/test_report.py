@@ -52,7 +52,7 @@ class _Collect(HTMLParser):
         attrs = dict(attrs)
         if tag == "tr" and "data-key" in attrs:
             self._key = attrs["data-key"]
-        if tag == "td" and self._key and attrs.get("class") == "value":
+        if tag == "td" and self._key and "value" in attrs.get("class", "").split():
             self._in_value = True
             self.rows[self._key] = ""
         if tag == "img":
@@ -91,7 +91,7 @@ def test_units_follow_the_naming_convention():
     assert report.unit_of("tail_beat_hz") == "Hz"
     assert report.unit_of("mean_speed_bl_per_s") == "BL/s"
     assert report.unit_of("mean_speed_m_per_s") == "m/s"
-    assert report.unit_of("turn_radius_bl").startswith("BL")
+    assert report.unit_of("turn_radius_bl") == "BL"
     assert report.unit_of("thrust_n") == "N"
     assert report.unit_of("n_frames_missing") == "frames"
     assert report.unit_of("model_rms_error_pct") == "%"
@@ -170,8 +170,8 @@ def test_fits_are_mapped_to_pixels_by_the_measured_points(tmp_path):
     kin, pts = circle_trial(60)
     fits = report._fits_in_pixels(pts, kin)
     # points were made as x_px = 500 x_m + 400, y_px = -500 y_m + 300
-    np.testing.assert_allclose(fits["mid"][0], kin["mid_x_fit_m"] * PPM + 400.0, atol=1e-6)
-    np.testing.assert_allclose(fits["tail"][1], -kin["tail_y_fit_m"] * PPM + 300.0, atol=1e-6)
+    np.testing.assert_allclose(fits["mid"][0], kin["mid_fit_x_m"] * PPM + 400.0, atol=1e-6)
+    np.testing.assert_allclose(fits["tail"][1], -kin["tail_fit_y_m"] * PPM + 300.0, atol=1e-6)
 
 
 def test_data_links_only_for_present_files(tmp_path):
@@ -203,7 +203,7 @@ def test_model_figures_with_rms_error(tmp_path):
                                          comparison=comparison)
     by_slug = {e.slug: e for e in entries}
     ax = by_slug["model_trajectory"].figure.axes[0]
-    assert "0.0311 m" in ax.texts[0].get_text() and "5.2 %" in ax.texts[0].get_text()
+    assert "0.0311 m" in ax.get_title() and "5.2 %" in ax.get_title()
     assert "bias B = 1.2" in by_slug["model_heading"].caption
     assert "closed_loop" not in by_slug
 
@@ -276,7 +276,8 @@ def _write_trial_dir(root, name, bias, radius_m, n=60):
     d = root / name
     write_json(summary, d / "summary.json")
     write_csv(kin, d / "kinematics.csv")
-    write_text("<html></html>", d / "report.html")
+    write_text("<!DOCTYPE html><html><head><link rel=\"icon\" href=\"data:,\"></head><body>trial</body></html>",
+               d / "report.html")
     return d, summary
 
 
