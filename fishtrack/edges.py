@@ -21,8 +21,8 @@ The rule (``variant='2009'``, the default)
    kernel sums to zero.
 3. ``b = imfilter(a, op, 'replicate')``: correlation (the kernel is symmetric, so also
    convolution), the image extended by repeating its border pixels.
-   Values of ``b`` within floating-point rounding of zero (``|b| <= 4 n^2 eps max|a|
-   sum|op|``, about 1e-14 for sigma 2) are set to exactly 0: that is what exact
+   Values of ``b`` within floating-point rounding of zero (`rounding_floor`, about
+   1e-14 for sigma 2 and a [0, 1] image) are set to exactly 0: that is what exact
    arithmetic gives on flat patches. Without it the sign of rounding noise decides edges
    beside every clean step (MATLAB's own output there depends on its rounding, in
    single precision); on camera frames, where ``|b|`` is about 1e-3, it changes nothing.
@@ -51,8 +51,8 @@ from __future__ import annotations
 import math
 from typing import Iterable
 
+import cv2
 import numpy as np
-from scipy import ndimage
 
 from fishtrack.errors import UsageError
 
@@ -118,10 +118,10 @@ def _to_unit(gray: np.ndarray) -> np.ndarray:
         raise ValueError(f"Expected a grayscale image of shape (H, W), but got shape {gray.shape}")
     if gray.dtype == np.bool_:
         return gray.astype(np.float64)
-    if gray.dtype == np.uint8:
-        return gray.astype(np.float64) / 255.0
-    if gray.dtype == np.uint16:
-        return gray.astype(np.float64) / 65535.0
+    if gray.dtype in (np.uint8, np.uint16):
+        a = gray.astype(np.float64)
+        a /= 255.0 if gray.dtype == np.uint8 else 65535.0
+        return a
     if np.issubdtype(gray.dtype, np.floating):
         return gray.astype(np.float64)
     raise ValueError(f"Expected a uint8, uint16 or float image, but got dtype {gray.dtype}")
@@ -143,30 +143,64 @@ def log_response(gray: np.ndarray, *, sigma: float = 2.0, variant: str = "2009")
     Returns
     -------
     ndarray of shape (H, W), float64
-        Negative on the bright side of an edge, positive on the dark side.
+        Negative on the bright side of an edge, positive on the dark side; exactly 0
+        where ``|b|`` is within floating-point rounding of zero (`rounding_floor`).
+
+    Notes
+    -----
+    The kernel is applied in separable form, which is the same sum in exact
+    arithmetic: with ``e(x) = exp(-x^2 / (2 sigma^2))``, ``g = e / sum(e)`` and
+    ``d(x) = g(x) (x^2 - sigma^2) / sigma^4``, the Gaussian is ``g(y) g(x)`` and
+    ``h1(y, x) = g(y) d(x) + d(y) g(x)``; the zero-sum steps subtract a constant ``c``,
+    i.e. ``c`` times an n x n box sum. (``fspecial``'s ``g < eps*max(g)`` cut never
+    fires for a ``2*ceil(3*sigma) + 1`` kernel: its smallest value is ``exp(-9)``.)
+    Borders are extended the same way for the 1-D passes as for the 2-D filter.
     """
     if variant not in VARIANTS:
         raise UsageError(f"Invalid edge variant '{variant}'. Must be one of: {', '.join(VARIANTS)}")
-    op = log_kernel(sigma)
+    sigma = _check_sigma(sigma)
     a = _to_unit(gray)
-    if variant == "2009":
-        b = ndimage.correlate(a, op, mode="nearest")
-    else:
-        b = ndimage.correlate(a, op, mode="constant", cval=0.0)
-    b[np.abs(b) <= rounding_floor(a, op)] = 0.0
+    g, d, c = _separable_log(sigma)
+    n = g.size
+    border = cv2.BORDER_REPLICATE if variant == "2009" else cv2.BORDER_CONSTANT
+    b = cv2.sepFilter2D(a, cv2.CV_64F, d, g, borderType=border)  # kernelX = d, kernelY = g
+    b += cv2.sepFilter2D(a, cv2.CV_64F, g, d, borderType=border)
+    b += c * cv2.boxFilter(a, cv2.CV_64F, (n, n), normalize=False, borderType=border)
+    a_max = float(np.abs(a).max()) if a.size else 0.0
+    floor = 4.0 * n * n * np.finfo(np.float64).eps * a_max * (
+        2.0 * float(np.abs(g).sum() * np.abs(d).sum()) + n * n * abs(c))
+    tiny = b <= floor
+    tiny &= b >= -floor
+    b[tiny] = 0.0
     return b
 
 
-def rounding_floor(a: np.ndarray, op: np.ndarray) -> float:
-    """The largest ``|b|`` that floating-point rounding alone can produce: ``4 n^2 eps max|a| sum|op|``.
+def _separable_log(sigma: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """``g``, ``d`` and ``c`` with ``log_kernel(sigma) == outer(g, d) + outer(d, g) + c``."""
+    half = (log_kernel_size(sigma) - 1) // 2
+    x = np.arange(-half, half + 1, dtype=np.float64)
+    var = sigma * sigma
+    e = np.exp(-x * x / (2 * var))
+    g = e / e.sum()
+    d = g * (x * x - var) / (var * var)
+    h1 = np.outer(g, d) + np.outer(d, g)
+    h = h1 - h1.sum() / h1.size
+    h = h - h.sum() / h.size
+    return g, d, float(h[0, 0] - h1[0, 0])
 
-    In exact arithmetic a flat patch gives ``b = 0`` (the kernel sums to zero); in
-    floating point it gives ``+-1e-17``-sized noise whose sign would decide edges
-    (``b(p) = -1e-18`` next to a real ``b(q) > T`` is a crossing). `log_response`
-    sets ``|b|`` up to this bound to exactly 0, which is the exact-arithmetic answer.
+
+def rounding_floor(sigma: float = 2.0) -> float:
+    """The ``|b|`` below which `log_response` sets ``b`` to 0, for a [0, 1] image.
+
+    A bound on what floating-point rounding alone can produce (``4 n^2 eps`` times the
+    sum of the absolute kernel terms). In exact arithmetic a flat patch gives
+    ``b = 0`` (the kernel sums to zero); in floating point it gives ``+-1e-17``-sized
+    noise whose sign would decide edges (``b(p) = -1e-18`` beside a real
+    ``b(q) > T`` is a crossing). Zeroing it gives the exact-arithmetic answer.
     """
-    a_max = float(np.abs(a).max()) if a.size else 0.0
-    return 4.0 * op.size * np.finfo(np.float64).eps * a_max * float(np.abs(op).sum())
+    g, d, c = _separable_log(_check_sigma(sigma))
+    n = g.size
+    return 4.0 * n * n * np.finfo(np.float64).eps * (2.0 * float(np.abs(g).sum() * np.abs(d).sum()) + n * n * abs(c))
 
 
 def log_threshold(b: np.ndarray, *, variant: str = "2009") -> float:
@@ -200,18 +234,27 @@ def log_zero_crossings(b: np.ndarray, threshold: float) -> np.ndarray:
     e = np.zeros(b.shape, dtype=bool)
     if b.shape[0] < 3 or b.shape[1] < 3:
         return e
-    c = b[1:-1, 1:-1]
-    left, right = b[1:-1, :-2], b[1:-1, 2:]
-    up, down = b[:-2, 1:-1], b[2:, 1:-1]
-    neg = c < 0
-    hit = np.zeros(c.shape, dtype=bool)
-    for q in (left, right, up, down):
-        hit |= neg & (q > 0) & (np.abs(c - q) > t)
-    zero = c == 0
-    for lo, hi in ((left, right), (up, down)):
-        opposite = ((lo < 0) & (hi > 0)) | ((lo > 0) & (hi < 0))
-        hit |= zero & opposite & (np.abs(lo - hi) > 2 * t)
-    e[1:-1, 1:-1] = hit
+    neg, pos = b < 0, b > 0
+    # each horizontal / vertical pair with opposite strict signs and a jump > T marks its
+    # negative pixel; pairs reaching into the border still count for the interior pixel
+    # (cv2.absdiff: the same float64 |x - y| as numpy, several times faster here)
+    big = cv2.absdiff(b[:, :-1], b[:, 1:]) > t
+    e[:, :-1] |= neg[:, :-1] & pos[:, 1:] & big
+    e[:, 1:] |= pos[:, :-1] & neg[:, 1:] & big
+    big = cv2.absdiff(b[:-1], b[1:]) > t
+    e[:-1] |= neg[:-1] & pos[1:] & big
+    e[1:] |= pos[:-1] & neg[1:] & big
+    # exact zeros between opposite signs (rare: evaluated only where b == 0)
+    zero = b[1:-1, 1:-1] == 0
+    rows, cols = np.nonzero(zero) if zero.any() else (np.empty(0, int), np.empty(0, int))
+    if rows.size:
+        rows, cols = rows + 1, cols + 1
+        for (r0, c0), (r1, c1) in (((0, -1), (0, 1)), ((-1, 0), (1, 0))):
+            lo, hi = b[rows + r0, cols + c0], b[rows + r1, cols + c1]
+            hit = (((lo < 0) & (hi > 0)) | ((lo > 0) & (hi < 0))) & (np.abs(lo - hi) > 2 * t)
+            e[rows[hit], cols[hit]] = True
+    e[0, :] = e[-1, :] = False
+    e[:, 0] = e[:, -1] = False
     return e
 
 

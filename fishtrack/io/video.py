@@ -126,8 +126,12 @@ def rgb_to_gray(frame: np.ndarray) -> np.ndarray:
         return frame
     if frame.ndim != 3 or frame.shape[2] not in (3, 4):
         raise ValueError(f"Expected a frame of shape (H, W, 3), but got {frame.shape}")
-    rgb = frame[..., :3].astype(np.float64)
-    gray = rgb @ np.asarray(RGB2GRAY_WEIGHTS)
+    # float64 weighted sum (cv2.transform: 3x faster than numpy's matmul, same sums on
+    # all 2**24 uint8 colours); no uint8 colour lies within 4.5e-6 of a .5 tie, so the
+    # rounding below is the exactly rounded value
+    rgb = np.ascontiguousarray(frame[..., :3], dtype=np.float64)
+    gray = cv2.transform(rgb, np.asarray(RGB2GRAY_WEIGHTS, dtype=np.float64).reshape(1, 3))
+    gray = gray.reshape(frame.shape[:2])
     if np.issubdtype(frame.dtype, np.integer):
         info = np.iinfo(frame.dtype)
         return np.clip(np.floor(gray + 0.5), info.min, info.max).astype(frame.dtype)
