@@ -226,8 +226,11 @@ def estimate_background(samples, *, moving_area_px=None, inpaint_static=True) ->
         mad = (np.percentile(-dev, 75, axis=0) / 0.674).astype(np.float32)
         if method.endswith("inpaint"):
             mad = np.where(region > 0, 0.0, mad).astype(np.float32)
+    # smooth the spread map (30 samples give a noisy per-pixel estimate) and only
+    # down-weight clearly fluctuating background (ripples, caustics, flicker)
+    mad = cv2.GaussianBlur(cv2.medianBlur(np.ascontiguousarray(mad, np.float32), 5), (0, 0), 2.0)
     spread = np.maximum(mad, noise).astype(np.float32)
-    weight = (noise / spread).astype(np.float32)
+    weight = np.minimum(1.0, 2.5 * noise / spread).astype(np.float32)
     return Background(image=med.astype(np.float32), spread=spread, noise=noise,
                       polarity=0 if is_color else polarity, method=method, is_color=is_color,
                       weight=weight)
@@ -334,7 +337,7 @@ def find_blobs(diff: np.ndarray, *, high: float, low: float, min_area: int = 12,
             length = float(4.0 * np.sqrt(max(ev[1], 0.0)))
         else:
             elong, length = 1.0, 1.0
-        touches = (ox + x <= 0) or (oy + y <= 0) or (ox + x + bw >= W) or (oy + y + bh >= H)
+        touches = (ox + x <= 1) or (oy + y <= 1) or (ox + x + bw >= W - 1) or (oy + y + bh >= H - 1)
         blobs.append(Blob(mask=sub.astype(np.uint8), x0=ox + x, y0=oy + y, area=float(area),
                           centroid=np.array([ox + cents[i][0], oy + cents[i][1]]), elongation=elong,
                           length_px=length, mass=mass, touches_border=bool(touches),
@@ -424,7 +427,36 @@ def _find_ends(contour: np.ndarray) -> tuple[int, int]:
     i = int(np.argmax(sm))
     idx = (i + np.arange(int(0.3 * n), int(0.7 * n) + 1)) % n
     j = int(idx[np.argmax(sm[idx])])
-    return i, j
+    return _notch(i, sm, turn, n), _notch(j, sm, turn, n)
+
+
+def _notch(e: int, sm: np.ndarray, turn: np.ndarray, n: int) -> int:
+    """Move an end found on one lobe of a forked fin to the notch between the lobes.
+
+    A second peak of the outline's turning within an eighth of the outline, at least
+    0.6 times as sharp, with a dip between them below 0.75 times the lower peak, makes
+    the end the bottom of that dip (the middle of the trailing edge).
+    """
+    w = max(3, n // 8)
+    guard = max(2, n // 60)
+    # the lobe the end sits on: climb to the local maximum of turning
+    while turn[(e + 1) % n] > turn[e]:
+        e = (e + 1) % n
+    while turn[(e - 1) % n] > turn[e]:
+        e = (e - 1) % n
+    best, best_val = None, np.inf
+    for sign in (-1, 1):
+        offs = np.arange(1, w + 1) * sign
+        cand = (e + offs) % n
+        vals = turn[cand]
+        for q in range(max(1, guard), len(cand) - 1):
+            if vals[q] >= vals[q - 1] and vals[q] > vals[q + 1] and vals[q] >= 0.6 * turn[e]:
+                dip_q = int(np.argmin(vals[:q]))
+                dip_val = float(vals[dip_q])
+                if dip_val < 0.75 * min(turn[e], vals[q]) and dip_val < best_val:
+                    best, best_val = int(cand[dip_q]), dip_val
+                break
+    return e if best is None else best
 
 
 def _sample(img: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
@@ -463,6 +495,13 @@ def _chords(memb: np.ndarray, pts: np.ndarray, normals: np.ndarray, half_len: fl
         above = p >= level
         if not above[peak_idx]:
             continue
+        # bridge holes shorter than ~2 px (noise, specular spots) inside the body
+        below = ~above
+        if below.any():
+            k_ = max(1, int(round(2.0 / step)))
+            closed = cv2.morphologyEx(above.astype(np.uint8)[None], cv2.MORPH_CLOSE,
+                                      np.ones((1, 2 * k_ + 1), np.uint8))[0].astype(bool)
+            above = closed
         a = peak_idx
         while a > 0 and above[a - 1]:
             a -= 1
@@ -518,24 +557,40 @@ def _tip(memb: np.ndarray, start: np.ndarray, direction: np.ndarray, max_len: fl
     return start + direction * dist
 
 
-def _end_tips(memb, pts, reach):
-    """(local tip, axis tip) of the end at ``pts[0]`` (pts ordered from that end inward).
+def _end_tips(memb, pts, reach, contour, length):
+    """(trailing-edge tip, axis tip) of the end at ``pts[0]`` (pts ordered from that end).
 
-    The local tip follows the last few percent of the midline (a bent caudal fin); the
-    axis tip extends the body axis from 12-30 % of the length (a blunt snout, where the
-    outline's own end is ill-defined).
+    The trailing-edge tip follows the last few percent of the midline (a bent caudal fin)
+    and lands on the middle of the fin's trailing edge: the outline points ahead of the
+    station at 5 % of the length and within 5 % of the length of the farthest one give
+    the edge's lateral extent, and the ray runs through its middle (the notch of a forked
+    fin, the centre of a truncate one, the point of a pointed one). The axis tip extends
+    the body axis from 12-30 % of the length (a blunt snout, whose outline end is
+    ill-defined).
     """
     m = len(pts) - 1
-    i1 = max(1, int(round(0.04 * m)))
+    i1 = max(1, int(round(0.05 * m)))
     i2 = i1 + max(1, int(round(0.06 * m)))
     j1 = max(1, int(round(0.12 * m)))
     j2 = max(j1 + 1, int(round(0.30 * m)))
-    out = []
-    for a, b in ((i1, i2), (j1, j2)):
-        d = pts[a] - pts[b]
-        d = d / max(np.hypot(*d), 1e-9)
-        out.append(_tip(memb, pts[a], d, reach + float(np.hypot(*(pts[a] - pts[0])))))
-    return out
+    d = pts[i1] - pts[i2]
+    d = d / max(np.hypot(*d), 1e-9)
+    n = np.array([-d[1], d[0]])
+    rel = contour - pts[i1]
+    proj = rel @ d
+    lat = rel @ n
+    ahead = (proj > 0) & (np.hypot(rel[:, 0], rel[:, 1]) < 0.3 * length + 5)
+    start = pts[i1]
+    if ahead.sum() >= 3:
+        pmax = float(proj[ahead].max())
+        edge = ahead & (proj >= pmax - max(0.05 * length, 1.5))
+        c = 0.5 * (float(lat[edge].min()) + float(lat[edge].max()))
+        start = pts[i1] + c * n
+    tip = _tip(memb, start, d, reach + float(np.hypot(*(pts[i1] - pts[0]))))
+    e = pts[j1] - pts[j2]
+    e = e / max(np.hypot(*e), 1e-9)
+    axis = _tip(memb, pts[j1], e, reach + float(np.hypot(*(pts[j1] - pts[0]))))
+    return tip, axis
 
 
 def measure_midline(blob_mask: np.ndarray, memb: np.ndarray, *, offset=(0, 0), n_points: int = 41,
@@ -598,8 +653,9 @@ def measure_midline(blob_mask: np.ndarray, memb: np.ndarray, *, offset=(0, 0), n
         max_half = float(max(0.5 * w.max(), 2.0))
     # tips: the local (fin) tip and the body-axis (snout) tip of each end
     reach = 4.0 * max_half + 10.0
-    end_a, axis_a = _end_tips(memb, pts, reach)
-    end_b, axis_b = _end_tips(memb, pts[::-1], reach)
+    approx_len = float(np.hypot(*np.diff(pts, axis=0).T).sum())
+    end_a, axis_a = _end_tips(memb, pts, reach, cnt, approx_len)
+    end_b, axis_b = _end_tips(memb, pts[::-1], reach, cnt, approx_len)
     k = max(1, int(round(0.04 * (n_points - 1))))
     pts = np.vstack([end_a, pts[k:-k], end_b])
     pts = _resample(pts, n_points)
@@ -612,18 +668,25 @@ def measure_midline(blob_mask: np.ndarray, memb: np.ndarray, *, offset=(0, 0), n
     length = float(seg.sum())
     if length < 3:
         return None
-    # widest cross-section (interior only), sub-station by a parabola
-    ws = np.convolve(widths, [0.25, 0.5, 0.25], "same")
-    lo, hi = max(1, n_points // 12), n_points - max(1, n_points // 12)
-    im = lo + int(np.argmax(ws[lo:hi]))
-    frac = 0.0
-    if 0 < im < n_points - 1:
-        y0, y1, y2 = ws[im - 1], ws[im], ws[im + 1]
-        den = y0 - 2 * y1 + y2
-        if den < 0:
-            frac = float(np.clip(0.5 * (y0 - y2) / den, -0.5, 0.5))
+    # widest cross-section (interior only): the vertex of a parabola fitted to the top
+    # of the width profile (the profile is flat there; a 3-point peak would jitter)
     s_stations = np.concatenate([[0.0], np.cumsum(seg)]) / length
-    s_mid = float(np.interp(im + frac, np.arange(n_points), s_stations))
+    lo, hi = max(1, n_points // 12), n_points - max(1, n_points // 12)
+    ws = widths[lo:hi]
+    ss = s_stations[lo:hi]
+    im = int(np.argmax(ws))
+    s_mid = float(ss[im])
+    top = ws >= 0.85 * ws[im]
+    # the contiguous top around the maximum
+    a_, b_ = im, im
+    while a_ > 0 and top[a_ - 1]:
+        a_ -= 1
+    while b_ < len(ws) - 1 and top[b_ + 1]:
+        b_ += 1
+    if b_ - a_ >= 2:
+        coef = np.polyfit(ss[a_:b_ + 1], ws[a_:b_ + 1], 2)
+        if coef[0] < 0:
+            s_mid = float(np.clip(-coef[1] / (2 * coef[0]), ss[a_], ss[b_]))
     mid = np.array([np.interp(s_mid, s_stations, pts[:, 0]), np.interp(s_mid, s_stations, pts[:, 1])])
     # width exactly at mid, from a chord there
     t_mid = np.array([np.interp(s_mid, s_stations, tang[:, 0]), np.interp(s_mid, s_stations, tang[:, 1])])

@@ -366,7 +366,8 @@ def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = f
     def handle(idx, frame):
         nonlocal n_border
         obs = tracker.observe(frame)
-        if obs is not None and config.refuse_at_border and (obs["touches"] and _border_refusal(obs, shape, 1.5)):
+        if obs is not None and config.refuse_at_border and obs["touches"]:
+            # part of the fish may be outside the frame: refuse rather than guess
             n_border += 1
             obs = None
         rows_frame.append(idx)
