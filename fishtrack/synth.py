@@ -102,14 +102,20 @@ class SynthScene:
         at t = 0; None: centre the path), ``body_follows_path``, ``ref_at``.
         ``path_time_s, path_x_m, path_y_m, path_heading_rad``: an explicit trajectory
         (world frame, y up) of the reference point for ``path='arrays'``;
-        ``trajectory`` a CSV path (SIM columns) that `pipeline.run_synth` loads into them.
+        ``trajectory`` a CSV path (SIM columns) that `pipeline.run_synth` loads into them;
+        without one, preset 'from-model' simulates `fishtrack.model` (``model_params``
+        TOML or Appendix A, the scene's ``bias`` or ``h1_m``/``h2_m``, ``heading0_deg``).
     Nuisances
         ``noise_std`` (grey levels), ``gradient`` (relative illumination change across
         the frame) at ``gradient_angle_deg``, ``n_reflections`` static bright blobs of
         ``reflection_radius_px`` / ``reflection_strength``, ``flicker`` (relative s.d. of
         the global gain per frame), ``blur_sigma_px``, ``caustics`` (relative amplitude of
         a moving light pattern, scale ``caustics_scale_px``), ``text`` (burnt-in
-        timestamp).
+        timestamp), ``n_debris`` static dark (fish-coloured) specks of about
+        ``debris_radius_px``, ``wall_px`` a fish-coloured tank wall band along the left
+        and bottom edges, ``camera_shift_px`` a sudden shift of the whole view (background
+        and fish; the truth follows it) at ``camera_shift_at_s`` (default mid-clip) in
+        direction ``camera_shift_angle_deg`` (image coordinates).
     """
 
     # frame
@@ -166,6 +172,7 @@ class SynthScene:
     path_y_m: tuple[float, ...] | None = None
     path_heading_rad: tuple[float, ...] | None = None
     trajectory: str | None = None
+    model_params: str | None = None  # 'from-model': a model TOML (default: Appendix A)
     # nuisances
     noise_std: float = 0.0
     gradient: float = 0.0
@@ -178,6 +185,12 @@ class SynthScene:
     caustics: float = 0.0
     caustics_scale_px: float = 40.0
     text: bool = False
+    n_debris: int = 0
+    debris_radius_px: float = 3.0
+    wall_px: float = 0.0
+    camera_shift_px: float = 0.0
+    camera_shift_angle_deg: float = 35.0
+    camera_shift_at_s: float | None = None
 
 
 #: Named scenes. 'straight' (the default) renders in well under a second.
@@ -196,7 +209,7 @@ PRESETS: dict[str, SynthScene] = {
     "leaving": SynthScene(px_per_m=500.0, start_x_px=140.0, start_y_px=150.0, heading0_deg=5.0,
                           speed_m_per_s=0.2, ramp_s=0.2, n_frames=110),
     "still": SynthScene(still_s=1.0, n_frames=120),
-    "from-model": SynthScene(path="arrays", n_frames=150),
+    "from-model": SynthScene(path="arrays", width_px=400, height_px=300, n_frames=300, heading0_deg=0.0),
 }
 
 
@@ -276,7 +289,7 @@ def parse_options(options, base: SynthScene | None = None) -> SynthScene:
             raise UsageError(f"unknown synth option '{key}'; valid keys: {', '.join(types)}")
         changes[key] = _convert(key, value.strip(), types[key])
     scene = dataclasses.replace(base, **changes)
-    validate_scene(scene)
+    validate_scene(scene, need_trajectory=False)
     return scene
 
 
@@ -287,8 +300,12 @@ def get_preset(name: str) -> SynthScene:
     return PRESETS[name]
 
 
-def validate_scene(scene: SynthScene) -> SynthScene:
-    """Check a scene's options; raise `UsageError` naming the option and the value."""
+def validate_scene(scene: SynthScene, *, need_trajectory: bool = True) -> SynthScene:
+    """Check a scene's options; raise `UsageError` naming the option and the value.
+
+    ``need_trajectory=False`` accepts ``path='arrays'`` without arrays yet (they come
+    from a trajectory file or the model, see `pipeline.synth_scene`).
+    """
     def bad(key, expected):
         raise UsageError(f"synth option '{key}': expected {expected}, but got {getattr(scene, key)!r}")
 
@@ -303,7 +320,8 @@ def validate_scene(scene: SynthScene) -> SynthScene:
         if not (np.isfinite(v) and v > 0):
             bad(key, "a positive number")
     for key in ("noise_std", "gradient", "flicker", "blur_sigma_px", "caustics", "ramp_s", "still_s",
-                "margin_px", "fork_depth_bl", "speed_m_per_s", "n_reflections"):
+                "margin_px", "fork_depth_bl", "speed_m_per_s", "n_reflections", "n_debris", "debris_radius_px",
+                "wall_px", "camera_shift_px"):
         v = getattr(scene, key)
         if not (np.isfinite(v) and v >= 0):
             bad(key, "a number >= 0")
@@ -339,12 +357,13 @@ def validate_scene(scene: SynthScene) -> SynthScene:
         bad("turn_radius_m", "a radius with |R| >= 0.05 m (positive: counter-clockwise)")
     if (scene.h1_m is None) != (scene.h2_m is None):
         raise UsageError("synth options 'h1_m' and 'h2_m': expected both or neither, but got only one")
-    if scene.h1_m is not None and (scene.h1_m < 0 or scene.h2_m < 0):
-        raise UsageError(f"synth options 'h1_m', 'h2_m': expected deflections >= 0, "
+    if scene.h1_m is not None and not (np.isfinite(scene.h1_m) and np.isfinite(scene.h2_m)
+                                       and scene.h1_m + scene.h2_m > 0):
+        # H1 < 0 is allowed: both extremes left of the path (bias > 1 in the model)
+        raise UsageError(f"synth options 'h1_m', 'h2_m': expected finite deflections with h1_m + h2_m > 0, "
                          f"but got {scene.h1_m!r}, {scene.h2_m!r}")
     arrays = (scene.path_time_s, scene.path_x_m, scene.path_y_m, scene.path_heading_rad)
-    if scene.path == "arrays" and not (scene.trajectory is not None and all(a is None for a in arrays)):
-        # (a trajectory file not yet loaded is fine: pipeline.run_synth loads it)
+    if scene.path == "arrays" and (need_trajectory or any(a is not None for a in arrays)):
         if any(a is None for a in arrays):
             raise UsageError("synth path 'arrays' needs a trajectory: give --set trajectory=SIM.csv "
                              "(columns time_s,x_m,y_m,heading_rad) or path_time_s/path_x_m/path_y_m/"
@@ -465,12 +484,17 @@ def _path_local(scene: SynthScene, sigma):
     raise AssertionError(scene.path)
 
 
+@functools.lru_cache(maxsize=8)
+def _arrays(scene: SynthScene):
+    return (np.asarray(scene.path_time_s, float), np.asarray(scene.path_x_m, float),
+            np.asarray(scene.path_y_m, float), np.unwrap(np.asarray(scene.path_heading_rad, float)))
+
+
 def _arrays_pose(scene: SynthScene, time_s):
-    """Reference-point pose from the explicit trajectory (held at its ends)."""
-    t = np.asarray(scene.path_time_s, float)
-    h = np.unwrap(np.asarray(scene.path_heading_rad, float))
+    """Reference-point pose from the explicit trajectory (linear interpolation, held at its ends)."""
+    t, x, y, h = _arrays(scene)
     tt = np.asarray(time_s, float)
-    return (np.interp(tt, t, scene.path_x_m), np.interp(tt, t, scene.path_y_m), np.interp(tt, t, h))
+    return np.interp(tt, t, x), np.interp(tt, t, y), np.interp(tt, t, h)
 
 
 def _half_width_profile(scene: SynthScene, u):
@@ -635,8 +659,18 @@ def _midline_world(scene, geo, time_s: float, *, s_m=None, n: int = 120):
     return x, y, h
 
 
-def _to_px(scene, geo, x_m, y_m):
-    return np.asarray(x_m) * geo.px_per_m / scene.pixel_aspect, -np.asarray(y_m) * geo.px_per_m
+def camera_offset_px(scene: SynthScene, time_s: float) -> tuple[float, float]:
+    """Image displacement (dx, dy) px of the whole view at a time (the camera shift)."""
+    at = scene.camera_shift_at_s if scene.camera_shift_at_s is not None else 0.5 * (scene.n_frames - 1) / scene.fps
+    if scene.camera_shift_px == 0 or time_s < at:
+        return 0.0, 0.0
+    a = math.radians(scene.camera_shift_angle_deg)
+    return scene.camera_shift_px * math.cos(a), scene.camera_shift_px * math.sin(a)
+
+
+def _to_px(scene, geo, x_m, y_m, time_s: float | None = None):
+    dx, dy = (0.0, 0.0) if time_s is None else camera_offset_px(scene, time_s)
+    return np.asarray(x_m) * geo.px_per_m / scene.pixel_aspect + dx, -np.asarray(y_m) * geo.px_per_m + dy
 
 
 def _outline_px(scene: SynthScene, geo: Geometry, time_s: float, n: int = 160):
@@ -655,7 +689,7 @@ def _outline_px(scene: SynthScene, geo: Geometry, time_s: float, n: int = 160):
     u_nodes = u_nodes[np.concatenate([np.diff(u_nodes) > 1e-9, [True]])]
     s = u_nodes * L
     x, y, _ = _midline_world(scene, geo, time_s, s_m=s)
-    X, Y = _to_px(scene, geo, x, y)
+    X, Y = _to_px(scene, geo, x, y, time_s)
     # normals of the midline in the *square* (metre-proportional) frame, to stay perpendicular
     xs = X * scene.pixel_aspect
     tx, ty = np.gradient(xs, s), np.gradient(Y, s)
@@ -739,28 +773,44 @@ def polygon_coverage(poly_px, *, x0: int, y0: int, width: int, height: int, supe
     return np.clip(cov.reshape(height, ss, width).mean(axis=1), 0.0, 1.0)
 
 
-def fish_coverage(scene: SynthScene, geo: Geometry, time_s: float):
-    """Coverage of body and fin over the whole frame.
+def _fish_patch(scene: SynthScene, geo: Geometry, time_s: float):
+    """Coverage of body and fin in the window of pixels around the fish.
+
+    Returns ``None`` when the fish is wholly outside the frame, else
+    ``(rows, cols, body, fin)`` with slices into the frame and two (h, w) arrays.
+    """
+    H, W = scene.height_px, scene.width_px
+    body, fin = _outline_px(scene, geo, time_s)
+    pts = body if fin is None else np.vstack([body, fin])
+    x_lo = max(int(np.floor(pts[:, 0].min() + 0.5)) - 1, 0)
+    x_hi = min(int(np.floor(pts[:, 0].max() + 0.5)) + 2, W)
+    y_lo = max(int(np.floor(pts[:, 1].min() + 0.5)) - 1, 0)
+    y_hi = min(int(np.floor(pts[:, 1].max() + 0.5)) + 2, H)
+    if x_hi <= x_lo or y_hi <= y_lo:
+        return None
+    win = dict(x0=x_lo, y0=y_lo, width=x_hi - x_lo, height=y_hi - y_lo, supersample=scene.supersample)
+    body_c = polygon_coverage(body, **win)
+    fin_c = polygon_coverage(fin, **win) if fin is not None else np.zeros_like(body_c)
+    return np.s_[y_lo:y_hi], np.s_[x_lo:x_hi], body_c, fin_c
+
+
+def fish_coverage(scene: SynthScene, geo: Geometry | None = None, time_s: float = 0.0):
+    """Coverage of body and fin over the whole frame at a time.
 
     Returns
     -------
     body, fin : ndarray of shape (H, W), float in [0, 1]
+        ``fin`` is zero unless the fin is see-through (``fin_alpha < 1``): an opaque fin
+        is part of the body outline.
     """
-    H, W = scene.height_px, scene.width_px
-    body_c = np.zeros((H, W))
-    fin_c = np.zeros((H, W))
-    body, fin = _outline_px(scene, geo, time_s)
-    for poly, out in ((body, body_c), (fin, fin_c)):
-        if poly is None:
-            continue
-        x_lo = max(int(np.floor(poly[:, 0].min() + 0.5)) - 1, 0)
-        x_hi = min(int(np.floor(poly[:, 0].max() + 0.5)) + 2, W)
-        y_lo = max(int(np.floor(poly[:, 1].min() + 0.5)) - 1, 0)
-        y_hi = min(int(np.floor(poly[:, 1].max() + 0.5)) + 2, H)
-        if x_hi <= x_lo or y_hi <= y_lo:
-            continue
-        out[y_lo:y_hi, x_lo:x_hi] = polygon_coverage(poly, x0=x_lo, y0=y_lo, width=x_hi - x_lo,
-                                                     height=y_hi - y_lo, supersample=scene.supersample)
+    geo = geometry(scene) if geo is None else geo
+    body_c = np.zeros((scene.height_px, scene.width_px))
+    fin_c = np.zeros_like(body_c)
+    patch = _fish_patch(scene, geo, time_s)
+    if patch is not None:
+        rows, cols, b, f = patch
+        body_c[rows, cols] = b
+        fin_c[rows, cols] = f
     return body_c, fin_c
 
 
@@ -798,22 +848,48 @@ def render(scene: SynthScene, *, rng: np.random.Generator | None = None, frames=
     rng = np.random.default_rng(0) if rng is None else rng
     geo = geometry(scene)
     H, W = scene.height_px, scene.width_px
-    bg, fish, fin = colours(scene)
+    bg, fish, fin = (c.astype(np.float32) for c in colours(scene))
     yy, xx = np.mgrid[0:H, 0:W].astype(np.float32)
-    # static parts drawn first from rng, so they do not depend on the frame subset
+    # static parts first, drawn from rng, so they do not depend on the frame subset
     theta = math.radians(scene.gradient_angle_deg)
     ramp = ((xx - 0.5 * (W - 1)) * math.cos(theta) + (yy - 0.5 * (H - 1)) * math.sin(theta))
     ramp /= max(float(np.abs(ramp).max()), 1.0)
-    illum = 1.0 + 0.5 * scene.gradient * ramp
+    illum = (1.0 + 0.5 * scene.gradient * ramp).astype(np.float32)
     refl = np.zeros((H, W), np.float32)
     for _ in range(scene.n_reflections):
         cx, cy = rng.uniform(0, W), rng.uniform(0, H)
         r = scene.reflection_radius_px * rng.uniform(0.6, 1.4)
         refl += np.exp(-((xx - cx) ** 2 + (yy - cy) ** 2) / (2 * r * r)).astype(np.float32)
     refl *= scene.reflection_strength
+    clutter = np.zeros((H, W))  # coverage of fish-coloured debris and walls
+    for _ in range(scene.n_debris):
+        cx, cy = rng.uniform(0, W), rng.uniform(0, H)
+        a, b = scene.debris_radius_px * rng.uniform(0.5, 1.5, 2)
+        rot = rng.uniform(0, np.pi)
+        th = np.linspace(0, 2 * np.pi, 48, endpoint=False)
+        ex, ey = a * np.cos(th), b * np.sin(th)
+        poly = np.c_[cx + ex * math.cos(rot) - ey * math.sin(rot), cy + ex * math.sin(rot) + ey * math.cos(rot)]
+        clutter = np.maximum(clutter, polygon_coverage(poly, x0=0, y0=0, width=W, height=H, supersample=4))
+    if scene.wall_px > 0:
+        w = scene.wall_px
+        for poly in (np.array([[-1, -1], [w - 0.5, -1], [w - 0.5, H], [-1, H]]),
+                     np.array([[-1, H - 0.5 - w], [W, H - 0.5 - w], [W, H], [-1, H]])):
+            clutter = np.maximum(clutter, polygon_coverage(poly, x0=0, y0=0, width=W, height=H, supersample=4))
+    clutter = clutter.astype(np.float32)[..., None]
+    # the static scene without the fish, and the factor that turns fish coverage into light
+    scene_bg = bg * (1 - clutter) + fish * clutter
+    static = scene_bg * illum[..., None] + refl[..., None]
+    layers = (static, illum, scene_bg)
+    shifted = layers
+    if scene.camera_shift_px > 0:
+        dx, dy = camera_offset_px(scene, float("inf"))
+        M = np.float32([[1, 0, dx], [0, 1, dy]])
+        shifted = tuple(cv2.warpAffine(np.ascontiguousarray(im), M, (W, H), flags=cv2.INTER_LINEAR,
+                                       borderMode=cv2.BORDER_REPLICATE) for im in layers)
     caus_dirs = rng.uniform(0, 2 * np.pi, 3)
     caus_phase = rng.uniform(0, 2 * np.pi, 3)
     caus_speed = rng.uniform(0.5, 1.5, 3)
+    kk = 2 * np.pi / scene.caustics_scale_px
     wanted = None if frames is None else set(int(f) for f in frames)
     last = scene.n_frames - 1 if wanted is None else min(max(wanted), scene.n_frames - 1)
     for k in range(last + 1):
@@ -822,21 +898,28 @@ def render(scene: SynthScene, *, rng: np.random.Generator | None = None, frames=
         if wanted is not None and k not in wanted:
             continue
         t = k / scene.fps
-        body_c, fin_c = fish_coverage(scene, geo, t)
-        body_c = body_c.astype(np.float32)[..., None]
-        fin_c = (fin_c * scene.fin_alpha).astype(np.float32)[..., None]
-        img = bg.astype(np.float32) * (1 - fin_c) + fin.astype(np.float32) * fin_c
-        img = img * (1 - body_c) + fish.astype(np.float32) * body_c
-        light = illum.copy()
+        st, il, sb = layers if camera_offset_px(scene, t) == (0.0, 0.0) else shifted
         if scene.caustics > 0:
-            kk = 2 * np.pi / scene.caustics_scale_px
             pat = np.zeros((H, W), np.float32)
             for d, ph, sp in zip(caus_dirs, caus_phase, caus_speed):
                 pat += np.cos(kk * (xx * math.cos(d) + yy * math.sin(d)) - 2 * np.pi * sp * t + ph)
-            pat = (pat / 3.0) ** 2  # sharp bright ridges, in [0, 1]
-            light = light * (1 + scene.caustics * (2 * pat - 0.5))
-        img = img * light[..., None] + refl[..., None]
-        img *= gain
+            pat = (pat / 3.0) ** 2  # bright ridges, in [0, 1]
+            light = il * (1 + scene.caustics * (2 * pat - 0.5))
+            img = sb * light[..., None] + (st - sb * il[..., None])  # (the last term: reflections)
+        else:
+            light = il
+            img = st.copy()
+        patch = _fish_patch(scene, geo, t)
+        if patch is not None:
+            rows, cols, b, f = patch
+            b = b.astype(np.float32)[..., None]
+            f = (f * scene.fin_alpha).astype(np.float32)[..., None]
+            under = sb[rows, cols]
+            # fin over the background, body over both: linear in the coverages
+            delta = f * (fin - under) * (1 - b) + b * (fish - under)
+            img[rows, cols] += delta * light[rows, cols][..., None]
+        if gain != 1.0:
+            img *= gain
         if scene.blur_sigma_px > 0:
             img = cv2.GaussianBlur(img, (0, 0), scene.blur_sigma_px, borderType=cv2.BORDER_REPLICATE)
         if scene.noise_std > 0:
@@ -868,7 +951,7 @@ def truth(scene: SynthScene) -> pd.DataFrame:
     for k in range(scene.n_frames):
         t = k / scene.fps
         x, y, _ = _midline_world(scene, geo, t, s_m=s_key)
-        X, Y = _to_px(scene, geo, x, y)
+        X, Y = _to_px(scene, geo, x, y, t)
         xh, yh, _ = _midline_world(scene, geo, t, s_m=geo.widest_s_m + np.array([-1e-4, 1e-4]))
         heading = math.atan2(yh[0] - yh[1], xh[0] - xh[1])
         body, fin = _outline_px(scene, geo, t, n=60)

@@ -313,6 +313,34 @@ def test_each_nuisance_changes_what_it_should():
     assert not np.array_equal(fin, plain[3])
 
 
+def test_debris_walls_and_camera_shift():
+    base = dataclasses.replace(synth.PRESETS["straight"], **FAST)
+    plain = frames_of(base, frames=[0])[0]
+    deb = frames_of(dataclasses.replace(base, n_debris=5, debris_radius_px=3.0), frames=[0])[0]
+    d = darkness(deb, base) - darkness(plain, base)
+    assert ndimage.label(d > 0.5)[1] >= 3  # separate dark specks (some may overlap)
+    wall = frames_of(dataclasses.replace(base, wall_px=6.0), frames=[0])[0]
+    dw = darkness(wall, base) - darkness(plain, base)
+    assert dw[:, :6].min() > 0.95 and dw[-6:, :].min() > 0.95 and np.abs(dw[:-8, 8:]).max() < 0.02
+    # camera shift: the whole view moves by 3 px at the chosen time, and so does the truth
+    shifted = dataclasses.replace(base, camera_shift_px=3.0, camera_shift_angle_deg=0.0, camera_shift_at_s=0.5,
+                                  wall_px=6.0)
+    t0, t1 = synth.truth(dataclasses.replace(shifted, camera_shift_px=0.0)), synth.truth(shifted)
+    k = int(0.5 * base.fps)
+    np.testing.assert_allclose(t1.head_x_px[k:] - t0.head_x_px[k:], 3.0, atol=1e-9)
+    np.testing.assert_allclose(t1.head_x_px[:k], t0.head_x_px[:k], atol=1e-12)
+    f = frames_of(shifted, frames=[k - 1, k])
+    dk = darkness(f[k], base)
+    # the wall (x in [-0.5, 5.5]) moved right by 3 px: column 6 turned dark, 9 did not
+    assert darkness(f[k - 1], base)[:-8, 6].max() < 0.02 and dk[:-8, 6].min() > 0.95 and dk[:-8, 9].max() < 0.02
+    m = np.clip(dk, 0, 1)
+    m[:, :12] = 0
+    m[-12:, :] = 0
+    yy, xx = np.mgrid[: m.shape[0], : m.shape[1]]
+    assert (m * xx).sum() / m.sum() == pytest.approx(
+        np.average([t1.head_x_px[k], t1.mid_x_px[k], t1.tail_x_px[k]], weights=[1, 3, 1]), abs=8)
+
+
 def test_pixel_aspect_stretches_x_only():
     base = dataclasses.replace(synth.PRESETS["straight"], **FAST, px_per_m=300.0, start_x_px=100.0,
                                start_y_px=90.0)
@@ -432,12 +460,32 @@ def test_h1_h2_override_sets_the_deflections():
     assert summ["tail_h2_m"] == pytest.approx(0.0143, rel=1e-3)
 
 
-def test_from_model_without_trajectory_is_a_usage_error(tmp_path):
+def test_arrays_path_without_trajectory_is_a_usage_error(tmp_path):
     from fishtrack import pipeline
 
-    with pytest.raises(UsageError, match="needs a trajectory"):
-        pipeline.run_synth(tmp_path / "m.avi", preset="from-model")
+    with pytest.raises(UsageError, match="needs a trajectory: give --set trajectory=SIM.csv"):
+        pipeline.run_synth(tmp_path / "m.avi", preset="straight", options=["path=arrays"])
     assert not (tmp_path / "m.avi").exists()
+
+
+def test_from_model_preset_follows_the_model(tmp_path):
+    from fishtrack import model, pipeline
+
+    opts = ["n_frames=40", "width_px=200", "height_px=150", "fps=20"]
+    scene = pipeline.synth_scene("from-model", options=opts, bias=1.2)
+    params = model.ModelParams()
+    sim = model.simulate(params, bias=1.2, duration_s=39 / 20, output_hz=20)
+    tr = synth.truth(scene)
+    geo = synth.geometry(scene)
+    xm = tr.mid_x_px / geo.px_per_m - geo.offset_m[0]
+    ym = -tr.mid_y_px / geo.px_per_m - geo.offset_m[1]
+    err = np.hypot(xm - np.interp(tr.time_s, sim.time_s, sim.x_m), ym - np.interp(tr.time_s, sim.time_s, sim.y_m))
+    assert err.max() < 1.1 * 0.01 * 0.254 + 1e-4  # only the mid's own small wiggle
+    h_low, h_high = model.bias_to_deflections(1.2, params)
+    summ = synth.truth_summary(scene)
+    assert summ["tail_h1_m"] == pytest.approx(-h_low, abs=2e-5)
+    assert summ["tail_h2_m"] == pytest.approx(h_high, rel=1e-3)
+    assert summ["tail_beat_hz"] == params.tail_beat_hz
 
 
 def test_trajectory_csv_is_rendered(tmp_path):
