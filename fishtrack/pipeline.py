@@ -108,11 +108,38 @@ def synth_scene(preset: str = "straight", *, options=(), bias=None):
         t, x, y, h, _ = _read_trajectory_csv(scene.trajectory)
         scene = synth.scene_from_trajectory(t, x, y, h, base=scene)
     if scene.path == "arrays" and scene.path_time_s is None:
-        from fishtrack.errors import UsageError
+        if preset != "from-model":
+            from fishtrack.errors import UsageError
 
-        raise UsageError(f"synth preset '{preset}' needs a trajectory: give --set trajectory=SIM.csv "
-                         "(from `fishtrack simulate`)")
+            raise UsageError(f"synth preset '{preset}' with path=arrays needs a trajectory: give "
+                             "--set trajectory=SIM.csv (from `fishtrack simulate`)")
+        scene = _synth_from_model(scene)
     return synth.validate_scene(scene)
+
+
+def _synth_from_model(scene):
+    """'from-model': the model's trajectory and its tail deflections (Eq. 2.9 / Table 5.1).
+
+    The model's (x, y) is put on the scene's reference point, the ``mid`` keypoint, which
+    is what the comparison measures; the tail's peak excursions are the model's
+    ``bias_to_deflections`` (or the scene's ``h1_m``/``h2_m``) and the beat frequency the
+    model's ``tail_beat_hz``.
+    """
+    from fishtrack import model, synth
+    from fishtrack.io.params import read_model_params
+
+    params = model.ModelParams() if scene.model_params is None else read_model_params(scene.model_params)
+    duration_s = (scene.n_frames - 1) / scene.fps
+    kwargs = dict(h1_m=scene.h1_m, h2_m=scene.h2_m) if scene.h1_m is not None else dict(bias=scene.bias)
+    sim = model.simulate(params, duration_s=duration_s, heading0_deg=scene.heading0_deg,
+                         output_hz=max(4 * scene.fps, 50.0), **kwargs)
+    if scene.h1_m is None:
+        h_low, h_high = model.bias_to_deflections(scene.bias, params)
+        h1_m, h2_m = -h_low, h_high
+    else:
+        h1_m, h2_m = scene.h1_m, scene.h2_m
+    return synth.scene_from_trajectory(sim["time_s"], sim["x_m"], sim["y_m"], sim["heading_rad"], base=scene,
+                                       h1_m=float(h1_m), h2_m=float(h2_m), tail_beat_hz=float(params.tail_beat_hz))
 
 
 def run_synth(out, *, preset: str = "straight", seed: int = 0, options=(), bias=None) -> Path:
