@@ -97,13 +97,25 @@ def _initial_state(kin: pd.DataFrame, track: pd.DataFrame, initial_velocity: str
     # the smooth fit removes click noise from the starting point when it exists
     if "mid_fit_x_m" in kin.columns and np.isfinite(kin["mid_fit_x_m"].iloc[i0]):
         x0, y0 = float(kin["mid_fit_x_m"].iloc[i0]), float(kin["mid_fit_y_m"].iloc[i0])
-    u0 = 0.0
-    if initial_velocity == "measured" and "speed_m_per_s" in kin.columns:
-        s = float(pd.to_numeric(kin["speed_m_per_s"], errors="coerce").iloc[i0])
-        u0 = s if math.isfinite(s) else 0.0
-    elif initial_velocity not in ("measured", "rest"):
+    heading0 = float(track["heading_rad"].iloc[i0])
+    u0 = v0 = r0 = 0.0
+    if initial_velocity not in ("measured", "rest"):
         raise ModelError(f"initial_velocity: expected 'measured' or 'rest', but got {initial_velocity!r}")
-    return i0, x0, y0, float(track["heading_rad"].iloc[i0]), u0
+    if initial_velocity == "measured":
+        def at(name):
+            if name not in kin.columns:
+                return math.nan
+            return float(pd.to_numeric(kin[name], errors="coerce").iloc[i0])
+
+        vx, vy = at("mid_vx_m_per_s"), at("mid_vy_m_per_s")
+        if math.isfinite(vx) and math.isfinite(vy):  # body-frame surge and sway
+            c, s = math.cos(heading0), math.sin(heading0)
+            u0, v0 = vx * c + vy * s, -vx * s + vy * c
+        elif math.isfinite(at("speed_m_per_s")):
+            u0 = at("speed_m_per_s")
+        r = at("turn_rate_rad_per_s")
+        r0 = r if math.isfinite(r) else 0.0
+    return i0, x0, y0, heading0, (u0, v0, r0)
 
 
 def distance_travelled_m(track: pd.DataFrame, *, kinematics_df: pd.DataFrame | None = None,
@@ -149,8 +161,10 @@ def compare_with_model(kinematics_df: pd.DataFrame, *, bias: float | None = None
     params : ModelParams, optional
         Default Appendix A.
     initial_velocity : {'measured', 'rest'}
-        Start with the measured speed along the heading (default), or at rest (the
-        thesis's trials start at rest, so both agree for them).
+        Start with the measured velocity (default: ``mid_vx/vy_m_per_s`` split into surge
+        and sway along the heading, or ``speed_m_per_s`` as surge, and
+        ``turn_rate_rad_per_s``), or at rest (the thesis's trials start at rest, so both
+        agree for them).
     distance_m : float, optional
         Distance travelled for the percentage; default `distance_travelled_m`.
 
@@ -176,7 +190,8 @@ def compare_with_model(kinematics_df: pd.DataFrame, *, bias: float | None = None
         raise PointsError(f"'{source}': expected finite, strictly increasing time_s")
     use_h = h1_m is not None
     sim = simulate(p, time_s=times, t0_s=float(times[0]), bias=bias, h1_m=h1_m, h2_m=h2_m,
-                   heading0_deg=math.degrees(heading0), x0_m=x0, y0_m=y0, u0_m_per_s=u0, rtol=rtol, atol=atol)
+                   heading0_deg=math.degrees(heading0), x0_m=x0, y0_m=y0, u0_m_per_s=u0[0], v0_m_per_s=u0[1],
+                   r0_rad_per_s=u0[2], rtol=rtol, atol=atol)
     # pad the rows before the start (not simulated) with NaN so both tables align
     n_pad = i0
     if n_pad:
@@ -299,7 +314,8 @@ def _trial_residuals(params: ModelParams, trial, prep, pose, rtol):
     try:
         sim = simulate(params, time_s=times, t0_s=float(times[0]), bias=trial.bias if trial.h1_m is None else None,
                        h1_m=trial.h1_m, h2_m=trial.h2_m, heading0_deg=math.degrees(h0 + dh), x0_m=x0 + dx,
-                       y0_m=y0 + dy, u0_m_per_s=u0, rtol=rtol, atol=rtol * 1e-2)
+                       y0_m=y0 + dy, u0_m_per_s=u0[0], v0_m_per_s=u0[1], r0_rad_per_s=u0[2], rtol=rtol,
+                       atol=rtol * 1e-2)
         rx = sim["x_m"].to_numpy() - x
         ry = sim["y_m"].to_numpy() - y
     except ModelError:
@@ -364,13 +380,13 @@ def _fit_once(trials, prepared, base: ModelParams, names, rtol, fit_pose):
     lo = np.concatenate([np.full(n_f, -4.0), np.full(n_pose, -np.inf)])
     hi = np.concatenate([np.full(n_f, 4.0), np.full(n_pose, np.inf)])
     sol = optimize.least_squares(fun, np.zeros(n_f + n_pose), method="trf", bounds=(lo, hi),
-                                 jac_sparsity=sparsity, diff_step=1e-4, xtol=1e-10, ftol=1e-12, gtol=1e-10)
+                                 jac_sparsity=sparsity, diff_step=1e-4, xtol=1e-6, ftol=1e-8, gtol=1e-8)
     return sol, make, fields_, start
 
 
 def fit_corrections(trials, *, params: ModelParams | None = None, factors=DEFAULT_FIT, fit_on=None,
                     cross_validate: bool = True, initial_velocity: str = "measured",
-                    fit_initial_pose: bool = True, rtol: float = 1e-7) -> FitResult:
+                    fit_initial_pose: bool = True, rtol: float = 1e-6) -> FitResult:
     """Fit the model's correction factors to trials by least squares on the positions.
 
     Parameters
