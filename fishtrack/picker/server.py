@@ -133,6 +133,13 @@ class PickSession:
         self.points_path = Path(points_path)
         self.selection = selection
         self.frames_source = FrameSource(video_path, fps=selection.fps)
+        try:
+            self._open(video_path, selection)
+        except BaseException:
+            self.frames_source.close()
+            raise
+
+    def _open(self, video_path, selection):
         video = self.frames_source.video
         info = video.info(exact=True)
         self.info = info

@@ -415,6 +415,17 @@ class PickState:
                               "use the same --start/--end/--step, or another --points file")
         records = {}
         has_width = all(c in df.columns for c in WIDTH_COLUMNS)
+        if has_width:  # extra columns come through the reader as text
+            df = df.copy()
+            for column in WIDTH_COLUMNS:
+                text = df[column].astype(str).str.strip()
+                values = pd.to_numeric(text.where(~text.str.lower().isin(["", "nan"]), "nan"), errors="coerce")
+                bad = values.isna() & ~text.str.lower().isin(["", "nan"])
+                if bad.any():
+                    row = int(np.flatnonzero(bad.to_numpy())[0])
+                    raise PointsError(f"'{path}' column '{column}' row {row + 2}: expected a number, "
+                                      f"but got {text.iloc[row]!r}")
+                df[column] = values.to_numpy(dtype=float)
         for row in df.itertuples(index=False):
             row = row._asdict()
             what = f"'{path}' frame {row['frame']}"

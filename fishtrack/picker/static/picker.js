@@ -25,7 +25,7 @@
     session: null, frames: [], idx: 0, records: new Map(), assist: new Map(), autoQuality: {},
     autoStatus: "", viewIdx: 0, selected: null, undo: [], redo: [], queue: [], seq: 0,
     sending: false, offline: false, fatal: null, retryMs: 300, view: { s: 1, ox: 0, oy: 0 },
-    images: new Map(), magOn: true, mouse: null, drag: null, live: null, message: "",
+    images: new Map(), magOn: true, overlays: true, mouse: null, drag: null, live: null, message: "",
     needAssist: false, nSaved: 0,
   };
 
@@ -371,13 +371,13 @@
       ctx.fillText(img.failed ? `could not load frame ${f} (${view()})` : `loading frame ${f}…`, 20, 30);
     }
     const rec = S.live || getRec(f);
-    const p = proposal(f);
+    const p = S.overlays ? proposal(f) : null;
     if (p && !isComplete(rec)) {
       const missing = emptyRec();
       for (const k of SLOTS) if (!rec[k] && p.rec[k]) missing[k] = p.rec[k];
       drawMarkers(ctx, missing, toScr, { hollow: true, label: p.kind === "auto" ? "auto" : "pred" });
     }
-    drawMarkers(ctx, rec, toScr, { selected: S.selected, hollow: rec.source === "auto" });
+    if (S.overlays) drawMarkers(ctx, rec, toScr, { selected: S.selected, hollow: rec.source === "auto" });
     renderMagnifier(img, rec);
     renderText();
   }
@@ -419,9 +419,8 @@
     $("progress").textContent = `${done} / ${S.frames.length} frames done`;
     const pt = $("prompt-text");
     pt.textContent = "";
-    if (S.message) {
-      pt.textContent = S.message;
-    } else if (slot) {
+    $("message").textContent = S.message;
+    if (slot) {
       pt.append("Next: click ");
       const b = document.createElement("b");
       b.textContent = NAMES[slot].toUpperCase();
@@ -591,6 +590,7 @@
     else if (lower === "c") copyPrevious();
     else if (lower === "e") { S.viewIdx = (S.viewIdx + 1) % S.session.views.length; say(`view: ${view()}`); render(); }
     else if (lower === "m") { S.magOn = !S.magOn; render(); }
+    else if (lower === "h") { S.overlays = !S.overlays; say(S.overlays ? "points shown" : "points hidden (H shows them)"); render(); }
     else if (k === "0") fit();
     else if (k === "Delete" || k === "Backspace") clearSelected();
     else if (k === "Escape") { S.selected = null; render(); }
@@ -608,6 +608,7 @@
   $("help-button").addEventListener("click", () => { $("help").hidden = false; });
   $("help").addEventListener("click", () => { $("help").hidden = true; canvas.focus(); });
   window.addEventListener("resize", resize);
+  new ResizeObserver(() => resize()).observe($("stage"));
   window.addEventListener("beforeunload", (e) => {
     if (S.queue.length) { e.preventDefault(); e.returnValue = ""; }  // they are kept in localStorage anyway
   });
@@ -656,6 +657,6 @@
   }
 
   // for tests and the curious: the state and the coordinate maps
-  window.fishtrackPicker = { S, toImg, toScr, getRec, frame: () => frame(), flush };
+  window.fishtrackPicker = { S, toImg, toScr, getRec, frame: () => frame(), flush, render };
   start();
 })();
