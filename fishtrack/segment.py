@@ -99,7 +99,7 @@ def _gray(img: np.ndarray) -> np.ndarray:
     return img @ np.asarray([0.298936, 0.587043, 0.114021], np.float32)
 
 
-def _static_object(median_gray: np.ndarray, polarity_hint: int | None):
+def _static_object(median_gray: np.ndarray, polarity_hint: int | None, min_elong: float = 1.8):
     """The largest elongated object of the median image that does not touch the border.
 
     Returns (mask uint8 or None, polarity). Used to find a fish that stayed in place.
@@ -124,7 +124,7 @@ def _static_object(median_gray: np.ndarray, polarity_hint: int | None):
             cov = np.cov(np.vstack([xs, ys]).astype(float))
             ev = np.linalg.eigvalsh(cov)
             elong = np.sqrt(ev[1] / max(ev[0], 1e-6))
-            if elong < 1.8:
+            if elong < min_elong:
                 continue
             if area > best[2]:
                 best = ((lab == i).astype(np.uint8), pol, float(area))
@@ -206,6 +206,16 @@ def estimate_background(samples, *, moving_area_px=None, inpaint_static=True) ->
             moving_area = float(np.median(strong.sum(axis=(1, 2))))
             ring = cv2.dilate(obj, np.ones((7, 7), np.uint8)) - obj
             touching = float((ring.astype(bool) & strong.any(axis=0)).sum()) / max(float(ring.sum()), 1.0)
+        if obj is None:
+            # a compact static object that the moving fish keeps touching: the part of
+            # a fish turning in place that it never uncovers
+            obj, obj_pol = _static_object(_gray(med), polarity, min_elong=1.0)
+            if obj is not None:
+                sign = float(polarity)
+                strong = ((grays - _gray(med)[None]) * sign) > max(6.0 * noise, 10.0)
+                ring = cv2.dilate(obj, np.ones((7, 7), np.uint8)) - obj
+                touching = float((ring.astype(bool) & strong.any(axis=0)).sum()) / max(float(ring.sum()), 1.0)
+                moving_area = np.inf if touching <= 0.5 else 0.0
         if obj is not None and (moving_area < 0.5 * float(obj.sum()) or touching > 0.25):
             # the fish stayed put: it is in the background. Fill its region from around it.
             dist = cv2.distanceTransform(obj, cv2.DIST_L2, 3)

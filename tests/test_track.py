@@ -1,0 +1,186 @@
+"""Automatic head / mid / tail tracking against synthetic truth (fishtrack.points.auto).
+
+Truth comes from `fishtrack.synth` (exact, analytic geometry rendered anti-aliased and
+encoded as real MJPG), never from the tracker itself. Tolerances are the figures the
+README states, with a margin for these short, small clips.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from fishtrack import pipeline
+from fishtrack.config import SelectionConfig, TrackConfig
+from fishtrack.io.tables import read_json, read_points_csv
+from fishtrack.io.video import write_video
+from fishtrack.points.auto import detect_points, resolve_head_tail
+from fishtrack.schema import POINT_COLUMNS
+
+
+def _errors(points: pd.DataFrame, truth: pd.DataFrame):
+    m = truth.merge(points, on="frame", suffixes=("_t", ""))
+    inview = m["in_view_frac"].to_numpy() >= 0.999 if "in_view_frac" in m else np.ones(len(m), bool)
+    err = {k: np.hypot(m[f"{k}_x_px"] - m[f"{k}_x_px_t"], m[f"{k}_y_px"] - m[f"{k}_y_px_t"]).to_numpy()
+           for k in ("head", "mid", "tail")}
+    swap = (np.hypot(m.head_x_px - m.tail_x_px_t, m.head_y_px - m.tail_y_px_t)
+            < np.hypot(m.head_x_px - m.head_x_px_t, m.head_y_px - m.head_y_px_t)).to_numpy()
+    return m, inview, err, swap
+
+
+def _track(sv, **kw):
+    return pipeline.track_points(sv.path, selection=SelectionConfig(), **kw)
+
+
+@pytest.mark.parametrize("fixture", ["straight_video", "light_on_dark_video", "still_video"])
+def test_accuracy_and_no_swaps(fixture, request):
+    sv = request.getfixturevalue(fixture)
+    pts = _track(sv)
+    assert list(pts.columns) == list(POINT_COLUMNS)
+    m, inview, err, swap = _errors(pts, sv.truth)
+    found = np.isfinite(m.head_x_px.to_numpy())
+    assert found[inview].mean() >= 0.99
+    ok = inview & found
+    assert np.median(err["head"][ok]) <= 1.2
+    assert np.median(err["mid"][ok]) <= 1.6
+    assert np.median(err["tail"][ok]) <= 1.5
+    assert np.percentile(err["head"][ok], 95) <= 3.0
+    assert np.percentile(err["tail"][ok], 95) <= 8.0
+    assert not swap[found].any()
+    # width perpendicular to the midline at the widest section
+    rel = (m.width_px - m.width_px_t) / m.width_px_t
+    assert abs(np.nanmedian(rel[ok])) <= 0.03
+    assert (pts.source == "auto").all()
+    assert pts.quality.between(0, 1).all()
+
+
+def test_arc_bent_body(arc_video):
+    pts = _track(arc_video)
+    m, inview, err, swap = _errors(pts, arc_video.truth)
+    ok = inview & np.isfinite(m.head_x_px.to_numpy())
+    assert ok.mean() >= 0.99
+    assert np.median(err["mid"][ok]) <= 1.6
+    assert np.median(err["tail"][ok]) <= 1.5
+    assert np.median(err["head"][ok]) <= 2.5
+    assert not swap[ok].any()
+
+
+def test_fish_leaving_frame_is_nan_or_correct(leaving_video):
+    pts = _track(leaving_video)
+    m, inview, err, swap = _errors(pts, leaving_video.truth)
+    found = np.isfinite(m.head_x_px.to_numpy())
+    worst = np.maximum.reduce([err[k] for k in err])
+    # a frame with the fish partly out of view: NaN, or right to within 3 px
+    partly = ~inview & found
+    assert np.all(worst[partly] <= 3.0)
+    assert (~inview).sum() > 0 and (~found).sum() > 0  # it did leave, and was refused
+    assert (pts.quality[~np.isfinite(pts.head_x_px)] == 0).all()
+
+
+def test_no_fish_gives_nan_rows_and_goes_on(tmp_path):
+    rng = np.random.default_rng(0)
+    frames = [np.clip(180 + rng.normal(0, 2, (60, 80, 3)), 0, 255).astype(np.uint8) for _ in range(12)]
+    path = write_video(tmp_path / "empty.avi", frames, fps=25.0, codec="ffv1")
+    out = pipeline.run_track(path, out_dir=tmp_path / "out", selection=SelectionConfig())
+    pts = read_points_csv(out)
+    assert len(pts) == 12
+    assert pts[["head_x_px", "mid_x_px", "tail_x_px"]].isna().all().all()
+    assert (pts.quality == 0).all()
+    info = read_json(tmp_path / "out" / "track.json")
+    assert info["tracker"]["n_frames_missing"] == 12
+
+
+def _draw_fish(img, head, tail, width, value):
+    """A tapered dark fish: wide head end, pointed tail (polygon, exact vertices)."""
+    import cv2
+
+    head, tail = np.asarray(head, float), np.asarray(tail, float)
+    d = (tail - head) / np.linalg.norm(tail - head)
+    n = np.array([-d[1], d[0]])
+    s = np.linspace(0, 1, 40)
+    half = 0.5 * width * np.where(s < 0.25, np.sqrt(np.clip(s / 0.25, 0, 1)), (1 - s) / 0.75 * 0.9 + 0.1)
+    half[0] = 0
+    axis = head[None] + np.linalg.norm(tail - head) * s[:, None] * d[None]
+    poly = np.vstack([axis + half[:, None] * n, (axis - half[:, None] * n)[::-1]])
+    cv2.fillPoly(img, [np.round(poly * 16).astype(np.int32)], value, lineType=cv2.LINE_AA, shift=4)
+
+
+def test_two_blobs_keeps_the_fish_not_the_decoy():
+    """A fish plus a moving round decoy (a reflection-like bright-dark spot) of similar area."""
+    import cv2
+
+    frames, truth = [], []
+    for t in range(40):
+        img = np.full((120, 200, 3), 200, np.uint8)
+        hx = 40 + 2.0 * t
+        head, tail = (hx + 50, 60.0), (hx, 60.0)
+        _draw_fish(img, head, tail, 14, (60, 60, 60))
+        cv2.circle(img, (int(170 - t), 20 + t // 4), 8, (60, 60, 60), -1, cv2.LINE_AA)
+        frames.append((t, img))
+        truth.append((head, tail))
+    pts = detect_points(frames, fps=25.0)
+    h = pts[["head_x_px", "head_y_px"]].to_numpy()
+    true_h = np.array([tr[0] for tr in truth])
+    true_t = np.array([tr[1] for tr in truth])
+    found = np.isfinite(h).all(axis=1)
+    assert found.mean() >= 0.95
+    assert np.all(np.hypot(*(h[found] - true_h[found]).T) < 3.0)
+    tl = pts[["tail_x_px", "tail_y_px"]].to_numpy()
+    assert np.all(np.hypot(*(tl[found] - true_t[found]).T) < 3.0)
+
+
+def test_slow_u_turn_identity_follows():
+    """The fish turns 180 degrees slowly in place: the head stays the head throughout."""
+    frames, true_heads = [], []
+    c = np.array([100.0, 80.0])
+    for t in range(60):
+        ang = np.pi * t / 59
+        d = np.array([np.cos(ang), np.sin(ang)])
+        head, tail = c + 28 * d, c - 28 * d
+        img = np.full((160, 200, 3), 210, np.uint8)
+        _draw_fish(img, head, tail, 14, (50, 50, 50))
+        frames.append((t, img))
+        true_heads.append(head)
+    pts = detect_points(frames, fps=25.0)
+    h = pts[["head_x_px", "head_y_px"]].to_numpy()
+    err = np.hypot(*(h - np.array(true_heads)).T)
+    assert np.isfinite(err).all()
+    assert np.all(err < 3.0)
+
+
+def test_resolve_head_tail_single_ambiguous_frame_cannot_flip_the_rest():
+    n = 50
+    t = np.arange(n)
+    a = np.column_stack([10.0 + t, np.full(n, 50.0)])  # A leads: moving +x, A ahead
+    b = a - [40.0, 0.0]
+    centre = 0.5 * (a + b)
+    evidence = np.full(n, 0.3)
+    evidence[25] = -5.0  # one frame whose shape says the opposite, strongly
+    head_is_a = resolve_head_tail(a, b, centre, evidence, np.full(n, 40.0))
+    assert head_is_a.all()
+    # labels given swapped in some frames (as the outline ends come out): still consistent
+    sw = (t % 7) == 3
+    a2, b2 = np.where(sw[:, None], b, a), np.where(sw[:, None], a, b)
+    ev2 = np.where(sw, -evidence, evidence)
+    res = resolve_head_tail(a2, b2, centre, ev2, np.full(n, 40.0))
+    head = np.where(res[:, None], a2, b2)
+    assert np.allclose(head, a)
+
+
+def test_resolve_head_tail_gaps_and_all_missing():
+    nan = np.full((5, 2), np.nan)
+    assert resolve_head_tail(nan, nan, nan, np.zeros(5), np.full(5, np.nan)).shape == (5,)
+
+
+def test_detect_points_empty_iterable():
+    pts = detect_points([], fps=30.0)
+    assert list(pts.columns) == list(POINT_COLUMNS) and len(pts) == 0
+
+
+def test_track_config_is_recorded(tmp_path, lossless_video):
+    out = pipeline.run_track(lossless_video.path, out_dir=tmp_path / "t", selection=SelectionConfig(end=20),
+                             config=TrackConfig(flip_cost=10.0))
+    info = read_json(tmp_path / "t" / "track.json")
+    assert info["track_config"]["flip_cost"] == 10.0
+    assert info["tracker"]["n_frames"] == 21
+    assert len(read_points_csv(out)) == 21
