@@ -104,9 +104,24 @@ def test_every_contract_summary_key_has_a_unit_or_is_a_count():
         assert report.unit_of(key), key
 
 
-def test_trial_report_shows_every_summary_value(tmp_path):
-    path, summary, _, _ = _trial(tmp_path)
-    assert path == tmp_path / "trial" / "report.html"
+VIDEO_INFO = {"path": "runs/clear_bass.avi", "width": 720, "height": 480, "fps": 29.97, "n_frames": 400,
+              "codec": "MJPG"}
+
+
+@pytest.fixture(scope="module")
+def trial_report(tmp_path_factory):
+    """One report shared by the read-only tests below: (path, summary); points.csv and
+    legacy.json exist in the folder beforehand, the other data files do not."""
+    root = tmp_path_factory.mktemp("report")
+    write_text("frame\n", root / "trial" / "points.csv")
+    write_json({"a": 1}, root / "trial" / "legacy.json")
+    path, summary, _, _ = _trial(root, video_info=VIDEO_INFO)
+    return path, summary
+
+
+def test_trial_report_shows_every_summary_value(trial_report):
+    path, summary = trial_report
+    assert path.name == "report.html"
     page = parse(path)
     flat = dict(report.flatten_summary(summary))
     assert set(SUMMARY_KEYS) <= set(page.rows)
@@ -118,8 +133,8 @@ def test_trial_report_shows_every_summary_value(tmp_path):
             assert float(shown) == pytest.approx(value, rel=1e-5), key
 
 
-def test_trial_report_figures_exist_and_are_pngs(tmp_path):
-    path, _, _, _ = _trial(tmp_path)
+def test_trial_report_figures_exist_and_are_pngs(trial_report):
+    path, _ = trial_report
     page = parse(path)
     assert len(page.imgs) == 10  # figures 1-10 (no model, no closed loop)
     for src in page.imgs:
@@ -129,12 +144,19 @@ def test_trial_report_figures_exist_and_are_pngs(tmp_path):
 
 
 def test_png_at_300_dpi(tmp_path):
-    kin, pts = circle_trial(60)
-    path = report.write_trial_report(tmp_path, points=pts, kinematics=kin, summary=circle_summary(60), config={})
-    png = (tmp_path / "figures" / "fig02_lateral.png").read_bytes()
-    width = int.from_bytes(png[16:20], "big")
-    assert width == round(6.4 * 300)
-    assert path.is_file()
+    from fishtrack import plotting
+    from fishtrack.io.figures import save_figure
+
+    kin, _ = circle_trial(30)
+    saved = save_figure(plotting.plot_speed(kin), tmp_path / "speed.png")
+    png = saved.png.read_bytes()
+    assert int.from_bytes(png[16:20], "big") == saved.width_px == round(6.4 * 300)
+    assert int.from_bytes(png[20:24], "big") == round(4.0 * 300)
+    assert not (tmp_path / "speed.svg").exists()
+    svg = save_figure(plotting.plot_speed(kin), tmp_path / "speed2.png", svg=True, dpi=50).svg
+    assert svg.read_text().lstrip().startswith("<?xml")
+    import inspect
+    assert inspect.signature(report.write_trial_report).parameters["dpi"].default == 300
 
 
 def test_lateral_figure_titled_with_trial_and_frequency(tmp_path):
@@ -144,9 +166,8 @@ def test_lateral_figure_titled_with_trial_and_frequency(tmp_path):
     assert lateral.figure.axes[0].get_title() == "Clear Bass F 2.0 Hz"
 
 
-def test_header_names_video_calibration_source_version_and_config(tmp_path):
-    path, _, _, _ = _trial(tmp_path, video_info={"path": "runs/clear_bass.avi", "width": 720, "height": 480,
-                                                 "fps": 29.97, "n_frames": 400, "codec": "MJPG"})
+def test_header_names_video_calibration_source_version_and_config(trial_report):
+    path, _ = trial_report
     text = path.read_text(encoding="utf-8")
     assert "clear_bass.avi" in text and "720&times;480 px" in text and "29.97 frames/s" in text
     assert "method: body-width" in text and "spread: 0.0123" in text
@@ -174,12 +195,8 @@ def test_fits_are_mapped_to_pixels_by_the_measured_points(tmp_path):
     np.testing.assert_allclose(fits["tail"][1], -kin["tail_fit_y_m"] * PPM + 300.0, atol=1e-6)
 
 
-def test_data_links_only_for_present_files(tmp_path):
-    out = tmp_path / "t"
-    write_text("frame\n", out / "points.csv")
-    write_json({"a": 1}, out / "legacy.json")
-    path, _, _, _ = _trial(tmp_path, name="t")
-    links = parse(path).links
+def test_data_links_only_for_present_files(trial_report):
+    links = parse(trial_report[0]).links
     assert "points.csv" in links and "legacy.json" in links
     assert "kinematics.csv" not in links and "points_dlc.csv" not in links
 
@@ -336,13 +353,19 @@ def test_corrupt_kinematics_lists_the_trial_as_failed(tmp_path):
     assert "lacks column &#x27;time_s&#x27;" in (tmp_path / "S.html").read_text()
 
 
-def test_cli_report(tmp_path):
+def test_cli_report(tmp_path, monkeypatch, capsys):
+    import logging
+    import warnings
+
+    from fishtrack import cli
+
+    monkeypatch.setattr(warnings, "showwarning", warnings.showwarning)  # cli.main replaces it
+    monkeypatch.setattr(logging, "basicConfig", lambda **kw: None)
     d, _ = _write_trial_dir(tmp_path, "one", 1.0, 0.4)
     out = tmp_path / "S.html"
-    ok = subprocess.run([sys.executable, "-m", "fishtrack", "report", str(d), "--out", str(out)],
-                        capture_output=True, text=True)
-    assert ok.returncode == 0, ok.stderr
+    assert cli.main(["report", str(d), "--out", str(out)]) in (0, None)
     assert out.is_file() and (tmp_path / "S.csv").is_file()
+    assert capsys.readouterr().err == ""
     bad = subprocess.run([sys.executable, "-m", "fishtrack", "report", str(tmp_path / "missing"), "--out", str(out)],
                          capture_output=True, text=True)
     assert bad.returncode == 1

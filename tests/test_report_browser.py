@@ -90,10 +90,20 @@ def _analysed_trial(root, *, self_contained=False):
     return summary
 
 
+@pytest.fixture(scope="module")
+def analysed(tmp_path_factory):
+    """{self_contained: (folder, summary)} for both kinds of report."""
+    out = {}
+    for self_contained in (False, True):
+        root = tmp_path_factory.mktemp("inline" if self_contained else "plain")
+        out[self_contained] = root, _analysed_trial(root, self_contained=self_contained)
+    return out
+
+
 @pytest.mark.parametrize("self_contained", [False, True])
-def test_trial_report_in_chromium(browser, serve, tmp_path, self_contained):
-    summary = _analysed_trial(tmp_path, self_contained=self_contained)
-    page, problems = open_page(browser, serve(tmp_path) + "/report.html")
+def test_trial_report_in_chromium(browser, serve, analysed, tmp_path, self_contained):
+    root, summary = analysed[self_contained]
+    page, problems = open_page(browser, serve(root) + "/report.html")
     widths = image_widths(page)
     assert len(widths) == 10
     assert all(complete and natural > 0 for _, complete, natural in widths), widths
@@ -107,7 +117,7 @@ def test_trial_report_in_chromium(browser, serve, tmp_path, self_contained):
     assert page.locator("h1").inner_text() == "Clear Bass F"
     links = page.evaluate("Array.from(document.querySelectorAll('ul.data a'), a => a.getAttribute('href'))")
     assert links == ["points.csv", "kinematics.csv", "summary.json"]
-    response = page.request.get(serve(tmp_path) + "/" + links[2])
+    response = page.request.get(page.url.rsplit("/", 1)[0] + "/" + links[2])
     assert response.ok and response.json()["tail_beat_hz"] == summary["tail_beat_hz"]
     shot = tmp_path / "shot.png"
     page.screenshot(path=str(shot), full_page=True)
@@ -116,9 +126,9 @@ def test_trial_report_in_chromium(browser, serve, tmp_path, self_contained):
     assert problems == []
 
 
-def test_the_checks_catch_a_missing_figure(browser, serve, tmp_path):
+def test_the_checks_catch_a_missing_figure(browser, serve, analysed, tmp_path):
     """The checker itself can fail: a deleted figure shows as naturalWidth 0 and an HTTP 404."""
-    _analysed_trial(tmp_path)
+    shutil.copytree(analysed[False][0], tmp_path, dirs_exist_ok=True)
     (tmp_path / "figures" / "fig04_speed.png").unlink()
     page, problems = open_page(browser, serve(tmp_path) + "/report.html")
     widths = image_widths(page)
