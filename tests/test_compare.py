@@ -186,3 +186,19 @@ def test_cli_fit_model_trial_without_bias_one_line_error(tmp_path):
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and "nob" in lines[0] and "--bias" in lines[0]
     assert not (tmp_path / "M.toml").exists()
+
+
+# == closing the loop: a video rendered from the model, tracked, compared ===================
+@pytest.mark.slow
+def test_tracking_a_from_model_video_closes_the_loop(synth_video, tmp_path):
+    from fishtrack import pipeline
+    from fishtrack.io.tables import read_json
+
+    video = synth_video("from-model", options=("n_frames=100", "fps=10", "width_px=320", "height_px=240"),
+                        bias=1.2)
+    out = tmp_path / "trial"
+    pipeline.run_analyze(video.path, out_dir=out, bias=1.2, make_report=False)
+    summary = read_json(out / "summary.json")
+    assert summary["model_input"] == "bias" and summary["model_bias"] == 1.2
+    assert summary["distance_m"] > 0.2  # it swam 10 s worth of model trajectory
+    assert summary["model_rms_error_pct"] < 2.0, summary["model_rms_error_pct"]
