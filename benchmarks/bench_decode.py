@@ -10,7 +10,8 @@ temporary folder, then times, in the same run:
 - ``edges``: plus ``log_edges`` on every frame (MATLAB ``edge(I, 'log')``, sigma 2).
 
 Run by hand (it is not a test): ``nice python benchmarks/bench_decode.py [--frames 600]``.
-Reports frames per second and the ratio to the bare OpenCV loop; best of ``--repeat``.
+Reports frames per second and the ratio to the bare OpenCV loop; best of ``--repeat``
+interleaved runs.
 """
 from __future__ import annotations
 
@@ -81,13 +82,16 @@ def main(argv=None) -> None:
         print(f"wrote {args.frames} frames {args.width}x{args.height} MJPG ({size_mb:.1f} MB) "
               f"in {time.perf_counter() - t0:.1f} s")
 
-        rows = {}
-        for name, fn in [("cv2", lambda: time_cv2(path)),
-                         ("iter_frames", lambda: time_fishtrack(path)),
-                         ("iter_frames+gray", lambda: time_fishtrack(path, rgb_to_gray))]:
-            best = min((fn() for _ in range(args.repeat)), key=lambda r: r[1])
-            assert best[0] == args.frames, f"{name} decoded {best[0]} of {args.frames} frames"
-            rows[name] = best[0] / best[1]
+        readers = {"cv2": lambda: time_cv2(path),
+                   "iter_frames": lambda: time_fishtrack(path),
+                   "iter_frames+gray": lambda: time_fishtrack(path, rgb_to_gray)}
+        best = {name: float("inf") for name in readers}
+        for _ in range(args.repeat):  # interleaved, so a load spike hits every reader alike
+            for name, fn in readers.items():
+                n, dt = fn()
+                assert n == args.frames, f"{name} decoded {n} of {args.frames} frames"
+                best[name] = min(best[name], dt)
+        rows = {name: args.frames / dt for name, dt in best.items()}
 
         edge_path = Path(tmp) / "bench_edges.avi"
         write_video(edge_path, synthetic_frames(args.edge_frames, args.width, args.height), fps=30, codec="mjpg")

@@ -216,6 +216,13 @@ def test_zero_frame_avi(videos, tmp_path):
         open_video(path)
 
 
+def test_file_name_with_glob_characters_is_a_file(videos, tmp_path):
+    path = tmp_path / "run[1].avi"
+    shutil.copy(videos["ffv1"], path)
+    with open_video(path) as v:
+        assert v.kind == "video" and read_code(v.read_frame(3)) == 3
+
+
 def test_bad_paths(tmp_path):
     with pytest.raises(VideoError, match="no such file: '.*nothere.avi'"):
         open_video(tmp_path / "nothere.avi")
@@ -325,6 +332,19 @@ def test_rgb_to_gray_uses_matlab_weights():
     assert g[0, 0] == pytest.approx(124.19256 / 255, abs=1e-6)
     with pytest.raises(ValueError, match=r"Expected a frame of shape \(H, W, 3\)"):
         rgb_to_gray(np.zeros((4, 4, 2), np.uint8))
+
+
+def test_rgb_to_gray_is_exactly_rounded():
+    # exact rational arithmetic on the float weights: round half away from zero (MATLAB);
+    # the first colours are the 8-bit ones closest to a .5 tie (4.6e-6 away)
+    from fractions import Fraction
+    rng = np.random.default_rng(11)
+    colours = [(252, 203, 114), (232, 183, 94), (246, 197, 108), (0, 0, 0), (255, 255, 255)]
+    colours += [tuple(int(v) for v in c) for c in rng.integers(0, 256, (400, 3))]
+    w = [Fraction(x) for x in RGB2GRAY_WEIGHTS]
+    expected = [int(sum(wi * ci for wi, ci in zip(w, c)) + Fraction(1, 2)) for c in colours]
+    got = rgb_to_gray(np.array([colours], np.uint8))[0]
+    assert got.tolist() == expected
 
 
 def test_select_frames_rules():

@@ -126,15 +126,17 @@ def rgb_to_gray(frame: np.ndarray) -> np.ndarray:
         return frame
     if frame.ndim != 3 or frame.shape[2] not in (3, 4):
         raise ValueError(f"Expected a frame of shape (H, W, 3), but got {frame.shape}")
-    # float64 weighted sum (cv2.transform: 3x faster than numpy's matmul, same sums on
-    # all 2**24 uint8 colours); no uint8 colour lies within 4.5e-6 of a .5 tie, so the
-    # rounding below is the exactly rounded value
-    rgb = np.ascontiguousarray(frame[..., :3], dtype=np.float64)
-    gray = cv2.transform(rgb, np.asarray(RGB2GRAY_WEIGHTS, dtype=np.float64).reshape(1, 3))
-    gray = gray.reshape(frame.shape[:2])
+    # float64 weighted sum; no uint8 colour lies within 4.5e-6 of a .5 tie (checked on all
+    # 2**24), so the rounding below is the exactly rounded value
+    w_r, w_g, w_b = RGB2GRAY_WEIGHTS
+    gray = frame[..., 0] * w_r
+    gray += frame[..., 1] * w_g
+    gray += frame[..., 2] * w_b
     if np.issubdtype(frame.dtype, np.integer):
         info = np.iinfo(frame.dtype)
-        return np.clip(np.floor(gray + 0.5), info.min, info.max).astype(frame.dtype)
+        gray += 0.5
+        np.floor(gray, out=gray)
+        return np.clip(gray, info.min, info.max, out=gray).astype(frame.dtype)
     return gray.astype(frame.dtype)
 
 
@@ -192,6 +194,8 @@ def _list_images(source: str) -> list[str] | None:
                 f"{'/'.join(e.lstrip('.') for e in IMAGE_EXTENSIONS)} files"
             )
         return sorted(files, key=_numeric_key)
+    if os.path.isfile(source):  # a file named 'run[1].avi' is a file, not a pattern
+        return None
     if any(ch in source for ch in "*?["):
         files = [f for f in glob.glob(source) if f.lower().endswith(IMAGE_EXTENSIONS)]
         if not files:
@@ -238,6 +242,7 @@ class Video:
         self._cap = None
         self._pos = 0  # index of the next frame the capture will decode
         self._exact_n_frames: int | None = None
+        self._cut_short = False  # an AVI shorter than its RIFF header says (see _avi_cut_short)
         if self._images is not None:
             self._init_images()
         else:
@@ -262,6 +267,7 @@ class Video:
             raise VideoError(f"cannot read '{path}': permission denied")
         if os.path.getsize(path) == 0:
             raise VideoError(f"'{path}' is empty (0 bytes); expected a video file")
+        self._cut_short = _avi_cut_short(path)
         cap = self._open_capture()
         claimed = float(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0.0)
         # FFmpeg returns 0 or garbage (even negative) when the container has no count
@@ -335,7 +341,7 @@ class Video:
                     n += 1
             finally:
                 cap.release()
-            self._exact_n_frames = n
+            self._exact_n_frames = n - 1 if self._last_frame_torn(n) else n
         return self._exact_n_frames
 
     def info(self, *, exact: bool = True) -> VideoInfo:
@@ -398,7 +404,8 @@ class Video:
         if self._pending is not None:
             if self._pos - 1 == index:
                 frame, self._pending = self._pending, None
-                return frame
+                self._check_not_torn(index)
+                return self._checked(frame, index)
             self._pending = None
         while self._pos < index:
             if not self._cap.grab():
@@ -409,16 +416,36 @@ class Video:
         if frame is None:
             self._end_of_stream()
             raise _EndOfStream(self._eof_message(index))
+        self._check_not_torn(index)
         return self._checked(frame, index)
+
+    def _last_frame_torn(self, n_decoded: int) -> bool:
+        """Whether the last of `n_decoded` frames is cut through: a cut-short AVI that ended early.
+
+        FFmpeg decodes the cut-through last frame of a truncated file without an error
+        (its missing part concealed), so that frame would be silently wrong.
+        """
+        return self._cut_short and n_decoded > 0 and (self._container_n_frames < 0
+                                                       or n_decoded < self._container_n_frames)
+
+    def _check_not_torn(self, index: int):
+        """In a cut-short AVI, decode one frame ahead: frame `index` must not be the torn last one."""
+        if not self._cut_short or self._pending is not None:
+            return
+        ahead = self._decode_next()
+        if ahead is None and self._last_frame_torn(self._pos):
+            self._end_of_stream()
+            raise _EndOfStream(self._eof_message(index))
+        self._pending = ahead
 
     def _end_of_stream(self):
         """The decoder stopped: the frames decoded so far are all there are."""
         if self._exact_n_frames is None:
-            self._exact_n_frames = self._pos
+            self._exact_n_frames = self._pos - 1 if self._last_frame_torn(self._pos) else self._pos
 
     def _eof_message(self, index: int) -> str:
         claimed = self._container_n_frames
-        decoded = self._pos
+        decoded = self._exact_n_frames if self._exact_n_frames is not None else self._pos
         if claimed > decoded:
             return (f"could not read frame {index} of '{self.source}': decoding stopped at frame {decoded} "
                     f"(frames 0 to {decoded - 1} decoded; the container reports {claimed}); "
@@ -515,6 +542,18 @@ class Video:
             self.close()
         except Exception:
             pass
+
+
+def _avi_cut_short(path) -> bool:
+    """Whether `path` is an AVI shorter than its RIFF header says (a truncated copy)."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(12)
+        size = os.path.getsize(path)
+    except OSError:
+        return False
+    return (len(head) == 12 and head[:4] == b"RIFF" and head[8:12] == b"AVI "
+            and int.from_bytes(head[4:8], "little") + 8 > size)
 
 
 def _is_color(frame: np.ndarray) -> bool:
