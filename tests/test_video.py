@@ -184,6 +184,32 @@ def test_truncated_avi_yields_frames_before_the_cut_with_a_warning(videos, tmp_p
             v.read_frame(39)
 
 
+def _video_chunks(data):
+    chunks, i = [], data.find(b"movi")
+    while (i := data.find(b"00dc", i + 1)) >= 0 and len(chunks) < N_FRAMES:
+        chunks.append((i, struct.unpack("<I", data[i + 4:i + 8])[0]))
+    return chunks
+
+
+@pytest.mark.parametrize("where", ["header", "early", "middle", "near_end", "all_but_2"])
+def test_cut_through_a_frame_gives_exactly_the_whole_frames_before_it(videos, tmp_path, where):
+    # FFmpeg drops a frame cut early but decodes one cut near its end with the rest
+    # concealed; either way the result must be frames 0..19, each exactly itself
+    data = videos["mjpg"].read_bytes()
+    start, size = _video_chunks(data)[20]
+    cut = {"header": 4, "early": 8 + 10, "middle": 8 + size // 2, "near_end": 8 + size - 10,
+           "all_but_2": 8 + size - 2}[where]
+    path = tmp_path / "torn.avi"
+    path.write_bytes(data[: start + cut])
+    with open_video(path) as v:
+        with pytest.warns(UserWarning, match="decoding stopped at frame 20, but the container reports 40"):
+            frames = list(v.iter_frames())
+        assert v.n_frames == 20
+    assert [(i, read_code(f)) for i, f in frames] == [(k, k) for k in range(20)]
+    intact = open_video(videos["mjpg"])
+    np.testing.assert_array_equal(frames[19][1], intact.read_frame(19))
+
+
 def test_damaged_frame_mid_file_stops_there(videos, tmp_path):
     d = bytearray(videos["mjpg"].read_bytes())
     chunks, i = [], d.find(b"movi")

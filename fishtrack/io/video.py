@@ -268,6 +268,8 @@ class Video:
         if os.path.getsize(path) == 0:
             raise VideoError(f"'{path}' is empty (0 bytes); expected a video file")
         self._cut_short = _avi_cut_short(path)
+        # how many video frames lie wholly inside a cut-short AVI (None: unknown)
+        self._complete_frames = _avi_complete_video_chunks(path) if self._cut_short else None
         cap = self._open_capture()
         claimed = float(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0.0)
         # FFmpeg returns 0 or garbage (even negative) when the container has no count
@@ -425,6 +427,8 @@ class Video:
         FFmpeg decodes the cut-through last frame of a truncated file without an error
         (its missing part concealed), so that frame would be silently wrong.
         """
+        if self._complete_frames is not None:  # the chunk walk knows exactly
+            return n_decoded > self._complete_frames
         return self._cut_short and n_decoded > 0 and (self._container_n_frames < 0
                                                        or n_decoded < self._container_n_frames)
 
@@ -554,6 +558,44 @@ def _avi_cut_short(path) -> bool:
         return False
     return (len(head) == 12 and head[:4] == b"RIFF" and head[8:12] == b"AVI "
             and int.from_bytes(head[4:8], "little") + 8 > size)
+
+
+def _avi_complete_video_chunks(path) -> int | None:
+    """The number of non-empty video chunks (``##dc`` / ``##db``) lying wholly inside the file.
+
+    Walks the RIFF chunks of every ``movi`` list (OpenDML ``AVIX`` segments included);
+    the demuxer may or may not hand FFmpeg the chunk cut through by a truncation, so
+    this count tells whether the last decoded frame is whole. None when the walk fails.
+    """
+    try:
+        size = os.path.getsize(path)
+        count = 0
+        with open(path, "rb") as f:
+
+            def walk(start, end):
+                nonlocal count
+                pos = start
+                while pos + 8 <= end:
+                    f.seek(pos)
+                    head = f.read(12)
+                    if len(head) < 8:
+                        return
+                    fourcc, length = head[:4], int.from_bytes(head[4:8], "little")
+                    if fourcc in (b"LIST", b"RIFF"):
+                        if len(head) < 12:
+                            return
+                        if head[8:12] in (b"movi", b"rec ", b"AVI ", b"AVIX"):
+                            walk(pos + 12, min(pos + 8 + length, size))
+                    elif fourcc[2:4] in (b"dc", b"db") and length > 0:
+                        if pos + 8 + length > size:
+                            return  # the chunk the file was cut through
+                        count += 1
+                    pos += 8 + length + (length & 1)
+
+            walk(0, size)
+        return count
+    except (OSError, ValueError):
+        return None
 
 
 def _is_color(frame: np.ndarray) -> bool:
