@@ -33,9 +33,10 @@ covers ``[j - 0.5, j + 0.5] x [i - 0.5, i + 0.5]``. World metres follow DESIGN.m
     x_px = x_m * px_per_m / pixel_aspect,   y_px = -y_m * px_per_m
 
 with ``pixel_aspect`` = pixel width / pixel height (10/11 for NTSC DV). ``px_per_m`` is
-therefore the scale along image y, and lengths quoted "in px" (``width_px``, amplitudes)
-are in units of the pixel height, i.e. after stretching x by ``pixel_aspect``; with
-square pixels this is the plain pixel.
+therefore the scale along image y. Lengths in `truth_summary` quoted "in px"
+(``width_px``, amplitudes) are in units of the pixel height, i.e. after stretching x by
+``pixel_aspect``; the per-frame ``width_px`` of `truth` is the cross-section's length in
+image pixels. With square pixels both are the plain pixel.
 
 Rendering is anti-aliased by exact horizontal coverage of the outline polygon on
 ``supersample`` sub-rows per pixel row (analytic in x, sampled in y), so the sub-pixel
@@ -938,8 +939,9 @@ def truth(scene: SynthScene) -> pd.DataFrame:
 
     ``head`` = snout tip, ``tail`` = tail tip (middle of the fin's trailing edge, on the
     midline), ``mid`` = midline point at the widest cross-section, ``width_px`` = body
-    width there perpendicular to the midline (in pixel-height units, see the module
-    docstring). ``source='auto'``, ``quality=1``. Points outside the frame keep their
+    width there perpendicular to the midline, as the length in image pixels of that
+    cross-section (with square pixels ``body_width_m * px_per_m``; with non-square ones
+    it depends on the direction, as `fishtrack.calibrate` expects). ``source='auto'``, ``quality=1``. Points outside the frame keep their
     true coordinates. Extra columns: ``heading_rad`` (world, of the body axis at mid),
     ``head_lateral_m``, ``tail_lateral_m`` (relative to the swimming path, positive
     left), ``in_view_frac`` (fraction of outline vertices inside the frame).
@@ -959,7 +961,11 @@ def truth(scene: SynthScene) -> pd.DataFrame:
         inside = ((pts[:, 0] >= -0.5) & (pts[:, 0] <= scene.width_px - 0.5)
                   & (pts[:, 1] >= -0.5) & (pts[:, 1] <= scene.height_px - 0.5))
         _, _, lat = _midline_world(scene, geo, t, s_m=np.array([0.0, L]))
-        rows.append((k, t, X[0], Y[0], X[1], Y[1], X[2], Y[2], scene.body_width_m * geo.px_per_m, "auto", 1.0,
+        # the cross-section is perpendicular to the midline in metres; its length in image
+        # pixels stretches with the pixel aspect (x pixels are pixel_aspect heights wide)
+        width_px = scene.body_width_m * geo.px_per_m * math.hypot(math.sin(heading) / scene.pixel_aspect,
+                                                                   math.cos(heading))
+        rows.append((k, t, X[0], Y[0], X[1], Y[1], X[2], Y[2], width_px, "auto", 1.0,
                      heading, lat[0], lat[1], float(inside.mean())))
     columns = list(POINT_COLUMNS) + ["heading_rad", "head_lateral_m", "tail_lateral_m", "in_view_frac"]
     return pd.DataFrame(rows, columns=columns)

@@ -349,6 +349,11 @@ def test_pixel_aspect_stretches_x_only():
     # same world motion: x in pixels is 11/10 as large (pixels narrower), y unchanged
     np.testing.assert_allclose((b.head_x_px - b.mid_x_px), (a.head_x_px - a.mid_x_px) * 11 / 10, rtol=1e-9)
     np.testing.assert_allclose(b.head_y_px - b.mid_y_px, a.head_y_px - a.mid_y_px, rtol=1e-9)
+    # width_px is the cross-section's length in image pixels: 2 in of body at heading h
+    # spans hypot(sin h / a, cos h) times as many pixels as pixel heights (calibrate's rule)
+    h = b.heading_rad.to_numpy()
+    np.testing.assert_allclose(b.width_px / np.hypot(np.sin(h) / (10 / 11), np.cos(h)), 0.0508 * 300.0, rtol=1e-12)
+    assert np.all(b.width_px > a.width_px) and np.all(b.width_px < a.width_px * 1.1)
     fa, fb = frames_of(base, frames=[0])[0], frames_of(ntsc, frames=[0])[0]
     da, db = darkness(fa, base), darkness(fb, ntsc)
     # the mask's x-extent grows by 11/10, its y-extent stays
