@@ -107,7 +107,7 @@ def _finite_or_none(value) -> float | None:
 
 
 def _per_keypoint_plot(kinematics, templates, *, ylabel, title, what, scale=1.0,
-                       order=("head", "mid", "tail")) -> Figure:
+                       order=("head", "mid", "tail"), mid_under: bool = True) -> Figure:
     """One line per keypoint of the first column of `templates` found for it."""
     _require(kinematics, ["time_s"], what)
     columns = {k: _find_column(kinematics, templates, k) for k in order}
@@ -122,8 +122,10 @@ def _per_keypoint_plot(kinematics, templates, *, ylabel, title, what, scale=1.0,
     ax = fig.add_subplot()
     t = _values(kinematics, "time_s")
     for key, column in present.items():
-        ax.plot(t, _values(kinematics, column) * scale, color=KEYPOINT_COLORS[key],
-                label=KEYPOINT_LABELS[key], linewidth=1.5)
+        # the mid body wide and underneath, so head or tail lines on top of it stay visible
+        wide = mid_under and key == "mid" and len(present) > 1
+        ax.plot(t, _values(kinematics, column) * scale, color=KEYPOINT_COLORS[key], label=KEYPOINT_LABELS[key],
+                linewidth=3.0 if wide else 1.4, zorder=1.9 if wide else 2.1, alpha=0.8 if wide else 1.0)
     ax.set_xlabel("Time [s]")
     ax.set_ylabel(ylabel)
     ax.set_title(title)
@@ -194,7 +196,7 @@ def plot_lateral(kinematics: pd.DataFrame, *, title: str) -> Figure:
     """
     return _per_keypoint_plot(kinematics, ("{k}_lateral_m",), ylabel="Lateral deflection [m] (+ = left)",
                               title=title, what="the lateral-deflection figure",
-                              order=("head", "tail", "mid"))
+                              order=("head", "tail", "mid"), mid_under=False)
 
 
 # == figures 3-5: distance, speed, acceleration (script figures 6-8) ==========================
@@ -560,7 +562,8 @@ def plot_trial_trajectories(trials, *, from_origin: bool = True) -> Figure:
         if from_origin:
             first = int(np.flatnonzero(ok)[0])
             x, y = x - x[first], y - y[first]
-        line, = ax.plot(x, y, linewidth=1.8, label=str(name))
+        # line styles cycle too, so trials that follow the same path stay distinguishable
+        line, = ax.plot(x, y, linewidth=1.8, label=str(name), linestyle=("-", "--", "-.", ":")[n_drawn % 4])
         first = int(np.flatnonzero(ok)[0])
         ax.plot([x[first]], [y[first]], marker="o", color=line.get_color(), linestyle="none")
         n_drawn += 1

@@ -229,7 +229,8 @@ def _composite_background(video_path, frames, *, n_frames: int = 6):
     """Up to `n_frames` frames spread over `frames`, composited into one image.
 
     Each pixel comes from the frame where it differs most from the per-pixel median, so
-    the fish shows at each sampled position (as the thesis's Figure 5.2, right). Returns
+    the fish shows at each sampled position (as the thesis's Figure 5.2, right), drawn
+    halfway to the background so the tracks over it stay visible. Returns
     ``(image, label)`` or ``(None, reason)``.
     """
     from fishtrack.io.video import open_video
@@ -253,11 +254,13 @@ def _composite_background(video_path, frames, *, n_frames: int = 6):
         deviation = np.abs(stack - median).sum(axis=-1) if stack.ndim == 4 else np.abs(stack - median)
         choice = np.argmax(deviation, axis=0)
         image = np.take_along_axis(stack, choice[None, ..., None] if stack.ndim == 4 else choice[None], axis=0)[0]
+        # fish as ghosts (halfway to the background), so the tracks drawn over them stand out
+        image = median + 0.55 * (image - median)
     else:
         image = stack[0]
     label = (f"frame {picks[0]}" if len(picks) == 1 else
              f"frames {', '.join(str(p) for p in picks)} composited")
-    return image.astype(np.uint8), label
+    return np.clip(np.round(image), 0, 255).astype(np.uint8), label
 
 
 def _fits_in_pixels(points: pd.DataFrame, kinematics: pd.DataFrame) -> dict:

@@ -254,7 +254,8 @@ def test_figure_one_draws_the_video_under_the_tracks(tmp_path):
     assert image.shape == (h, w, 3)
     sampled = [0, 6, 12, 17, 23, 29]  # 6 frames spread over 0..29
     for k in sampled:
-        assert image[48, xs[k], 0] < 80, k  # the disc is there
+        assert image[48, xs[k], 0] < 150, k  # the disc is there (as a ghost: 220 + 0.55 (30 - 220) = 115)
+    assert image[48, xs[3], 0] > 180  # frame 3 was not sampled: background there
     assert image[10, 10, 0] > 180  # background
     assert "frames 0, 6, 12, 17, 23, 29 composited" in tracks.caption
 
