@@ -129,7 +129,9 @@ def _cmd_info(args):
 
     info = pipeline.run_info(args.video, fps=args.fps)
     if args.json:
-        print(json.dumps(info.to_dict(), indent=2, allow_nan=True).replace("NaN", "null"))
+        # NaN (no frame rate for an image sequence without --fps) as JSON null
+        values = {k: None if isinstance(v, float) and v != v else v for k, v in info.to_dict().items()}
+        print(json.dumps(values, indent=2))
     else:
         for key, value in info.to_dict().items():
             print(f"{key:>18}: {value}")

@@ -149,9 +149,9 @@ class KinematicsConfig:
     max_gap_frames: int = 10  # interior NaN runs up to this many samples are bridged
     min_frames: int = 8  # fewer usable samples than this is an error
     auto_poly4_max_frames: int = 300  # 'auto' uses poly4 up to this many samples...
-    auto_poly4_max_turn_deg: float = 120.0  # ...and this much change of the path's direction
+    auto_poly4_max_turn_deg: float = 60.0  # ...and this much change of the path's direction
     butter_cutoff_hz: float | None = None  # None: chosen by the residual-autocorrelation rule
-    path_window_periods: float = 2.0  # window of the 'path' reference, in tail-beat periods
+    path_window_periods: float = 2.5  # window of the swimming reference, in tail-beat periods
     min_beat_r2: float = 0.2  # a sinusoid must explain this share of the tail signal
     min_beat_cycles: float = 1.5  # fewer tail-beat cycles in the clip: no frequency
     min_speed_bl_per_s: float = 0.02  # slower than this: curvature is NaN

@@ -17,14 +17,15 @@ Pipeline of `compute_kinematics`
 2. Each keypoint's x(t), y(t) is smoothed (``smoothing``): the script's 4th-order
    polynomial in centred and scaled time (``poly4``), a zero-phase Butterworth filter
    whose cut-off is chosen by the residual-autocorrelation rule (``butter``), or a
-   smoothing spline with its smoothing chosen by generalised cross-validation
-   (``spline``). ``auto`` (the default) uses ``poly4`` for short clips whose path turns
+   cubic smoothing spline with the same frequency response at that cut-off
+   (``spline``). When the clip has a tail beat, the fits are of the swimming references
+   (step 4), so the fitted path is the swimming path, not the beat's wiggle. ``auto`` (the default) uses ``poly4`` for short clips whose path turns
    less than ``auto_poly4_max_turn_deg`` (what the 2007 script did, and exact for the
    smooth paths of its 4-14 s clips), else ``butter``.
 3. Speed, acceleration, curvature and arc length of the mid point come from that fit.
 4. The tail-beat frequency comes from the tail's lateral position in the body frame; a
    *swimming reference* per keypoint (its trajectory with the tail beat removed) is a
-   local quadratic + two-harmonic regression over ``path_window_periods`` beat periods,
+   local cubic + two-harmonic regression over ``path_window_periods`` beat periods,
    exact for a steady periodic beat on a smoothly curving path.
 5. Lateral deflection (``lateral_method``):
 
@@ -53,6 +54,7 @@ from fishtrack.schema import KEYPOINTS
 SMOOTHING_METHODS = ("auto", "poly4", "butter", "spline")
 LATERAL_METHODS = ("path", "line")
 _GAUSS_X, _GAUSS_W = np.polynomial.legendre.leggauss(5)
+PEAK_EDGE_PERIODS = 0.5
 
 
 # == input checks, grid and gaps ========================================================
@@ -164,44 +166,80 @@ def _fit_poly4(t, v):
     return _Fit(p, d1, d2, "poly4")
 
 
-def _fit_spline(t, v):
-    spline = interpolate.make_smoothing_spline(t, v)  # lam by generalised cross-validation
+def _fit_spline(t, v, lam=None):
+    """Cubic smoothing spline (penalty `lam`; None: generalised cross-validation, slow).
+
+    Its natural end conditions (zero second derivative) would straighten a curving path
+    at both ends, so the record is first extended by a quadratic fitted to each end
+    (as for the Butterworth filter) and the spline is used on the record only.
+    """
+    n = len(t)
+    dt = float(np.median(np.diff(t)))
+    pad = int(min(max(n // 8, 5), 30))
+    fit_n = int(min(n, max(pad, 5)))
+    idx = np.arange(fit_n, dtype=float)
+    head = np.polynomial.Polynomial.fit(idx, v[:fit_n], min(2, fit_n - 1))
+    tail = np.polynomial.Polynomial.fit(idx, v[n - fit_n:], min(2, fit_n - 1))
+    t_ext = np.concatenate([t[0] + dt * np.arange(-pad, 0), t, t[-1] + dt * np.arange(1, pad + 1)])
+    v_ext = np.concatenate([head(np.arange(-pad, 0, dtype=float)), v,
+                            tail(np.arange(fit_n, fit_n + pad, dtype=float))])
+    spline = interpolate.make_smoothing_spline(t_ext, v_ext, lam=lam)
     return _Fit(spline, spline.derivative(1), spline.derivative(2), "spline")
 
 
 def _butter_smooth(v, fs, cutoff_hz, order=2):
+    """Zero-phase Butterworth low-pass (order 2, run forward and back).
+
+    The record is extended at both ends by a quadratic fitted to its first / last
+    stretch (about one cut-off period), so that a curving path is not bent at its ends
+    as the usual odd reflection does.
+    """
+    v = np.asarray(v, float)
+    n = v.shape[-1]
     sos = signal.butter(order, cutoff_hz, btype="low", fs=fs, output="sos")
-    padlen = min(len(v) - 1, 3 * (2 * len(sos) + 1) * 4)
-    return signal.sosfiltfilt(sos, v, padtype="odd", padlen=padlen)
+    pad = int(min(max(3 * fs / cutoff_hz, 9), 4 * n))
+    fit_n = int(min(n, max(fs / cutoff_hz, 5)))
+    deg = min(2, fit_n - 1)
+    idx = np.arange(fit_n, dtype=float)
+    flat = v.reshape(-1, n)
+    head = np.polynomial.polynomial.polyfit(idx, flat[:, :fit_n].T, deg)
+    tail = np.polynomial.polynomial.polyfit(idx, flat[:, n - fit_n:].T, deg)
+    before = np.polynomial.polynomial.polyval(np.arange(-pad, 0, dtype=float), head)
+    after = np.polynomial.polynomial.polyval(np.arange(fit_n, fit_n + pad, dtype=float), tail)
+    extended = np.concatenate([before, flat, after], axis=-1)
+    out = signal.sosfiltfilt(sos, extended, padtype=None, axis=-1)[:, pad:pad + n]
+    return out.reshape(v.shape)
 
 
-def _residual_autocorrelation_cutoff(signals, fs):
+def _residual_autocorrelation_cutoff(signals, fs, f_max=None):
     """Butterworth cut-off whose residuals look most like white noise.
 
     The residual-autocorrelation rule (Challis 1999) that Kinovea uses: for each
     candidate cut-off, filter, take the residuals ``raw - filtered``, and score them by
     the sum of their squared autocorrelation coefficients over the first lags; the
     cut-off with the lowest score leaves residuals that are closest to white noise.
-    The score is summed over all `signals` (x and y of one keypoint).
+    The score is summed over all `signals` (x and y of the mid point). Candidates run
+    from half a cycle per record to ``min(f_max, 0.45 fs)``.
     """
-    n = len(signals[0])
+    signals = np.asarray(signals, float)
+    n = signals.shape[-1]
     duration = (n - 1) / fs
     f_lo = max(0.5 / duration, 0.01 * fs)
-    f_hi = 0.45 * fs
+    f_hi = 0.45 * fs if f_max is None else min(0.45 * fs, f_max)
     if not f_hi > f_lo:
         return f_hi
     n_lags = max(1, min(10, n // 4))
     best, best_score = f_hi, math.inf
-    for fc in np.geomspace(f_lo, f_hi, 40):
-        score = 0.0
-        for v in signals:
-            r = v - _butter_smooth(v, fs, fc)
-            r = r - r.mean()
-            denom = float(np.dot(r, r))
-            if denom <= 1e-30:
-                continue
-            acf = np.array([np.dot(r[:-k], r[k:]) for k in range(1, n_lags + 1)]) / denom
-            score += float(np.sum(acf ** 2))
+    for fc in np.geomspace(f_lo, f_hi, 24):
+        r = signals - _butter_smooth(signals, fs, fc)
+        r = r - r.mean(axis=-1, keepdims=True)
+        denom = np.einsum("ij,ij->i", r, r)
+        ok = denom > 1e-30
+        if not ok.any():
+            continue
+        r = r[ok]
+        acf = np.stack([np.einsum("ij,ij->i", r[:, :-k], r[:, k:]) for k in range(1, n_lags + 1)], axis=1)
+        score = float(np.sum((acf / denom[ok][:, None]) ** 2))
         if score < best_score:
             best, best_score = fc, score
     return float(best)
@@ -220,8 +258,13 @@ def _path_turn_deg(fit_x, fit_y, t):
     return float(np.degrees(np.ptp(angle)))
 
 
-def _fit_keypoints(t, xy, fs, smoothing, config):
-    """Smooth every keypoint's x(t), y(t). Returns (fits dict, method used, cutoff)."""
+def _fit_keypoints(t, xy, fs, smoothing, config, beat_hz=math.nan):
+    """Smooth every keypoint's x(t), y(t). Returns (fits dict, method used, cutoff).
+
+    With a tail beat at `beat_hz`, the signals are normally the swimming references (beat
+    already removed); the Butterworth cut-off is still capped at half the beat frequency,
+    so that the fitted path is never the beat's wiggle (which would inflate the speed).
+    """
     method = smoothing
     if method == "auto":
         method = "butter"
@@ -231,21 +274,29 @@ def _fit_keypoints(t, xy, fs, smoothing, config):
                 method = "poly4"
     fits = {}
     cutoffs = []
+    auto_cutoff = None
     for k in KEYPOINTS:
         x, y = xy[k]
         if method == "poly4":
             fits[k] = (_fit_poly4(t, x), _fit_poly4(t, y))
-        elif method == "spline":
-            fits[k] = (_fit_spline(t, x), _fit_spline(t, y))
         else:
             cutoff = config.butter_cutoff_hz
             if cutoff is None:
-                cutoff = _residual_autocorrelation_cutoff([x, y], fs)
+                if auto_cutoff is None:  # one cut-off, from the mid point, for all keypoints
+                    auto_cutoff = _residual_autocorrelation_cutoff(
+                        [xy["mid"][0], xy["mid"][1]], fs, 0.5 * beat_hz if np.isfinite(beat_hz) else None)
+                cutoff = auto_cutoff
             elif not 0 < cutoff < fs / 2:
                 raise UsageError(f"butter_cutoff_hz must lie in (0, {fs / 2:g}) Hz (half the frame rate), "
                                  f"but got {cutoff}")
             cutoffs.append(cutoff)
-            fits[k] = (_fit_butter(t, x, fs, cutoff), _fit_butter(t, y, fs, cutoff))
+            if method == "spline":
+                # the cubic smoothing spline's response 1 / (1 + lam dt (2 pi f)^4) equals the
+                # squared response of the forward-backward Butterworth at the same cut-off
+                lam = 1.0 / ((1.0 / fs) * (2 * math.pi * cutoff) ** 4)
+                fits[k] = (_fit_spline(t, x, lam), _fit_spline(t, y, lam))
+            else:
+                fits[k] = (_fit_butter(t, x, fs, cutoff), _fit_butter(t, y, fs, cutoff))
     mid_cutoff = cutoffs[1] if cutoffs else math.nan
     return fits, method, mid_cutoff
 
@@ -262,28 +313,33 @@ def _arc_length(fit_x, fit_y, t):
 
 # == tail beat: frequency, sinusoid fits, peaks ===========================================
 def _sinusoid_fit(t, s, f_hz):
-    """Least-squares ``c0 + c1 t + a cos(wt) + b sin(wt)``: (amplitude, phase_rad, r2).
+    """Least-squares ``cubic(t) + a cos(wt) + b sin(wt)``: (amplitude, phase_rad, r2).
 
+    ``r2`` is the share of the variance left after the cubic trend that the sinusoid
+    explains; the cubic absorbs slow drifts (an s-shaped path).
     The phase ``theta`` is that of ``A cos(w t - theta)``: a later peak has a larger theta.
     """
-    tc = t - t.mean()
+    span = float(t[-1] - t[0]) or 1.0
+    tc = (t - t.mean()) / span
     w = 2 * math.pi * f_hz
-    design = np.column_stack([np.ones_like(tc), tc, np.cos(w * t), np.sin(w * t)])
+    trend_cols = [np.ones_like(tc), tc, tc ** 2, tc ** 3]
+    design = np.column_stack(trend_cols + [np.cos(w * t), np.sin(w * t)])
     coef, *_ = np.linalg.lstsq(design, s, rcond=None)
-    trend = design[:, :2] @ coef[:2]
-    detrended = s - trend
+    trend_only, *_ = np.linalg.lstsq(design[:, :4], s, rcond=None)
+    detrended = s - design[:, :4] @ trend_only
     resid = s - design @ coef
     denom = float(np.dot(detrended, detrended))
     r2 = 1.0 - float(np.dot(resid, resid)) / denom if denom > 0 else 0.0
-    return float(math.hypot(coef[2], coef[3])), float(math.atan2(coef[3], coef[2])), r2
+    return float(math.hypot(coef[4], coef[5])), float(math.atan2(coef[5], coef[4])), r2
 
 
 def estimate_frequency(t, s, *, min_cycles: float = 1.5, min_r2: float = 0.2):
     """Dominant frequency of an oscillating signal, to a small fraction of an FFT bin.
 
-    A Hann-windowed, 8x zero-padded FFT of the linearly detrended signal finds the peak;
-    the frequency is then refined by maximising the share of variance explained by a
-    least-squares sinusoid (with mean and trend), which is unbiased for a sinusoid even
+    A Hann-windowed, 8x zero-padded FFT of the signal less a cubic trend, weighted by
+    frequency (the derivative's spectrum, so that slow drifts do not win), finds the
+    peak; the frequency is then refined by maximising the share of variance explained by
+    a least-squares sinusoid (with a cubic trend), which is unbiased for a sinusoid even
     over few cycles.
 
     Parameters
@@ -311,13 +367,17 @@ def estimate_frequency(t, s, *, min_cycles: float = 1.5, min_r2: float = 0.2):
     fs = 1.0 / dt
     duration = n * dt
     s = np.asarray(s, float)
-    detr = signal.detrend(s)
+    tc = (t - t.mean()) / (float(t[-1] - t[0]) or 1.0)
+    cubic = np.polynomial.polynomial.polyfit(tc, s, 3)
+    detr = s - np.polynomial.polynomial.polyval(tc, cubic)
     scale = float(np.max(np.abs(s - np.mean(s)))) if n else 0.0
     if not np.std(detr) > 1e-9 * max(scale, 1e-300) or not np.std(detr) > 0:
         return math.nan, 0.0
     nfft = int(2 ** math.ceil(math.log2(8 * n)))
-    spectrum = np.abs(np.fft.rfft(detr * np.hanning(n), nfft))
     freqs = np.fft.rfftfreq(nfft, dt)
+    # weighted by frequency (as the spectrum of the derivative) so that slow drifts left
+    # over by the cubic do not win over the beat
+    spectrum = np.abs(np.fft.rfft(detr * np.hanning(n), nfft)) * freqs
     allowed = (freqs >= min_cycles / duration * 0.8) & (freqs < fs / 2)
     if not allowed.any():
         return math.nan, 0.0
@@ -338,9 +398,17 @@ def estimate_frequency(t, s, *, min_cycles: float = 1.5, min_r2: float = 0.2):
     return f_hz, r2
 
 
-def _peaks(s, period_samples):
-    """Sub-sample values of the interior maxima and minima of `s` (parabolic interpolation)."""
+def _peaks(s, period_samples, edge_periods=PEAK_EDGE_PERIODS):
+    """Sub-sample values of the interior maxima and minima of `s` (parabolic interpolation).
+
+    Peaks closer than `edge_periods` beat periods to either end are left out when the
+    record holds at least three more periods: there the swimming reference is fitted one
+    sided and is least accurate.
+    """
     distance = max(1, int(0.6 * period_samples))
+    edge = int(round(edge_periods * period_samples))
+    if len(s) < 2 * edge + 3 * period_samples:
+        edge = 0
     p2p = float(np.percentile(s, 95) - np.percentile(s, 5))
     prominence = 0.2 * p2p if p2p > 0 else None
 
@@ -355,11 +423,13 @@ def _peaks(s, period_samples):
 
     maxima, _ = signal.find_peaks(s, distance=distance, prominence=prominence)
     minima, _ = signal.find_peaks(-s, distance=distance, prominence=prominence)
+    maxima = maxima[(maxima >= edge) & (maxima < len(s) - edge)]
+    minima = minima[(minima >= edge) & (minima < len(s) - edge)]
     return refine(maxima, 1), refine(minima, -1)
 
 
 # == swimming reference (tail beat removed) ==================================================
-def _harmonic_trend(s, fs, f_hz, window_periods, *, degree=2, n_harmonics=2):
+def _harmonic_trend(s, fs, f_hz, window_periods, *, degree=3, n_harmonics=2):
     """Trend of `s` (and its slope) with a periodic beat at `f_hz` removed.
 
     At each sample, fit ``poly(tau) + sum_k a_k cos(k w tau) + b_k sin(k w tau)`` by least
@@ -444,13 +514,17 @@ def fit_circle(x, y):
     if not extent > 0:
         return math.nan, math.nan, math.nan
     us, vs = u / extent, v / extent
+    sv = np.linalg.svd(np.column_stack([us, vs]), compute_uv=False)
+    if sv[-1] <= 1e-9 * sv[0]:  # collinear
+        return math.inf, math.inf, math.inf
     design = np.column_stack([us, vs, np.ones_like(us)])
     rhs = -(us ** 2 + vs ** 2)
     coef, *_ = np.linalg.lstsq(design, rhs, rcond=None)
     d_, e_, f_ = coef
     xc0, yc0 = -d_ / 2, -e_ / 2
     r0_sq = xc0 ** 2 + yc0 ** 2 - f_
-    if not (np.isfinite(r0_sq) and r0_sq > 0) or math.sqrt(r0_sq) > 1e4:
+    # a radius of more than 1000 path extents turns by less than 0.06 degrees: straight
+    if not (np.isfinite(r0_sq) and r0_sq > 0) or math.sqrt(r0_sq) > 1e3:
         return math.inf, math.inf, math.inf
 
     def residuals(p):
@@ -458,9 +532,42 @@ def fit_circle(x, y):
 
     res = optimize.least_squares(residuals, [xc0, yc0, math.sqrt(r0_sq)], method="lm")
     xc, yc, r = res.x
-    if not np.isfinite(r) or abs(r) > 1e4:
+    if not np.isfinite(r) or abs(r) > 1e3:
         return math.inf, math.inf, math.inf
     return float(xc * extent + xm), float(yc * extent + ym), float(abs(r) * extent)
+
+
+def _mean_offset_from_path(ref, path, bx, by, body_length_m):
+    """Median signed distance (positive left) of the curve `ref` from the curve `path`.
+
+    Each point of `ref` is projected on the nearest segment of the polyline `path`; only
+    points whose projection falls inside the path count (a tail starts behind the mid's
+    first position). A path shorter than half a body length (a fish swimming in place)
+    has no usable direction: the offset is then measured across the mean body axis.
+    """
+    from scipy.spatial import cKDTree
+
+    px, py = np.asarray(path[0], float), np.asarray(path[1], float)
+    qx, qy = np.asarray(ref[0], float), np.asarray(ref[1], float)
+    seg_len = np.hypot(np.diff(px), np.diff(py))
+    if float(seg_len.sum()) < 0.5 * body_length_m:
+        return float(np.nanmedian(_cross(bx, by, qx - px, qy - py)))
+    # resample the path densely by arc length
+    s = np.concatenate([[0.0], np.cumsum(seg_len)])
+    spacing = max(float(s[-1]) / 20000, 1e-4 * body_length_m)
+    dense_s = np.arange(0.0, s[-1], spacing)
+    dx_, dy_ = np.interp(dense_s, s, px), np.interp(dense_s, s, py)
+    tree = cKDTree(np.column_stack([dx_, dy_]))
+    _, idx = tree.query(np.column_stack([qx, qy]))
+    inside = (idx > 0) & (idx < len(dense_s) - 1)
+    if not inside.any():
+        return float(np.nanmedian(_cross(bx, by, qx - px, qy - py)))
+    i = idx[inside]
+    tx_, ty_ = _unit(dx_[i + 1] - dx_[i - 1], dy_[i + 1] - dy_[i - 1])
+    # orient the path's tangent with the body axis (a fish swims head first)
+    sign = np.sign(np.nanmean(tx_ * bx[inside] + ty_ * by[inside])) or 1.0
+    d = _cross(tx_ * sign, ty_ * sign, qx[inside] - dx_[i], qy[inside] - dy_[i])
+    return float(np.median(d))
 
 
 # == the analysis =============================================================================
@@ -515,10 +622,11 @@ def compute_kinematics(world_df: pd.DataFrame, *, fps: float, body_length_m: flo
     note 12).
 
     The tail deflections H1 and H2 (Table 5.1) are the mean peak excursions to the right
-    (H1) and to the left (H2) of the tail's *body-frame offset*: its signed distance from
-    the swimming reference of the mid point, across the mean body axis. Unlike the lateral
-    deflection, this keeps the mean offset of an asymmetric (biased) tail beat, which is
-    what the model's H1 / H2 describe (Sec. 2.3). ``tail_amplitude_m = (H1 + H2) / 2``,
+    (H1) and to the left (H2) of the tail's *offset* (column ``tail_offset_m``): its lateral
+    deflection plus the mean signed distance of its swimming reference from the path the
+    snout leads along (the head's swimming reference; the body of a swimming fish follows
+    it). Unlike the lateral deflection, this keeps the mean offset of an asymmetric
+    (biased) tail beat, which is what the model's H1 / H2 describe (Sec. 2.3). ``tail_amplitude_m = (H1 + H2) / 2``,
     half the mean peak-to-peak excursion; ``head_amplitude_m`` likewise from the head's
     lateral deflection.
     """
@@ -576,8 +684,26 @@ def compute_kinematics(world_df: pd.DataFrame, *, fps: float, body_length_m: flo
     fs = fps / step
     xy = {k: (values[f"{k}_x_m"][win], values[f"{k}_y_m"][win]) for k in KEYPOINTS}
 
-    # -- trajectory fits -------------------------------------------------------------------
-    fits, method_used, cutoff_hz = _fit_keypoints(t, xy, fs, smoothing, config)
+    # -- provisional tail beat, from the tail's position across the head-mid axis ------------------
+    hx, hy = xy["head"]
+    mx, my = xy["mid"]
+    tx, ty = xy["tail"]
+    heading_raw = np.unwrap(np.arctan2(hy - my, hx - mx))
+    ux, uy = _unit(hx - mx, hy - my)
+    body_signal = _cross(ux, uy, tx - mx, ty - my)  # tail left of the head-mid axis
+    f_prov, _ = estimate_frequency(t, body_signal, min_cycles=config.min_beat_cycles, min_r2=config.min_beat_r2)
+
+    # -- swimming references (tail beat removed) ----------------------------------------------------
+    refs, ref_vel = {}, {}
+    if np.isfinite(f_prov):
+        for k in KEYPOINTS:
+            rx, rvx = _harmonic_trend(xy[k][0], fs, f_prov, config.path_window_periods)
+            ry, rvy = _harmonic_trend(xy[k][1], fs, f_prov, config.path_window_periods)
+            refs[k], ref_vel[k] = (rx, ry), (rvx, rvy)
+
+    # -- trajectory fits (of the swimming references when there is a beat) --------------------------
+    fits, method_used, cutoff_hz = _fit_keypoints(t, refs if refs else xy, fs, smoothing, config,
+                                                  beat_hz=f_prov)
     fx, fy = fits["mid"]
     vx, vy, ax, ay = fx.f1(t), fy.f1(t), fx.f2(t), fy.f2(t)
     speed = np.hypot(vx, vy)
@@ -596,40 +722,39 @@ def compute_kinematics(world_df: pd.DataFrame, *, fps: float, body_length_m: flo
             kacc = (kvx * kax + kvy * kay) / kspeed
         other[k] = (kspeed, _arc_length(kx, ky, t), kacc)
 
-    # -- body axis, tail beat -----------------------------------------------------------------
-    hx, hy = xy["head"]
-    mx, my = xy["mid"]
-    tx, ty = xy["tail"]
-    heading_raw = np.unwrap(np.arctan2(hy - my, hx - mx))
-    ux, uy = _unit(hx - mx, hy - my)
-    body_signal = _cross(ux, uy, tx - mx, ty - my)  # tail left of the head-mid axis
-    f_prov, _ = estimate_frequency(t, body_signal, min_cycles=config.min_beat_cycles, min_r2=config.min_beat_r2)
-
-    refs = {}
     if np.isfinite(f_prov):
-        for k in KEYPOINTS:
-            rx, _ = _harmonic_trend(xy[k][0], fs, f_prov, config.path_window_periods)
-            ry, _ = _harmonic_trend(xy[k][1], fs, f_prov, config.path_window_periods)
-            refs[k] = (rx, ry)
         heading_smooth, turn_rate = _harmonic_trend(heading_raw, fs, f_prov, config.path_window_periods)
     else:
         for k in KEYPOINTS:
             kx, ky = fits[k]
-            refs[k] = (kx.f0(t), ky.f0(t))
+            refs[k], ref_vel[k] = (kx.f0(t), ky.f0(t)), (kx.f1(t), ky.f1(t))
         h_fit = {"poly4": _fit_poly4, "spline": _fit_spline}.get(method_used)
         if h_fit is None:
             h_fit_obj = _fit_butter(t, heading_raw, fs, cutoff_hz if np.isfinite(cutoff_hz) else fs / 4)
         else:
             h_fit_obj = h_fit(t, heading_raw)
         heading_smooth, turn_rate = h_fit_obj.f0(t), h_fit_obj.f1(t)
-    # mean body axis (tail beat removed): head reference - mid reference
+    # mean body axis: head reference - mid reference
     bx, by = _unit(refs["head"][0] - refs["mid"][0], refs["head"][1] - refs["mid"][1])
-    nlx, nly = -by, bx  # left normal
+    slow = config.min_speed_bl_per_s * body_length_m * 2.5
+
+    def left_normal(k):
+        """Left normal of keypoint k's swimming direction (its reference path's tangent,
+        turned to agree with the body axis); the body axis where the path is too slow to
+        have a direction (a fish at rest, or swimming in place in a flume)."""
+        rvx, rvy = ref_vel[k]
+        sx, sy = _unit(rvx, rvy)
+        flip = np.where(sx * bx + sy * by < 0, -1.0, 1.0)
+        moving = np.hypot(rvx, rvy) >= slow
+        dx = np.where(moving, sx * flip, bx)
+        dy = np.where(moving, sy * flip, by)
+        return -dy, dx
 
     lateral = {}
     if lateral_method == "path":
         for k in KEYPOINTS:
-            lateral[k] = (xy[k][0] - refs[k][0]) * nlx + (xy[k][1] - refs[k][1]) * nly
+            nx, ny = left_normal(k)
+            lateral[k] = (xy[k][0] - refs[k][0]) * nx + (xy[k][1] - refs[k][1]) * ny
     else:
         mean_axis = np.array([np.nanmean(bx), np.nanmean(by)])
         mean_axis /= np.linalg.norm(mean_axis)
@@ -640,7 +765,16 @@ def compute_kinematics(world_df: pd.DataFrame, *, fps: float, body_length_m: flo
             if float(np.dot(d, mean_axis)) < 0:
                 d = -d
             lateral[k] = _cross(d[0], d[1], xy[k][0] - c[0], xy[k][1] - c[1])
-    tail_offset = (tx - refs["mid"][0]) * nlx + (ty - refs["mid"][1]) * nly
+    # the tail's own lateral deflection, plus the mean offset of its swimming reference from the
+    # path the snout leads along (the head's reference; a fish's body follows it): keeps the
+    # asymmetry of a biased beat for H1 / H2
+    tail_mean_offset = _mean_offset_from_path(refs["tail"], refs["head"], bx, by, body_length_m)
+    if lateral_method == "path":
+        tail_offset = lateral["tail"] + tail_mean_offset
+    else:
+        nx, ny = left_normal("tail")
+        tail_offset = (xy["tail"][0] - refs["tail"][0]) * nx + (xy["tail"][1] - refs["tail"][1]) * ny \
+            + tail_mean_offset
 
     f_tb, r2 = (math.nan, 0.0)
     if np.isfinite(f_prov):
@@ -679,7 +813,11 @@ def compute_kinematics(world_df: pd.DataFrame, *, fps: float, body_length_m: flo
     if np.isfinite(radius):
         side = np.nanmean(_cross(vx, vy, xc - fx.f0(t), yc - fy.f0(t)))
         radius = math.copysign(radius, side) if side != 0 else radius
-    mean_curv = float(np.nanmean(curvature)) if np.isfinite(curvature).any() else math.nan
+    # arc-length weighted mean curvature (total turning / distance): the slow start of a
+    # swim, where the direction is ill-defined, does not dominate
+    ok_curv = np.isfinite(curvature)
+    mean_curv = float(np.sum(curvature[ok_curv] * speed[ok_curv]) / np.sum(speed[ok_curv])) \
+        if ok_curv.any() and np.sum(speed[ok_curv]) > 0 else math.nan
     # 1/mean curvature; a path that turns by less than a microradian in all is straight
     straight = not np.isfinite(mean_curv) or abs(mean_curv) * float(distance[-1]) < 1e-6
     radius_curv = math.inf if straight else 1.0 / mean_curv
@@ -761,6 +899,7 @@ def compute_kinematics(world_df: pd.DataFrame, *, fps: float, body_length_m: flo
         "tail_beat_r2": r2,
         "n_tail_peaks": n_peaks,
         "mid_amplitude_m": mid_amp,
+        "tail_mean_offset_m": tail_mean_offset,
         "tail_amplitude_bl": tail_amp / body_length_m,
         "turn_radius_curvature_m": radius_curv,
         "turn_radius_curvature_bl": radius_curv / body_length_m,
