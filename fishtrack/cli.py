@@ -291,12 +291,31 @@ def _add_simulate(sub):
 def _cmd_synth(args):
     from fishtrack import pipeline
 
+    if args.list:
+        import dataclasses
+
+        from fishtrack import synth
+
+        default = synth.SynthScene()
+        print("presets (differences from the defaults):")
+        for name, scene in synth.PRESETS.items():
+            diff = {f.name: getattr(scene, f.name) for f in dataclasses.fields(scene)
+                    if getattr(scene, f.name) != getattr(default, f.name)}
+            print(f"  {name}: " + (", ".join(f"{k}={v}" for k, v in diff.items()) or "(defaults)"))
+        print("options (--set KEY=VALUE) and defaults:")
+        for f in dataclasses.fields(default):
+            print(f"  {f.name}={getattr(default, f.name)}")
+        return
+    if args.out is None:
+        raise UsageError("synth: expected an output video path (OUT.avi), or --list")
     pipeline.run_synth(args.out, preset=args.preset, seed=args.seed, options=args.set or [], bias=args.bias)
 
 
 def _add_synth(sub):
     p = sub.add_parser("synth", help="render a synthetic swimming-fish video with exact ground truth")
-    p.add_argument("out", help="output video (.avi or .mp4); writes OUT.truth.csv and OUT.truth.json beside it")
+    p.add_argument("out", nargs="?", default=None,
+                   help="output video (.avi or .mp4); writes OUT.truth.csv and OUT.truth.json beside it")
+    p.add_argument("--list", action="store_true", help="list the presets and every scene option, then exit")
     p.add_argument("--preset", default="straight", help="scene preset (see `fishtrack synth --list`)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--bias", type=float, default=None, help="tail bias B")

@@ -206,10 +206,14 @@ PRESETS: dict[str, SynthScene] = {
     "light-on-dark": SynthScene(polarity="light-on-dark", heading0_deg=160.0, fin_alpha=0.6),
     "nuisance": SynthScene(path="arc", n_frames=120, turn_radius_m=0.4, heading0_deg=60.0,
                            noise_std=6.0, gradient=0.35, n_reflections=4, flicker=0.04, text=True,
-                           blur_sigma_px=0.7, fin_alpha=0.7),
+                           blur_sigma_px=0.7, fin_alpha=0.7, n_debris=4, wall_px=5.0),
     "leaving": SynthScene(px_per_m=500.0, start_x_px=140.0, start_y_px=150.0, heading0_deg=5.0,
                           speed_m_per_s=0.2, ramp_s=0.2, n_frames=110),
     "still": SynthScene(still_s=1.0, n_frames=120),
+    "shift": SynthScene(path="arc", n_frames=90, turn_radius_m=0.5, camera_shift_px=3.0, n_debris=3,
+                        gradient=0.2),
+    "dv": SynthScene(width_px=720, height_px=480, fps=29.97, pixel_aspect=10 / 11, n_frames=90,
+                     heading0_deg=40.0, noise_std=2.0),
     "from-model": SynthScene(path="arrays", width_px=400, height_px=300, n_frames=300, heading0_deg=0.0),
 }
 

@@ -29,10 +29,10 @@ def frames_of(scene, seed=0, frames=None):
 
 
 def darkness(frame, scene):
-    """Fish coverage estimated from the image alone: (bg - I) / (bg - fish), grey."""
+    """Fish coverage estimated from the image alone: (I - bg) projected on (fish - bg)."""
     bg, fish, _ = synth.colours(scene)
-    img = frame.astype(float).mean(axis=2)
-    return (bg.mean() - img) / (bg.mean() - fish.mean())
+    diff = fish - bg
+    return (frame.astype(float) - bg) @ diff / (diff @ diff)
 
 
 def sample(img, x, y):
@@ -530,3 +530,25 @@ def test_cli_bias_and_mp4(tmp_path):
     assert meta["scene"]["bias"] == 1.2 and meta["truth"]["tail_h2_m"] > meta["truth"]["tail_h1_m"]
     with open_video(tmp_path / "b.mp4") as v:
         assert v.info(exact=True).n_frames == 12
+
+
+def test_cli_list_shows_presets_and_options():
+    r = subprocess.run([sys.executable, "-m", "fishtrack", "synth", "--list"], capture_output=True, text=True)
+    assert r.returncode == 0
+    for name in synth.PRESETS:
+        assert f"  {name}:" in r.stdout
+    assert "  noise_std=0.0" in r.stdout and "  codec=mjpg" in r.stdout
+    r = subprocess.run([sys.executable, "-m", "fishtrack", "synth"], capture_output=True, text=True)
+    assert r.returncode == 2 and "expected an output video path" in r.stderr
+
+
+@pytest.mark.parametrize("preset", sorted(set(synth.PRESETS) - {"from-model"}))
+def test_every_preset_renders_a_frame_with_its_fish(preset):
+    scene = synth.PRESETS[preset]
+    tr = synth.truth(scene)
+    k = int(np.argmax(tr.in_view_frac.to_numpy() >= 1.0))  # first frame fully in view
+    frame = frames_of(scene, frames=[k])[k]
+    assert frame.shape == (scene.height_px, scene.width_px, 3) and frame.dtype == np.uint8
+    d = darkness(frame, scene)
+    x, y = int(round(tr.mid_x_px[k])), int(round(tr.mid_y_px[k]))
+    assert d[y, x] > 0.6  # the fish is where the truth says
