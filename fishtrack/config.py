@@ -123,7 +123,8 @@ class TrackConfig:
     fish's own contrast against the background (``*_fraction``); the larger applies.
     """
 
-    warmup_frames: int = 150  # frames buffered to build the first background
+    background: str = "clip"  # 'clip': frames sampled across the selection (one extra decoding pass); 'warmup': one pass
+    warmup_frames: int = 150  # frames buffered to build the background in 'warmup' mode
     background_samples: int = 30  # frames of the warm-up used for the median
     background_update_every: int = 25  # frames between selective background updates (0: never)
     background_update_rate: float = 0.05  # blend weight of one update, outside the fish
@@ -133,7 +134,7 @@ class TrackConfig:
     low_sigma: float = 3.0  # grow threshold, x noise (keeps faint fins)
     low_fraction: float = 0.1  # grow threshold, x fish contrast
     min_area_px: int = 12  # smallest component considered
-    roi_margin_bl: float = 0.6  # search window around the predicted fish, body lengths
+    roi_margin_bl: float = 0.3  # search window around the predicted fish, body lengths
     refuse_at_border: bool = True  # a mask touching the frame border gives NaN points
     flip_cost: float = 40.0  # Viterbi cost of changing head-tail identity between frames
     motion_weight: float = 1.0  # weight of head-first motion evidence vs shape evidence

@@ -212,15 +212,44 @@ def track_points(video_path, *, selection: SelectionConfig = SelectionConfig(), 
     from fishtrack.config import TrackConfig
     from fishtrack.points.auto import detect_points
 
+    import warnings
+
+    import numpy as np
+
+    from fishtrack.errors import UsageError
+
     config = config if config is not None else TrackConfig()
+    if config.background not in ("clip", "warmup"):
+        raise UsageError(f"Invalid background mode '{config.background}'. Must be one of: clip, warmup")
     kwargs = {"field": field} if field is not None else {}
+    background_frames = None
+    if config.background == "clip":
+        # frames sampled across the selection (positions need not be exact: the
+        # container's count is enough; a short stream just gives fewer samples)
+        with open_video(video_path, fps=selection.fps, **kwargs) as v:
+            n_est = v.info(exact=False).n_frames
+            start = int(selection.start or 0)
+            end = n_est - 1 if selection.end is None else min(int(selection.end), n_est - 1)
+            step = int(selection.step or 1)
+            if n_est > 0 and end >= start:
+                grid = np.arange(start, end + 1, step)
+                k = max(1, int(config.background_samples))
+                pick = np.unique(grid[np.linspace(0, len(grid) - 1, min(k, len(grid))).round().astype(int)])
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    background_frames = [f for _, f in v.iter_frames(frames=pick.tolist())]
+                if background_frames:
+                    background_frames = np.stack(background_frames)
+                else:
+                    background_frames = None
     with open_video(video_path, fps=selection.fps, **kwargs) as v:
         frames = v.iter_frames(start=selection.start, end=selection.end, step=selection.step)
         if progress:
             from tqdm import tqdm
 
             frames = tqdm(frames, desc="track", unit="frame", leave=False)
-        return detect_points(frames, config=config, fps=v.fps, diagnostics=diagnostics)
+        return detect_points(frames, config=config, fps=v.fps, diagnostics=diagnostics,
+                             background_frames=background_frames)
 
 
 def run_track(video, *, out_dir, selection: SelectionConfig = SelectionConfig(),

@@ -69,11 +69,13 @@ class Background:
     method: str
     is_color: bool
     weight: np.ndarray | None = None  # noise / max(spread, noise): 1 on a still background
+    luma_weight: float = 1.0  # colour video: weight of brightness vs chromatic difference
 
     def to_dict(self) -> dict:
         return {"method": self.method, "polarity": {-1: "dark-on-light", 1: "light-on-dark", 0: "colour"}[self.polarity]
                 if self.polarity in (-1, 0, 1) else str(self.polarity),
-                "noise_levels": float(self.noise), "is_color": bool(self.is_color)}
+                "noise_levels": float(self.noise), "is_color": bool(self.is_color),
+                "luma_weight": float(self.luma_weight)}
 
 
 def _as_float_stack(samples) -> tuple[np.ndarray, bool]:
@@ -236,6 +238,20 @@ def estimate_background(samples, *, moving_area_px=None, inpaint_static=True) ->
         mad = (np.percentile(-dev, 75, axis=0) / 0.674).astype(np.float32)
         if method.endswith("inpaint"):
             mad = np.where(region > 0, 0.0, mad).astype(np.float32)
+    luma_weight = 1.0
+    if is_color and k >= 5:
+        # how much of the background's own fluctuation is brightness (moving light)
+        bb = (med * med).sum(axis=-1) + 1.0
+        alpha = (stack * med[None]).sum(axis=-1) / bb[None]
+        chroma = stack - alpha[..., None] * med[None]
+        c_dev = np.sqrt((chroma * chroma).sum(axis=-1))
+        l_dev = np.abs(alpha - 1.0) * np.sqrt(bb)[None]
+        sc = float(np.median(c_dev)) + 0.5
+        sl = float(np.median(l_dev)) + 0.5
+        luma_weight = float(np.clip(sc / sl, 0.2, 1.0))
+        d_all = np.sqrt((c_dev ** 2 + luma_weight ** 2 * l_dev ** 2) / 3.0)
+        mad = (np.median(d_all, axis=0) * 1.4826 / 1.18).astype(np.float32)
+        noise = float(max(noise * min(1.0, luma_weight * 1.5), np.median(mad), 0.75))
     # smooth the spread map (30 samples give a noisy per-pixel estimate) and only
     # down-weight clearly fluctuating background (ripples, caustics, flicker)
     mad = cv2.GaussianBlur(cv2.medianBlur(np.ascontiguousarray(mad, np.float32), 5), (0, 0), 2.0)
@@ -243,7 +259,22 @@ def estimate_background(samples, *, moving_area_px=None, inpaint_static=True) ->
     weight = np.minimum(1.0, 2.5 * noise / spread).astype(np.float32)
     return Background(image=med.astype(np.float32), spread=spread, noise=noise,
                       polarity=0 if is_color else polarity, method=method, is_color=is_color,
-                      weight=weight)
+                      weight=weight, luma_weight=luma_weight)
+
+
+def _colour_distance(f: np.ndarray, bg: np.ndarray, luma_weight: float) -> np.ndarray:
+    """Colour difference split into a chromatic and a brightness part, (..., 3) -> (...).
+
+    The frame colour is written as ``alpha * bg + chroma``: moving light (caustics,
+    flicker) mostly changes ``alpha``; a differently coloured animal changes ``chroma``.
+    Returns ``sqrt(|chroma|^2 + (luma_weight * |alpha - 1| * |bg|)^2) / sqrt(3)``.
+    """
+    bb = (bg * bg).sum(axis=-1) + 1.0
+    alpha = (f * bg).sum(axis=-1) / bb
+    chroma = f - alpha[..., None] * bg
+    c2 = (chroma * chroma).sum(axis=-1)
+    l2 = (alpha - 1.0) ** 2 * bb
+    return np.sqrt((c2 + (luma_weight * luma_weight) * l2) / 3.0)
 
 
 def difference_image(frame: np.ndarray, background: Background, roi=None) -> np.ndarray:
@@ -270,8 +301,7 @@ def difference_image(frame: np.ndarray, background: Background, roi=None) -> np.
     if f.ndim == 2:
         f = f[..., None]
     if background.is_color:
-        d = f.astype(np.float32) - bg
-        diff = np.sqrt((d * d).sum(axis=-1) / 3.0)
+        diff = _colour_distance(f.astype(np.float32), bg, background.luma_weight).astype(np.float32)
     else:
         g = f[..., 1].astype(np.float32) if f.shape[-1] == 3 else f[..., 0].astype(np.float32)
         diff = (g - bg[..., 0]) * float(background.polarity or -1)
@@ -351,7 +381,7 @@ def find_blobs(diff: np.ndarray, *, high: float, low: float, min_area: int = 12,
         blobs.append(Blob(mask=sub.astype(np.uint8), x0=ox + x, y0=oy + y, area=float(area),
                           centroid=np.array([ox + cents[i][0], oy + cents[i][1]]), elongation=elong,
                           length_px=length, mass=mass, touches_border=bool(touches),
-                          contrast=float(np.percentile(vals, 90))))
+                          contrast=float(np.partition(vals, int(0.9 * (vals.size - 1)))[int(0.9 * (vals.size - 1))])))
     blobs.sort(key=lambda b: -b.mass)
     return blobs[:max_blobs]
 
@@ -482,57 +512,48 @@ def _tangents(pts: np.ndarray) -> np.ndarray:
 
 
 def _chords(memb: np.ndarray, pts: np.ndarray, normals: np.ndarray, half_len: float, step: float = 0.5):
-    """Centre and width of the body along normals, at the half-plateau crossings."""
+    """Centre and width of the body along normals, at the half-plateau crossings.
+
+    For each station the membership is sampled along its normal; the run of samples
+    above half the local peak that contains the peak nearest the station (holes up to
+    ~2 px bridged) gives the two edges, located to a fraction of a sample by linear
+    interpolation. Returns (centre offsets along the normals, widths, valid flags).
+    """
     r = np.arange(-half_len, half_len + step / 2, step)
     xs = pts[:, 0:1] + normals[:, 0:1] * r[None]
     ys = pts[:, 1:2] + normals[:, 1:2] * r[None]
     prof = _sample(memb, xs, ys)  # (M, R)
-    c0 = len(r) // 2
-    m = prof.shape[0]
-    centres = np.zeros(m)
-    widths = np.zeros(m)
-    valid = np.zeros(m, bool)
-    for i in range(m):
-        p = prof[i]
-        # plateau around the centre (the body at this station)
-        lo_i, hi_i = max(0, c0 - 3), min(len(p), c0 + 4)
-        peak_idx = lo_i + int(np.argmax(p[lo_i:hi_i]))
-        peak = p[peak_idx]
-        if peak <= 0.05:
-            continue
-        # extend the search for the plateau (the centre may be off)
-        level = 0.5 * max(peak, float(p[max(0, peak_idx - 6):peak_idx + 7].max()))
-        above = p >= level
-        if not above[peak_idx]:
-            continue
-        # bridge holes shorter than ~2 px (noise, specular spots) inside the body
-        below = ~above
-        if below.any():
-            k_ = max(1, int(round(2.0 / step)))
-            closed = cv2.morphologyEx(above.astype(np.uint8)[None], cv2.MORPH_CLOSE,
-                                      np.ones((1, 2 * k_ + 1), np.uint8))[0].astype(bool)
-            above = closed
-        a = peak_idx
-        while a > 0 and above[a - 1]:
-            a -= 1
-        b = peak_idx
-        while b < len(p) - 1 and above[b + 1]:
-            b += 1
-        # sub-pixel crossings by linear interpolation
-        if a > 0:
-            fa = (level - p[a - 1]) / max(p[a] - p[a - 1], 1e-9)
-            ra = r[a - 1] + fa * step
-        else:
-            ra = r[0]
-        if b < len(p) - 1:
-            fb = (p[b] - level) / max(p[b] - p[b + 1], 1e-9)
-            rb = r[b] + fb * step
-        else:
-            rb = r[-1]
-        centres[i] = 0.5 * (ra + rb)
-        widths[i] = rb - ra
-        valid[i] = a > 0 and b < len(p) - 1
-    return centres, widths, valid
+    m, nr = prof.shape
+    c0 = nr // 2
+    rows = np.arange(m)
+    lo_i, hi_i = max(0, c0 - 3), min(nr, c0 + 4)
+    peak_idx = lo_i + np.argmax(prof[:, lo_i:hi_i], axis=1)
+    w0, w1 = max(0, c0 - 9), min(nr, c0 + 10)
+    peak = np.maximum(prof[rows, peak_idx], prof[:, w0:w1].max(axis=1))
+    level = 0.5 * peak
+    above = (prof >= level[:, None]).astype(np.uint8)
+    k_ = max(1, int(round(2.0 / step)))
+    above = cv2.morphologyEx(above, cv2.MORPH_CLOSE, np.ones((1, 2 * k_ + 1), np.uint8)).astype(bool)
+    # the closing may not reach the array ends; keep the original there
+    idx = np.arange(nr)[None]
+    left_false = np.where(~above, idx, -1)
+    left_false = np.maximum.accumulate(left_false, axis=1)
+    right_false = np.where(~above, idx, nr)
+    right_false = np.minimum.accumulate(right_false[:, ::-1], axis=1)[:, ::-1]
+    a = left_false[rows, peak_idx] + 1
+    b = right_false[rows, peak_idx] - 1
+    ok = (peak > 0.05) & above[rows, peak_idx] & (a > 0) & (b < nr - 1)
+    a_c = np.clip(a, 1, nr - 1)
+    b_c = np.clip(b, 0, nr - 2)
+    pa, pa1 = prof[rows, a_c], prof[rows, a_c - 1]
+    pb, pb1 = prof[rows, b_c], prof[rows, b_c + 1]
+    fa = np.clip((level - pa1) / np.maximum(pa - pa1, 1e-9), 0.0, 1.0)
+    fb = np.clip((pb - level) / np.maximum(pb - pb1, 1e-9), 0.0, 1.0)
+    ra = r[a_c - 1] + fa * step
+    rb = r[b_c] + fb * step
+    centres = np.where(ok, 0.5 * (ra + rb), 0.0)
+    widths = np.where(ok, rb - ra, 0.0)
+    return centres, widths, ok
 
 
 def _tip(memb: np.ndarray, start: np.ndarray, direction: np.ndarray, max_len: float, step: float = 0.25):
@@ -597,9 +618,25 @@ def _end_tips(memb, pts, reach, contour, length):
         c = 0.5 * (float(lat[edge].min()) + float(lat[edge].max()))
         start = pts[i1] + c * n
     tip = _tip(memb, start, d, reach + float(np.hypot(*(pts[i1] - pts[0]))))
-    e = pts[j1] - pts[j2]
+    # body axis near this end: a quadratic in arc length through the stations at
+    # 10-40 %, extrapolated to the end (follows a bent body; ignores the end stations,
+    # which lean toward wherever the outline's own end happened to be)
+    seg = np.hypot(*np.diff(pts, axis=0).T)
+    s_ = np.concatenate([[0.0], np.cumsum(seg)])
+    q0, q1 = max(1, int(round(0.10 * m))), max(3, int(round(0.40 * m)))
+    if q1 - q0 >= 3:
+        cx = np.polyfit(s_[q0:q1 + 1], pts[q0:q1 + 1, 0], 2)
+        cy = np.polyfit(s_[q0:q1 + 1], pts[q0:q1 + 1, 1], 2)
+        s_start = s_[q0]
+        p_start = np.array([np.polyval(cx, s_start), np.polyval(cy, s_start)])
+        p_end = np.array([np.polyval(cx, 0.0), np.polyval(cy, 0.0)])
+        e = p_end - p_start
+        start_h = p_start
+    else:
+        e = pts[j1] - pts[j2]
+        start_h = pts[j1]
     e = e / max(np.hypot(*e), 1e-9)
-    axis = _tip(memb, pts[j1], e, reach + float(np.hypot(*(pts[j1] - pts[0]))))
+    axis = _tip(memb, start_h, e, reach + float(np.hypot(*(start_h - pts[0]))))
     return tip, axis
 
 
@@ -686,7 +723,7 @@ def measure_midline(blob_mask: np.ndarray, memb: np.ndarray, *, offset=(0, 0), n
     ss = s_stations[lo:hi]
     im = int(np.argmax(ws))
     s_mid = float(ss[im])
-    top = ws >= 0.85 * ws[im]
+    top = ws >= 0.93 * ws[im]
     # the contiguous top around the maximum
     a_, b_ = im, im
     while a_ > 0 and top[a_ - 1]:

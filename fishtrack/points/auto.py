@@ -63,18 +63,16 @@ class _Tracker:
         self.bg_work = background.image.copy()
         self.n_since_update = 0
 
-    # expected fish
-    @property
-    def area0(self):
-        return float(np.median(self.areas)) if self.areas else None
+    # expected fish: running medians, refreshed when a detection is added
+    area0 = length0 = contrast0 = None
 
-    @property
-    def length0(self):
-        return float(np.median(self.lengths)) if self.lengths else None
-
-    @property
-    def contrast0(self):
-        return float(np.median(self.contrasts)) if self.contrasts else None
+    def _remember(self, area, length, contrast):
+        self.areas.append(area)
+        self.lengths.append(length)
+        self.contrasts.append(contrast)
+        self.area0 = float(np.median(self.areas))
+        self.length0 = float(np.median(self.lengths))
+        self.contrast0 = float(np.median(self.contrasts))
 
     def thresholds(self, contrast=None):
         c = self.cfg
@@ -91,7 +89,7 @@ class _Tracker:
         if self.last_bbox is None or self.misses > 0 or self.length0 is None:
             return None
         x0, y0, x1, y1 = self.last_bbox
-        m = self.cfg.roi_margin_bl * self.length0 + 8 + float(np.hypot(*self.velocity))
+        m = self.cfg.roi_margin_bl * self.length0 + 8 + 2.0 * float(np.hypot(*self.velocity))
         cx, cy = self.velocity
         return (int(max(0, np.floor(x0 - m + min(cx, 0)))), int(max(0, np.floor(y0 - m + min(cy, 0)))),
                 int(min(self.W, np.ceil(x1 + m + max(cx, 0)))), int(min(self.H, np.ceil(y1 + m + max(cy, 0)))))
@@ -167,9 +165,7 @@ class _Tracker:
         touches = blob.touches_border
         # history
         plausible_first = self.area0 is None
-        self.areas.append(blob.area)
-        self.lengths.append(ml.length_px)
-        self.contrasts.append(blob.contrast)
+        self._remember(blob.area, ml.length_px, blob.contrast)
         if self.last_centre is not None and self.misses == 0:
             self.velocity = 0.5 * self.velocity + 0.5 * (centre - self.last_centre)
         elif self.last_centre is None or self.misses > 0:
@@ -202,9 +198,8 @@ class _Tracker:
             f = f[..., 1:2] if f.shape[-1] == 3 else f
         keep = np.zeros((self.H, self.W), np.uint8)
         bh, bw = blob.mask.shape
-        keep[blob.y0:blob.y0 + bh, blob.x0:blob.x0 + bw] = blob.mask
         grow = int(max(5, 0.3 * (self.length0 or 20)))
-        keep = cv2.dilate(keep, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * grow + 1, 2 * grow + 1)))
+        keep[max(0, blob.y0 - grow):blob.y0 + bh + grow, max(0, blob.x0 - grow):blob.x0 + bw + grow] = 1
         # do not learn where anything currently differs strongly (other movers)
         diff = difference_image(frame, self.bg)
         moving = diff > self.thresholds()[1]
@@ -321,7 +316,7 @@ def _sample_indices(n, k):
 
 
 def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = float("nan"),
-                  diagnostics: dict | None = None) -> pd.DataFrame:
+                  diagnostics: dict | None = None, background_frames=None) -> pd.DataFrame:
     """Head, mid and tail points of one fish in every frame.
 
     Parameters
@@ -332,6 +327,10 @@ def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = f
     config : TrackConfig
     fps : float
         Frame rate, for ``time_s = frame / fps`` (NaN when unknown).
+    background_frames : array_like of shape (K, H, W[, 3]), optional
+        Frames sampled across the whole clip for the background (what
+        `fishtrack.pipeline.track_points` passes). Without them the first
+        ``config.warmup_frames`` frames are buffered and used.
     diagnostics : dict, optional
         Filled with what the tracker did: background method, polarity, noise,
         ``n_frames``, ``n_frames_missing``, ``n_frames_border`` (refused because the
@@ -345,7 +344,7 @@ def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = f
     it = iter(frames)
     buffer = []
     buf_bytes = 0
-    cap = max(1, int(config.warmup_frames))
+    cap = max(1, int(config.warmup_frames)) if background_frames is None else 1
     for item in it:
         buffer.append(item)
         buf_bytes += item[1].nbytes
@@ -358,8 +357,15 @@ def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = f
         return pd.DataFrame({c: pd.Series(dtype=float) for c in POINT_COLUMNS}).astype(
             {"frame": np.int64, "source": str})
     shape = buffer[0][1].shape
-    sample_idx = _sample_indices(len(buffer), max(1, int(config.background_samples)))
-    bg = estimate_background(np.stack([buffer[i][1] for i in sample_idx]), inpaint_static=config.inpaint_static)
+    if background_frames is not None and len(background_frames) > 0:
+        samples = np.asarray(background_frames)
+        if samples.shape[1:] != shape:
+            raise ValueError(f"Expected background frames of shape {shape}, but got {samples.shape[1:]}")
+    else:
+        sample_idx = _sample_indices(len(buffer), max(1, int(config.background_samples)))
+        samples = np.stack([buffer[i][1] for i in sample_idx])
+    bg = estimate_background(samples, inpaint_static=config.inpaint_static)
+    del samples
     tracker = _Tracker(bg, config, shape)
     n_border = 0
 
