@@ -122,6 +122,24 @@ def test_read_past_the_end_names_the_frame(videos):
         assert read_code(v.read_frame(7)) == 7  # still usable
 
 
+def test_streaming_memory_stays_bounded(tmp_path):
+    # 150 frames of 240x320 RGB (230 kB each, 35 MB in all): the reader must hold O(1) frames
+    import tracemalloc
+
+    path = write_video(tmp_path / "long.avi", (np.full((240, 320, 3), k % 256, np.uint8) for k in range(150)),
+                       fps=30, codec="mjpg")
+    frame_bytes = 240 * 320 * 3
+    with open_video(path) as v:
+        tracemalloc.start()
+        try:
+            n = sum(1 for _ in v.iter_frames())
+            _, peak = tracemalloc.get_traced_memory()
+        finally:
+            tracemalloc.stop()
+    assert n == 150
+    assert peak < 8 * frame_bytes, f"peak {peak / 1e6:.1f} MB while streaming"
+
+
 # -- container frame counts that lie ------------------------------------------------------------
 def _patch_avi_frame_count(data: bytes, n: int) -> bytes:
     """Overwrite the AVI's frame counts: avih.dwTotalFrames, strh.dwLength, dmlh."""
