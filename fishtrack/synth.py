@@ -474,19 +474,34 @@ def _path_local(scene: SynthScene, sigma):
         h = h0 + sigma / r
         return r * (np.sin(h) - math.sin(h0)), -r * (np.cos(h) - math.cos(h0)), h
     if scene.path == "s-curve":
+        grid, cx, cy = _s_curve_table(scene)
+        if sigma.size and (sigma.min() < grid[0] or sigma.max() > grid[-1]):
+            grid, cx, cy = _s_curve_table(scene, float(min(sigma.min(), grid[0])), float(max(sigma.max(), grid[-1])))
         amp = math.radians(scene.s_amplitude_deg)
-        lam = scene.s_wavelength_m
-        heading = lambda s: h0 + amp * np.sin(2 * np.pi * s / lam)  # noqa: E731
-        # exact to quadrature precision: integrate on a fine grid from 0
-        lo, hi = min(float(sigma.min()), 0.0), max(float(sigma.max()), 0.0)
-        n = int(np.ceil((hi - lo) / 2e-4)) + 2
-        grid = np.linspace(lo, hi, n)
-        hg = heading(grid)
-        cx = np.concatenate([[0], np.cumsum(0.5 * (np.cos(hg[1:]) + np.cos(hg[:-1])) * np.diff(grid))])
-        cy = np.concatenate([[0], np.cumsum(0.5 * (np.sin(hg[1:]) + np.sin(hg[:-1])) * np.diff(grid))])
-        x0, y0 = np.interp(0.0, grid, cx), np.interp(0.0, grid, cy)
-        return np.interp(sigma, grid, cx) - x0, np.interp(sigma, grid, cy) - y0, heading(sigma)
+        return (np.interp(sigma, grid, cx), np.interp(sigma, grid, cy),
+                h0 + amp * np.sin(2 * np.pi * sigma / scene.s_wavelength_m))
     raise AssertionError(scene.path)
+
+
+@functools.lru_cache(maxsize=8)
+def _s_curve_table(scene: SynthScene, lo: float | None = None, hi: float | None = None):
+    """The s-curve's position on a fine arc-length grid (trapezoid quadrature, 0.2 mm).
+
+    Heading ``h0 + amp sin(2 pi sigma / wavelength)``; position 0 at sigma = 0. The
+    default range covers the body behind the start and the whole clip.
+    """
+    if lo is None:
+        lo = -1.5 * scene.body_length_m - 0.1
+    if hi is None:
+        hi = float(arc_length_travelled(scene, (scene.n_frames - 1) / scene.fps)) + scene.body_length_m + 0.1
+    h0 = math.radians(scene.heading0_deg)
+    amp = math.radians(scene.s_amplitude_deg)
+    grid = np.unique(np.concatenate([np.linspace(lo, hi, int(np.ceil((hi - lo) / 2e-4)) + 2), [0.0]]))
+    hg = h0 + amp * np.sin(2 * np.pi * grid / scene.s_wavelength_m)
+    cx = np.concatenate([[0], np.cumsum(0.5 * (np.cos(hg[1:]) + np.cos(hg[:-1])) * np.diff(grid))])
+    cy = np.concatenate([[0], np.cumsum(0.5 * (np.sin(hg[1:]) + np.sin(hg[:-1])) * np.diff(grid))])
+    i0 = int(np.searchsorted(grid, 0.0))
+    return grid, cx - cx[i0], cy - cy[i0]
 
 
 @functools.lru_cache(maxsize=8)
@@ -644,7 +659,7 @@ def _midline_world(scene, geo, time_s: float, *, s_m=None, n: int = 120):
     """Midline points (world metres, placed) at arc lengths s_m from the snout.
 
     The midline is inextensible: the point at arc length s is found on the bent curve
-    (fine polyline, 0.1 % of L per segment), so the snout-to-tail arc is always
+    (fine polyline, 0.2 % of L per segment), so the snout-to-tail arc is always
     ``body_length_m`` however the body bends.
 
     Returns
@@ -656,7 +671,7 @@ def _midline_world(scene, geo, time_s: float, *, s_m=None, n: int = 120):
     if s_m is None:
         s_m = np.linspace(0, L, n)
     s_m = np.asarray(s_m, float)
-    grid = np.linspace(0, 1.25 * L, 1251)
+    grid = np.linspace(0, 1.25 * L, 626)
     gx, gy, _ = _axial_world(scene, geo, time_s, grid)
     arc = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(gx), np.diff(gy)))])
     x_axial = np.interp(s_m, arc, grid)
@@ -952,19 +967,18 @@ def truth(scene: SynthScene) -> pd.DataFrame:
     """
     geo = geometry(scene)
     L = scene.body_length_m
-    s_key = np.array([0.0, geo.widest_s_m, L])
+    s_key = np.array([0.0, geo.widest_s_m, L, geo.widest_s_m - 1e-4, geo.widest_s_m + 1e-4])
     rows = []
     for k in range(scene.n_frames):
         t = k / scene.fps
-        x, y, _ = _midline_world(scene, geo, t, s_m=s_key)
-        X, Y = _to_px(scene, geo, x, y, t)
-        xh, yh, _ = _midline_world(scene, geo, t, s_m=geo.widest_s_m + np.array([-1e-4, 1e-4]))
-        heading = math.atan2(yh[0] - yh[1], xh[0] - xh[1])
+        x, y, h = _midline_world(scene, geo, t, s_m=s_key)
+        X, Y = _to_px(scene, geo, x[:3], y[:3], t)
+        heading = math.atan2(y[3] - y[4], x[3] - x[4])  # the midline's direction at mid
         body, fin = _outline_px(scene, geo, t, n=60)
         pts = body if fin is None else np.vstack([body, fin])
         inside = ((pts[:, 0] >= -0.5) & (pts[:, 0] <= scene.width_px - 0.5)
                   & (pts[:, 1] >= -0.5) & (pts[:, 1] <= scene.height_px - 0.5))
-        _, _, lat = _midline_world(scene, geo, t, s_m=np.array([0.0, L]))
+        lat = h[[0, 2]]
         # the cross-section is perpendicular to the midline in metres; its length in image
         # pixels stretches with the pixel aspect (x pixels are pixel_aspect heights wide)
         width_px = scene.body_width_m * geo.px_per_m * math.hypot(math.sin(heading) / scene.pixel_aspect,
