@@ -241,6 +241,8 @@ class Video:
         self._images = _list_images(self.source)
         self._cap = None
         self._pos = 0  # index of the next frame the capture will decode
+        self._t0_ms = None  # timestamp of frame 0 (see _check_timestamp)
+        self._timestamp_warned = False
         self._exact_n_frames: int | None = None
         self._cut_short = False  # an AVI shorter than its RIFF header says (see _avi_cut_short)
         if self._images is not None:
@@ -313,7 +315,34 @@ class Video:
         if not ok or frame is None:
             return None
         self._pos += 1
+        self._check_timestamp()
         return cv2.cvtColor(frame, cv2.COLOR_BGR2RGB) if frame.ndim == 3 else frame
+
+    def _check_timestamp(self):
+        """Warn once when the decoded frame's timestamp is not ``t0 + index / fps``.
+
+        FFmpeg silently skips an AVI's zero-size chunks (frames the capture dropped), and
+        a variable-rate file has irregular stamps; fishtrack still counts decoded frames,
+        so from there on ``time_s = frame / fps`` is not the capture time.
+        """
+        if self._timestamp_warned or not np.isfinite(self._container_fps):
+            return
+        stamp_ms = float(self._cap.get(cv2.CAP_PROP_POS_MSEC))
+        index = self._pos - 1
+        if index == 0 or self._t0_ms is None:
+            if index == 0:
+                self._t0_ms = stamp_ms
+            return
+        period_ms = 1000.0 / self._container_fps
+        expected_ms = self._t0_ms + index * period_ms
+        if np.isfinite(stamp_ms) and abs(stamp_ms - expected_ms) > 0.5 * period_ms:
+            self._timestamp_warned = True
+            warnings.warn(
+                f"'{self.source}': decoded frame {index} is stamped {stamp_ms:.1f} ms, but at "
+                f"{self._container_fps:g} frames/s it should be {expected_ms:.1f} ms; the file skips "
+                f"(dropped) frames or has a variable rate, so time_s = frame / fps drifts from the "
+                f"capture time from about frame {index} on"
+            )
 
     def _read_image(self, index: int) -> np.ndarray:
         path = self._images[index]

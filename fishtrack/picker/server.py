@@ -205,6 +205,7 @@ class PickSession:
                 "records": {str(f): r.to_json() for f, r in self.state.records.items()},
                 "done": done, "total": total,
                 "auto_quality": {str(f): r.quality for f, r in self.auto.items() if math.isfinite(r.quality)},
+                "auto": {str(f): r.to_json() for f, r in self.auto.items() if not r.is_empty},
                 "auto_status": self.auto_status,
             }
 
@@ -246,7 +247,15 @@ class PickSession:
             edges, _ = log_edges(rgb_to_gray(rgb))
             image = np.where(edges, 0, 255).astype(np.uint8)  # imshow(~BW1): black edges on white
         else:
-            image = background_view(rgb, self.background())
+            background = self.background()
+            if isinstance(background, np.ndarray):
+                image = background_view(rgb, background)
+            else:  # fishtrack.segment's model: foreground strength in intensity levels
+                from fishtrack.segment import difference_image
+
+                diff = difference_image(rgb, background)
+                top = max(float(np.percentile(diff, 99.9)), 8.0 * float(background.noise), 8.0)
+                image = np.clip(diff * (255.0 / top), 0, 255).astype(np.uint8)
         data = _encode_png(image)
         with self.lock:
             self._png_cache[key] = data
@@ -254,8 +263,12 @@ class PickSession:
                 self._png_cache.popitem(last=False)
         return data
 
-    def background(self) -> np.ndarray:
-        """Median of up to 15 frames spread over the selection (computed once)."""
+    def background(self):
+        """Background of the selection from up to 15 frames spread over it (computed once).
+
+        `fishtrack.segment.estimate_background` (the tracker's own model, so the view
+        shows what the tracker sees) when available, else a plain per-pixel median.
+        """
         with self._background_lock:
             if self._background is None:
                 frames = self.state.frames
@@ -263,7 +276,12 @@ class PickSession:
                                                                     min(_N_BACKGROUND_SAMPLES, len(frames)))})
                 with open_video(self.video_path, fps=self.selection.fps) as video:
                     samples = [f for _, f in video.iter_frames(picks)]
-                self._background = median_background(samples)
+                try:
+                    from fishtrack.segment import estimate_background
+                except ImportError:
+                    self._background = median_background(samples)
+                else:
+                    self._background = estimate_background(np.stack(samples))
             return self._background
 
     # -- automatic proposals ---------------------------------------------------------------
@@ -285,7 +303,7 @@ class PickSession:
         try:
             with open_video(self.video_path, fps=self.selection.fps) as video, warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                df = detect_points(video.iter_frames(list(self.state.frames)))
+                df = detect_points(video.iter_frames(list(self.state.frames)), fps=self.info.fps)
             auto = {}
             for row in df.itertuples(index=False):
                 row = row._asdict()

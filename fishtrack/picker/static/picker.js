@@ -22,11 +22,11 @@
   const mag = $("magnifier"), mctx = mag.getContext("2d");
 
   const S = {
-    session: null, frames: [], idx: 0, records: new Map(), assist: new Map(), autoQuality: {},
+    session: null, frames: [], idx: 0, records: new Map(), autoQuality: {},
     autoStatus: "", viewIdx: 0, selected: null, undo: [], redo: [], queue: [], seq: 0,
     sending: false, offline: false, fatal: null, retryMs: 300, view: { s: 1, ox: 0, oy: 0 },
     images: new Map(), magOn: true, overlays: true, mouse: null, drag: null, live: null, message: "",
-    needAssist: false, nSaved: 0,
+    auto: new Map(), nSaved: 0,
   };
 
   // -- records ------------------------------------------------------------------
@@ -115,19 +115,6 @@
       showSaveStatus();
       render();
     }
-    if (S.needAssist) { S.needAssist = false; fetchAssist(frame()); }
-  }
-
-  async function fetchAssist(f) {
-    if (S.queue.length || S.sending) { S.needAssist = true; return; }  // predictions need saved points
-    try {
-      const resp = await api(`/api/assist/${f}`);
-      if (!resp.ok) return;
-      const data = await resp.json();
-      S.assist.set(f, data);
-      if (data.auto_status) S.autoStatus = data.auto_status;
-      if (f === frame()) render();
-    } catch (e) { /* offline: no proposals */ }
   }
 
   async function pollState() {
@@ -135,14 +122,44 @@
       const resp = await api("/api/state");
       if (resp.ok) {
         const st = await resp.json();
-        S.autoQuality = st.auto_quality || {};
-        const was = S.autoStatus;
-        S.autoStatus = st.auto_status;
-        if (was !== S.autoStatus) { S.assist.clear(); fetchAssist(frame()); }
-        renderStrip();
+        takeAuto(st);
+        render();
       }
     } catch (e) { /* retry later */ }
     if (S.autoStatus === "running" || S.autoStatus === "not started") setTimeout(pollState, 2000);
+  }
+
+  function takeAuto(st) {
+    S.autoQuality = st.auto_quality || {};
+    S.autoStatus = st.auto_status;
+    S.auto = new Map(Object.entries(st.auto || {}).map(([f, r]) => [Number(f), r]));
+  }
+
+  // Linear extrapolation of each point from the two nearest earlier frames that have it
+  // (one earlier frame: it stays put): the page's copy of PickState.predict, so that
+  // predictions follow every click at once, also while the server is unreachable.
+  function predict(f) {
+    const i = S.frames.indexOf(f);
+    const out = emptyRec();
+    let any = false;
+    for (const k of SLOTS) {
+      const known = [];
+      for (let j = i - 1; j >= 0 && known.length < 2; j--) {
+        const r = S.records.get(S.frames[j]);
+        if (r && r[k]) known.push([S.frames[j], r[k]]);
+      }
+      if (!known.length) continue;
+      const [f1, p1] = known[0];
+      let xy = p1;
+      if (known.length === 2) {
+        const [f0, p0] = known[1];
+        const t = (f - f1) / (f1 - f0);
+        xy = [p1[0] + t * (p1[0] - p0[0]), p1[1] + t * (p1[1] - p0[1])];
+      }
+      out[k] = [Math.min(Math.max(xy[0], -0.5), S.session.width - 0.5), Math.min(Math.max(xy[1], -0.5), S.session.height - 0.5)];
+      any = true;
+    }
+    return any ? out : null;
   }
 
   // -- changes (everything goes through commit, so everything can be undone) -----------------
@@ -155,7 +172,6 @@
     S.undo.push({ frame: f, before, after });
     S.redo = [];
     applyRec(f, after);
-    S.assist.clear();  // predictions depend on the points
     enqueue(f, after);
     persistHistory();
     render();
@@ -166,7 +182,6 @@
     if (!c) { say("nothing to undo"); return; }
     applyRec(c.frame, c.before);
     S.redo.push(c);
-    S.assist.clear();
     enqueue(c.frame, c.before);
     if (c.frame !== frame()) goto(S.frames.indexOf(c.frame)); else render();
     persistHistory();
@@ -177,7 +192,6 @@
     if (!c) { say("nothing to redo"); return; }
     applyRec(c.frame, c.after);
     S.undo.push(c);
-    S.assist.clear();
     enqueue(c.frame, c.after);
     if (c.frame !== frame()) goto(S.frames.indexOf(c.frame)); else render();
     persistHistory();
@@ -185,11 +199,10 @@
   }
 
   function proposal(f) {
-    const a = S.assist.get(f);
-    if (!a) return null;
-    if (a.auto && SLOTS.some((k) => a.auto[k])) return { kind: "auto", rec: a.auto };
-    if (a.predicted) return { kind: "predicted", rec: a.predicted };
-    return null;
+    const a = S.auto.get(f);
+    if (a && SLOTS.some((k) => a[k])) return { kind: "auto", rec: a };
+    const p = predict(f);
+    return p ? { kind: "predicted", rec: p } : null;
   }
 
   function placeClick(xy) {
@@ -259,7 +272,6 @@
     S.selected = null;
     S.live = null;
     persistHistory();
-    fetchAssist(frame());
     for (const d of [1, 2, -1]) {  // prefetch the neighbours in the current view
       const j = S.idx + d;
       if (j >= 0 && j < S.frames.length) getImage(S.frames[j], view());
@@ -368,7 +380,8 @@
       ctx.drawImage(img, ox, oy, S.session.width * s, S.session.height * s);
     } else {
       ctx.fillStyle = "#888"; ctx.font = "16px sans-serif";
-      ctx.fillText(img.failed ? `could not load frame ${f} (${view()})` : `loading frame ${f}…`, 20, 30);
+      ctx.fillText(img.failed ? `could not load frame ${f} (${view()})`
+        : `loading frame ${f}${view() === "background" ? " (the first background view computes the background)" : ""}…`, 20, 30);
     }
     const rec = S.live || getRec(f);
     const p = S.overlays ? proposal(f) : null;
@@ -401,7 +414,14 @@
       mctx.drawImage(img, 0, 0, S.session.width, S.session.height,
         -u0 * z, -v0 * z, S.session.width * z, S.session.height * z);
     }
-    drawMarkers(mctx, rec, (x, y) => [half + (x - xi) * z, half + (y - yi) * z], { selected: S.selected });
+    const mmap = (x, y) => [half + (x - xi) * z, half + (y - yi) * z];
+    const p = S.overlays ? proposal(frame()) : null;
+    if (p && !isComplete(rec)) {
+      const missing = emptyRec();
+      for (const k of SLOTS) if (!rec[k] && p.rec[k]) missing[k] = p.rec[k];
+      drawMarkers(mctx, missing, mmap, { hollow: true });
+    }
+    if (S.overlays) drawMarkers(mctx, rec, mmap, { selected: S.selected });
     mctx.strokeStyle = "#ff0"; mctx.lineWidth = 1;
     mctx.beginPath(); mctx.moveTo(half, 0); mctx.lineTo(half, half - 5); mctx.moveTo(half, half + 5); mctx.lineTo(half, size);
     mctx.moveTo(0, half); mctx.lineTo(half - 5, half); mctx.moveTo(half + 5, half); mctx.lineTo(size, half); mctx.stroke();
@@ -434,6 +454,8 @@
     const p = proposal(f);
     let assist = "";
     if (p && slot) assist = p.kind === "auto" ? "auto proposal shown: Space accepts, drag corrects" : "prediction from earlier frames shown: Space accepts, drag corrects";
+    if (S.autoStatus === "running") assist += "  (finding auto proposals…)";
+    else if (/^(failed|unavailable)/.test(S.autoStatus || "")) assist += `  (no auto proposals: ${S.autoStatus})`;
     if (lowQuality(f)) assist += `  ⚠ low auto quality (${(+S.autoQuality[String(f)]).toFixed(2)}): check this frame`;
     $("assist-text").textContent = assist;
     showSaveStatus();
@@ -463,8 +485,8 @@
   function showSaveStatus() {
     const el = $("save-status");
     const n = S.queue.length;
-    if (S.fatal) { el.className = "unsaved"; el.textContent = `${n} unsaved: server restarted`; showBanner(S.fatal); return; }
-    if (n && S.offline) { el.className = "unsaved"; el.textContent = `${n} unsaved: server unreachable, retrying`; return; }
+    if (S.fatal) { el.className = "unsaved"; el.textContent = `${n} unsaved · server restarted`; showBanner(S.fatal); return; }
+    if (n && S.offline) { el.className = "unsaved"; el.textContent = `${n} unsaved · retrying`; el.title = "the server is unreachable; changes wait in this browser and are sent when it is back"; return; }
     if (n || S.sending) { el.className = "saving"; el.textContent = "saving…"; return; }
     el.className = "saved"; el.textContent = "saved";
   }
@@ -641,8 +663,7 @@
     const st = await resp.json();
     S.records = new Map(Object.entries(st.records).map(([f, r]) => [Number(f), r]));
     for (const q of S.queue) applyRec(q.frame, q.record);  // still unsent: show them anyway
-    S.autoQuality = st.auto_quality || {};
-    S.autoStatus = st.auto_status;
+    takeAuto(st);
     const saved = sessionStorage.getItem(key("frame"));
     let idx = saved === null ? -1 : S.frames.indexOf(Number(saved));
     if (idx < 0) idx = S.frames.findIndex((f) => !isDone(f));
@@ -657,6 +678,7 @@
   }
 
   // for tests and the curious: the state and the coordinate maps
-  window.fishtrackPicker = { S, toImg, toScr, getRec, frame: () => frame(), flush, render };
+  const imageLoaded = () => { const img = getImage(frame(), view()); return img.complete && img.naturalWidth > 0; };
+  window.fishtrackPicker = { S, toImg, toScr, getRec, frame: () => frame(), flush, render, imageLoaded };
   start();
 })();
