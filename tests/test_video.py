@@ -228,6 +228,24 @@ def test_cut_through_a_frame_gives_exactly_the_whole_frames_before_it(videos, tm
     np.testing.assert_array_equal(frames[19][1], intact.read_frame(19))
 
 
+@pytest.mark.filterwarnings("ignore:.*decoding stopped at frame 39")
+def test_dropped_frame_in_avi_is_named_in_a_warning(videos, tmp_path):
+    # a capture that dropped frame 10 writes a zero-size chunk there (here: size 0 plus a
+    # JUNK chunk over the old data, offsets unchanged); FFmpeg skips it, so decoded frame
+    # 10 shows the code 11 and is stamped 440 ms, not 400 ms
+    d = bytearray(videos["mjpg"].read_bytes())
+    start, size = _video_chunks(bytes(d))[10]
+    d[start + 4:start + 8] = struct.pack("<I", 0)
+    d[start + 8:start + 16] = b"JUNK" + struct.pack("<I", size - 8)
+    path = tmp_path / "dropped.avi"
+    path.write_bytes(bytes(d))
+    with open_video(path) as v:
+        with pytest.warns(UserWarning, match=r"decoded frame 10 is stamped 440.0 ms, but at 25 frames/s it "
+                                             r"should be 400.0 ms; the file skips \(dropped\) frames"):
+            codes = [read_code(f) for _, f in v.iter_frames()]
+    assert codes == list(range(10)) + list(range(11, N_FRAMES))
+
+
 def test_damaged_frame_mid_file_stops_there(videos, tmp_path):
     d = bytearray(videos["mjpg"].read_bytes())
     chunks, i = [], d.find(b"movi")
