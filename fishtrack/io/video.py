@@ -46,6 +46,13 @@ import numpy as np
 
 from fishtrack.errors import UsageError, VideoError
 
+# fishtrack reports decoding problems itself, one line each; OpenCV's own ERROR lines
+# ("Could not find decoder ...") would break that on stderr.
+try:
+    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
+except AttributeError:  # pragma: no cover - older OpenCV builds
+    pass
+
 IMAGE_EXTENSIONS = (".tif", ".tiff", ".png", ".jpg", ".jpeg", ".bmp")
 
 # MATLAB rgb2gray: the luminance row of the inverse NTSC (YIQ) matrix, as rgb2gray.m
@@ -278,6 +285,10 @@ class Video:
         self._container_n_frames = int(claimed) if np.isfinite(claimed) and 0 < claimed < 2**31 else -1
         fps = float(cap.get(cv2.CAP_PROP_FPS) or 0.0)
         self._container_fps = fps if fps > 0 and np.isfinite(fps) else float("nan")
+        self._check_avi_header()
+        if self._fps_override is None and np.isfinite(self._container_fps) and not 1 <= self._container_fps <= 1e4:
+            warnings.warn(f"'{path}': its container reports {self._container_fps:g} frames/s, outside 1 to 10000; "
+                          f"the header may be damaged; give --fps")
         fourcc = int(cap.get(cv2.CAP_PROP_FOURCC) or 0)
         # FourCC 0 is an uncompressed (BI_RGB) AVI
         self._codec = ("".join(chr((fourcc >> 8 * i) & 0xFF) for i in range(4)).strip("\x00 ")
@@ -292,6 +303,23 @@ class Video:
         self._is_color = _is_color(first)
         self._pending = first  # keep the decoded first frame for the first read
         self.kind = "video"
+
+    def _check_avi_header(self):
+        """Refuse an AVI whose RIFF header is damaged; warn when its two frame rates disagree.
+
+        FFmpeg opens an AVI with a damaged RIFF signature as a bare stream, at a guessed
+        25 frames/s and with no frame count: every time and speed would be silently wrong.
+        """
+        problem, rates = _avi_header_check(self.source)
+        if problem:
+            self.close()
+            raise VideoError(problem)
+        if rates and self._fps_override is None:
+            stream_fps, main_fps = rates
+            if abs(stream_fps - main_fps) > 0.01 * max(stream_fps, main_fps):
+                warnings.warn(f"'{self.source}': its AVI header gives two frame rates, {stream_fps:g} (stream "
+                              f"header) and {main_fps:g} (main header); the header may be damaged; using "
+                              f"{self._container_fps:g}; give --fps if that is wrong")
 
     def _open_capture(self):
         cap = cv2.VideoCapture(self.source, cv2.CAP_FFMPEG)
@@ -575,6 +603,41 @@ class Video:
             self.close()
         except Exception:
             pass
+
+
+def _avi_header_check(path) -> tuple[str | None, tuple[float, float] | None]:
+    """(problem, (stream_fps, main_fps)) of an AVI file (None, None for other files).
+
+    `problem` is a one-line message when the RIFF/AVI signature is damaged; the rates
+    are the stream header's ``dwRate / dwScale`` and the main header's
+    ``1e6 / dwMicroSecPerFrame`` (None when the header cannot be parsed).
+    """
+    import struct
+
+    try:
+        with open(path, "rb") as f:
+            head = f.read(4096)
+    except OSError:
+        return None, None
+    # 'RIFF' + size + 'AVI ': a signature with a few bytes changed is a damaged AVI (another
+    # container merely named .avi shares none of them and is left to FFmpeg)
+    matches = sum(x == y for x, y in zip(head[:4] + head[8:12], b"RIFFAVI "))
+    if 5 <= matches < 8:
+        return (f"'{path}' has a damaged AVI header (it begins {head[:12]!r}; expected b'RIFF', a size and "
+                f"b'AVI '); FFmpeg could only guess its frame rate and length"), None
+    if matches < 8:
+        return None, None
+    try:
+        if head[24:28] != b"avih":
+            return None, None
+        us_per_frame = struct.unpack("<I", head[32:36])[0]
+        i = head.index(b"strh")
+        scale, rate = struct.unpack("<II", head[i + 28:i + 36])
+    except (ValueError, struct.error):
+        return None, None
+    if not (us_per_frame and scale and rate):
+        return None, None
+    return None, (rate / scale, 1e6 / us_per_frame)
 
 
 def _avi_cut_short(path) -> bool:
