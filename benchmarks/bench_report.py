@@ -55,17 +55,20 @@ def main():
     }
     times = {}
     for name, kwargs in variants.items():
-        best = float("inf")
+        best, best_cpu = float("inf"), float("inf")
         for _ in range(args.repeat):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             report.write_trial_report(work / "out", points=points, kinematics=kinematics, summary=summary,
                                       config=summary.get("config", {}), video_info=info, **kwargs)
             best = min(best, time.perf_counter() - t0)
-        times[name] = best
-    base = times["default (300 dpi, video background)"]
-    print(f"report for a {len(kinematics)}-frame trial, one core, best of {args.repeat}:")
-    for name, t in times.items():
-        print(f"  {name:38s} {t:6.2f} s   x{t / base:.2f}")
+            best_cpu = min(best_cpu, time.process_time() - c0)
+        times[name] = best, best_cpu
+    base, base_cpu = times["default (300 dpi, video background)"]
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"report for a {len(kinematics)}-frame trial, one core, best of {args.repeat} (load average {load:.1f}):")
+    print(f"  {'variant':38s} {'wall':>8s} {'CPU':>8s}   CPU ratio")
+    for name, (t, c) in times.items():
+        print(f"  {name:38s} {t:6.2f} s {c:6.2f} s   x{c / base_cpu:.2f}")
     size = sum(p.stat().st_size for p in (work / "out" / "figures").glob("*.png"))
     print(f"  PNG figures: {size / 1e6:.1f} MB in total")
 

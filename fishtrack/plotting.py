@@ -124,8 +124,10 @@ def _per_keypoint_plot(kinematics, templates, *, ylabel, title, what, scale=1.0,
     for key, column in present.items():
         # the mid body wide and underneath, so head or tail lines on top of it stay visible
         wide = mid_under and key == "mid" and len(present) > 1
+        dashed = mid_under and key == "tail"  # head and tail may coincide too: both stay visible
         ax.plot(t, _values(kinematics, column) * scale, color=KEYPOINT_COLORS[key], label=KEYPOINT_LABELS[key],
-                linewidth=3.0 if wide else 1.4, zorder=1.9 if wide else 2.1, alpha=0.8 if wide else 1.0)
+                linewidth=3.5 if wide else 1.4, zorder=1.9 if wide else 2.1, alpha=0.45 if wide else 1.0,
+                linestyle="--" if dashed else "-")
     ax.set_xlabel("Time [s]")
     ax.set_ylabel(ylabel)
     ax.set_title(title)
