@@ -21,6 +21,17 @@ from fishtrack.errors import OutputError, PointsError
 from fishtrack.schema import POINT_COLUMNS, POINT_COORD_COLUMNS, POINT_SOURCES
 
 
+def _read_umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+# Read once at import: os.umask is process-wide, so reading it later could race with
+# file creation in other threads (the picker's server is threaded).
+_UMASK = _read_umask()
+
+
 @contextlib.contextmanager
 def atomic_write(path, mode="w", **open_kwargs):
     """Open a temporary file beside `path`; on success rename it over `path`.
@@ -34,6 +45,8 @@ def atomic_write(path, mode="w", **open_kwargs):
     except OSError as exc:
         raise OutputError(f"cannot write '{path}': {exc.strerror or exc}") from exc
     try:
+        # mkstemp makes the file private (0600); give it the mode a plain open() would.
+        os.chmod(tmp, 0o666 & ~_UMASK)
         with os.fdopen(fd, mode, **open_kwargs) as f:
             yield f
             f.flush()
