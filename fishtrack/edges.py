@@ -22,7 +22,7 @@ The rule (``variant='2009'``, the default)
 3. ``b = imfilter(a, op, 'replicate')``: correlation (the kernel is symmetric, so also
    convolution), the image extended by repeating its border pixels.
    Values of ``b`` within floating-point rounding of zero (`rounding_floor`, about
-   1e-14 for sigma 2 and a [0, 1] image) are set to exactly 0: that is what exact
+   7e-14 for sigma 2 and a [0, 1] image) are set to exactly 0: that is what exact
    arithmetic gives on flat patches. Without it the sign of rounding noise decides edges
    beside every clean step (MATLAB's own output there depends on its rounding, in
    single precision); on camera frames, where ``|b|`` is about 1e-3, it changes nothing.
@@ -45,6 +45,12 @@ the interior pixels only. Everything else is identical.
 Precision: fishtrack filters in float64. MATLAB 2009+ converts integer images with
 ``im2single`` and filters in single precision; the two differ by rounding only, which
 can flip a pixel only when ``|b(p) - b(q)|`` lies within about 1e-7 relative of ``T``.
+
+References
+----------
+MATLAB Image Processing Toolbox ``edge.m`` (revision 5.26.4.8, 2009; the 'log' branch
+and its zero-crossing search) and ``fspecial.m`` ('log'); D. Marr and E. Hildreth,
+"Theory of edge detection", Proc. R. Soc. Lond. B 207 (1980) 187-217.
 """
 from __future__ import annotations
 
