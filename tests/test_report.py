@@ -372,3 +372,43 @@ def test_cli_report(tmp_path, monkeypatch, capsys):
     assert bad.returncode == 1
     lines = bad.stderr.strip().splitlines()
     assert len(lines) == 1 and "no such trial folder" in lines[0] and "Traceback" not in bad.stderr
+
+
+def test_gappy_trial_without_frequency_still_reports(tmp_path):
+    kin, pts = circle_trial(60, extra=False)
+    value_cols = [c for c in kin.columns if c not in ("frame", "time_s")]
+    kin.loc[20:29, value_cols] = np.nan  # ten frames lost
+    pts.loc[20:29, ["head_x_px", "head_y_px", "mid_x_px", "mid_y_px", "tail_x_px", "tail_y_px"]] = np.nan
+    summary = circle_summary(60, tail_beat_hz=None, n_frames_missing=10)
+    path = report.write_trial_report(tmp_path, points=pts, kinematics=kin, summary=summary, config={},
+                                     dpi=FAST_DPI)
+    page = parse(path)
+    assert page.rows["tail_beat_hz"].strip() == "n/a" and page.rows["n_frames_missing"].strip() == "10"
+    assert "the tail-beat frequency could not be determined" in path.read_text(encoding="utf-8")
+    assert len(page.imgs) == 6
+
+
+def test_names_and_values_are_html_escaped(tmp_path):
+    kin, pts = circle_trial(30, extra=False)
+    summary = circle_summary(30, trial_name="<script>alert(1)</script>", note="a & b")
+    path = report.write_trial_report(tmp_path, points=pts, kinematics=kin, summary=summary, config={},
+                                     dpi=FAST_DPI)
+    text = path.read_text(encoding="utf-8")
+    assert "<script>" not in text and "&lt;script&gt;alert(1)&lt;/script&gt;" in text
+    assert parse(path).rows["note"] == "a & b"
+
+
+def test_summary_trial_without_kinematics_is_a_row_but_no_line(tmp_path):
+    d = tmp_path / "nokin"
+    write_json(circle_summary(30, bias=0.5), d / "summary.json")
+    d2, _ = _write_trial_dir(tmp_path, "withkin", 1.0, 0.4)
+    report.write_summary_report([d, d2], tmp_path / "S.html")
+    table = pd.read_csv(tmp_path / "S.csv")
+    assert list(table["trial"]) == ["nokin", "withkin"] and table["bias"].tolist() == [0.5, 1.0]
+
+
+def test_summary_json_that_is_not_an_object_is_a_failure(tmp_path):
+    d = tmp_path / "list"
+    write_text("[1, 2]\n", d / "summary.json")
+    report.write_summary_report([d], tmp_path / "S.html")
+    assert "holds a list; expected an object" in (tmp_path / "S.html").read_text()
