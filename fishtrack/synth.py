@@ -84,7 +84,8 @@ class SynthScene:
         ``body_length_m`` (snout to the middle of the fin's trailing edge),
         ``body_width_m`` (widest cross-section, at ``widest_at`` body lengths from the
         snout), ``peduncle_at`` / ``peduncle_width_frac`` (narrowest point, fraction of
-        the width), ``fin`` in {'forked', 'truncated', 'none'}, ``fin_span_frac``
+        the width), ``taper_power`` (half-width ``cos(pi/2 v)^p`` from the widest point to
+        the peduncle: smaller is plumper), ``fin`` in {'forked', 'truncated', 'none'}, ``fin_span_frac``
         (span / body width), ``fork_depth_bl``, ``fin_alpha`` (opacity of the fin).
     Colour
         ``polarity`` picks default colours; ``background_rgb``, ``fish_rgb``,
@@ -135,6 +136,7 @@ class SynthScene:
     widest_at: float = 0.25
     peduncle_at: float = 0.84
     peduncle_width_frac: float = 0.14
+    taper_power: float = 2.0
     fin: str = "forked"
     fin_span_frac: float = 0.9
     fork_depth_bl: float = 0.04
@@ -212,6 +214,12 @@ PRESETS: dict[str, SynthScene] = {
     "still": SynthScene(still_s=1.0, n_frames=120),
     "shift": SynthScene(path="arc", n_frames=90, turn_radius_m=0.5, camera_shift_px=3.0, n_debris=3,
                         gradient=0.2),
+    "trout": SynthScene(width_px=480, height_px=320, n_frames=90, body_length_m=0.42, widest_at=0.2,
+                        peduncle_at=0.86, peduncle_width_frac=0.2, taper_power=1.2, fin_span_frac=0.6,
+                        fork_depth_bl=0.03,
+                        wavelength_bl=1.2, amp_c0=0.02, amp_c1=-0.06, amp_c2=0.12, tail_beat_hz=3.0,
+                        speed_m_per_s=0.15, background_rgb=(235, 235, 235), fish_rgb=(28, 28, 28),
+                        n_debris=15, debris_radius_px=1.5, noise_std=3.0, heading0_deg=-5.0),
     "dv": SynthScene(width_px=720, height_px=480, fps=29.97, pixel_aspect=10 / 11, n_frames=90,
                      heading0_deg=40.0, noise_std=2.0),
     "from-model": SynthScene(path="arrays", width_px=400, height_px=300, n_frames=300, heading0_deg=0.0),
@@ -338,6 +346,8 @@ def validate_scene(scene: SynthScene, *, need_trajectory: bool = True) -> SynthS
         bad("widest_at", "a fraction of body length in [0.05, 0.6]")
     if not scene.widest_at + 0.1 <= scene.peduncle_at <= 0.97:
         bad("peduncle_at", f"a fraction in [widest_at + 0.1, 0.97] = [{scene.widest_at + 0.1:.2f}, 0.97]")
+    if not 0.25 <= scene.taper_power <= 8:
+        bad("taper_power", "a number in [0.25, 8]")
     if not 0 < scene.peduncle_width_frac < 1:
         bad("peduncle_width_frac", "a fraction in (0, 1)")
     if not 0 <= scene.fin_span_frac <= 3:
@@ -529,7 +539,7 @@ def _half_width_profile(scene: SynthScene, u):
     out[head] = np.sqrt(np.clip(1 - ((a - u[head]) / a) ** 2, 0, 1))
     mid = (u > a) & (u <= p)
     v = (u[mid] - a) / (p - a)
-    out[mid] = pw + (1 - pw) * np.cos(0.5 * np.pi * v) ** 2
+    out[mid] = pw + (1 - pw) * np.cos(0.5 * np.pi * v) ** scene.taper_power
     tail = u > p
     if scene.fin == "none":
         out[tail] = pw * np.clip(1 - (u[tail] - p) / (1 - p), 0, 1) ** 0.5 + 0.0
