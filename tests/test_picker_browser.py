@@ -14,7 +14,6 @@ import socket
 import subprocess
 import sys
 import threading
-import time
 from pathlib import Path
 
 import cv2
@@ -118,8 +117,6 @@ def find_marks(page) -> tuple[dict, float]:
     page.keyboard.press("h")
     page.wait_for_timeout(50)
     png = page.locator("#canvas").screenshot()
-    if os.environ.get("PICKER_DEBUG_SHOT"):
-        Path(os.environ["PICKER_DEBUG_SHOT"]).write_bytes(png)
     page.keyboard.press("h")
     shot = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)[..., ::-1].astype(int)
     found, sizes = {}, []
@@ -323,4 +320,58 @@ def test_killed_server_loses_nothing_and_a_restart_resumes(page, video, tmp_path
         if proc.poll() is None:
             proc.kill()
             proc.wait(10)
-        time.sleep(0)
+
+
+def test_accept_drag_copy_delete_and_next_unlabelled_on_a_tracked_fish(page, lossless_video, tmp_path):
+    """Space accepts the tracker's proposal, dragging a proposal corrects it, C copies the
+    previous frame, Delete clears a point, N jumps to the next frame without all points."""
+    srv = start_picker(lossless_video.path, tmp_path / "p.csv", selection=SelectionConfig(step=6), port=0)
+    thread = threading.Thread(target=srv.serve, daemon=True)
+    thread.start()
+    try:
+        open_page(page, srv.url)
+        page.wait_for_function("() => window.fishtrackPicker.S.autoStatus === 'done'", timeout=60000)
+        auto = page.evaluate("() => Object.fromEntries([...window.fishtrackPicker.S.auto])")
+        assert "0" in auto and "6" in auto
+        page.keyboard.press("Space")  # frame 0: accept as proposed
+        assert label(page, "frame-label") == "frame 6 (2 of 10)"
+
+        # frame 6: drag the proposed head 30 screen px right and 20 down
+        s = page.evaluate("() => window.fishtrackPicker.S.view.s")
+        hx, hy = page.evaluate(f"() => window.fishtrackPicker.toScr({auto['6']['head'][0]}, {auto['6']['head'][1]})")
+        box = canvas_box(page)
+        page.mouse.move(box["x"] + hx, box["y"] + hy)
+        page.mouse.down()
+        page.mouse.move(box["x"] + hx + 30, box["y"] + hy + 20, steps=6)
+        page.mouse.up()
+        page.keyboard.press("Space")  # the dragged frame is complete: Space goes on
+        assert label(page, "frame-label") == "frame 12 (3 of 10)"
+        page.keyboard.press("c")  # frame 12 <- frame 6's points
+        page.keyboard.press("Delete")  # clears the last point (tail)
+        assert "TAIL" in label(page, "prompt")
+        page.keyboard.press("f")
+        page.keyboard.press("f")
+        page.keyboard.press("n")  # from frame 24: the next frame without all points is 30
+        assert label(page, "frame-label") == "frame 30 (6 of 10)"
+        page.keyboard.press("b")
+        page.keyboard.press("b")
+        page.keyboard.press("b")
+        page.keyboard.press("n")  # from frame 12: frame 12 itself is unfinished, the next is 18
+        assert label(page, "frame-label") == "frame 18 (4 of 10)"
+        wait_saved(page)
+        df = read_points(tmp_path / "p.csv")
+        for slot in SLOTS:
+            for axis, i in (("x", 0), ("y", 1)):
+                assert df.loc[0, f"{slot}_{axis}_px"] == pytest.approx(auto["0"][slot][i], abs=1e-5)
+        # the drag moved the head by the screen offset over the zoom, the rest stayed as proposed
+        assert df.loc[6, "head_x_px"] == pytest.approx(auto["6"]["head"][0] + 30 / s, abs=1.0 / s)
+        assert df.loc[6, "head_y_px"] == pytest.approx(auto["6"]["head"][1] + 20 / s, abs=1.0 / s)
+        assert df.loc[6, "tail_x_px"] == pytest.approx(auto["6"]["tail"][0], abs=1e-5)
+        for column in ("width1_x_px", "width1_y_px", "width2_x_px", "width2_y_px", "head_x_px", "head_y_px"):
+            assert df.loc[12, column] == df.loc[6, column]  # copied
+        assert np.isnan(df.loc[12, "tail_x_px"])  # deleted
+        assert (df.loc[[0, 6, 12], "source"] == "manual").all()
+        assert label(page, "progress") == "2 / 10 frames done"
+    finally:
+        srv.shutdown()
+        thread.join(5)

@@ -221,6 +221,41 @@ def test_assist_predicts_linearly_from_earlier_frames(server):
     assert data["predicted"]["width1"] is None
 
 
+def test_auto_proposals_come_from_the_tracker_and_mark_low_quality(lossless_video, tmp_path):
+    """On a synthetic fish with exact truth: proposals near the true points, qualities in [0, 1]."""
+    import time
+
+    srv = start_picker(lossless_video.path, tmp_path / "p.csv", selection=SelectionConfig(step=6), port=0)
+    thread = threading.Thread(target=srv.serve, daemon=True)
+    thread.start()
+    try:
+        get(srv, "/api/session")  # starts the proposals
+        deadline = time.monotonic() + 60
+        while json.loads(get(srv, "/api/state")[2])["auto_status"] == "running" and time.monotonic() < deadline:
+            time.sleep(0.2)
+        state = json.loads(get(srv, "/api/state")[2])
+        assert state["auto_status"] == "done"
+        truth = lossless_video.truth.set_index("frame")
+        assert set(state["auto"]) and set(map(int, state["auto"])) <= set(range(0, 60, 6))
+        errors = []
+        for f, rec in state["auto"].items():
+            t = truth.loc[int(f)]
+            if rec["head"] is not None:
+                errors.append(np.hypot(rec["head"][0] - t.head_x_px, rec["head"][1] - t.head_y_px))
+            mid = ((rec["width1"][0] + rec["width2"][0]) / 2, (rec["width1"][1] + rec["width2"][1]) / 2)
+            body_px = np.hypot(t.head_x_px - t.tail_x_px, t.head_y_px - t.tail_y_px)
+            # the proposal is on this fish (where along the body its widest point lies is the tracker's business)
+            assert np.hypot(mid[0] - t.mid_x_px, mid[1] - t.mid_y_px) < 0.25 * body_px
+        assert errors and np.median(errors) < 3.0
+        assert all(0.0 <= q <= 1.0 for q in state["auto_quality"].values())
+        assist = json.loads(get(srv, "/api/assist/6")[2])
+        assert assist["auto"] == state["auto"]["6"]
+        assert state["done"] == 0  # proposals are not points until a person accepts them
+    finally:
+        srv.shutdown()
+        thread.join(5)
+
+
 # -- resume and refusal ------------------------------------------------------------------------
 def test_reopening_resumes_the_saved_points(video, tmp_path):
     points = tmp_path / "p.csv"
