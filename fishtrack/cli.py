@@ -127,7 +127,7 @@ def _threshold(text):
 def _cmd_info(args):
     from fishtrack import pipeline
 
-    info = pipeline.run_info(args.video, fps=args.fps)
+    info = pipeline.run_info(args.video, fps=args.fps, field=args.field)
     if args.json:
         # NaN (no frame rate for an image sequence without --fps) as JSON null
         values = {k: None if isinstance(v, float) and v != v else v for k, v in info.to_dict().items()}
@@ -142,6 +142,8 @@ def _add_info(sub):
     p.add_argument("video")
     p.add_argument("--fps", type=float, default=None, help="frame rate, overriding the container's")
     p.add_argument("--json", action="store_true", help="print JSON")
+    p.add_argument("--field", choices=("top", "bottom"), default=None,
+                   help="describe one field of interlaced video (rows 0,2,4,... or 1,3,5,...: half the height)")
     p.set_defaults(func=_cmd_info)
 
 
@@ -152,7 +154,7 @@ def _cmd_edges(args):
         raise UsageError(f"--sigma must be positive, but got {args.sigma}")
     pipeline.run_edges(args.video, frame_idx=args.frame, out=args.out, sigma=args.sigma,
                        threshold=args.threshold, fps=args.fps, trajectory_map=args.trajectory_map,
-                       selection=_selection(args) if args.trajectory_map else None)
+                       selection=_selection(args) if args.trajectory_map else None, field=args.field)
 
 
 def _add_edges(sub):
@@ -164,6 +166,8 @@ def _add_edges(sub):
     p.add_argument("--threshold", type=_threshold, default=None, help="'auto' (default) or a value")
     p.add_argument("--trajectory-map", action="store_true",
                    help="sum the edge maps of the selected frames (the 2007 imlincomb map) instead of one frame")
+    p.add_argument("--field", choices=("top", "bottom"), default=None,
+                   help="use one field of interlaced video (rows 0,2,4,... or 1,3,5,...: half the height)")
     _add_selection(p)
     p.set_defaults(func=_cmd_edges)
 

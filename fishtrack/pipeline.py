@@ -16,15 +16,16 @@ from fishtrack.io.video import VideoInfo, open_video
 
 
 # == info =============================================================================
-def run_info(video, *, fps=None) -> VideoInfo:
+def run_info(video, *, fps=None, field=None) -> VideoInfo:
     """`VideoInfo` of a video or image sequence, its frame count found by decoding."""
-    with open_video(video, fps=fps) as v:
+    with open_video(video, fps=fps, field=field) as v:
         return v.info(exact=True)
 
 
 # == edges (LoG) ========================================================================
 def run_edges(video, *, frame_idx: int, out, sigma: float = 2.0, threshold=None, fps=None,
-              trajectory_map: bool = False, selection: SelectionConfig | None = None) -> Path:
+              trajectory_map: bool = False, selection: SelectionConfig | None = None,
+              field: str | None = None) -> Path:
     """MATLAB ``edge(I, 'log')`` of one frame, or the 2007 trajectory map, as a PNG.
 
     One frame: edges white (255) on black (0). The 2007 script displayed
@@ -39,7 +40,8 @@ def run_edges(video, *, frame_idx: int, out, sigma: float = 2.0, threshold=None,
     from fishtrack.io.video import rgb_to_gray, write_image
 
     sigma = edges_mod._check_sigma(sigma)
-    with open_video(video, fps=fps if selection is None or selection.fps is None else selection.fps) as v:
+    with open_video(video, fps=fps if selection is None or selection.fps is None else selection.fps,
+                    field=field) as v:
         if trajectory_map:
             sel = selection or SelectionConfig()
             maps = (edges_mod.log_edges(rgb_to_gray(frame), sigma=sigma, threshold=threshold)[0]

@@ -138,6 +138,24 @@ def test_edges_trajectory_map(files, tmp_path):
     np.testing.assert_array_equal(png, expected)
 
 
+def test_field_option_halves_the_height(files, tmp_path):
+    # a step whose column differs between the two fields: top rows at 20, bottom rows at 50
+    frame = np.full((H, W, 3), 40, np.uint8)
+    frame[0::2, 20:] = 210
+    frame[1::2, 50:] = 210
+    video = write_video(tmp_path / "inter.avi", [frame] * 3, fps=30, codec="ffv1")
+    info = json.loads(run("info", video, "--json", "--field", "bottom").stdout)
+    assert info["height"] == H // 2 and info["field"] == "bottom"
+    for field, col in (("top", 20), ("bottom", 50)):
+        out = tmp_path / f"{field}.png"
+        proc = run("edges", video, "--frame", 1, "--field", field, "--out", out)
+        assert proc.returncode == 0, proc.stderr
+        png = cv2.imread(str(out), cv2.IMREAD_UNCHANGED)
+        expected = np.zeros((H // 2, W), np.uint8)
+        expected[1:-1, col] = 255
+        np.testing.assert_array_equal(png, expected)
+
+
 def test_edges_end_clamp_warns(files, tmp_path):
     proc = run("edges", files["good"], "--trajectory-map", "--out", tmp_path / "m.png", "--end", 99)
     assert proc.returncode == 0, proc.stderr
