@@ -75,6 +75,7 @@ def main():
             page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
             page.goto(f"{base}/{trials[-1].name}/report.html", wait_until="load")
             page.screenshot(path=str(work / "trial.png"), full_page=False)
+            page.set_viewport_size({"width": 1280, "height": 800})
             page.goto(f"{base}/{summary.name}", wait_until="load")
             page.screenshot(path=str(work / "summary.png"), full_page=True)
             browser.close()

@@ -580,3 +580,38 @@ def plot_trial_trajectories(trials, *, from_origin: bool = True) -> Figure:
     if n_drawn:
         ax.legend(loc="best", fontsize="small")
     return fig
+
+
+def plot_trial_headings(trials, *, from_start: bool = True) -> Figure:
+    """Headings of several trials versus time on one figure (as the thesis's Figure 6.5).
+
+    Parameters
+    ----------
+    trials : sequence of (name, DataFrame)
+        Each table has ``time_s`` and ``heading_rad``.
+    from_start : bool
+        Subtract each trial's first finite heading, so turns of different trials compare.
+    """
+    fig = _new_figure()
+    ax = fig.add_subplot()
+    n_drawn = 0
+    for name, kinematics in trials:
+        if kinematics is None or not {"time_s", "heading_rad"} <= set(kinematics.columns):
+            continue
+        t, heading = _values(kinematics, "time_s"), np.degrees(_values(kinematics, "heading_rad"))
+        ok = np.isfinite(heading)
+        if not ok.any():
+            continue
+        if from_start:
+            heading = heading - heading[np.flatnonzero(ok)[0]]
+        ax.plot(t, heading, linewidth=1.5, label=str(name), linestyle=("-", "--", "-.", ":")[n_drawn % 4])
+        n_drawn += 1
+    if n_drawn == 0:
+        ax.text(0.5, 0.5, "no headings", transform=ax.transAxes, ha="center", va="center")
+    ax.set_xlabel("Time [s]")
+    ax.set_ylabel("Heading change [deg] (+ = left)" if from_start else "Heading [deg] (CCW from +x)")
+    ax.set_title("Headings")
+    ax.grid(True, alpha=0.4)
+    if n_drawn:
+        _legend_outside(ax)
+    return fig

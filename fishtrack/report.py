@@ -695,13 +695,18 @@ def write_summary_report(trial_dirs, out, *, failures=None, dpi: int = 300) -> P
     figure_html = "<p class=\"note\">No analysed trial has a kinematics table to draw.</p>"
     with_kin = [(t["name"], t["kinematics"]) for t in ok if t["kinematics"] is not None]
     if with_kin:
-        fig = plotting.plot_trial_trajectories(with_kin)
-        saved = save_figure(fig, out.parent / f"{out.stem}_figures" / "trajectories.png", dpi=dpi)
-        src = os.path.relpath(saved.png, out.parent).replace(os.sep, "/")
-        figure_html = (f"<figure id=\"fig-trajectories\" style=\"max-width: 900px\"><img src=\"{_esc(src)}\" "
-                       f"alt=\"Trajectories\" width=\"{saved.width_px}\" height=\"{saved.height_px}\">"
-                       "<figcaption><b>Trajectories.</b> Mid-body paths of all trials, each shifted to start at "
-                       "(0, 0) (dot); y up.</figcaption></figure>")
+        parts = []
+        for slug, title, caption, build in (
+                ("trajectories", "Trajectories", "Mid-body paths of all trials, each shifted to start at (0, 0) "
+                 "(dot); y up.", plotting.plot_trial_trajectories),
+                ("headings", "Headings", "Heading change since the first frame versus time, per trial "
+                 "(positive = left turn).", plotting.plot_trial_headings)):
+            saved = save_figure(build(with_kin), out.parent / f"{out.stem}_figures" / f"{slug}.png", dpi=dpi)
+            src = os.path.relpath(saved.png, out.parent).replace(os.sep, "/")
+            parts.append(f"<figure id=\"fig-{slug}\"><img src=\"{_esc(src)}\" alt=\"{title}\" "
+                         f"width=\"{saved.width_px}\" height=\"{saved.height_px}\">"
+                         f"<figcaption><b>{title}.</b> {caption}</figcaption></figure>")
+        figure_html = "<div class=\"figures\">" + "".join(parts) + "</div>"
 
     head = "".join(f"<th>{_esc(h)}</th>" for _, h, _ in SUMMARY_TABLE_COLUMNS)
     body_rows = []
@@ -729,7 +734,7 @@ def write_summary_report(trial_dirs, out, *, failures=None, dpi: int = 300) -> P
         f"{_esc(_dt.datetime.now(_dt.timezone.utc).strftime('%Y-%m-%d %H:%M UTC'))}. Bias, H1 and H2 as the "
         "thesis's Table 5.1; RMS error as its Table 5.2 (n/a: no model comparison ran).</p>\n"
         f"<h2>Trials</h2>\n{table_html}\n<p><a href=\"{_esc(csv_rel)}\">{_esc(csv_path.name)}</a> (this table as CSV)"
-        f"</p>\n{failed_html}\n<h2>Trajectories</h2>\n{figure_html}\n"
+        f"</p>\n{failed_html}\n<h2>Trajectories and headings</h2>\n{figure_html}\n"
     )
     return write_text(_page("fishtrack summary", body), out)
 

@@ -259,3 +259,12 @@ def test_trial_trajectories_start_at_origin():
     assert {"a", "b"} <= set(lines) and "no kinematics" not in lines
     np.testing.assert_allclose(lines["a"].get_xdata(), kin["mid_x_m"] - R_M, atol=1e-12)
     np.testing.assert_allclose(lines["b"].get_xdata(), lines["a"].get_xdata(), atol=1e-12)
+
+
+def test_trial_headings_from_start_in_degrees():
+    kin, _ = circle_trial()
+    ax = plotting.plot_trial_headings([("a", kin), ("none", None)]).axes[0]
+    lines = _lines_by_label(ax)
+    assert set(lines) == {"a"}
+    np.testing.assert_allclose(lines["a"].get_ydata(), np.degrees(U_M_PER_S / R_M * kin["time_s"]), atol=1e-9)
+    assert "[deg]" in ax.get_ylabel() and "[s]" in ax.get_xlabel()

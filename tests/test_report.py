@@ -323,7 +323,7 @@ def test_summary_report_table_csv_trajectories_and_failures(tmp_path):
     assert "no summary.json" in text and "worker died" in text
     assert "4 trials, 3 failed" in text
     page = parse(out)
-    assert page.imgs == ["SUMMARY_figures/trajectories.png"]
+    assert page.imgs == ["SUMMARY_figures/trajectories.png", "SUMMARY_figures/headings.png"]
     assert (tmp_path / "SUMMARY_figures" / "trajectories.png").read_bytes()[:4] == b"\x89PNG"
     assert "B0.0/report.html" in page.links and "SUMMARY.csv" in page.links
 

@@ -144,7 +144,7 @@ def test_summary_report_in_chromium(browser, serve, tmp_path):
     report.write_summary_report([*dirs, failed], tmp_path / "SUMMARY.html", dpi=100)
     page, problems = open_page(browser, serve(tmp_path) + "/SUMMARY.html")
     widths = image_widths(page)
-    assert len(widths) == 1 and widths[0][2] > 0
+    assert len(widths) == 2 and all(w > 0 for _, _, w in widths)
     rows = page.evaluate("Array.from(document.querySelectorAll('#trials tbody tr'), r => "
                          "[r.dataset.trial, r.querySelector('td[data-col=bias]').innerText, "
                          "r.querySelector('td[data-col=turn_radius_m]').innerText])")
