@@ -96,6 +96,21 @@ def test_random_and_backward_access(videos, codec):
         assert [read_code(v.read_frame(k)) for k in range(N_FRAMES - 1, -1, -7)] == list(range(N_FRAMES - 1, -1, -7))
 
 
+@pytest.mark.skipif(not HAS_FFMPEG, reason="needs the ffmpeg program")
+def test_variable_rate_mp4_is_still_frame_exact(tmp_path):
+    # frames 10.. are stamped 3 periods late (a pause in a variable-rate capture); the
+    # container's average rate is then 23.26 fps, and a seek by frame number (OpenCV 5's
+    # CAP_PROP_POS_FRAMES) lands on frame 28 for 30 and 37 for 39; decoding in order does not
+    path = _ffmpeg_encode([barcode(k) for k in range(N_FRAMES)], tmp_path / "vfr.mp4",
+                          ["-vf", "setpts=N/25/TB+gte(N\\,10)*3/25/TB", "-fps_mode", "vfr", "-c:v", "libx264",
+                           "-bf", "2", "-g", "12", "-pix_fmt", "yuv420p"], (H, W))
+    with open_video(path) as v:
+        with pytest.warns(UserWarning, match="is stamped .* ms, but at .* frames/s it should be .* variable rate"):
+            assert [read_code(f) for _, f in v.iter_frames()] == list(range(N_FRAMES))
+        order = [30, 5, 17, 39, 0, 11, 23]
+        assert [read_code(v.read_frame(k)) for k in order] == order
+
+
 def test_explicit_frame_list(videos):
     with open_video(videos["mjpg"]) as v:
         assert [(i, read_code(f)) for i, f in v.iter_frames([2, 3, 17, 38])] == [(2, 2), (3, 3), (17, 17), (38, 38)]
