@@ -197,6 +197,13 @@ def _cmd_pick(args):
     print(f"fishtrack pick: {done} of {total} frames done in '{args.points}'", flush=True)
     print(f"fishtrack pick: open {server.url}", flush=True)
     print("fishtrack pick: every click is saved at once; press Ctrl-C to stop", flush=True)
+
+    def _stop(signum, frame):  # `kill PID` stops as cleanly as Ctrl-C
+        raise KeyboardInterrupt
+
+    import signal
+
+    signal.signal(signal.SIGTERM, _stop)
     try:
         server.serve()
     except KeyboardInterrupt:

@@ -313,6 +313,76 @@ def test_an_unwritable_points_file_fails_at_start_not_at_the_first_click(video, 
         PickSession(video, blocker / "points.csv")
 
 
+def test_a_failed_save_is_503_keeps_the_file_and_memory_in_step_and_a_retry_saves(server):
+    path = server.session.points_path
+    before = path.read_bytes()
+    path.unlink()
+    path.mkdir()  # the rename onto it fails, as on a full or vanished disk
+    record = {"frame": 4, "record": {"head": [70.5, 60.25]}}
+    code, body = post(server, record)
+    assert code == 503 and "cannot write" in body["error"]
+    assert server.session.state.record(4).is_empty  # not kept in memory either
+    path.rmdir()
+    code, body = post(server, record)  # the page retries the same change
+    assert code == 200 and body["changed"]
+    row = read_csv_plain(path).set_index("frame").loc[4]
+    assert (row.head_x_px, row.head_y_px) == (70.5, 60.25)
+    assert before  # the first file existed before the failure
+
+
+@pytest.mark.parametrize("content, message", [
+    (b"frame,head_x_px\n0,1\n", "lacks column"),
+    (b"\x00\x01garbage", "lacks column|not a readable CSV"),
+    (b"", "is empty"),
+])
+def test_an_unreadable_points_file_is_refused_and_left_as_it_was(video, tmp_path, content, message):
+    points = tmp_path / "p.csv"
+    points.write_bytes(content)
+    with pytest.raises(PointsError, match=message):
+        PickSession(video, points)
+    assert points.read_bytes() == content
+    assert not sidecar_path(points).exists()
+
+
+def test_a_broken_sidecar_is_refused(video, tmp_path):
+    points = tmp_path / "p.csv"
+    PickSession(video, points).close()
+    sidecar_path(points).write_text("{not json")
+    with pytest.raises(PointsError, match="p.pick.json' is not valid JSON"):
+        PickSession(video, points)
+
+
+def test_a_points_directory_is_refused(video, tmp_path):
+    (tmp_path / "p.csv").mkdir()
+    with pytest.raises(PointsError, match="is a directory; expected a points CSV file"):
+        PickSession(video, tmp_path / "p.csv")
+
+
+def test_a_port_in_use_is_a_one_line_error(video, tmp_path):
+    import socket
+
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        with pytest.raises(OutputError, match=f"cannot listen on 127.0.0.1:{port}"):
+            start_picker(video, tmp_path / "p.csv", port=port)
+
+
+@pytest.mark.parametrize("args, code, message", [
+    (["missing.avi", "--points", "p.csv"], 1, "no such file: 'missing.avi'"),
+    (["{video}", "--points", "p.csv", "--start", "99"], 2, "--start 99 is past the last frame"),
+    (["{video}", "--points", "p.csv", "--step", "0"], 2, "--step must be a whole number >= 1"),
+])
+def test_cli_bad_input_is_one_line(video, tmp_path, args, code, message):
+    args = [a.replace("{video}", str(video)) for a in args]
+    proc = subprocess.run([sys.executable, "-m", "fishtrack", "pick", *args, "--no-browser"], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == code, proc.stderr
+    assert proc.stderr.count("\n") == 1 and message in proc.stderr
+    assert not (tmp_path / "p.csv").exists()
+
+
 def test_run_pick_rejects_a_bad_port(video, tmp_path):
     from fishtrack.errors import UsageError
 
@@ -321,7 +391,8 @@ def test_run_pick_rejects_a_bad_port(video, tmp_path):
 
 
 # -- the command line ---------------------------------------------------------------------------
-def test_cli_prints_the_url_serves_and_stops_cleanly_on_ctrl_c(video, tmp_path):
+@pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGTERM])
+def test_cli_prints_the_url_serves_and_stops_cleanly_on_ctrl_c(video, tmp_path, stop):
     points = tmp_path / "p.csv"
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen([sys.executable, "-m", "fishtrack", "pick", str(video), "--points", str(points),
@@ -333,7 +404,7 @@ def test_cli_prints_the_url_serves_and_stops_cleanly_on_ctrl_c(video, tmp_path):
         assert url.startswith("http://127.0.0.1:") and "token=" in url
         with urllib.request.urlopen(url.replace("/?", "/api/session?"), timeout=10) as resp:
             assert json.loads(resp.read())["frames"] == [0, 2, 4, 6]
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(stop)
         out, err = proc.communicate(timeout=20)
     finally:
         if proc.poll() is None:

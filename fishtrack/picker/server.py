@@ -223,7 +223,11 @@ class PickSession:
         with self.lock:
             changed = self.state.set_record(frame, record)
             if changed:
-                self.save()
+                try:
+                    self.save()
+                except OutputError:
+                    self.state.revert_last()  # memory stays what the file holds; the page retries
+                    raise
             done, total = self.state.progress()
             return {"ok": True, "changed": changed, "frame": int(frame),
                     "record": self.state.record(frame).to_json(), "done": done, "total": total}
@@ -393,6 +397,8 @@ class _Handler(BaseHTTPRequestHandler):
                 self._get(url.path, query)
             else:
                 self._post(url.path)
+        except OutputError as exc:  # e.g. disk full: not the request's fault, the page keeps it and retries
+            self._error(HTTPStatus.SERVICE_UNAVAILABLE, " ".join(str(exc).split()))
         except FishtrackError as exc:
             self._error(HTTPStatus.BAD_REQUEST, " ".join(str(exc).split()))
         except (BrokenPipeError, ConnectionResetError):

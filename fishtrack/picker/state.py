@@ -320,6 +320,11 @@ class PickState:
         self._redo.append(change)
         return change.frame
 
+    def revert_last(self) -> None:
+        """Take back the last change without keeping it for redo (a save that failed)."""
+        change = self._undo.pop()
+        self._apply(change.frame, change.before)
+
     def redo(self) -> int | None:
         if not self._redo:
             return None

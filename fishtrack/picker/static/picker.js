@@ -101,7 +101,15 @@
             "(same --port) and they will be sent.";
           return;
         }
-        if (resp.status >= 500) { S.offline = true; setTimeout(flush, S.retryMs); return; }
+        if (resp.status >= 500) {  // the server could not write (disk full, ...): keep the change, retry
+          const body = await resp.json().catch(() => ({}));
+          showBanner(`not saved yet, retrying: ${body.error || resp.status}`);
+          S.offline = true;
+          setTimeout(flush, S.retryMs);
+          S.retryMs = Math.min(S.retryMs * 2, 3000);
+          return;
+        }
+        if (S.offline) showBanner("");
         S.offline = false;
         S.retryMs = 300;
         const body = await resp.json().catch(() => ({}));
@@ -286,8 +294,13 @@
     }
     say(`no frame ${what}`);
   }
+  const autoQuality = (f) => {
+    const r = S.records.get(f);
+    if (r && r.source === "auto") return r.quality;  // a row loaded from an automatic points file
+    return S.autoQuality[String(f)];
+  };
   const lowQuality = (f) => {
-    const q = S.autoQuality[String(f)];
+    const q = autoQuality(f);
     return q !== undefined && q !== null && q < S.session.low_quality;
   };
 
@@ -456,7 +469,7 @@
     if (p && slot) assist = p.kind === "auto" ? "auto proposal shown: Space accepts, drag corrects" : "prediction from earlier frames shown: Space accepts, drag corrects";
     if (S.autoStatus === "running") assist += "  (finding auto proposals…)";
     else if (/^(failed|unavailable)/.test(S.autoStatus || "")) assist += `  (no auto proposals: ${S.autoStatus})`;
-    if (lowQuality(f)) assist += `  ⚠ low auto quality (${(+S.autoQuality[String(f)]).toFixed(2)}): check this frame`;
+    if (lowQuality(f)) assist += `  ⚠ low auto quality (${(+autoQuality(f)).toFixed(2)}): check this frame`;
     $("assist-text").textContent = assist;
     showSaveStatus();
     renderStrip();
