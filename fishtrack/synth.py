@@ -60,6 +60,7 @@ PATHS = ("straight", "arc", "s-curve", "arrays")
 FINS = ("forked", "truncated", "none")
 POLARITIES = ("dark-on-light", "light-on-dark")
 CODECS = ("mjpg", "ffv1", "png", "raw", "mp4v", "xvid")
+INTERLACE = ("none", "top-first", "bottom-first")
 
 #: Tail offset per unit bias, as a fraction of the tail amplitude. From Table 5.1 at
 #: B = 1.4: H1 = 0.0010 m, H2 = 0.0188 m -> offset / amplitude = 0.0089 / 0.0099 = 0.90,
@@ -113,7 +114,9 @@ class SynthScene:
         ``reflection_radius_px`` / ``reflection_strength``, ``flicker`` (relative s.d. of
         the global gain per frame), ``blur_sigma_px``, ``caustics`` (relative amplitude of
         a moving light pattern, scale ``caustics_scale_px``), ``text`` (burnt-in
-        timestamp), ``n_debris`` static dark (fish-coloured) specks of about
+        timestamp), ``interlace`` in {'none', 'top-first', 'bottom-first'} (the two
+        fields of a frame exposed half a frame apart; NTSC DV is bottom-first),
+        ``n_debris`` static dark (fish-coloured) specks of about
         ``debris_radius_px``, ``wall_px`` a fish-coloured tank wall band along the left
         and bottom edges, ``camera_shift_px`` a sudden shift of the whole view (background
         and fish; the truth follows it) at ``camera_shift_at_s`` (default mid-clip) in
@@ -188,6 +191,7 @@ class SynthScene:
     caustics: float = 0.0
     caustics_scale_px: float = 40.0
     text: bool = False
+    interlace: str = "none"
     n_debris: int = 0
     debris_radius_px: float = 3.0
     wall_px: float = 0.0
@@ -221,7 +225,7 @@ PRESETS: dict[str, SynthScene] = {
                         speed_m_per_s=0.15, background_rgb=(235, 235, 235), fish_rgb=(28, 28, 28),
                         n_debris=15, debris_radius_px=1.5, noise_std=3.0, heading0_deg=-5.0),
     "dv": SynthScene(width_px=720, height_px=480, fps=29.97, pixel_aspect=10 / 11, n_frames=90,
-                     heading0_deg=40.0, noise_std=2.0),
+                     heading0_deg=40.0, noise_std=2.0, interlace="bottom-first"),
     "from-model": SynthScene(path="arrays", width_px=400, height_px=300, n_frames=300, heading0_deg=0.0),
 }
 
@@ -362,6 +366,8 @@ def validate_scene(scene: SynthScene, *, need_trajectory: bool = True) -> SynthS
         raise UsageError(f"Invalid synth polarity '{scene.polarity}'. Must be one of: {', '.join(POLARITIES)}")
     if scene.path not in PATHS:
         raise UsageError(f"Invalid synth path '{scene.path}'. Must be one of: {', '.join(PATHS)}")
+    if scene.interlace not in INTERLACE:
+        raise UsageError(f"Invalid synth interlace '{scene.interlace}'. Must be one of: {', '.join(INTERLACE)}")
     if scene.codec.lower() not in CODECS:
         raise UsageError(f"Invalid codec '{scene.codec}'. Must be one of: {', '.join(CODECS)}")
     for key in ("background_rgb", "fish_rgb", "fin_rgb"):
@@ -928,26 +934,34 @@ def render(scene: SynthScene, *, rng: np.random.Generator | None = None, frames=
         if wanted is not None and k not in wanted:
             continue
         t = k / scene.fps
-        st, il, sb = layers if camera_offset_px(scene, t) == (0.0, 0.0) else shifted
-        if scene.caustics > 0:
-            pat = np.zeros((H, W), np.float32)
-            for d, ph, sp in zip(caus_dirs, caus_phase, caus_speed):
-                pat += np.cos(kk * (xx * math.cos(d) + yy * math.sin(d)) - 2 * np.pi * sp * t + ph)
-            pat = (pat / 3.0) ** 2  # bright ridges, in [0, 1]
-            light = il * (1 + scene.caustics * (2 * pat - 0.5))
-            img = sb * light[..., None] + (st - sb * il[..., None])  # (the last term: reflections)
-        else:
-            light = il
-            img = st.copy()
-        patch = _fish_patch(scene, geo, t)
-        if patch is not None:
-            rows, cols, b, f = patch
-            b = b.astype(np.float32)[..., None]
-            f = (f * scene.fin_alpha).astype(np.float32)[..., None]
-            under = sb[rows, cols]
-            # fin over the background, body over both: linear in the coverages
-            delta = f * (fin - under) * (1 - b) + b * (fish - under)
-            img[rows, cols] += delta * light[rows, cols][..., None]
+
+        def exposure(t):
+            st, il, sb = layers if camera_offset_px(scene, t) == (0.0, 0.0) else shifted
+            if scene.caustics > 0:
+                pat = np.zeros((H, W), np.float32)
+                for d, ph, sp in zip(caus_dirs, caus_phase, caus_speed):
+                    pat += np.cos(kk * (xx * math.cos(d) + yy * math.sin(d)) - 2 * np.pi * sp * t + ph)
+                pat = (pat / 3.0) ** 2  # bright ridges, in [0, 1]
+                light = il * (1 + scene.caustics * (2 * pat - 0.5))
+                img = sb * light[..., None] + (st - sb * il[..., None])  # (the last term: reflections)
+            else:
+                light = il
+                img = st.copy()
+            patch = _fish_patch(scene, geo, t)
+            if patch is not None:
+                rows, cols, b, f = patch
+                b = b.astype(np.float32)[..., None]
+                f = (f * scene.fin_alpha).astype(np.float32)[..., None]
+                under = sb[rows, cols]
+                # fin over the background, body over both: linear in the coverages
+                delta = f * (fin - under) * (1 - b) + b * (fish - under)
+                img[rows, cols] += delta * light[rows, cols][..., None]
+            return img
+
+        img = exposure(field_time_s(scene, k, "top"))
+        if scene.interlace != "none":
+            # the bottom field's rows were exposed half a frame apart from the top's
+            img[1::2] = exposure(field_time_s(scene, k, "bottom"))[1::2]
         if gain != 1.0:
             img *= gain
         if scene.blur_sigma_px > 0:
@@ -963,8 +977,26 @@ def render(scene: SynthScene, *, rng: np.random.Generator | None = None, frames=
 
 
 # == truth ==================================================================================
-def truth(scene: SynthScene) -> pd.DataFrame:
+def field_time_s(scene: SynthScene, frame_idx: int, field: str) -> float:
+    """Exposure time (s) of a field ('top' = even rows, 'bottom' = odd rows) of a frame.
+
+    Progressive video (``interlace='none'``): both are ``frame_idx / fps``. Interlaced:
+    the first field (``'top-first'`` or ``'bottom-first'``, NTSC DV's order) at
+    ``frame_idx / fps``, the second half a frame later.
+    """
+    t = frame_idx / scene.fps
+    first = {"none": field, "top-first": "top", "bottom-first": "bottom"}[scene.interlace]
+    return t if field == first else t + 0.5 / scene.fps
+
+
+def truth(scene: SynthScene, *, field: str | None = None) -> pd.DataFrame:
     """Exact keypoints per frame, in points.csv columns (pixel coordinates).
+
+    With ``field='top'`` or ``'bottom'``: the truth of that field of every frame (as read
+    by ``open_video(..., field=...)``): at the field's exposure time (`field_time_s`), y
+    in field rows (frame row ``2 j`` or ``2 j + 1`` is field row ``j``) and ``width_px``
+    in field pixels. ``time_s`` stays ``frame / fps``, as a tracker reports it. Without
+    ``field``: frame coordinates, at the first field's (the frame's) time.
 
     ``head`` = snout tip, ``tail`` = tail tip (middle of the fin's trailing edge, on the
     midline), ``mid`` = midline point at the widest cross-section, ``width_px`` = body
@@ -975,14 +1007,19 @@ def truth(scene: SynthScene) -> pd.DataFrame:
     ``head_lateral_m``, ``tail_lateral_m`` (relative to the swimming path, positive
     left), ``in_view_frac`` (fraction of outline vertices inside the frame).
     """
+    if field not in (None, "top", "bottom"):
+        raise UsageError(f"Invalid field '{field}'. Must be one of: top, bottom (or none)")
     geo = geometry(scene)
     L = scene.body_length_m
     s_key = np.array([0.0, geo.widest_s_m, L, geo.widest_s_m - 1e-4, geo.widest_s_m + 1e-4])
+    row_scale = 1.0 if field is None else 2.0
     rows = []
     for k in range(scene.n_frames):
-        t = k / scene.fps
+        t = k / scene.fps if field is None else field_time_s(scene, k, field)
         x, y, h = _midline_world(scene, geo, t, s_m=s_key)
         X, Y = _to_px(scene, geo, x[:3], y[:3], t)
+        if field is not None:
+            Y = (Y - (field == "bottom")) / 2.0
         heading = math.atan2(y[3] - y[4], x[3] - x[4])  # the midline's direction at mid
         body, fin = _outline_px(scene, geo, t, n=60)
         pts = body if fin is None else np.vstack([body, fin])
@@ -992,8 +1029,8 @@ def truth(scene: SynthScene) -> pd.DataFrame:
         # the cross-section is perpendicular to the midline in metres; its length in image
         # pixels stretches with the pixel aspect (x pixels are pixel_aspect heights wide)
         width_px = scene.body_width_m * geo.px_per_m * math.hypot(math.sin(heading) / scene.pixel_aspect,
-                                                                   math.cos(heading))
-        rows.append((k, t, X[0], Y[0], X[1], Y[1], X[2], Y[2], width_px, "auto", 1.0,
+                                                                   math.cos(heading) / row_scale)
+        rows.append((k, k / scene.fps, X[0], Y[0], X[1], Y[1], X[2], Y[2], width_px, "auto", 1.0,
                      heading, lat[0], lat[1], float(inside.mean())))
     columns = list(POINT_COLUMNS) + ["heading_rad", "head_lateral_m", "tail_lateral_m", "in_view_frac"]
     return pd.DataFrame(rows, columns=columns)

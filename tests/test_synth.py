@@ -549,3 +549,30 @@ def test_every_preset_renders_a_frame_with_its_fish(preset):
     d = darkness(frame, scene)
     x, y = int(round(tr.mid_x_px[k])), int(round(tr.mid_y_px[k]))
     assert d[y, x] > 0.6  # the fish is where the truth says
+
+
+def test_interlaced_fields_match_their_truth(synth_video):
+    # fast fish: 0.5 m/s is ~7 px between the two fields of a frame
+    sv = synth_video("straight", seed=9, options=("interlace=bottom-first", "codec=ffv1", "speed_m_per_s=0.5",
+                                                  "ramp_s=0", "n_frames=12", "heading0_deg=0", "px_per_m=400",
+                                                  "start_x_px=80", "start_y_px=120"))
+    meta = json.loads(sv.truth_json.read_text())
+    assert meta["truth_top_csv"] == sv.path.stem + ".truth_top.csv"
+    for field, other in (("top", "bottom"), ("bottom", "top")):
+        tr = read_points_csv(sv.truth_csv.with_name(meta[f"truth_{field}_csv"]))
+        wrong = synth.truth(sv.scene, field=other)
+        assert np.allclose(tr.time_s, np.arange(12) / sv.scene.fps)
+        with open_video(sv.path, field=field) as v:
+            for k in (3, 8):
+                d = darkness(v.read_frame(k), sv.scene)
+                assert d.shape == (120, 320)
+                for pts, ok in ((tr, True), (wrong, False)):
+                    r = pts.iloc[k]
+                    ahead = sample(d, r.head_x_px + 1.5, r.head_y_px)[0]
+                    behind = sample(d, r.head_x_px - 1.5, r.head_y_px)[0]
+                    assert (ahead < 0.2 and behind > 0.8) == ok, (field, k, ok)
+        # field pixels are twice as tall: the width across a horizontal fish halves
+        h = tr.heading_rad.astype(float)
+        assert np.allclose(tr.width_px, 0.0508 * 400 * np.hypot(np.sin(h), np.cos(h) / 2), atol=1e-5)
+    with pytest.raises(UsageError, match="Invalid field 'left'"):
+        synth.truth(sv.scene, field="left")
