@@ -180,7 +180,14 @@ def run_synth(out, *, preset: str = "straight", seed: int = 0, options=(), bias=
     rng = np.random.default_rng(seed)
     write_video(video_path, (frame for _, frame in synth.render(scene, rng=rng)), fps=scene.fps, codec=codec)
     write_csv(truth_df, truth_csv)
-    write_json({"preset": preset, "seed": seed, "video": video_path.name, "codec": codec,
+    extra = {}
+    if scene.interlace != "none":
+        # per-field truth, for `--field top|bottom` analysis of interlaced video
+        for field in ("top", "bottom"):
+            path = truth_csv.with_name(f"{video_path.stem}.truth_{field}.csv")
+            write_csv(synth.truth(scene, field=field), path)
+            extra[f"truth_{field}_csv"] = path.name
+    write_json({"preset": preset, "seed": seed, "video": video_path.name, "codec": codec, **extra,
                 "truth": summary, "scene": synth.scene_to_dict(scene)}, truth_json)
     return video_path
 
