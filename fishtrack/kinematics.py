@@ -19,9 +19,12 @@ Pipeline of `compute_kinematics`
    whose cut-off is chosen by the residual-autocorrelation rule (``butter``), or a
    cubic smoothing spline with the same frequency response at that cut-off
    (``spline``). When the clip has a tail beat, the fits are of the swimming references
-   (step 4), so the fitted path is the swimming path, not the beat's wiggle. ``auto`` (the default) uses ``poly4`` for short clips whose path turns
-   less than ``auto_poly4_max_turn_deg`` (what the 2007 script did, and exact for the
-   smooth paths of its 4-14 s clips), else ``butter``.
+   (step 4), so the fitted path is the swimming path, not the beat's wiggle.
+   ``auto`` (the default) uses ``poly4`` when it fits the path as well as the filter
+   does (at most ``auto_poly4_max_frames`` samples, a path turning by at most
+   ``auto_poly4_max_turn_deg``, a residual within 1.5 times the filter's plus 1e-4 of
+   the path's extent): what the 2007 script did for its 4-14 s clips; else ``butter``
+   (long clips, sharp turns, starts from rest).
 3. Speed, acceleration, curvature and arc length of the mid point come from that fit.
 4. The tail-beat frequency comes from the tail's lateral position in the body frame; a
    *swimming reference* per keypoint (its trajectory with the tail beat removed) is a
@@ -267,11 +270,21 @@ def _fit_keypoints(t, xy, fs, smoothing, config, beat_hz=math.nan):
     """
     method = smoothing
     if method == "auto":
+        # the script's polynomial when it fits the path as well as the filter does (short,
+        # gently curving clips without a start from rest), else the Butterworth filter
         method = "butter"
         if len(t) <= config.auto_poly4_max_frames:
-            fx, fy = _fit_poly4(t, xy["mid"][0]), _fit_poly4(t, xy["mid"][1])
+            mx, my = xy["mid"]
+            fx, fy = _fit_poly4(t, mx), _fit_poly4(t, my)
             if _path_turn_deg(fx, fy, t) <= config.auto_poly4_max_turn_deg:
-                method = "poly4"
+                cutoff = config.butter_cutoff_hz or _residual_autocorrelation_cutoff(
+                    [mx, my], fs, 0.5 * beat_hz if np.isfinite(beat_hz) else None)
+                smooth = _butter_smooth(np.vstack([mx, my]), fs, cutoff)
+                rms_poly = math.sqrt(np.mean((mx - fx.f0(t)) ** 2 + (my - fy.f0(t)) ** 2))
+                rms_butter = math.sqrt(np.mean((mx - smooth[0]) ** 2 + (my - smooth[1]) ** 2))
+                scale = float(np.hypot(np.ptp(mx), np.ptp(my)))
+                if rms_poly <= 1.5 * rms_butter + 1e-4 * scale:
+                    method = "poly4"
     fits = {}
     cutoffs = []
     auto_cutoff = None
@@ -813,9 +826,14 @@ def compute_kinematics(world_df: pd.DataFrame, *, fps: float, body_length_m: flo
     if np.isfinite(radius):
         side = np.nanmean(_cross(vx, vy, xc - fx.f0(t), yc - fy.f0(t)))
         radius = math.copysign(radius, side) if side != 0 else radius
-    # arc-length weighted mean curvature (total turning / distance): the slow start of a
-    # swim, where the direction is ill-defined, does not dominate
-    ok_curv = np.isfinite(curvature)
+    # arc-length weighted mean curvature (total turning / distance) over the samples faster
+    # than a quarter of the median speed and away from the ends: the start from rest, where
+    # the fitted path's direction is ill-defined, does not count
+    ok_curv = np.isfinite(curvature) & (speed >= 0.25 * np.median(speed))  # not the start from rest
+    if np.isfinite(f_prov):  # nor the one-sided ends of the swimming reference, when there is enough
+        edge = int(round(0.5 * config.path_window_periods * fs / f_prov))
+        if len(t) > 4 * edge:
+            ok_curv[:edge] = ok_curv[len(t) - edge:] = False
     mean_curv = float(np.sum(curvature[ok_curv] * speed[ok_curv]) / np.sum(speed[ok_curv])) \
         if ok_curv.any() and np.sum(speed[ok_curv]) > 0 else math.nan
     # 1/mean curvature; a path that turns by less than a microradian in all is straight
@@ -840,6 +858,7 @@ def compute_kinematics(world_df: pd.DataFrame, *, fps: float, body_length_m: flo
     kin["curvature_per_m"] = full(curvature)
     kin["tail_offset_m"] = full(tail_offset)
     kin["heading_fit_rad"] = full(heading_smooth)
+    kin["heading_smooth_rad"] = kin["heading_fit_rad"]  # the name fishtrack.compare looks for
     kin["turn_rate_rad_per_s"] = full(turn_rate)
     kin["turn_rate_deg_per_s"] = full(np.degrees(turn_rate))
     kin["distance_m"] = full(distance)
