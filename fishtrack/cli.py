@@ -81,7 +81,7 @@ def _add_calibration(p):
     g.add_argument("--pixel-aspect", type=_fraction, default=1.0,
                    help="pixel width / height, e.g. 10/11 for NTSC DV (default 1)")
     g.add_argument("--field", choices=("top", "bottom"), default=None,
-                   help="analyse one field of interlaced video (halves the height, doubles the rate)")
+                   help="analyse one field of interlaced video: half-height frames at the same rate, each row two lines tall")
 
 
 def _calibration(args) -> CalibrationConfig:
