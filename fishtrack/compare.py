@@ -71,13 +71,14 @@ def measured_track(kinematics_df: pd.DataFrame, *, source: str = "kinematics") -
     """The measured trajectory the model is compared with.
 
     Position: ``mid_x_m, mid_y_m`` (the mid body stands for the centre of mass, Sec. 5.3).
-    Heading: ``heading_smooth_rad`` when present (tail beat removed), else ``heading_rad``.
+    Heading: ``heading_fit_rad`` (or ``heading_smooth_rad``) when present, i.e. with the
+    tail beat's head yaw removed, else ``heading_rad``.
     Rows outside the analysed stretch (``analysed`` False) become NaN.
     """
     t = _column(kinematics_df, ["time_s"], source)
     x = _column(kinematics_df, ["mid_x_m"], source)
     y = _column(kinematics_df, ["mid_y_m"], source)
-    h = _column(kinematics_df, ["heading_smooth_rad", "heading_rad"], source)
+    h = _column(kinematics_df, ["heading_fit_rad", "heading_smooth_rad", "heading_rad"], source)
     if "analysed" in kinematics_df.columns:
         bad = ~kinematics_df["analysed"].to_numpy(bool)
         x, y, h = (np.where(bad, np.nan, a) for a in (x, y, h))
@@ -87,35 +88,58 @@ def measured_track(kinematics_df: pd.DataFrame, *, source: str = "kinematics") -
     return out
 
 
-def _initial_state(kin: pd.DataFrame, track: pd.DataFrame, initial_velocity: str, source: str):
-    ok = np.isfinite(track["x_m"]) & np.isfinite(track["y_m"]) & np.isfinite(track["heading_rad"])
+def _start_fit(t, v):
+    """Value and slope at ``t = 0`` of a robust quadratic (linear below 5 samples) through (t, v)."""
+    deg = 2 if t.size >= 5 else 1
+    coef = np.polyfit(t, v, deg)
+    for _ in range(2):  # reject gross outliers (a mis-tracked frame) and refit
+        res = v - np.polyval(coef, t)
+        mad = 1.4826 * float(np.median(np.abs(res - np.median(res))))
+        keep = np.abs(res) <= max(4 * mad, 1e-4)  # floor: 0.1 mm / 0.006 deg is never an outlier
+        if keep.all() or keep.sum() < deg + 2:
+            break
+        t, v = t[keep], v[keep]
+        coef = np.polyfit(t, v, deg)
+    return float(np.polyval(coef, 0.0)), float(np.polyval(np.polyder(coef), 0.0))
+
+
+def _initial_state(kin: pd.DataFrame, track: pd.DataFrame, initial_velocity: str, source: str,
+                   beat_hz: float = 2.0):
+    """Start time index, pose and body-frame velocities ``(u, v, r)`` for the simulation.
+
+    The pose and velocities at the first usable frame come from a robust quadratic fit
+    over the first two tail beats of the raw mid point and the raw mid-to-head heading:
+    that averages out the beat's wobble and click noise, is unbiased for a fish
+    accelerating from rest, and avoids the end effects of a whole-trial smoothing fit.
+    The sway speed starts at 0 (see below); the surge speed is the fitted velocity along
+    the heading.
+    """
+    if initial_velocity not in ("measured", "rest"):
+        raise ModelError(f"initial_velocity: expected 'measured' or 'rest', but got {initial_velocity!r}")
+    raw_heading = _column(kin, ["heading_rad"], source) if "heading_rad" in kin.columns \
+        else track["heading_rad"].to_numpy(float)
+    if "analysed" in kin.columns:
+        raw_heading = np.where(kin["analysed"].to_numpy(bool), raw_heading, np.nan)
+    t_all = track["time_s"].to_numpy(float)
+    x_all, y_all = track["x_m"].to_numpy(float), track["y_m"].to_numpy(float)
+    ok = np.isfinite(x_all) & np.isfinite(y_all) & np.isfinite(raw_heading) & np.isfinite(t_all)
     if ok.sum() < 2:
         raise PointsError(f"'{source}': expected at least 2 frames with a position and heading to compare "
                           f"with the model, but got {int(ok.sum())}")
-    i0 = int(np.flatnonzero(ok.to_numpy())[0])
-    x0, y0 = float(track["x_m"].iloc[i0]), float(track["y_m"].iloc[i0])
-    # the smooth fit removes click noise from the starting point when it exists
-    if "mid_fit_x_m" in kin.columns and np.isfinite(kin["mid_fit_x_m"].iloc[i0]):
-        x0, y0 = float(kin["mid_fit_x_m"].iloc[i0]), float(kin["mid_fit_y_m"].iloc[i0])
-    heading0 = float(track["heading_rad"].iloc[i0])
-    u0 = v0 = r0 = 0.0
-    if initial_velocity not in ("measured", "rest"):
-        raise ModelError(f"initial_velocity: expected 'measured' or 'rest', but got {initial_velocity!r}")
-    if initial_velocity == "measured":
-        def at(name):
-            if name not in kin.columns:
-                return math.nan
-            return float(pd.to_numeric(kin[name], errors="coerce").iloc[i0])
-
-        vx, vy = at("mid_vx_m_per_s"), at("mid_vy_m_per_s")
-        if math.isfinite(vx) and math.isfinite(vy):  # body-frame surge and sway
-            c, s = math.cos(heading0), math.sin(heading0)
-            u0, v0 = vx * c + vy * s, -vx * s + vy * c
-        elif math.isfinite(at("speed_m_per_s")):
-            u0 = at("speed_m_per_s")
-        r = at("turn_rate_rad_per_s")
-        r0 = r if math.isfinite(r) else 0.0
-    return i0, x0, y0, heading0, (u0, v0, r0)
+    i0 = int(np.flatnonzero(ok)[0])
+    t0 = t_all[i0]
+    win = ok & (t_all <= t0 + 2.0 / beat_hz + 1e-9)
+    if win.sum() < 2:
+        win = ok & (np.cumsum(ok) <= 2)
+    t = t_all[win] - t0
+    x0, vx = _start_fit(t, x_all[win])
+    y0, vy = _start_fit(t, y_all[win])
+    heading0, r0 = _start_fit(t, np.unwrap(raw_heading[win]))
+    if initial_velocity == "rest":
+        return i0, x0, y0, heading0, (0.0, 0.0, 0.0)
+    # surge = the velocity along the heading; the sway is taken as 0: the mid point carries the
+    # beat's wobble, and an error in a small sway decays only slowly under quadratic drag
+    return i0, x0, y0, heading0, (vx * math.cos(heading0) + vy * math.sin(heading0), 0.0, r0)
 
 
 def distance_travelled_m(track: pd.DataFrame, *, kinematics_df: pd.DataFrame | None = None,
@@ -161,10 +185,9 @@ def compare_with_model(kinematics_df: pd.DataFrame, *, bias: float | None = None
     params : ModelParams, optional
         Default Appendix A.
     initial_velocity : {'measured', 'rest'}
-        Start with the measured velocity (default: ``mid_vx/vy_m_per_s`` split into surge
-        and sway along the heading, or ``speed_m_per_s`` as surge, and
-        ``turn_rate_rad_per_s``), or at rest (the thesis's trials start at rest, so both
-        agree for them).
+        Start with the measured surge speed and turn rate (default; from a robust
+        quadratic fit over the first two tail beats, like the starting pose; sway 0), or
+        at rest (the thesis's trials start at rest, so both agree for them).
     distance_m : float, optional
         Distance travelled for the percentage; default `distance_travelled_m`.
 
@@ -184,7 +207,7 @@ def compare_with_model(kinematics_df: pd.DataFrame, *, bias: float | None = None
         raise ModelError("compare_with_model: h1_m and h2_m go together; give both")
     p = ModelParams() if params is None else params
     track = measured_track(kinematics_df, source=source)
-    i0, x0, y0, heading0, u0 = _initial_state(kinematics_df, track, initial_velocity, source)
+    i0, x0, y0, heading0, u0 = _initial_state(kinematics_df, track, initial_velocity, source, p.tail_beat_hz)
     times = track["time_s"].to_numpy(float)[i0:]
     if not np.all(np.isfinite(times)) or np.any(np.diff(times) <= 0):
         raise PointsError(f"'{source}': expected finite, strictly increasing time_s")
@@ -310,11 +333,12 @@ def _check_trials(trials):
 
 def _trial_residuals(params: ModelParams, trial, prep, pose, rtol):
     times, x, y, ok, (x0, y0, h0, u0) = prep
-    dx, dy, dh = pose
+    dx, dy, dh, du, dv = pose
     try:
         sim = simulate(params, time_s=times, t0_s=float(times[0]), bias=trial.bias if trial.h1_m is None else None,
                        h1_m=trial.h1_m, h2_m=trial.h2_m, heading0_deg=math.degrees(h0 + dh), x0_m=x0 + dx,
-                       y0_m=y0 + dy, u0_m_per_s=u0[0], v0_m_per_s=u0[1], r0_rad_per_s=u0[2], rtol=rtol,
+                       y0_m=y0 + dy, u0_m_per_s=u0[0] + du, v0_m_per_s=u0[1] + dv, r0_rad_per_s=u0[2],
+                       rtol=rtol,
                        atol=rtol * 1e-2)
         rx = sim["x_m"].to_numpy() - x
         ry = sim["y_m"].to_numpy() - y
@@ -323,10 +347,10 @@ def _trial_residuals(params: ModelParams, trial, prep, pose, rtol):
     return np.concatenate([rx[ok], ry[ok]])
 
 
-def _prepare(trial: Trial, i: int, initial_velocity: str):
+def _prepare(trial: Trial, i: int, initial_velocity: str, beat_hz: float):
     name = _trial_name(trial, i)
     track = measured_track(trial.kinematics, source=name)
-    i0, x0, y0, h0, u0 = _initial_state(trial.kinematics, track, initial_velocity, name)
+    i0, x0, y0, h0, u0 = _initial_state(trial.kinematics, track, initial_velocity, name, beat_hz)
     times = track["time_s"].to_numpy(float)[i0:]
     x = track["x_m"].to_numpy(float)[i0:]
     y = track["y_m"].to_numpy(float)[i0:]
@@ -349,20 +373,23 @@ def _n_effective(residuals_per_trial) -> float:
     return n_eff
 
 
+_N_POSE = 5  # per-trial start offsets: x, y, heading, surge and sway speed
+
+
 def _fit_once(trials, prepared, base: ModelParams, names, rtol, fit_pose):
     """Least squares in (log factors, per-trial initial-pose offsets)."""
     fields_ = [FIT_FACTORS[n] for n in names]
     start = np.array([getattr(base, f) for f in fields_], float)
     n_f, n_t = len(fields_), len(trials)
-    n_pose = 3 * n_t if fit_pose else 0
+    n_pose = _N_POSE * n_t if fit_pose else 0
     sizes = [2 * int(p[3].sum()) for p in prepared]
-    pose_scale = np.array([0.01, 0.01, 0.05])  # m, m, rad: typical start-pose errors
+    pose_scale = np.array([0.01, 0.01, 0.05, 0.01, 0.01])  # m, m, rad, m/s, m/s: typical start errors
 
     def make(v):
         return dataclasses.replace(base, **{f: float(s * math.exp(x)) for f, s, x in zip(fields_, start, v[:n_f])})
 
     def pose(v, k):
-        return v[n_f + 3 * k:n_f + 3 * k + 3] * pose_scale if fit_pose else (0.0, 0.0, 0.0)
+        return v[n_f + _N_POSE * k:n_f + _N_POSE * (k + 1)] * pose_scale if fit_pose else (0.0,) * _N_POSE
 
     def fun(v):
         params = make(v)
@@ -375,7 +402,7 @@ def _fit_once(trials, prepared, base: ModelParams, names, rtol, fit_pose):
         row = 0
         for k, m in enumerate(sizes):
             sparsity[row:row + m, :n_f] = 1
-            sparsity[row:row + m, n_f + 3 * k:n_f + 3 * k + 3] = 1
+            sparsity[row:row + m, n_f + _N_POSE * k:n_f + _N_POSE * (k + 1)] = 1
             row += m
     lo = np.concatenate([np.full(n_f, -4.0), np.full(n_pose, -np.inf)])
     hi = np.concatenate([np.full(n_f, 4.0), np.full(n_pose, np.inf)])
@@ -406,10 +433,11 @@ def fit_corrections(trials, *, params: ModelParams | None = None, factors=DEFAUL
     cross_validate : bool
         Leave-one-out cross-validation when `fit_on` is None (needs >= 2 trials).
     fit_initial_pose : bool
-        Also fit each trial's starting position and heading (3 nuisance offsets per
-        trial, default True): an error of a few millimetres or degrees in the measured
-        start otherwise biases the factors, since the inertia shows only in the first
-        second's few millimetres of motion.
+        Also fit each trial's starting position, heading, surge and sway speed (5
+        nuisance offsets per trial, default True): an error of a few millimetres, degrees
+        or mm/s
+        in the estimated start otherwise biases the factors, since the inertia shows only
+        in the first second's few millimetres of motion.
 
     Returns
     -------
@@ -445,7 +473,10 @@ def fit_corrections(trials, *, params: ModelParams | None = None, factors=DEFAUL
                 fit_idx.append(int(key))
     if not fit_idx:
         raise ModelError("fit_corrections: no trial to fit")
-    prepared = [_prepare(t, i, initial_velocity) for i, t in enumerate(trials)]
+    if "deflection" in names and all(trials[i].h1_m is not None for i in fit_idx):
+        raise ModelError("fit_corrections: the deflection factor only acts through the bias model, but every "
+                         "fitted trial is given by measured h1/h2; fit it on trials given by their bias")
+    prepared = [_prepare(t, i, initial_velocity, base.tail_beat_hz) for i, t in enumerate(trials)]
     fit_trials = [trials[i] for i in fit_idx]
     fit_prep = [prepared[i] for i in fit_idx]
     n_samples = int(sum(2 * p[3].sum() for p in fit_prep))

@@ -41,26 +41,33 @@ def _trial_sim(params, bias, *, duration_s=8.0, fps=15.0, heading0_deg=90.0):
     return simulate(params, time_s=t, h1_m=h1, h2_m=h2, heading0_deg=heading0_deg, x0_m=0.3, y0_m=-0.2)
 
 
-def test_identical_trajectory_has_zero_error():
+def test_identical_trajectory_matches_up_to_the_start_estimate():
+    # the start pose and velocities are estimated from the first two beats, not read off the truth
     sim = _trial_sim(ModelParams(), 1.2)
     res = compare_with_model(_kinematics(sim), h1_m=0.00338, h2_m=0.0188)
-    assert res.summary["model_rms_error_m"] < 1e-7
-    assert res.summary["model_heading_rms_deg"] < 1e-5
+    assert res.summary["model_rms_error_pct"] < 0.5
+    assert res.summary["model_heading_rms_deg"] < 0.5
     assert np.allclose(res.simulated["time_s"], sim["time_s"])  # on the measured times
     assert res.summary["model_input"] == "h1h2" and res.summary["model_h2_m"] == 0.0188
 
 
+def test_straight_start_from_rest_is_exact():
+    sim = simulate(time_s=np.arange(150) / 15.0, h1_m=0.0116, h2_m=0.0116, heading0_deg=30.0, x0_m=0.3)
+    res = compare_with_model(_kinematics(sim), h1_m=0.0116, h2_m=0.0116, initial_velocity="rest")
+    assert res.summary["model_rms_error_m"] < 1e-4
+
+
 def test_known_perturbation_gives_its_rms_and_percentage():
-    sim = _trial_sim(ModelParams(), 0.0, duration_s=10.0)
+    sim = simulate(time_s=np.arange(150) / 15.0, h1_m=0.0116, h2_m=0.0116, heading0_deg=30.0, x0_m=0.3)
     kin = _kinematics(sim)
     t = kin["time_s"].to_numpy()
     bump = 0.02 * np.sin(math.pi * t / t[-1]) ** 2  # zero at the start, so the start pose is unchanged
     kin["mid_x_m"] += bump
     kin["distance_m"] = np.linspace(0.0, 0.5, len(kin))  # the kinematics' own arc length: 0.5 m
-    res = compare_with_model(kin, h1_m=0.01026, h2_m=0.0130)
+    res = compare_with_model(kin, h1_m=0.0116, h2_m=0.0116, initial_velocity="rest")
     rms = math.sqrt(np.mean(bump ** 2))
-    assert res.summary["model_rms_error_m"] == pytest.approx(rms, rel=1e-6)
-    assert res.summary["model_rms_error_pct"] == pytest.approx(100 * rms / 0.5, rel=1e-6)
+    assert res.summary["model_rms_error_m"] == pytest.approx(rms, rel=0.01)
+    assert res.summary["model_rms_error_pct"] == pytest.approx(100 * rms / 0.5, rel=0.01)
     assert res.summary["model_distance_m"] == pytest.approx(0.5)
 
 
@@ -88,14 +95,14 @@ def test_missing_and_unanalysed_frames_are_skipped():
     res = compare_with_model(kin, h1_m=0.001, h2_m=0.0188)
     assert res.summary["model_n_samples"] == len(kin) - 5 - 11
     assert np.isnan(res.simulated["x_m"].iloc[:5]).all()
-    # starting at frame 5 from the measured pose, the model retraces the rest exactly
-    assert res.summary["model_rms_error_m"] < 1e-5
+    # starting at frame 5 (mid-turn) from the estimated pose, the model retraces the rest
+    assert res.summary["model_rms_error_pct"] < 1.0
 
 
 def test_bias_drives_the_model_when_no_deflections():
     sim = simulate(bias=1.0, time_s=np.arange(120) / 15.0)
     res = compare_with_model(_kinematics(sim), bias=1.0)
-    assert res.summary["model_rms_error_m"] < 1e-7 and res.summary["model_input"] == "bias"
+    assert res.summary["model_rms_error_pct"] < 0.5 and res.summary["model_input"] == "bias"
     assert res.summary["model_bias"] == 1.0 and 0 < res.summary["model_thrust_n"] < 0.1
 
 
@@ -114,16 +121,16 @@ def test_bad_inputs():
 
 
 # == fitting ======================================================================================
-TRUE = {"inertia_factor": 1.25, "surge_drag_factor": 0.8, "rot_drag_factor": 1.3}
+TRUE = {"inertia_factor": 1.5, "surge_drag_factor": 0.7, "rot_drag_factor": 1.4}
 
 
 @pytest.fixture(scope="module")
 def noisy_trials():
-    """The four Table 5.1 trials simulated with known factors, 2 mm / 2 deg measurement noise."""
+    """The four Table 5.1 trials simulated with known factors, 1 mm / 1 deg measurement noise."""
     truth = ModelParams(**TRUE)
     rng = np.random.default_rng(7)
-    return [Trial(_kinematics(_trial_sim(truth, b, duration_s=9.0, fps=10.0), noise_m=0.002,
-                              noise_rad=math.radians(2.0), rng=rng),
+    return [Trial(_kinematics(_trial_sim(truth, b, duration_s=8.0, fps=15.0), noise_m=0.001,
+                              noise_rad=math.radians(1.0), rng=rng),
                   h1_m=TABLE_51[b][0], h2_m=TABLE_51[b][1], bias=b, name=f"B={b}") for b in TABLE_51]
 
 
@@ -133,7 +140,7 @@ def test_fit_recovers_factors_set_on_purpose_thesis_split(noisy_trials):
         assert fit.factors[name] == pytest.approx(value, rel=0.05), (name, fit.factors)
         assert 0 < fit.std[name] < 0.2 * value
     assert set(fit.heldout) == {"B=1.0", "B=1.2"}
-    assert all(pct < 3.0 for pct in fit.heldout.values()), fit.heldout
+    assert all(pct < 2.0 for pct in fit.heldout.values()), fit.heldout
     # the uncorrected (Appendix A) model is much worse on the held-out trials
     for name in fit.heldout:
         t = noisy_trials[[tr.name for tr in noisy_trials].index(name)]
@@ -148,6 +155,18 @@ def test_fit_rejects_unknown_factor_and_empty(noisy_trials):
         fit_corrections([])
     with pytest.raises(ModelError, match="unknown trial 'B=9'"):
         fit_corrections(noisy_trials, fit_on=["B=9"])
+    with pytest.raises(ModelError, match="deflection factor only acts through the bias model"):
+        fit_corrections(noisy_trials, factors=("deflection",))
+
+
+def test_fit_recovers_the_deflection_factor_from_bias_trials():
+    truth = ModelParams(deflection_factor=0.25, rot_drag_factor=1.2)
+    t = np.arange(70) / 7.0
+    trials = [Trial(_kinematics(simulate(truth, bias=b, time_s=t, heading0_deg=30.0)), bias=b, name=f"b{b}")
+              for b in (0.0, 1.4)]
+    fit = fit_corrections(trials, factors=("deflection", "rot_drag"), cross_validate=False)
+    assert fit.factors["deflection_factor"] == pytest.approx(0.25, rel=0.01)
+    assert fit.factors["rot_drag_factor"] == pytest.approx(1.2, rel=0.01)
 
 
 def _write_trial(folder, sim, bias, h1=None, h2=None):
