@@ -326,9 +326,20 @@ def validate_scene(scene: SynthScene, *, need_trajectory: bool = True) -> SynthS
     def bad(key, expected):
         raise UsageError(f"synth option '{key}': expected {expected}, but got {getattr(scene, key)!r}")
 
+    types = _field_types()
+    for key, typ in types.items():
+        v = getattr(scene, key)
+        if isinstance(v, bool) or v is None:
+            continue
+        if isinstance(v, (int, float)) and not math.isfinite(v):
+            bad(key, "a finite number")
+        if typ in (str, bool) and not isinstance(v, typ):
+            bad(key, _type_name(typ))
     for key in ("width_px", "height_px", "n_frames"):
         if getattr(scene, key) < 1:
             bad(key, "a positive integer")
+    if not 0 < scene.s_wavelength_m:
+        bad("s_wavelength_m", "a positive number")
     if scene.width_px < 16 or scene.height_px < 16:
         raise UsageError(f"synth frame size {scene.width_px}x{scene.height_px}: expected at least 16x16 pixels")
     for key in ("fps", "pixel_aspect", "body_length_m", "body_width_m", "tail_beat_hz", "wavelength_bl",

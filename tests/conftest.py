@@ -12,7 +12,7 @@ Use ``synth_video`` for a custom scene::
 
 or one of the named fixtures (``straight_video``, ``arc_video``, ``s_curve_video``,
 ``colour_video``, ``light_on_dark_video``, ``nuisance_video``, ``leaving_video``,
-``still_video``, ``lossless_video``). ``truth`` is the points.csv-layout DataFrame
+``still_video``, ``lossless_video``, ``from_model_video``). ``truth`` is the points.csv-layout DataFrame
 (`fishtrack.synth.truth`), ``summary`` the true kinematics
 (`fishtrack.synth.truth_summary`). Do not modify the files; copy them first.
 """
@@ -112,3 +112,10 @@ def still_video(synth_video):
 def lossless_video(synth_video):
     """The 'straight' scene, 160x120, 60 frames, FFV1 (lossless): pixels exactly as rendered."""
     return synth_video("straight", seed=8, options=("width_px=160", "height_px=120", "n_frames=60", "codec=ffv1"))
+
+
+@pytest.fixture(scope="session")
+def from_model_video(synth_video):
+    """The swimmer model at B = 1 (fishtrack.model.simulate, Appendix A): 320x240, 150 frames
+    at 30 fps; the truth's mid follows the model's (x, y), the tail's H1/H2 are the model's."""
+    return synth_video("from-model", seed=10, bias=1.0, options=("width_px=320", "height_px=240", "n_frames=150"))

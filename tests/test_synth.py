@@ -444,6 +444,11 @@ def test_lossless_video_decodes_to_the_rendered_frames(lossless_video):
     (["width_px=8"], "expected at least 16x16"),
     (["text=maybe"], "synth option 'text': expected true or false"),
     (["fps"], "--set expects KEY=VALUE, but got 'fps'"),
+    (["bias=nan"], "synth option 'bias': expected a finite number, but got nan"),
+    (["heading0_deg=inf"], "synth option 'heading0_deg': expected a finite number"),
+    (["interlace=odd"], "Invalid synth interlace 'odd'. Must be one of: none, top-first, bottom-first"),
+    (["taper_power=0"], "synth option 'taper_power': expected a number in \\[0.25, 8\\]"),
+    (["path=s-curve", "s_wavelength_m=0"], "synth option 's_wavelength_m': expected a positive number"),
 ])
 def test_bad_options_are_clear_errors(options, match):
     with pytest.raises(UsageError, match=match):
@@ -576,3 +581,11 @@ def test_interlaced_fields_match_their_truth(synth_video):
         assert np.allclose(tr.width_px, 0.0508 * 400 * np.hypot(np.sin(h), np.cos(h) / 2), atol=1e-5)
     with pytest.raises(UsageError, match="Invalid field 'left'"):
         synth.truth(sv.scene, field="left")
+
+
+def test_from_model_fixture(from_model_video):
+    sv = from_model_video
+    with open_video(sv.path) as v:
+        assert v.info(exact=True).n_frames == 150
+    assert sv.summary["tail_h2_m"] > sv.summary["tail_h1_m"] >= -1e-9  # B = 1: neutral to full left
+    assert sv.truth.heading_rad.iloc[-1] > sv.truth.heading_rad.iloc[0]  # positive bias turns CCW
