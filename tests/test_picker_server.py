@@ -256,6 +256,34 @@ def test_auto_proposals_come_from_the_tracker_and_mark_low_quality(lossless_vide
         thread.join(5)
 
 
+def test_analyze_uses_the_picked_points(lossless_video, tmp_path):
+    """Clicks posted as the page posts them (the true points of a synthetic fish) feed `analyze`."""
+    from fishtrack.picker.state import width_points_from
+
+    points = tmp_path / "picked.csv"
+    srv = start_picker(lossless_video.path, points, selection=SelectionConfig(step=2), port=0)
+    thread = threading.Thread(target=srv.serve, daemon=True)
+    thread.start()
+    try:
+        truth = lossless_video.truth.set_index("frame")
+        for f in srv.session.state.frames:
+            t = truth.loc[f]
+            head, tail = (t.head_x_px, t.head_y_px), (t.tail_x_px, t.tail_y_px)
+            w1, w2 = width_points_from((t.mid_x_px, t.mid_y_px), t.width_px, head, tail)
+            code, _ = post(srv, {"frame": f, "record": {"width1": list(w1), "width2": list(w2),
+                                                         "head": list(head), "tail": list(tail)}})
+            assert code == 200
+    finally:
+        srv.shutdown()
+        thread.join(5)
+    pipeline.run_analyze(lossless_video.path, out_dir=tmp_path / "out", points_path=points,
+                         selection=SelectionConfig(step=2), make_report=False)
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["n_frames"] == 30 and summary["n_frames_missing"] == 0
+    assert summary["px_per_m"] == pytest.approx(lossless_video.summary["px_per_m"], rel=0.02)
+    assert summary["tail_beat_hz"] == pytest.approx(lossless_video.summary["tail_beat_hz"], rel=0.1)
+
+
 # -- resume and refusal ------------------------------------------------------------------------
 def test_reopening_resumes_the_saved_points(video, tmp_path):
     points = tmp_path / "p.csv"

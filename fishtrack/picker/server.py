@@ -506,7 +506,7 @@ class PickerServer(ThreadingHTTPServer):
 
             threading.Thread(target=webbrowser.open, args=(self.url,), daemon=True).start()
         try:
-            self.serve_forever(poll_interval=0.2)
+            self.serve_forever(poll_interval=0.1)
         finally:
             self.close()
 

@@ -280,12 +280,28 @@
     S.selected = null;
     S.live = null;
     persistHistory();
+    follow();
     for (const d of [1, 2, -1]) {  // prefetch the neighbours in the current view
       const j = S.idx + d;
       if (j >= 0 && j < S.frames.length) getImage(S.frames[j], view());
     }
     render();
   }
+  // When the fish (its points, else the proposal) would be off screen on the new frame,
+  // pan to centre it, keeping the zoom.
+  function follow() {
+    const r = getRec(frame()), p = proposal(frame());
+    const pts = SLOTS.map((k) => r[k] || (p && p.rec[k])).filter(Boolean);
+    if (!pts.length) return;
+    const cx = pts.reduce((a, q) => a + q[0], 0) / pts.length, cy = pts.reduce((a, q) => a + q[1], 0) / pts.length;
+    const [sx, sy] = toScr(cx, cy);
+    const w = canvas.clientWidth, h = canvas.clientHeight;
+    if (sx < 0.1 * w || sx > 0.9 * w || sy < 0.1 * h || sy > 0.9 * h) {
+      S.view.ox += w / 2 - sx;
+      S.view.oy += h / 2 - sy;
+    }
+  }
+
   function nextWhere(pred, what) {
     const n = S.frames.length;
     for (let d = 1; d <= n; d++) {
@@ -586,7 +602,10 @@
       return;
     }
     S.live = null;
-    if (!d.moved && d.button === 0 && d.mode !== "point") placeClick(toImg(d.start.x, d.start.y));
+    // a click (no drag) places the next point, also on top of a placed one; on a finished
+    // frame a click on a point only selects it (for the arrow keys and Delete)
+    const finished = isComplete(getRec(frame()));
+    if (!d.moved && d.button === 0 && !(d.mode === "point" && finished)) placeClick(toImg(d.start.x, d.start.y));
     render();
   });
   canvas.addEventListener("mouseleave", () => { if (!S.drag) { S.mouse = null; render(); } });
