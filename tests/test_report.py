@@ -1,12 +1,9 @@
 """Per-trial and multi-trial reports: files written, every summary value shown, links, errors."""
 import base64
-import json
-import re
 import subprocess
 import sys
 from html.parser import HTMLParser
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import pandas as pd
@@ -210,18 +207,25 @@ def test_self_contained_inlines_the_same_pngs(tmp_path):
 
 
 def test_model_figures_with_rms_error(tmp_path):
+    """With a real `compare_with_model` result: the model's lines are its simulation and the
+    RMS on the figure is the RMS of the plotted error."""
+    from fishtrack.compare import compare_with_model
+
     kin, pts = circle_trial(60)
-    sim = pd.DataFrame({"time_s": kin["time_s"], "x_m": kin["mid_x_m"] * 1.1, "y_m": kin["mid_y_m"],
-                        "heading_rad": kin["heading_rad"] * 0.9, "u_m_per_s": 0.1, "v_m_per_s": 0.0,
-                        "r_rad_per_s": 0.2, "thrust_n": 0.06, "bias": 1.2})
-    comparison = SimpleNamespace(summary={"model_rms_error_m": 0.0311, "model_rms_error_pct": 5.2,
-                                          "model_heading_rms_deg": 3.3, "bias": 1.2}, simulated=sim)
+    comparison = compare_with_model(kin, bias=1.0)
     entries = report.build_trial_figures(points=pts, kinematics=kin, summary=circle_summary(60),
                                          comparison=comparison)
     by_slug = {e.slug: e for e in entries}
+    assert [by_slug[s].label for s in ("model_trajectory", "model_heading", "model_error")] == ["11a", "11b", "11c"]
     ax = by_slug["model_trajectory"].figure.axes[0]
-    assert "0.0311 m" in ax.get_title() and "5.2 %" in ax.get_title()
-    assert "bias B = 1.2" in by_slug["model_heading"].caption
+    model_line = next(line for line in ax.get_lines() if line.get_label() == "Model")
+    np.testing.assert_array_equal(model_line.get_xdata(), comparison.simulated["x_m"].to_numpy())
+    error = comparison.measured["error_m"].to_numpy()
+    rms = float(np.sqrt(np.nanmean(error ** 2)))
+    assert f"RMS position error {rms:.4g} m" in ax.get_title()
+    err_ax = by_slug["model_error"].figure.axes[0]
+    np.testing.assert_array_equal(err_ax.get_lines()[0].get_ydata(), error)
+    assert "bias B = 1" in by_slug["model_heading"].caption
     assert "closed_loop" not in by_slug
 
 
