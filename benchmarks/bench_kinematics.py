@@ -1,0 +1,80 @@
+"""Accuracy and speed of `fishtrack.kinematics` (run by hand: ``nice python benchmarks/bench_kinematics.py``).
+
+Accuracy: relative errors against the exact truth of `fishtrack.synth` scenes (their
+keypoints, no video: this isolates the kinematics from the tracker), for each
+smoothing. Speed: seconds per clip of 1,000 and 20,000 frames, and frames per second.
+"""
+import dataclasses
+import math
+import sys
+import time
+import warnings
+
+import numpy as np
+
+from fishtrack import synth
+from fishtrack.calibrate import compute_calibration, points_to_world
+from fishtrack.config import CalibrationConfig
+from fishtrack.kinematics import compute_kinematics
+
+KEYS = ("tail_beat_hz", "tail_amplitude_m", "tail_h1_m", "tail_h2_m", "head_amplitude_m")
+
+
+def world_of(scene):
+    truth = synth.truth(scene)
+    cal = compute_calibration(truth, CalibrationConfig(body_width_m=scene.body_width_m,
+                                                       body_length_m=scene.body_length_m))
+    return truth, cal, points_to_world(truth, cal)
+
+
+def accuracy():
+    scenes = {
+        "straight": synth.get_preset("straight"),
+        "arc R=0.35": synth.get_preset("arc"),
+        "arc, bias 1": dataclasses.replace(synth.get_preset("arc"), bias=1.0),
+        "s-curve": synth.get_preset("s-curve"),
+        "arc, 600 frames": dataclasses.replace(synth.get_preset("arc"), n_frames=600, turn_radius_m=0.5),
+    }
+    print("| scene | smoothing | f | A tail | H1 | H2 | A head | phase (deg) | R circle | R 1/mean k | speed |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for name, scene in scenes.items():
+        truth = synth.truth_summary(scene)
+        _, cal, world = world_of(scene)
+        for smoothing in ("auto", "poly4", "butter", "spline"):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                kin, s = compute_kinematics(world, fps=scene.fps, body_length_m=scene.body_length_m,
+                                            smoothing=smoothing)
+            cells = [f"{(s[k] / truth[k] - 1) * 100:+.2f} %" for k in KEYS]
+            cells.append(f"{s['head_tail_phase_deg'] - truth['head_tail_phase_deg']:+.2f}")
+            if scene.path == "arc":
+                r = abs(truth["turn_radius_m"])
+                cells.append(f"{(abs(s['turn_radius_m']) / r - 1) * 100:+.2f} %")
+                cells.append(f"{(abs(s['turn_radius_curvature_m']) / r - 1) * 100:+.2f} %")
+            else:
+                cells += ["-", "-"]
+            steady = kin["time_s"].to_numpy() > 6 * scene.ramp_s
+            err = np.nanmax(np.abs(kin["speed_m_per_s"].to_numpy()[steady] / truth["steady_speed_m_per_s"] - 1))
+            cells.append(f"{err * 100:.2f} % max")
+            used = s["smoothing_used"] if smoothing == "auto" else smoothing
+            print(f"| {name} | {smoothing}{' -> ' + used if smoothing == 'auto' else ''} | " + " | ".join(cells) + " |")
+
+
+def speed():
+    print("\n| frames | smoothing | seconds | frames/s |")
+    print("|---|---|---|---|")
+    sys.path.insert(0, "tests")
+    from test_kinematics import swim  # closed-form points, cheap to make at any length
+
+    for n in (1000, 20000):
+        df = swim(n=n, radius=2.0)
+        for smoothing in ("auto", "butter", "spline"):
+            t0 = time.perf_counter()
+            compute_kinematics(df, fps=30.0, body_length_m=0.254, smoothing=smoothing)
+            dt = time.perf_counter() - t0
+            print(f"| {n} | {smoothing} | {dt:.2f} | {n / dt:,.0f} |")
+
+
+if __name__ == "__main__":
+    accuracy()
+    speed()
