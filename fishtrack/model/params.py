@@ -64,7 +64,7 @@ class ModelParams:
     # 0.06 N for Table 5.1's B = 0 deflections; ltail = 0.105 m would give 0.047 N.
     tail_span_m: float | None = None
     # body wavelength for k = 2 pi / lambda of Eq. 2.11; None = L (about one wave on a
-    # thunniform body). Its effect on thrust is < 4 % at the speeds reached.
+    # thunniform body). Its effect on thrust is about 1 % at the speeds reached.
     wavelength_m: float | None = None
     # Eq. 2.9 tail section, not in Appendix A: an *effective* second moment chosen so that
     # Eq. 2.9 with M = 1.41 N m gives 58 mm, 5 x Table 5.1's mean B = 0 deflection
