@@ -35,7 +35,7 @@ from fishtrack import plotting
 from fishtrack.errors import FishtrackError, PointsError, UsageError
 from fishtrack.io.figures import save_figure
 from fishtrack.io.tables import write_csv, write_text
-from fishtrack.io.trials import present_data_files, read_trial_dir
+from fishtrack.io.trials import expand_trial_dirs, present_data_files, read_trial_dir
 from fishtrack.schema import KEYPOINTS, MODEL_SUMMARY_KEYS, SUMMARY_KEYS
 
 # == units and descriptions of summary keys ==============================================
@@ -669,7 +669,7 @@ def write_summary_report(trial_dirs, out, *, failures=None, dpi: int = 300) -> P
     trial_dirs : sequence of str or Path
         Trial folders written by ``fishtrack analyze`` (or ``batch``). A folder with an
         ``error.txt`` (a failed batch trial) or without ``summary.json`` is listed as
-        failed.
+        failed. A folder holding trial folders (a ``batch --out`` folder) stands for them.
     out : str or Path
         The HTML file, e.g. ``SUMMARY.html``; the CSV is ``SUMMARY.csv``.
     failures : sequence of (name, message), optional
@@ -685,7 +685,7 @@ def write_summary_report(trial_dirs, out, *, failures=None, dpi: int = 300) -> P
         raise UsageError("report: expected at least one trial folder, but got none")
     if out.suffix.lower() not in (".html", ".htm"):
         raise UsageError(f"report --out: expected an .html file, but got '{out}'")
-    trials = [read_trial_dir(d) for d in trial_dirs]
+    trials = [read_trial_dir(d) for d in expand_trial_dirs(trial_dirs)]
     ok = [t for t in trials if t["error"] is None and t["summary"] is not None]
     failed = [(t["name"], t["error"]) for t in trials if t not in ok]
     failed += [(str(n), " ".join(str(m).split())) for n, m in (failures or [])]

@@ -416,3 +416,16 @@ def test_summary_json_that_is_not_an_object_is_a_failure(tmp_path):
     write_text("[1, 2]\n", d / "summary.json")
     report.write_summary_report([d], tmp_path / "S.html")
     assert "holds a list; expected an object" in (tmp_path / "S.html").read_text()
+
+
+def test_a_batch_folder_stands_for_its_trials(tmp_path):
+    batch = tmp_path / "batch"
+    for i, bias in enumerate((0.0, 1.0)):
+        _write_trial_dir(batch, f"t{i}", bias, 0.4)
+    write_text("VideoError: truncated\n", batch / "t2" / "error.txt")
+    write_json(circle_summary(30), batch / ".t3.partial" / "summary.json")  # unfinished: not a trial yet
+    (batch / "notes").mkdir()
+    report.write_summary_report([batch], tmp_path / "S.html")
+    assert pd.read_csv(tmp_path / "S.csv")["trial"].tolist() == ["t0", "t1"]
+    text = (tmp_path / "S.html").read_text()
+    assert "VideoError: truncated" in text and "t3" not in text and "notes" not in text

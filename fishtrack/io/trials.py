@@ -87,3 +87,18 @@ def read_trial_dir(path) -> dict:
         except PointsError as exc:
             trial["error"] = str(exc)
     return trial
+
+
+def expand_trial_dirs(paths) -> list[Path]:
+    """Trial folders from `paths`: a folder that is not itself a trial (no ``summary.json``
+    or ``error.txt``) but holds trial folders (e.g. a ``batch --out`` folder) stands for
+    them, in name order; hidden folders (``.name.partial``) are skipped."""
+    out = []
+    for path in map(Path, paths):
+        is_trial = (path / "summary.json").is_file() or (path / "error.txt").is_file()
+        children = []
+        if path.is_dir() and not is_trial:
+            children = sorted(c for c in path.iterdir() if c.is_dir() and not c.name.startswith(".")
+                              and ((c / "summary.json").is_file() or (c / "error.txt").is_file()))
+        out.extend(children or [path])
+    return out
