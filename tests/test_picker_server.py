@@ -213,6 +213,20 @@ def test_bad_posts_are_refused_and_change_nothing(server):
     assert path.read_bytes() == before
 
 
+def test_a_malformed_content_length_is_400_and_the_server_keeps_serving(server):
+    conn = http.client.HTTPConnection("127.0.0.1", server.port, timeout=10)
+    conn.putrequest("POST", "/api/record", skip_host=True)
+    conn.putheader("Host", f"127.0.0.1:{server.port}")
+    conn.putheader("X-Fishtrack-Token", server.token)
+    conn.putheader("Content-Length", "lots")
+    conn.endheaders()
+    resp = conn.getresponse()
+    assert resp.status == 400 and "bad Content-Length 'lots'" in json.loads(resp.read())["error"]
+    conn.close()
+    assert status_of(server, "/api/state") == 200
+    assert server.last_error is None
+
+
 def test_assist_predicts_linearly_from_earlier_frames(server):
     post(server, {"frame": 0, "record": {"head": [60, 60]}})
     post(server, {"frame": 2, "record": {"head": [72, 61]}})

@@ -403,6 +403,10 @@ class _Handler(BaseHTTPRequestHandler):
             self._error(HTTPStatus.BAD_REQUEST, " ".join(str(exc).split()))
         except (BrokenPipeError, ConnectionResetError):
             pass
+        except Exception as exc:  # a bug: answer it in one line, keep serving
+            self.app.last_error = exc
+            self.close_connection = True
+            self._error(HTTPStatus.INTERNAL_SERVER_ERROR, f"internal error: {type(exc).__name__}: {exc}")
 
     def _get(self, path, query):
         session = self.app.session
@@ -427,8 +431,11 @@ class _Handler(BaseHTTPRequestHandler):
             self._error(HTTPStatus.NOT_FOUND, f"no such page: {path}")
 
     def _post(self, path):
-        length = int(self.headers.get("Content-Length") or 0)
-        if length > _MAX_BODY_BYTES:
+        try:
+            length = int(self.headers.get("Content-Length") or 0)
+        except ValueError:
+            raise PointsError(f"bad Content-Length {self.headers.get('Content-Length')!r}") from None
+        if length < 0 or length > _MAX_BODY_BYTES:
             self.close_connection = True
             self._error(HTTPStatus.REQUEST_ENTITY_TOO_LARGE, f"request of {length} bytes; expected at most {_MAX_BODY_BYTES}")
             return
@@ -477,6 +484,13 @@ class PickerServer(ThreadingHTTPServer):
 
     daemon_threads = True
     allow_reuse_address = True
+    last_error: Exception | None = None
+
+    def handle_error(self, request, client_address):
+        """Dropped connections and the like: remembered, never printed (library code is quiet)."""
+        import sys
+
+        self.last_error = sys.exc_info()[1]
 
     def __init__(self, session: PickSession, *, port: int = 0, token: str | None = None):
         self.session = session

@@ -26,7 +26,7 @@
     autoStatus: "", viewIdx: 0, selected: null, undo: [], redo: [], queue: [], seq: 0,
     sending: false, offline: false, fatal: null, retryMs: 300, view: { s: 1, ox: 0, oy: 0 },
     images: new Map(), magOn: true, overlays: true, mouse: null, drag: null, live: null, message: "",
-    auto: new Map(), nSaved: 0,
+    auto: new Map(), nSaved: 0, retryTimer: null,
   };
 
   // -- records ------------------------------------------------------------------
@@ -76,6 +76,12 @@
     flush();
   }
 
+  function retryLater() {  // one retry timer, backing off to 3 s
+    if (S.retryTimer) return;
+    S.retryTimer = setTimeout(() => { S.retryTimer = null; flush(); }, S.retryMs);
+    S.retryMs = Math.min(S.retryMs * 2, 3000);
+  }
+
   async function flush() {
     if (S.sending || S.fatal) return;
     S.sending = true;
@@ -88,11 +94,11 @@
           resp = await api("/api/record", {
             method: "POST", headers: { "Content-Type": "application/json" },
             body: JSON.stringify({ frame: item.frame, record: item.record }),
+            signal: AbortSignal.timeout(10000),  // a hung server counts as unreachable
           });
         } catch (e) {
           S.offline = true;
-          setTimeout(flush, S.retryMs);
-          S.retryMs = Math.min(S.retryMs * 2, 3000);
+          retryLater();
           return;
         }
         if (resp.status === 403) {
@@ -105,8 +111,7 @@
           const body = await resp.json().catch(() => ({}));
           showBanner(`not saved yet, retrying: ${body.error || resp.status}`);
           S.offline = true;
-          setTimeout(flush, S.retryMs);
-          S.retryMs = Math.min(S.retryMs * 2, 3000);
+          retryLater();
           return;
         }
         if (S.offline) showBanner("");
