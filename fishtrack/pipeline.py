@@ -363,29 +363,12 @@ def _analyze_select(points, selection: SelectionConfig, source):
 
 
 def _analyze_model_params(params_path):
-    from fishtrack.errors import ConfigError
-
+    """Model parameters from a TOML file (MODEL's reader), or None for Appendix A's."""
     if params_path is None:
         return None
-    from fishtrack import model
+    from fishtrack.io.params import read_model_params
 
-    reader = getattr(model, "read_model_params", None)
-    if reader is None:
-        try:
-            from fishtrack.io.params import read_model_params as reader  # noqa: F811
-        except ImportError:
-            reader = None
-    if reader is not None:
-        return reader(params_path)
-    from fishtrack.config import read_toml
-
-    values = read_toml(params_path)
-    try:
-        return model.params_from_dict(values.get("model", values), source=str(params_path))
-    except TypeError:
-        return model.params_from_dict(values.get("model", values))
-    except ConfigError:
-        raise
+    return read_model_params(params_path)
 
 
 def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionConfig = SelectionConfig(),
@@ -434,6 +417,7 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
     if out_dir.exists() and not out_dir.is_dir():
         raise UsageError(f"--out '{out_dir}' is a file; expected a folder")
     kin_config = kinematics_config or KinematicsConfig(smoothing=smoothing, lateral_method=lateral_method)
+    params = _analyze_model_params(params_path) if (bias is not None or h1_m is not None) else None
 
     # -- inputs ---------------------------------------------------------------------------
     video_info = None
@@ -495,7 +479,6 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
         except ImportError:
             warnings.warn("the model comparison is not available in this version; skipped --bias / --h1 --h2")
         else:
-            params = _analyze_model_params(params_path)
             comparison = compare_mod.compare_with_model(kin_df, bias=bias, h1_m=h1_m, h2_m=h2_m, params=params)
             model_summary = dict(getattr(comparison, "summary", {}) or {})
 

@@ -298,3 +298,34 @@ def test_report_is_written(arc_csv, tmp_path):
     out = tmp_path / "r"
     pipeline.run_analyze(out_dir=out, points_path=arc_csv, selection=SelectionConfig(fps=30.0))
     assert (out / "report.html").is_file()
+
+
+def test_bad_params_file_fails_before_writing(arc_csv, tmp_path, capsys):
+    pytest.importorskip("fishtrack.compare")
+    params = tmp_path / "model.toml"
+    params.write_text("this is = = not toml\n")
+    out = tmp_path / "o"
+    code, err = cli(["analyze", "--points", arc_csv, "--fps", 30, "--out", out, "--bias", 0, "--params", params],
+                    capsys)
+    assert code == 1 and len(err) == 1 and str(params) in err[0]
+    assert not out.exists()
+
+
+def test_out_is_a_file(arc_csv, tmp_path, capsys):
+    target = tmp_path / "taken"
+    target.write_text("x")
+    code, err = cli(["analyze", "--points", arc_csv, "--fps", 30, "--out", target], capsys)
+    assert code == 2 and "is a file; expected a folder" in err[0]
+    assert target.read_text() == "x"
+
+
+def test_legacy_scale_falls_back_when_the_first_frame_has_no_width(tmp_path):
+    pts = arc_points(60)
+    pts.loc[0, "width_px"] = np.nan
+    path = tmp_path / "p.csv"
+    pts.to_csv(path, index=False)
+    out = tmp_path / "o"
+    pipeline.run_analyze(out_dir=out, points_path=path, make_report=False, selection=SelectionConfig(fps=30.0))
+    legacy = json.loads((out / "legacy.json").read_text())
+    assert legacy["scaleFactor"] == pytest.approx(PX_PER_M)
+    assert "no width in the first frame" in legacy["scaleFactor_source"]
