@@ -57,8 +57,50 @@ def main(video="sample_videos/straight.avi"):
         time.sleep(0.1)
     print(f"      auto: {srv.session.auto_status} for {len(frames)} frames in {time.perf_counter() - t0:.1f} s "
           f"(background thread, started with the session)")
+    browser_session(srv, video)
     srv.shutdown()
     thread.join(5)
+
+
+def browser_session(srv, video):
+    """A robot digitizes 50 frames in Chromium, clicking the synthetic truth: tool overhead per frame."""
+    import os
+    import shutil
+
+    import pandas as pd
+    from playwright.sync_api import sync_playwright
+
+    from fishtrack.picker.state import width_points_from
+
+    truth_csv = Path(video).with_name(Path(video).stem + ".truth.csv")
+    if not truth_csv.exists():
+        print("   browser: no truth file beside the video; skipped")
+        return
+    truth = pd.read_csv(truth_csv).set_index("frame")
+    srv.session.state.records.clear()
+    chromium = os.environ.get("FISHTRACK_CHROMIUM") or shutil.which("chromium")
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=chromium, args=["--no-sandbox", "--disable-gpu"])
+        page = browser.new_page(viewport={"width": 1000, "height": 700})
+        page.goto(srv.url)
+        page.wait_for_selector("body[data-ready='1']")
+        box = page.locator("#canvas").bounding_box()
+        frames = srv.session.state.frames
+        t0 = time.perf_counter()
+        for i, f in enumerate(frames):
+            page.wait_for_function("() => window.fishtrackPicker.imageLoaded()")
+            t = truth.loc[f]
+            head, tail = (t.head_x_px, t.head_y_px), (t.tail_x_px, t.tail_y_px)
+            w1, w2 = width_points_from((t.mid_x_px, t.mid_y_px), t.width_px, head, tail)
+            for xy in (w1, w2, head, tail):
+                sx, sy = page.evaluate(f"window.fishtrackPicker.toScr({xy[0]}, {xy[1]})")
+                page.mouse.click(box["x"] + sx, box["y"] + sy)
+        page.wait_for_function("() => document.getElementById('save-status').textContent === 'saved'")
+        elapsed = time.perf_counter() - t0
+        browser.close()
+    done, total = srv.session.state.progress()
+    print(f"   browser: {done}/{total} frames digitized by a robot in {elapsed:.1f} s "
+          f"({elapsed / total * 1e3:.0f} ms per frame of tool time: 4 clicks, save, next frame shown)")
 
 
 if __name__ == "__main__":
