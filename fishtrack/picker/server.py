@@ -305,8 +305,8 @@ class PickSession:
             self.auto_status = f"unavailable ({exc})"
             return
         try:
-            with open_video(self.video_path, fps=self.selection.fps) as video, warnings.catch_warnings():
-                warnings.simplefilter("ignore")
+            # no warnings.catch_warnings here: it is process-wide, not thread-safe
+            with open_video(self.video_path, fps=self.selection.fps) as video:
                 df = detect_points(video.iter_frames(list(self.state.frames)), fps=self.info.fps)
             auto = {}
             for row in df.itertuples(index=False):
