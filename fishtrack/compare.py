@@ -67,6 +67,18 @@ def _column(df, names, source):
                       f"but the kinematics table has {list(df.columns)[:12]}")
 
 
+def _analysed_mask(df: pd.DataFrame):
+    """The ``analysed`` column as booleans (it may come back from a CSV as text), or None."""
+    if "analysed" not in df.columns:
+        return None
+    col = df["analysed"]
+    if pd.api.types.is_bool_dtype(col):
+        return col.to_numpy(bool)
+    if pd.api.types.is_numeric_dtype(col):
+        return np.nan_to_num(col.to_numpy(float), nan=0.0) != 0
+    return col.astype(str).str.strip().str.lower().isin(("true", "1", "1.0", "yes")).to_numpy()
+
+
 def measured_track(kinematics_df: pd.DataFrame, *, source: str = "kinematics") -> pd.DataFrame:
     """The measured trajectory the model is compared with.
 
@@ -79,9 +91,9 @@ def measured_track(kinematics_df: pd.DataFrame, *, source: str = "kinematics") -
     x = _column(kinematics_df, ["mid_x_m"], source)
     y = _column(kinematics_df, ["mid_y_m"], source)
     h = _column(kinematics_df, ["heading_fit_rad", "heading_smooth_rad", "heading_rad"], source)
-    if "analysed" in kinematics_df.columns:
-        bad = ~kinematics_df["analysed"].to_numpy(bool)
-        x, y, h = (np.where(bad, np.nan, a) for a in (x, y, h))
+    analysed = _analysed_mask(kinematics_df)
+    if analysed is not None:
+        x, y, h = (np.where(analysed, a, np.nan) for a in (x, y, h))
     out = pd.DataFrame({"time_s": t, "x_m": x, "y_m": y, "heading_rad": h})
     if "frame" in kinematics_df.columns:
         out.insert(0, "frame", kinematics_df["frame"].to_numpy())
@@ -118,8 +130,9 @@ def _initial_state(kin: pd.DataFrame, track: pd.DataFrame, initial_velocity: str
         raise ModelError(f"initial_velocity: expected 'measured' or 'rest', but got {initial_velocity!r}")
     raw_heading = _column(kin, ["heading_rad"], source) if "heading_rad" in kin.columns \
         else track["heading_rad"].to_numpy(float)
-    if "analysed" in kin.columns:
-        raw_heading = np.where(kin["analysed"].to_numpy(bool), raw_heading, np.nan)
+    analysed = _analysed_mask(kin)
+    if analysed is not None:
+        raw_heading = np.where(analysed, raw_heading, np.nan)
     t_all = track["time_s"].to_numpy(float)
     x_all, y_all = track["x_m"].to_numpy(float), track["y_m"].to_numpy(float)
     ok = np.isfinite(x_all) & np.isfinite(y_all) & np.isfinite(raw_heading) & np.isfinite(t_all)

@@ -99,6 +99,14 @@ def test_missing_and_unanalysed_frames_are_skipped():
     assert res.summary["model_rms_error_pct"] < 1.0
 
 
+def test_analysed_column_read_back_as_text():
+    sim = _trial_sim(ModelParams(), 1.0)
+    kin = _kinematics(sim)
+    kin["analysed"] = ["False"] * 5 + ["True"] * (len(kin) - 5)  # as a CSV with gaps would give it
+    res = compare_with_model(kin, h1_m=0.0038, h2_m=0.0143)
+    assert res.summary["model_n_samples"] == len(kin) - 5
+
+
 def test_bias_drives_the_model_when_no_deflections():
     sim = simulate(bias=1.0, time_s=np.arange(120) / 15.0)
     res = compare_with_model(_kinematics(sim), bias=1.0)
@@ -169,6 +177,17 @@ def test_fit_recovers_the_deflection_factor_from_bias_trials():
     assert fit.factors["rot_drag_factor"] == pytest.approx(1.2, rel=0.01)
 
 
+def test_leave_one_out_cross_validation():
+    truth = ModelParams(surge_drag_factor=1.3)
+    t = np.arange(60) / 6.0
+    trials = [Trial(_kinematics(simulate(truth, bias=b, time_s=t)), bias=b, name=f"b{b}") for b in (0.0, 0.7, 1.4)]
+    fit = fit_corrections(trials, factors=("surge_drag",), fit_initial_pose=False)
+    assert set(fit.heldout) == set(fit.cv_factors) == {"b0.0", "b0.7", "b1.4"}
+    for name, factors in fit.cv_factors.items():  # each fit without one trial still finds 1.3
+        assert factors["surge_drag_factor"] == pytest.approx(1.3, rel=0.01)
+        assert fit.heldout[name] < 1.0
+
+
 def _write_trial(folder, sim, bias, h1=None, h2=None):
     folder.mkdir()
     write_csv(_kinematics(sim), folder / "kinematics.csv", float_format="%.9g")
@@ -205,6 +224,14 @@ def test_cli_fit_model_trial_without_bias_one_line_error(tmp_path):
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and "nob" in lines[0] and "--bias" in lines[0]
     assert not (tmp_path / "M.toml").exists()
+
+
+def test_cli_fit_model_missing_trial_folder(tmp_path):
+    res = subprocess.run([sys.executable, "-m", "fishtrack", "fit-model", "nowhere", "--out", "M.toml"],
+                         capture_output=True, text=True, cwd=tmp_path)
+    assert res.returncode == 1
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "nowhere" in lines[0] and "Traceback" not in res.stderr
 
 
 # == closing the loop: a video rendered from the model, tracked, compared ===================
