@@ -424,11 +424,18 @@ def default_memory_limit_mb(workers: int) -> float | None:
     return max(1024.0, 0.8 * total / 2**20 / max(1, workers))
 
 
+#: Imported once by the fork server, so each new worker starts with them loaded (the
+#: stages import lazily; a missing optional module is skipped).
+_PRELOAD = ["fishtrack.batch", "fishtrack.pipeline", "fishtrack.points.auto", "fishtrack.calibrate",
+            "fishtrack.kinematics", "fishtrack.legacy", "fishtrack.compare", "fishtrack.report"]
+
+
 def _pool_context():
+    """Workers are forked from a clean server process (safe with threads, unlike plain fork)."""
     methods = multiprocessing.get_all_start_methods()
     ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
     if ctx.get_start_method() == "forkserver":
-        ctx.set_forkserver_preload(["fishtrack.batch"])
+        ctx.set_forkserver_preload(_PRELOAD)
     return ctx
 
 

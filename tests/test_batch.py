@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import json
 import os
+import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -37,14 +39,6 @@ def frames_analyze(video, *, out_dir, selection, calibration, bias, make_report,
                 "trial_name": trial_name, "pid": os.getpid()}, Path(out_dir) / "summary.json")
 
 
-def slow_analyze(video, **kwargs):
-    """The stand-in, 0.4 s slower per trial and writing in two steps (for the kill test)."""
-    time.sleep(0.2)
-    frames_analyze(video, **kwargs)
-    time.sleep(0.2)
-    write_json({"second": True}, Path(kwargs["out_dir"]) / "second.json")
-
-
 def crashing_analyze(video, **kwargs):
     """Kills its own worker process for a video named crash*, like a segfaulting decoder."""
     if Path(video).name.startswith("crash"):
@@ -56,6 +50,13 @@ def sleeping_analyze(video, **kwargs):
     """Never finishes on its own for a video named hang* (a Python-level hang)."""
     if Path(video).name.startswith("hang"):
         time.sleep(600)
+    frames_analyze(video, **kwargs)
+
+
+def hungry_analyze(video, **kwargs):
+    """Asks for 3 GB for a video named hungry* (as a decoder would for absurd frame sizes)."""
+    if Path(video).name.startswith("hungry"):
+        np.empty(3 * 2**30, np.uint8)                                # address space only, never touched
     frames_analyze(video, **kwargs)
 
 
@@ -267,6 +268,20 @@ def test_the_hard_watchdog_kills_a_worker_stuck_past_its_deadline(tmp_path, vide
     assert results[0].status == "failed" and "worker process died" in results[0].error
 
 
+def test_the_memory_limit_fails_only_the_trial_that_exceeds_it(tmp_path, videos):
+    hungry = tmp_path / "hungry.avi"
+    hungry.write_bytes(videos[0].read_bytes())
+    trials = batch.plan_trials([hungry, videos[1]])
+    results = batch.run_trials(trials, tmp_path / "out", workers=2, memory_limit_mb=1500, analyze=hungry_analyze)
+    assert results[0].status == "failed"
+    assert results[0].error == (f"'{hungry}': out of memory (the worker's limit is --max-memory-mb); "
+                                "the file may be damaged, or its frames very large")
+    assert results[1].status == "done"
+    # without the limit the same request is granted (it is address space, never touched)
+    unlimited = batch.run_trials(trials[:1], tmp_path / "out2", memory_limit_mb=0, analyze=hungry_analyze)
+    assert unlimited[0].status == "done"
+
+
 def test_bad_workers_and_timeout_options():
     with pytest.raises(UsageError, match=r"--workers must be a whole number >= 1, but got 0"):
         batch.run_trials([], "unused", workers=0)
@@ -274,45 +289,73 @@ def test_bad_workers_and_timeout_options():
         batch.run_trials([], "unused", timeout_s=-1)
 
 
-# -- killed half-way, then rerun ---------------------------------------------------------------
-_KILL_DRIVER = """
-import sys
-sys.path.insert(0, {tests!r})
-import test_batch
-from fishtrack import pipeline
-if __name__ == "__main__":
-    sys.exit(1 if pipeline.run_batch(sys.argv[2:], out_dir=sys.argv[1], workers=1,
-                                     _analyze=test_batch.slow_analyze) else 0)
-"""
+# -- killed half-way, then rerun (the real analysis, through the command line) -----------------
+def _run_on_a_terminal(cmd, timeout=240):
+    """Run `cmd` with its stdout and stderr on a pseudo-terminal; (exit code, what it printed)."""
+    import pty
+    import select
+
+    import fcntl
+    import struct
+    import termios
+
+    master, slave = pty.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))  # a 100-column terminal
+    proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=slave, stderr=slave)
+    os.close(slave)
+    chunks, deadline = [], time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        ready, _, _ = select.select([master], [], [], 0.5)
+        if ready:
+            try:
+                data = os.read(master, 65536)
+            except OSError:  # EIO: the terminal's other side closed
+                break
+            if not data:
+                break
+            chunks.append(data)
+        elif proc.poll() is not None:
+            break
+    os.close(master)
+    return proc.wait(timeout=30), b"".join(chunks).decode(errors="replace")
 
 
-def test_killed_batch_leaves_no_partial_trial_and_a_rerun_finishes_it(tmp_path, videos):
+def test_killed_batch_leaves_no_partial_trial_and_a_rerun_finishes_it(synth_video, tmp_path):
+    video = synth_video("straight", seed=4, options=("width_px=160", "height_px=120", "n_frames=12")).path
     sources = []
-    for i in range(8):
+    for i in range(4):
         path = tmp_path / f"k{i}.avi"
-        path.write_bytes(videos[i % 3].read_bytes())
+        shutil.copy(video, path)
         sources.append(str(path))
     out = tmp_path / "out"
-    driver = tmp_path / "driver.py"
-    driver.write_text(_KILL_DRIVER.format(tests=str(TESTS_DIR)))
-    proc = subprocess.Popen([sys.executable, str(driver), str(out), *sources], start_new_session=True,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and not list(out.glob("k*/done.json")):
+    cmd = [sys.executable, "-m", "fishtrack", "batch", *sources, "--out", str(out), "--no-report"]
+    proc = subprocess.Popen([*cmd, "--workers", "1"], start_new_session=True, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not list(out.glob("k*/done.json")) and proc.poll() is None:
         time.sleep(0.01)
-    os.killpg(proc.pid, signal.SIGKILL)                             # the batch and its workers
-    proc.wait()
+    os.killpg(proc.pid, signal.SIGKILL)                             # the batch and its workers, mid-way
+    _, stderr = proc.communicate()
+    assert stderr == b""                                             # no terminal: no progress bar
     done_before = {p.parent.name: p.stat().st_mtime_ns for p in out.glob("k*/done.json")}
-    assert 1 <= len(done_before) < 8
-    for trial_dir in out.glob("k*"):                                # a visible trial folder is complete
-        assert (trial_dir / "done.json").exists() and (trial_dir / "second.json").exists()
+    assert 1 <= len(done_before) < 4
+    for trial_dir in out.glob("k*"):                                 # a visible trial folder is complete
+        marker = read_json(trial_dir / "done.json")
+        assert set(marker["files"]) == {"points.csv", "kinematics.csv", "summary.json", "legacy.json",
+                                        "legacy_data.txt", "points_dlc.csv"}
 
-    assert pipeline.run_batch(sources, out_dir=out, workers=2, _analyze=slow_analyze) == 0
+    code, printed = _run_on_a_terminal([*cmd, "--workers", "2"])    # rerun, on a terminal
+    assert code == 0, printed
+    assert "trials:" in printed and "4/4" in printed                 # the tqdm bar
+    for name in done_before:
+        assert f"{name}: skipped (complete and up to date" in printed
+    for name in {f"k{i}" for i in range(4)} - set(done_before):
+        assert re.search(rf"{name}: done in \d+\.\d s", printed)
     statuses = {t["name"]: t["status"] for t in read_json(out / "batch.json")["trials"]}
     assert {n for n, s in statuses.items() if s == "skipped"} == set(done_before)
-    for i in range(8):
+    for i in range(4):
         summary = read_json(out / f"k{i}" / "summary.json")
-        assert summary["frames"] == list(range(10 + i % 3))
-    assert {p.parent.name: p.stat().st_mtime_ns for p in out.glob("k*/done.json") if p.parent.name in done_before} \
-        == done_before
+        assert summary["n_frames"] == 12 and summary["fps"] == 30.0
+    assert {p.parent.name: p.stat().st_mtime_ns for p in out.glob("k*/done.json")
+            if p.parent.name in done_before} == done_before
     assert not [p for p in out.iterdir() if p.name.startswith(".")]

@@ -137,13 +137,15 @@ def _read_csv_raw(path) -> pd.DataFrame:
 def _to_numeric(df: pd.DataFrame, column: str, path) -> np.ndarray:
     """Parse a string column as float; empty and 'nan' are NaN; anything else is an error."""
     raw = df[column].astype(str).str.strip()
-    missing = raw.str.lower().isin(["", "nan", "na", "null", "none"])
+    # pandas 3 keeps None / NaN cells missing through astype(str): those are NaN too
+    missing = raw.isna() | raw.str.lower().isin(["", "nan", "na", "null", "none"])
     values = pd.to_numeric(raw.where(~missing, "nan"), errors="coerce")
     bad = values.isna() & ~missing
     if bad.any():
         row = int(np.flatnonzero(bad.to_numpy())[0])
+        hint = " (a repeated header row?)" if raw.iloc[row] == column else ""
         raise PointsError(
-            f"'{path}' column '{column}' row {row + 2}: expected a number, but got {raw.iloc[row]!r}"
+            f"'{path}' column '{column}' row {row + 2}: expected a number, but got {raw.iloc[row]!r}{hint}"
         )
     return values.to_numpy(dtype=float)
 
