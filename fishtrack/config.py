@@ -133,6 +133,7 @@ class TrackConfig:
     high_fraction: float = 0.35  # seed threshold, x fish contrast
     low_sigma: float = 3.0  # grow threshold, x noise (keeps faint fins)
     low_fraction: float = 0.1  # grow threshold, x fish contrast
+    outline_fraction: float = 0.25  # outline level, x fish contrast (fainter fins are found by the tip rays)
     min_area_px: int = 12  # smallest component considered
     roi_margin_bl: float = 0.3  # search window around the predicted fish, body lengths
     refuse_at_border: bool = True  # a mask touching the frame border gives NaN points

@@ -325,7 +325,7 @@ class Blob:
     length_px: float  # ~ 4 sigma along the major axis
     mass: float  # sum of the difference over the component
     touches_border: bool
-    contrast: float  # 90th percentile of the difference inside
+    contrast: float  # 60th percentile of the difference inside (the body, not its darkest spots)
 
 
 def find_blobs(diff: np.ndarray, *, high: float, low: float, min_area: int = 12, offset=(0, 0),
@@ -381,7 +381,7 @@ def find_blobs(diff: np.ndarray, *, high: float, low: float, min_area: int = 12,
         blobs.append(Blob(mask=sub.astype(np.uint8), x0=ox + x, y0=oy + y, area=float(area),
                           centroid=np.array([ox + cents[i][0], oy + cents[i][1]]), elongation=elong,
                           length_px=length, mass=mass, touches_border=bool(touches),
-                          contrast=float(np.partition(vals, int(0.9 * (vals.size - 1)))[int(0.9 * (vals.size - 1))])))
+                          contrast=float(np.partition(vals, int(0.6 * (vals.size - 1)))[int(0.6 * (vals.size - 1))])))
     blobs.sort(key=lambda b: -b.mass)
     return blobs[:max_blobs]
 
@@ -448,16 +448,7 @@ def _resample(poly: np.ndarray, n: int) -> np.ndarray:
 def _find_ends(contour: np.ndarray) -> tuple[int, int]:
     """Indices of the two ends on a closed outline: convex curvature peaks ~half a perimeter apart."""
     n = len(contour)
-    k = max(2, n // 16)
-    fwd = np.roll(contour, -k, axis=0) - contour
-    bwd = contour - np.roll(contour, k, axis=0)
-    a1 = np.arctan2(bwd[:, 1], bwd[:, 0])
-    a2 = np.arctan2(fwd[:, 1], fwd[:, 0])
-    turn = np.angle(np.exp(1j * (a2 - a1)))
-    # orientation of the outline: make convex turns positive
-    area2 = np.sum(contour[:, 0] * np.roll(contour[:, 1], -1) - np.roll(contour[:, 0], -1) * contour[:, 1])
-    if area2 < 0:
-        turn = -turn
+    turn = _turning(contour, max(2, n // 16))
     # pointedness: turning plus reach from the centroid (ends stick out)
     c = contour.mean(axis=0)
     reach = np.hypot(*(contour - c).T)
@@ -467,7 +458,19 @@ def _find_ends(contour: np.ndarray) -> tuple[int, int]:
     i = int(np.argmax(sm))
     idx = (i + np.arange(int(0.3 * n), int(0.7 * n) + 1)) % n
     j = int(idx[np.argmax(sm[idx])])
-    return _notch(i, sm, turn, n), _notch(j, sm, turn, n)
+    fine = _turning(contour, max(2, n // 40))
+    return _notch(i, sm, fine, n), _notch(j, sm, fine, n)
+
+
+def _turning(contour: np.ndarray, k: int) -> np.ndarray:
+    """Turning angle (rad) of a closed outline over +-k points; convex turns positive."""
+    fwd = np.roll(contour, -k, axis=0) - contour
+    bwd = contour - np.roll(contour, k, axis=0)
+    a1 = np.arctan2(bwd[:, 1], bwd[:, 0])
+    a2 = np.arctan2(fwd[:, 1], fwd[:, 0])
+    turn = np.angle(np.exp(1j * (a2 - a1)))
+    area2 = np.sum(contour[:, 0] * np.roll(contour[:, 1], -1) - np.roll(contour[:, 0], -1) * contour[:, 1])
+    return -turn if area2 < 0 else turn
 
 
 def _notch(e: int, sm: np.ndarray, turn: np.ndarray, n: int) -> int:
@@ -556,7 +559,8 @@ def _chords(memb: np.ndarray, pts: np.ndarray, normals: np.ndarray, half_len: fl
     return centres, widths, ok
 
 
-def _tip(memb: np.ndarray, start: np.ndarray, direction: np.ndarray, max_len: float, step: float = 0.25):
+def _tip(memb: np.ndarray, start: np.ndarray, direction: np.ndarray, max_len: float, step: float = 0.25,
+         floor: float = 0.1):
     """Sub-pixel tip: the half-plateau crossing along a ray leaving the body.
 
     The profile is followed while it stays above a tenth of the body contrast (gaps up
@@ -569,7 +573,7 @@ def _tip(memb: np.ndarray, start: np.ndarray, direction: np.ndarray, max_len: fl
     ys = (start[1] + direction[1] * r)[None]
     p = _sample(memb, xs, ys)[0].astype(np.float64)
     p = np.convolve(p, np.ones(5) / 5.0, "same")
-    inside = np.flatnonzero(p > 0.1)
+    inside = np.flatnonzero(p > floor)
     if inside.size == 0 or inside[0] > int(2.0 / step):
         return start.copy()
     gap = int(round(2.0 / step))
@@ -588,7 +592,7 @@ def _tip(memb: np.ndarray, start: np.ndarray, direction: np.ndarray, max_len: fl
     return start + direction * dist
 
 
-def _end_tips(memb, pts, reach, contour, length):
+def _end_tips(memb, pts, reach, contour, length, floor=0.1):
     """(trailing-edge tip, axis tip) of the end at ``pts[0]`` (pts ordered from that end).
 
     The trailing-edge tip follows the last few percent of the midline (a bent caudal fin)
@@ -617,7 +621,7 @@ def _end_tips(memb, pts, reach, contour, length):
         edge = ahead & (proj >= pmax - max(0.05 * length, 1.5))
         c = 0.5 * (float(lat[edge].min()) + float(lat[edge].max()))
         start = pts[i1] + c * n
-    tip = _tip(memb, start, d, reach + float(np.hypot(*(pts[i1] - pts[0]))))
+    tip = _tip(memb, start, d, reach + float(np.hypot(*(pts[i1] - pts[0]))), floor=floor)
     # body axis near this end: a quadratic in arc length through the stations at
     # 10-40 %, extrapolated to the end (follows a bent body; ignores the end stations,
     # which lean toward wherever the outline's own end happened to be)
@@ -636,12 +640,12 @@ def _end_tips(memb, pts, reach, contour, length):
         e = pts[j1] - pts[j2]
         start_h = pts[j1]
     e = e / max(np.hypot(*e), 1e-9)
-    axis = _tip(memb, start_h, e, reach + float(np.hypot(*(start_h - pts[0]))))
+    axis = _tip(memb, start_h, e, reach + float(np.hypot(*(start_h - pts[0]))), floor=floor)
     return tip, axis
 
 
 def measure_midline(blob_mask: np.ndarray, memb: np.ndarray, *, offset=(0, 0), n_points: int = 41,
-                    n_iter: int = 2) -> Midline | None:
+                    n_iter: int = 2, chord_memb: np.ndarray | None = None, tip_floor: float = 0.1) -> Midline | None:
     """Ordered midline, tips, widest point and width of one fish.
 
     Parameters
@@ -651,6 +655,12 @@ def measure_midline(blob_mask: np.ndarray, memb: np.ndarray, *, offset=(0, 0), n
     memb : ndarray of shape (h, w), float32
         Foreground membership: the difference divided by the body's contrast (about 1 on
         the body, 0 on the background, in between on semi-transparent fins and at edges).
+        Used for the tips.
+    chord_memb : ndarray of shape (h, w), float32, optional
+        Membership for the cross-body chords (e.g. with holes inside the outline filled);
+        default `memb`.
+    tip_floor : float
+        Membership below which a tip ray has left the fish (raise it above the noise).
     offset : (x0, y0)
         Position of the window in the frame; returned points are in frame pixels.
     n_points : int
@@ -679,11 +689,12 @@ def measure_midline(blob_mask: np.ndarray, memb: np.ndarray, *, offset=(0, 0), n
     max_half = float(max(half.max(), 2.0))
     widths = 2 * half
     memb = np.ascontiguousarray(memb, dtype=np.float32)
+    cm = memb if chord_memb is None else np.ascontiguousarray(chord_memb, dtype=np.float32)
     for _ in range(n_iter):
         inner = pts[1:-1]
         tang = _tangents(_resample(pts, n_points))[1:-1]
         normals = np.column_stack([-tang[:, 1], tang[:, 0]])
-        centres, w, valid = _chords(memb, inner, normals, half_len=1.6 * max_half + 3)
+        centres, w, valid = _chords(cm, inner, normals, half_len=1.6 * max_half + 3)
         if valid.sum() < max(3, n_points // 4):
             break
         new_inner = inner + normals * centres[:, None]
@@ -701,15 +712,15 @@ def measure_midline(blob_mask: np.ndarray, memb: np.ndarray, *, offset=(0, 0), n
     # tips: the local (fin) tip and the body-axis (snout) tip of each end
     reach = 4.0 * max_half + 10.0
     approx_len = float(np.hypot(*np.diff(pts, axis=0).T).sum())
-    end_a, axis_a = _end_tips(memb, pts, reach, cnt, approx_len)
-    end_b, axis_b = _end_tips(memb, pts[::-1], reach, cnt, approx_len)
+    end_a, axis_a = _end_tips(memb, pts, reach, cnt, approx_len, tip_floor)
+    end_b, axis_b = _end_tips(memb, pts[::-1], reach, cnt, approx_len, tip_floor)
     k = max(1, int(round(0.04 * (n_points - 1))))
     pts = np.vstack([end_a, pts[k:-k], end_b])
     pts = _resample(pts, n_points)
     # widths at the new stations
     tang = _tangents(pts)
     normals = np.column_stack([-tang[:, 1], tang[:, 0]])
-    centres, w, valid = _chords(memb, pts[1:-1], normals[1:-1], half_len=1.6 * max_half + 3)
+    centres, w, valid = _chords(cm, pts[1:-1], normals[1:-1], half_len=1.6 * max_half + 3)
     widths = np.concatenate([[0.0], np.where(valid, w, 0.0), [0.0]])
     seg = np.hypot(*np.diff(pts, axis=0).T)
     length = float(seg.sum())
@@ -739,7 +750,7 @@ def measure_midline(blob_mask: np.ndarray, memb: np.ndarray, *, offset=(0, 0), n
     t_mid = np.array([np.interp(s_mid, s_stations, tang[:, 0]), np.interp(s_mid, s_stations, tang[:, 1])])
     t_mid /= max(np.hypot(*t_mid), 1e-9)
     n_mid = np.array([[-t_mid[1], t_mid[0]]])
-    c_mid, w_mid, v_mid = _chords(memb, mid[None], n_mid, half_len=1.6 * max_half + 3, step=0.25)
+    c_mid, w_mid, v_mid = _chords(cm, mid[None], n_mid, half_len=1.6 * max_half + 3, step=0.25)
     width_px = float(w_mid[0]) if v_mid[0] else float(np.interp(s_mid, s_stations, widths))
     if v_mid[0]:
         mid = mid + n_mid[0] * c_mid[0]

@@ -152,12 +152,36 @@ class _Tracker:
         sub_mask[by0 - wy0:by0 - wy0 + bh, bx0 - wx0:bx0 - wx0 + bw] = blob.mask
         contrast = max(blob.contrast, 1e-6)
         memb = np.clip(diff[wy0:wy1, wx0:wx1] / contrast, 0.0, 1.5)
+        # a tip ray has left the fish when the profile falls into the noise
+        tip_floor = float(max(0.1, 2.0 * self.bg.noise / contrast))
         # keep only this fish in the membership (other objects nearby would bias chords)
         import cv2
 
         near = cv2.dilate(sub_mask, np.ones((5, 5), np.uint8))
         memb = np.where(near > 0, memb, 0.0).astype(np.float32)
-        ml = measure_midline(sub_mask, memb, offset=(x0 + wx0, y0 + wy0), n_points=self.cfg.n_midline_points)
+        # inside the outline the fish is fish: for the chords, fill holes (specular
+        # highlights, caustics on the body, the gap between a larva's eyes) so they are
+        # not cut; the outer 1.5 px keep their grey levels for sub-pixel edges, and the
+        # tips use the grey levels throughout (semi-transparent fins)
+        # The outline comes from a body-level threshold (a fraction of the fish's own
+        # contrast), not from the low grow threshold: faint blobs of moving light touching
+        # the fish (caustics) must not become protrusions of its outline. Faint fins stay
+        # in `memb`, where the tip rays find them.
+        body = ((sub_mask > 0) & (diffb[wy0:wy1, wx0:wx1] >= self.cfg.outline_fraction * contrast)).astype(np.uint8)
+        n_c, lab_c, st_c, _ = cv2.connectedComponentsWithStats(body, connectivity=8)
+        if n_c > 2:
+            body = (lab_c == 1 + int(np.argmax(st_c[1:, cv2.CC_STAT_AREA]))).astype(np.uint8)
+        solid = np.zeros_like(body)
+        cs, _ = cv2.findContours(body, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        cv2.drawContours(solid, cs, -1, 1, thickness=-1)
+        # inside the outline the fish is fish: for the chords, fill holes (specular
+        # highlights, caustics on the body, the gap between a larva's eyes) so they are
+        # not cut; the outer 1.5 px keep their grey levels for sub-pixel edges, and the
+        # tips use the grey levels throughout (semi-transparent fins)
+        depth = cv2.distanceTransform(solid, cv2.DIST_L2, 3)
+        chord_memb = np.where(depth > 1.5, np.maximum(memb, 1.0), memb).astype(np.float32)
+        ml = measure_midline(solid, memb, offset=(x0 + wx0, y0 + wy0), n_points=self.cfg.n_midline_points,
+                             chord_memb=chord_memb, tip_floor=tip_floor)
         if ml is None:
             self.misses += 1
             return None
