@@ -276,6 +276,14 @@ def _cmd_simulate(args):
         raise UsageError(f"--sample-hz must be positive, but got {args.sample_hz}")
     if args.closed_loop and args.heading_ref is None:
         raise UsageError("--closed-loop needs --heading-ref DEG")
+    if args.closed_loop and (args.bias is not None or args.h1 is not None):
+        raise UsageError("--closed-loop sets the bias itself; drop --bias / --h1 --h2")
+    if args.bias is not None and args.h1 is not None:
+        raise UsageError("give either --bias or --h1/--h2, not both")
+    if args.heading_ref is not None and not args.closed_loop:
+        raise UsageError("--heading-ref needs --closed-loop")
+    if not args.output_hz > 0:
+        raise UsageError(f"--output-hz must be positive, but got {args.output_hz}")
     pipeline.run_simulate(
         out=args.out, bias=args.bias, h1_m=args.h1, h2_m=args.h2, duration_s=args.duration,
         closed_loop=args.closed_loop, heading_ref_deg=args.heading_ref, heading0_deg=args.heading0_deg,

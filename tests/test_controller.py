@@ -1,5 +1,7 @@
 """Heading control: Eq. 3.1, the bias law in both frames, Eq. 4.1, Appendix C, closed loop."""
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -141,3 +143,30 @@ def test_closed_loop_turns_the_short_way_across_180():
 def test_closed_loop_rejects_bad_hold():
     with pytest.raises(ModelError, match="neutral_hold_s must be in"):
         simulate(closed_loop=True, heading_ref_deg=0.0, sample_hz=1.0, neutral_hold_s=2.0)
+
+
+def test_cli_closed_loop(tmp_path):
+    res = subprocess.run([sys.executable, "-m", "fishtrack", "simulate", "--out", "cl.csv", "--closed-loop",
+                          "--heading-ref", "0", "--heading0-deg", "17", "--sample-hz", "10", "--duration", "12",
+                          "--output-hz", "5"], capture_output=True, text=True, cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    import pandas as pd
+
+    sim = pd.read_csv(tmp_path / "cl.csv")
+    assert abs(math.degrees(sim["heading_rad"].iloc[-1])) < 5.0 and sim["bias"].iloc[0] == pytest.approx(-1.4)
+
+
+@pytest.mark.parametrize("args, match", [
+    (["--closed-loop"], "--closed-loop needs --heading-ref"),
+    (["--closed-loop", "--heading-ref", "0", "--bias", "1"], "sets the bias itself"),
+    (["--bias", "1", "--h1", "0.01", "--h2", "0.01"], "either --bias or --h1/--h2"),
+    (["--heading-ref", "10"], "--heading-ref needs --closed-loop"),
+    (["--sample-hz", "0", "--closed-loop", "--heading-ref", "0"], "--sample-hz must be positive"),
+])
+def test_cli_simulate_usage_errors(tmp_path, args, match):
+    res = subprocess.run([sys.executable, "-m", "fishtrack", "simulate", "--out", "x.csv", *args],
+                         capture_output=True, text=True, cwd=tmp_path)
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and match in lines[0]
+    assert not (tmp_path / "x.csv").exists()
