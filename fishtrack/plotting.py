@@ -147,7 +147,8 @@ def plot_tracks_px(points: pd.DataFrame, *, background=None, background_label: s
         points.csv columns ``{head,mid,tail}_{x,y}_px``.
     background : ndarray of shape (H, W) or (H, W, 3), optional
         A video frame (RGB uint8) or the LoG trajectory map (float), drawn under the
-        tracks with pixel (0, 0) at the top left.
+        tracks with pixel (0, 0) at the top left. A 2-D float image is shown on [0, 1]
+        (saturating above, as MATLAB's ``imshow``), a 2-D integer image on [0, 255].
     background_label : str, optional
         What the background is (e.g. 'frame 120'), for the title.
     fits_px : dict, optional
@@ -162,7 +163,8 @@ def plot_tracks_px(points: pd.DataFrame, *, background=None, background_label: s
     if background is not None:
         image = np.asarray(background)
         cmap = "gray" if image.ndim == 2 else None
-        ax.imshow(image, cmap=cmap, origin="upper", interpolation="nearest",
+        ax.imshow(image, cmap=cmap, origin="upper", interpolation="nearest", vmin=0 if image.ndim == 2 else None,
+                  vmax=(1 if image.dtype.kind == "f" else 255) if image.ndim == 2 else None,
                   extent=(-0.5, image.shape[1] - 0.5, image.shape[0] - 0.5, -0.5))
     for key in KEYPOINTS:
         ax.plot(_values(points, f"{key}_x_px"), _values(points, f"{key}_y_px"), linestyle="none",

@@ -263,6 +263,34 @@ def _composite_background(video_path, frames, *, n_frames: int = 6):
     return np.clip(np.round(image), 0, 255).astype(np.uint8), label
 
 
+def _trajectory_map_background(video_path, frames, *, max_frames: int = 60, sigma: float = 2.0):
+    """The 2007 script's LoG trajectory map (`fishtrack.edges.trajectory_map`) over up to
+    `max_frames` frames spread over `frames`, saturated at 1 as MATLAB's ``imshow(K)``
+    shows it. Returns ``(image, label)`` or ``(None, reason)``."""
+    from fishtrack import edges
+    from fishtrack.io.video import open_video, rgb_to_gray
+
+    frames = sorted({int(f) for f in frames})
+    if not frames:
+        return None, "no frames"
+    picks = sorted({frames[int(round(i))] for i in np.linspace(0, len(frames) - 1, min(max_frames, len(frames)))})
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            with open_video(video_path) as video:
+                total = edges.trajectory_map(edges.log_edges(rgb_to_gray(frame), sigma=sigma)[0]
+                                             for _, frame in video.iter_frames(picks))
+    except (FishtrackError, OSError, ValueError, TypeError) as exc:
+        return None, f"the video could not be read ({exc})"
+    if total is None:
+        return None, "the video could not be read"
+    return np.minimum(total, 1.0), f"the LoG trajectory map of {len(picks)} frames ({picks[0]} to {picks[-1]})"
+
+
+#: Backgrounds of figure 1.
+BACKGROUNDS = ("frames", "trajectory-map", "none")
+
+
 def _fits_in_pixels(points: pd.DataFrame, kinematics: pd.DataFrame) -> dict:
     """Fitted world positions mapped to pixels by the affine map that takes the measured
     world positions to the measured pixel positions (a display transform, fitted per axis
@@ -298,29 +326,39 @@ def _plot_tracks(points, **kwargs):
 
 
 def build_trial_figures(*, points, kinematics, summary, video_info=None, video_path=None, comparison=None,
-                        name="trial", config=None) -> list[FigureEntry]:
-    """Every figure of the per-trial report (or a note why it is absent). No file output."""
+                        name="trial", config=None, background: str = "frames") -> list[FigureEntry]:
+    """Every figure of the per-trial report (or a note why it is absent). No file output.
+
+    `background` is what figure 1 draws under the tracks when `video_path` is given:
+    ``'frames'`` (six frames composited), ``'trajectory-map'`` (the 2007 script's LoG
+    trajectory map) or ``'none'``.
+    """
+    if background not in BACKGROUNDS:
+        raise UsageError(f"Invalid background '{background}'. Must be one of: {', '.join(BACKGROUNDS)}")
     summary = summary or {}
     config = config or {}
     body_length_m = _num(summary.get("body_length_m")) or _num(_lookup(config, ["body_length_m"])) or 0.254
     entries = []
 
     # 1. tracks over the video
-    background, bg_label = (None, "no video")
-    if video_path is not None and points is not None and "frame" in points.columns:
-        background, bg_label = _composite_background(video_path, points["frame"].to_numpy())
+    background_image, bg_label = (None, "no video")
+    if video_path is not None and points is not None and "frame" in points.columns and background != "none":
+        make = _composite_background if background == "frames" else _trajectory_map_background
+        background_image, bg_label = make(video_path, points["frame"].to_numpy())
     size = None
     vi = _as_dict(video_info)
     if vi.get("width") and vi.get("height"):
         size = (int(vi["width"]), int(vi["height"]))
     fits_px = _fits_in_pixels(points, kinematics) if points is not None else {}
-    over = bg_label if background is not None else f"blank axes ({bg_label})"
+    if background == "none" and video_path is not None:
+        bg_label = "background not requested"
+    over = bg_label if background_image is not None else f"blank axes ({bg_label})"
     entries.append(_try(FigureEntry(
         1, "tracks", "Tracks in the image",
         f"Head (blue), mid-body (green) and tail (red) points of every analysed frame over {over}, "
         f"in pixels (y down){', with their fitted curves' if fits_px else ''}."),
-        lambda: _plot_tracks(points, background=background,
-                             background_label=bg_label if background is not None else None,
+        lambda: _plot_tracks(points, background=background_image,
+                             background_label=bg_label if background_image is not None else None,
                              fits_px=fits_px, image_size_px=size)))
 
     title = trial_title(name, summary.get("tail_beat_hz"))
@@ -521,7 +559,7 @@ def _source_text(points) -> str:
 
 def write_trial_report(out_dir, *, points, kinematics, summary, config: dict, video_info=None, video_path=None,
                        comparison=None, legacy=None, self_contained: bool = False, svg: bool = False,
-                       dpi: int = 300) -> Path:
+                       dpi: int = 300, background: str = "frames") -> Path:
     """Write ``out_dir/report.html`` and its figures under ``out_dir/figures/``.
 
     Parameters
@@ -551,6 +589,8 @@ def write_trial_report(out_dir, *, points, kinematics, summary, config: dict, vi
         Also write each figure as SVG.
     dpi : int
         PNG resolution.
+    background : {'frames', 'trajectory-map', 'none'}
+        What figure 1 draws under the tracks (see `build_trial_figures`).
 
     Returns
     -------
@@ -563,7 +603,8 @@ def write_trial_report(out_dir, *, points, kinematics, summary, config: dict, vi
         raise PointsError(f"cannot write a report in '{out_dir}' without a kinematics table")
     name = trial_name(config=config, summary=summary, video_path=video_path, out_dir=out_dir)
     entries = build_trial_figures(points=points, kinematics=kinematics, summary=summary, video_info=video_info,
-                                  video_path=video_path, comparison=comparison, name=name, config=config)
+                                  video_path=video_path, comparison=comparison, name=name, config=config,
+                                  background=background)
     figures_dir = out_dir / "figures"
     for entry in entries:
         if entry.figure is None:

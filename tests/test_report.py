@@ -238,9 +238,9 @@ def test_closed_loop_figure_when_a_reference_exists(tmp_path):
     np.testing.assert_allclose(ref.get_ydata(), 90.0)
 
 
-def test_figure_one_draws_the_video_under_the_tracks(tmp_path):
-    """A dark disc moving right on a light background: the composite shows it at several places."""
-    n, h, w = 30, 96, 160
+def _disc_video(tmp_path, n=30, h=96, w=160):
+    """A dark disc (radius 6 px) moving right 4 px per frame at y = 48 on a light background
+    (lossless FFV1), and points on its centre."""
     xs = 20 + 4 * np.arange(n)
     yy, xx = np.mgrid[0:h, 0:w]
     frames = []
@@ -252,6 +252,13 @@ def test_figure_one_draws_the_video_under_the_tracks(tmp_path):
     kin, pts = circle_trial(n)
     for key in ("head", "mid", "tail"):
         pts[f"{key}_x_px"], pts[f"{key}_y_px"] = xs.astype(float), 48.0
+    return video, xs, kin, pts
+
+
+def test_figure_one_draws_the_video_under_the_tracks(tmp_path):
+    """The composite shows the disc at each of the six sampled frames, and nowhere else."""
+    video, xs, kin, pts = _disc_video(tmp_path)
+    n, h, w = len(xs), 96, 160
     entries = report.build_trial_figures(points=pts, kinematics=kin, summary=circle_summary(n), video_path=video)
     tracks = entries[0]
     image = tracks.figure.axes[0].get_images()[0].get_array()
@@ -262,6 +269,28 @@ def test_figure_one_draws_the_video_under_the_tracks(tmp_path):
     assert image[48, xs[3], 0] > 180  # frame 3 was not sampled: background there
     assert image[10, 10, 0] > 180  # background
     assert "frames 0, 6, 12, 17, 23, 29 composited" in tracks.caption
+
+
+def test_figure_one_over_the_log_trajectory_map(tmp_path):
+    video, xs, kin, pts = _disc_video(tmp_path, n=12)
+    entries = report.build_trial_figures(points=pts, kinematics=kin, summary=circle_summary(12), video_path=video,
+                                         background="trajectory-map")
+    image = entries[0].figure.axes[0].get_images()[0].get_array()
+    assert image.shape == (96, 160) and set(np.unique(image)) <= {0.0, 1.0}
+    # LoG zero crossings ring each disc: along y = 48 there are edges within 2 px of x +/- 6
+    row = np.asarray(image[48])
+    for x in xs:
+        assert row[x - 8:x - 3].max() == 1.0 or row[x + 3:x + 9].max() == 1.0, x
+    assert np.asarray(image[5:20, :]).max() == 0.0  # flat background: no edges
+    assert "the LoG trajectory map of 12 frames (0 to 11)" in entries[0].caption
+
+
+def test_bad_background_choice_lists_the_valid_ones(tmp_path):
+    kin, pts = circle_trial(30)
+    with pytest.raises(UsageError, match="Invalid background 'movie'. Must be one of: frames, trajectory-map, none"):
+        report.write_trial_report(tmp_path, points=pts, kinematics=kin, summary=circle_summary(30), config={},
+                                  background="movie")
+    assert not (tmp_path / "report.html").exists()
 
 
 def test_unreadable_video_falls_back_to_blank_axes(tmp_path):
