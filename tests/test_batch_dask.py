@@ -19,7 +19,7 @@ distributed = pytest.importorskip("distributed")
 from fishtrack import batch, pipeline  # noqa: E402
 from fishtrack.config import SelectionConfig  # noqa: E402
 from fishtrack.errors import UsageError  # noqa: E402
-from fishtrack.io.tables import read_json, write_json  # noqa: E402
+from fishtrack.io.tables import read_json, read_points_csv, write_json  # noqa: E402
 from fishtrack.io.video import open_video, write_video  # noqa: E402
 
 
@@ -58,24 +58,34 @@ def videos(tmp_path_factory):
     return paths
 
 
-def test_batch_on_a_dask_cluster_runs_every_trial_and_lists_the_failure(cluster, videos, tmp_path):
+def test_batch_on_a_dask_cluster_runs_the_real_analysis_and_lists_the_failure(cluster, synth_video, tmp_path):
+    video = synth_video("straight", seed=5, options=("width_px=160", "height_px=120", "n_frames=16")).path
+    good = tmp_path / "good.avi"
+    good.write_bytes(Path(video).read_bytes())
     bad = tmp_path / "empty.avi"
     bad.write_bytes(b"")
     manifest = tmp_path / "m.toml"
-    manifest.write_text(f'[[trial]]\nvideo = "{videos[1]}"\nstart = 1\nstep = 3\nbias = 0.3\n')
+    manifest.write_text(f'[[trial]]\nvideo = "{good}"\nstart = 1\nstep = 2\nfps = 25.0\n')
     out = tmp_path / "out"
-    n_failed = pipeline.run_batch([*videos, bad], out_dir=out, scheduler=cluster.scheduler_address,
-                                  manifest=manifest, _analyze=dask_frames_analyze)
+    n_failed = pipeline.run_batch([good, bad], out_dir=out, scheduler=cluster.scheduler_address,
+                                  manifest=manifest, make_report=False)
     assert n_failed == 1
-    summaries = [read_json(out / f"d{k}" / "summary.json") for k in range(4)]
-    assert summaries[1]["frames"] == [1, 4, 7] and summaries[1]["bias"] == 0.3
-    assert summaries[3]["frames"] == list(range(11))
-    assert [f["trial"] for f in read_json(out / "failures.json")] == ["empty"]
-    assert "'" + str(bad) + "' is empty (0 bytes)" in read_json(out / "failures.json")[0]["error"]
+    points = read_points_csv(out / "good" / "points.csv")
+    assert list(points["frame"]) == list(range(1, 16, 2))
+    assert read_json(out / "good" / "summary.json")["fps"] == 25.0
+    # exactly what analyze writes on this machine
+    ref = tmp_path / "ref"
+    pipeline.run_analyze(good, out_dir=ref, make_report=False, selection=SelectionConfig(start=1, step=2, fps=25.0))
+    for name in ("points.csv", "kinematics.csv"):
+        assert (out / "good" / name).read_bytes() == (ref / name).read_bytes()
+    failures = read_json(out / "failures.json")
+    assert failures == [{"trial": "empty", "video": str(bad),
+                         "error": f"'{bad}' is empty (0 bytes); expected a video file"}]
+    assert (out / "summary.html").exists()
     # a rerun on the cluster skips what is complete
-    assert pipeline.run_batch([*videos], out_dir=out, scheduler=cluster.scheduler_address,
-                              _analyze=dask_frames_analyze, manifest=manifest) == 0
-    assert {t["status"] for t in read_json(out / "batch.json")["trials"]} == {"skipped"}
+    assert pipeline.run_batch([good], out_dir=out, scheduler=cluster.scheduler_address, manifest=manifest,
+                              make_report=False) == 0
+    assert [t["status"] for t in read_json(out / "batch.json")["trials"]] == ["skipped"]
 
 
 def test_trials_run_in_the_clusters_worker_processes(cluster, videos, tmp_path):
