@@ -38,9 +38,10 @@ therefore the scale along image y. Lengths in `truth_summary` quoted "in px"
 ``pixel_aspect``; the per-frame ``width_px`` of `truth` is the cross-section's length in
 image pixels. With square pixels both are the plain pixel.
 
-Rendering is anti-aliased by exact horizontal coverage of the outline polygon on
-``supersample`` sub-rows per pixel row (analytic in x, sampled in y), so the sub-pixel
-truth is meaningful.
+Rendering is anti-aliased: the pixel coverage of the outline polygon is computed exactly
+along one axis on ``supersample`` sub-lines per pixel, once by rows and once by columns,
+blended by the local edge direction (`polygon_coverage_2d`), so the sub-pixel truth is
+meaningful (areas to ~1e-3 px per pixel of outline, no half-pixel bias).
 """
 from __future__ import annotations
 
@@ -132,7 +133,7 @@ class SynthScene:
     codec: str = "mjpg"
     px_per_m: float | None = None
     margin_px: float = 10.0
-    supersample: int = 8
+    supersample: int = 4
     # body
     body_length_m: float = DEFAULT_BODY_LENGTH_M
     body_width_m: float = DEFAULT_BODY_WIDTH_M
@@ -820,6 +821,28 @@ def polygon_coverage(poly_px, *, x0: int, y0: int, width: int, height: int, supe
     return np.clip(cov.reshape(height, ss, width).mean(axis=1), 0.0, 1.0)
 
 
+def polygon_coverage_2d(poly_px, *, x0: int, y0: int, width: int, height: int, supersample: int = 8):
+    """Like `polygon_coverage`, but exact for edges of any direction (to ~1e-3).
+
+    Sub-row sampling is exact where the outline is steeper than 45 degrees (the covered
+    length is linear in y within a pixel) and quantised where it is shallow; a second pass
+    with x and y swapped has the opposite property. The two are blended per pixel by the
+    local edge direction (the coverage gradient), so a horizontal edge at y = 54.6 gives
+    exactly 0.9 of its pixel instead of a multiple of 1 / supersample.
+    """
+    import cv2
+
+    poly = np.asarray(poly_px, float)
+    rows = polygon_coverage(poly, x0=x0, y0=y0, width=width, height=height, supersample=supersample)
+    cols = polygon_coverage(poly[:, ::-1], x0=y0, y0=x0, width=height, height=width, supersample=supersample).T
+    gx = cv2.Sobel(rows, cv2.CV_64F, 1, 0, ksize=3)
+    gy = cv2.Sobel(rows, cv2.CV_64F, 0, 1, ksize=3)
+    g2 = gx * gx + gy * gy
+    with np.errstate(invalid="ignore", divide="ignore"):
+        w = np.where(g2 > 0, gy * gy / g2, 0.5)  # 1 where the edge runs along x
+    return (1 - w) * rows + w * cols
+
+
 def _fish_patch(scene: SynthScene, geo: Geometry, time_s: float):
     """Coverage of body and fin in the window of pixels around the fish.
 
@@ -836,8 +859,8 @@ def _fish_patch(scene: SynthScene, geo: Geometry, time_s: float):
     if x_hi <= x_lo or y_hi <= y_lo:
         return None
     win = dict(x0=x_lo, y0=y_lo, width=x_hi - x_lo, height=y_hi - y_lo, supersample=scene.supersample)
-    body_c = polygon_coverage(body, **win)
-    fin_c = polygon_coverage(fin, **win) if fin is not None else np.zeros_like(body_c)
+    body_c = polygon_coverage_2d(body, **win)
+    fin_c = polygon_coverage_2d(fin, **win) if fin is not None else np.zeros_like(body_c)
     return np.s_[y_lo:y_hi], np.s_[x_lo:x_hi], body_c, fin_c
 
 

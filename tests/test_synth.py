@@ -589,3 +589,37 @@ def test_from_model_fixture(from_model_video):
         assert v.info(exact=True).n_frames == 150
     assert sv.summary["tail_h2_m"] > sv.summary["tail_h1_m"] >= -1e-9  # B = 1: neutral to full left
     assert sv.truth.heading_rad.iloc[-1] > sv.truth.heading_rad.iloc[0]  # positive bias turns CCW
+
+
+def test_mid_is_at_the_widest_cross_section_of_the_image():
+    # a large, unbent fish (no wave): measure the width across the body at offsets along
+    # the axis and fit a parabola around the maximum
+    scene = dataclasses.replace(synth.PRESETS["straight"], width_px=320, height_px=160, n_frames=1,
+                                amp_c0=0.0, amp_c1=0.0, amp_c2=0.0, px_per_m=1000.0, start_x_px=120.0,
+                                start_y_px=80.0, heading0_deg=0.0)
+    row = synth.truth(scene).iloc[0]
+    d = darkness(frames_of(scene, frames=[0])[0], scene)
+    offsets = np.arange(-30.0, 30.5, 1.0)  # px along the axis (+ towards the head)
+    lam = np.arange(-40, 40, 0.02)
+    widths = np.array([sample(d, np.full_like(lam, row.mid_x_px + a), row.mid_y_px + lam).sum() * 0.02
+                       for a in offsets])
+    c2, c1, _ = np.polyfit(offsets, widths, 2)
+    assert c2 < 0
+    assert -c1 / (2 * c2) == pytest.approx(0.0, abs=2.0)  # the widest place is at mid
+    assert widths.max() == pytest.approx(row.width_px, abs=0.05)
+    assert row.width_px == pytest.approx(50.8)
+
+
+def test_2d_coverage_is_exact_for_horizontal_and_vertical_edges():
+    # rectangle x in [2.3, 7.6], y in [1.2, 4.9], hand values per pixel
+    rect = np.array([[2.3, 1.2], [7.6, 1.2], [7.6, 4.9], [2.3, 4.9]])
+    cov = synth.polygon_coverage_2d(rect, x0=0, y0=0, width=10, height=7, supersample=4)
+    fx = np.clip(np.minimum(np.arange(10) + 0.5, 7.6) - np.maximum(np.arange(10) - 0.5, 2.3), 0, 1)
+    fy = np.clip(np.minimum(np.arange(7) + 0.5, 4.9) - np.maximum(np.arange(7) - 0.5, 1.2), 0, 1)
+    err = np.abs(cov - np.outer(fy, fx))
+    near_corner = np.zeros_like(err, bool)
+    for i in (1, 5):  # the corner pixels and their 8 neighbours
+        for j in (2, 8):
+            near_corner[i - 1:i + 2, j - 1:j + 2] = True
+    assert err[~near_corner].max() < 1e-9  # edges: exact
+    assert err.max() < 0.03  # corners: within 3 % of a pixel
