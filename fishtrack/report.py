@@ -78,6 +78,38 @@ DESCRIPTIONS = {
     "model_h1_m": "H1 given to the model",
     "model_h2_m": "H2 given to the model",
     "tail_beat_r2": "R² of the sinusoid fit at the tail-beat frequency",
+    "frame_step": "Frame step between analysed frames",
+    "n_frames_bridged": "Missing frames filled by interpolation",
+    "n_frames_analysed": "Frames in the analysed stretch",
+    "first_frame_analysed": "First frame of the analysed stretch",
+    "last_frame_analysed": "Last frame of the analysed stretch",
+    "duration_s": "Duration of the analysed stretch",
+    "smoothing_used": "Trajectory smoothing used",
+    "butter_cutoff_hz": "Butterworth filter cut-off",
+    "lateral_method": "Reference of the lateral deflection",
+    "n_tail_peaks": "Tail-beat peaks found",
+    "mid_amplitude_m": "Mid-body lateral amplitude",
+    "tail_amplitude_bl": "Tail lateral amplitude in body lengths",
+    "turn_radius_curvature_m": "Turning radius from the mean curvature",
+    "turn_radius_curvature_bl": "Turning radius from the mean curvature, in BL",
+    "mean_curvature_per_m": "Mean path curvature (+ = left)",
+    "path_turn_deg": "Turn of the path direction",
+    "heading_change_deg": "Heading change over the trial",
+    "turn_centre_x_m": "Centre of the fitted turning circle, x",
+    "turn_centre_y_m": "Centre of the fitted turning circle, y",
+    "max_speed_m_per_s": "Maximum speed",
+    "model_final_error_m": "Model position error at the last frame",
+    "model_distance_m": "Distance the RMS percentage refers to",
+    "model_input": "Model input: bias or H1/H2",
+    "model_thrust_at_rest_n": "Model thrust at rest",
+    "model_n_samples": "Samples compared with the model",
+    "model_initial_velocity": "Model initial velocity",
+    "trial_name": "Trial name",
+    "px_per_m_spread": "Relative spread of the per-frame calibration",
+    "legacy_turnRad": "The 2007 script's turnRad (body lengths)",
+    "legacy_totalDist_m": "The 2007 script's totalDist",
+    "fishtrack_version": "fishtrack version",
+    "n_frames_used": "Frames the calibration used",
 }
 
 
@@ -368,10 +400,15 @@ def build_trial_figures(*, points, kinematics, summary, video_info=None, video_p
         "(positive to the fish's left; the 2007 script's figure 5)."),
         lambda: plotting.plot_lateral(kinematics, title=title)))
     entries.append(_try(FigureEntry(
-        3, "distance", "Distance", "Distance travelled along the trajectory by head, mid body and tail."),
+        3, "distance", "Distance", "Distance travelled along the trajectory by head, mid body and tail"
+        + (f"; the trial's distance is {format_value(summary.get('distance_m'))} m."
+           if _num(summary.get("distance_m")) is not None else ".")),
         lambda: plotting.plot_distance(kinematics)))
     entries.append(_try(FigureEntry(
-        4, "speed", "Speed", "Speed along the trajectory versus time."),
+        4, "speed", "Speed", "Speed along the trajectory versus time"
+        + (f"; mean {format_value(summary.get('mean_speed_m_per_s'))} m/s "
+           f"({format_value(summary.get('mean_speed_bl_per_s'))} BL/s)."
+           if _num(summary.get("mean_speed_m_per_s")) is not None else ".")),
         lambda: plotting.plot_speed(kinematics)))
     entries.append(_try(FigureEntry(
         5, "acceleration", "Acceleration", "Acceleration along the trajectory versus time."),
@@ -648,7 +685,9 @@ def write_trial_report(out_dir, *, points, kinematics, summary, config: dict, vi
         ("Frame rate", _esc(f"{format_value(summary.get('fps', vi.get('fps')))} frames/s")),
         ("Calibration", calib_text),
         ("Points source", _esc(_source_text(points))),
-        ("Missing frames", _esc(format_value(summary.get("n_frames_missing")))),
+        ("Missing frames", _esc(format_value(summary.get("n_frames_missing"))
+                                + (f" ({format_value(summary['n_frames_bridged'])} bridged by interpolation)"
+                                   if summary.get("n_frames_bridged") else ""))),
         ("Model comparison", "yes" if comparison is not None else "no"),
         ("fishtrack version", _esc(fishtrack.__version__)),
         ("Generated", _esc(_dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"))),
