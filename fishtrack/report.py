@@ -35,7 +35,7 @@ from fishtrack import plotting
 from fishtrack.errors import FishtrackError, PointsError, UsageError
 from fishtrack.io.figures import save_figure
 from fishtrack.io.tables import write_csv, write_text
-from fishtrack.io.trials import expand_trial_dirs, present_data_files, read_trial_dir
+from fishtrack.io.trials import expand_trial_dirs, present_data_files, read_batch_failures, read_trial_dir
 from fishtrack.schema import KEYPOINTS, MODEL_SUMMARY_KEYS, SUMMARY_KEYS
 
 # == units and descriptions of summary keys ==============================================
@@ -749,7 +749,8 @@ def write_summary_report(trial_dirs, out, *, failures=None, dpi: int = 300) -> P
     trial_dirs : sequence of str or Path
         Trial folders written by ``fishtrack analyze`` (or ``batch``). A folder with an
         ``error.txt`` (a failed batch trial) or without ``summary.json`` is listed as
-        failed. A folder holding trial folders (a ``batch --out`` folder) stands for them.
+        failed. A folder holding trial folders (a ``batch --out`` folder) stands for them,
+        and the failed trials of its ``failures.json`` are listed.
     out : str or Path
         The HTML file, e.g. ``SUMMARY.html``; the CSV is ``SUMMARY.csv``.
     failures : sequence of (name, message), optional
@@ -769,6 +770,10 @@ def write_summary_report(trial_dirs, out, *, failures=None, dpi: int = 300) -> P
     ok = [t for t in trials if t["error"] is None and t["summary"] is not None]
     failed = [(t["name"], t["error"]) for t in trials if t not in ok]
     failed += [(str(n), " ".join(str(m).split())) for n, m in (failures or [])]
+    for d in trial_dirs:  # a batch folder's failure record
+        failed += read_batch_failures(d)
+    seen = set()
+    failed = [f for f in failed if not (f[0] in seen or seen.add(f[0]))]
 
     table = summary_table(ok)
     csv_path = write_csv(table, out.with_suffix(".csv"), float_format="%.6g")

@@ -454,7 +454,18 @@ def test_a_batch_folder_stands_for_its_trials(tmp_path):
     write_text("VideoError: truncated\n", batch / "t2" / "error.txt")
     write_json(circle_summary(30), batch / ".t3.partial" / "summary.json")  # unfinished: not a trial yet
     (batch / "notes").mkdir()
+    write_json([{"trial": "t4", "video": "t4.avi", "error": "worker\nkilled"},
+                {"trial": "t2", "video": "t2.avi", "error": "VideoError: truncated"}], batch / "failures.json")
     report.write_summary_report([batch], tmp_path / "S.html")
     assert pd.read_csv(tmp_path / "S.csv")["trial"].tolist() == ["t0", "t1"]
     text = (tmp_path / "S.html").read_text()
     assert "VideoError: truncated" in text and "t3" not in text and "notes" not in text
+    assert text.count("VideoError: truncated") == 1 and "<td>t4</td><td>worker killed</td>" in text
+    assert "2 trials, 2 failed" in text
+
+
+def test_a_malformed_failures_json_is_a_clear_error(tmp_path):
+    _write_trial_dir(tmp_path / "batch", "t0", 0.0, 0.4)
+    write_json({"oops": 1}, tmp_path / "batch" / "failures.json")
+    with pytest.raises(PointsError, match="failures.json' is not a batch failure list"):
+        report.write_summary_report([tmp_path / "batch"], tmp_path / "S.html")

@@ -102,3 +102,17 @@ def expand_trial_dirs(paths) -> list[Path]:
                               and ((c / "summary.json").is_file() or (c / "error.txt").is_file()))
         out.extend(children or [path])
     return out
+
+
+def read_batch_failures(path) -> list[tuple[str, str]]:
+    """``(trial, error)`` pairs of a ``batch --out`` folder's ``failures.json`` (none if absent).
+
+    Raises `PointsError` when the file is not a JSON list of ``{"trial", "error"}`` objects.
+    """
+    path = Path(path) / "failures.json"
+    if not path.is_file():
+        return []
+    records = read_json(path)
+    if not isinstance(records, list) or not all(isinstance(r, dict) and "trial" in r for r in records):
+        raise PointsError(f"'{path}' is not a batch failure list; expected [{{\"trial\": ..., \"error\": ...}}, ...]")
+    return [(str(r["trial"]), " ".join(str(r.get("error") or "failed").split())) for r in records]
