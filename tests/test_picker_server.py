@@ -386,6 +386,27 @@ def test_an_unreadable_points_file_is_refused_and_left_as_it_was(video, tmp_path
     assert not sidecar_path(points).exists()
 
 
+def test_one_session_per_points_file_and_a_dead_owner_s_lock_is_taken_over(video, tmp_path):
+    from fishtrack.picker.server import lock_path
+
+    points = tmp_path / "p.csv"
+    first = PickSession(video, points)
+    assert lock_path(points).exists()
+    with pytest.raises(PointsError, match=f"is open in another fishtrack pick \\(pid {os.getpid()} on"):
+        PickSession(video, points)
+    first.set_record(0, {"head": [5, 5]})  # the refusal did not disturb the first session
+    first.close()
+    assert not lock_path(points).exists()
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    import socket
+
+    lock_path(points).write_text(json.dumps({"pid": dead.pid, "host": socket.gethostname()}))
+    again = PickSession(video, points)  # the killed server's lock is stale
+    assert again.state.record(0).head == (5.0, 5.0)
+    again.close()
+
+
 def test_a_broken_sidecar_is_refused(video, tmp_path):
     points = tmp_path / "p.csv"
     PickSession(video, points).close()

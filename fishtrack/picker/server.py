@@ -26,7 +26,9 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
 import secrets
+import socket
 import threading
 import warnings
 from collections import OrderedDict
@@ -53,6 +55,27 @@ VIEWS = ("raw", "edges", "background")
 _STATIC = {"picker.js": "text/javascript; charset=utf-8", "picker.css": "text/css; charset=utf-8"}
 _MAX_BODY_BYTES = 64 * 1024
 _N_BACKGROUND_SAMPLES = 15
+
+
+def lock_path(points_path) -> Path:
+    """``points.csv`` -> ``points.pick.lock``: held while a session has the file open."""
+    return Path(points_path).with_suffix(".pick.lock")
+
+
+def _alive(owner: dict) -> bool:
+    """Whether the lock's owner still runs (on another host: assume it does)."""
+    pid = owner.get("pid")
+    if not isinstance(pid, int):
+        return False
+    if owner.get("host") != socket.gethostname():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def sidecar_path(points_path) -> Path:
@@ -132,11 +155,12 @@ class PickSession:
         self.video_path = Path(video_path)
         self.points_path = Path(points_path)
         self.selection = selection
+        self._locked = False
         self.frames_source = FrameSource(video_path, fps=selection.fps)
         try:
             self._open(video_path, selection)
         except BaseException:
-            self.frames_source.close()
+            self.close()
             raise
 
     def _open(self, video_path, selection):
@@ -151,6 +175,7 @@ class PickSession:
         self.identity = session_identity(video_name=self.video_path.name, n_frames=info.n_frames,
                                          width=info.width, height=info.height, frames=frames)
         self.lock = threading.RLock()
+        self._take_lock()
         self._load_existing()
         self._write_sidecar()
         self.save()
@@ -164,6 +189,41 @@ class PickSession:
         self.points_id = hashlib.sha256(str(self.points_path.resolve()).encode()).hexdigest()[:16]
 
     # -- files --------------------------------------------------------------------
+    def _take_lock(self):
+        """One session per points file: two servers writing one file would lose clicks.
+
+        ``<points>.pick.lock`` holds the owner's pid and host; a lock whose process is gone
+        (a killed server) is taken over.
+        """
+        path = lock_path(self.points_path)
+        me = {"pid": os.getpid(), "host": socket.gethostname()}
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise OutputError(f"cannot write '{path}': {exc.strerror or exc}") from None
+        for _ in range(2):
+            try:
+                fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+            except FileExistsError:
+                try:
+                    owner = json.loads(path.read_text(encoding="utf-8"))
+                except (OSError, ValueError):
+                    owner = {}
+                if _alive(owner):
+                    raise PointsError(
+                        f"'{self.points_path}' is open in another fishtrack pick (pid {owner.get('pid')} on "
+                        f"{owner.get('host')}); close that one first, or delete '{path}' if it is gone"
+                    ) from None
+                path.unlink(missing_ok=True)  # stale: its server was killed
+                continue
+            except OSError as exc:
+                raise OutputError(f"cannot write '{path}': {exc.strerror or exc}") from None
+            with os.fdopen(fd, "w", encoding="utf-8") as f:
+                json.dump(me, f)
+            self._locked = True
+            return
+        raise PointsError(f"could not take the lock '{path}'; another session keeps creating it")
+
     def _load_existing(self):
         sidecar = sidecar_path(self.points_path)
         if not self.points_path.exists():
@@ -186,6 +246,9 @@ class PickSession:
 
     def close(self):
         self.frames_source.close()
+        if self._locked:
+            lock_path(self.points_path).unlink(missing_ok=True)
+            self._locked = False
 
     # -- JSON views -------------------------------------------------------------------
     def session_json(self) -> dict:
