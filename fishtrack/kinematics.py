@@ -28,7 +28,7 @@ Pipeline of `compute_kinematics`
 3. Speed, acceleration, curvature and arc length of the mid point come from that fit.
 4. The tail-beat frequency comes from the tail's lateral position in the body frame; a
    *swimming reference* per keypoint (its trajectory with the tail beat removed) is a
-   local cubic + two-harmonic regression over ``path_window_periods`` beat periods,
+   local cubic + two-harmonic (amplitude-modulated) regression over ``path_window_periods`` beat periods,
    exact for a steady periodic beat on a smoothly curving path.
 5. Lateral deflection (``lateral_method``):
 
@@ -58,6 +58,7 @@ SMOOTHING_METHODS = ("auto", "poly4", "butter", "spline")
 LATERAL_METHODS = ("path", "line")
 _GAUSS_X, _GAUSS_W = np.polynomial.legendre.leggauss(5)
 PEAK_EDGE_PERIODS = 0.5
+MODULATED = True  # beat terms times tau in the swimming reference (see _harmonic_trend)
 
 
 # == input checks, grid and gaps ========================================================
@@ -442,12 +443,15 @@ def _peaks(s, period_samples, edge_periods=PEAK_EDGE_PERIODS):
 
 
 # == swimming reference (tail beat removed) ==================================================
-def _harmonic_trend(s, fs, f_hz, window_periods, *, degree=3, n_harmonics=2):
+def _harmonic_trend(s, fs, f_hz, window_periods, *, degree=3, n_harmonics=2, modulated=MODULATED):
     """Trend of `s` (and its slope) with a periodic beat at `f_hz` removed.
 
-    At each sample, fit ``poly(tau) + sum_k a_k cos(k w tau) + b_k sin(k w tau)`` by least
-    squares over a window of `window_periods` periods (tau = time from that sample); the
-    trend is the polynomial's value, the slope its derivative at tau = 0. On uniform
+    At each sample, fit ``poly(tau) + sum_k (a_k + c_k tau) cos(k w tau) + (b_k + d_k tau)
+    sin(k w tau)`` by least squares over a window of `window_periods` periods (tau = time
+    from that sample; the ``tau`` terms, with `modulated`, absorb a beat whose amplitude
+    or direction drifts within the window, as on a changing turn); the trend is the
+    polynomial's value, the slope its derivative at tau = 0. Harmonics above 0.45 fs are
+    dropped (they would alias onto the trend). On uniform
     samples the interior estimate is a fixed linear filter; near the ends the window stops
     at the record's edge and is fitted one sided.
 
@@ -457,8 +461,10 @@ def _harmonic_trend(s, fs, f_hz, window_periods, *, degree=3, n_harmonics=2):
     """
     n = len(s)
     w = 2 * math.pi * f_hz / fs  # rad per sample
+    # harmonics above 0.45 of the sampling rate alias onto the trend: leave them out
+    n_harmonics = max(1, min(n_harmonics, int(0.45 * fs / f_hz)))
     m = int(round(window_periods * fs / f_hz))
-    n_params = degree + 1 + 2 * n_harmonics
+    n_params = degree + 1 + 2 * n_harmonics * (2 if modulated else 1)
     m = max(m, n_params + 4)
     if m % 2 == 0:
         m += 1
@@ -467,8 +473,12 @@ def _harmonic_trend(s, fs, f_hz, window_periods, *, degree=3, n_harmonics=2):
 
     def design(tau):
         cols = [tau ** p for p in range(degree + 1)]
+        scale = max(float(np.max(np.abs(tau))), 1.0)
         for k in range(1, n_harmonics + 1):
-            cols += [np.cos(k * w * tau), np.sin(k * w * tau)]
+            c, s_ = np.cos(k * w * tau), np.sin(k * w * tau)
+            cols += [c, s_]
+            if modulated:  # a beat whose amplitude or direction drifts within the window
+                cols += [tau / scale * c, tau / scale * s_]
         return np.column_stack(cols)
 
     trend = np.empty(n)
