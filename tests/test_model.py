@@ -155,6 +155,16 @@ def test_bias_deflections_are_proportional_to_moments():
     assert bias_to_deflections(-1.4, p) == pytest.approx((-h_full, -0.4 * h_full))
 
 
+def test_full_swing_at_14_as_the_prototype():
+    p = ModelParams(full_swing_bias=1.4)
+    h_full = p.deflection_factor * tail_deflection_eq29(p.max_moment_n_m, p)[0]
+    assert bias_to_deflections(1.4, p) == pytest.approx((0.0, h_full))  # neutral -> full (Ch. 6)
+    assert bias_to_deflections(0.7, p) == pytest.approx((-0.5 * h_full, h_full))
+    assert bias_to_deflections(3.0, p) == pytest.approx((0.0, h_full))  # saturated at 1.4
+    with pytest.raises(ModelError, match="full_swing_bias"):
+        ModelParams(full_swing_bias=0.0)
+
+
 def test_moment_arms_follow_eq28_for_uniform_segments():
     arms = moment_arms(ModelParams())
     half = L / 2

@@ -55,9 +55,13 @@ def duties_to_bias(duty_low: float, duty_high: float) -> float:
 def bias_to_deflections(bias: float, params: ModelParams) -> tuple[float, float]:
     """Signed tail extremes ``(h_low, h_high)``, m, for a bias (positive to the left).
 
-    Eq. 2.9 is linear in M, so ``h = deflection_factor x H(max M) x M / max(M)``.
+    Eq. 2.9 is linear in M, so ``h = deflection_factor x H(max M) x M / max(M)``. The
+    bias is saturated at ``params.max_bias`` and then divided by
+    ``params.full_swing_bias`` (1 by Eq. 2.17; 1.4 reproduces Ch. 6's prototype, whose
+    tail swings from neutral to full only at B = 1.4).
     """
-    m_low, m_high = bias_to_moments(bias, 1.0, max_bias=params.max_bias)
+    b = saturate_bias(bias, params.max_bias) / params.full_swing_bias
+    m_low, m_high = bias_to_moments(b, 1.0, max_bias=2.0)
     h_full = full_deflection_m(params)
     return m_low * h_full, m_high * h_full
 

@@ -83,6 +83,9 @@ class ModelParams:
     # -- model options ------------------------------------------------------------------
     coupling: str = "thesis"  # 'thesis' (Eqs. 2.1-2.3 as written) | 'rigid-body'
     max_bias: float = 1.4  # |B| saturation: the duty clamps 300 / 700 of Appendix C
+    # the bias whose tail swing runs from neutral to full on one side: 1 by Eq. 2.17; Ch. 6
+    # found the prototype needs 1.4 (set 1.4 to model that: B = 1.4 then swings 0 -> full)
+    full_swing_bias: float = 1.0
     compass_north_deg: float = 90.0  # world direction (CCW from +x) of magnetic north
 
     def __post_init__(self):
@@ -125,7 +128,7 @@ _POSITIVE = ("mass_kg", "izz_kg_m2", "tail_beat_hz", "cd_surge", "cd_sway", "max
              "water_density_kg_m3", "water_viscosity_pa_s", "cm_from_head_m", "tail_span_m",
              "wavelength_m", "tail_second_moment_m4", "deflection_factor", "inertia_factor",
              "surge_drag_factor", "sway_drag_factor", "rot_drag_factor", "rot_inertia_factor",
-             "max_bias")
+             "max_bias", "full_swing_bias")
 _NON_NEGATIVE = ("added_mass_kg", "added_izz_kg_m2", "tail_viscosity_pa_s", "cd_fin", "fin_area_m2",
                  "tail_section_area_m2", "tail_density_kg_m3", "tail_mass_per_length_kg_m")
 
@@ -155,6 +158,8 @@ def validate_params(p: ModelParams) -> None:
     if not 0 < p.cm_from_head < p.length_m:
         raise ModelError(f"model parameter 'cm_from_head_m' ({p.cm_from_head}) must lie inside the body "
                          f"(0, {p.length_m})")
+    if p.full_swing_bias > 2:
+        raise ModelError(f"model parameter 'full_swing_bias' must be <= 2, but got {p.full_swing_bias}")
     if p.max_bias > 2:
         raise ModelError(f"model parameter 'max_bias' must be <= 2 (Eq. 2.17), but got {p.max_bias}")
 

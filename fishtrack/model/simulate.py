@@ -26,7 +26,7 @@ import pandas as pd
 from scipy.integrate import solve_ivp
 
 from fishtrack.errors import ModelError
-from fishtrack.model.bias import bias_to_deflections, measured_to_deflections, moments_to_bias, bias_to_moments
+from fishtrack.model.bias import bias_to_deflections, measured_to_deflections, saturate_bias
 from fishtrack.model.controller import (FirmwareController, compass_angle_from_pulse, compass_pulse_from_angle,
                                         compass_to_world_deg, world_to_compass_deg)
 from fishtrack.model.dynamics import Dynamics
@@ -96,8 +96,9 @@ def simulate(params: ModelParams | None = None, *, duration_s: float = DEFAULT_D
     pandas.DataFrame
         ``time_s, x_m, y_m, heading_rad, u_m_per_s, v_m_per_s, r_rad_per_s, thrust_n,
         bias``. ``heading_rad`` is continuous (not wrapped); ``thrust_n`` is the forward
-        thrust T_i; ``bias`` is the effective Eq. 2.17 bias (0 while the tail is held at
-        neutral, NaN in open loop driven by measured H1/H2 without a bias).
+        thrust T_i; ``bias`` is the bias after saturation at ``params.max_bias`` (the
+        duties' Eq. 2.17 bias in closed loop; 0 while the tail is held at neutral, NaN in
+        open loop driven by measured H1/H2 without a bias).
     """
     p = ModelParams() if params is None else params
     if (h1_m is None) != (h2_m is None):
@@ -142,7 +143,7 @@ def simulate(params: ModelParams | None = None, *, duration_s: float = DEFAULT_D
         else:
             b_cmd = 0.0 if bias is None else float(bias)
             h_low, h_high = bias_to_deflections(b_cmd, p)
-            b = moments_to_bias(*bias_to_moments(b_cmd, 1.0, max_bias=p.max_bias))
+            b = saturate_bias(b_cmd, p.max_bias)
         segments = [(t0_s, t_end, h_low, h_high, b)]
         states, rows = _integrate_segments(dyn, y0, segments, times, rtol, atol)
         return _frame(times, states, rows, dyn)
