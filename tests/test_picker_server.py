@@ -407,6 +407,26 @@ def test_one_session_per_points_file_and_a_dead_owner_s_lock_is_taken_over(video
     again.close()
 
 
+def test_a_16_bit_image_sequence_is_shown_stretched_and_times_need_fps(tmp_path):
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for k in range(3):
+        img = np.full((40, 50), 30000, np.uint16)
+        img[15:25, 10 + 5 * k:25 + 5 * k] = 8000  # a dark fish, 16-bit levels
+        cv2.imwrite(str(folder / f"img{k:03d}.tif"), img)
+    with pytest.warns(UserWarning, match="has no frame rate; time_s will be empty"):
+        s = PickSession(folder, tmp_path / "p.csv")
+    img = cv2.imdecode(np.frombuffer(s.frame_png(1, "raw"), np.uint8), cv2.IMREAD_UNCHANGED)
+    assert img.dtype == np.uint8 and img[20, 20] == 0 and img[5, 5] == 255  # full contrast
+    s.set_record(1, {"head": [3, 4]})
+    s.close()
+    assert pd.read_csv(tmp_path / "p.csv")["time_s"].isna().all()
+    s = PickSession(folder, tmp_path / "p.csv", selection=SelectionConfig(fps=50.0))
+    s.save()
+    s.close()
+    assert pd.read_csv(tmp_path / "p.csv")["time_s"].tolist() == [0.0, 0.02, 0.04]
+
+
 def test_a_broken_sidecar_is_refused(video, tmp_path):
     points = tmp_path / "p.csv"
     PickSession(video, points).close()

@@ -135,8 +135,9 @@ def background_view(frame: np.ndarray, background: np.ndarray) -> np.ndarray:
 def _encode_png(image: np.ndarray) -> bytes:
     if image.ndim == 3:
         image = cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2BGR)
-    if image.dtype != np.uint8:
-        image = (image / 257).astype(np.uint8) if image.dtype == np.uint16 else image.astype(np.uint8)
+    if image.dtype != np.uint8:  # 16-bit frames: stretched for display (clicks are coordinates only)
+        lo, hi = np.percentile(image, (0.5, 99.5))
+        image = np.clip((image.astype(np.float64) - lo) * (255.0 / max(hi - lo, 1.0)), 0, 255).astype(np.uint8)
     ok, data = cv2.imencode(".png", image, [cv2.IMWRITE_PNG_COMPRESSION, 1])
     if not ok:
         raise OutputError("could not encode a frame as PNG")
