@@ -25,7 +25,7 @@ from fishtrack.errors import ModelError, PointsError
 from fishtrack.model.bias import bias_to_deflections, measured_to_deflections
 from fishtrack.model.params import ModelParams
 from fishtrack.model.simulate import simulate
-from fishtrack.model.thrust import thrust_components
+from fishtrack.model.thrust import reynolds_number, thrust_components
 
 #: Correction factors `fit_corrections` can fit (fields of `ModelParams`).
 FIT_FACTORS = {"inertia": "inertia_factor", "surge_drag": "surge_drag_factor", "sway_drag": "sway_drag_factor",
@@ -44,7 +44,8 @@ class ComparisonResult:
         ``model_rms_error_m``, ``model_rms_error_pct`` (Table 5.2), ``model_heading_rms_deg``,
         ``model_final_error_m``, ``model_distance_m`` (the distance the percentage uses),
         ``model_bias``, ``model_h1_m``, ``model_h2_m``, ``model_input`` ('bias' | 'h1h2'),
-        ``model_thrust_n`` (mean forward thrust of the run), ``model_n_samples``.
+        ``model_thrust_n`` (mean forward thrust of the run), ``model_n_samples``,
+        ``model_reynolds_number`` (Eq. 2.16 from the trial's mean speed and L).
     simulated : DataFrame
         `schema.SIM_COLUMNS` on the measured times (plus ``frame``).
     measured : DataFrame
@@ -179,6 +180,15 @@ def distance_travelled_m(track: pd.DataFrame, *, kinematics_df: pd.DataFrame | N
     return float(np.sum(np.hypot(np.diff(xs), np.diff(ys))))
 
 
+def _mean_speed(track: pd.DataFrame) -> float:
+    """Mean speed over the measured track, m/s (distance once per beat / duration)."""
+    ok = np.isfinite(track["x_m"]).to_numpy() & np.isfinite(track["y_m"]).to_numpy()
+    t = track["time_s"].to_numpy()[ok]
+    if t.size < 2 or t[-1] <= t[0]:
+        return math.nan
+    return distance_travelled_m(track) / float(t[-1] - t[0])
+
+
 def compare_with_model(kinematics_df: pd.DataFrame, *, bias: float | None = None, h1_m: float | None = None,
                        h2_m: float | None = None, params: ModelParams | None = None,
                        initial_velocity: str = "measured", distance_m: float | None = None,
@@ -267,6 +277,9 @@ def compare_with_model(kinematics_df: pd.DataFrame, *, bias: float | None = None
         "model_thrust_n": float(np.nanmean(sim["thrust_n"].to_numpy(float))),
         "model_thrust_at_rest_n": thrust_components(h_low, h_high, 0.0, p)[0],
         "model_n_samples": int(ok.sum()),
+        # Eq. 2.16 from the trial's own mean speed and the model's length (not the thesis's 3600)
+        "model_reynolds_number": reynolds_number(_mean_speed(track), p.length_m, density_kg_m3=p.water_density_kg_m3,
+                                                 viscosity_pa_s=p.water_viscosity_pa_s) if dist == dist else math.nan,
         "model_initial_velocity": initial_velocity,
     }
     return ComparisonResult(summary=summary, simulated=sim, measured=measured, params=p)

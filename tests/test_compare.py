@@ -69,6 +69,9 @@ def test_known_perturbation_gives_its_rms_and_percentage():
     assert res.summary["model_rms_error_m"] == pytest.approx(rms, rel=0.01)
     assert res.summary["model_rms_error_pct"] == pytest.approx(100 * rms / 0.5, rel=0.01)
     assert res.summary["model_distance_m"] == pytest.approx(0.5)
+    # Eq. 2.16 with the trial's own mean speed and L = 0.2667 m (the swim is straight)
+    speed = math.hypot(sim["x_m"].iloc[-1] - 0.3, sim["y_m"].iloc[-1]) / sim["time_s"].iloc[-1]
+    assert res.summary["model_reynolds_number"] == pytest.approx(1000 * speed * 0.2667 / 1e-3, rel=0.05)
 
 
 def test_comparison_is_invariant_to_moving_and_rotating_the_trial():
