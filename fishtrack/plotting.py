@@ -489,6 +489,36 @@ def plot_model_heading(kinematics: pd.DataFrame, simulated: pd.DataFrame, *, hea
     return fig
 
 
+def plot_model_position(kinematics: pd.DataFrame, simulated: pd.DataFrame, *,
+                        measured: pd.DataFrame | None = None) -> Figure:
+    """Measured and predicted x and y of the centre of mass versus time (Figure 5.5).
+
+    Two stacked axes, x on top, y below. `measured` (``time_s, x_m, y_m``) as in
+    `plot_model_trajectory`.
+    """
+    if measured is not None and {"time_s", "x_m", "y_m"} <= set(measured.columns):
+        t, mx, my = _values(measured, "time_s"), _values(measured, "x_m"), _values(measured, "y_m")
+    else:
+        _require(kinematics, ["time_s", "mid_x_m", "mid_y_m"], "the model-position figure")
+        t, mx, my = (_values(kinematics, c) for c in ("time_s", "mid_x_m", "mid_y_m"))
+    for c in ("time_s", "x_m", "y_m"):
+        if c not in simulated.columns:
+            raise PointsError(f"the model-position figure needs column '{c}' in the simulation, but it is absent")
+    fig = _new_figure((6.4, 5.2))
+    ax_x, ax_y = fig.subplots(2, 1, sharex=True)
+    for ax, measured_values, column, label in ((ax_x, mx, "x_m", "x [m]"), (ax_y, my, "y_m", "y [m] (up)")):
+        ax.plot(t, measured_values, linestyle="none", marker=".", markersize=4, color=KEYPOINT_COLORS["mid"],
+                label="Measured (mid body)")
+        ax.plot(_values(simulated, "time_s"), _values(simulated, column), color=MODEL_COLOR, linewidth=2.0,
+                label="Model")
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.4)
+    ax_y.set_xlabel("Time [s]")
+    ax_x.set_title("Predicted and measured position")
+    _legend_outside(ax_y)
+    return fig
+
+
 def plot_model_error(measured: pd.DataFrame, *, rms_error_m=None, rms_error_pct=None) -> Figure:
     """Position error of the model versus time (``measured.error_m`` of the comparison)."""
     for c in ("time_s", "error_m"):

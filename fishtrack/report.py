@@ -464,9 +464,14 @@ def build_trial_figures(*, points, kinematics, summary, video_info=None, video_p
             lambda: plotting.plot_model_heading(kinematics, simulated,
                                                 heading_rms_deg=comp_summary.get("model_heading_rms_deg"),
                                                 reference_deg=reference_deg)))
+        entries.append(_try(FigureEntry(
+            11, "model_position", "Model: position versus time", sub="c", caption=
+            f"Measured and predicted x and y of the centre of mass (mid body) versus time{bias_text} (as the "
+            "thesis's Figure 5.5)."),
+            lambda: plotting.plot_model_position(kinematics, simulated, measured=measured)))
         if measured is not None and "error_m" in getattr(measured, "columns", ()):
             entries.append(_try(FigureEntry(
-                11, "model_error", "Model: position error", sub="c", caption=
+                11, "model_error", "Model: position error", sub="d", caption=
                 "Distance between the measured and the predicted mid-body position versus time; dashed: its RMS "
                 "(the thesis's Table 5.2)."),
                 lambda: plotting.plot_model_error(measured, rms_error_m=rms_m, rms_error_pct=rms_pct)))

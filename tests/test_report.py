@@ -216,7 +216,12 @@ def test_model_figures_with_rms_error(tmp_path):
     entries = report.build_trial_figures(points=pts, kinematics=kin, summary=circle_summary(60),
                                          comparison=comparison)
     by_slug = {e.slug: e for e in entries}
-    assert [by_slug[s].label for s in ("model_trajectory", "model_heading", "model_error")] == ["11a", "11b", "11c"]
+    assert [by_slug[s].label for s in ("model_trajectory", "model_heading", "model_position", "model_error")] == [
+        "11a", "11b", "11c", "11d"]
+    ax_x, ax_y = by_slug["model_position"].figure.axes[:2]
+    np.testing.assert_array_equal(ax_y.get_lines()[1].get_ydata(), comparison.simulated["y_m"].to_numpy())
+    np.testing.assert_array_equal(ax_x.get_lines()[0].get_ydata(), comparison.measured["x_m"].to_numpy())
+    assert ax_y.get_xlabel() == "Time [s]" and "[m]" in ax_x.get_ylabel() and "[m]" in ax_y.get_ylabel()
     ax = by_slug["model_trajectory"].figure.axes[0]
     model_line = next(line for line in ax.get_lines() if line.get_label() == "Model")
     np.testing.assert_array_equal(model_line.get_xdata(), comparison.simulated["x_m"].to_numpy())
