@@ -10,7 +10,10 @@ interlaced frame is analysed (``field='top'|'bottom'``), the points' y is in fie
 each two frame rows high. World coordinates follow DESIGN.md: x right, y up::
 
     x_m = x_px * pixel_aspect / px_per_m
-    y_m = -y_px * row_scale / px_per_m          (row_scale = 2 for a field, else 1)
+    y_m = -(y_px * row_scale + row_offset) / px_per_m
+
+with ``row_scale`` = 2 for a field (else 1) and ``row_offset`` = 1 for the bottom field
+(its row j is frame row 2j + 1; else 0), matching `fishtrack.io.video`'s fields.
 
 Departure from the 2007 script: the script took the scale from the width clicked on the
 *first* frame only (``scaleFactor = F_width / F_width_known``); one bad click biases every
@@ -56,6 +59,8 @@ class Calibration:
     field : {None, 'top', 'bottom'}
     row_scale : float
         Frame rows per points-row: 2 when one field is analysed, else 1.
+    row_offset : float
+        Frame row of points-row 0: 1 for the bottom field, else 0.
     reference_px : float
         The measured reference length in pixel heights (median width or length, or the
         reference segment); NaN for 'scale'.
@@ -74,6 +79,7 @@ class Calibration:
     pixel_aspect: float = 1.0
     field: str | None = None
     row_scale: float = 1.0
+    row_offset: float = 0.0
     reference_px: float = math.nan
     reference_m: float = math.nan
     px_per_m_q25: float = math.nan
@@ -174,7 +180,8 @@ def compute_calibration(points_df: pd.DataFrame, config: CalibrationConfig = Cal
     if config.field not in FIELDS:
         raise UsageError(f"invalid --field {config.field!r}; must be one of ['top', 'bottom'] or none")
     row_scale = 2.0 if config.field else 1.0
-    common = dict(pixel_aspect=pixel_aspect, field=config.field, row_scale=row_scale)
+    common = dict(pixel_aspect=pixel_aspect, field=config.field, row_scale=row_scale,
+                  row_offset=1.0 if config.field == "bottom" else 0.0)
     first = math.nan
     if "width_px" in points_df and len(points_df) and config.body_width_m and config.body_width_m > 0:
         w0 = _width_in_square_units(points_df.iloc[:1], pixel_aspect, row_scale)[0]
@@ -248,13 +255,15 @@ def points_to_world(points_df: pd.DataFrame, calibration: Calibration) -> pd.Dat
     -------
     DataFrame
         A copy of `points_df` with six more columns, in metres, plus ``width_m``.
-        ``x_m = x_px * pixel_aspect / px_per_m``, ``y_m = -y_px * row_scale / px_per_m``.
+        ``x_m = x_px * pixel_aspect / px_per_m``,
+        ``y_m = -(y_px * row_scale + row_offset) / px_per_m``.
     """
     out = points_df.copy()
     scale = float(calibration.px_per_m)
     for k in KEYPOINTS:
         out[f"{k}_x_m"] = out[f"{k}_x_px"].to_numpy(float) * calibration.pixel_aspect / scale
-        out[f"{k}_y_m"] = -out[f"{k}_y_px"].to_numpy(float) * calibration.row_scale / scale
+        out[f"{k}_y_m"] = -(out[f"{k}_y_px"].to_numpy(float) * calibration.row_scale
+                            + calibration.row_offset) / scale
     if "width_px" in out:
         out["width_m"] = _width_in_square_units(points_df, calibration.pixel_aspect, calibration.row_scale) / scale
     return out

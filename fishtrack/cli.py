@@ -216,7 +216,9 @@ def _add_pick(sub):
     p.add_argument("video")
     p.add_argument("--points", required=True, help="points CSV to write (resumed when it exists)")
     _add_selection(p)
-    p.add_argument("--port", type=int, default=0, help="port on 127.0.0.1 (default: a free one)")
+    p.add_argument("--port", type=int, default=0,
+                   help="port on 127.0.0.1 (default: one derived from the points file, so a restart keeps the "
+                        "browser's unsent clicks; a free one when that is taken)")
     p.add_argument("--no-browser", action="store_true", help="do not open a browser; just print the URL")
     p.set_defaults(func=_cmd_pick)
 

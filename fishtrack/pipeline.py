@@ -423,7 +423,8 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
     video_info = None
     fps = selection.fps
     if video is not None:
-        with open_video(video, fps=selection.fps) as v:
+        field_kw = {"field": calibration.field} if calibration.field else {}
+        with open_video(video, fps=selection.fps, **field_kw) as v:
             video_info = v.info(exact=False)
         if fps is None:
             fps = video_info.fps
@@ -439,7 +440,8 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
     else:
         if "track_points" not in globals():
             raise FishtrackError("automatic tracking is not available in this version; give --points FILE")
-        points = track_points(video, selection=selection, progress=progress)  # noqa: F821 (TRACK's)
+        field_kw = {"field": calibration.field} if calibration.field else {}
+        points = track_points(video, selection=selection, progress=progress, **field_kw)  # noqa: F821
         points_format = "tracked"
         source = str(video)
     points = points.copy()

@@ -95,7 +95,9 @@ def test_single_field_doubles_rows():
     assert cal.row_scale == 2.0
     assert cal.px_per_m == pytest.approx(40 / 0.04)
     w = points_to_world(df, cal)
-    assert w["mid_y_m"].iloc[0] == pytest.approx(-50 / cal.px_per_m)
+    assert w["mid_y_m"].iloc[0] == pytest.approx(-50 / cal.px_per_m)  # field row 25 = frame row 50
+    bottom = compute_calibration(df, CalibrationConfig(body_width_m=0.04, field="bottom"))
+    assert points_to_world(df, bottom)["mid_y_m"].iloc[0] == pytest.approx(-51 / bottom.px_per_m)  # row 51
 
 
 def test_no_width_says_what_to_do():
