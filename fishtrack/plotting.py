@@ -508,7 +508,7 @@ def plot_model_position(kinematics: pd.DataFrame, simulated: pd.DataFrame, *,
     ax_x, ax_y = fig.subplots(2, 1, sharex=True)
     for ax, measured_values, column, label in ((ax_x, mx, "x_m", "x [m]"), (ax_y, my, "y_m", "y [m] (up)")):
         ax.plot(t, measured_values, linestyle="none", marker=".", markersize=4, color=KEYPOINT_COLORS["mid"],
-                label="Measured (mid body)")
+                label="Measured (mid body)", zorder=3)
         ax.plot(_values(simulated, "time_s"), _values(simulated, column), color=MODEL_COLOR, linewidth=2.0,
                 label="Model")
         ax.set_ylabel(label)
