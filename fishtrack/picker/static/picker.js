@@ -664,7 +664,7 @@
     } else handled = false;
     if (handled) e.preventDefault();
   });
-  $("help-button").addEventListener("click", () => { $("help").hidden = false; });
+  $("help-button").addEventListener("click", (e) => { $("help").hidden = false; e.currentTarget.blur(); });
   $("help").addEventListener("click", () => { $("help").hidden = true; canvas.focus(); });
   window.addEventListener("resize", resize);
   new ResizeObserver(() => resize()).observe($("stage"));
