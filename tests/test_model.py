@@ -11,6 +11,8 @@ import sys
 import numpy as np
 import pandas as pd
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from fishtrack.errors import ConfigError, ModelError
 from fishtrack.io.params import read_model_params, write_model_params
@@ -282,3 +284,16 @@ def test_cli_simulate_bad_params_file_one_line(tmp_path):
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and "mass_kg" in lines[0] and "p.toml" in lines[0]
     assert not (tmp_path / "sim.csv").exists()
+
+
+@settings(max_examples=12, deadline=None)
+@given(st.floats(0.0, 0.02), st.floats(0.0, 0.02), st.sampled_from(["thesis", "rigid-body"]))
+def test_swapping_h1_h2_mirrors_the_path(h1, h2, coupling):
+    p = ModelParams(coupling=coupling)
+    a = simulate(p, h1_m=h1, h2_m=h2, duration_s=3.0, output_hz=10.0)
+    b = simulate(p, h1_m=h2, h2_m=h1, duration_s=3.0, output_hz=10.0)
+    assert np.allclose(a["x_m"], b["x_m"], atol=1e-9) and np.allclose(a["y_m"], -b["y_m"], atol=1e-9)
+    assert np.allclose(a["heading_rad"], -b["heading_rad"], atol=1e-9)
+    # the tail favouring the left (H2 > H1) turns counter-clockwise
+    if h2 > h1 + 1e-4:
+        assert a["heading_rad"].iloc[-1] > 0
