@@ -375,3 +375,43 @@ def test_accept_drag_copy_delete_and_next_unlabelled_on_a_tracked_fish(page, los
     finally:
         srv.shutdown()
         thread.join(5)
+
+
+def test_rows_of_an_automatic_file_show_low_quality_marks_and_q_goes_there(page, video, tmp_path):
+    """A `track`-style points file (no sidecar, the same frames): low-quality rows are ringed
+    in the frame strip, Q jumps to them, Space accepts a row as manual."""
+    points = tmp_path / "track.csv"
+    rows = []
+    for k in range(N_FRAMES):
+        t = targets(k)
+        rows.append({"frame": k, "time_s": k / 10, "head_x_px": t["head"][0], "head_y_px": t["head"][1],
+                     "mid_x_px": t["width1"][0], "mid_y_px": 60.0, "tail_x_px": t["tail"][0],
+                     "tail_y_px": t["tail"][1], "width_px": 12.0, "source": "auto",
+                     "quality": 0.2 if k in (2, 4) else 0.9})
+    pd.DataFrame(rows).to_csv(points, index=False)
+    srv = start_picker(video, points, selection=SelectionConfig(), port=0)
+    thread = threading.Thread(target=srv.serve, daemon=True)
+    thread.start()
+    try:
+        open_page(page, srv.url)
+        classes = [page.locator(f"#strip > div:nth-child({i + 1})").get_attribute("class") for i in range(N_FRAMES)]
+        assert ["low" in c for c in classes] == [False, False, True, False, True, False]
+        assert all("auto" in c for c in classes)
+        assert label(page, "progress") == "0 / 6 frames done"  # proposals are not done frames
+        page.keyboard.press("q")
+        assert label(page, "frame-label") == "frame 2 (3 of 6)"
+        assert "low auto quality (0.20)" in label(page, "prompt")
+        page.keyboard.press("Space")  # accepted as is: now manual, and on to frame 3
+        assert label(page, "frame-label") == "frame 3 (4 of 6)"
+        page.keyboard.press("q")
+        assert label(page, "frame-label") == "frame 4 (5 of 6)"
+        wait_saved(page)
+        df = read_points(points)
+        assert df.loc[2, "source"] == "manual" and df.loc[2, "quality"] == 1.0
+        assert df.loc[2, "mid_x_px"] == pytest.approx(targets(2)["width1"][0]) and df.loc[2, "width_px"] == 12.0
+        assert (df.drop(index=2)["source"] == "auto").all()  # untouched rows keep their source and quality
+        assert df.loc[4, "quality"] == 0.2
+        assert label(page, "progress") == "1 / 6 frames done"
+    finally:
+        srv.shutdown()
+        thread.join(5)
