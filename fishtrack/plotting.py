@@ -299,11 +299,13 @@ def plot_turn_radius(kinematics: pd.DataFrame, *, body_length_m: float, turn_rad
     fig = _new_figure()
     ax = fig.add_subplot()
     t = _values(kinematics, "time_s")
-    ax.plot(t, radius_bl, color="tab:blue", linewidth=1.2, label=f"Local: {source}")
+    ax.plot(t, radius_bl, color="tab:blue", linewidth=1.2, label=f"Per frame ({source})")
     summary_value = _finite_or_none(turn_radius_bl)
     if summary_value is not None and summary_value != 0:
         ax.axhline(abs(summary_value), color="tab:red", linestyle="--", linewidth=1.2,
                    label=f"Trial: {summary_value:.3g} BL")
+    else:
+        ax.plot([], [], color="tab:red", linestyle="--", linewidth=1.2, label="Trial: n/a")
     if np.any(np.isfinite(radius_bl)) or summary_value:
         ax.set_yscale("log")
         _plain_log_ticks(ax.yaxis)
