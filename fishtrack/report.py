@@ -643,6 +643,9 @@ def write_trial_report(out_dir, *, points, kinematics, summary, config: dict, vi
     config = dict(config or {})
     if kinematics is None:
         raise PointsError(f"cannot write a report in '{out_dir}' without a kinematics table")
+    if "time_s" not in kinematics.columns:
+        raise PointsError(f"cannot write a report in '{out_dir}': the kinematics table lacks column 'time_s' "
+                          f"(expected the columns of kinematics.csv, but got {list(kinematics.columns)[:6]})")
     name = trial_name(config=config, summary=summary, video_path=video_path, out_dir=out_dir)
     entries = build_trial_figures(points=points, kinematics=kinematics, summary=summary, video_info=video_info,
                                   video_path=video_path, comparison=comparison, name=name, config=config,

@@ -321,6 +321,11 @@ def test_report_write_failure_is_one_line_and_keeps_the_old_report(tmp_path):
 def test_report_without_kinematics_is_an_error(tmp_path):
     with pytest.raises(PointsError, match="without a kinematics table"):
         report.write_trial_report(tmp_path, points=None, kinematics=None, summary={}, config={})
+    with pytest.raises(PointsError, match=r"lacks column 'time_s' \(expected the columns of kinematics.csv, but got "
+                                          r"\['x', 'y'\]\)"):
+        report.write_trial_report(tmp_path, points=None, kinematics=pd.DataFrame({"x": [1.0], "y": [2.0]}),
+                                  summary={}, config={})
+    assert not (tmp_path / "report.html").exists() and not (tmp_path / "figures").exists()
 
 
 # == multi-trial summary =============================================================================
