@@ -199,7 +199,7 @@ def compare_with_model(kinematics_df: pd.DataFrame, *, bias: float | None = None
     ----------
     kinematics_df : DataFrame
         From `fishtrack.kinematics.compute_kinematics` (needs ``time_s, mid_x_m, mid_y_m``
-        and ``heading_smooth_rad`` or ``heading_rad``).
+        and ``heading_rad``; uses ``heading_fit_rad`` and ``analysed`` when present).
     bias : float, optional
         The trial's tail bias B (drives the model through Eqs. 2.9, 2.17).
     h1_m, h2_m : float, optional
@@ -230,14 +230,14 @@ def compare_with_model(kinematics_df: pd.DataFrame, *, bias: float | None = None
         raise ModelError("compare_with_model: h1_m and h2_m go together; give both")
     p = ModelParams() if params is None else params
     track = measured_track(kinematics_df, source=source)
-    i0, x0, y0, heading0, u0 = _initial_state(kinematics_df, track, initial_velocity, source, p.tail_beat_hz)
+    i0, x0, y0, heading0, vel0 = _initial_state(kinematics_df, track, initial_velocity, source, p.tail_beat_hz)
     times = track["time_s"].to_numpy(float)[i0:]
     if not np.all(np.isfinite(times)) or np.any(np.diff(times) <= 0):
         raise PointsError(f"'{source}': expected finite, strictly increasing time_s")
     use_h = h1_m is not None
     sim = simulate(p, time_s=times, t0_s=float(times[0]), bias=bias, h1_m=h1_m, h2_m=h2_m,
-                   heading0_deg=math.degrees(heading0), x0_m=x0, y0_m=y0, u0_m_per_s=u0[0], v0_m_per_s=u0[1],
-                   r0_rad_per_s=u0[2], rtol=rtol, atol=atol)
+                   heading0_deg=math.degrees(heading0), x0_m=x0, y0_m=y0, u0_m_per_s=vel0[0], v0_m_per_s=vel0[1],
+                   r0_rad_per_s=vel0[2], rtol=rtol, atol=atol)
     # pad the rows before the start (not simulated) with NaN so both tables align
     n_pad = i0
     if n_pad:
@@ -358,12 +358,12 @@ def _check_trials(trials):
 
 
 def _trial_residuals(params: ModelParams, trial, prep, pose, rtol):
-    times, x, y, ok, (x0, y0, h0, u0) = prep
+    times, x, y, ok, (x0, y0, h0, vel0) = prep
     dx, dy, dh, du, dv = pose
     try:
         sim = simulate(params, time_s=times, t0_s=float(times[0]), bias=trial.bias if trial.h1_m is None else None,
                        h1_m=trial.h1_m, h2_m=trial.h2_m, heading0_deg=math.degrees(h0 + dh), x0_m=x0 + dx,
-                       y0_m=y0 + dy, u0_m_per_s=u0[0] + du, v0_m_per_s=u0[1] + dv, r0_rad_per_s=u0[2],
+                       y0_m=y0 + dy, u0_m_per_s=vel0[0] + du, v0_m_per_s=vel0[1] + dv, r0_rad_per_s=vel0[2],
                        rtol=rtol,
                        atol=rtol * 1e-2)
         rx = sim["x_m"].to_numpy() - x
@@ -376,12 +376,12 @@ def _trial_residuals(params: ModelParams, trial, prep, pose, rtol):
 def _prepare(trial: Trial, i: int, initial_velocity: str, beat_hz: float):
     name = _trial_name(trial, i)
     track = measured_track(trial.kinematics, source=name)
-    i0, x0, y0, h0, u0 = _initial_state(trial.kinematics, track, initial_velocity, name, beat_hz)
+    i0, x0, y0, h0, vel0 = _initial_state(trial.kinematics, track, initial_velocity, name, beat_hz)
     times = track["time_s"].to_numpy(float)[i0:]
     x = track["x_m"].to_numpy(float)[i0:]
     y = track["y_m"].to_numpy(float)[i0:]
     ok = np.isfinite(x) & np.isfinite(y)
-    return times, x, y, ok, (x0, y0, h0, u0)
+    return times, x, y, ok, (x0, y0, h0, vel0)
 
 
 def _n_effective(residuals_per_trial) -> float:
