@@ -479,3 +479,18 @@ def test_a_malformed_failures_json_is_a_clear_error(tmp_path):
     write_json({"oops": 1}, tmp_path / "batch" / "failures.json")
     with pytest.raises(PointsError, match="failures.json' is not a batch failure list"):
         report.write_summary_report([tmp_path / "batch"], tmp_path / "S.html")
+
+
+def test_every_figure_is_drawn_from_real_kinematics():
+    """Guards the column names: fishtrack.kinematics' own output must feed figures 1-10."""
+    from fishtrack.kinematics import compute_kinematics
+
+    kin_in, pts = circle_trial(240)
+    world = kin_in[["frame"] + [f"{k}_{a}_m" for k in ("head", "mid", "tail") for a in ("x", "y")]]
+    kin, summary = compute_kinematics(world, fps=FPS, body_length_m=L_M)
+    entries = report.build_trial_figures(points=pts, kinematics=kin, summary=summary)
+    notes = {e.label: e.note for e in entries if e.note and e.number <= 10}
+    assert notes == {}
+    assert {e.number for e in entries if e.figure is not None} == set(range(1, 11))
+    fits = report._fits_in_pixels(pts, kin)
+    assert set(fits) == {"head", "mid", "tail"}
