@@ -117,6 +117,8 @@ class SynthScene:
         a moving light pattern, scale ``caustics_scale_px``), ``text`` (burnt-in
         timestamp), ``interlace`` in {'none', 'top-first', 'bottom-first'} (the two
         fields of a frame exposed half a frame apart; NTSC DV is bottom-first),
+        ``motion_blur_samples`` (> 1: average that many instants while the shutter is
+        open, ``exposure_frac`` of the frame interval centred on the frame time),
         ``n_debris`` static dark (fish-coloured) specks of about
         ``debris_radius_px``, ``wall_px`` a fish-coloured tank wall band along the left
         and bottom edges, ``camera_shift_px`` a sudden shift of the whole view (background
@@ -193,6 +195,8 @@ class SynthScene:
     caustics_scale_px: float = 40.0
     text: bool = False
     interlace: str = "none"
+    motion_blur_samples: int = 1
+    exposure_frac: float = 0.5
     n_debris: int = 0
     debris_radius_px: float = 3.0
     wall_px: float = 0.0
@@ -362,6 +366,10 @@ def validate_scene(scene: SynthScene, *, need_trajectory: bool = True) -> SynthS
         bad("widest_at", "a fraction of body length in [0.05, 0.6]")
     if not scene.widest_at + 0.1 <= scene.peduncle_at <= 0.97:
         bad("peduncle_at", f"a fraction in [widest_at + 0.1, 0.97] = [{scene.widest_at + 0.1:.2f}, 0.97]")
+    if not 1 <= scene.motion_blur_samples <= 64:
+        bad("motion_blur_samples", "an integer in [1, 64]")
+    if not 0 <= scene.exposure_frac <= 1:
+        bad("exposure_frac", "a fraction of the frame interval in [0, 1]")
     if not 0.25 <= scene.taper_power <= 8:
         bad("taper_power", "a number in [0.25, 8]")
     if not 0 < scene.peduncle_width_frac < 1:
@@ -992,10 +1000,18 @@ def render(scene: SynthScene, *, rng: np.random.Generator | None = None, frames=
                 img[rows, cols] += delta * light[rows, cols][..., None]
             return img
 
-        img = exposure(field_time_s(scene, k, "top"))
+        def shutter(t):
+            if scene.motion_blur_samples <= 1 or scene.exposure_frac <= 0:
+                return exposure(t)
+            # the shutter is open exposure_frac of a frame interval, centred on t
+            n = scene.motion_blur_samples
+            offsets = ((np.arange(n) + 0.5) / n - 0.5) * scene.exposure_frac / scene.fps
+            return sum(exposure(t + dt) for dt in offsets) / n
+
+        img = shutter(field_time_s(scene, k, "top"))
         if scene.interlace != "none":
             # the bottom field's rows were exposed half a frame apart from the top's
-            img[1::2] = exposure(field_time_s(scene, k, "bottom"))[1::2]
+            img[1::2] = shutter(field_time_s(scene, k, "bottom"))[1::2]
         if gain != 1.0:
             img *= gain
         if scene.blur_sigma_px > 0:

@@ -14,6 +14,8 @@ import sys
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy import ndimage, optimize
 
 from fishtrack import synth
@@ -309,6 +311,11 @@ def test_each_nuisance_changes_what_it_should():
     assert np.std(caus[3][corner]) > 3 and not np.array_equal(caus[3][corner], caus[4][corner])
     txt = one(text=True)[3]
     assert np.any(txt[-20:, :80] != plain[3][-20:, :80])
+    # motion blur: the tail (fastest part) smears; the sum of the fish's darkness is kept
+    mb = one(motion_blur_samples=8, exposure_frac=1.0)[3]
+    d0, d1 = darkness(plain[3], base), darkness(mb, base)
+    assert d1.sum() == pytest.approx(d0.sum(), rel=0.01)
+    assert ((d1 > 0.05) & (d1 < 0.95)).sum() > 1.2 * ((d0 > 0.05) & (d0 < 0.95)).sum()
     fin = one(fin_alpha=0.4)[3]
     assert not np.array_equal(fin, plain[3])
 
@@ -623,3 +630,22 @@ def test_2d_coverage_is_exact_for_horizontal_and_vertical_edges():
             near_corner[i - 1:i + 2, j - 1:j + 2] = True
     assert err[~near_corner].max() < 1e-9  # edges: exact
     assert err.max() < 0.03  # corners: within 3 % of a pixel
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(10, 22), st.floats(10, 22), st.integers(3, 8), st.data())
+def test_coverage_sums_to_the_polygon_area(cx, cy, n, data):
+    # a star-shaped (hence simple), not needle-thin polygon around (cx, cy)
+    jitter = data.draw(st.lists(st.floats(-0.3, 0.3), min_size=n, max_size=n))
+    radii = data.draw(st.lists(st.floats(2.0, 9.0), min_size=n, max_size=n))
+    angles = 2 * np.pi * (np.arange(n) + np.array(jitter)) / n
+    poly = np.c_[cx + np.array(radii) * np.cos(angles), cy + np.array(radii) * np.sin(angles)]
+    x, y = poly[:, 0], poly[:, 1]
+    area = 0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))  # shoelace
+    perimeter = np.hypot(*np.diff(np.vstack([poly, poly[:1]]), axis=0).T).sum()
+    # sampling errors live at shallow edges (rows only: up to 1/16 px per px of edge) and
+    # at sharp corners (the blend)
+    for fn, tol in ((synth.polygon_coverage, perimeter / 16), (synth.polygon_coverage_2d, 0.01 * perimeter)):
+        cov = fn(poly, x0=0, y0=0, width=32, height=32, supersample=8)
+        assert cov.min() >= 0 and cov.max() <= 1
+        assert cov.sum() == pytest.approx(area, abs=0.04 * n + tol), fn.__name__
