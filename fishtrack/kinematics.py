@@ -783,10 +783,12 @@ def compute_kinematics(world_df: pd.DataFrame, *, fps: float, body_length_m: flo
         mean_axis /= np.linalg.norm(mean_axis)
         for k in KEYPOINTS:
             c, d, sv = _tls_line(*xy[k])
-            if not (sv[0] > 2 * sv[1]):  # not line-like (e.g. swimming in place): the body axis
-                d = mean_axis
             if float(np.dot(d, mean_axis)) < 0:
                 d = -d
+            # not line-like, or not along the body (a fish swimming in place spreads its tail
+            # points across the body): the mean body axis instead
+            if not (sv[0] > 2 * sv[1]) or float(np.dot(d, mean_axis)) < math.cos(math.radians(45)):
+                d = mean_axis
             lateral[k] = _cross(d[0], d[1], xy[k][0] - c[0], xy[k][1] - c[1])
     # the tail's own lateral deflection, plus the mean offset of its swimming reference from the
     # path the snout leads along (the head's reference; a fish's body follows it): keeps the

@@ -329,3 +329,28 @@ def test_legacy_scale_falls_back_when_the_first_frame_has_no_width(tmp_path):
     legacy = json.loads((out / "legacy.json").read_text())
     assert legacy["scaleFactor"] == pytest.approx(PX_PER_M)
     assert "no width in the first frame" in legacy["scaleFactor_source"]
+
+
+def test_dlc_labelled_data_image_names_give_frames(tmp_path):
+    text = dlc_text(arc_points(6))
+    lines = text.splitlines()
+    lines[3:] = [f"labeled-data/trial/img{int(line.split(',')[0]) * 4:04d}.png," + line.split(",", 1)[1]
+                 for line in lines[3:]]
+    path = tmp_path / "labels.csv"
+    path.write_text("\n".join(lines) + "\n")
+    assert list(read_dlc_csv(path)["frame"]) == [0, 4, 8, 12, 16, 20]
+
+
+def test_calibrate_by_body_length_from_the_command_line(arc_csv, tmp_path, capsys):
+    # the analytic fish: head 0.1 m ahead of mid, tail 0.15 m behind, along the arc
+    out = tmp_path / "bl"
+    code, err = cli(["analyze", "--points", arc_csv, "--fps", 30, "--out", out, "--calibrate", "body-length",
+                     "--body-length-m", 0.25, "--no-report"], capsys)
+    assert code == 0, err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["calibration"]["method"] == "body-length"
+    # the head-mid and mid-tail chords of the 0.5 m arc, 2 R sin(s / 2R), are 0.29 % shorter
+    # than the 0.25 m of arc (the tail's sideways beat lengthens them a little again)
+    chords = 2 * 0.5 * (math.sin(0.1 / 1.0) + math.sin(0.15 / 1.0)) / 0.25
+    assert chords == pytest.approx(0.9971, abs=1e-4)
+    assert summary["px_per_m"] == pytest.approx(PX_PER_M * chords, rel=1.5e-3)

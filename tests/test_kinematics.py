@@ -220,6 +220,16 @@ def test_path_method_ignores_turning():
     assert np.nanmax(np.abs(kin_path["mid_lateral_m"])) < 1e-3
 
 
+@pytest.mark.parametrize("lateral_method", ["path", "line"])
+def test_fish_swimming_in_place(lateral_method):
+    # a flume: the body stays put and only beats; the path has no direction, the body axis does
+    kin, s = run(swim(speed=0.0, radius=math.inf, rotate=1.1, n=200), lateral_method=lateral_method)
+    assert rel(s["tail_beat_hz"], 2.0) < 0.005
+    assert rel(s["tail_amplitude_m"], 0.02) < 0.03
+    assert abs(s["head_tail_phase_deg"] - 60.0) < 5
+    assert s["mean_speed_m_per_s"] < 1e-9 and kin["curvature_per_m"].isna().all()
+
+
 @settings(max_examples=8, deadline=None)
 @given(angle=st.floats(-math.pi, math.pi), dx=st.floats(-5, 5), dy=st.floats(-5, 5))
 def test_rigid_motion_changes_nothing(angle, dx, dy):
