@@ -582,6 +582,36 @@ def _results_tables(summary: dict) -> tuple[str, str]:
     return _table(main, "results"), (more if rest else "")
 
 
+#: 2007 script variables and the fishtrack summary key that measures the same thing.
+LEGACY_COUNTERPARTS = {"scaleFactor": "px_per_m", "frameRate": "fps", "totalDist": "distance_m",
+                       "turnRad": "turn_radius_bl"}
+
+
+def _legacy_table(legacy: dict | None, summary: dict) -> str:
+    """The 2007 script's scalar numbers (``legacy.json``) beside fishtrack's, for audit."""
+    if not isinstance(legacy, dict):
+        return ""
+    units = legacy.get("units") if isinstance(legacy.get("units"), dict) else {}
+    rows = []
+    for key, value in legacy.items():
+        if isinstance(value, (list, tuple, dict)) or key in ("notes", "units"):
+            continue
+        ours = LEGACY_COUNTERPARTS.get(key)
+        ours_text = (f"<code>{_esc(ours)}</code> = {_esc(format_value(summary.get(ours)))} {_esc(unit_of(ours))}"
+                     if ours else "")
+        kind = "num" if isinstance(value, (int, float)) and not isinstance(value, bool) else "text"
+        rows.append(f"<tr data-legacy=\"{_esc(key)}\"><td><code>{_esc(key)}</code></td>"
+                    f"<td class=\"value {kind}\">{_esc(format_value(value))}</td><td>{_esc(units.get(key, ''))}</td>"
+                    f"<td>{ours_text}</td></tr>")
+    if not rows:
+        return ""
+    return ("<h2 id=\"legacy\">The 2007 script's numbers</h2>\n<p class=\"meta\">Computed as the thesis's "
+            "Appendix D listing does, quirks included (see <code>legacy.json</code> and the README's departures); "
+            "beside them, fishtrack's corrected value of the same quantity.</p>\n"
+            "<table class=\"legacy\"><thead><tr><th>2007 variable</th><th>Value</th><th>Unit</th>"
+            "<th>fishtrack</th></tr></thead>\n<tbody>\n" + "\n".join(rows) + "\n</tbody></table>")
+
+
 def _figure_html(entry: FigureEntry) -> str:
     label = f"Figure {entry.label}" + (f" ({entry.title})" if entry.title else "")
     if entry.note:
@@ -624,7 +654,8 @@ def write_trial_report(out_dir, *, points, kinematics, summary, config: dict, vi
         ``.summary`` (dict) and ``.simulated`` (SIM columns on the measured times) of
         `fishtrack.compare.compare_with_model`; adds the model figures.
     legacy : dict, optional
-        The 2007 script's numbers (``legacy.json``); only linked.
+        The 2007 script's numbers (``legacy.json``): its scalars are tabled beside
+        fishtrack's value of the same quantity.
     self_contained : bool
         Inline the figures as base64 so that ``report.html`` stands alone.
     svg : bool
@@ -713,6 +744,7 @@ def write_trial_report(out_dir, *, points, kinematics, summary, config: dict, vi
         f"<section>\n<h2 id=\"results-heading\">Results</h2>\n{main_table}\n</section>\n</div>\n"
         f"<h2>Figures</h2>\n<div class=\"figures\">\n{figures_html}\n</div>\n"
         + (f"<h2 id=\"more\">All other results (summary.json)</h2>\n{more_tables}\n" if more_tables else "")
+        + _legacy_table(legacy, summary)
         + f"<h2 id=\"configuration\">Configuration</h2>\n<pre>{_esc(json.dumps(config, indent=2, default=str))}</pre>\n"
     )
     return write_text(_page(f"{name}: fishtrack report", body), out_dir / "report.html")

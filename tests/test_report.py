@@ -494,3 +494,15 @@ def test_every_figure_is_drawn_from_real_kinematics():
     assert {e.number for e in entries if e.figure is not None} == set(range(1, 11))
     fits = report._fits_in_pixels(pts, kin)
     assert set(fits) == {"head", "mid", "tail"}
+
+
+def test_legacy_scalars_beside_fishtrack_values(tmp_path):
+    kin, pts = circle_trial(30, extra=False)
+    legacy = {"totalDist": 0.3051, "turnRad": -1.24, "scaleFactor_source": "first-frame width",
+              "headDist": [0.1, 0.2], "units": {"totalDist": "m", "turnRad": "body lengths"}, "notes": "x"}
+    path = report.write_trial_report(tmp_path, points=pts, kinematics=kin, summary=circle_summary(30),
+                                     config={}, legacy=legacy, dpi=FAST_DPI)
+    text = path.read_text(encoding="utf-8")
+    assert 'data-legacy="totalDist"><td><code>totalDist</code></td><td class="value num">0.3051</td><td>m</td>' in text
+    assert "<code>turn_radius_bl</code> = 1.9685 BL" in text  # 0.5 m / 0.254 m
+    assert 'data-legacy="headDist"' not in text and 'data-legacy="notes"' not in text
