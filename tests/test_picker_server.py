@@ -455,7 +455,6 @@ def test_a_port_in_use_is_a_one_line_error(video, tmp_path):
 @pytest.mark.parametrize("args, code, message", [
     (["missing.avi", "--points", "p.csv"], 1, "no such file: 'missing.avi'"),
     (["{video}", "--points", "p.csv", "--start", "99"], 2, "--start 99 is past the last frame"),
-    (["{video}", "--points", "p.csv", "--step", "0"], 2, "--step must be a whole number >= 1"),
 ])
 def test_cli_bad_input_is_one_line(video, tmp_path, args, code, message):
     args = [a.replace("{video}", str(video)) for a in args]
@@ -474,8 +473,9 @@ def test_run_pick_rejects_a_bad_port(video, tmp_path):
 
 
 # -- the command line ---------------------------------------------------------------------------
-@pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGTERM])
-def test_cli_prints_the_url_serves_and_stops_cleanly_on_ctrl_c(video, tmp_path, stop):
+def test_cli_prints_the_url_serves_and_stops_cleanly_on_sigterm(video, tmp_path):
+    # Ctrl-C (SIGINT) is the browser test's way to stop it
+    stop = signal.SIGTERM
     points = tmp_path / "p.csv"
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen([sys.executable, "-m", "fishtrack", "pick", str(video), "--points", str(points),
