@@ -658,6 +658,11 @@ def compute_kinematics(world_df: pd.DataFrame, *, fps: float, body_length_m: flo
     lateral_method = lateral_method or config.lateral_method
     fps, body_length_m, frames, coords = _check_inputs(world_df, fps, body_length_m, smoothing,
                                                         lateral_method, source)
+    grid_len = 1 if len(frames) == 1 else (frames[-1] - frames[0]) // int(np.gcd.reduce(np.diff(frames))) + 1
+    if grid_len > 10 * len(frames) + 100_000:
+        raise PointsError(f"'{source}': {len(frames)} frames spread over frames {frames[0]} to {frames[-1]} "
+                          f"({grid_len} at a step of {int(np.gcd.reduce(np.diff(frames)))}); expected frames at "
+                          f"a regular step, with gaps")
     grid, step = _regular_grid(frames)
     n_grid = len(grid)
     pos = np.searchsorted(grid, frames)

@@ -330,6 +330,13 @@ def test_unsorted_and_duplicate_frames():
         compute_kinematics(df, fps=30, body_length_m=BL)
 
 
+def test_frames_too_sparse_for_a_regular_grid():
+    df = swim(n=20)
+    df.loc[19, "frame"] = 10 ** 9  # a typo in the last frame number
+    with pytest.raises(PointsError, match=r"20 frames spread over frames 0 to 1000000000 \(1000000001 at a step of 1\)"):
+        compute_kinematics(df, fps=30, body_length_m=BL)
+
+
 def test_non_numeric_values():
     df = swim(n=50).astype({"mid_x_m": object})
     df.loc[7, "mid_x_m"] = "abc"
