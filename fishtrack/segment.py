@@ -449,11 +449,14 @@ def _find_ends(contour: np.ndarray) -> tuple[int, int]:
     """Indices of the two ends on a closed outline: convex curvature peaks ~half a perimeter apart."""
     n = len(contour)
     turn = _turning(contour, max(2, n // 16))
-    # pointedness: turning plus reach from the centroid (ends stick out)
+    # pointedness: turning plus reach along the outline's major axis (the ends stick out
+    # along the body; fins sticking out sideways, such as pectorals, do not)
     c = contour.mean(axis=0)
-    reach = np.hypot(*(contour - c).T)
+    rel = contour - c
+    ev, evec = np.linalg.eigh(np.cov(rel.T))
+    reach = np.abs(rel @ evec[:, 1])
     reach = reach / max(reach.max(), 1e-9)
-    score = turn + 1.0 * reach
+    score = turn + 1.5 * reach
     sm = np.convolve(np.concatenate([score[-2:], score, score[:2]]), np.ones(5) / 5, "valid")
     i = int(np.argmax(sm))
     idx = (i + np.arange(int(0.3 * n), int(0.7 * n) + 1)) % n
@@ -583,8 +586,8 @@ def _tip(memb: np.ndarray, start: np.ndarray, direction: np.ndarray, max_len: fl
     plateau = float(np.max(p[back:last + 1]))
     level = 0.5 * plateau
     j = last
-    while j + 1 < len(p) and p[j + 1] >= level:
-        j += 1
+    while j > 0 and p[j] < level:
+        j -= 1
     if j >= len(p) - 1:
         return start + direction * r[-1]
     f = (p[j] - level) / max(p[j] - p[j + 1], 1e-9)
@@ -618,7 +621,7 @@ def _end_tips(memb, pts, reach, contour, length, floor=0.1):
     start = pts[i1]
     if ahead.sum() >= 3:
         pmax = float(proj[ahead].max())
-        edge = ahead & (proj >= pmax - max(0.05 * length, 1.5))
+        edge = ahead & (proj >= pmax - max(0.08 * length, 1.5))
         c = 0.5 * (float(lat[edge].min()) + float(lat[edge].max()))
         start = pts[i1] + c * n
     tip = _tip(memb, start, d, reach + float(np.hypot(*(pts[i1] - pts[0]))), floor=floor)
@@ -645,7 +648,7 @@ def _end_tips(memb, pts, reach, contour, length, floor=0.1):
 
 
 def measure_midline(blob_mask: np.ndarray, memb: np.ndarray, *, offset=(0, 0), n_points: int = 41,
-                    n_iter: int = 2, chord_memb: np.ndarray | None = None, tip_floor: float = 0.1) -> Midline | None:
+                    n_iter: int = 1, chord_memb: np.ndarray | None = None, tip_floor: float = 0.1) -> Midline | None:
     """Ordered midline, tips, widest point and width of one fish.
 
     Parameters
@@ -734,14 +737,20 @@ def measure_midline(blob_mask: np.ndarray, memb: np.ndarray, *, offset=(0, 0), n
     ss = s_stations[lo:hi]
     im = int(np.argmax(ws))
     s_mid = float(ss[im])
-    top = ws >= 0.93 * ws[im]
+    top = ws >= 0.9 * ws[im]
     # the contiguous top around the maximum
     a_, b_ = im, im
     while a_ > 0 and top[a_ - 1]:
         a_ -= 1
     while b_ < len(ws) - 1 and top[b_ + 1]:
         b_ += 1
-    if b_ - a_ >= 2:
+    if b_ - a_ >= 3:
+        # a cubic: the profile is steeper on the head side than on the tail side, and a
+        # parabola's vertex would slide toward the flatter side
+        coef = np.polyfit(ss[a_:b_ + 1], ws[a_:b_ + 1], 3)
+        fine = np.linspace(ss[a_], ss[b_], 64)
+        s_mid = float(fine[int(np.argmax(np.polyval(coef, fine)))])
+    elif b_ - a_ == 2:
         coef = np.polyfit(ss[a_:b_ + 1], ws[a_:b_ + 1], 2)
         if coef[0] < 0:
             s_mid = float(np.clip(-coef[1] / (2 * coef[0]), ss[a_], ss[b_]))

@@ -160,9 +160,8 @@ class _Tracker:
         near = cv2.dilate(sub_mask, np.ones((5, 5), np.uint8))
         memb = np.where(near > 0, memb, 0.0).astype(np.float32)
         # inside the outline the fish is fish: for the chords, fill holes (specular
-        # highlights, caustics on the body, the gap between a larva's eyes) so they are
-        # not cut; the outer 1.5 px keep their grey levels for sub-pixel edges, and the
-        # tips use the grey levels throughout (semi-transparent fins)
+        # highlights, caustics on the body) so they are not cut; the tips use the grey
+        # levels throughout (semi-transparent fins)
         # The outline comes from a body-level threshold (a fraction of the fish's own
         # contrast), not from the low grow threshold: faint blobs of moving light touching
         # the fish (caustics) must not become protrusions of its outline. Faint fins stay
@@ -175,11 +174,20 @@ class _Tracker:
         cs, _ = cv2.findContours(body, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
         cv2.drawContours(solid, cs, -1, 1, thickness=-1)
         # inside the outline the fish is fish: for the chords, fill holes (specular
-        # highlights, caustics on the body, the gap between a larva's eyes) so they are
-        # not cut; the outer 1.5 px keep their grey levels for sub-pixel edges, and the
-        # tips use the grey levels throughout (semi-transparent fins)
+        # highlights, caustics on the body) so they are not cut; the tips use the grey
+        # levels throughout (semi-transparent fins)
         depth = cv2.distanceTransform(solid, cv2.DIST_L2, 3)
-        chord_memb = np.where(depth > 1.5, np.maximum(memb, 1.0), memb).astype(np.float32)
+        # holes: faint regions inside the outline that do not open onto its rim (a
+        # pectoral fin lying on the rim is not a hole and keeps its grey levels)
+        faint = ((solid > 0) & (memb < 0.5)).astype(np.uint8)
+        chord_memb = memb
+        if faint.any():
+            n_h, lab_h = cv2.connectedComponents(faint, connectivity=4)
+            if n_h > 1:
+                open_rim = np.unique(lab_h[(faint > 0) & (depth <= 1.5)])
+                hole = (lab_h > 0) & ~np.isin(lab_h, open_rim)
+                if hole.any():
+                    chord_memb = np.where(hole, np.maximum(memb, 1.0), memb).astype(np.float32)
         ml = measure_midline(solid, memb, offset=(x0 + wx0, y0 + wy0), n_points=self.cfg.n_midline_points,
                              chord_memb=chord_memb, tip_floor=tip_floor)
         if ml is None:
