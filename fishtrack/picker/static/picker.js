@@ -286,7 +286,9 @@
     S.live = null;
     persistHistory();
     follow();
-    for (const d of [1, 2, -1]) {  // prefetch the neighbours in the current view
+    // prefetch the next frames in the current view (not the previous one: the server decodes
+    // in order from the start, so stepping back is the slow direction; it is cached once seen)
+    for (const d of [1, 2]) {
       const j = S.idx + d;
       if (j >= 0 && j < S.frames.length) getImage(S.frames[j], view());
     }
