@@ -11,6 +11,7 @@ import json
 import math
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -649,3 +650,24 @@ def test_coverage_sums_to_the_polygon_area(cx, cy, n, data):
         cov = fn(poly, x0=0, y0=0, width=32, height=32, supersample=8)
         assert cov.min() >= 0 and cov.max() <= 1
         assert cov.sum() == pytest.approx(area, abs=0.04 * n + tol), fn.__name__
+
+
+SAMPLES = Path(__file__).resolve().parent.parent / "sample_videos"
+
+
+@pytest.mark.parametrize("name", ["straight", "arc", "colour_robot"])
+def test_committed_samples_match_the_renderer(name):
+    """Golden files: the committed truth is what the current code computes from the
+    committed scene parameters (so samples and code cannot drift apart silently)."""
+    meta = json.loads((SAMPLES / f"{name}.truth.json").read_text())
+    fields = {f.name: f for f in dataclasses.fields(synth.SynthScene)}
+    kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in meta["scene"].items() if k in fields}
+    scene = synth.SynthScene(**kwargs)
+    expected = read_points_csv(SAMPLES / f"{name}.truth.csv")
+    got = synth.truth(scene)
+    for col in ("head_x_px", "head_y_px", "mid_x_px", "mid_y_px", "tail_x_px", "tail_y_px", "width_px"):
+        np.testing.assert_allclose(got[col], expected[col], atol=2e-6, err_msg=col)
+    with open_video(SAMPLES / f"{name}.avi") as v:
+        info = v.info(exact=False)
+    assert (info.width, info.height) == (scene.width_px, scene.height_px)
+    assert (SAMPLES / f"{name}.avi").stat().st_size < 5e6
