@@ -329,7 +329,8 @@ def _cmd_synth(args):
         return
     if args.out is None:
         raise UsageError("synth: expected an output video path (OUT.avi), or --list")
-    pipeline.run_synth(args.out, preset=args.preset, seed=args.seed, options=args.set or [], bias=args.bias)
+    pipeline.run_synth(args.out, preset=args.preset, seed=args.seed, options=args.set or [], bias=args.bias,
+                       progress=_progress())
 
 
 def _add_synth(sub):

@@ -144,7 +144,8 @@ def _synth_from_model(scene):
                                        h1_m=float(h1_m), h2_m=float(h2_m), tail_beat_hz=float(params.tail_beat_hz))
 
 
-def run_synth(out, *, preset: str = "straight", seed: int = 0, options=(), bias=None) -> Path:
+def run_synth(out, *, preset: str = "straight", seed: int = 0, options=(), bias=None,
+              progress: bool = False) -> Path:
     """Render a synthetic video and its exact truth: OUT, OUT.truth.csv, OUT.truth.json.
 
     Parameters
@@ -159,6 +160,8 @@ def run_synth(out, *, preset: str = "straight", seed: int = 0, options=(), bias=
         ``KEY=VALUE`` overrides of `fishtrack.synth.SynthScene` fields.
     bias : float, optional
         Tail bias B (overrides the scene's).
+    progress : bool
+        Show a tqdm bar (the CLI sets it on a terminal).
     """
     import numpy as np
 
@@ -178,7 +181,12 @@ def run_synth(out, *, preset: str = "straight", seed: int = 0, options=(), bias=
     truth_df = synth.truth(scene)
     summary = synth.truth_summary(scene)
     rng = np.random.default_rng(seed)
-    write_video(video_path, (frame for _, frame in synth.render(scene, rng=rng)), fps=scene.fps, codec=codec)
+    frames = (frame for _, frame in synth.render(scene, rng=rng))
+    if progress:
+        from tqdm import tqdm
+
+        frames = tqdm(frames, desc="synth", unit="frame", total=scene.n_frames, leave=False)
+    write_video(video_path, frames, fps=scene.fps, codec=codec)
     write_csv(truth_df, truth_csv)
     extra = {}
     if scene.interlace != "none":
