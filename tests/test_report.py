@@ -112,7 +112,7 @@ def trial_report(tmp_path_factory):
     root = tmp_path_factory.mktemp("report")
     write_text("frame\n", root / "trial" / "points.csv")
     write_json({"a": 1}, root / "trial" / "legacy.json")
-    path, summary, _, _ = _trial(root, video_info=VIDEO_INFO)
+    path, summary, _, _ = _trial(root, video_info=VIDEO_INFO, legacy={"totalDist": 0.305, "units": {}})
     return path, summary
 
 
@@ -171,6 +171,7 @@ def test_header_names_video_calibration_source_version_and_config(trial_report):
     assert "auto: 90 frames" in text
     assert f"<td>{fishtrack.__version__}</td>" in text
     assert "&quot;trial_name&quot;: &quot;Clear Bass F&quot;" in text  # the full config, escaped JSON
+    assert "The 2007 script's numbers" in text and 'data-legacy="totalDist"' in text
 
 
 def test_missing_optional_columns_leave_a_note_not_a_crash(tmp_path):
@@ -199,7 +200,9 @@ def test_data_links_only_for_present_files(trial_report):
 
 
 def test_self_contained_inlines_the_same_pngs(tmp_path):
-    path, _, _, _ = _trial(tmp_path, self_contained=True)
+    kin, pts = circle_trial(30, extra=False)
+    path = report.write_trial_report(tmp_path, points=pts, kinematics=kin, summary=circle_summary(30), config={},
+                                     self_contained=True, dpi=FAST_DPI)
     srcs = parse(path).imgs
     assert srcs and all(s.startswith("data:image/png;base64,") for s in srcs)
     first = base64.b64decode(srcs[0].split(",", 1)[1])
@@ -496,13 +499,10 @@ def test_every_figure_is_drawn_from_real_kinematics():
     assert set(fits) == {"head", "mid", "tail"}
 
 
-def test_legacy_scalars_beside_fishtrack_values(tmp_path):
-    kin, pts = circle_trial(30, extra=False)
+def test_legacy_scalars_beside_fishtrack_values():
     legacy = {"totalDist": 0.3051, "turnRad": -1.24, "scaleFactor_source": "first-frame width",
               "headDist": [0.1, 0.2], "units": {"totalDist": "m", "turnRad": "body lengths"}, "notes": "x"}
-    path = report.write_trial_report(tmp_path, points=pts, kinematics=kin, summary=circle_summary(30),
-                                     config={}, legacy=legacy, dpi=FAST_DPI)
-    text = path.read_text(encoding="utf-8")
+    text = report._legacy_table(legacy, circle_summary(30))
     assert 'data-legacy="totalDist"><td><code>totalDist</code></td><td class="value num">0.3051</td><td>m</td>' in text
     assert "<code>turn_radius_bl</code> = 1.9685 BL" in text  # 0.5 m / 0.254 m
     assert 'data-legacy="headDist"' not in text and 'data-legacy="notes"' not in text
