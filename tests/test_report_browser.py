@@ -80,13 +80,13 @@ def image_widths(page):
 
 def _analysed_trial(root, *, self_contained=False):
     """A trial folder as `analyze` leaves it: data files, then the report built from them."""
-    kin, pts = circle_trial(150)
+    kin, pts = circle_trial(90)
     write_csv(pts, root / "points.csv")
     write_csv(kin, root / "kinematics.csv")
-    write_json(circle_summary(150, model_rms_error_m=0.0240, model_rms_error_pct=3.5), root / "summary.json")
+    write_json(circle_summary(90, model_rms_error_m=0.0240, model_rms_error_pct=3.5), root / "summary.json")
     summary = read_json(root / "summary.json")
     report.write_trial_report(root, points=pts, kinematics=kin, summary=summary,
-                              config={"trial_name": "Clear Bass F"}, self_contained=self_contained, dpi=100)
+                              config={"trial_name": "Clear Bass F"}, self_contained=self_contained, dpi=72)
     return summary
 
 
