@@ -98,8 +98,15 @@ def _read_trajectory_csv(path):
 
 
 def synth_scene(preset: str = "straight", *, options=(), bias=None):
-    """The `SynthScene` for a preset, ``--set KEY=VALUE`` options and ``--bias``."""
+    """The `SynthScene` for a preset, ``--set KEY=VALUE`` options and ``--bias``.
+
+    Preset 'from-model' takes its trajectory from ``--set trajectory=SIM.csv`` or, without
+    one, from `fishtrack.model.simulate`; either way the tail's deflections (H1, H2) and
+    beat frequency are the model's for the bias, unless ``h1_m``/``h2_m`` are set.
+    """
     import dataclasses
+
+    import numpy as np
 
     from fishtrack import synth
 
@@ -107,8 +114,14 @@ def synth_scene(preset: str = "straight", *, options=(), bias=None):
     if bias is not None:
         scene = dataclasses.replace(scene, bias=float(bias))
     if scene.trajectory is not None:
-        t, x, y, h, _ = _read_trajectory_csv(scene.trajectory)
+        t, x, y, h, sim_bias = _read_trajectory_csv(scene.trajectory)
         scene = synth.scene_from_trajectory(t, x, y, h, base=scene)
+        if preset == "from-model" and scene.h1_m is None:
+            # the tail beats as the model's would at the trajectory's bias (its `bias`
+            # column, unless --bias is given)
+            if bias is None and sim_bias is not None and np.isfinite(sim_bias).any():
+                scene = dataclasses.replace(scene, bias=float(sim_bias[np.isfinite(sim_bias)][0]))
+            scene = _model_tail(scene)
     if scene.path == "arrays" and scene.path_time_s is None:
         if preset != "from-model":
             from fishtrack.errors import UsageError
@@ -135,13 +148,26 @@ def _synth_from_model(scene):
     kwargs = dict(h1_m=scene.h1_m, h2_m=scene.h2_m) if scene.h1_m is not None else dict(bias=scene.bias)
     sim = model.simulate(params, duration_s=duration_s, heading0_deg=scene.heading0_deg,
                          output_hz=max(4 * scene.fps, 50.0), **kwargs)
+    scene = synth.scene_from_trajectory(sim["time_s"], sim["x_m"], sim["y_m"], sim["heading_rad"], base=scene)
+    return _model_tail(scene, params)
+
+
+def _model_tail(scene, params=None):
+    """The scene with the model's tail deflections for its bias and the model's beat rate."""
+    import dataclasses
+
+    from fishtrack import model, synth
+    from fishtrack.io.params import read_model_params
+
+    if params is None:
+        params = model.ModelParams() if scene.model_params is None else read_model_params(scene.model_params)
     if scene.h1_m is None:
         h_low, h_high = model.bias_to_deflections(scene.bias, params)
         h1_m, h2_m = -h_low, h_high
     else:
         h1_m, h2_m = scene.h1_m, scene.h2_m
-    return synth.scene_from_trajectory(sim["time_s"], sim["x_m"], sim["y_m"], sim["heading_rad"], base=scene,
-                                       h1_m=float(h1_m), h2_m=float(h2_m), tail_beat_hz=float(params.tail_beat_hz))
+    return synth.validate_scene(dataclasses.replace(scene, h1_m=float(h1_m), h2_m=float(h2_m),
+                                                    tail_beat_hz=float(params.tail_beat_hz)))
 
 
 def run_synth(out, *, preset: str = "straight", seed: int = 0, options=(), bias=None,

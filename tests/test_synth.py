@@ -671,3 +671,19 @@ def test_committed_samples_match_the_renderer(name):
         info = v.info(exact=False)
     assert (info.width, info.height) == (scene.width_px, scene.height_px)
     assert (SAMPLES / f"{name}.avi").stat().st_size < 5e6
+
+
+def test_from_model_trajectory_csv_takes_the_tail_from_its_bias(tmp_path):
+    from fishtrack import model, pipeline
+    from fishtrack.io.tables import write_csv
+
+    sim = model.simulate(bias=1.4, duration_s=2.0, output_hz=30)
+    write_csv(sim, tmp_path / "sim.csv")
+    scene = pipeline.synth_scene("from-model", options=[f"trajectory={tmp_path / 'sim.csv'}", "n_frames=20"])
+    h_low, h_high = model.bias_to_deflections(1.4, model.ModelParams())
+    s = synth.truth_summary(scene)
+    assert scene.bias == 1.4
+    assert s["tail_h1_m"] == pytest.approx(-h_low, rel=1e-3) and s["tail_h2_m"] == pytest.approx(h_high, rel=1e-3)
+    # --bias wins over the file's column
+    scene0 = pipeline.synth_scene("from-model", options=[f"trajectory={tmp_path / 'sim.csv'}", "n_frames=20"], bias=0)
+    assert synth.truth_summary(scene0)["tail_h1_m"] == pytest.approx(synth.truth_summary(scene0)["tail_h2_m"])
