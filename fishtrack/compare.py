@@ -121,7 +121,8 @@ def _initial_state(kin: pd.DataFrame, track: pd.DataFrame, initial_velocity: str
     """Start time index, pose and body-frame velocities ``(u, v, r)`` for the simulation.
 
     The pose and velocities at the first usable frame come from a robust quadratic fit
-    over the first two tail beats of the raw mid point and the raw mid-to-head heading:
+    over the first two tail beats (three when two hold fewer than 15
+    samples) of the raw mid point and the raw mid-to-head heading:
     that averages out the beat's wobble and click noise, is unbiased for a fish
     accelerating from rest, and avoids the end effects of a whole-trial smoothing fit.
     The sway speed starts at 0 (see below); the surge speed is the fitted velocity along
@@ -142,7 +143,12 @@ def _initial_state(kin: pd.DataFrame, track: pd.DataFrame, initial_velocity: str
                           f"with the model, but got {int(ok.sum())}")
     i0 = int(np.flatnonzero(ok)[0])
     t0 = t_all[i0]
-    win = ok & (t_all <= t0 + 2.0 / beat_hz + 1e-9)
+    # whole beats (>= 2) so the wobble averages out, and >= 15 samples so the slope at the
+    # window's end is not noise; at most 3 beats, beyond which a start from rest is no
+    # longer quadratic
+    dt = float(np.median(np.diff(t_all[ok]))) if ok.sum() > 1 else 1.0
+    n_beats = min(max(2, math.ceil(15 * dt * beat_hz - 1e-9)), 3)
+    win = ok & (t_all <= t0 + n_beats / beat_hz + 1e-9)
     if win.sum() < 2:
         win = ok & (np.cumsum(ok) <= 2)
     t = t_all[win] - t0

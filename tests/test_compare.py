@@ -182,9 +182,9 @@ def test_fit_recovers_the_deflection_factor_from_bias_trials():
 
 def test_leave_one_out_cross_validation():
     truth = ModelParams(surge_drag_factor=1.3)
-    t = np.arange(60) / 6.0
+    t = np.arange(120) / 15.0
     trials = [Trial(_kinematics(simulate(truth, bias=b, time_s=t)), bias=b, name=f"b{b}") for b in (0.0, 0.7, 1.4)]
-    fit = fit_corrections(trials, factors=("surge_drag",), fit_initial_pose=False)
+    fit = fit_corrections(trials, factors=("surge_drag",))
     assert set(fit.heldout) == set(fit.cv_factors) == {"b0.0", "b0.7", "b1.4"}
     for name, factors in fit.cv_factors.items():  # each fit without one trial still finds 1.3
         assert factors["surge_drag_factor"] == pytest.approx(1.3, rel=0.01)
@@ -239,6 +239,7 @@ def test_cli_fit_model_missing_trial_folder(tmp_path):
 
 # == closing the loop: a video rendered from the model, tracked, compared ===================
 @pytest.mark.slow
+@pytest.mark.filterwarnings("ignore:.*no clear tail beat")  # 5 frames per beat: the positions suffice
 def test_tracking_a_from_model_video_closes_the_loop(synth_video, tmp_path):
     from fishtrack import pipeline
     from fishtrack.io.tables import read_json
