@@ -28,15 +28,19 @@ Pipeline of `compute_kinematics`
 3. Speed, acceleration, curvature and arc length of the mid point come from that fit.
 4. The tail-beat frequency comes from the tail's lateral position in the body frame; a
    *swimming reference* per keypoint (its trajectory with the tail beat removed) is a
-   local cubic + two-harmonic (amplitude-modulated) regression over ``path_window_periods`` beat periods,
-   exact for a steady periodic beat on a smoothly curving path.
+   local cubic + two-harmonic (amplitude-modulated) regression over
+   ``path_window_periods`` beat periods, exact for a steady periodic beat on a smoothly
+   curving path. (Steps 2-3 use these references; the frequency is refined on the final
+   tail deflection.)
 5. Lateral deflection (``lateral_method``):
 
    - ``path`` (default): the keypoint's signed distance from its own swimming reference,
-     measured across the body axis. A turning fish does not read as deflection, and it
-     works for a fish swimming in place in a flume.
+     across the reference's direction of travel (across the body axis where the
+     reference is too slow to have one). A turning fish does not read as deflection, and
+     it works for a fish swimming in place in a flume. This is why it is the default.
    - ``line``: the signed distance from a straight line fitted to the keypoint's points
-     by total least squares (orientation-free). Right only for a straight swim.
+     by total least squares, oriented by the body axis (orientation-free; the body axis
+     itself when the points spread across the body). Right only for a straight swim.
 
 The 2007 script's own numbers are in `fishtrack.legacy`.
 """
@@ -646,12 +650,17 @@ def compute_kinematics(world_df: pd.DataFrame, *, fps: float, body_length_m: flo
 
     The tail deflections H1 and H2 (Table 5.1) are the mean peak excursions to the right
     (H1) and to the left (H2) of the tail's *offset* (column ``tail_offset_m``): its lateral
-    deflection plus the mean signed distance of its swimming reference from the path the
-    snout leads along (the head's swimming reference; the body of a swimming fish follows
-    it). Unlike the lateral deflection, this keeps the mean offset of an asymmetric
-    (biased) tail beat, which is what the model's H1 / H2 describe (Sec. 2.3). ``tail_amplitude_m = (H1 + H2) / 2``,
-    half the mean peak-to-peak excursion; ``head_amplitude_m`` likewise from the head's
-    lateral deflection.
+    deflection plus the median signed distance of its swimming reference from the path
+    the snout leads along (the head's swimming reference; the body of a swimming fish
+    follows it). Unlike the lateral deflection, this keeps the mean offset of an
+    asymmetric (biased) tail beat, which is what the model's H1 / H2 describe (Sec. 2.3).
+    ``tail_amplitude_m = (H1 + H2) / 2``, half the mean peak-to-peak excursion;
+    ``head_amplitude_m`` likewise from the head's lateral deflection. Peaks within half a
+    beat period of either end are left out (the references are one sided there).
+
+    The head-tail phase is the phase difference of least-squares sinusoids at the
+    tail-beat frequency fitted to the head's and the tail's lateral deflections, in
+    degrees of a cycle, wrapped to (-180, 180], positive when the tail lags.
     """
     config = config or KinematicsConfig()
     smoothing = smoothing or config.smoothing
