@@ -66,8 +66,7 @@ DATA_FILE_COLUMNS = ("timeArray_s", "mid_x_px", "mid_y_px", "head_x_px", "head_y
 
 def calc_dist(x, y) -> float:
     """``calcDist``: polyline length of the points (resolution: not in the listing)."""
-    # quirk: raw-click polyline length grows with click noise (about +6 % at 1 px);
-    # corrected: distance_m is the arc length of the fitted trajectory.
+    # quirk: raw-click polyline grows with click noise (+6 % at 1 px); corrected: arc length of the fit.
     return float(np.sum(np.hypot(np.diff(x), np.diff(y))))
 
 
@@ -94,8 +93,7 @@ def _line_distances(pos: np.ndarray, p: np.ndarray, *, sticky: bool) -> np.ndarr
             c1, c2 = a - m_p, b - y_t + m_p * x_t
             x_c = -c2 / c1  # roots([c1, c2])
             if sticky:
-                # quirk: the tail's sign test has no `else` (L1521-1524): -1 for good from the
-                # first sample with x_c > x_t; corrected: sign from the fish's left, every frame.
+                # quirk: no `else` (L1521): -1 for good after x_c > x_t; corrected: the fish's left, per frame.
                 if x_c > x_t:
                     mul_neg = 1.0
                     mul_neg = -1.0  # noqa: F841 - the listing's two statements
@@ -117,8 +115,7 @@ def _length_vals(time_array, p_x, p_y):
     half = (b - a) / 2
     nodes = (a + b)[:, None] / 2 + half[:, None] * _GL_X[None, :]
     pieces = (speed(nodes) * _GL_W[None, :]).sum(axis=1) * half
-    # quirk: the distance integrated up to t(i+1) is stamped t(i), one sample early (L1600);
-    # corrected: distance_m is stamped at the time it is reached.
+    # quirk: distance to t(i+1) stamped t(i), a sample early (L1600); corrected: stamped when reached.
     return np.vstack([np.cumsum(pieces), time_array[:-1]])
 
 
@@ -195,25 +192,22 @@ def compute_legacy(points_df: pd.DataFrame, *, fps: float, step: int | None = No
         if not (math.isfinite(f_width) and f_width > 0):
             raise PointsError(f"'{source}': legacy scaleFactor needs width_px in the first frame "
                               f"(frame {frames[0]}), but got {f_width}; give a scale instead")
-        # quirk: the scale comes from the first frame's width only (L1412);
-        # corrected: the median width over all good frames (fishtrack.calibrate).
+        # quirk: scale from the first frame's width only; corrected: median width over good frames.
         scale_factor = f_width / body_width_m
         scale_source = "first-frame width"
 
     total_dist = calc_dist(positions_m[0], positions_m[1])
 
-    # quirk: straight lines fitted as x(y) (L1445-1451, "3rd order" in the comment but linear);
-    # corrected: a total-least-squares line, or the keypoint's own smoothed path.
+    # quirk: lines fitted as x(y) (L1445); corrected: total-least-squares line or the own smoothed path.
     p_m = _polyfit(positions_m[1], positions_m[0], 1)
     p_h = _polyfit(positions_h[1], positions_h[0], 1)
     p_t = _polyfit(positions_t[1], positions_t[0], 1)
-    # quirk: the sign of the distances follows image x, not the fish's left or right;
-    # corrected: lateral deflection is positive to the fish's left.
+    # quirk: the distances' sign follows image x; corrected: lateral deflection + to the fish's left.
     head_dist = _line_distances(positions_h, p_h, sticky=False)
     tail_dist = _line_distances(positions_t, p_t, sticky=True)
     med_dist = _line_distances(positions_m, p_m, sticky=False)
 
-    # quirk: 4th-order fits in absolute time (poorly conditioned); corrected: centred, scaled time.
+    # quirk: 4th-order fits in absolute time (ill-conditioned); corrected: centred, scaled time.
     fits = {}
     out = {}
     for name, pos in (("M", positions_m), ("H", positions_h), ("T", positions_t)):
@@ -221,8 +215,7 @@ def compute_legacy(points_df: pd.DataFrame, *, fps: float, step: int | None = No
         p_y = _polyfit(time_array, pos[1], 4)
         fits[name] = (p_x, p_y)
         length_vals = _length_vals(time_array, p_x, p_y)
-        # quirk: calcDeriv stamps each difference at the left time, another half sample early;
-        # corrected: speed and acceleration from the fit's derivatives, at each sample's time.
+        # quirk: calcDeriv stamps at the left time (half a sample early); corrected: fit derivatives.
         vel_vals = calc_deriv(length_vals)
         accel_vals = calc_deriv(vel_vals)
         out[f"lengthVals{name}"] = length_vals
@@ -238,8 +231,7 @@ def compute_legacy(points_df: pd.DataFrame, *, fps: float, step: int | None = No
     y_dot = np.polyval(np.polyder(p_y), t)
     x_ddot = np.polyval(np.polyder(p_x, 2), t)
     with np.errstate(invalid="ignore", divide="ignore"):
-        # quirk: the numerator x_dot.*y_dot - y_dot.*x_ddot (L1668) is wrong;
-        # corrected: (x'y'' - y'x'') / (x'^2 + y'^2)^1.5 in world axes (y up).
+        # quirk: numerator x'y' - y'x'' (L1668); corrected: (x'y'' - y'x'') / (x'^2 + y'^2)^1.5, y up.
         curvature = (x_dot * y_dot - y_dot * x_ddot) / ((x_dot ** 2 + y_dot ** 2) ** 1.5)
         turn_rad_array = 1.0 / curvature
     p_turn = _polyfit(positions_m[0], positions_m[1], 2)
@@ -251,14 +243,12 @@ def compute_legacy(points_df: pd.DataFrame, *, fps: float, step: int | None = No
         # quirk: y' where y'' belongs (L1682); corrected: signed curvature of the fitted path.
         curvature_2 = y_t_dot / ((1 + y_t_dot ** 2) ** 1.5)
         turn_rad_array_2 = 1.0 / curvature_2
-        # quirk: vertex-of-parabola radius of a y(x) fit, in 10-inch body lengths (L1685); corrected:
-        # a circle fit to the mid path and 1/mean curvature, in m and in the given body length.
+        # quirk: y(x) parabola vertex radius in 10-inch BL (L1685); corrected: circle fit, 1/mean curvature.
         turn_rad = 1 / (2 * a_turn) * 1 / scale_factor / SCRIPT_BODY_LENGTH_M
 
     del_x = positions_h[0] - positions_m[0]
     del_y = positions_h[1] - positions_m[1]
-    # quirk: atan2(dX, dY) measures from image +y toward +x and is never unwrapped (L1689);
-    # corrected: heading = atan2(dy, dx) in world axes (CCW from +x), unwrapped.
+    # quirk: atan2(dX, dY) from image +y, never unwrapped (L1689); corrected: atan2(dy, dx), unwrapped.
     phi_vals = np.vstack([np.arctan2(del_x, del_y), time_array])
     p_phi = _polyfit(time_array, phi_vals[0], 2)
     phi_vals2 = np.vstack([np.polyval(p_phi, t), time_array])
