@@ -595,7 +595,43 @@ def _tip(memb: np.ndarray, start: np.ndarray, direction: np.ndarray, max_len: fl
     return start + direction * dist
 
 
-def _end_tips(memb, pts, reach, contour, length, floor=0.1):
+def _follow_ridge(memb: np.ndarray, tip: np.ndarray, d: np.ndarray, floor: float, max_len: float) -> np.ndarray:
+    """Extend a tip along a faint, thin tail (a larva's fin fold) that the mask missed.
+
+    Steps 1 px at a time along the tail, re-centring on the brightest of nine lateral
+    samples (+-2 px, each averaged over 1 px along the tail); stops when even that falls
+    below `floor`. The tip then is the half-plateau crossing on the last stretch. Returns
+    `tip` unchanged when there is no faint tail beyond it.
+    """
+    d = d / max(np.hypot(*d), 1e-9)
+    offs = np.arange(-2.0, 2.01, 0.5)
+    along = np.array([-0.5, 0.0, 0.5])
+    p = np.asarray(tip, float).copy()
+    moved = 0.0
+    for _ in range(int(max_len)):
+        q = p + d
+        n = np.array([-d[1], d[0]])
+        xs = q[0] + offs[:, None] * n[0] + along[None] * d[0]
+        ys = q[1] + offs[:, None] * n[1] + along[None] * d[1]
+        vals = _sample(memb, xs, ys).mean(axis=1)
+        i = int(np.argmax(vals))
+        if vals[i] < floor:
+            break
+        if moved == 0 and vals[i] > 0.5:
+            # solid fish beside the tip (the lobes of a forked fin), not a faint tail
+            return np.asarray(tip, float)
+        new = q + 0.5 * offs[i] * n
+        step = new - p
+        d = 0.7 * d + 0.3 * step / max(np.hypot(*step), 1e-9)
+        d = d / max(np.hypot(*d), 1e-9)
+        p = new
+        moved += 1.0
+    if moved < 2:
+        return np.asarray(tip, float)
+    return _tip(memb, p - 2.0 * d, d, 6.0, floor=floor)
+
+
+def _end_tips(memb, pts, reach, contour, length, floor=0.1, ridge_memb=None, ridge_floor=0.1):
     """(trailing-edge tip, axis tip) of the end at ``pts[0]`` (pts ordered from that end).
 
     The trailing-edge tip follows the last few percent of the midline (a bent caudal fin)
@@ -625,6 +661,8 @@ def _end_tips(memb, pts, reach, contour, length, floor=0.1):
         c = 0.5 * (float(lat[edge].min()) + float(lat[edge].max()))
         start = pts[i1] + c * n
     tip = _tip(memb, start, d, reach + float(np.hypot(*(pts[i1] - pts[0]))), floor=floor)
+    if ridge_memb is not None:
+        tip = _follow_ridge(ridge_memb, tip, d, ridge_floor, 0.5 * length)
     # body axis near this end: a quadratic in arc length through the stations at
     # 10-40 %, extrapolated to the end (follows a bent body; ignores the end stations,
     # which lean toward wherever the outline's own end happened to be)
@@ -648,7 +686,8 @@ def _end_tips(memb, pts, reach, contour, length, floor=0.1):
 
 
 def measure_midline(blob_mask: np.ndarray, memb: np.ndarray, *, offset=(0, 0), n_points: int = 41,
-                    n_iter: int = 1, chord_memb: np.ndarray | None = None, tip_floor: float = 0.1) -> Midline | None:
+                    n_iter: int = 1, chord_memb: np.ndarray | None = None, tip_floor: float = 0.1,
+                    ridge_memb: np.ndarray | None = None, ridge_floor: float = 0.1) -> Midline | None:
     """Ordered midline, tips, widest point and width of one fish.
 
     Parameters
@@ -664,6 +703,9 @@ def measure_midline(blob_mask: np.ndarray, memb: np.ndarray, *, offset=(0, 0), n
         default `memb`.
     tip_floor : float
         Membership below which a tip ray has left the fish (raise it above the noise).
+    ridge_memb : ndarray of shape (h, w), float32, optional
+        Unmasked membership in which a faint thin tail beyond the mask is followed
+        (`_follow_ridge`), with `ridge_floor` as its stopping level.
     offset : (x0, y0)
         Position of the window in the frame; returned points are in frame pixels.
     n_points : int
@@ -715,8 +757,15 @@ def measure_midline(blob_mask: np.ndarray, memb: np.ndarray, *, offset=(0, 0), n
     # tips: the local (fin) tip and the body-axis (snout) tip of each end
     reach = 4.0 * max_half + 10.0
     approx_len = float(np.hypot(*np.diff(pts, axis=0).T).sum())
-    end_a, axis_a = _end_tips(memb, pts, reach, cnt, approx_len, tip_floor)
-    end_b, axis_b = _end_tips(memb, pts[::-1], reach, cnt, approx_len, tip_floor)
+    rm = None if ridge_memb is None else np.ascontiguousarray(ridge_memb, dtype=np.float32)
+    # a faint tail is followed only where the body ends thin (a larva's fin fold), never
+    # from a broad caudal fin, whose lobes would lead the ridge astray
+    w_all = widths[1:-1] if len(widths) > 2 else widths
+    thin = max(4.0, 0.3 * float(w_all.max()) if w_all.size else 4.0)
+    rm_a = rm if rm is not None and 0 < float(np.max(widths[1:5])) <= thin else None
+    rm_b = rm if rm is not None and 0 < float(np.max(widths[-5:-1])) <= thin else None
+    end_a, axis_a = _end_tips(memb, pts, reach, cnt, approx_len, tip_floor, rm_a, ridge_floor)
+    end_b, axis_b = _end_tips(memb, pts[::-1], reach, cnt, approx_len, tip_floor, rm_b, ridge_floor)
     k = max(1, int(round(0.04 * (n_points - 1))))
     pts = np.vstack([end_a, pts[k:-k], end_b])
     pts = _resample(pts, n_points)

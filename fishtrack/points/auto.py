@@ -145,13 +145,14 @@ class _Tracker:
         x0, y0 = window[0], window[1]
         bx0, by0 = blob.x0 - x0, blob.y0 - y0
         bh, bw = blob.mask.shape
-        pad = int(max(6, 0.25 * max(bh, bw)))
+        pad = int(max(8, 0.45 * max(bh, bw)))  # room for a faint tail beyond the mask
         wx0, wy0 = max(0, bx0 - pad), max(0, by0 - pad)
         wx1, wy1 = min(diff.shape[1], bx0 + bw + pad), min(diff.shape[0], by0 + bh + pad)
         sub_mask = np.zeros((wy1 - wy0, wx1 - wx0), np.uint8)
         sub_mask[by0 - wy0:by0 - wy0 + bh, bx0 - wx0:bx0 - wx0 + bw] = blob.mask
         contrast = max(blob.contrast, 1e-6)
         memb = np.clip(diff[wy0:wy1, wx0:wx1] / contrast, 0.0, 1.5)
+        ridge_memb = memb.copy()  # unmasked: a faint tail beyond the mask is followed in it
         # a tip ray has left the fish when the profile falls into the noise
         tip_floor = float(max(0.1, 2.0 * self.bg.noise / contrast))
         # keep only this fish in the membership (other objects nearby would bias chords)
@@ -189,7 +190,8 @@ class _Tracker:
                 if hole.any():
                     chord_memb = np.where(hole, np.maximum(memb, 1.0), memb).astype(np.float32)
         ml = measure_midline(solid, memb, offset=(x0 + wx0, y0 + wy0), n_points=self.cfg.n_midline_points,
-                             chord_memb=chord_memb, tip_floor=tip_floor)
+                             chord_memb=chord_memb, tip_floor=tip_floor, ridge_memb=ridge_memb,
+                             ridge_floor=float(max(0.1, 1.6 * self.bg.noise / contrast)))
         if ml is None:
             self.misses += 1
             return None
