@@ -197,10 +197,20 @@ def run_synth(out, *, preset: str = "straight", seed: int = 0, options=(), bias=
     from fishtrack.io.video import write_video
 
     video_path, truth_csv, truth_json = synth_outputs(out)
+    if video_path.is_dir():
+        raise UsageError(f"synth output '{video_path}' is a directory; expected a video file name (OUT.avi)")
     suffix = video_path.suffix.lower()
     if suffix not in (".avi", ".mp4", ".mkv", ".mov"):
-        raise UsageError(f"synth output '{video_path}': expected a .avi or .mp4 file name, but got '{suffix}'")
+        raise UsageError(f"synth output '{video_path}': expected a .avi, .mp4, .mkv or .mov file name, "
+                         f"but got '{suffix}'")
     scene = synth_scene(preset, options=options, bias=bias)
+    try:  # before rendering, so a bad folder fails fast
+        video_path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        from fishtrack.errors import OutputError
+
+        raise OutputError(f"cannot create the output folder '{video_path.parent}': "
+                          f"{exc.strerror or type(exc).__name__}") from None
     codec = scene.codec.lower()
     if suffix == ".mp4" and codec == "mjpg":
         codec = "mp4v"

@@ -687,3 +687,17 @@ def test_from_model_trajectory_csv_takes_the_tail_from_its_bias(tmp_path):
     # --bias wins over the file's column
     scene0 = pipeline.synth_scene("from-model", options=[f"trajectory={tmp_path / 'sim.csv'}", "n_frames=20"], bias=0)
     assert synth.truth_summary(scene0)["tail_h1_m"] == pytest.approx(synth.truth_summary(scene0)["tail_h2_m"])
+
+
+def test_unwritable_output_is_one_line_error(tmp_path):
+    from fishtrack import pipeline
+    from fishtrack.errors import OutputError
+
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    with pytest.raises(OutputError, match="cannot create the output folder"):
+        pipeline.run_synth(blocker / "sub" / "x.avi", options=["n_frames=2"])
+    with pytest.raises(UsageError, match="is a directory; expected a video file name"):
+        pipeline.run_synth(tmp_path, options=["n_frames=2"])
+    with pytest.raises(UsageError, match="expected a .avi, .mp4, .mkv or .mov file name, but got '.txt'"):
+        pipeline.run_synth(tmp_path / "x.txt")
