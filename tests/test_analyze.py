@@ -234,6 +234,12 @@ def test_dlc_round_trip(tmp_path):
     for c in ("head_x_px", "mid_y_px", "tail_x_px"):
         assert np.allclose(back[c], pts[c], atol=1e-6, equal_nan=True)
     assert np.allclose(back["quality"], pts["quality"], atol=1e-6)
+    # the way DeepLabCut and movement read their CSVs: a 3-row column MultiIndex
+    dlc = pd.read_csv(path, header=[0, 1, 2], index_col=0)
+    assert dlc.columns.names == ["scorer", "bodyparts", "coords"]
+    assert np.allclose(dlc[("fishtrack", "tail", "x")], pts["tail_x_px"], atol=1e-6, equal_nan=True)
+    assert np.allclose(dlc[("fishtrack", "head", "likelihood")], pts["quality"], atol=1e-6)
+    assert list(dlc.index) == list(range(30))
 
 
 def test_dlc_bodyparts_by_name_and_map(tmp_path, capsys):
