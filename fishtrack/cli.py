@@ -369,8 +369,9 @@ def _add_fit_model(sub):
     p.add_argument("--out", required=True, help="output MODEL.toml")
     p.add_argument("--params", default=None, help="starting parameters TOML")
     p.add_argument("--factors", default=None, metavar="NAME,...",
-                   help="factors to fit: inertia, surge_drag, sway_drag, rot_drag, rot_inertia, deflection "
-                        "(default inertia,surge_drag,rot_drag)")
+                   help="factors to fit: inertia, surge_drag, lateral_drag (= sway_drag and rot_drag together, "
+                        "the thesis's C_Dj), sway_drag, rot_drag, rot_inertia, deflection "
+                        "(default inertia,surge_drag,lateral_drag)")
     p.add_argument("--holdout", action="append", default=None, metavar="TRIAL_DIR",
                    help="a trial to judge but not fit (repeatable; default: leave-one-out cross-validation)")
     p.set_defaults(func=_cmd_fit_model)

@@ -28,10 +28,13 @@ from fishtrack.model.simulate import simulate
 from fishtrack.model.thrust import reynolds_number, thrust_components
 
 #: Correction factors `fit_corrections` can fit (fields of `ModelParams`).
-FIT_FACTORS = {"inertia": "inertia_factor", "surge_drag": "surge_drag_factor", "sway_drag": "sway_drag_factor",
-               "rot_drag": "rot_drag_factor", "rot_inertia": "rot_inertia_factor",
-               "deflection": "deflection_factor"}
-DEFAULT_FIT = ("inertia", "surge_drag", "rot_drag")
+FIT_FACTORS = {"inertia": ("inertia_factor",), "surge_drag": ("surge_drag_factor",),
+               "lateral_drag": ("sway_drag_factor", "rot_drag_factor"),
+               "sway_drag": ("sway_drag_factor",), "rot_drag": ("rot_drag_factor",),
+               "rot_inertia": ("rot_inertia_factor",), "deflection": ("deflection_factor",)}
+#: The thesis's three hand-tuned corrections: translational inertia, C_Di, and C_Dj (which
+#: scales both the sway drag of Eqs. 2.2, 2.6-2.7 and the rotational drag of Eqs. 2.4-2.5).
+DEFAULT_FIT = ("inertia", "surge_drag", "lateral_drag")
 
 
 @dataclass(frozen=True)
@@ -410,15 +413,16 @@ _N_POSE = 5  # per-trial start offsets: x, y, heading, surge and sway speed
 
 def _fit_once(trials, prepared, base: ModelParams, names, rtol, fit_pose):
     """Least squares in (log factors, per-trial initial-pose offsets)."""
-    fields_ = [FIT_FACTORS[n] for n in names]
-    start = np.array([getattr(base, f) for f in fields_], float)
-    n_f, n_t = len(fields_), len(trials)
+    groups = [FIT_FACTORS[n] for n in names]  # each fitted multiplier scales one or more fields
+    fields_ = [f for g in groups for f in g]
+    n_f, n_t = len(groups), len(trials)
     n_pose = _N_POSE * n_t if fit_pose else 0
     sizes = [2 * int(p[3].sum()) for p in prepared]
     pose_scale = np.array([0.01, 0.01, 0.05, 0.01, 0.01])  # m, m, rad, m/s, m/s: typical start errors
 
     def make(v):
-        return dataclasses.replace(base, **{f: float(s * math.exp(x)) for f, s, x in zip(fields_, start, v[:n_f])})
+        return dataclasses.replace(base, **{f: float(getattr(base, f) * math.exp(x))
+                                            for g, x in zip(groups, v[:n_f]) for f in g})
 
     def pose(v, k):
         return v[n_f + _N_POSE * k:n_f + _N_POSE * (k + 1)] * pose_scale if fit_pose else (0.0,) * _N_POSE
@@ -440,7 +444,7 @@ def _fit_once(trials, prepared, base: ModelParams, names, rtol, fit_pose):
     hi = np.concatenate([np.full(n_f, 4.0), np.full(n_pose, np.inf)])
     sol = optimize.least_squares(fun, np.zeros(n_f + n_pose), method="trf", bounds=(lo, hi),
                                  jac_sparsity=sparsity, diff_step=1e-4, xtol=1e-6, ftol=1e-8, gtol=1e-8)
-    return sol, make, fields_, start
+    return sol, make, fields_, groups
 
 
 def fit_corrections(trials, *, params: ModelParams | None = None, factors=DEFAULT_FIT, fit_on=None,
@@ -455,9 +459,10 @@ def fit_corrections(trials, *, params: ModelParams | None = None, factors=DEFAUL
         Starting parameters (default Appendix A); the fitted factors multiply its values
         (a fitted ``inertia_factor`` of 1.1 means 10 % more translational inertia).
     factors : sequence of str
-        Names from `FIT_FACTORS`: 'inertia', 'surge_drag', 'sway_drag', 'rot_drag',
+        Names from `FIT_FACTORS`: 'inertia', 'surge_drag', 'lateral_drag' (sway and
+        rotational drag by one multiplier, the thesis's C_Dj), 'sway_drag', 'rot_drag',
         'rot_inertia', 'deflection' (the last only matters for trials given by bias).
-        Default ('inertia', 'surge_drag', 'rot_drag'), the three the thesis tuned.
+        Default ('inertia', 'surge_drag', 'lateral_drag'): the three the thesis tuned.
     fit_on : sequence of int or str, optional
         Trials (indices or names) to fit; the rest are held out and only judged -- the
         thesis's procedure is to fit B = 0 and 1.4 and judge B = 1 and 1.2. Default: fit
@@ -490,6 +495,10 @@ def fit_corrections(trials, *, params: ModelParams | None = None, factors=DEFAUL
     for n in names:
         if n not in FIT_FACTORS:
             raise ModelError(f"fit_corrections: unknown factor {n!r}; expected some of {list(FIT_FACTORS)}")
+    all_fields = [f for n in names for f in FIT_FACTORS[n]]
+    if len(set(all_fields)) != len(all_fields):
+        raise ModelError(f"fit_corrections: factors {names} overlap ('lateral_drag' is sway_drag and rot_drag "
+                         f"together); give each field once")
     trial_names = [_trial_name(t, i) for i, t in enumerate(trials)]
     if fit_on is None:
         fit_idx = list(range(len(trials)))
@@ -515,7 +524,7 @@ def fit_corrections(trials, *, params: ModelParams | None = None, factors=DEFAUL
     if n_samples <= len(names):
         raise ModelError(f"fit_corrections: {n_samples} residuals cannot fix {len(names)} factors")
 
-    sol, make, fields_, start = _fit_once(fit_trials, fit_prep, base, names, rtol, fit_initial_pose)
+    sol, make, fields_, groups = _fit_once(fit_trials, fit_prep, base, names, rtol, fit_initial_pose)
     fitted = make(sol.x)
     r = sol.fun
     # per-series residuals for the autocorrelation inflation
@@ -534,7 +543,7 @@ def fit_corrections(trials, *, params: ModelParams | None = None, factors=DEFAUL
     except np.linalg.LinAlgError:
         std_log = np.full(len(names), np.inf)
     factors_out = {f: float(getattr(fitted, f)) for f in fields_}
-    std_out = {f: float(getattr(fitted, f) * s) for f, s in zip(fields_, std_log)}
+    std_out = {f: float(getattr(fitted, f) * s) for g, s in zip(groups, std_log) for f in g}
 
     def rms_pct(params_, i):
         t = trials[i]

@@ -132,7 +132,7 @@ def test_bad_inputs():
 
 
 # == fitting ======================================================================================
-TRUE = {"inertia_factor": 1.5, "surge_drag_factor": 0.7, "rot_drag_factor": 1.4}
+TRUE = {"inertia_factor": 1.5, "surge_drag_factor": 0.7, "sway_drag_factor": 1.4, "rot_drag_factor": 1.4}
 
 
 @pytest.fixture(scope="module")
@@ -166,6 +166,8 @@ def test_fit_rejects_unknown_factor_and_empty(noisy_trials):
         fit_corrections([])
     with pytest.raises(ModelError, match="unknown trial 'B=9'"):
         fit_corrections(noisy_trials, fit_on=["B=9"])
+    with pytest.raises(ModelError, match="overlap"):
+        fit_corrections(noisy_trials, factors=("lateral_drag", "rot_drag"))
     with pytest.raises(ModelError, match="deflection factor only acts through the bias model"):
         fit_corrections(noisy_trials, factors=("deflection",))
 
@@ -201,7 +203,7 @@ def _write_trial(folder, sim, bias, h1=None, h2=None):
 
 
 def test_cli_fit_model_writes_model_toml(tmp_path):
-    truth = ModelParams(inertia_factor=1.2, surge_drag_factor=1.1, rot_drag_factor=0.9)
+    truth = ModelParams(inertia_factor=1.2, surge_drag_factor=1.1, sway_drag_factor=0.9, rot_drag_factor=0.9)
     t = np.arange(80) / 10.0
     _write_trial(tmp_path / "b0", simulate(truth, bias=0.0, time_s=t), 0.0)
     _write_trial(tmp_path / "b14", simulate(truth, bias=1.4, time_s=t), 1.4)
@@ -214,6 +216,7 @@ def test_cli_fit_model_writes_model_toml(tmp_path):
     assert fitted.inertia_factor == pytest.approx(1.2, rel=0.02)
     assert fitted.surge_drag_factor == pytest.approx(1.1, rel=0.02)
     assert fitted.rot_drag_factor == pytest.approx(0.9, rel=0.02)
+    assert fitted.sway_drag_factor == fitted.rot_drag_factor  # one C_Dj multiplier, as the thesis
 
 
 def test_cli_fit_model_trial_without_bias_one_line_error(tmp_path):
