@@ -436,6 +436,21 @@ def _smooth_closed(pts: np.ndarray, sigma: float) -> np.ndarray:
     return np.column_stack([np.convolve(ext[:, 0], k, "valid"), np.convolve(ext[:, 1], k, "valid")])
 
 
+def _smooth_open(pts: np.ndarray, sigma: float) -> np.ndarray:
+    """Gaussian smoothing of an open polyline (in stations), end points kept."""
+    r = int(np.ceil(3 * sigma))
+    if len(pts) <= 2 * r + 2:
+        return pts
+    k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
+    k /= k.sum()
+    # reflect about the end points so the ends stay put
+    head = 2 * pts[0] - pts[r:0:-1]
+    tail = 2 * pts[-1] - pts[-2:-r - 2:-1]
+    ext = np.vstack([head, pts, tail])
+    out = np.column_stack([np.convolve(ext[:, 0], k, "valid"), np.convolve(ext[:, 1], k, "valid")])
+    return out
+
+
 def _resample(poly: np.ndarray, n: int) -> np.ndarray:
     seg = np.hypot(*np.diff(poly, axis=0).T)
     s = np.concatenate([[0.0], np.cumsum(seg)])
@@ -617,8 +632,8 @@ def _follow_ridge(memb: np.ndarray, tip: np.ndarray, d: np.ndarray, floor: float
         i = int(np.argmax(vals))
         if vals[i] < floor:
             break
-        if moved == 0 and vals[i] > 0.5:
-            # solid fish beside the tip (the lobes of a forked fin), not a faint tail
+        if vals[i] > 0.5:
+            # solid fish (the lobes of a forked fin, the body), not a faint tail
             return np.asarray(tip, float)
         new = q + 0.5 * offs[i] * n
         step = new - p
@@ -653,7 +668,8 @@ def _end_tips(memb, pts, reach, contour, length, floor=0.1, ridge_memb=None, rid
     rel = contour - pts[i1]
     proj = rel @ d
     lat = rel @ n
-    ahead = (proj > 0) & (np.hypot(rel[:, 0], rel[:, 1]) < 0.3 * length + 5)
+    near_end = np.hypot(*(contour - pts[0]).T) < 0.12 * length + 3
+    ahead = (proj > 0) & near_end
     start = pts[i1]
     if ahead.sum() >= 3:
         pmax = float(proj[ahead].max())
@@ -686,7 +702,7 @@ def _end_tips(memb, pts, reach, contour, length, floor=0.1, ridge_memb=None, rid
 
 
 def measure_midline(blob_mask: np.ndarray, memb: np.ndarray, *, offset=(0, 0), n_points: int = 41,
-                    n_iter: int = 1, chord_memb: np.ndarray | None = None, tip_floor: float = 0.1,
+                    n_iter: int = 2, chord_memb: np.ndarray | None = None, tip_floor: float = 0.1,
                     ridge_memb: np.ndarray | None = None, ridge_floor: float = 0.1) -> Midline | None:
     """Ordered midline, tips, widest point and width of one fish.
 
@@ -731,6 +747,9 @@ def measure_midline(blob_mask: np.ndarray, memb: np.ndarray, *, offset=(0, 0), n
     s2 = _resample(side2, n_points)
     pts = 0.5 * (s1 + s2)
     half = 0.5 * np.hypot(*(s1 - s2).T)
+    # a fin on one side lengthens that side: arc-length pairing then zigzags. Smooth
+    # the first midline strongly (ends fixed); the chords re-centre it afterwards.
+    pts = _smooth_open(pts, 2.0)
     max_half = float(max(half.max(), 2.0))
     widths = 2 * half
     memb = np.ascontiguousarray(memb, dtype=np.float32)
@@ -762,8 +781,8 @@ def measure_midline(blob_mask: np.ndarray, memb: np.ndarray, *, offset=(0, 0), n
     # from a broad caudal fin, whose lobes would lead the ridge astray
     w_all = widths[1:-1] if len(widths) > 2 else widths
     thin = max(4.0, 0.3 * float(w_all.max()) if w_all.size else 4.0)
-    rm_a = rm if rm is not None and 0 < float(np.max(widths[1:5])) <= thin else None
-    rm_b = rm if rm is not None and 0 < float(np.max(widths[-5:-1])) <= thin else None
+    rm_a = rm if rm is not None and 0 < float(np.min(widths[1:5])) and float(np.max(widths[1:5])) <= thin else None
+    rm_b = rm if rm is not None and 0 < float(np.min(widths[-5:-1])) and float(np.max(widths[-5:-1])) <= thin else None
     end_a, axis_a = _end_tips(memb, pts, reach, cnt, approx_len, tip_floor, rm_a, ridge_floor)
     end_b, axis_b = _end_tips(memb, pts[::-1], reach, cnt, approx_len, tip_floor, rm_b, ridge_floor)
     k = max(1, int(round(0.04 * (n_points - 1))))
