@@ -93,18 +93,32 @@ def main(argv=None):
     ch2_path = write_model_params(CHAPTER2_PARAMS, out / "chapter2.toml")
     t0 = time.perf_counter()
     fit = pipeline.run_fit_model([trials[0.0], trials[1.4]], holdout=[trials[1.0], trials[1.2]],
-                                 out=out / "MODEL.toml", params_path=ch2_path,
-                                 factors=["inertia", "surge_drag", "sway_drag", "rot_drag"])
+                                 out=out / "MODEL.toml", params_path=ch2_path)  # the thesis's 3 factors
     t_fit = time.perf_counter() - t0
     fitted = read_model_params(out / "MODEL.toml")
+    fit4 = pipeline.run_fit_model([trials[0.0], trials[1.4]], holdout=[trials[1.0], trials[1.2]],
+                                  out=out / "MODEL4.toml", params_path=ch2_path,
+                                  factors=["inertia", "surge_drag", "sway_drag", "rot_drag"])
+    fit3r = pipeline.run_fit_model([trials[0.0], trials[1.4]], holdout=[trials[1.0], trials[1.2]],
+                                   out=out / "MODEL3r.toml", params_path=ch2_path,
+                                   factors=["inertia", "surge_drag", "rot_drag"])
 
-    print(f"\n{len(trials)} trials rendered + tracked + analysed in {t_trials:.0f} s; fit in {t_fit:.0f} s\n")
-    print("| factor (x Chapter 2 value) | thesis, hand-tuned | fitted here (B = 0, 1.4) |")
-    print("|---|---|---|")
+    print(f"\n{len(trials)} trials rendered + tracked + analysed in {t_trials:.0f} s; "
+          f"3-factor fit in {t_fit:.1f} s\n")
+    print("| factor (x Chapter 2 value) | thesis, hand-tuned | fitted: inertia, C_Di, C_Dj | "
+          "fitted: sway and rotation apart | fitted: C_Dj only in rotation |")
+    print("|---|---|---|---|---|")
     labels = {"inertia_factor": "translational inertia m + m_add", "surge_drag_factor": "surge drag C_Di",
-              "sway_drag_factor": "sway drag C_Dj (Eq. 2.2, 2.6-2.7)", "rot_drag_factor": "rotational drag C_Dj (Eq. 2.4-2.5)"}
+              "sway_drag_factor": "sway drag C_Dj (Eqs. 2.2, 2.6, 2.7)",
+              "rot_drag_factor": "rotational drag C_Dj (Eqs. 2.4, 2.5)"}
+
+    def cell(f, k):
+        return f"{f.factors[k]:.3f} +/- {f.std[k]:.3f}" if k in f.factors else "1 (not fitted)"
+
     for k, label in labels.items():
-        print(f"| {label} | {THESIS_HAND_TUNED[k]:.2f} | {fit.factors[k]:.3f} +/- {fit.std[k]:.3f} |")
+        print(f"| {label} | {THESIS_HAND_TUNED[k]:.2f} | {cell(fit, k)} | {cell(fit4, k)} | {cell(fit3r, k)} |")
+    print("| held-out B = 1, 1.2: RMS % of distance | | " + " | ".join(
+        ", ".join(f"{v:.2f}" for v in f.heldout.values()) for f in (fit, fit4, fit3r)) + " |")
 
     print("\n| bias | distance (m) | Ch. 2 model RMS (m, %) | Appendix A RMS (m, %) | fitted RMS (m, %) | thesis Table 5.2 (m, %) |")
     print("|---|---|---|---|---|---|")
