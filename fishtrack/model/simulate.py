@@ -4,9 +4,9 @@ Integration: explicit Runge-Kutta 8(5,3) (``DOP853``), ``rtol = 1e-8``, ``atol =
 by default (the state is metres, radians and m/s of order 0.01-1, so ``atol`` is far
 below any measurable quantity). The tail inputs are piecewise constant (one beat-average
 thrust per segment: the model averages over the 0.5 s tail beat as Eq. 2.11 does), and
-every switch -- a compass reading, the start and end of a neutral hold -- is a
-breakpoint where the integrator stops and restarts, so no step straddles a
-discontinuity (the exact equivalent of a terminal time event).
+every switch -- a compass reading, the start and end of a neutral hold -- is a terminal
+`solve_ivp` event (``t - t_switch``): the solver locates it, stops there and restarts
+with the new input, so no step straddles a discontinuity.
 
 Closed loop (Ch. 3, 4.7.2, Appendix C): every ``1 / sample_hz`` seconds the tail is
 held at neutral (no thrust) for ``neutral_hold_s``, the compass is read at the end of the
@@ -173,7 +173,7 @@ def simulate(params: ModelParams | None = None, *, duration_s: float = DEFAULT_D
             segments.append((swim_end, min(t_next, t_end), 0.0, 0.0, 0.0))
         mask = (times >= t - 1e-12) & ((times < t_next - 1e-12) | (t_next >= t_end))
         state, (seg_times, seg_states, seg_rows) = _integrate_chain(dyn, state, segments, times[mask],
-                                                                      rtol, atol)
+                                                                      rtol, atol, t_stop=t_end)
         all_states.append(seg_states)
         all_rows.extend(seg_rows)
         if t_next >= t_end - 1e-12:
@@ -183,12 +183,24 @@ def simulate(params: ModelParams | None = None, *, duration_s: float = DEFAULT_D
     return _frame(times, states, all_rows, dyn)
 
 
-def _integrate_chain(dyn, state, segments, out_times, rtol, atol):
+def _switch_event(t_switch: float):
+    """A terminal `solve_ivp` event at the time ``t_switch`` (crossing upwards)."""
+    def event(t, _y):
+        return t - t_switch
+
+    event.terminal = True
+    event.direction = 1.0
+    return event
+
+
+def _integrate_chain(dyn, state, segments, out_times, rtol, atol, t_stop=None):
     """Integrate consecutive segments from `state`; states at `out_times` (inside them).
 
     Each segment owns the output times in ``[t_a, t_b)``; the last one also owns ``t_b``.
+    A segment ending before `t_stop` (the end of the run) ends on a terminal event.
     """
     eps = 1e-12
+    t_stop = segments[-1][1] if t_stop is None else t_stop
     out_states = np.full((out_times.size, 6), np.nan)
     rows = [None] * out_times.size
     assigned = np.zeros(out_times.size, dtype=bool)
@@ -197,9 +209,13 @@ def _integrate_chain(dyn, state, segments, out_times, rtol, atol):
         sel = (out_times >= t_a - eps) & upper & ~assigned
         seg_t = out_times[sel]
         if t_b > t_a:
-            sol = solve_ivp(lambda _t, y: dyn.rhs(y, h_low, h_high), (t_a, t_b), state, method="DOP853",
-                            rtol=rtol, atol=atol, dense_output=seg_t.size > 0)
-            if not sol.success:
+            # the switch at t_b (a reading, a hold) is a terminal event: the solver locates it and
+            # stops there, so no step straddles the change of input
+            switch = _switch_event(t_b) if t_b < t_stop - eps else None
+            sol = solve_ivp(lambda _t, y: dyn.rhs(y, h_low, h_high), (t_a, t_stop if switch else t_b), state,
+                            method="DOP853", rtol=rtol, atol=atol, dense_output=seg_t.size > 0,
+                            events=switch)
+            if not sol.success or (switch is not None and sol.status != 1):
                 raise ModelError(f"simulate: integration failed at t = {sol.t[-1]:.3f} s: {sol.message}")
             if seg_t.size:
                 out_states[sel] = sol.sol(np.clip(seg_t, t_a, t_b)).T
