@@ -447,18 +447,33 @@ def _died(trial: Trial) -> TrialResult:
     )
 
 
+@contextlib.contextmanager
+def _pool(ctx, n, memory_limit_mb):
+    """A process pool that, when the batch is interrupted (Ctrl-C) or fails, stops at once:
+    queued trials are cancelled and running workers terminated (their hidden
+    ``.partial`` folders are redone by the next run)."""
+    executor = ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_init_pool_worker,
+                                   initargs=(memory_limit_mb,))
+    try:
+        yield executor
+    except BaseException:
+        processes = list((getattr(executor, "_processes", None) or {}).values())  # shutdown forgets them
+        executor.shutdown(wait=False, cancel_futures=True)
+        for process in processes:
+            with contextlib.suppress(Exception):
+                process.terminate()
+        raise
+    else:
+        executor.shutdown(wait=True)
+
+
 def _run_local(trials, out_dir, *, workers, timeout_s, memory_limit_mb, analyze, make_report, on_result,
                hard_grace_s):
     ctx = _pool_context()
-
-    def pool(n):
-        return ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_init_pool_worker,
-                                   initargs=(memory_limit_mb,))
-
+    kwargs = dict(timeout_s=timeout_s, analyze=analyze, make_report=make_report, hard_grace_s=hard_grace_s)
     suspects = []
-    with pool(min(workers, len(trials))) as executor:
-        futures = {executor.submit(run_trial, t, str(out_dir), timeout_s=timeout_s, analyze=analyze,
-                                   make_report=make_report, hard_grace_s=hard_grace_s): t for t in trials}
+    with _pool(ctx, min(workers, len(trials)), memory_limit_mb) as executor:
+        futures = {executor.submit(run_trial, t, str(out_dir), **kwargs): t for t in trials}
         for future in as_completed(futures):
             trial = futures[future]
             try:
@@ -468,9 +483,8 @@ def _run_local(trials, out_dir, *, workers, timeout_s, memory_limit_mb, analyze,
     # A worker died: every trial still in that pool was lost with it. Rerun them one at a
     # time, each in a fresh process, so only the trial that kills its worker fails.
     for trial in suspects:
-        with pool(1) as executor:
-            future = executor.submit(run_trial, trial, str(out_dir), timeout_s=timeout_s, analyze=analyze,
-                                     make_report=make_report, hard_grace_s=hard_grace_s)
+        with _pool(ctx, 1, memory_limit_mb) as executor:
+            future = executor.submit(run_trial, trial, str(out_dir), **kwargs)
             try:
                 result = future.result()
             except BrokenProcessPool:

@@ -6,6 +6,7 @@ end-to-end tests run the real `pipeline.run_analyze` through the CLI.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -280,6 +281,42 @@ def test_the_memory_limit_fails_only_the_trial_that_exceeds_it(tmp_path, videos)
     # without the limit the same request is granted (it is address space, never touched)
     unlimited = batch.run_trials(trials[:1], tmp_path / "out2", memory_limit_mb=0, analyze=hungry_analyze)
     assert unlimited[0].status == "done"
+
+
+_INTERRUPT_DRIVER = """
+import sys
+sys.path.insert(0, {tests!r})
+import test_batch
+from fishtrack import pipeline
+if __name__ == "__main__":
+    try:
+        pipeline.run_batch(sys.argv[2:], out_dir=sys.argv[1], workers=2, _analyze=test_batch.sleeping_analyze)
+    except KeyboardInterrupt:
+        sys.exit(130)
+"""
+
+
+def test_ctrl_c_stops_the_batch_at_once_and_leaves_no_visible_partial_trial(tmp_path, videos):
+    sources = []
+    for i in range(4):
+        path = tmp_path / f"hang{i}.avi"                             # each would sleep for 600 s
+        path.write_bytes(videos[0].read_bytes())
+        sources.append(str(path))
+    out = tmp_path / "out"
+    driver = tmp_path / "driver.py"
+    driver.write_text(_INTERRUPT_DRIVER.format(tests=str(TESTS_DIR)))
+    proc = subprocess.Popen([sys.executable, str(driver), str(out), *sources], stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and len(list(out.glob(".hang*.partial"))) < 2:
+            time.sleep(0.02)
+        proc.send_signal(signal.SIGINT)                               # Ctrl-C reaches the batch
+        assert proc.wait(timeout=30) == 130                           # not after 600 s, nor 4 x 600 s
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)                       # whatever is left of it
+    assert not [p for p in out.iterdir() if not p.name.startswith(".")]
 
 
 def test_bad_workers_and_timeout_options():

@@ -1,0 +1,157 @@
+"""Batch throughput, long-trial memory and speed, and a projection to a 1,000-trial archive.
+
+Run by hand (CPU-heavy; on a shared machine use ``nice``)::
+
+    nice python benchmarks/bench_batch.py                 # everything (about 10 minutes)
+    nice python benchmarks/bench_batch.py --skip-long     # only the 8-trial batch
+    nice python benchmarks/bench_batch.py --long-frames 2000
+
+1. ``batch`` over 8 synthetic trials (320x240, 90 frames, straight / arc / s-curve
+   presets, full analysis with report) with 1 worker, then with 2 workers, measured in
+   the same run: wall time and speed-up.
+2. One long trial, 20,000 frames of 320x240 MJPG (a fish beating its tail in place, as
+   in a flume; a rendered 2-beat loop repeated): decode-only versus the full analysis
+   (``analyze --no-report``) on the same file, each in its own child process: frames per
+   second and peak resident memory (``ru_maxrss`` of that child), plus the same analysis
+   on the first tenth of the file to show memory does not grow with length.
+3. The projection, on paper, of hours for 1,000 trials on a 16-core machine and on a
+   10-node Dask cluster from the measured per-frame and per-trial costs.
+
+Prints one JSON object; the README's batch section quotes it.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+
+def _render_trials(folder: Path, n: int) -> list[Path]:
+    from fishtrack import pipeline
+
+    presets = ["straight", "arc", "s-curve"]
+    paths = []
+    for i in range(n):
+        path = folder / f"trial{i}.avi"
+        pipeline.run_synth(path, preset=presets[i % 3], seed=i, options=["width_px=320", "height_px=240"])
+        paths.append(path)
+    return paths
+
+
+def _batch(videos, out: Path, workers: int) -> float:
+    from fishtrack import pipeline
+
+    started = time.perf_counter()
+    n_failed = pipeline.run_batch(videos, out_dir=out, workers=workers, force=True)
+    elapsed = time.perf_counter() - started
+    if n_failed:
+        raise SystemExit(f"{n_failed} trial(s) failed: see {out / 'failures.json'}")
+    return elapsed
+
+
+def _render_long(path: Path, n_frames: int):
+    import numpy as np
+
+    from fishtrack import synth
+    from fishtrack.io.video import write_video
+
+    scene = synth.parse_options(["speed_m_per_s=0", "ramp_s=0", "n_frames=30", "width_px=320", "height_px=240",
+                                 "noise_std=2"], synth.get_preset("straight"))
+    loop = [frame for _, frame in synth.render(scene, rng=np.random.default_rng(0))]  # 2 beats at 2 Hz, 30 fps
+    write_video(path, (loop[i % len(loop)] for i in range(n_frames)), fps=30.0, codec="mjpg")
+
+
+_CHILD = """
+import json, sys, time, warnings
+warnings.simplefilter("ignore")
+mode, video, out, end = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4])
+started = time.perf_counter()
+if mode == "decode":
+    from fishtrack.io.video import open_video
+    with open_video(video) as v:
+        n = sum(1 for _ in v.iter_frames(end=end))
+else:
+    from fishtrack import pipeline
+    from fishtrack.config import SelectionConfig
+    from fishtrack.io.tables import read_json
+    pipeline.run_analyze(video, out_dir=out, make_report=False, selection=SelectionConfig(end=end))
+    n = read_json(out + "/summary.json")["n_frames"]
+print(json.dumps({"n_frames": n, "seconds": time.perf_counter() - started}))
+"""
+
+
+def _child(mode: str, video: Path, out: Path, end: int) -> dict:
+    """Run one measurement in a fresh process; its own peak RSS from wait4."""
+    proc = subprocess.Popen([sys.executable, "-c", _CHILD, mode, str(video), str(out), str(end)],
+                            stdout=subprocess.PIPE, text=True)
+    stdout = proc.stdout.read()
+    _, status, usage = os.wait4(proc.pid, 0)
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    if proc.returncode:
+        raise SystemExit(f"{mode} child failed ({proc.returncode})")
+    result = json.loads(stdout)
+    result["fps"] = result["n_frames"] / result["seconds"]
+    result["peak_rss_mb"] = usage.ru_maxrss / 1024
+    return result
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--trials", type=int, default=8)
+    parser.add_argument("--long-frames", type=int, default=20000)
+    parser.add_argument("--skip-long", action="store_true")
+    parser.add_argument("--archive-trials", type=int, default=1000)
+    parser.add_argument("--archive-frames", type=int, default=300,
+                        help="frames per archive trial (10 s at 30 fps; the 2007 clips were 4-14 s)")
+    args = parser.parse_args()
+
+    report = {"cpu_count": os.cpu_count(), "load_avg_start": os.getloadavg()}
+    with tempfile.TemporaryDirectory(prefix="bench_batch_") as tmp:
+        tmp = Path(tmp)
+        videos = _render_trials(tmp, args.trials)
+        t1 = _batch(videos, tmp / "out1", workers=1)
+        t2 = _batch(videos, tmp / "out2", workers=2)
+        report["batch"] = {"trials": args.trials, "frames_per_trial": 90, "size": "320x240",
+                           "workers_1_s": t1, "workers_2_s": t2, "speed_up": t1 / t2,
+                           "per_trial_s_1_worker": t1 / args.trials}
+        if not args.skip_long:
+            long_video = tmp / "long.avi"
+            _render_long(long_video, args.long_frames)
+            n = args.long_frames
+            report["long"] = {
+                "frames": n, "file_mb": long_video.stat().st_size / 2**20,
+                "decode": _child("decode", long_video, tmp / "d", n - 1),
+                "analyze": _child("analyze", long_video, tmp / "a", n - 1),
+                "analyze_tenth": _child("analyze", long_video, tmp / "a10", n // 10 - 1),
+            }
+            long = report["long"]
+            long["analyze_vs_decode_time"] = long["analyze"]["seconds"] / long["decode"]["seconds"]
+    report["load_avg_end"] = os.getloadavg()
+
+    # -- projection: per-frame cost from the long trial (one core), per-trial overhead
+    #    (start-up, calibration, fits, report) from the batch at 1 worker.
+    if "long" in report:
+        per_frame_s = report["long"]["analyze"]["seconds"] / report["long"]["frames"]
+    else:
+        per_frame_s = report["batch"]["per_trial_s_1_worker"] / 90 / 2  # rough: half the trial is per-frame work
+    per_trial_overhead_s = max(0.0, report["batch"]["per_trial_s_1_worker"] - 90 * per_frame_s)
+    efficiency = min(1.0, report["batch"]["speed_up"] / 2)
+    trial_s = args.archive_frames * per_frame_s + per_trial_overhead_s
+    core_hours = args.archive_trials * trial_s / 3600
+    report["projection"] = {
+        "archive_trials": args.archive_trials, "frames_per_trial": args.archive_frames,
+        "per_frame_s": per_frame_s, "per_trial_overhead_s": per_trial_overhead_s,
+        "parallel_efficiency_assumed": efficiency, "core_hours": core_hours,
+        "hours_16_core_machine": core_hours / (16 * efficiency),
+        "hours_10_node_dask_16_cores_each": core_hours / (160 * efficiency),
+    }
+    print(json.dumps(report, indent=2))
+
+
+if __name__ == "__main__":
+    main()
