@@ -1,8 +1,9 @@
 """Decode-only vs decode+tracking speed on one 640x480 MJPG file, and peak RSS.
 
-Run by hand: ``nice python benchmarks/bench_track.py [--frames 1000]``. Prints fps of
-decoding alone and of decoding plus `detect_points`, measured in the same run, their
-ratio, and the peak resident memory of the tracking run (a child process per size).
+Run by hand: ``nice python benchmarks/bench_track.py [--frames 1000 20000]``. For each
+background mode ('clip': frames sampled across the clip in an extra pass; 'warmup': one
+pass), prints fps of decoding alone and of `pipeline.track_points` (decoding included),
+measured in the same child process, their ratio, and that process's peak resident memory.
 """
 from __future__ import annotations
 
@@ -24,38 +25,41 @@ def _make(path: Path, n_frames: int):
                                 "speed_m_per_s=0.05"])
 
 
-def _child(path: str):
+def _child(path: str, mode: str):
+    from fishtrack import pipeline
+    from fishtrack.config import SelectionConfig, TrackConfig
     from fishtrack.io.video import open_video
-    from fishtrack.points.auto import detect_points
 
     t0 = time.perf_counter()
     with open_video(path) as v:
         n = sum(1 for _ in v.iter_frames())
     t_dec = time.perf_counter() - t0
     t0 = time.perf_counter()
-    with open_video(path) as v:
-        pts = detect_points(v.iter_frames(), fps=v.fps)
+    pts = pipeline.track_points(path, selection=SelectionConfig(), config=TrackConfig(background=mode))
     t_trk = time.perf_counter() - t0
     rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(json.dumps({"n_frames": n, "decode_fps": n / t_dec, "track_fps": len(pts) / t_trk,
-                      "ratio": (len(pts) / t_trk) / (n / t_dec), "peak_rss_mb": rss_mb,
-                      "found": float(pts.head_x_px.notna().mean())}))
+    print(json.dumps({"mode": mode, "n_frames": n, "decode_fps": round(n / t_dec, 1),
+                      "track_fps": round(len(pts) / t_trk, 1), "ratio": round((len(pts) / t_trk) / (n / t_dec), 3),
+                      "peak_rss_mb": round(rss_mb, 1), "found": float(pts.head_x_px.notna().mean())}))
 
 
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, nargs="+", default=[1000])
+    ap.add_argument("--modes", nargs="+", default=["clip", "warmup"])
     ap.add_argument("--child")
+    ap.add_argument("--mode", default="clip")
     a = ap.parse_args()
     if a.child:
-        return _child(a.child)
+        return _child(a.child, a.mode)
     with tempfile.TemporaryDirectory() as tmp:
         for n in a.frames:
             path = Path(tmp) / f"bench_{n}.avi"
             _make(path, n)
-            out = subprocess.run([sys.executable, __file__, "--child", str(path)], capture_output=True, text=True,
-                                 check=True)
-            print(out.stdout.strip())
+            for mode in a.modes:
+                out = subprocess.run([sys.executable, __file__, "--child", str(path), "--mode", mode],
+                                     capture_output=True, text=True, check=True)
+                print(out.stdout.strip(), flush=True)
 
 
 if __name__ == "__main__":

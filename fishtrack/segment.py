@@ -35,7 +35,7 @@ import cv2
 import numpy as np
 
 __all__ = [
-    "Background", "estimate_background", "difference_image", "Blob", "find_blobs",
+    "Background", "estimate_background", "difference_image", "Blob", "find_blobs", "blob_contrast",
     "Midline", "measure_midline",
 ]
 
@@ -381,9 +381,21 @@ def find_blobs(diff: np.ndarray, *, high: float, low: float, min_area: int = 12,
         blobs.append(Blob(mask=sub.astype(np.uint8), x0=ox + x, y0=oy + y, area=float(area),
                           centroid=np.array([ox + cents[i][0], oy + cents[i][1]]), elongation=elong,
                           length_px=length, mass=mass, touches_border=bool(touches),
-                          contrast=float(np.partition(vals, int(0.6 * (vals.size - 1)))[int(0.6 * (vals.size - 1))])))
+                          contrast=float("nan")))
     blobs.sort(key=lambda b: -b.mass)
-    return blobs[:max_blobs]
+    blobs = blobs[:max_blobs]
+    return blobs
+
+
+def blob_contrast(blob: Blob, diff: np.ndarray, offset=(0, 0)) -> float:
+    """60th percentile of `diff` over a blob's pixels: the body's level, not its darkest spots."""
+    ox, oy = offset
+    h, w = blob.mask.shape
+    vals = diff[blob.y0 - oy:blob.y0 - oy + h, blob.x0 - ox:blob.x0 - ox + w][blob.mask > 0]
+    if vals.size == 0:
+        return float("nan")
+    k = int(0.6 * (vals.size - 1))
+    return float(np.partition(vals, k)[k])
 
 
 # == midline =============================================================================
@@ -686,11 +698,10 @@ def _end_tips(memb, pts, reach, contour, length, floor=0.1, ridge_memb=None, rid
     s_ = np.concatenate([[0.0], np.cumsum(seg)])
     q0, q1 = max(1, int(round(0.10 * m))), max(3, int(round(0.40 * m)))
     if q1 - q0 >= 3:
-        cx = np.polyfit(s_[q0:q1 + 1], pts[q0:q1 + 1, 0], 2)
-        cy = np.polyfit(s_[q0:q1 + 1], pts[q0:q1 + 1, 1], 2)
+        coef = np.polyfit(s_[q0:q1 + 1], pts[q0:q1 + 1], 2)  # (3, 2): x and y at once
         s_start = s_[q0]
-        p_start = np.array([np.polyval(cx, s_start), np.polyval(cy, s_start)])
-        p_end = np.array([np.polyval(cx, 0.0), np.polyval(cy, 0.0)])
+        p_start = coef[0] * s_start ** 2 + coef[1] * s_start + coef[2]
+        p_end = coef[2].copy()
         e = p_end - p_start
         start_h = p_start
     else:

@@ -33,7 +33,8 @@ import pandas as pd
 
 from fishtrack.config import TrackConfig
 from fishtrack.schema import POINT_COLUMNS
-from fishtrack.segment import Background, difference_image, estimate_background, find_blobs, measure_midline
+from fishtrack.segment import (Background, blob_contrast, difference_image, estimate_background, find_blobs,
+                               measure_midline)
 
 __all__ = ["detect_points", "resolve_head_tail", "TrackDiagnostics"]
 
@@ -138,6 +139,8 @@ class _Tracker:
             blob = self._choose(blobs, windowed=attempt is not None)
             if blob is not None or attempt is None:
                 break
+        if blob is not None:
+            blob.contrast = blob_contrast(blob, diffb, offset=window[:2])
         if blob is None:
             self.misses += 1
             return None
@@ -225,22 +228,22 @@ class _Tracker:
         self.n_since_update = 0
         import cv2
 
-        f = frame.astype(np.float32)
-        if f.ndim == 2:
-            f = f[..., None]
-        if not self.bg.is_color:
-            f = f[..., 1:2] if f.shape[-1] == 3 else f
-        keep = np.zeros((self.H, self.W), np.uint8)
+        img = self.bg.image
+        if self.bg.is_color:
+            f = frame.astype(np.float32) if frame.ndim == 3 else np.repeat(frame[..., None], 3, -1).astype(np.float32)
+            dst = img
+        else:
+            f = (frame[..., 1] if frame.ndim == 3 else frame).astype(np.float32)
+            dst = img[..., 0] if img.ndim == 3 else img
+        # do not learn where anything currently differs (the fish and a margin, other movers)
+        diff = difference_image(frame, self.bg)
+        learn = (diff <= self.thresholds()[1]).astype(np.uint8)
         bh, bw = blob.mask.shape
         grow = int(max(5, 0.3 * (self.length0 or 20)))
-        keep[max(0, blob.y0 - grow):blob.y0 + bh + grow, max(0, blob.x0 - grow):blob.x0 + bw + grow] = 1
-        # do not learn where anything currently differs strongly (other movers)
-        diff = difference_image(frame, self.bg)
-        moving = diff > self.thresholds()[1]
-        upd = (keep == 0) & ~moving
-        r = c.background_update_rate
-        img = self.bg.image
-        img[upd] = (1 - r) * img[upd] + r * f[upd]
+        learn[max(0, blob.y0 - grow):blob.y0 + bh + grow, max(0, blob.x0 - grow):blob.x0 + bw + grow] = 0
+        if dst.base is not None and not dst.flags["C_CONTIGUOUS"]:
+            return
+        cv2.accumulateWeighted(f, dst, float(c.background_update_rate), mask=learn)
 
 
 def _border_refusal(obs, shape, margin=1.0):

@@ -1,0 +1,175 @@
+"""Background model, foreground and midline (fishtrack.segment) on drawn shapes with known answers."""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from fishtrack.segment import (blob_contrast, difference_image, estimate_background, find_blobs,
+                               measure_midline)
+
+
+def _ellipse_frame(shape, centre, axes, angle_deg, bg, fg):
+    img = np.empty(shape + (3,), np.uint8)
+    img[:] = bg
+    cv2.ellipse(img, (int(centre[0] * 16), int(centre[1] * 16)), (int(axes[0] * 16), int(axes[1] * 16)),
+                angle_deg, 0, 360, fg, -1, cv2.LINE_AA, shift=4)
+    return img
+
+
+def _moving_samples(n=20, bg=(200, 200, 200), fg=(50, 50, 50), shape=(90, 160)):
+    return np.stack([_ellipse_frame(shape, (20 + 6 * k, 45), (14, 5), 0, bg, fg) for k in range(n)])
+
+
+def test_median_background_of_a_moving_fish_is_clean():
+    samples = _moving_samples()
+    bg = estimate_background(samples)
+    assert bg.polarity == -1 and not bg.is_color
+    # the background everywhere equals the empty tank to within a level
+    assert np.abs(bg.image[..., 0] - 200).max() <= 1.0
+
+
+@pytest.mark.parametrize("bg_level, fg_level, polarity", [(200, 50, -1), (40, 210, 1)])
+def test_polarity_is_detected(bg_level, fg_level, polarity):
+    samples = _moving_samples(bg=(bg_level,) * 3, fg=(fg_level,) * 3)
+    bg = estimate_background(samples)
+    assert bg.polarity == polarity
+    d = difference_image(samples[3], bg)
+    # the fish stands out by its full contrast; the empty tank by nothing
+    assert d[45, 38] == pytest.approx(abs(bg_level - fg_level), abs=2)
+    assert d[10, 10] == pytest.approx(0, abs=1)
+
+
+def test_fish_that_never_moves_is_removed_from_the_background():
+    """A flume: the fish holds station in every sample; only its tail flicks."""
+    frames = []
+    for k in range(20):
+        img = _ellipse_frame((100, 180), (80, 50), (40, 9), 0, (210, 210, 210), (40, 40, 40))
+        tail_y = 50 + (6 if k % 2 else -6)
+        cv2.line(img, (118, 50), (140, tail_y), (40, 40, 40), 3, cv2.LINE_AA)
+        frames.append(img)
+    bg = estimate_background(np.stack(frames))
+    assert bg.method.endswith("inpaint")
+    # the body's region now holds the tank's level, so the resting fish is foreground
+    assert abs(bg.image[50, 80, 0] - 210) < 10
+    d = difference_image(frames[0], bg)
+    assert d[50, 80] > 120
+
+
+def test_colour_robot_on_blue_water_of_equal_luminance():
+    """Red on blue with about the same grey level: found in colour, invisible in grey."""
+    red, blue = (200, 40, 40), (40, 95, 190)
+    gray = lambda c: 0.299 * c[0] + 0.587 * c[1] + 0.114 * c[2]  # noqa: E731
+    assert abs(gray(red) - gray(blue)) < 10
+    samples = _moving_samples(bg=blue, fg=red)
+    bg = estimate_background(samples)
+    assert bg.is_color
+    d = difference_image(samples[3], bg)
+    assert d[45, 38] > 60
+    assert d[10, 10] < 3
+
+
+def test_brightness_flicker_is_down_weighted_in_colour():
+    red, blue = (200, 40, 40), (40, 95, 190)
+    rng = np.random.default_rng(1)
+    samples = _moving_samples(bg=blue, fg=red).astype(np.float32)
+    samples *= rng.uniform(0.85, 1.15, (len(samples), 1, 1, 1))  # whole-frame flicker
+    samples = np.clip(samples, 0, 255).astype(np.uint8)
+    bg = estimate_background(samples)
+    assert bg.luma_weight < 1.0
+    frame = np.clip(samples[5].astype(np.float32) * 1.15, 0, 255).astype(np.uint8)
+    d = difference_image(frame, bg)
+    fish = d[45, 50]
+    water = np.percentile(d[5:20, :], 95)
+    assert fish > 5 * water
+
+
+def test_find_blobs_hysteresis_keeps_faint_fin_and_rejects_noise():
+    diff = np.zeros((60, 100), np.float32)
+    diff[25:35, 20:60] = 100.0  # body
+    diff[28:32, 60:75] = 20.0  # faint fin attached to it
+    diff[5:8, 85:88] = 20.0  # faint speck alone
+    blobs = find_blobs(diff, high=50.0, low=10.0, min_area=4, frame_shape=(60, 100))
+    assert len(blobs) == 1
+    b = blobs[0]
+    assert b.area == 10 * 40 + 4 * 15
+    assert b.x0 == 20 and b.mask.shape == (10, 55)
+    assert not b.touches_border
+    assert blob_contrast(b, diff) == 100.0
+    assert b.elongation > 3
+
+
+def test_find_blobs_flags_the_border():
+    diff = np.zeros((40, 40), np.float32)
+    diff[10:20, 0:15] = 80.0
+    (b,) = find_blobs(diff, high=50.0, low=10.0, frame_shape=(40, 40))
+    assert b.touches_border
+
+
+def _membership_ellipse(shape, centre, a, b, angle_deg):
+    """Anti-aliased filled ellipse as membership in [0, 1] (16x supersampled)."""
+    s = 16
+    big = np.zeros((shape[0] * s, shape[1] * s), np.uint8)
+    cv2.ellipse(big, (int((centre[0] + 0.5) * s), int((centre[1] + 0.5) * s)), (int(a * s), int(b * s)),
+                angle_deg, 0, 360, 255, -1)
+    return cv2.resize(big, (shape[1], shape[0]), interpolation=cv2.INTER_AREA).astype(np.float32) / 255.0
+
+
+@pytest.mark.parametrize("angle", [0.0, 30.0, 115.0])
+def test_midline_of_an_ellipse_tips_centre_and_width(angle):
+    a, b, c = 30.0, 6.0, (50.0, 40.0)
+    memb = _membership_ellipse((80, 100), c, a, b, angle)
+    mask = (memb >= 0.5).astype(np.uint8)
+    ml = measure_midline(mask, memb)
+    assert ml is not None
+    t = np.deg2rad(angle)
+    tips = [np.array(c) + a * np.array([np.cos(t), np.sin(t)]), np.array(c) - a * np.array([np.cos(t), np.sin(t)])]
+    got = sorted([ml.end_a, ml.end_b], key=lambda p: np.hypot(*(p - tips[0])))
+    assert np.hypot(*(got[0] - tips[0])) < 0.6
+    assert np.hypot(*(got[1] - tips[1])) < 0.6
+    # widest section of an ellipse: its centre, width 2b, perpendicular to the axis
+    assert np.hypot(*(ml.mid - c)) < 1.0
+    assert ml.width_px == pytest.approx(2 * b, abs=0.35)
+    assert ml.length_px == pytest.approx(2 * a, abs=1.5)
+
+
+def test_midline_follows_a_strong_bend():
+    """A C-shaped fish (half annulus): the midline is the centre arc, ends at the tips."""
+    h, w = 120, 140
+    s = 8
+    big = np.zeros((h * s, w * s), np.uint8)
+    cx, cy, r, half = 70.0, 40.0, 40.0, 5.0
+    cv2.ellipse(big, (int((cx + 0.5) * s), int((cy + 0.5) * s)), (int((r + half) * s),) * 2, 0, 0, 180, 255, -1)
+    cv2.ellipse(big, (int((cx + 0.5) * s), int((cy + 0.5) * s)), (int((r - half) * s),) * 2, 0, 0, 180, 0, -1)
+    memb = cv2.resize(big, (w, h), interpolation=cv2.INTER_AREA).astype(np.float32) / 255.0
+    mask = (memb >= 0.5).astype(np.uint8)
+    ml = measure_midline(mask, memb)
+    radius = np.hypot(ml.points[:, 0] - cx, ml.points[:, 1] - cy)
+    inner = radius[3:-3]
+    assert np.all(np.abs(inner - r) < 1.0)
+    assert ml.length_px == pytest.approx(np.pi * r, rel=0.05)
+    ends = sorted([ml.end_a, ml.end_b], key=lambda p: p[0])
+    assert abs(ends[0][1] - cy) < 2.5 and abs(ends[1][1] - cy) < 2.5
+    assert ends[0][0] == pytest.approx(cx - r, abs=2.0) and ends[1][0] == pytest.approx(cx + r, abs=2.0)
+
+
+def test_shape_evidence_points_at_the_wide_end():
+    """A teardrop: blunt wide end at +x, thin end at -x."""
+    h, w, s = 60, 120, 8
+    big = np.zeros((h * s, w * s), np.uint8)
+    xs = np.linspace(0, 1, 200)
+    half = 10 * np.sqrt(np.clip(1 - xs, 0, 1)) * np.clip(xs * 4, 0, 1) ** 0.5
+    top = np.column_stack([100 - 80 * xs, 30 - half])
+    bot = np.column_stack([100 - 80 * xs, 30 + half])[::-1]
+    poly = np.vstack([top, bot])
+    cv2.fillPoly(big, [np.round((poly + 0.5) * s).astype(np.int32)], 255)
+    memb = cv2.resize(big, (w, h), interpolation=cv2.INTER_AREA).astype(np.float32) / 255.0
+    ml = measure_midline((memb >= 0.5).astype(np.uint8), memb)
+    wide_end = ml.end_a if ml.shape_evidence > 0 else ml.end_b
+    assert wide_end[0] > 90
+
+
+def test_too_small_outline_returns_none():
+    memb = np.zeros((10, 10), np.float32)
+    memb[4:6, 4:6] = 1
+    assert measure_midline((memb > 0).astype(np.uint8), memb) is None
