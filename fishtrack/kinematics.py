@@ -364,8 +364,9 @@ def estimate_frequency(t, s, *, min_cycles: float = 1.5, min_r2: float = 0.2):
     ----------
     t : ndarray of shape (N,)
         Uniformly spaced times, s.
-    s : ndarray of shape (N,)
-        The signal (finite).
+    s : ndarray of shape (N,) or (M, N)
+        The signal (finite); M rows (e.g. x and y of a vector) share one frequency, their
+        spectra add (rotation invariant for the two components of a vector).
     min_cycles : float
         Fewer cycles than this in the record: NaN.
     min_r2 : float
@@ -384,18 +385,19 @@ def estimate_frequency(t, s, *, min_cycles: float = 1.5, min_r2: float = 0.2):
     dt = float(np.median(np.diff(t)))
     fs = 1.0 / dt
     duration = n * dt
-    s = np.asarray(s, float)
+    s = np.atleast_2d(np.asarray(s, float))
     tc = (t - t.mean()) / (float(t[-1] - t[0]) or 1.0)
-    cubic = np.polynomial.polynomial.polyfit(tc, s, 3)
+    cubic = np.polynomial.polynomial.polyfit(tc, s.T, 3)
     detr = s - np.polynomial.polynomial.polyval(tc, cubic)
-    scale = float(np.max(np.abs(s - np.mean(s)))) if n else 0.0
+    scale = float(np.max(np.abs(s - np.mean(s, axis=1, keepdims=True)))) if n else 0.0
     if not np.std(detr) > 1e-9 * max(scale, 1e-300) or not np.std(detr) > 0:
         return math.nan, 0.0
     nfft = int(2 ** math.ceil(math.log2(8 * n)))
     freqs = np.fft.rfftfreq(nfft, dt)
     # weighted by frequency (as the spectrum of the derivative) so that slow drifts left
-    # over by the cubic do not win over the beat
-    spectrum = np.abs(np.fft.rfft(detr * np.hanning(n), nfft)) * freqs
+    # over by the cubic do not win over the beat; rows (x and y of a vector) add their power
+    power = (np.abs(np.fft.rfft(detr * np.hanning(n), nfft, axis=-1)) ** 2).sum(axis=0)
+    spectrum = np.sqrt(power) * freqs
     allowed = (freqs >= min_cycles / duration * 0.8) & (freqs < fs / 2)
     if not allowed.any():
         return math.nan, 0.0
@@ -404,7 +406,7 @@ def estimate_frequency(t, s, *, min_cycles: float = 1.5, min_r2: float = 0.2):
     df = fs / nfft
 
     def cost(f):
-        return -_sinusoid_fit(t, s, f)[2]
+        return -float(np.mean([_sinusoid_fit(t, row, f)[2] for row in s]))
 
     lo, hi = max(f0 - 2 * df, df * 0.5), min(f0 + 2 * df, fs / 2)
     result = optimize.minimize_scalar(cost, bounds=(lo, hi), method="bounded",
@@ -417,33 +419,66 @@ def estimate_frequency(t, s, *, min_cycles: float = 1.5, min_r2: float = 0.2):
 
 
 def _peaks(s, period_samples, edge_periods=PEAK_EDGE_PERIODS):
-    """Sub-sample values of the interior maxima and minima of `s` (parabolic interpolation).
+    """Maxima and minima of an oscillating signal, one per beat cycle, robust to noise.
 
-    Peaks closer than `edge_periods` beat periods to either end are left out when the
-    record holds at least three more periods: there the swimming reference is fitted one
-    sided and is least accurate.
+    Candidate peaks are found on a copy low-passed at 2.5 beat frequencies. Each peak's
+    value is then that of a least-squares fit of ``c0 + c1 tau + sum_k a_k cos(k w tau) +
+    b_k sin(k w tau)`` (k = 1, 2 below 0.45 fs) to the one beat period of raw samples
+    around it, maximised (minimised) within a quarter period: noise of the points then
+    averages out instead of inflating the extremes, and the cycle-to-cycle variation of a
+    real beat is kept. With fewer than 8 samples per period, a 3-point parabola through
+    the raw samples is used instead. Peaks closer than `edge_periods` periods to either
+    end are left out when the record holds at least three more periods (the swimming
+    reference is fitted one sided there).
     """
+    s = np.asarray(s, float)
+    n = len(s)
     distance = max(1, int(0.6 * period_samples))
     edge = int(round(edge_periods * period_samples))
-    if len(s) < 2 * edge + 3 * period_samples:
+    if n < 2 * edge + 3 * period_samples:
         edge = 0
-    p2p = float(np.percentile(s, 95) - np.percentile(s, 5))
+    beat_per_sample = 1.0 / period_samples  # cycles per sample
+    if period_samples >= 8 and n >= 12:
+        sm = _butter_smooth(s, 1.0, min(2.5 * beat_per_sample, 0.45))
+    else:
+        sm = s
+    p2p = float(np.percentile(sm, 95) - np.percentile(sm, 5))
     prominence = 0.2 * p2p if p2p > 0 else None
+    maxima, _ = signal.find_peaks(sm, distance=distance, prominence=prominence)
+    minima, _ = signal.find_peaks(-sm, distance=distance, prominence=prominence)
+    maxima = maxima[(maxima >= edge) & (maxima < n - edge)]
+    minima = minima[(minima >= edge) & (minima < n - edge)]
+    if period_samples < 8:
+        def value(i, sign):
+            if not 0 < i < n - 1:
+                return math.nan
+            a, b, c = s[i - 1], s[i], s[i + 1]
+            denom = a - 2 * b + c
+            return b - (a - c) ** 2 / (8 * denom) if denom != 0 else b
+    else:
+        w = 2 * math.pi * beat_per_sample
+        half = int(round(period_samples / 2))
+        n_harm = max(1, min(2, int(0.45 * period_samples)))
+        fine = np.linspace(-period_samples / 4, period_samples / 4, 41)
 
-    def refine(idx, sign):
-        out = []
-        for i in idx:
-            if 0 < i < len(s) - 1:
-                a, b, c = s[i - 1], s[i], s[i + 1]
-                denom = a - 2 * b + c
-                out.append(b - (a - c) ** 2 / (8 * denom) if denom != 0 else b)
-        return np.asarray(out)
+        def design(tau):
+            cols = [np.ones_like(tau), tau / half]
+            for k in range(1, n_harm + 1):
+                cols += [np.cos(k * w * tau), np.sin(k * w * tau)]
+            return np.column_stack(cols)
 
-    maxima, _ = signal.find_peaks(s, distance=distance, prominence=prominence)
-    minima, _ = signal.find_peaks(-s, distance=distance, prominence=prominence)
-    maxima = maxima[(maxima >= edge) & (maxima < len(s) - edge)]
-    minima = minima[(minima >= edge) & (minima < len(s) - edge)]
-    return refine(maxima, 1), refine(minima, -1)
+        def value(i, sign):
+            lo, hi = i - half, i + half + 1
+            if lo < 0 or hi > n:
+                return math.nan
+            tau = np.arange(lo, hi, dtype=float) - i
+            coef, *_ = np.linalg.lstsq(design(tau), s[lo:hi], rcond=None)
+            curve = design(fine) @ coef
+            return float(curve.max() if sign > 0 else curve.min())
+
+    highs = np.array([value(i, 1) for i in maxima])
+    lows = np.array([value(i, -1) for i in minima])
+    return highs[np.isfinite(highs)], lows[np.isfinite(lows)]
 
 
 # == swimming reference (tail beat removed) ==================================================
@@ -727,8 +762,19 @@ def compute_kinematics(world_df: pd.DataFrame, *, fps: float, body_length_m: flo
     tx, ty = xy["tail"]
     heading_raw = np.unwrap(np.arctan2(hy - my, hx - mx))
     ux, uy = _unit(hx - mx, hy - my)
-    body_signal = _cross(ux, uy, tx - mx, ty - my)  # tail left of the head-mid axis
-    f_prov, _ = estimate_frequency(t, body_signal, min_cycles=config.min_beat_cycles, min_r2=config.min_beat_r2)
+    # the tail across the head-mid axis (orientation-free); the short head-mid axis
+    # multiplies its points' noise by the tail's lever arm, so the same with the axis
+    # smoothed too (cut-off fs / 12), and the clearer of the two
+    body_signal = _cross(ux, uy, tx - mx, ty - my)
+    f_prov, r2_prov = estimate_frequency(t, body_signal, min_cycles=config.min_beat_cycles,
+                                         min_r2=config.min_beat_r2)
+    if len(t) >= 12:
+        sm = _butter_smooth(np.vstack([np.nan_to_num(ux), np.nan_to_num(uy)]), fs, fs / 12)
+        sux, suy = _unit(sm[0], sm[1])
+        f_s, r2_s = estimate_frequency(t, _cross(sux, suy, tx - mx, ty - my), min_cycles=config.min_beat_cycles,
+                                       min_r2=config.min_beat_r2)
+        if np.isfinite(f_s) and (not np.isfinite(f_prov) or r2_s > r2_prov):
+            f_prov, r2_prov = f_s, r2_s
 
     # -- swimming references (tail beat removed) ----------------------------------------------------
     refs, ref_vel = {}, {}

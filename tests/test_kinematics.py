@@ -164,14 +164,36 @@ def test_frequency_precise_to_a_fraction_of_a_bin():
     assert r2 > 0.999
 
 
-def test_frequency_with_noise():
-    rng = np.random.default_rng(3)
-    df = swim(beat_hz=2.2, n=300)
+@pytest.mark.parametrize("seed", [3, 4, 5])
+def test_noisy_points(seed):
+    # 1 mm of noise on every coordinate (0.4 px at 400 px/m, a twentieth of the tail's
+    # amplitude): the peak values come from per-cycle fits, so noise does not inflate them
+    rng = np.random.default_rng(seed)
+    df = swim(beat_hz=2.2, n=300, bias=0.005, radius=0.6)
     for c in df.columns[1:]:
-        df[c] = df[c] + rng.normal(0, 0.0015, len(df))  # ~0.6 px at 400 px/m
+        df[c] = df[c] + rng.normal(0, 0.001, len(df))
     _, s = run(df)
     assert rel(s["tail_beat_hz"], 2.2) < 0.005
     assert rel(s["tail_amplitude_m"], 0.02) < 0.03
+    assert rel(s["tail_h1_m"], 0.015) < 0.03 and rel(s["tail_h2_m"], 0.025) < 0.03
+    assert abs(s["head_tail_phase_deg"] - 60) < 5
+    assert rel(s["turn_radius_m"], 0.6) < 0.01
+
+
+@pytest.mark.parametrize("seed", [0, 2])
+def test_beat_found_when_the_head_mid_axis_is_noisy(seed):
+    # the synth fish's proportions: head 0.064 m ahead of mid, tail 0.19 m behind, 4 s on
+    # a 0.35 m arc, 0.5 px of noise at 446 px/m; the short head-mid axis turns the noise
+    # into 3x as much across it at the tail
+    rng = np.random.default_rng(seed)
+    df = swim(n=120, d_head=0.064, d_tail=0.19, tail_amp=0.025, head_amp=0.005, radius=0.35, speed=0.12,
+              phase_deg=143)
+    for c in df.columns[1:]:
+        df[c] = df[c] + rng.normal(0, 0.0011, len(df))
+    _, s = run(df)
+    assert rel(s["tail_beat_hz"], 2.0) < 0.005
+    assert rel(s["tail_amplitude_m"], 0.025) < 0.03
+    assert abs(s["head_tail_phase_deg"] - 143) < 5
 
 
 @pytest.mark.parametrize("radius", [math.inf, 0.5])
