@@ -408,7 +408,13 @@ def estimate_frequency(t, s, *, min_cycles: float = 1.5, min_r2: float = 0.2):
     def cost(f):
         return -float(np.mean([_sinusoid_fit(t, row, f)[2] for row in s]))
 
-    lo, hi = max(f0 - 2 * df, df * 0.5), min(f0 + 2 * df, fs / 2)
+    # the windowed, detrended spectrum's peak can sit a bin off on short records: search
+    # the least-squares fit over +-1 Fourier bin (1 / duration) first, then refine
+    bin_hz = 1.0 / duration
+    grid = np.linspace(max(f0 - bin_hz, df * 0.5), min(f0 + bin_hz, fs / 2), 33)
+    best = float(grid[int(np.argmin([cost(f) for f in grid]))])
+    step_hz = float(grid[1] - grid[0])
+    lo, hi = max(best - step_hz, df * 0.5), min(best + step_hz, fs / 2)
     result = optimize.minimize_scalar(cost, bounds=(lo, hi), method="bounded",
                                       options={"xatol": 1e-7 * f0})
     f_hz = float(result.x)
@@ -599,20 +605,21 @@ def fit_circle(x, y):
     return float(xc * extent + xm), float(yc * extent + ym), float(abs(r) * extent)
 
 
-def _mean_offset_from_path(ref, path, bx, by, body_length_m):
+def _mean_offset_from_path(ref, path, bx, by, body_length_m, *, along_path=True):
     """Median signed distance (positive left) of the curve `ref` from the curve `path`.
 
     Each point of `ref` is projected on the nearest segment of the polyline `path`; only
     points whose projection falls inside the path count (a tail starts behind the mid's
-    first position). A path shorter than half a body length (a fish swimming in place)
-    has no usable direction: the offset is then measured across the mean body axis.
+    first position). A fish that does not swim along its path (`along_path` False: in
+    place in a flume, drifting), or a path shorter than half a body length, has no usable
+    path direction: the offset is then measured across the body axis.
     """
     from scipy.spatial import cKDTree
 
     px, py = np.asarray(path[0], float), np.asarray(path[1], float)
     qx, qy = np.asarray(ref[0], float), np.asarray(ref[1], float)
     seg_len = np.hypot(np.diff(px), np.diff(py))
-    if float(seg_len.sum()) < 0.5 * body_length_m:
+    if not along_path or float(seg_len.sum()) < 0.5 * body_length_m:
         return float(np.nanmedian(_cross(bx, by, qx - px, qy - py)))
     # resample the path densely by arc length
     s = np.concatenate([[0.0], np.cumsum(seg_len)])
@@ -819,16 +826,32 @@ def compute_kinematics(world_df: pd.DataFrame, *, fps: float, body_length_m: flo
         heading_smooth, turn_rate = h_fit_obj.f0(t), h_fit_obj.f1(t)
     # mean body axis: head reference - mid reference
     bx, by = _unit(refs["head"][0] - refs["mid"][0], refs["head"][1] - refs["mid"][1])
-    slow = config.min_speed_bl_per_s * body_length_m * 2.5
+    # Does the fish swim along its path? Only then is the path's direction the fish's
+    # (it follows its path round a turn); a fish holding station in a flume, or drifting,
+    # has a path whose direction means nothing, and the body axis is used. The test is
+    # relative (distance per beat, angle to the body axis), so it does not depend on the
+    # time scale: at least 0.1 body length per beat (or 0.05 BL/s without a beat) and
+    # the path within 30 degrees of the body axis, as medians over the clip.
+    mvx, mvy = ref_vel["mid"]
+    mid_speed = np.hypot(mvx, mvy)
+    med_speed = float(np.nanmedian(mid_speed))
+    per = med_speed / f_prov if np.isfinite(f_prov) else med_speed / 0.5  # BL per beat, or per 2 s
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cos_axis = (mvx * bx + mvy * by) / mid_speed
+    along = float(np.nanmedian(cos_axis)) >= math.cos(math.radians(30)) if np.isfinite(cos_axis).any() else False
+    swims_along_path = per >= 0.1 * body_length_m and along
 
     def left_normal(k):
         """Left normal of keypoint k's swimming direction (its reference path's tangent,
-        turned to agree with the body axis); the body axis where the path is too slow to
-        have a direction (a fish at rest, or swimming in place in a flume)."""
+        turned to agree with the body axis) when the fish swims along its path; else, and
+        wherever the path is slower than a quarter of its median speed (a start from rest),
+        the body axis."""
+        if not swims_along_path:
+            return -by, bx
         rvx, rvy = ref_vel[k]
         sx, sy = _unit(rvx, rvy)
         flip = np.where(sx * bx + sy * by < 0, -1.0, 1.0)
-        moving = np.hypot(rvx, rvy) >= slow
+        moving = np.hypot(rvx, rvy) >= 0.25 * med_speed
         dx = np.where(moving, sx * flip, bx)
         dy = np.where(moving, sy * flip, by)
         return -dy, dx
@@ -853,7 +876,8 @@ def compute_kinematics(world_df: pd.DataFrame, *, fps: float, body_length_m: flo
     # the tail's own lateral deflection, plus the mean offset of its swimming reference from the
     # path the snout leads along (the head's reference; a fish's body follows it): keeps the
     # asymmetry of a biased beat for H1 / H2
-    tail_mean_offset = _mean_offset_from_path(refs["tail"], refs["head"], bx, by, body_length_m)
+    tail_mean_offset = _mean_offset_from_path(refs["tail"], refs["head"], bx, by, body_length_m,
+                                              along_path=swims_along_path)
     if lateral_method == "path":
         tail_offset = lateral["tail"] + tail_mean_offset
     else:
@@ -991,6 +1015,7 @@ def compute_kinematics(world_df: pd.DataFrame, *, fps: float, body_length_m: flo
         "n_tail_peaks": n_peaks,
         "mid_amplitude_m": mid_amp,
         "tail_mean_offset_m": tail_mean_offset,
+        "swims_along_path": bool(swims_along_path),
         "tail_amplitude_bl": tail_amp / body_length_m,
         "turn_radius_curvature_m": radius_curv,
         "turn_radius_curvature_bl": radius_curv / body_length_m,

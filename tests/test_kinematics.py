@@ -156,10 +156,11 @@ def test_tail_beat_frequency_within_half_percent(beat_hz, n):
     assert rel(s["tail_beat_hz"], beat_hz) < 0.005
 
 
-def test_frequency_precise_to_a_fraction_of_a_bin():
-    fs, n, f = 30.0, 123, 2.37  # FFT bin = fs / n = 0.244 Hz
+@pytest.mark.parametrize("fs,n,f", [(30.0, 123, 2.37), (10.0, 57, 0.383), (10.0, 40, 0.61)])
+def test_frequency_precise_to_a_fraction_of_a_bin(fs, n, f):
+    # FFT bin = fs / n (0.24, 0.18, 0.25 Hz); the last two are 2.2 and 2.4 cycles only
     t = np.arange(n) / fs
-    f_est, r2 = estimate_frequency(t, 0.01 * np.sin(2 * math.pi * f * t + 0.4) + 0.3 * t)
+    f_est, r2 = estimate_frequency(t, 0.01 * np.sin(2 * math.pi * f * t + 0.4) + 0.3 * t - 0.2 * t ** 2)
     assert abs(f_est - f) < 0.01 * fs / n
     assert r2 > 0.999
 
@@ -262,6 +263,21 @@ def test_rigid_motion_changes_nothing(angle, dx, dy):
         assert moved[key] == pytest.approx(base[key], rel=1e-6, abs=1e-9), key
     for col in ("head_lateral_m", "mid_lateral_m", "tail_lateral_m", "curvature_per_m", "speed_m_per_s"):
         assert np.allclose(kin[col], base_kin[col], atol=1e-8), col
+
+
+@pytest.mark.parametrize("speed", [0.127, 0.004, 0.0])  # swimming, drifting in a flume, in place
+def test_time_scale_changes_only_rates(speed):
+    # the same points at 10x the frame rate: frequency and speeds x10, every length and
+    # angle unchanged (the trackter trout's container says 10 fps, the camera ran at 100)
+    df = swim(radius=0.5, speed=speed, n=200)
+    _, slow = run(df, fps=30.0)
+    _, fast = run(df, fps=300.0)
+    assert fast["tail_beat_hz"] == pytest.approx(10 * slow["tail_beat_hz"], rel=1e-6)
+    for key in ("tail_amplitude_m", "tail_h1_m", "tail_h2_m", "head_amplitude_m", "head_tail_phase_deg",
+                "distance_m"):
+        assert fast[key] == pytest.approx(slow[key], rel=1e-6, abs=1e-12), key
+    assert fast["mean_speed_m_per_s"] == pytest.approx(10 * slow["mean_speed_m_per_s"], rel=1e-6, abs=1e-12)
+    assert fast["swims_along_path"] == slow["swims_along_path"] == (speed > 0.01)
 
 
 def test_mirror_flips_signs():
