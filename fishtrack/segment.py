@@ -70,12 +70,15 @@ class Background:
     is_color: bool
     weight: np.ndarray | None = None  # noise / max(spread, noise): 1 on a still background
     luma_weight: float = 1.0  # colour video: weight of brightness vs chromatic difference
+    registration: dict | None = None  # camera-shift registration state (None: camera still)
 
     def to_dict(self) -> dict:
         return {"method": self.method, "polarity": {-1: "dark-on-light", 1: "light-on-dark", 0: "colour"}[self.polarity]
                 if self.polarity in (-1, 0, 1) else str(self.polarity),
                 "noise_levels": float(self.noise), "is_color": bool(self.is_color),
-                "luma_weight": float(self.luma_weight)}
+                "luma_weight": float(self.luma_weight),
+                "registered": self.registration is not None,
+                "max_camera_shift_px": float(self.registration["max_shift_px"]) if self.registration else 0.0}
 
 
 def _as_float_stack(samples) -> tuple[np.ndarray, bool]:
@@ -153,7 +156,35 @@ def _appearance_polarity(grays: np.ndarray, noise: float) -> tuple[int, float]:
     return (-1 if neg >= pos else 1), abs(neg - pos) / total
 
 
-def estimate_background(samples, *, moving_area_px=None, inpaint_static=True) -> Background:
+def _reg_image(gray: np.ndarray, scale: float) -> np.ndarray:
+    """Gradient magnitude of a downsampled grey frame: what phase correlation aligns.
+
+    Gradients keep the static texture (debris, tank edges, vignetting contour) and
+    ignore smooth illumination; the moving fish is a small part of the frame.
+    """
+    small = cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA) if scale != 1 else gray
+    small = cv2.GaussianBlur(small.astype(np.float32), (0, 0), 1.0)
+    gx = cv2.Sobel(small, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(small, cv2.CV_32F, 0, 1, ksize=3)
+    return cv2.magnitude(gx, gy)
+
+
+def estimate_shift(reference: np.ndarray, image: np.ndarray, window: np.ndarray, scale: float):
+    """Translation (dx, dy) in full-frame px of `image` relative to `reference`, and the
+    phase-correlation peak strength (0-1)."""
+    (dx, dy), response = cv2.phaseCorrelate(reference, image, window)
+    return np.array([dx, dy]) / scale, float(response)
+
+
+def shift_image(img: np.ndarray, shift) -> np.ndarray:
+    """`img` translated by `shift` (dx, dy) px, bilinear, edges replicated."""
+    m = np.float32([[1, 0, shift[0]], [0, 1, shift[1]]])
+    h, w = img.shape[:2]
+    out = cv2.warpAffine(img, m, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return out.reshape(img.shape)
+
+
+def estimate_background(samples, *, moving_area_px=None, inpaint_static=True, register=True) -> Background:
     """Background model from frames sampled across a clip.
 
     Parameters
@@ -172,6 +203,43 @@ def estimate_background(samples, *, moving_area_px=None, inpaint_static=True) ->
     """
     stack, is_color = _as_float_stack(samples)
     k = stack.shape[0]
+    reg = None
+    if register and k >= 3:
+        # camera shift: align every sample to the first by phase correlation of
+        # gradient images; only when the shifts are real (consistent, strong peaks)
+        # The moving fish is masked out (it would otherwise be what gets aligned):
+        # compact regions that differ strongly from the unaligned median; thin
+        # misalignment edges are removed from that mask by an opening.
+        g_all = np.stack([_gray(smp) for smp in stack])
+        g_med = np.median(g_all, axis=0)
+        g0 = g_all[0]
+        scale = min(1.0, 320.0 / max(g0.shape))
+        n0 = float(max(1.4826 * np.median(np.abs(g0 - cv2.GaussianBlur(g0, (0, 0), 1.5))), 1.0))
+
+        def masked_reg(g):
+            big = (np.abs(g - g_med) > max(8.0 * n0, 12.0)).astype(np.uint8)
+            big = cv2.morphologyEx(big, cv2.MORPH_OPEN, np.ones((7, 7), np.uint8))
+            big = cv2.dilate(big, np.ones((9, 9), np.uint8))
+            r = _reg_image(g, scale)
+            small = cv2.resize(big, (r.shape[1], r.shape[0]), interpolation=cv2.INTER_NEAREST)
+            r[small > 0] = 0.0
+            return r
+
+        ref = masked_reg(g0)
+        win = cv2.createHanningWindow(ref.shape[::-1], cv2.CV_32F)
+        shifts, resp = [], []
+        for g in g_all:
+            sh, r = estimate_shift(ref, masked_reg(g), win, scale)
+            shifts.append(sh)
+            resp.append(r)
+        shifts = np.array(shifts)
+        strong = np.array(resp) > 0.3
+        texture = float(np.mean(ref > 4.0 * n0))
+        if (texture > 0.02 and strong.mean() > 0.8 and np.abs(shifts[strong]).max() > 0.5
+                and np.abs(shifts).max() < 0.05 * max(g0.shape)):
+            stack = np.stack([shift_image(smp, -sh) for smp, sh in zip(stack, shifts)])
+            reg = {"reference": ref, "window": win, "scale": scale,
+                   "max_shift_px": float(np.abs(shifts).max())}
     med = np.median(stack, axis=0) if k > 1 else stack[0].copy()
     if k >= 3:
         mad = np.median(np.abs(stack - med[None]), axis=0).max(axis=-1) * 1.4826
@@ -218,6 +286,17 @@ def estimate_background(samples, *, moving_area_px=None, inpaint_static=True) ->
                 ring = cv2.dilate(obj, np.ones((7, 7), np.uint8)) - obj
                 touching = float((ring.astype(bool) & strong.any(axis=0)).sum()) / max(float(ring.sum()), 1.0)
                 moving_area = np.inf if touching <= 0.5 else 0.0
+        if obj is not None:
+            # a fish in the background looks like the fish: as dark (bright) against its
+            # surroundings as the moving parts are against the background; texture does not
+            gm = _gray(med)
+            ring_px = (cv2.dilate(obj, np.ones((9, 9), np.uint8)) - obj).astype(bool)
+            obj_contrast = abs(float(np.median(gm[obj > 0])) - float(np.median(gm[ring_px]))) if ring_px.any() else 0.0
+            dev = (grays - gm[None]) * float(polarity)
+            strong_dev = dev[dev > max(6.0 * noise, 10.0)]
+            fish_contrast = float(np.percentile(strong_dev, 90)) if strong_dev.size > 20 else 0.0
+            if fish_contrast > 0 and obj_contrast < 0.5 * fish_contrast:
+                obj = None
         if obj is not None and (moving_area < 0.5 * float(obj.sum()) or touching > 0.25):
             # the fish stayed put: it is in the background. Fill its region from around it.
             dist = cv2.distanceTransform(obj, cv2.DIST_L2, 3)
@@ -259,7 +338,7 @@ def estimate_background(samples, *, moving_area_px=None, inpaint_static=True) ->
     weight = np.minimum(1.0, 2.5 * noise / spread).astype(np.float32)
     return Background(image=med.astype(np.float32), spread=spread, noise=noise,
                       polarity=0 if is_color else polarity, method=method, is_color=is_color,
-                      weight=weight, luma_weight=luma_weight)
+                      weight=weight, luma_weight=luma_weight, registration=reg)
 
 
 def _colour_distance(f: np.ndarray, bg: np.ndarray, luma_weight: float) -> np.ndarray:
@@ -277,7 +356,25 @@ def _colour_distance(f: np.ndarray, bg: np.ndarray, luma_weight: float) -> np.nd
     return np.sqrt((c2 + (luma_weight * luma_weight) * l2) / 3.0)
 
 
-def difference_image(frame: np.ndarray, background: Background, roi=None) -> np.ndarray:
+def frame_shift(frame: np.ndarray, background: Background, exclude=None) -> np.ndarray | None:
+    """The camera's shift (dx, dy) px of `frame` against the background, when registering.
+
+    `exclude` = (x0, y0, x1, y1): where the fish probably is (masked out).
+    """
+    reg = background.registration
+    if reg is None:
+        return None
+    g = (frame[..., 1] if frame.ndim == 3 else frame).astype(np.float32)
+    r = _reg_image(g, reg["scale"])
+    if exclude is not None:
+        sc = reg["scale"]
+        x0, y0, x1, y1 = (int(round(v * sc)) for v in exclude)
+        r[max(0, y0):max(0, y1), max(0, x0):max(0, x1)] = 0.0
+    sh, resp = estimate_shift(reg["reference"], r, reg["window"], reg["scale"])
+    return sh if resp > 0.1 else None
+
+
+def difference_image(frame: np.ndarray, background: Background, roi=None, shift=None) -> np.ndarray:
     """Foreground strength of each pixel, in intensity levels (>= 0).
 
     Parameters
@@ -286,6 +383,8 @@ def difference_image(frame: np.ndarray, background: Background, roi=None) -> np.
     background : Background
     roi : (x0, y0, x1, y1), optional
         Compute only inside this window (exclusive upper bounds).
+    shift : (dx, dy), optional
+        Camera shift of this frame against the background (`frame_shift`), px.
 
     Returns
     -------
@@ -296,7 +395,13 @@ def difference_image(frame: np.ndarray, background: Background, roi=None) -> np.
     """
     h, w = background.image.shape[:2]
     x0, y0, x1, y1 = roi if roi is not None else (0, 0, w, h)
-    bg = background.image[y0:y1, x0:x1]
+    if shift is not None and np.abs(shift).max() > 0.05:
+        # the background moved with the camera: cut it from where this window came from
+        m = np.float32([[1, 0, -x0 + shift[0]], [0, 1, -y0 + shift[1]]])
+        bg = cv2.warpAffine(background.image, m, (x1 - x0, y1 - y0), flags=cv2.INTER_LINEAR,
+                            borderMode=cv2.BORDER_REPLICATE).reshape((y1 - y0, x1 - x0, -1))
+    else:
+        bg = background.image[y0:y1, x0:x1]
     f = frame[y0:y1, x0:x1]
     if f.ndim == 2:
         f = f[..., None]

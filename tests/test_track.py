@@ -184,3 +184,32 @@ def test_track_config_is_recorded(tmp_path, lossless_video):
     assert info["track_config"]["flip_cost"] == 10.0
     assert info["tracker"]["n_frames"] == 21
     assert len(read_points_csv(out)) == 21
+
+
+def test_camera_shift_on_a_textured_tank_is_registered():
+    """The whole view jitters by up to 3 px over a textured floor: registration keeps the points."""
+    import cv2
+
+    rng = np.random.default_rng(3)
+    h, w = 140, 220
+    tex = cv2.GaussianBlur(rng.normal(0, 1, (h + 40, w + 40)).astype(np.float32), (0, 0), 3)
+    tex = np.clip(170 + 40 * tex / tex.std(), 0, 255)
+    frames, heads, tails = [], [], []
+    shift = np.zeros(2)
+    for t in range(60):
+        shift = np.clip(shift + rng.normal(0, 0.6, 2), -3, 3)
+        m = np.float32([[1, 0, -20 + shift[0]], [0, 1, -20 + shift[1]]])
+        img = np.repeat(cv2.warpAffine(tex, m, (w, h), flags=cv2.INTER_LINEAR)[..., None], 3, -1).astype(np.uint8)
+        head, tail = np.array([110 + 1.5 * t, 70.0]) + shift, np.array([60 + 1.5 * t, 70.0]) + shift
+        _draw_fish(img, head, tail, 14, (40, 40, 40))
+        frames.append((t, img))
+        heads.append(head)
+        tails.append(tail)
+    diag = {}
+    pts = detect_points(frames, fps=25.0, diagnostics=diag)
+    assert diag["registered"] and diag["max_camera_shift_px"] > 1.0
+    eh = np.hypot(*(pts[["head_x_px", "head_y_px"]].to_numpy() - np.array(heads)).T)
+    et = np.hypot(*(pts[["tail_x_px", "tail_y_px"]].to_numpy() - np.array(tails)).T)
+    assert np.isfinite(eh).mean() >= 0.95
+    assert np.nanmedian(eh) <= 1.5 and np.nanmedian(et) <= 1.5
+    assert np.nanpercentile(et, 95) <= 3.0

@@ -34,7 +34,7 @@ import pandas as pd
 from fishtrack.config import TrackConfig
 from fishtrack.schema import POINT_COLUMNS
 from fishtrack.segment import (Background, blob_contrast, difference_image, estimate_background, find_blobs,
-                               measure_midline)
+                               frame_shift, measure_midline)
 
 __all__ = ["detect_points", "resolve_head_tail", "TrackDiagnostics"]
 
@@ -127,11 +127,19 @@ class _Tracker:
         """Measure one frame: dict of numbers, or None when no plausible fish."""
         roi = self._roi()
         blob = None
+        shift = None
+        if self.bg.registration is not None:
+            excl = None
+            if self.last_bbox is not None and self.length0 is not None:
+                m = 0.3 * self.length0 + 10
+                x0, y0, x1, y1 = self.last_bbox
+                excl = (x0 - m, y0 - m, x1 + m, y1 + m)
+            shift = frame_shift(frame, self.bg, exclude=excl)
         for attempt in (roi, None):
             if attempt is None and roi is None and blob is None and attempt is not roi:
                 pass
             window = attempt if attempt is not None else (0, 0, self.W, self.H)
-            diff = difference_image(frame, self.bg, window)
+            diff = difference_image(frame, self.bg, window, shift=shift)
             diffb = _blur(diff)
             high, low = self.thresholds()
             blobs = find_blobs(diffb, high=high, low=low, min_area=self.cfg.min_area_px,
@@ -220,7 +228,7 @@ class _Tracker:
 
     def _maybe_update_background(self, frame, blob):
         c = self.cfg
-        if c.background_update_every <= 0:
+        if c.background_update_every <= 0 or self.bg.registration is not None:
             return
         self.n_since_update += 1
         if self.n_since_update < c.background_update_every:
