@@ -6,7 +6,7 @@ Run by hand (CPU-heavy; on a shared machine use ``nice``)::
     nice python benchmarks/bench_batch.py --skip-long     # only the 8-trial batch
     nice python benchmarks/bench_batch.py --long-frames 2000
 
-1. ``batch`` over 8 synthetic trials (320x240, 90 frames, straight / arc / s-curve
+1. ``batch`` over 8 synthetic trials (320x240, 90-120 frames, straight / arc / s-curve
    presets, full analysis with report) with 1 worker, then with 2 workers, measured in
    the same run: wall time and speed-up.
 2. One long trial, 20,000 frames of 320x240 MJPG (a fish beating its tail in place, as
@@ -116,7 +116,10 @@ def main():
         videos = _render_trials(tmp, args.trials)
         t1 = _batch(videos, tmp / "out1", workers=1)
         t2 = _batch(videos, tmp / "out2", workers=2)
-        report["batch"] = {"trials": args.trials, "frames_per_trial": 90, "size": "320x240",
+        from fishtrack.io.tables import read_json
+
+        n_frames = sum(read_json(tmp / "out1" / v.stem / "summary.json")["n_frames"] for v in videos)
+        report["batch"] = {"trials": args.trials, "frames_per_trial": n_frames / args.trials, "size": "320x240",
                            "workers_1_s": t1, "workers_2_s": t2, "speed_up": t1 / t2,
                            "per_trial_s_1_worker": t1 / args.trials}
         if not args.skip_long:
@@ -138,16 +141,19 @@ def main():
     if "long" in report:
         per_frame_s = report["long"]["analyze"]["seconds"] / report["long"]["frames"]
     else:
-        per_frame_s = report["batch"]["per_trial_s_1_worker"] / 90 / 2  # rough: half the trial is per-frame work
-    per_trial_overhead_s = max(0.0, report["batch"]["per_trial_s_1_worker"] - 90 * per_frame_s)
+        per_frame_s = report["batch"]["per_trial_s_1_worker"] / report["batch"]["frames_per_trial"] / 2  # rough
+    per_trial_overhead_s = max(0.0, report["batch"]["per_trial_s_1_worker"]
+                               - report["batch"]["frames_per_trial"] * per_frame_s)
     efficiency = min(1.0, report["batch"]["speed_up"] / 2)
     trial_s = args.archive_frames * per_frame_s + per_trial_overhead_s
     core_hours = args.archive_trials * trial_s / 3600
-    report["projection"] = {
+    report["projection"] = {  # ideal scaling, and scaling at the efficiency measured in step 1
         "archive_trials": args.archive_trials, "frames_per_trial": args.archive_frames,
         "per_frame_s": per_frame_s, "per_trial_overhead_s": per_trial_overhead_s,
         "parallel_efficiency_assumed": efficiency, "core_hours": core_hours,
+        "hours_16_core_machine_ideal": core_hours / 16,
         "hours_16_core_machine": core_hours / (16 * efficiency),
+        "hours_10_node_dask_16_cores_each_ideal": core_hours / 160,
         "hours_10_node_dask_16_cores_each": core_hours / (160 * efficiency),
     }
     print(json.dumps(report, indent=2))
