@@ -405,14 +405,38 @@ def estimate_frequency(t, s, *, min_cycles: float = 1.5, min_r2: float = 0.2):
     f0 = float(freqs[i])
     df = fs / nfft
 
+    # share of variance (after a cubic trend) a sinusoid at f explains, for many f at once
+    tq = (t - t.mean()) / (float(t[-1] - t[0]) or 1.0)
+    q, _ = np.linalg.qr(np.column_stack([np.ones_like(tq), tq, tq ** 2, tq ** 3]))
+    resid = s - (s @ q) @ q.T  # rows less their cubic trend
+    ss = np.einsum("ij,ij->i", resid, resid)
+
+    def r2_of(freqs):
+        freqs = np.atleast_1d(np.asarray(freqs, float))
+        arg = 2 * math.pi * np.outer(t, freqs)
+        c, sn = np.cos(arg), np.sin(arg)
+        c -= q @ (q.T @ c)
+        sn -= q @ (q.T @ sn)
+        cc, ss_, cs = (c * c).sum(0), (sn * sn).sum(0), (c * sn).sum(0)
+        det = cc * ss_ - cs ** 2
+        out = np.zeros(len(freqs))
+        for row, total in zip(resid, ss):
+            if total <= 0:
+                continue
+            a, b = row @ c, row @ sn
+            with np.errstate(invalid="ignore", divide="ignore"):
+                explained = (ss_ * a ** 2 - 2 * cs * a * b + cc * b ** 2) / det
+            out += np.nan_to_num(explained / total)
+        return out / len(resid)
+
     def cost(f):
-        return -float(np.mean([_sinusoid_fit(t, row, f)[2] for row in s]))
+        return -float(r2_of(f)[0])
 
     # the windowed, detrended spectrum's peak can sit a bin off on short records: search
     # the least-squares fit over +-1 Fourier bin (1 / duration) first, then refine
     bin_hz = 1.0 / duration
     grid = np.linspace(max(f0 - bin_hz, df * 0.5), min(f0 + bin_hz, fs / 2), 33)
-    best = float(grid[int(np.argmin([cost(f) for f in grid]))])
+    best = float(grid[int(np.argmax(r2_of(grid)))])
     step_hz = float(grid[1] - grid[0])
     lo, hi = max(best - step_hz, df * 0.5), min(best + step_hz, fs / 2)
     result = optimize.minimize_scalar(cost, bounds=(lo, hi), method="bounded",
