@@ -41,11 +41,12 @@ def test_accuracy_and_no_swaps(fixture, request):
     found = np.isfinite(m.head_x_px.to_numpy())
     assert found[inview].mean() >= 0.99
     ok = inview & found
-    assert np.median(err["head"][ok]) <= 1.2
-    assert np.median(err["mid"][ok]) <= 1.6
-    assert np.median(err["tail"][ok]) <= 1.5
-    assert np.percentile(err["head"][ok], 95) <= 3.0
-    assert np.percentile(err["tail"][ok], 95) <= 8.0
+    assert np.median(err["head"][ok]) <= 0.8
+    assert np.median(err["mid"][ok]) <= 1.0
+    assert np.median(err["tail"][ok]) <= 0.8
+    assert np.percentile(err["head"][ok], 95) <= 1.5
+    assert np.percentile(err["mid"][ok], 95) <= 2.0
+    assert np.percentile(err["tail"][ok], 95) <= 1.5
     assert not swap[found].any()
     # width perpendicular to the midline at the widest section
     rel = (m.width_px - m.width_px_t) / m.width_px_t
@@ -59,10 +60,25 @@ def test_arc_bent_body(arc_video):
     m, inview, err, swap = _errors(pts, arc_video.truth)
     ok = inview & np.isfinite(m.head_x_px.to_numpy())
     assert ok.mean() >= 0.99
-    assert np.median(err["mid"][ok]) <= 1.6
-    assert np.median(err["tail"][ok]) <= 1.5
-    assert np.median(err["head"][ok]) <= 2.5
+    assert np.median(err["mid"][ok]) <= 1.0
+    assert np.median(err["tail"][ok]) <= 0.8
+    assert np.median(err["head"][ok]) <= 1.0
+    assert np.percentile(err["tail"][ok], 95) <= 1.5
     assert not swap[ok].any()
+
+
+def test_colour_robot_on_rippling_blue_tank(colour_video):
+    """Red robot, blue water, moving caustics: found, no swaps, sub-2-px medians."""
+    pts = _track(colour_video)
+    m, inview, err, swap = _errors(pts, colour_video.truth)
+    found = np.isfinite(m.head_x_px.to_numpy())
+    ok = inview & found
+    assert found[inview].mean() >= 0.99
+    assert not swap[found].any()
+    assert np.median(err["head"][ok]) <= 1.0
+    assert np.median(err["mid"][ok]) <= 2.0
+    assert np.median(err["tail"][ok]) <= 1.0
+    assert np.percentile(err["tail"][ok], 95) <= 6.0  # the 4 px target is not met here yet (README)
 
 
 def test_fish_leaving_frame_is_nan_or_correct(leaving_video):
