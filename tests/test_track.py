@@ -229,3 +229,40 @@ def test_camera_shift_on_a_textured_tank_is_registered():
     assert np.isfinite(eh).mean() >= 0.95
     assert np.nanmedian(eh) <= 1.5 and np.nanmedian(et) <= 1.5
     assert np.nanpercentile(et, 95) <= 3.0
+
+
+def _cli(*args):
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-m", "fishtrack", *map(str, args)], capture_output=True, text=True,
+                          timeout=120)
+
+
+def test_cli_track_writes_points_and_report(tmp_path, lossless_video):
+    out = tmp_path / "trial"
+    r = _cli("track", lossless_video.path, "--out", out, "--end", 15, "--fps", 30)
+    assert r.returncode == 0, r.stderr
+    pts = read_points_csv(out / "points.csv")
+    assert len(pts) == 16 and np.isfinite(pts.head_x_px).mean() >= 0.9
+    info = read_json(out / "track.json")
+    assert info["tracker"]["n_frames"] == 16 and "calibration" in info
+
+
+def test_cli_track_bad_inputs_one_line_errors(tmp_path):
+    r = _cli("track", tmp_path / "missing.avi", "--out", tmp_path / "o")
+    assert r.returncode == 1
+    assert "missing.avi" in r.stderr and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    (tmp_path / "junk.avi").write_bytes(b"not a video at all" * 10)
+    r = _cli("track", tmp_path / "junk.avi", "--out", tmp_path / "o")
+    assert r.returncode == 1 and "junk.avi" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "o" / "points.csv").exists()
+
+
+def test_track_config_bad_background_mode(lossless_video):
+    from fishtrack.errors import UsageError
+
+    with pytest.raises(UsageError, match="Invalid background mode 'median'"):
+        pipeline.track_points(lossless_video.path, selection=SelectionConfig(),
+                              config=TrackConfig(background="median"))
