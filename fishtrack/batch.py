@@ -219,8 +219,10 @@ def plan_trials(videos=(), *, manifest: list[ManifestEntry] = (), selection: Sel
     return trials
 
 
-def check_up_to_date(trial: Trial, out_dir) -> tuple[bool, str]:
+def check_up_to_date(trial: Trial, out_dir, *, make_report: bool = False) -> tuple[bool, str]:
     """Whether ``out_dir/<trial>`` holds complete outputs newer than the input, with the same options.
+
+    With `make_report`, a trial analysed without its report is not up to date.
 
     Returns
     -------
@@ -232,6 +234,8 @@ def check_up_to_date(trial: Trial, out_dir) -> tuple[bool, str]:
         return False, "not analysed yet"
     if marker.get("options") != trial.options():
         return False, "options changed"
+    if make_report and not marker.get("make_report", False):
+        return False, "report missing"
     now = input_fingerprint(trial.video)
     recorded = marker.get("input") or {}
     if now["size_bytes"] is None:
@@ -385,6 +389,7 @@ def run_trial(trial: Trial, out_dir, *, timeout_s: float | None = DEFAULT_TIMEOU
                     "video": trial.video,
                     "input": before,
                     "options": trial.options(),
+                    "make_report": bool(make_report),
                     "finished_unix_s": time.time(),
                 })
                 publish_dir(partial, final)
@@ -427,15 +432,20 @@ def default_memory_limit_mb(workers: int) -> float | None:
 #: Imported once by the fork server, so each new worker starts with them loaded (the
 #: stages import lazily; a missing optional module is skipped).
 _PRELOAD = ["fishtrack.batch", "fishtrack.pipeline", "fishtrack.points.auto", "fishtrack.calibrate",
-            "fishtrack.kinematics", "fishtrack.legacy", "fishtrack.compare", "fishtrack.report"]
+            "fishtrack.kinematics", "fishtrack.legacy", "fishtrack.compare"]
 
 
-def _pool_context():
-    """Workers are forked from a clean server process (safe with threads, unlike plain fork)."""
+def _pool_context(*, analysis: bool = True, report: bool = True):
+    """Workers are forked from a clean server process (safe with threads, unlike plain fork).
+
+    The server (started once per process) preloads the stages when the real analysis
+    runs, and matplotlib's report too when reports are made.
+    """
     methods = multiprocessing.get_all_start_methods()
     ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
     if ctx.get_start_method() == "forkserver":
-        ctx.set_forkserver_preload(_PRELOAD)
+        preload = _PRELOAD if analysis else _PRELOAD[:1]
+        ctx.set_forkserver_preload(preload + ["fishtrack.report"] if analysis and report else preload)
     return ctx
 
 
@@ -469,7 +479,7 @@ def _pool(ctx, n, memory_limit_mb):
 
 def _run_local(trials, out_dir, *, workers, timeout_s, memory_limit_mb, analyze, make_report, on_result,
                hard_grace_s):
-    ctx = _pool_context()
+    ctx = _pool_context(analysis=analyze is None, report=make_report)
     kwargs = dict(timeout_s=timeout_s, analyze=analyze, make_report=make_report, hard_grace_s=hard_grace_s)
     suspects = []
     with _pool(ctx, min(workers, len(trials)), memory_limit_mb) as executor:
@@ -579,7 +589,7 @@ def run_trials(trials, out_dir, *, workers: int = 1, scheduler: str | None = Non
     results: dict[str, TrialResult] = {}
     todo = []
     for trial in trials:
-        up_to_date, _reason = check_up_to_date(trial, out_dir)
+        up_to_date, _reason = check_up_to_date(trial, out_dir, make_report=make_report)
         if up_to_date and not force:
             results[trial.name] = TrialResult(name=trial.name, video=trial.video, status="skipped",
                                               trial_dir=str(out_dir / trial.name), elapsed_s=0.0)

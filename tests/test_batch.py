@@ -232,6 +232,13 @@ def test_rerun_skips_complete_trials_and_redoes_changed_ones(tmp_path, videos):
     assert pipeline.run_batch([videos[1]], selection=SelectionConfig(step=5), force=True, **args) == 0
     assert read_json(out / "batch.json")["trials"][0]["status"] == "done"
 
+    # analysed without its report: not up to date for a batch that makes reports, fine for one that does not
+    trial1 = batch.plan_trials([videos[1]], selection=SelectionConfig(step=5))[0]
+    assert pipeline.run_batch([videos[1]], selection=SelectionConfig(step=5), make_report=False, force=True,
+                              **args) == 0
+    assert batch.check_up_to_date(trial1, out, make_report=False) == (True, "complete")
+    assert batch.check_up_to_date(trial1, out, make_report=True) == (False, "report missing")
+
     (out / "trial1" / "summary.json").write_text("{}")            # damaged by hand: redone
     assert batch.check_up_to_date(batch.plan_trials([videos[1]], selection=SelectionConfig(step=5))[0],
                                   out) == (False, "outputs incomplete")
