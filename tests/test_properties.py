@@ -2,7 +2,8 @@
 
 Readers: any valid points table survives a write / read round trip; rows in any order
 read back sorted; any cell that is not a number, and any file of arbitrary bytes, ends
-in a `PointsError` (never another exception).
+in a `PointsError` (never another exception); the same for the kinematics reader, and
+kinematics tables survive the CSV files `analyze` writes.
 
 Kinematics (pure functions, on closed-form swims): moving or turning the whole scene
 changes no deflection, amplitude, frequency, speed, distance or radius, and turns the
@@ -258,3 +259,38 @@ def test_any_gap_pattern_ends_in_a_result_or_a_points_error(missing, keypoint):
     assert len(kin) == 40 and list(kin["frame"]) == list(range(40))
     assert summary["n_frames"] == 40
     assert np.isfinite(summary["distance_m"]) and summary["distance_m"] >= 0
+
+
+# == the kinematics reader ===========================================================================
+@FAST
+@given(st.binary(max_size=400))
+def test_arbitrary_bytes_as_kinematics_are_a_points_error_or_a_table(blob):
+    from fishtrack.io.trials import read_kinematics_csv
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "kinematics.csv"
+        path.write_bytes(blob)
+        try:
+            table = read_kinematics_csv(path)
+        except PointsError as exc:
+            assert str(path) in str(exc) and "\n" not in str(exc)
+        else:
+            assert "time_s" in table.columns
+
+
+@SLOW
+@given(swims)
+def test_kinematics_round_trip_through_the_csv_files_analyze_writes(params):
+    from fishtrack.io.tables import write_csv
+    from fishtrack.io.trials import read_kinematics_csv
+
+    kin, _ = analyse(swim(**params))
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "kinematics.csv"
+        write_csv(kin, path, float_format="%.9g")                   # as run_analyze writes it
+        back = read_kinematics_csv(path)
+    assert list(back.columns) == list(kin.columns)
+    for column in kin.columns:
+        if pd.api.types.is_numeric_dtype(kin[column]) and not pd.api.types.is_bool_dtype(kin[column]):
+            np.testing.assert_allclose(back[column].astype(float), kin[column].astype(float), rtol=1e-8,
+                                       atol=1e-12, equal_nan=True)
