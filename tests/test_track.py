@@ -266,3 +266,22 @@ def test_track_config_bad_background_mode(lossless_video):
     with pytest.raises(UsageError, match="Invalid background mode 'median'"):
         pipeline.track_points(lossless_video.path, selection=SelectionConfig(),
                               config=TrackConfig(background="median"))
+
+
+@pytest.mark.parametrize("kind", ["gray2d", "uint16-12bit"])
+def test_single_channel_and_16_bit_frames(kind):
+    """Image sequences may be (H, W) or 16-bit (here 12-bit data in uint16)."""
+    frames, heads, tails = [], [], []
+    for t in range(30):
+        img = np.full((100, 160, 3), 200, np.uint8)
+        head, tail = (70 + 1.5 * t, 50.0), (30 + 1.5 * t, 50.0)
+        _draw_fish(img, head, tail, 12, (50, 50, 50))
+        f = img[..., 0].copy() if kind == "gray2d" else img[..., 0].astype(np.uint16) * 16
+        frames.append((t, f))
+        heads.append(head)
+        tails.append(tail)
+    pts = detect_points(frames, fps=25.0)
+    eh = np.hypot(*(pts[["head_x_px", "head_y_px"]].to_numpy() - np.array(heads)).T)
+    et = np.hypot(*(pts[["tail_x_px", "tail_y_px"]].to_numpy() - np.array(tails)).T)
+    assert np.isfinite(eh).all()
+    assert np.median(eh) < 1.5 and np.median(et) < 1.5

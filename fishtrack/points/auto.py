@@ -360,6 +360,20 @@ def _sample_indices(n, k):
     return sorted(set(np.linspace(0, n - 1, k).round().astype(int).tolist()))
 
 
+def _as_uint8(frames):
+    """8-bit frames: 16-bit (or float) image sequences are scaled by one factor for the
+    whole clip, set from the first frame's 99.9th percentile (12-bit data in 16-bit
+    containers included). The thresholds are in 8-bit levels."""
+    scale = None
+    for idx, frame in frames:
+        if frame.dtype != np.uint8:
+            if scale is None:
+                top = float(np.percentile(frame, 99.9))
+                scale = 255.0 / top if top > 0 else 1.0
+            frame = np.clip(frame.astype(np.float32) * scale, 0, 255).astype(np.uint8)
+        yield idx, frame
+
+
 def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = float("nan"),
                   diagnostics: dict | None = None, background_frames=None) -> pd.DataFrame:
     """Head, mid and tail points of one fish in every frame.
@@ -386,7 +400,7 @@ def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = f
     DataFrame with the points.csv columns (`fishtrack.schema.POINT_COLUMNS`), one row
     per frame; ``source`` = 'auto', NaN points and quality 0 where no fish was found.
     """
-    it = iter(frames)
+    it = _as_uint8(iter(frames))
     buffer = []
     buf_bytes = 0
     cap = max(1, int(config.warmup_frames)) if background_frames is None else 1
