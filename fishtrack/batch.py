@@ -421,12 +421,12 @@ def run_trial(trial: Trial, out_dir, *, timeout_s: float | None = DEFAULT_TIMEOU
 
 # == many trials ==================================================================================
 def default_memory_limit_mb(workers: int) -> float | None:
-    """80 % of the machine's memory shared among `workers` (None when unknown)."""
+    """80 % of the machine's memory shared among `workers`, at least 2 GB (None when unknown)."""
     try:
         total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
     except (ValueError, OSError, AttributeError):
         return None
-    return max(1024.0, 0.8 * total / 2**20 / max(1, workers))
+    return max(2048.0, 0.8 * total / 2**20 / max(1, workers))
 
 
 #: Imported once by the fork server, so each new worker starts with them loaded (the

@@ -7,7 +7,6 @@ end-to-end tests run the real `pipeline.run_analyze` through the CLI.
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import re
 import shutil
