@@ -65,6 +65,8 @@ from fishtrack.io.manifest import (
 DEFAULT_TIMEOUT_S = 3600.0
 #: How long past the deadline the hard watchdog waits before killing a stuck worker.
 HARD_TIMEOUT_GRACE_S = 30.0
+#: Distinct warnings kept per trial (a damaged file can warn on every frame).
+MAX_WARNINGS_PER_TRIAL = 20
 
 
 class TrialTimeout(BaseException):
@@ -412,6 +414,9 @@ def run_trial(trial: Trial, out_dir, *, timeout_s: float | None = DEFAULT_TIMEOU
         text = _one_line(w.message).replace(str(partial), str(final))
         if text not in messages:
             messages.append(text)
+    if len(messages) > MAX_WARNINGS_PER_TRIAL:
+        extra = len(messages) - MAX_WARNINGS_PER_TRIAL
+        messages = messages[:MAX_WARNINGS_PER_TRIAL] + [f"... and {extra} more warning(s)"]
     return TrialResult(
         name=trial.name, video=trial.video, status="failed" if error else "done", error=error,
         warnings=messages, elapsed_s=time.perf_counter() - started,

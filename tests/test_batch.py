@@ -39,6 +39,16 @@ def frames_analyze(video, *, out_dir, selection, calibration, bias, make_report,
                 "trial_name": trial_name, "pid": os.getpid()}, Path(out_dir) / "summary.json")
 
 
+def chatty_analyze(video, **kwargs):
+    """Warns once per frame, each time differently (as a damaged file can)."""
+    import warnings
+
+    for i in range(50):
+        warnings.warn(f"frame {i}: something odd")
+    warnings.warn("frame 0: something odd")                         # a repeat
+    frames_analyze(video, **kwargs)
+
+
 def crashing_analyze(video, **kwargs):
     """Kills its own worker process for a video named crash*, like a segfaulting decoder."""
     if Path(video).name.startswith("crash"):
@@ -323,6 +333,13 @@ def test_ctrl_c_stops_the_batch_at_once_and_leaves_no_visible_partial_trial(tmp_
         with contextlib.suppress(ProcessLookupError):
             os.killpg(proc.pid, signal.SIGKILL)                       # whatever is left of it
     assert not [p for p in out.iterdir() if not p.name.startswith(".")]
+
+
+def test_a_trials_warnings_are_kept_once_each_and_capped(tmp_path, videos):
+    result = batch.run_trials(batch.plan_trials(videos[:1]), tmp_path / "out", analyze=chatty_analyze)[0]
+    assert result.status == "done"
+    assert result.warnings == [f"frame {i}: something odd" for i in range(batch.MAX_WARNINGS_PER_TRIAL)] + \
+        [f"... and {50 - batch.MAX_WARNINGS_PER_TRIAL} more warning(s)"]
 
 
 def test_bad_workers_and_timeout_options():

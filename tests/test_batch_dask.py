@@ -82,9 +82,11 @@ def test_batch_on_a_dask_cluster_runs_the_real_analysis_and_lists_the_failure(cl
     assert failures == [{"trial": "empty", "video": str(bad),
                          "error": f"'{bad}' is empty (0 bytes); expected a video file"}]
     assert (out / "summary.html").exists()
-    # a rerun on the cluster skips what is complete
-    assert pipeline.run_batch([good], out_dir=out, scheduler=cluster.scheduler_address, manifest=manifest,
-                              make_report=False) == 0
+    # a rerun from the command line, on the same cluster, skips what is complete
+    proc = subprocess.run([sys.executable, "-m", "fishtrack", "batch", str(good), "--out", str(out), "--manifest",
+                           str(manifest), "--no-report", "--scheduler", cluster.scheduler_address],
+                          capture_output=True, text=True, timeout=120)
+    assert (proc.returncode, proc.stdout, proc.stderr) == (0, "", "")
     assert [t["status"] for t in read_json(out / "batch.json")["trials"]] == ["skipped"]
 
 
