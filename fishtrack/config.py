@@ -129,6 +129,7 @@ class TrackConfig:
     background_update_every: int = 25  # frames between selective background updates (0: never)
     background_update_rate: float = 0.05  # blend weight of one update, outside the fish
     inpaint_static: bool = True  # fill in a fish that stays in place (flume, resting)
+    register: bool = True  # detect and follow a slight camera shift (phase correlation)
     high_sigma: float = 6.0  # seed threshold, x noise
     high_fraction: float = 0.35  # seed threshold, x fish contrast
     low_sigma: float = 3.0  # grow threshold, x noise (keeps faint fins)

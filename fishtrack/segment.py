@@ -14,6 +14,9 @@ detected (a large, elongated static object in the median that the moving foregro
 does not explain) and that region is filled in from its surroundings (`cv2.inpaint`),
 a background that needs no motion.
 
+*Camera shift.* Phase correlation of gradient images (the moving fish masked out)
+aligns the samples before the median and registers every frame to the background.
+
 *Foreground.* The distance of each pixel from the background: signed along the
 detected polarity for grey video (dark-on-light or light-on-dark), the colour distance
 (all three channels, so a red robot on blue water of equal luminance still stands out)
@@ -184,18 +187,20 @@ def shift_image(img: np.ndarray, shift) -> np.ndarray:
     return out.reshape(img.shape)
 
 
-def estimate_background(samples, *, moving_area_px=None, inpaint_static=True, register=True) -> Background:
+def estimate_background(samples, *, inpaint_static=True, register=True) -> Background:
     """Background model from frames sampled across a clip.
 
     Parameters
     ----------
     samples : array_like of shape (K, H, W, 3) or (K, H, W), uint8
         Frames sampled across the clip (K >= 1; 15-50 is plenty).
-    moving_area_px : float, optional
-        Unused hint (kept for callers that know the fish area).
     inpaint_static : bool
         Detect a fish that stays in place (it is then part of the median) and fill its
         region in from the surroundings.
+    register : bool
+        Detect a camera shift between the samples (phase correlation of gradient
+        images, fish masked out); when found, align the samples and keep what
+        `frame_shift` needs to register every frame.
 
     Returns
     -------

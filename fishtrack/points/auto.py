@@ -95,7 +95,7 @@ class _Tracker:
         return (int(max(0, np.floor(x0 - m + min(cx, 0)))), int(max(0, np.floor(y0 - m + min(cy, 0)))),
                 int(min(self.W, np.ceil(x1 + m + max(cx, 0)))), int(min(self.H, np.ceil(y1 + m + max(cy, 0)))))
 
-    def _choose(self, blobs, *, windowed: bool):
+    def _choose(self, blobs):
         if not blobs:
             return None
         a0, l0 = self.area0, self.length0
@@ -136,15 +136,13 @@ class _Tracker:
                 excl = (x0 - m, y0 - m, x1 + m, y1 + m)
             shift = frame_shift(frame, self.bg, exclude=excl)
         for attempt in (roi, None):
-            if attempt is None and roi is None and blob is None and attempt is not roi:
-                pass
             window = attempt if attempt is not None else (0, 0, self.W, self.H)
             diff = difference_image(frame, self.bg, window, shift=shift)
             diffb = _blur(diff)
             high, low = self.thresholds()
             blobs = find_blobs(diffb, high=high, low=low, min_area=self.cfg.min_area_px,
                                offset=window[:2], frame_shape=(self.H, self.W))
-            blob = self._choose(blobs, windowed=attempt is not None)
+            blob = self._choose(blobs)
             if blob is not None or attempt is None:
                 break
         if blob is not None:
@@ -252,15 +250,6 @@ class _Tracker:
         if dst.base is not None and not dst.flags["C_CONTIGUOUS"]:
             return
         cv2.accumulateWeighted(f, dst, float(c.background_update_rate), mask=learn)
-
-
-def _border_refusal(obs, shape, margin=1.0):
-    """True when an end lies on the frame border (the fish may be cut off there)."""
-    H, W = shape[:2]
-    for p in (obs["end_a"], obs["end_b"]):
-        if p[0] < margin or p[1] < margin or p[0] > W - 1 - margin or p[1] > H - 1 - margin:
-            return True
-    return False
 
 
 def resolve_head_tail(end_a, end_b, centre, evidence, length, *, flip_cost=40.0, motion_weight=1.0):
@@ -423,7 +412,7 @@ def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = f
     else:
         sample_idx = _sample_indices(len(buffer), max(1, int(config.background_samples)))
         samples = np.stack([buffer[i][1] for i in sample_idx])
-    bg = estimate_background(samples, inpaint_static=config.inpaint_static)
+    bg = estimate_background(samples, inpaint_static=config.inpaint_static, register=config.register)
     del samples
     tracker = _Tracker(bg, config, shape)
     n_border = 0
