@@ -52,6 +52,7 @@ from fishtrack.config import CalibrationConfig, SelectionConfig, config_to_dict
 from fishtrack.errors import FishtrackError, UsageError
 from fishtrack.io.manifest import (
     ManifestEntry,
+    batch_lock,
     fresh_dir,
     input_fingerprint,
     marker_files_intact,
@@ -574,9 +575,14 @@ def run_trials(trials, out_dir, *, workers: int = 1, scheduler: str | None = Non
     Returns
     -------
     list of TrialResult, in the order of `trials`.
-    """
-    from tqdm.auto import tqdm
 
+    Raises
+    ------
+    OutputError
+        When `out_dir` cannot be created, or another batch is writing into it.
+    UsageError
+        For bad `workers`, `timeout_s` or `scheduler`.
+    """
     if int(workers) != workers or workers < 1:
         raise UsageError(f"--workers must be a whole number >= 1, but got {workers}")
     if timeout_s is not None and (not math.isfinite(timeout_s) or timeout_s < 0):
@@ -590,6 +596,15 @@ def run_trials(trials, out_dir, *, workers: int = 1, scheduler: str | None = Non
         raise OutputError(f"cannot create '{out_dir}': {exc.strerror or exc}") from exc
     if memory_limit_mb is None:
         memory_limit_mb = default_memory_limit_mb(workers)
+    with batch_lock(out_dir):
+        return _run_trials_locked(trials, out_dir, workers=workers, scheduler=scheduler, force=force,
+                                  timeout_s=timeout_s, memory_limit_mb=memory_limit_mb, progress=progress,
+                                  analyze=analyze, make_report=make_report, hard_grace_s=hard_grace_s)
+
+
+def _run_trials_locked(trials, out_dir, *, workers, scheduler, force, timeout_s, memory_limit_mb, progress,
+                       analyze, make_report, hard_grace_s):
+    from tqdm.auto import tqdm
 
     results: dict[str, TrialResult] = {}
     todo = []

@@ -342,6 +342,19 @@ def test_a_trials_warnings_are_kept_once_each_and_capped(tmp_path, videos):
         [f"... and {50 - batch.MAX_WARNINGS_PER_TRIAL} more warning(s)"]
 
 
+def test_a_second_batch_into_the_same_folder_is_refused(tmp_path, videos):
+    from fishtrack.errors import OutputError
+    from fishtrack.io.manifest import batch_lock
+
+    out = tmp_path / "out"
+    out.mkdir()
+    with batch_lock(out):                                             # a batch is running there
+        with pytest.raises(OutputError, match=rf"another fishtrack batch \(pid {os.getpid()}\) is writing into "
+                                              rf"'{re.escape(str(out))}'; wait for it to finish"):
+            batch.run_trials(batch.plan_trials(videos[:1]), out, analyze=frames_analyze)
+    assert batch.run_trials(batch.plan_trials(videos[:1]), out, analyze=frames_analyze)[0].status == "done"
+
+
 def test_bad_workers_and_timeout_options():
     with pytest.raises(UsageError, match=r"--workers must be a whole number >= 1, but got 0"):
         batch.run_trials([], "unused", workers=0)
@@ -418,4 +431,4 @@ def test_killed_batch_leaves_no_partial_trial_and_a_rerun_finishes_it(synth_vide
         assert summary["n_frames"] == 12 and summary["fps"] == 30.0
     assert {p.parent.name: p.stat().st_mtime_ns for p in out.glob("k*/done.json")
             if p.parent.name in done_before} == done_before
-    assert not [p for p in out.iterdir() if p.name.startswith(".")]
+    assert not [p for p in out.iterdir() if p.name.startswith(".") and p.name != ".fishtrack-batch.lock"]

@@ -513,4 +513,4 @@ def test_no_room_to_write_keeps_the_previous_results(trackable, bad_batch, tiny_
     assert_clean_stderr(lines)
     assert any("No space left on device" in line for line in lines), lines
     assert _files(out / "good") == before
-    assert not [p for p in out.iterdir() if p.name.startswith(".")]
+    assert not [p for p in out.iterdir() if p.name.startswith(".") and p.name != ".fishtrack-batch.lock"]

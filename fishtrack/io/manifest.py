@@ -67,6 +67,7 @@ _UNITLESS_HINTS = {"body_width": "body_width_m", "width": "body_width_m", "body_
                    "path": "video", "file": "video", "trial": "name", "b": "bias"}
 
 DONE_MARKER = "done.json"
+BATCH_LOCK = ".fishtrack-batch.lock"
 
 
 @dataclass(frozen=True)
@@ -353,3 +354,46 @@ def publish_dir(partial, final) -> Path:
         raise OutputError(f"cannot move '{partial}' to '{final}': {exc.strerror or exc}") from exc
     remove_tree(old)
     return final
+
+
+@contextlib.contextmanager
+def batch_lock(out_dir):
+    """Hold ``out_dir/.fishtrack-batch.lock`` (an exclusive `fcntl.flock`) while a batch runs.
+
+    A second batch writing into the same folder would remove the first one's
+    ``.partial`` trial folders under it; it is refused instead. On a file system without
+    ``flock`` (or on Windows) the batch runs unlocked.
+
+    Raises
+    ------
+    OutputError
+        When another batch holds the lock (the message gives its process id).
+    """
+    path = Path(out_dir) / BATCH_LOCK
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        yield
+        return
+    try:
+        handle = open(path, "a+b", buffering=0)  # noqa: SIM115 - held for the whole batch; unbuffered
+    except OSError as exc:
+        raise OutputError(f"cannot write '{path}': {exc.strerror or exc}") from exc
+    try:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.seek(0)
+            holder = handle.read().decode(errors="replace").strip() or "another process"
+            raise OutputError(f"another fishtrack batch ({holder}) is writing into '{out_dir}'; "
+                              f"wait for it to finish, or give another --out") from None
+        except OSError:
+            pass  # no flock on this file system: run unlocked
+        with contextlib.suppress(OSError):  # only a note for the message above (the disk may be full)
+            handle.seek(0)
+            handle.truncate()
+            handle.write(f"pid {os.getpid()}\n".encode())
+        yield
+    finally:
+        with contextlib.suppress(OSError):
+            handle.close()
