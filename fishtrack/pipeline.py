@@ -702,7 +702,9 @@ def run_batch(videos, *, out_dir, workers: int = 1, scheduler=None, manifest=Non
     `force`. Writes ``out_dir/batch.json`` (every trial's status, time and warnings),
     ``out_dir/failures.json`` (failed trials with their one-line errors) and the
     multi-trial ``out_dir/summary.html`` (+ ``summary.csv``). Each trial's warnings are
-    re-issued as ``"trial 'NAME': ..."``. `_analyze` replaces `run_analyze` (tests).
+    re-issued as ``"trial 'NAME': ..."``, each failure (without `progress`, whose status
+    lines show it) as ``"trial 'NAME' failed: ..."``, then one count of the failures.
+    `_analyze` replaces `run_analyze` (tests).
     """
     import warnings
 
@@ -723,6 +725,9 @@ def run_batch(videos, *, out_dir, workers: int = 1, scheduler=None, manifest=Non
         for message in result.warnings:
             warnings.warn(f"trial '{result.name}': {message}")
     failed = [r for r in results if r.status == "failed"]
+    if not progress:  # (on a terminal the status lines said it already)
+        for result in failed:
+            warnings.warn(f"trial '{result.name}' failed: {result.error}")
     write_json({"fishtrack_batch": 1, "trials": [r.to_dict() for r in results]}, out_dir / "batch.json")
     write_json([{"trial": r.name, "video": r.video, "error": r.error} for r in failed], out_dir / "failures.json")
     ok_dirs = [r.trial_dir for r in results if r.status != "failed"]
@@ -737,6 +742,9 @@ def run_batch(videos, *, out_dir, workers: int = 1, scheduler=None, manifest=Non
         except FishtrackError as exc:
             warnings.warn(f"could not write the summary report '{out_dir / 'summary.html'}': {exc}")
             return len(failed) + 1
+    if failed:
+        warnings.warn(f"{len(failed)} of {len(results)} trials failed; they are listed in "
+                      f"'{out_dir / 'failures.json'}' and '{out_dir / 'summary.html'}'")
     return len(failed)
 
 

@@ -163,6 +163,10 @@ def test_bad_videos_fail_alone_with_one_line_each(bad_batch):
     assert failures["text"].startswith(f"'{inputs['text']}' is not a video that OpenCV/FFmpeg can decode")
     assert failures["trunc10"].startswith(f"'{inputs['trunc10']}' ")
     assert re.search(r"one.avi': only 1 consecutive usable frame\(s\) .*expected at least", failures["one"])
+    for name, error in failures.items():                             # and on stderr, one line each
+        assert f"fishtrack: warning: trial '{name}' failed: {error}" in lines
+    assert lines[-1] == (f"fishtrack: warning: 4 of 9 trials failed; they are listed in '{out / 'failures.json'}' "
+                         f"and '{out / 'summary.html'}'")
     summary_csv = pd.read_csv(out / "summary.csv")                 # the multi-trial summary lists the rest
     assert (out / "summary.html").exists() and len(summary_csv) == 5
     html = (out / "summary.html").read_text()
