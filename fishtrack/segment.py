@@ -632,13 +632,14 @@ def _notch(e: int, sm: np.ndarray, turn: np.ndarray, n: int) -> int:
         offs = np.arange(1, w + 1) * sign
         cand = (e + offs) % n
         vals = turn[cand]
+        # every other peak in reach (noise makes small bumps; the lobe is the one with
+        # a real dip before it)
         for q in range(max(1, guard), len(cand) - 1):
             if vals[q] >= vals[q - 1] and vals[q] > vals[q + 1] and vals[q] >= 0.6 * turn[e]:
                 dip_q = int(np.argmin(vals[:q]))
                 dip_val = float(vals[dip_q])
-                if dip_val < 0.75 * min(turn[e], vals[q]) and dip_val < best_val:
+                if dip_val < 0.5 * min(turn[e], vals[q]) and dip_val < best_val:
                     best, best_val = int(cand[dip_q]), dip_val
-                break
     return e if best is None else best
 
 
