@@ -421,7 +421,8 @@ def _add_report(sub):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="fishtrack", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="fishtrack", description="Kinematics of swimming fish and fish-like robots from top-view video.",
+                     epilog="Run `fishtrack COMMAND --help` for the options of one command.")
     parser.add_argument("--version", action="version", version=f"fishtrack {__version__}")
     parser.add_argument("--debug", action="store_true", help="show tracebacks and debug logging")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
