@@ -934,7 +934,13 @@ def measure_midline(blob_mask: np.ndarray, memb: np.ndarray, *, offset=(0, 0), n
         a_ -= 1
     while b_ < len(ws) - 1 and top[b_ + 1]:
         b_ += 1
-    if b_ - a_ >= 3:
+    flat = np.flatnonzero(ws >= 0.95 * ws[im])
+    fa, fb = int(flat[0]), int(flat[-1])
+    if ss[fb] - ss[fa] > 0.15:
+        # a deep body with a long flat top (a sunfish): the widest point is ill-defined
+        # along it; take the middle of the flat stretch, as a person would
+        s_mid = float(0.5 * (ss[fa] + ss[fb]))
+    elif b_ - a_ >= 3:
         # a cubic: the profile is steeper on the head side than on the tail side, and a
         # parabola's vertex would slide toward the flatter side
         coef = np.polyfit(ss[a_:b_ + 1], ws[a_:b_ + 1], 3)
