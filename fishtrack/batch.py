@@ -587,6 +587,8 @@ def run_trials(trials, out_dir, *, workers: int = 1, scheduler: str | None = Non
         raise UsageError(f"--workers must be a whole number >= 1, but got {workers}")
     if timeout_s is not None and (not math.isfinite(timeout_s) or timeout_s < 0):
         raise UsageError(f"--timeout-s must be >= 0 seconds (0: none), but got {timeout_s}")
+    if scheduler and not re.match(r"^[a-z]+://", str(scheduler)):
+        raise UsageError(f"--scheduler expected an address such as tcp://HOST:8786, but got {scheduler!r}")
     out_dir = Path(out_dir)
     try:
         out_dir.mkdir(parents=True, exist_ok=True)

@@ -355,6 +355,21 @@ def test_a_second_batch_into_the_same_folder_is_refused(tmp_path, videos):
     assert batch.run_trials(batch.plan_trials(videos[:1]), out, analyze=frames_analyze)[0].status == "done"
 
 
+@pytest.mark.parametrize("argv, message", [
+    ([], "batch needs VIDEO files, or a --manifest listing them"),
+    (["x.avi", "--workers", "0"], "--workers must be a whole number >= 1, but got 0"),
+    (["x.avi", "--timeout-s", "-5"], "--timeout-s must be >= 0 seconds (0: none), but got -5.0"),
+    (["x.avi", "--scheduler", "head-node:8786"],
+     "--scheduler expected an address such as tcp://HOST:8786, but got 'head-node:8786'"),
+])
+def test_bad_batch_usage_is_one_line_exit_2(tmp_path, capsys, argv, message):
+    from fishtrack.cli import main
+
+    assert main(["batch", *argv, "--out", str(tmp_path / "out")]) == 2
+    assert capsys.readouterr().err == f"fishtrack batch: error: {message}\n"
+    assert not (tmp_path / "out").exists()
+
+
 def test_bad_workers_and_timeout_options():
     with pytest.raises(UsageError, match=r"--workers must be a whole number >= 1, but got 0"):
         batch.run_trials([], "unused", workers=0)
