@@ -9,7 +9,7 @@ in this process (the same code path, minus the interpreter start-up).
 Real mechanisms where they exist: files are really truncated and corrupted on disk and
 decoded by FFmpeg; "no permission" runs the command as root *without* the capabilities
 that let root ignore file modes (``setpriv --bounding-set=-dac_override,-dac_read_search``);
-"no room" mounts a real 64 KiB tmpfs. Each of these skips when the machine refuses it.
+"no room" mounts a real 2 MiB tmpfs and fills it. Each of these skips when the machine refuses it.
 """
 from __future__ import annotations
 
