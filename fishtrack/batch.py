@@ -24,8 +24,9 @@ Every trial has a deadline (``timeout_s``): in a pool worker a ``SIGALRM`` timer
 deadline is an asynchronous exception raised in that thread. Pool workers run under an
 address-space limit (``memory_limit_mb``, `resource.RLIMIT_AS`) so a pathological file
 fails its own trial with ``MemoryError`` instead of swapping the machine. A worker that
-dies (crash, kill, watchdog) fails only the trial that killed it: the trials that were
-in flight beside it are rerun one by one in fresh processes to find the culprit.
+dies (crash, kill, watchdog) fails only the trial that killed it: a trial stopped by the
+watchdog is recognised by its idle ``.partial`` folder and fails at once; the other
+trials that were in flight are rerun one by one in fresh processes to find the culprit.
 """
 from __future__ import annotations
 
@@ -463,6 +464,23 @@ def _died(trial: Trial) -> TrialResult:
     )
 
 
+def _stuck(trial: Trial, timeout_s: float) -> TrialResult:
+    return TrialResult(
+        name=trial.name, video=trial.video, status="failed",
+        error=(f"'{trial.video}': gave up after {float(timeout_s):g} s (the per-trial timeout, --timeout-s); "
+               f"it was stuck inside the decoder, so its worker process was stopped; the file may be damaged"),
+    )
+
+
+def _idle_s(folder: Path) -> float:
+    """Seconds since anything in `folder` last changed (inf when it does not exist)."""
+    try:
+        newest = max([folder.stat().st_mtime] + [p.stat().st_mtime for p in folder.rglob("*")])
+    except OSError:
+        return math.inf
+    return time.time() - newest
+
+
 @contextlib.contextmanager
 def _pool(ctx, n, memory_limit_mb):
     """A process pool that, when the batch is interrupted (Ctrl-C) or fails, stops at once:
@@ -496,9 +514,16 @@ def _run_local(trials, out_dir, *, workers, timeout_s, memory_limit_mb, analyze,
                 on_result(future.result())
             except BrokenProcessPool:
                 suspects.append(trial)
-    # A worker died: every trial still in that pool was lost with it. Rerun them one at a
-    # time, each in a fresh process, so only the trial that kills its worker fails.
+    # A worker died: every trial still in that pool was lost with it. A trial whose
+    # .partial folder has been idle longer than the deadline was the one stuck in C code
+    # (the watchdog stopped it): it fails now, without a second wait. The others are rerun
+    # one at a time, each in a fresh process, so only a trial that kills its worker fails.
     for trial in suspects:
+        partial = Path(out_dir) / f".{trial.name}.partial"
+        if timeout_s and partial.exists() and _idle_s(partial) >= timeout_s:
+            remove_tree(partial)
+            on_result(_stuck(trial, timeout_s))
+            continue
         with _pool(ctx, 1, memory_limit_mb) as executor:
             future = executor.submit(run_trial, trial, str(out_dir), **kwargs)
             try:

@@ -70,10 +70,13 @@ def hungry_analyze(video, **kwargs):
     frames_analyze(video, **kwargs)
 
 
-def stuck_in_c_analyze(video, **kwargs):
-    """Blocks SIGALRM then sleeps: only the hard (faulthandler) watchdog can end it."""
-    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGALRM})
-    time.sleep(600)
+def stuck_in_stuck_only(video, **kwargs):
+    """For a video named stuck*: blocks SIGALRM then sleeps, so only the hard (faulthandler)
+    watchdog can end it, as for a decoder that never returns from C code."""
+    if Path(video).name.startswith("stuck"):
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGALRM})
+        time.sleep(600)
+    frames_analyze(video, **kwargs)
 
 
 def _make_video(path, n_frames=12, value=100, size=(64, 48)):
@@ -280,9 +283,15 @@ def test_a_hanging_trial_hits_its_deadline_and_the_rest_finish(tmp_path, videos)
 def test_the_hard_watchdog_kills_a_worker_stuck_past_its_deadline(tmp_path, videos, monkeypatch):
     # SIGALRM is blocked, as in a C call that never returns to Python: only faulthandler's
     # watchdog thread can end it. The grace is shortened through the worker's arguments.
-    results = batch.run_trials(batch.plan_trials([videos[0]]), tmp_path / "out", timeout_s=0.5,
-                               analyze=stuck_in_c_analyze, hard_grace_s=0.5)
-    assert results[0].status == "failed" and "worker process died" in results[0].error
+    stuck = tmp_path / "stuck.avi"
+    stuck.write_bytes(videos[0].read_bytes())
+    results = batch.run_trials(batch.plan_trials([stuck, videos[1]]), tmp_path / "out", workers=1, timeout_s=0.5,
+                               analyze=stuck_in_stuck_only, hard_grace_s=0.5)
+    assert results[0].status == "failed"
+    assert results[0].error == (f"'{stuck}': gave up after 0.5 s (the per-trial timeout, --timeout-s); it was "
+                                "stuck inside the decoder, so its worker process was stopped; the file may be damaged")
+    assert results[1].status == "done"                               # the trial queued behind it is unharmed
+    assert not list((tmp_path / "out").glob(".*partial"))
 
 
 def test_the_memory_limit_fails_only_the_trial_that_exceeds_it(tmp_path, videos):
