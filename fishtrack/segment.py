@@ -92,8 +92,11 @@ def _as_float_stack(samples) -> tuple[np.ndarray, bool]:
     if arr.ndim != 4:
         raise ValueError(f"Expected samples of shape (K, H, W[, C]), but got {arr.shape}")
     if arr.shape[-1] == 3:
+        # colour when the channels differ systematically, not where noise or JPEG chroma
+        # artefacts make single pixels differ
         sub = arr[:, ::4, ::4].astype(np.int16)
-        is_color = bool(np.abs(sub[..., 0] - sub[..., 1]).max() > 8 or np.abs(sub[..., 1] - sub[..., 2]).max() > 8)
+        chroma = 0.5 * (np.abs(sub[..., 0] - sub[..., 1]) + np.abs(sub[..., 1] - sub[..., 2]))
+        is_color = bool(chroma.mean() > 3.0 or np.percentile(chroma, 95) > 12.0)
         if not is_color:
             arr = arr[..., 1:2]  # grey stored as RGB: one channel is enough
     else:

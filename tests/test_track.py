@@ -285,3 +285,61 @@ def test_single_channel_and_16_bit_frames(kind):
     et = np.hypot(*(pts[["tail_x_px", "tail_y_px"]].to_numpy() - np.array(tails)).T)
     assert np.isfinite(eh).all()
     assert np.median(eh) < 1.5 and np.median(et) < 1.5
+
+
+def _moving_fish_frames(n, draw_extra, size=(120, 220), bg=205, fish=(45, 45, 45), noise=0.0, seed=0):
+    rng = np.random.default_rng(seed)
+    frames, truth = [], []
+    for t in range(n):
+        img = np.full(size + (3,), bg, np.uint8)
+        head, tail = np.array([120 + 1.5 * t, 60.0]), np.array([70 + 1.5 * t, 60.0])
+        _draw_fish(img, head, tail, 14, fish)
+        tip = draw_extra(img, head, tail)
+        if noise:
+            img = np.clip(img + rng.normal(0, noise, img.shape), 0, 255).astype(np.uint8)
+        frames.append((t, img))
+        truth.append((head, tip if tip is not None else tail))
+    return frames, np.array([h for h, _ in truth]), np.array([tl for _, tl in truth])
+
+
+@pytest.mark.xfail(strict=True, reason="known failure (README): the faint fold is kept in the mask in the first "
+                   "frames only; they are then rejected by the length-consistency filter, and later frames "
+                   "do not follow the fold")
+def test_faint_thin_tail_beyond_the_mask_is_followed():
+    """A larva-like fin fold: a 2 px wide, faint (contrast 25 of 160) extension of the tail."""
+    import cv2
+
+    def fold(img, head, tail):
+        end = tail - np.array([30.0, 0.0])
+        cv2.line(img, (int(tail[0] * 16), int(tail[1] * 16)), (int(end[0] * 16), int(end[1] * 16)),
+                 (180, 180, 180), 2, cv2.LINE_AA, shift=4)
+        return end
+
+    frames, heads, tips = _moving_fish_frames(40, fold, noise=2.0)
+    pts = detect_points(frames, fps=25.0)
+    et = np.hypot(*(pts[["tail_x_px", "tail_y_px"]].to_numpy() - tips).T)
+    eh = np.hypot(*(pts[["head_x_px", "head_y_px"]].to_numpy() - heads).T)
+    assert np.isfinite(et).all()
+    assert np.median(et) < 2.5  # without the follower the tail stops ~30 px short
+    assert np.median(eh) < 1.0
+
+
+def test_pectoral_fin_is_not_taken_for_an_end():
+    """A semi-transparent fin (a third of the body's contrast, a fifth of its length) sticking
+    out sideways from the front half, as a sunfish's pectoral."""
+    import cv2
+
+    def pectoral(img, head, tail):
+        base = head + 0.3 * (tail - head)
+        poly = np.array([base + [-3, 5], base + [3, 5], base + [-5, 16]]) * 16
+        overlay = img.copy()
+        cv2.fillPoly(overlay, [poly.astype(np.int32)], (155, 155, 155), lineType=cv2.LINE_AA, shift=4)
+        img[:] = overlay
+        return None
+
+    frames, heads, tails = _moving_fish_frames(40, pectoral)
+    pts = detect_points(frames, fps=25.0)
+    eh = np.hypot(*(pts[["head_x_px", "head_y_px"]].to_numpy() - heads).T)
+    et = np.hypot(*(pts[["tail_x_px", "tail_y_px"]].to_numpy() - tails).T)
+    assert np.isfinite(eh).all()
+    assert np.max(eh) < 3.0 and np.max(et) < 3.0
