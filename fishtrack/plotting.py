@@ -66,7 +66,7 @@ def _new_figure(figsize=FIGSIZE_IN) -> Figure:
 def _legend_outside(ax, **kwargs):
     """Legend in a row below the axes, so it never hides data (constrained layout makes room)."""
     n = len(ax.get_legend_handles_labels()[0])
-    return ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.16), ncols=max(1, min(n, 3)),
+    return ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.16), ncols=n if n <= 4 else 3,
                      frameon=False, **kwargs)
 
 
