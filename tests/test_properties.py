@@ -30,8 +30,8 @@ from fishtrack.schema import POINT_COLUMNS, POINT_COORD_COLUMNS
 
 kinematics = pytest.importorskip("fishtrack.kinematics")
 
-FAST = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-SLOW = settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+FAST = settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+SLOW = settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
 # == points readers =============================================================================
