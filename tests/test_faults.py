@@ -518,3 +518,29 @@ def test_no_room_to_write_keeps_the_previous_results(trackable, bad_batch, tiny_
     assert any("No space left on device" in line for line in lines), lines
     assert _files(out / "good") == before
     assert not [p for p in out.iterdir() if p.name.startswith(".") and p.name != ".fishtrack-batch.lock"]
+
+
+# == the same table and settings faults, in a real separate process ========================================
+_MODEL_TOML_CASES = ["mass = 0.34\n", 'mass_kg = "340 g"\n', "mass_kg = -1.0\n", "mass_kg = \n"]
+
+
+def test_bad_tables_and_settings_in_a_real_process(good_points, tmp_path):
+    """Every bad points CSV and model TOML above, run by one ``python`` process through the
+    CLI's `main` (real stderr, real exit codes): exit 1 and one error line naming the file."""
+    cases, files = [], []
+    for name, (text, _pattern) in _points_variants(good_points).items():
+        path = tmp_path / f"{name}.csv"
+        path.write_text(text)
+        files.append(path)
+        cases.append(["analyze", "--points", path, "--fps", "30", "--out", tmp_path / f"o_{name}", "--no-report"])
+    for i, text in enumerate(_MODEL_TOML_CASES):
+        path = tmp_path / f"model{i}.toml"
+        path.write_text(text)
+        files.append(path)
+        cases.append(["simulate", "--out", tmp_path / f"sim{i}.csv", "--params", path, "--duration", "1"])
+    results = _run_cases(cases, prefix=())
+    assert len(results) == len(cases)
+    for (code, lines), argv, path in zip(results, cases, files):
+        assert code == 1, (argv, lines)
+        assert f"'{path}'" in one_error(lines, argv[0])
+    assert not list(tmp_path.glob("o_*")) and not list(tmp_path.glob("sim*.csv"))
