@@ -44,6 +44,9 @@ def main():
     summary = read_json(trial / "summary.json")
     with open_video(video) as v:
         info = v.info(exact=False)
+    from fishtrack.compare import compare_with_model
+
+    comparison = compare_with_model(kinematics, bias=1.0)  # not timed: the report's model figures need it
     assert len(kinematics) == 300, len(kinematics)
 
     variants = {
@@ -59,7 +62,8 @@ def main():
         for _ in range(args.repeat):
             t0, c0 = time.perf_counter(), time.process_time()
             report.write_trial_report(work / "out", points=points, kinematics=kinematics, summary=summary,
-                                      config=summary.get("config", {}), video_info=info, **kwargs)
+                                      config=summary.get("config", {}), video_info=info, comparison=comparison,
+                                      **kwargs)
             best = min(best, time.perf_counter() - t0)
             best_cpu = min(best_cpu, time.process_time() - c0)
         times[name] = best, best_cpu
@@ -69,8 +73,8 @@ def main():
     print(f"  {'variant':38s} {'wall':>8s} {'CPU':>8s}   CPU ratio")
     for name, (t, c) in times.items():
         print(f"  {name:38s} {t:6.2f} s {c:6.2f} s   x{c / base_cpu:.2f}")
-    size = sum(p.stat().st_size for p in (work / "out" / "figures").glob("*.png"))
-    print(f"  PNG figures: {size / 1e6:.1f} MB in total")
+    pngs = list((work / "out" / "figures").glob("*.png"))
+    print(f"  {len(pngs)} PNG figures: {sum(p.stat().st_size for p in pngs) / 1e6:.1f} MB in total")
 
 
 if __name__ == "__main__":
