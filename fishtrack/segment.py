@@ -142,6 +142,67 @@ def _static_object(median_gray: np.ndarray, polarity_hint: int | None, min_elong
     return best[0], best[1]
 
 
+def _colour_ghost_removal(stack: np.ndarray, med: np.ndarray, noise: float):
+    """Remove a fish that the per-pixel median of colour samples contains.
+
+    A fish that rests, or starts from rest, covers the same pixels in most samples, so
+    the median there is the fish. The grey-video rule (take the second brightest sample
+    for a dark fish) generalises to colour along the fish's own colour direction: the
+    fish colour is learned from the sample pixels that differ strongly from the median
+    and lie farther from the typical background colour than the median does; each
+    pixel's "fishness" is the projection of its colour on (fish - background colour);
+    where the median is much fishier than the second least fishy sample, that sample is
+    the background.
+
+    Parameters
+    ----------
+    stack : ndarray of shape (K, H, W, 3), float32
+    med : ndarray of shape (H, W, 3), float32
+        Per-pixel median of `stack`.
+    noise : float
+        Camera noise, levels.
+
+    Returns
+    -------
+    (background (H, W, 3) float32, fish_free (K, H, W) bool or None, ghost_found bool)
+        `fish_free` marks the samples that show the background (not the fish) at each
+        pixel; None when no fish colour could be learned.
+    """
+    w_col = np.median(med.reshape(-1, 3), axis=0)
+    dev = np.sqrt(((stack - med[None]) ** 2).sum(axis=-1) / 3.0)
+    strong = dev > max(8.0 * noise, 15.0)
+    if strong.sum() < 50:
+        return med, None, False
+    d_s = np.sqrt(((stack - w_col) ** 2).sum(axis=-1))
+    d_m = np.sqrt(((med - w_col) ** 2).sum(axis=-1))
+    fishy = strong & (d_s > d_m[None])
+    if fishy.sum() < 50:
+        return med, None, False
+    c_fish = np.median(stack[fishy], axis=0)
+    f_vec = c_fish - w_col
+    f_norm = float(np.hypot.reduce(f_vec))
+    if f_norm < max(8.0 * noise, 15.0):
+        return med, None, False
+    f_dir = (f_vec / f_norm).astype(np.float32)
+    fish_s = stack @ f_dir  # (K, H, W)
+    k = stack.shape[0]
+    order = np.argpartition(fish_s, 1, axis=0)[1]  # the second least fishy sample
+    q = np.take_along_axis(stack, order[None, ..., None], axis=0)[0]
+    thr = max(0.3 * f_norm, 6.0 * noise)
+    gap = (med - q) @ f_dir
+    ghost = (gap > thr).astype(np.uint8)
+    found = False
+    if ghost.any():
+        ghost = cv2.morphologyEx(ghost, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+        ghost = cv2.dilate(ghost, np.ones((5, 5), np.uint8))
+        if ghost.any():
+            found = True
+            med = np.where(ghost[..., None] > 0, q, med).astype(np.float32)
+    fish_free = (fish_s - (med @ f_dir)[None]) < thr
+    del k
+    return med, fish_free, found
+
+
 def _appearance_polarity(grays: np.ndarray, noise: float) -> tuple[int, float]:
     """-1 when compact objects darker than their surroundings dominate, +1 when brighter.
 
@@ -276,6 +337,11 @@ def estimate_background(samples, *, inpaint_static=True, register=True) -> Backg
             if ghost.any():
                 med = np.where(ghost[..., None] > 0, q, med).astype(np.float32)
                 method = "median+percentile"
+    fish_free = None  # colour: which samples show the background at each pixel
+    if k >= 5 and is_color:
+        med, fish_free, ghosted = _colour_ghost_removal(stack, med, noise)
+        if ghosted:
+            method = "median+percentile"
     if inpaint_static:
         obj, obj_pol = _static_object(_gray(med), polarity)
         if obj is not None:
@@ -333,11 +399,24 @@ def estimate_background(samples, *, inpaint_static=True, register=True) -> Backg
         chroma = stack - alpha[..., None] * med[None]
         c_dev = np.sqrt((chroma * chroma).sum(axis=-1))
         l_dev = np.abs(alpha - 1.0) * np.sqrt(bb)[None]
-        sc = float(np.median(c_dev)) + 0.5
-        sl = float(np.median(l_dev)) + 0.5
+        if fish_free is not None:
+            # the fish passing over a pixel is not a fluctuation of the background
+            c_dev = np.where(fish_free, c_dev, np.nan)
+            l_dev = np.where(fish_free, l_dev, np.nan)
+        sc = float(np.nanmedian(c_dev)) + 0.5
+        sl = float(np.nanmedian(l_dev)) + 0.5
         luma_weight = float(np.clip(sc / sl, 0.2, 1.0))
         d_all = np.sqrt((c_dev ** 2 + luma_weight ** 2 * l_dev ** 2) / 3.0)
-        mad = (np.median(d_all, axis=0) * 1.4826 / 1.18).astype(np.float32)
+        if fish_free is not None:
+            with np.errstate(all="ignore"):
+                import warnings
+
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", RuntimeWarning)
+                    mad_c = np.nanmedian(d_all, axis=0)
+            mad = (np.where(np.isfinite(mad_c), mad_c, 0.0) * 1.4826 / 1.18).astype(np.float32)
+        else:
+            mad = (np.median(d_all, axis=0) * 1.4826 / 1.18).astype(np.float32)
         noise = float(max(noise * min(1.0, luma_weight * 1.5), np.median(mad), 0.75))
     # smooth the spread map (30 samples give a noisy per-pixel estimate) and only
     # down-weight clearly fluctuating background (ripples, caustics, flicker)
