@@ -252,7 +252,8 @@ class _Tracker:
         cv2.accumulateWeighted(f, dst, float(c.background_update_rate), mask=learn)
 
 
-def resolve_head_tail(end_a, end_b, centre, evidence, length, *, flip_cost=40.0, motion_weight=1.0):
+def resolve_head_tail(end_a, end_b, centre, evidence, length, *, flip_cost=40.0, motion_weight=1.0,
+                      hard_margin=0.5):
     """Consistent head-tail labelling for a whole clip.
 
     Parameters
@@ -267,7 +268,13 @@ def resolve_head_tail(end_a, end_b, centre, evidence, length, *, flip_cost=40.0,
         Body length per frame, px.
     flip_cost : float
         Cost (nats) of changing identity between consecutive frames whose ends match
-        unambiguously.
+        only just (``margin`` up to `hard_margin`; scaled down with the margin).
+    hard_margin : float
+        Where the end matching between frames at most 3 apart is unambiguous (the
+        crossed pairing is longer than the direct one by more than this many body
+        lengths), identity cannot change at all: a swap between such frames is
+        impossible, so only frames where the matching is ambiguous (C-starts, fast
+        moves, gaps) can separate stretches with different labels.
 
     Returns
     -------
@@ -299,9 +306,16 @@ def resolve_head_tail(end_a, end_b, centre, evidence, length, *, flip_cost=40.0,
             ev[t] = -ev[t]
             swapped[t] = True
             same, cross = cross, same
-        margin = (cross - same) / L  # ~4 when the fish barely moved, 0 when ambiguous
+        margin = (cross - same) / L  # ~2 when the fish barely moved, 0 when ambiguous
         gap = t - p
-        trans[k] = flip_cost * float(np.clip(margin / 1.0, 0.02, 1.0)) / (1.0 + 0.2 * (gap - 1))
+        if margin > hard_margin and gap <= 3:
+            # the ends moved much less than the body is long: a swap here is physically
+            # impossible, whatever the per-frame evidence says. A finite cost would let a
+            # stretch of consistently misleading frames (per-frame evidence is strongly
+            # correlated in time, not independent) buy a flip in the middle of the clip.
+            trans[k] = np.inf
+        else:
+            trans[k] = flip_cost * float(np.clip(margin / 1.0, 0.02, 1.0)) / (1.0 + 0.2 * (gap - 1))
     # 2. per-frame log-odds that A is the head
     lo_shape = np.clip(ev / 0.15, -3.0, 3.0)
     c = np.asarray(centre, float)
