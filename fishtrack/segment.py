@@ -859,7 +859,7 @@ def _end_tips(memb, pts, reach, contour, length, floor=0.1, ridge_memb=None, rid
     station at 5 % of the length and within 5 % of the length of the farthest one give
     the edge's lateral extent, and the ray runs through its middle (the notch of a forked
     fin, the centre of a truncate one, the point of a pointed one). The axis tip extends
-    the body axis from 12-30 % of the length (a blunt snout, whose outline end is
+    the body axis from 4-25 % of the length (a blunt snout, whose outline end is
     ill-defined).
     """
     m = len(pts) - 1
@@ -885,11 +885,16 @@ def _end_tips(memb, pts, reach, contour, length, floor=0.1, ridge_memb=None, rid
     if ridge_memb is not None:
         tip = _follow_ridge(ridge_memb, tip, d, ridge_floor, 0.5 * length)
     # body axis near this end: a quadratic in arc length through the stations at
-    # 10-40 %, extrapolated to the end (follows a bent body; ignores the end stations,
+    # 4-25 %, extrapolated to the end (follows a bent body; ignores the end stations,
     # which lean toward wherever the outline's own end happened to be)
     seg = np.hypot(*np.diff(pts, axis=0).T)
     s_ = np.concatenate([[0.0], np.cumsum(seg)])
-    q0, q1 = max(1, int(round(0.10 * m))), max(3, int(round(0.40 * m)))
+    # Stations at 4-25 %: over 10-40 % the body already bends with the wave, and the
+    # fitted axis pulled the tip toward the body's mean axis (straight.avi: a 0.4 px
+    # lateral error at the tail-beat frequency, head amplitude -6 %, head-tail phase
+    # -11 degrees); a straight line over the front instead misses a body bent along an
+    # arc. The stations there are chord centres, accurate to the end of the head.
+    q0, q1 = max(1, int(round(0.04 * m))), max(3, int(round(0.25 * m)))
     if q1 - q0 >= 3:
         coef = np.polyfit(s_[q0:q1 + 1], pts[q0:q1 + 1], 2)  # (3, 2): x and y at once
         s_start = s_[q0]
