@@ -117,21 +117,28 @@ def write_csv(df: pd.DataFrame, path, *, float_format: str = "%.6f") -> Path:
     return write_text(df.to_csv(index=False, float_format=float_format, na_rep=""), path)
 
 
-def _read_csv_raw(path) -> pd.DataFrame:
+def read_csv_file(path, *, what: str = "CSV", **read_kwargs) -> pd.DataFrame:
+    """`pandas.read_csv` with one-line errors naming the file (`what` names the kind)."""
     path = Path(path)
     if path.is_dir():
-        raise PointsError(f"'{path}' is a directory; expected a points CSV file")
+        raise PointsError(f"'{path}' is a directory; expected a {what} file")
     try:
-        return pd.read_csv(path, dtype=str, keep_default_na=False, skipinitialspace=True)
+        return pd.read_csv(path, **read_kwargs)
     except FileNotFoundError:
         raise PointsError(f"no such file: '{path}'") from None
     except PermissionError:
         raise PointsError(f"cannot read '{path}': permission denied") from None
     except pd.errors.EmptyDataError:
-        raise PointsError(f"'{path}' is empty; expected a CSV with a header row") from None
+        raise PointsError(f"'{path}' is empty; expected a {what} with a header row") from None
     except (pd.errors.ParserError, UnicodeDecodeError) as exc:
         msg = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
         raise PointsError(f"'{path}' is not a readable CSV: {msg}") from None
+
+
+def _read_csv_raw(path) -> pd.DataFrame:
+    if Path(path).is_dir():
+        raise PointsError(f"'{path}' is a directory; expected a points CSV file")
+    return read_csv_file(path, dtype=str, keep_default_na=False, skipinitialspace=True)
 
 
 def _to_numeric(df: pd.DataFrame, column: str, path) -> np.ndarray:

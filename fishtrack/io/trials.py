@@ -6,7 +6,7 @@ from pathlib import Path
 import pandas as pd
 
 from fishtrack.errors import PointsError
-from fishtrack.io.tables import read_json
+from fishtrack.io.tables import read_csv_file, read_json
 
 #: Files of a trial folder that a report links to, when present.
 TRIAL_DATA_FILES = ("points.csv", "kinematics.csv", "summary.json", "legacy.json", "points_dlc.csv")
@@ -19,17 +19,7 @@ def read_kinematics_csv(path) -> pd.DataFrame:
     ``time_s`` column.
     """
     path = Path(path)
-    try:
-        df = pd.read_csv(path)
-    except FileNotFoundError:
-        raise PointsError(f"no such file: '{path}'") from None
-    except PermissionError:
-        raise PointsError(f"cannot read '{path}': permission denied") from None
-    except pd.errors.EmptyDataError:
-        raise PointsError(f"'{path}' is empty; expected a kinematics CSV with a header row") from None
-    except (pd.errors.ParserError, UnicodeDecodeError) as exc:
-        msg = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
-        raise PointsError(f"'{path}' is not a readable CSV: {msg}") from None
+    df = read_csv_file(path, what="kinematics CSV")
     if "time_s" not in df.columns:
         raise PointsError(f"'{path}' lacks column 'time_s'; expected a kinematics CSV "
                           f"(columns frame,time_s,...), but got columns {list(df.columns)[:6]}")
