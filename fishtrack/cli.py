@@ -237,7 +237,7 @@ def _cmd_analyze(args):
         calibration=_calibration(args), bias=args.bias, h1_m=args.h1, h2_m=args.h2,
         params_path=args.params, make_report=not args.no_report, self_contained=args.self_contained,
         smoothing=args.smoothing, lateral_method=args.lateral, bodypart_map=args.map,
-        trial_name=args.trial_name, progress=_progress(),
+        trial_name=args.trial_name, progress=_progress(), heading_ref_deg=args.heading_ref,
     )
 
 
@@ -256,6 +256,9 @@ def _add_analyze(sub):
     g.add_argument("--h1", type=float, default=None, help="tail deflection H1, m (instead of --bias)")
     g.add_argument("--h2", type=float, default=None, help="tail deflection H2, m (instead of --bias)")
     g.add_argument("--params", default=None, help="model parameters TOML (default: the thesis's Appendix A)")
+    g.add_argument("--heading-ref", type=float, default=None, metavar="DEG",
+                   help="reference heading of a closed-loop trial, deg (world, CCW from +x): "
+                        "adds the heading error to summary.json and the heading-vs-reference figure")
     g = p.add_argument_group("analysis")
     g.add_argument("--smoothing", default="auto", choices=("auto", "poly4", "butter", "spline"),
                    help="trajectory smoothing (default auto: poly4 for short clips, butter for long)")

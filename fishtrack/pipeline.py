@@ -415,11 +415,28 @@ def _analyze_model_params(params_path):
     return read_model_params(params_path)
 
 
+def _heading_error_summary(kinematics, heading_ref_deg: float) -> dict:
+    """Wrapped heading error against a reference (Eq. 3.1, the short way round), in degrees."""
+    import numpy as np
+
+    heading = kinematics["heading_rad"].to_numpy(float)
+    error_rad = np.angle(np.exp(1j * (heading - np.radians(heading_ref_deg))))
+    error_rad = error_rad[np.isfinite(error_rad)]
+    if error_rad.size == 0:
+        return {"heading_ref_deg": heading_ref_deg, "heading_error_rms_deg": float("nan"),
+                "heading_error_final_deg": float("nan")}
+    last_quarter = error_rad[-max(1, error_rad.size // 4):]
+    return {"heading_ref_deg": heading_ref_deg,
+            "heading_error_rms_deg": float(np.degrees(np.sqrt(np.mean(error_rad ** 2)))),
+            "heading_error_final_deg": float(np.degrees(np.mean(last_quarter)))}
+
+
 def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionConfig = SelectionConfig(),
                 calibration: CalibrationConfig = CalibrationConfig(), bias=None, h1_m=None, h2_m=None,
                 params_path=None, make_report: bool = True, self_contained: bool = False,
                 smoothing: str = "auto", lateral_method: str = "path", bodypart_map=None,
-                trial_name=None, progress: bool = False, kinematics_config=None) -> Path:
+                trial_name=None, progress: bool = False, kinematics_config=None,
+                heading_ref_deg=None) -> Path:
     """Points -> calibration -> kinematics (+ legacy numbers, model comparison) -> files + report.
 
     Points come from `points_path` (fishtrack points.csv or a single-animal DeepLabCut
@@ -432,6 +449,12 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
     ``legacy.json``, ``legacy_data.txt`` (the 2007 script's data file, 8 columns),
     ``points_dlc.csv`` (DeepLabCut layout) and, unless ``make_report=False``,
     ``report.html`` with ``figures/``. Returns `out_dir`.
+
+    ``heading_ref_deg`` (a closed-loop trial's reference heading, world degrees CCW from
+    +x) adds ``heading_ref_deg``, ``heading_error_rms_deg`` and
+    ``heading_error_final_deg`` (the wrapped error, Eq. 3.1, RMS over the trial and mean
+    over its last quarter; heading minus reference, + = left of it) to the summary, and
+    the heading-vs-reference figure.
     """
     import math
     import warnings
@@ -536,8 +559,11 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
         "model": {"bias": bias, "h1_m": h1_m, "h2_m": h2_m,
                   "params_path": str(params_path) if params_path is not None else None},
         "make_report": make_report,
+        "heading_ref_deg": heading_ref_deg,
     }
     summary = {key: kin_summary.get(key, math.nan) for key in SUMMARY_KEYS}
+    if heading_ref_deg is not None:
+        summary.update(_heading_error_summary(kin_df, float(heading_ref_deg)))
     summary["px_per_m"] = cal.px_per_m
     summary.update({k: v for k, v in kin_summary.items() if k not in summary})
     summary.update(model_summary)
