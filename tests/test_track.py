@@ -6,6 +6,8 @@ README states, with a margin for these short, small clips.
 """
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -341,3 +343,39 @@ def test_pectoral_fin_is_not_taken_for_an_end():
     et = np.hypot(*(pts[["tail_x_px", "tail_y_px"]].to_numpy() - tails).T)
     assert np.isfinite(eh).all()
     assert np.max(eh) < 3.0 and np.max(et) < 3.0
+
+
+def test_resolve_head_tail_misleading_stretch_cannot_buy_a_flip_mid_clip():
+    """A fish starting from rest whose shape evidence is wrong for 100 frames, right for
+    the last 60: the ends always match unambiguously, so the labelling is one and the
+    same for the whole clip (which way is the evidence's business), never a flip."""
+    n = 160
+    t = np.arange(n)
+    a = np.column_stack([100.0 + 0.02 * t, np.full(n, 50.0)])  # nearly at rest
+    b = a - [40.0, 0.0]
+    evidence = np.where(t < 100, -0.5, 0.5)
+    head_is_a = resolve_head_tail(a, b, 0.5 * (a + b), evidence, np.full(n, 40.0))
+    assert head_is_a.all() or (~head_is_a).all()
+
+
+SAMPLES = Path(__file__).parent.parent / "sample_videos"
+
+
+@pytest.mark.parametrize("name, mid_bound_px", [("colour_robot", 1.2), ("straight", 1.0), ("arc", 1.0)])
+def test_committed_sample_videos(name, mid_bound_px):
+    """The committed samples against their synth truth. colour_robot.avi: a red robot
+    starting from rest on a rippling blue tank (the fish is in the per-pixel median of
+    the background samples; caustics). Its widest section sits on a flat, noisy width
+    profile: the mid median reached is 1.1 px, hence the 1.2 px bound there."""
+    truth = pd.read_csv(SAMPLES / f"{name}.truth.csv")
+    pts = pipeline.track_points(SAMPLES / f"{name}.avi", selection=SelectionConfig())
+    m, inview, err, swap = _errors(pts, truth)
+    found = np.isfinite(m.head_x_px.to_numpy())
+    ok = inview & found
+    assert found[inview].mean() >= 0.99
+    assert not swap[found].any()
+    assert np.median(err["head"][ok]) <= 1.0
+    assert np.median(err["mid"][ok]) <= mid_bound_px
+    assert np.median(err["tail"][ok]) <= 1.0
+    rel = np.nanmedian(m.width_px[ok]) / np.nanmedian(m.width_px_t[ok]) - 1.0
+    assert abs(rel) <= 0.02
