@@ -894,14 +894,22 @@ def _end_tips(memb, pts, reach, contour, length, floor=0.1, ridge_memb=None, rid
     # lateral error at the tail-beat frequency, head amplitude -6 %, head-tail phase
     # -11 degrees); a straight line over the front instead misses a body bent along an
     # arc. The stations there are chord centres, accurate to the end of the head.
-    q0, q1 = max(1, int(round(0.04 * m))), max(3, int(round(0.25 * m)))
-    if q1 - q0 >= 3:
+    def axis_fit(f0, f1):
+        q0, q1 = max(1, int(round(f0 * m))), max(3, int(round(f1 * m)))
+        if q1 - q0 < 3:
+            return None
         coef = np.polyfit(s_[q0:q1 + 1], pts[q0:q1 + 1], 2)  # (3, 2): x and y at once
-        s_start = s_[q0]
-        p_start = coef[0] * s_start ** 2 + coef[1] * s_start + coef[2]
-        p_end = coef[2].copy()
-        e = p_end - p_start
-        start_h = p_start
+        p_start = coef[0] * s_[q0] ** 2 + coef[1] * s_[q0] + coef[2]
+        e_ = coef[2] - p_start
+        return p_start, e_ / max(np.hypot(*e_), 1e-9)
+
+    front, body = axis_fit(0.04, 0.25), axis_fit(0.10, 0.40)
+    if front is not None and body is not None and float(front[1] @ body[1]) < np.cos(np.radians(20.0)):
+        # the front stations are not a rigid head (a larva's eyes can curl the
+        # midline's first stations back on themselves): the longer fit
+        front = body
+    if front is not None:
+        start_h, e = front
     else:
         e = pts[j1] - pts[j2]
         start_h = pts[j1]
