@@ -401,20 +401,20 @@ def estimate_background(samples, *, inpaint_static=True, register=True) -> Backg
         l_dev = np.abs(alpha - 1.0) * np.sqrt(bb)[None]
         if fish_free is not None:
             # the fish passing over a pixel is not a fluctuation of the background
-            c_dev = np.where(fish_free, c_dev, np.nan)
-            l_dev = np.where(fish_free, l_dev, np.nan)
-        sc = float(np.nanmedian(c_dev)) + 0.5
-        sl = float(np.nanmedian(l_dev)) + 0.5
+            sc = float(np.median(c_dev[fish_free])) + 0.5
+            sl = float(np.median(l_dev[fish_free])) + 0.5
+        else:
+            sc = float(np.median(c_dev)) + 0.5
+            sl = float(np.median(l_dev)) + 0.5
         luma_weight = float(np.clip(sc / sl, 0.2, 1.0))
         d_all = np.sqrt((c_dev ** 2 + luma_weight ** 2 * l_dev ** 2) / 3.0)
         if fish_free is not None:
-            with np.errstate(all="ignore"):
-                import warnings
-
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore", RuntimeWarning)
-                    mad_c = np.nanmedian(d_all, axis=0)
-            mad = (np.where(np.isfinite(mad_c), mad_c, 0.0) * 1.4826 / 1.18).astype(np.float32)
+            # per-pixel (lower) median over the fish-free samples only: fish samples are
+            # sorted to the end as +inf (np.nanmedian is ~10x slower)
+            d_sorted = np.sort(np.where(fish_free, d_all, np.inf), axis=0)
+            cnt = fish_free.sum(axis=0)
+            mad_c = np.take_along_axis(d_sorted, np.maximum(cnt - 1, 0)[None] // 2, axis=0)[0]
+            mad = (np.where(cnt > 0, mad_c, 0.0) * 1.4826 / 1.18).astype(np.float32)
         else:
             mad = (np.median(d_all, axis=0) * 1.4826 / 1.18).astype(np.float32)
         noise = float(max(noise * min(1.0, luma_weight * 1.5), np.median(mad), 0.75))
