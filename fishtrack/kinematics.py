@@ -629,38 +629,27 @@ def fit_circle(x, y):
     return float(xc * extent + xm), float(yc * extent + ym), float(abs(r) * extent)
 
 
-def _mean_offset_from_path(ref, path, bx, by, body_length_m, *, along_path=True):
-    """Median signed distance (positive left) of the curve `ref` from the curve `path`.
+def _axis_offset(tail, tail_ref, mid_ref, bx, by):
+    """Signed distance (m, positive left) of the tail from the body's neutral axis line.
 
-    Each point of `ref` is projected on the nearest segment of the polyline `path`; only
-    points whose projection falls inside the path count (a tail starts behind the mid's
-    first position). A fish that does not swim along its path (`along_path` False: in
-    place in a flume, drifting), or a path shorter than half a body length, has no usable
-    path direction: the offset is then measured across the body axis.
+    The neutral axis at each sample is the straight line through the mid's swimming
+    reference (tail beat removed) along the beat-free body axis ``(bx, by)`` (unit
+    vector, mid reference -> head reference): the front body's axis, from which the
+    thesis measures the tail deflection H and the tail angle ``tan psi = H / (L - a)``
+    (Eq. 2.9, 2.15); the bias (Eq. 2.17) shifts the tail's mean off it. Both are short,
+    local and smoothed over several beats, so sub-pixel point noise barely moves them
+    (the 2007 script had no such quantity; a path-projection estimate was unstable).
+
+    Returns
+    -------
+    offset : ndarray of shape (N,)
+        The tail point's distance from the axis line (H1 / H2 are its mean peaks).
+    mean_offset : float
+        Median over samples of the tail *reference*'s distance from the line.
     """
-    from scipy.spatial import cKDTree
-
-    px, py = np.asarray(path[0], float), np.asarray(path[1], float)
-    qx, qy = np.asarray(ref[0], float), np.asarray(ref[1], float)
-    seg_len = np.hypot(np.diff(px), np.diff(py))
-    if not along_path or float(seg_len.sum()) < 0.5 * body_length_m:
-        return float(np.nanmedian(_cross(bx, by, qx - px, qy - py)))
-    # resample the path densely by arc length
-    s = np.concatenate([[0.0], np.cumsum(seg_len)])
-    spacing = max(float(s[-1]) / 20000, 1e-4 * body_length_m)
-    dense_s = np.arange(0.0, s[-1], spacing)
-    dx_, dy_ = np.interp(dense_s, s, px), np.interp(dense_s, s, py)
-    tree = cKDTree(np.column_stack([dx_, dy_]))
-    _, idx = tree.query(np.column_stack([qx, qy]))
-    inside = (idx > 0) & (idx < len(dense_s) - 1)
-    if not inside.any():
-        return float(np.nanmedian(_cross(bx, by, qx - px, qy - py)))
-    i = idx[inside]
-    tx_, ty_ = _unit(dx_[i + 1] - dx_[i - 1], dy_[i + 1] - dy_[i - 1])
-    # orient the path's tangent with the body axis (a fish swims head first)
-    sign = np.sign(np.nanmean(tx_ * bx[inside] + ty_ * by[inside])) or 1.0
-    d = _cross(tx_ * sign, ty_ * sign, qx[inside] - dx_[i], qy[inside] - dy_[i])
-    return float(np.median(d))
+    offset = _cross(bx, by, tail[0] - mid_ref[0], tail[1] - mid_ref[1])
+    ref_offset = _cross(bx, by, tail_ref[0] - mid_ref[0], tail_ref[1] - mid_ref[1])
+    return offset, float(np.nanmedian(ref_offset))
 
 
 # == the analysis =============================================================================
@@ -715,12 +704,17 @@ def compute_kinematics(world_df: pd.DataFrame, *, fps: float, body_length_m: flo
     note 12).
 
     The tail deflections H1 and H2 (Table 5.1) are the mean peak excursions to the right
-    (H1) and to the left (H2) of the tail's *offset* (column ``tail_offset_m``): its lateral
-    deflection plus the median signed distance of its swimming reference from the path
-    the snout leads along (the head's swimming reference; the body of a swimming fish
-    follows it). Unlike the lateral deflection, this keeps the mean offset of an
-    asymmetric (biased) tail beat, which is what the model's H1 / H2 describe (Sec. 2.3).
-    ``tail_amplitude_m = (H1 + H2) / 2``, half the mean peak-to-peak excursion;
+    (H1) and to the left (H2) of the tail's *offset* (column ``tail_offset_m``): its signed
+    distance from the body's neutral axis line, the line through the mid's swimming
+    reference along the beat-free heading mid -> head (the front body's axis, from which
+    Eq. 2.9 / 2.15 measure the tail's deflection and angle). Unlike the lateral
+    deflection, this keeps the mean offset of an asymmetric (biased) beat, which is what
+    the model's H1 / H2 describe (Sec. 2.3, Eq. 2.17), and, for a fish whose body bends
+    along a curved path, that bend too (``tail_mean_offset_m``, the median offset of the
+    tail's reference). `fishtrack.synth.truth_summary` uses the same definition.
+    ``tail_amplitude_m`` is half the mean peak-to-peak excursion across the tail's own
+    swimming path (``(H1 + H2) / 2`` only when the tail's path is parallel to the front
+    body's axis; on a tightly bent body the axis-line distance is foreshortened);
     ``head_amplitude_m`` likewise from the head's lateral deflection. Peaks within half a
     beat period of either end are left out (the references are one sided there).
 
@@ -897,17 +891,15 @@ def compute_kinematics(world_df: pd.DataFrame, *, fps: float, body_length_m: flo
             if not (sv[0] > 2 * sv[1]) or float(np.dot(d, mean_axis)) < math.cos(math.radians(45)):
                 d = mean_axis
             lateral[k] = _cross(d[0], d[1], xy[k][0] - c[0], xy[k][1] - c[1])
-    # the tail's own lateral deflection, plus the mean offset of its swimming reference from the
-    # path the snout leads along (the head's reference; a fish's body follows it): keeps the
-    # asymmetry of a biased beat for H1 / H2
-    tail_mean_offset = _mean_offset_from_path(refs["tail"], refs["head"], bx, by, body_length_m,
-                                              along_path=swims_along_path)
+    # H1 / H2: the tail's signed distance from the body's neutral axis line, the line through
+    # the beat-free mid along the beat-free heading mid -> head (see _axis_offset)
+    tail_offset, tail_mean_offset = _axis_offset(xy["tail"], refs["tail"], refs["mid"], bx, by)
+    # the beat's own amplitude: across the tail's own swimming path (as the path method)
     if lateral_method == "path":
-        tail_offset = lateral["tail"] + tail_mean_offset
+        tail_beat = lateral["tail"]
     else:
         nx, ny = left_normal("tail")
-        tail_offset = (xy["tail"][0] - refs["tail"][0]) * nx + (xy["tail"][1] - refs["tail"][1]) * ny \
-            + tail_mean_offset
+        tail_beat = (xy["tail"][0] - refs["tail"][0]) * nx + (xy["tail"][1] - refs["tail"][1]) * ny
 
     f_tb, r2 = (math.nan, 0.0)
     if np.isfinite(f_prov):
@@ -920,7 +912,9 @@ def compute_kinematics(world_df: pd.DataFrame, *, fps: float, body_length_m: flo
         maxima, minima = _peaks(tail_offset, period)
         h2 = float(np.mean(maxima)) if len(maxima) else math.nan
         h1 = float(-np.mean(minima)) if len(minima) else math.nan
-        tail_amp = (h1 + h2) / 2
+        beat_max, beat_min = _peaks(tail_beat, period)
+        tail_amp = (float(np.mean(beat_max)) - float(np.mean(beat_min))) / 2 if len(beat_max) and len(beat_min) \
+            else math.nan
         head_max, head_min = _peaks(lateral["head"], period)
         head_amp = (float(np.mean(head_max)) - float(np.mean(head_min))) / 2 if len(head_max) and len(head_min) \
             else math.nan

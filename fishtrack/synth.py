@@ -12,7 +12,8 @@ travelling wave (Lighthill's small-amplitude form, carangiform envelope)::
 
     h(s, t) = A(s) * sin(k s - 2 pi f t) + b(s)
     A(s) = L * (c0 + c1 s/L + c2 (s/L)^2),   k = 2 pi / (wavelength_bl * L)
-    b(s) = offset_tail * (s/L)^2             (bias: a steady bend to one side)
+    b(s) = offset_tail * ((s - s_mid)/(L - s_mid))^2 behind the mid, 0 ahead of it
+                                             (bias: a steady bend of the tail to one side)
 
 ``h`` is positive to the fish's left. The bias offset makes the tail's peak excursion
 to the left (H2) differ from the one to the right (H1), as in Table 5.1 of the thesis:
@@ -60,6 +61,7 @@ from fishtrack.schema import DEFAULT_BODY_LENGTH_M, DEFAULT_BODY_WIDTH_M, POINT_
 PATHS = ("straight", "arc", "s-curve", "arrays")
 FINS = ("forked", "truncated", "none")
 POLARITIES = ("dark-on-light", "light-on-dark")
+BIAS_BENDS = ("behind-mid", "whole-body")
 CODECS = ("mjpg", "ffv1", "png", "raw", "mp4v", "xvid")
 INTERLACE = ("none", "top-first", "bottom-first")
 
@@ -96,7 +98,9 @@ class SynthScene:
         ``tail_beat_hz``, ``wavelength_bl``, envelope ``amp_c0/c1/c2`` in body lengths
         (scaled so that A(L) = ``tail_amplitude_m`` when that is set), ``bias``
         (tail offset ``bias * bias_offset_per_unit * A(L)``), or explicit ``h1_m`` and
-        ``h2_m`` (both or neither; they override amplitude and bias).
+        ``h2_m`` (both or neither; they override amplitude and bias); ``bias_bend``
+        'behind-mid' (default: the bias bends the body behind the mid only, a rigid
+        front) or 'whole-body' (the older ``(s/L)^2`` bend), see `_bias_shape`.
     Path
         ``path`` in {'straight', 'arc', 's-curve', 'arrays'}; ``speed_m_per_s``
         (steady), ``ramp_s`` (speed = U tanh(t / ramp_s): from rest), ``still_s`` (fish
@@ -163,6 +167,7 @@ class SynthScene:
     bias_offset_per_unit: float = BIAS_OFFSET_PER_UNIT
     h1_m: float | None = None
     h2_m: float | None = None
+    bias_bend: str = "behind-mid"
     # path
     path: str = "straight"
     speed_m_per_s: float = 0.12
@@ -382,6 +387,8 @@ def validate_scene(scene: SynthScene, *, need_trajectory: bool = True) -> SynthS
         bad("ref_at", "a fraction of body length in [0, 1] or none")
     if scene.fin not in FINS:
         raise UsageError(f"Invalid synth fin '{scene.fin}'. Must be one of: {', '.join(FINS)}")
+    if scene.bias_bend not in BIAS_BENDS:
+        raise UsageError(f"Invalid synth bias_bend '{scene.bias_bend}'. Must be one of: {', '.join(BIAS_BENDS)}")
     if scene.polarity not in POLARITIES:
         raise UsageError(f"Invalid synth polarity '{scene.polarity}'. Must be one of: {', '.join(POLARITIES)}")
     if scene.path not in PATHS:
@@ -584,6 +591,58 @@ def _tail_excursions(scene, geo, n: int = 180):
     return -float(lat.min()), float(lat.max())
 
 
+def _ref_pose(scene, geo, time_s: float):
+    """World pose (x_m, y_m, heading_rad) of the reference point on its path at a time."""
+    if scene.path == "arrays":
+        x, y, h = (float(v[0]) for v in _arrays_pose(scene, [time_s]))
+    else:
+        x, y, h = (float(v[0]) for v in _path_local(scene, arc_length_travelled(scene, [time_s])))
+    return x + geo.offset_m[0], y + geo.offset_m[1], h
+
+
+def axis_deflections(scene, geo, n_per_cycle: int = 180):
+    """The tail tip's signed distance (m, positive left) from the body's neutral axis line.
+
+    The H1 / H2 definition (Table 5.1) shared with `fishtrack.kinematics`: the neutral
+    axis is the straight line through the beat-free mid keypoint along the beat-free
+    direction mid -> snout (the front body's axis, from which the thesis's tail
+    deflection H and tail angle ``tan psi = H / (L - a)``, Eq. 2.9 / 2.15, are measured).
+    "Beat-free" = the mean over one beat cycle in the frame moving with the reference
+    point (translated to it, turned by its path heading), in which a steady swimmer's
+    shape is periodic. For a straight path or an explicit trajectory (the body laid
+    straight along the heading) the mean tail offset is the bias offset ``b(L)``; for
+    a body that follows a curved path (``body_follows_path`` on an arc or s-curve) the
+    body's bend along the path adds to it, as it does for a real fish (its tail does sit
+    to the inside of the turn). On the s-curve, whose bend changes along the path, the
+    samples cover every whole beat cycle of the clip.
+
+    Returns
+    -------
+    ndarray of shape (n_cycles, n_per_cycle)
+    """
+    L = scene.body_length_m
+    n_cyc = 1
+    if scene.path == "s-curve":
+        moving_s = max((scene.n_frames - 1) / scene.fps - scene.still_s, 0.0)
+        n_cyc = max(1, int(moving_s * scene.tail_beat_hz))
+    times = scene.still_s + np.arange(n_cyc * n_per_cycle) / (n_per_cycle * scene.tail_beat_hz)
+    s_key = np.array([0.0, geo.widest_s_m, L])
+    local = np.empty((len(times), 3, 2))
+    for i, t in enumerate(times):
+        x, y, _ = _midline_world(scene, geo, float(t), s_m=s_key)
+        xr, yr, hr = _ref_pose(scene, geo, float(t))
+        c, sn = math.cos(hr), math.sin(hr)
+        local[i, :, 0] = c * (x - xr) + sn * (y - yr)
+        local[i, :, 1] = -sn * (x - xr) + c * (y - yr)
+    local = local.reshape(n_cyc, n_per_cycle, 3, 2)
+    head = local[:, :, 0].mean(axis=1, keepdims=True)
+    mid = local[:, :, 1].mean(axis=1, keepdims=True)
+    axis = head - mid
+    axis = axis / np.linalg.norm(axis, axis=-1, keepdims=True)
+    rel = local[:, :, 2] - mid
+    return axis[..., 0] * rel[..., 1] - axis[..., 1] * rel[..., 0]
+
+
 @functools.lru_cache(maxsize=32)
 def geometry(scene: SynthScene) -> Geometry:
     """Scale, placement and wave constants of the scene (see `SynthScene.px_per_m`).
@@ -669,7 +728,26 @@ def lateral_m(scene: SynthScene, geo: Geometry, x_m, time_s: float):
     amp = geo.amp_scale * L * (scene.amp_c0 + scene.amp_c1 * u + scene.amp_c2 * u ** 2)
     k = 2 * np.pi / (scene.wavelength_bl * L)
     t = float(motion_time(scene, time_s))  # 0 while still: the pose of the first moving instant
-    return amp * np.sin(k * x_m - 2 * np.pi * scene.tail_beat_hz * t) + geo.tail_offset_m * u ** 2
+    return amp * np.sin(k * x_m - 2 * np.pi * scene.tail_beat_hz * t) + geo.tail_offset_m * _bias_shape(scene, geo, x_m)
+
+
+def _bias_shape(scene, geo, x_m):
+    """Shape of the bias bend, 0 from the snout to the mid keypoint, 1 at the tail tip.
+
+    ``((s - s_mid) / (L - s_mid))^2`` behind the mid (the widest cross-section), 0 ahead
+    of it: like the thesis's robot (a rigid front, the actuator's moment applied at a,
+    Eq. 2.9), the bias bends only the body behind the mid, so the beat-free line
+    mid -> snout stays on the neutral line and the tail's mean offset from it is the
+    bias offset ``b(L)`` (the H1 / H2 definition of `truth_summary`).
+    ``bias_bend='whole-body'``: ``(s / L)^2``, the whole body bent (the renderer before
+    2026-12; the committed arc and colour_robot samples use it), whose bent front tilts
+    the mid -> snout line, so that H1 / H2 differ from the requested ones.
+    """
+    L = scene.body_length_m
+    if scene.bias_bend == "whole-body":
+        return (np.asarray(x_m, float) / L) ** 2
+    s0 = geo.widest_s_m
+    return np.clip((np.asarray(x_m, float) - s0) / (L - s0), 0.0, None) ** 2
 
 
 def _axial_world(scene, geo, time_s: float, x_m):
@@ -1093,8 +1171,12 @@ def truth_summary(scene: SynthScene) -> dict:
     lateral displacement from the swimming path (positive to the fish's left):
     ``tail_amplitude_m`` half the peak-to-peak excursion of the tail tip (close to, but
     because the midline is inextensible slightly below, the envelope's A(L)),
-    ``tail_h1_m`` / ``tail_h2_m`` its peak excursions to the right / left (Table 5.1;
-    H2 > H1 for a positive bias), ``head_amplitude_m`` the same for the snout, and
+    ``tail_h1_m`` / ``tail_h2_m`` its mean peak excursions to the right / left of the
+    body's neutral axis line (Table 5.1; H2 > H1 for a positive bias; see
+    `axis_deflections`: the line through the beat-free mid along the beat-free
+    mid -> snout direction, the definition `fishtrack.kinematics` measures),
+    ``tail_mean_offset_m`` the tail's mean offset from that line, ``head_amplitude_m``
+    half the snout's peak-to-peak excursion, and
     ``head_tail_phase_deg`` the phase of the fundamental by which the tail lags the head,
     wrapped to (-180, 180] (nominally k L = 360 / wavelength_bl degrees).
     ``px`` versions are in pixel-height units (times ``px_per_m``).
@@ -1109,7 +1191,9 @@ def truth_summary(scene: SynthScene) -> dict:
     head_lat, tail_lat = lat[:, 0], lat[:, 1]
     head_amp = 0.5 * float(np.ptp(head_lat))
     tail_amp = 0.5 * float(np.ptp(tail_lat))
-    h1, h2 = -float(tail_lat.min()), float(tail_lat.max())
+    # H1 / H2 from the body's neutral axis line (see `axis_deflections`), cycle by cycle
+    tail_axis = axis_deflections(scene, geo)
+    h1, h2 = -float(tail_axis.min(axis=1).mean()), float(tail_axis.max(axis=1).mean())
     w = 2 * np.pi * scene.tail_beat_hz
     phase = {}
     for key, y in (("head", head_lat), ("tail", tail_lat)):
@@ -1151,7 +1235,7 @@ def truth_summary(scene: SynthScene) -> dict:
         "tail_h1_px": h1 * ppm,
         "tail_h2_px": h2 * ppm,
         "tail_offset_m": geo.tail_offset_m,
-        "tail_mean_offset_m": float(tail_lat.mean()),
+        "tail_mean_offset_m": float(tail_axis.mean()),
         "head_amplitude_m": head_amp,
         "head_amplitude_px": head_amp * ppm,
         "head_tail_phase_deg": lag_wrapped,

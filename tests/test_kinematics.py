@@ -66,6 +66,52 @@ def rel(a, b):
     return abs(a - b) / abs(b)
 
 
+def axis_truth(*, radius, tail_amp, bias, d_head=0.1, d_tail=0.15):
+    """(H1, H2) of `swim` from its closed form: the tail's extreme signed distances from
+    the body's neutral axis line (through the mid, along mid -> beat-free head).
+
+    In the mid's frame (mid at 0, path tangent along x), the follow-the-leader point at
+    arc length sigma with lateral l is ``(R sin q - l sin q, R (1 - cos q) + l cos q)``,
+    ``q = sigma / R``; the head's beat averages to 0, so the axis runs to P(d_head, 0),
+    and the tail's distance from it is linear in its lateral l = bias + A cos(...).
+    """
+    if math.isinf(radius):
+        return tail_amp - bias, tail_amp + bias
+
+    def point(sigma, lateral):
+        q = sigma / radius
+        return (radius * math.sin(q) - lateral * math.sin(q), radius * (1 - math.cos(q)) + lateral * math.cos(q))
+
+    hx, hy = point(d_head, 0.0)
+    ux, uy = hx / math.hypot(hx, hy), hy / math.hypot(hx, hy)
+
+    def dist(lateral):
+        px, py = point(-d_tail, lateral)
+        return ux * py - uy * px
+
+    return -dist(bias - tail_amp), dist(bias + tail_amp)
+
+
+def rigid_turn(*, radius=0.6, slip_deg=8.0, tail_amp=0.012, bias=0.004, head_amp=0.002, beat_hz=2.0,
+               speed=0.12, fps=30.0, n=300, d_head=0.064, d_tail=0.19):
+    """A robot-like fish (rigid front, straight body axis) whose mid runs on a circle with
+    the body turned `slip_deg` off the path (it does not follow its path, as the
+    'from-model' synth scene): the tail sits `bias` off the axis, so H1 = A - bias and
+    H2 = A + bias exactly."""
+    t = np.arange(n) / fps
+    th = speed * t / radius
+    mx, my = radius * np.sin(th), radius * (1 - np.cos(th))
+    h = th + math.radians(slip_deg)
+    ux, uy = np.cos(h), np.sin(h)
+    w = 2 * math.pi * beat_hz
+    lh = head_amp * np.cos(w * t)
+    lt = bias + tail_amp * np.cos(w * t - 2.5)
+    return pd.DataFrame({"frame": np.arange(n),
+                         "head_x_m": mx + d_head * ux - lh * uy, "head_y_m": my + d_head * uy + lh * ux,
+                         "mid_x_m": mx, "mid_y_m": my,
+                         "tail_x_m": mx - d_tail * ux - lt * uy, "tail_y_m": my - d_tail * uy + lt * ux})
+
+
 # == turning and curvature ================================================================
 @pytest.mark.parametrize("smoothing", ["auto", "poly4", "butter", "spline"])
 def test_steady_arc_radius_within_one_percent(smoothing):
@@ -176,7 +222,8 @@ def test_noisy_points(seed):
     _, s = run(df)
     assert rel(s["tail_beat_hz"], 2.2) < 0.005
     assert rel(s["tail_amplitude_m"], 0.02) < 0.03
-    assert rel(s["tail_h1_m"], 0.015) < 0.03 and rel(s["tail_h2_m"], 0.025) < 0.03
+    h1, h2 = axis_truth(radius=0.6, tail_amp=0.02, bias=0.005)
+    assert abs(s["tail_h1_m"] - h1) < 0.03 * 0.02 and abs(s["tail_h2_m"] - h2) < 0.03 * 0.02
     assert abs(s["head_tail_phase_deg"] - 60) < 5
     assert rel(s["turn_radius_m"], 0.6) < 0.01
 
@@ -199,13 +246,45 @@ def test_beat_found_when_the_head_mid_axis_is_noisy(seed):
 
 @pytest.mark.parametrize("radius", [math.inf, 0.5])
 def test_amplitudes_and_h1_h2_within_three_percent(radius):
-    A, offset = 0.02, 0.006  # tail beats 2.6 cm to the left and 1.4 cm to the right
+    A, offset = 0.02, 0.006  # straight: the tail beats 2.6 cm to the left and 1.4 cm to the right
     _, s = run(swim(radius=radius, tail_amp=A, bias=offset, head_amp=0.005, n=300))
-    assert rel(s["tail_h1_m"], A - offset) < 0.03  # right
-    assert rel(s["tail_h2_m"], A + offset) < 0.03  # left
+    h1, h2 = axis_truth(radius=radius, tail_amp=A, bias=offset)
+    if radius == 0.5:  # the body bent along the turn puts the tail further left of the front axis
+        assert h1 < -0.01 and h2 > 0.05
+    assert abs(s["tail_h1_m"] - h1) < 0.03 * A  # right
+    assert abs(s["tail_h2_m"] - h2) < 0.03 * A  # left
     assert rel(s["tail_amplitude_m"], A) < 0.03
     assert rel(s["head_amplitude_m"], 0.005) < 0.03
-    assert rel(s["tail_mean_offset_m"], offset) < 0.05
+    # the tail's mean offset from the axis: the midpoint of its extremes (linear in l)
+    assert abs(s["tail_mean_offset_m"] - (h2 - h1) / 2) < 0.03 * A
+
+
+@pytest.mark.parametrize("slip_deg", [0.0, 8.0, -12.0])
+def test_h1_h2_of_a_rigid_body_turning_off_its_path(slip_deg):
+    # the body axis is not the path: offset from a keypoint's path would be wrong here
+    A, bias = 0.012, 0.004
+    _, s = run(rigid_turn(slip_deg=slip_deg, tail_amp=A, bias=bias))
+    assert abs(s["tail_h1_m"] - (A - bias)) < 0.03 * A
+    assert abs(s["tail_h2_m"] - (A + bias)) < 0.03 * A
+    assert abs(s["tail_mean_offset_m"] - bias) < 0.03 * A
+
+
+@pytest.mark.parametrize("radius", [math.inf, 0.6])
+@pytest.mark.parametrize("seed", [11, 12])
+def test_h1_h2_robust_to_subpixel_noise(radius, seed):
+    # 0.3 px of noise at 446 px/m (the synth scale) on every coordinate, synth proportions:
+    # H1 / H2 stay within 3 % of the amplitude of the closed form (a path-projection
+    # estimate of the offset used to jump by several amplitudes here)
+    A, bias = 0.0116, 0.0058
+    df = swim(radius=radius, tail_amp=A, bias=bias, head_amp=0.002, d_head=0.064, d_tail=0.19, speed=0.12,
+              phase_deg=143, n=300)
+    rng = np.random.default_rng(seed)
+    for c in df.columns[1:]:
+        df[c] = df[c] + rng.normal(0, 0.3 / 446, len(df))
+    _, s = run(df)
+    h1, h2 = axis_truth(radius=radius, tail_amp=A, bias=bias, d_head=0.064, d_tail=0.19)
+    assert abs(s["tail_h1_m"] - h1) < 0.03 * A
+    assert abs(s["tail_h2_m"] - h2) < 0.03 * A
 
 
 @pytest.mark.parametrize("phase_deg", [30.0, 143.0, -50.0, 179.0])

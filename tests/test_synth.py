@@ -163,16 +163,18 @@ def test_tail_beat_frequency_and_amplitudes_from_truth():
     xm, ym = tr.mid_x_px / ppm, -tr.mid_y_px / ppm
     xt, yt = tr.tail_x_px / ppm, -tr.tail_y_px / ppm
     nx, ny = -math.sin(h), math.cos(h)
-    # the path runs through the reference point (mid); the mid itself carries the bias
-    # bend b(s) = offset (s/L)^2 = 0.64 A(L) / 16 on average
-    base = np.mean(xm * nx + ym * ny) - 0.64 * 0.1 * 0.254 * 0.25 ** 2
+    # the path (the neutral axis of a straight swimmer) runs through the reference point
+    # (mid); the bias bends only the body behind the mid (rigid front), so the mid's mean
+    # lateral position is on it
+    base = np.mean(xm * nx + ym * ny)
     lat = (xt * nx + yt * ny) - base
     t = tr.time_s.to_numpy()
 
-    def model(t, f, a, b, c):
-        return a * np.sin(2 * np.pi * f * t) + b * np.cos(2 * np.pi * f * t) + c
+    def model(t, f, a, b, c, a2, b2):  # the bent inextensible midline adds a small 2nd harmonic
+        w = 2 * np.pi * f * t
+        return a * np.sin(w) + b * np.cos(w) + c + a2 * np.sin(2 * w) + b2 * np.cos(2 * w)
 
-    (f, a, b, c), _ = optimize.curve_fit(model, t, lat, p0=[1.6, 0.02, 0.0, 0.0])
+    (f, a, b, c, _, _), _ = optimize.curve_fit(model, t, lat, p0=[1.6, 0.02, 0.0, 0.0, 0.0, 0.0])
     assert f == pytest.approx(f_set, rel=1e-4)
     amp = math.hypot(a, b)
     assert amp == pytest.approx(s["tail_amplitude_m"], rel=0.01)
