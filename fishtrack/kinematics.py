@@ -448,7 +448,7 @@ def estimate_frequency(t, s, *, min_cycles: float = 1.5, min_r2: float = 0.2):
     return f_hz, r2
 
 
-def _peaks(s, period_samples, edge_periods=PEAK_EDGE_PERIODS):
+def _peaks(s, period_samples, edge_periods=PEAK_EDGE_PERIODS, *, detect=None):
     """Maxima and minima of an oscillating signal, one per beat cycle, robust to noise.
 
     Candidate peaks are found on a copy low-passed at 2.5 beat frequencies. Each peak's
@@ -459,9 +459,12 @@ def _peaks(s, period_samples, edge_periods=PEAK_EDGE_PERIODS):
     real beat is kept. With fewer than 8 samples per period, a 3-point parabola through
     the raw samples is used instead. Peaks closer than `edge_periods` periods to either
     end are left out when the record holds at least three more periods (the swimming
-    reference is fitted one sided there).
+    reference is fitted one sided there). `detect` (same length), if given, is the signal
+    the candidates are found on instead (e.g. `s` with a slow swing removed, which would
+    otherwise swamp the prominence test); the values still come from `s`.
     """
     s = np.asarray(s, float)
+    d = s if detect is None else np.asarray(detect, float)
     n = len(s)
     distance = max(1, int(0.6 * period_samples))
     edge = int(round(edge_periods * period_samples))
@@ -469,9 +472,9 @@ def _peaks(s, period_samples, edge_periods=PEAK_EDGE_PERIODS):
         edge = 0
     beat_per_sample = 1.0 / period_samples  # cycles per sample
     if period_samples >= 8 and n >= 12:
-        sm = _butter_smooth(s, 1.0, min(2.5 * beat_per_sample, 0.45))
+        sm = _butter_smooth(d, 1.0, min(2.5 * beat_per_sample, 0.45))
     else:
-        sm = s
+        sm = d
     p2p = float(np.percentile(sm, 95) - np.percentile(sm, 5))
     prominence = 0.2 * p2p if p2p > 0 else None
     maxima, _ = signal.find_peaks(sm, distance=distance, prominence=prominence)
@@ -644,12 +647,14 @@ def _axis_offset(tail, tail_ref, mid_ref, bx, by):
     -------
     offset : ndarray of shape (N,)
         The tail point's distance from the axis line (H1 / H2 are its mean peaks).
+    ref_offset : ndarray of shape (N,)
+        The tail's *reference*'s distance from the line (the slow part of `offset`).
     mean_offset : float
-        Median over samples of the tail *reference*'s distance from the line.
+        Its median over samples.
     """
     offset = _cross(bx, by, tail[0] - mid_ref[0], tail[1] - mid_ref[1])
     ref_offset = _cross(bx, by, tail_ref[0] - mid_ref[0], tail_ref[1] - mid_ref[1])
-    return offset, float(np.nanmedian(ref_offset))
+    return offset, ref_offset, float(np.nanmedian(ref_offset))
 
 
 # == the analysis =============================================================================
@@ -893,7 +898,7 @@ def compute_kinematics(world_df: pd.DataFrame, *, fps: float, body_length_m: flo
             lateral[k] = _cross(d[0], d[1], xy[k][0] - c[0], xy[k][1] - c[1])
     # H1 / H2: the tail's signed distance from the body's neutral axis line, the line through
     # the beat-free mid along the beat-free heading mid -> head (see _axis_offset)
-    tail_offset, tail_mean_offset = _axis_offset(xy["tail"], refs["tail"], refs["mid"], bx, by)
+    tail_offset, tail_ref_offset, tail_mean_offset = _axis_offset(xy["tail"], refs["tail"], refs["mid"], bx, by)
     # the beat's own amplitude: across the tail's own swimming path (as the path method)
     if lateral_method == "path":
         tail_beat = lateral["tail"]
@@ -909,7 +914,9 @@ def compute_kinematics(world_df: pd.DataFrame, *, fps: float, body_length_m: flo
             f_tb, r2 = f_prov, _sinusoid_fit(t, lateral["tail"], f_prov)[2]
     if np.isfinite(f_tb):
         period = fs / f_tb
-        maxima, minima = _peaks(tail_offset, period)
+        # peaks found on the beat alone (a body bending along a winding path swings the
+        # offset slowly by more than the beat), valued on the offset itself
+        maxima, minima = _peaks(tail_offset, period, detect=tail_offset - tail_ref_offset)
         h2 = float(np.mean(maxima)) if len(maxima) else math.nan
         h1 = float(-np.mean(minima)) if len(minima) else math.nan
         beat_max, beat_min = _peaks(tail_beat, period)

@@ -600,6 +600,32 @@ def _ref_pose(scene, geo, time_s: float):
     return x + geo.offset_m[0], y + geo.offset_m[1], h
 
 
+def _axis_distances(scene, geo, times, centres, n_per_cycle):
+    """Tail distance from the neutral axis line at `times`, the line from the cycle centred
+    on each of `centres` (mean head and mid in the frame moving with the reference)."""
+    L = scene.body_length_m
+    s_key = np.array([0.0, geo.widest_s_m, L])
+    period = 1.0 / scene.tail_beat_hz
+
+    def local(t):
+        x, y, _ = _midline_world(scene, geo, float(t), s_m=s_key)
+        xr, yr, hr = _ref_pose(scene, geo, float(t))
+        c, sn = math.cos(hr), math.sin(hr)
+        return np.column_stack([c * (x - xr) + sn * (y - yr), -sn * (x - xr) + c * (y - yr)])
+
+    out = np.empty(len(times))
+    axes = {}
+    for i, (t, tc) in enumerate(zip(times, centres)):
+        if tc not in axes:
+            cyc = np.array([local(tc + (j / n_per_cycle - 0.5) * period) for j in range(n_per_cycle)])
+            head, mid = cyc[:, 0].mean(axis=0), cyc[:, 1].mean(axis=0)
+            axes[tc] = (head - mid) / np.linalg.norm(head - mid), mid
+        (ux, uy), mid = axes[tc]
+        tail = local(t)[2] - mid
+        out[i] = ux * tail[1] - uy * tail[0]
+    return out
+
+
 def axis_deflections(scene, geo, n_per_cycle: int = 180):
     """The tail tip's signed distance (m, positive left) from the body's neutral axis line.
 
@@ -613,34 +639,34 @@ def axis_deflections(scene, geo, n_per_cycle: int = 180):
     straight along the heading) the mean tail offset is the bias offset ``b(L)``; for
     a body that follows a curved path (``body_follows_path`` on an arc or s-curve) the
     body's bend along the path adds to it, as it does for a real fish (its tail does sit
-    to the inside of the turn). On the s-curve, whose bend changes along the path, the
-    samples cover every whole beat cycle of the clip.
+    to the inside of the turn).
 
     Returns
     -------
-    ndarray of shape (n_cycles, n_per_cycle)
+    (H1, H2, mean_offset) : floats, m
+        Steady scenes: minus the minimum and the maximum over one beat cycle (180 samples)
+        and the cycle mean. The s-curve, whose bend keeps changing: the means over the
+        clip's beat cycles of the distance at the beat's extreme instants (the wave's
+        ``sin = -1 / +1`` at the tail, as `fishtrack.kinematics` values each peak), and
+        the mean of the two.
     """
     L = scene.body_length_m
-    n_cyc = 1
-    if scene.path == "s-curve":
-        moving_s = max((scene.n_frames - 1) / scene.fps - scene.still_s, 0.0)
-        n_cyc = max(1, int(moving_s * scene.tail_beat_hz))
-    times = scene.still_s + np.arange(n_cyc * n_per_cycle) / (n_per_cycle * scene.tail_beat_hz)
-    s_key = np.array([0.0, geo.widest_s_m, L])
-    local = np.empty((len(times), 3, 2))
-    for i, t in enumerate(times):
-        x, y, _ = _midline_world(scene, geo, float(t), s_m=s_key)
-        xr, yr, hr = _ref_pose(scene, geo, float(t))
-        c, sn = math.cos(hr), math.sin(hr)
-        local[i, :, 0] = c * (x - xr) + sn * (y - yr)
-        local[i, :, 1] = -sn * (x - xr) + c * (y - yr)
-    local = local.reshape(n_cyc, n_per_cycle, 3, 2)
-    head = local[:, :, 0].mean(axis=1, keepdims=True)
-    mid = local[:, :, 1].mean(axis=1, keepdims=True)
-    axis = head - mid
-    axis = axis / np.linalg.norm(axis, axis=-1, keepdims=True)
-    rel = local[:, :, 2] - mid
-    return axis[..., 0] * rel[..., 1] - axis[..., 1] * rel[..., 0]
+    f = scene.tail_beat_hz
+    if scene.path != "s-curve":
+        times = scene.still_s + np.arange(n_per_cycle) / (n_per_cycle * f)
+        centre = np.full(n_per_cycle, scene.still_s + 0.5 / f)
+        d = _axis_distances(scene, geo, times, centre, n_per_cycle)
+        return -float(d.min()), float(d.max()), float(d.mean())
+    k_l = 2 * np.pi / scene.wavelength_bl  # k L
+    duration = (scene.n_frames - 1) / scene.fps
+    n = np.arange(-int(duration * f) - 3, 3)  # sin(k L - 2 pi f t): later peaks have lower n
+    peaks = {}
+    for key, phase in (("max", 0.5 * np.pi), ("min", -0.5 * np.pi)):
+        tm = scene.still_s + (k_l - phase - 2 * np.pi * n) / (2 * np.pi * f)
+        tm = np.sort(tm[(tm >= scene.still_s + 0.5 / f) & (tm <= duration - 0.5 / f)])
+        peaks[key] = _axis_distances(scene, geo, tm, tm, 60)
+    h1, h2 = -float(peaks["min"].mean()), float(peaks["max"].mean())
+    return h1, h2, 0.5 * (h2 - h1)
 
 
 @functools.lru_cache(maxsize=32)
@@ -1192,8 +1218,7 @@ def truth_summary(scene: SynthScene) -> dict:
     head_amp = 0.5 * float(np.ptp(head_lat))
     tail_amp = 0.5 * float(np.ptp(tail_lat))
     # H1 / H2 from the body's neutral axis line (see `axis_deflections`), cycle by cycle
-    tail_axis = axis_deflections(scene, geo)
-    h1, h2 = -float(tail_axis.min(axis=1).mean()), float(tail_axis.max(axis=1).mean())
+    h1, h2, axis_mean = axis_deflections(scene, geo)
     w = 2 * np.pi * scene.tail_beat_hz
     phase = {}
     for key, y in (("head", head_lat), ("tail", tail_lat)):
@@ -1235,7 +1260,7 @@ def truth_summary(scene: SynthScene) -> dict:
         "tail_h1_px": h1 * ppm,
         "tail_h2_px": h2 * ppm,
         "tail_offset_m": geo.tail_offset_m,
-        "tail_mean_offset_m": float(tail_axis.mean()),
+        "tail_mean_offset_m": axis_mean,
         "head_amplitude_m": head_amp,
         "head_amplitude_px": head_amp * ppm,
         "head_tail_phase_deg": lag_wrapped,

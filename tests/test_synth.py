@@ -703,3 +703,26 @@ def test_unwritable_output_is_one_line_error(tmp_path):
         pipeline.run_synth(tmp_path, options=["n_frames=2"])
     with pytest.raises(UsageError, match="expected a .avi, .mp4, .mkv or .mov file name, but got '.txt'"):
         pipeline.run_synth(tmp_path / "x.txt")
+
+
+def test_h1_h2_are_measured_from_the_front_body_axis_on_an_arc():
+    # follow-the-leader on a 0.35 m arc: the body's bend along the path puts the tail well
+    # to the left of the line mid -> snout. Closed form (small beat, straight-line wave
+    # ignored): in the mid's frame the axis point at arc length sigma is
+    # (R sin q, R (1 - cos q)), q = sigma / R; snout 0.25 L ahead, tail 0.75 L behind
+    scene = synth.get_preset("arc")
+    s = synth.truth_summary(scene)
+    R, L = scene.turn_radius_m, scene.body_length_m
+    hx, hy = R * math.sin(0.25 * L / R), R * (1 - math.cos(0.25 * L / R))
+    q = -0.75 * L / R
+    tx, ty = R * math.sin(q), R * (1 - math.cos(q))
+    expected = (hx * ty - hy * tx) / math.hypot(hx, hy)
+    # to a tenth of the amplitude: the bent, inextensible midline reaches a little less far
+    assert s["tail_mean_offset_m"] == pytest.approx(expected, abs=0.1 * s["tail_amplitude_m"])
+    assert s["tail_mean_offset_m"] > 2 * s["tail_amplitude_m"]
+    assert s["tail_h1_m"] < 0 < s["tail_h2_m"]
+    assert s["tail_h2_m"] - s["tail_mean_offset_m"] == pytest.approx(s["tail_mean_offset_m"] + s["tail_h1_m"],
+                                                                    rel=0.1)
+    # straight swim with a bias: the mean offset from the axis is the bias offset itself
+    st = synth.truth_summary(dataclasses.replace(synth.get_preset("straight"), h1_m=0.004, h2_m=0.016))
+    assert (st["tail_h1_m"], st["tail_h2_m"]) == pytest.approx((0.004, 0.016), rel=1e-3)
