@@ -914,7 +914,11 @@ def _end_tips(memb, pts, reach, contour, length, floor=0.1, ridge_memb=None, rid
         e = pts[j1] - pts[j2]
         start_h = pts[j1]
     e = e / max(np.hypot(*e), 1e-9)
-    axis = _tip(memb, start_h, e, reach + float(np.hypot(*(start_h - pts[0]))), floor=floor)
+    # the snout is body, not a faint fin: its ray stops where the membership falls below
+    # a fifth of the body's, not a tenth. Moving light touching the snout (caustics on
+    # colour_robot seeds 2-3) extended it up to 14 px onto the water; a larva's faint
+    # snout ahead of the eyes is still kept (0.3 cut it, 0.25 moved it up to 5.7 px)
+    axis = _tip(memb, start_h, e, reach + float(np.hypot(*(start_h - pts[0]))), floor=max(floor, 0.2))
     return tip, axis
 
 
