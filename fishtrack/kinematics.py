@@ -898,7 +898,14 @@ def compute_kinematics(world_df: pd.DataFrame, *, fps: float, body_length_m: flo
             lateral[k] = _cross(d[0], d[1], xy[k][0] - c[0], xy[k][1] - c[1])
     # H1 / H2: the tail's signed distance from the body's neutral axis line, the line through
     # the beat-free mid along the beat-free heading mid -> head (see _axis_offset)
-    tail_offset, tail_ref_offset, tail_mean_offset = _axis_offset(xy["tail"], refs["tail"], refs["mid"], bx, by)
+    # the axis direction smoothed further (to a fifth of the beat rate; a turn is slower):
+    # the tail's lever arm (3x the mid-head distance) would multiply its noise
+    if np.isfinite(f_prov) and len(t) >= 12:
+        axis_angle = _butter_smooth(np.unwrap(np.arctan2(by, bx)), fs, min(0.2 * f_prov, 0.45 * fs / 2))
+        ax_x, ax_y = np.cos(axis_angle), np.sin(axis_angle)
+    else:
+        ax_x, ax_y = bx, by
+    tail_offset, tail_ref_offset, tail_mean_offset = _axis_offset(xy["tail"], refs["tail"], refs["mid"], ax_x, ax_y)
     # the beat's own amplitude: across the tail's own swimming path (as the path method)
     if lateral_method == "path":
         tail_beat = lateral["tail"]
