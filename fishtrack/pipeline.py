@@ -73,19 +73,11 @@ def synth_outputs(out) -> tuple[Path, Path, Path]:
 
 
 def _read_trajectory_csv(path):
-    """A SIM.csv-like trajectory (time_s, x_m, y_m, heading_rad) as float arrays."""
-    import numpy as np
-    import pandas as pd
-
+    """A SIM.csv-like trajectory (time_s, x_m, y_m, heading_rad[, bias]) as float arrays."""
     from fishtrack.errors import UsageError
+    from fishtrack.io.tables import read_csv_file
 
-    path = Path(path)
-    try:
-        df = pd.read_csv(path)
-    except FileNotFoundError:
-        raise UsageError(f"synth option 'trajectory': no such file: '{path}'") from None
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError, IsADirectoryError) as exc:
-        raise UsageError(f"synth option 'trajectory': '{path}' is not a readable CSV ({type(exc).__name__})") from None
+    df = read_csv_file(path, what="trajectory CSV (from `fishtrack simulate`)")
     need = ["time_s", "x_m", "y_m", "heading_rad"]
     missing = [c for c in need if c not in df.columns]
     if missing:

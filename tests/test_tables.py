@@ -113,3 +113,20 @@ def test_empty_file_and_directory_are_clear_errors(tmp_path):
         tables.read_points_csv(empty)
     with pytest.raises(PointsError, match="is a directory"):
         tables.read_points_csv(tmp_path)
+
+
+def test_synth_trajectory_file_errors_name_the_file(tmp_path):
+    import subprocess
+    import sys
+
+    missing = tmp_path / "nope.csv"
+    r = subprocess.run([sys.executable, "-m", "fishtrack", "synth", str(tmp_path / "v.avi"), "--preset", "from-model",
+                        "--set", f"trajectory={missing}"], capture_output=True, text=True)
+    assert r.returncode == 1
+    assert r.stderr.strip() == f"fishtrack synth: error: no such file: '{missing}'"
+    bad = tmp_path / "bad.csv"
+    bad.write_text("time_s,x_m\n0,0\n")
+    r = subprocess.run([sys.executable, "-m", "fishtrack", "synth", str(tmp_path / "v.avi"), "--preset", "from-model",
+                        "--set", f"trajectory={bad}"], capture_output=True, text=True)
+    assert r.returncode == 2 and "lacks column(s) ['y_m', 'heading_rad']" in r.stderr
+    assert not (tmp_path / "v.avi").exists()
