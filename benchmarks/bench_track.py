@@ -4,6 +4,9 @@ Run by hand: ``nice python benchmarks/bench_track.py [--frames 1000 20000]``. Fo
 background mode ('clip': frames sampled across the clip in an extra pass; 'warmup': one
 pass), prints fps of decoding alone and of `pipeline.track_points` (decoding included),
 measured in the same child process, their ratio, and that process's peak resident memory.
+Then `track_points` with ``--workers`` counts (default 1 and 2) on the same file, in one
+child process: frames per second, speed-up over the first count, and whether the points
+are the same (within 1e-6 px).
 """
 from __future__ import annotations
 
@@ -43,14 +46,42 @@ def _child(path: str, mode: str):
                       "peak_rss_mb": round(rss_mb, 1), "found": float(pts.head_x_px.notna().mean())}))
 
 
+def _child_workers(path: str, workers: list[int]):
+    """`track_points` on the same file with each worker count, in one process: fps and
+    the speed-up over the first count; checks that the points are the same."""
+    import numpy as np
+
+    from fishtrack import pipeline
+    from fishtrack.config import SelectionConfig
+
+    base = None
+    for w in workers:
+        t0 = time.perf_counter()
+        diag: dict = {}
+        pts = pipeline.track_points(path, selection=SelectionConfig(), workers=w, diagnostics=diag)
+        t = time.perf_counter() - t0
+        xy = pts[["head_x_px", "head_y_px", "mid_x_px", "mid_y_px", "tail_x_px", "tail_y_px"]].to_numpy(float)
+        if base is None:
+            base = (t, xy)
+        same = bool(np.array_equal(np.isnan(xy), np.isnan(base[1])) and np.nanmax(np.abs(xy - base[1])) <= 1e-6)
+        print(json.dumps({"workers": w, "chunks": diag.get("workers", 1), "n_frames": len(pts),
+                          "track_fps": round(len(pts) / t, 1), "speedup": round(base[0] / t, 2),
+                          "same_points_as_first": same}), flush=True)
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, nargs="+", default=[1000])
     ap.add_argument("--modes", nargs="+", default=["clip", "warmup"])
+    ap.add_argument("--workers", type=int, nargs="+", default=[1, 2],
+                    help="worker counts compared on the same file ('clip' mode); empty to skip")
     ap.add_argument("--child")
     ap.add_argument("--mode", default="clip")
+    ap.add_argument("--child-workers", action="store_true")
     a = ap.parse_args()
     if a.child:
+        if a.child_workers:
+            return _child_workers(a.child, a.workers)
         return _child(a.child, a.mode)
     with tempfile.TemporaryDirectory() as tmp:
         for n in a.frames:
@@ -59,6 +90,10 @@ def main():
             for mode in a.modes:
                 out = subprocess.run([sys.executable, __file__, "--child", str(path), "--mode", mode],
                                      capture_output=True, text=True, check=True)
+                print(out.stdout.strip(), flush=True)
+            if a.workers:
+                out = subprocess.run([sys.executable, __file__, "--child", str(path), "--child-workers",
+                                      "--workers", *map(str, a.workers)], capture_output=True, text=True, check=True)
                 print(out.stdout.strip(), flush=True)
 
 

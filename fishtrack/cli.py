@@ -175,8 +175,10 @@ def _add_edges(sub):
 def _cmd_track(args):
     from fishtrack import pipeline
 
+    if args.workers < 1:
+        raise UsageError(f"Invalid --workers {args.workers}. Must be >= 1")
     pipeline.run_track(args.video, out_dir=args.out, selection=_selection(args),
-                       calibration=_calibration(args), progress=_progress())
+                       calibration=_calibration(args), progress=_progress(), workers=args.workers)
 
 
 def _add_track(sub):
@@ -185,6 +187,8 @@ def _add_track(sub):
     p.add_argument("--out", required=True, help="output folder")
     _add_selection(p)
     _add_calibration(p)
+    p.add_argument("--workers", type=int, default=1,
+                   help="processes: long selections are split into this many chunks (default 1)")
     p.set_defaults(func=_cmd_track)
 
 
@@ -232,12 +236,15 @@ def _cmd_analyze(args):
         raise UsageError("--h1 and --h2 go together; give both")
     if args.bias is not None and args.h1 is not None:
         raise UsageError("give either --bias or --h1/--h2, not both")
+    if args.workers < 1:
+        raise UsageError(f"Invalid --workers {args.workers}. Must be >= 1")
     pipeline.run_analyze(
         args.video, out_dir=args.out, points_path=args.points, selection=_selection(args),
         calibration=_calibration(args), bias=args.bias, h1_m=args.h1, h2_m=args.h2,
         params_path=args.params, make_report=not args.no_report, self_contained=args.self_contained,
         smoothing=args.smoothing, lateral_method=args.lateral, bodypart_map=args.map,
         trial_name=args.trial_name, progress=_progress(), heading_ref_deg=args.heading_ref,
+        workers=args.workers,
     )
 
 
@@ -267,6 +274,8 @@ def _add_analyze(sub):
     g.add_argument("--trial-name", default=None, help="title for figures (default: the video's name)")
     p.add_argument("--no-report", action="store_true", help="skip report.html and figures")
     p.add_argument("--self-contained", action="store_true", help="inline the figures into report.html")
+    p.add_argument("--workers", type=int, default=1,
+                   help="tracking processes: a long selection is split into this many chunks (default 1)")
     p.set_defaults(func=_cmd_analyze)
 
 

@@ -230,7 +230,7 @@ def run_synth(out, *, preset: str = "straight", seed: int = 0, options=(), bias=
 
 # == track (automatic points) ============================================================
 def track_points(video_path, *, selection: SelectionConfig = SelectionConfig(), progress: bool = False,
-                 config=None, field: str | None = None, diagnostics: dict | None = None):
+                 config=None, field: str | None = None, diagnostics: dict | None = None, workers: int = 1):
     """Automatic head / mid / tail points of the selected frames of a video.
 
     Streams the video once (`fishtrack.points.auto.detect_points`); memory does not grow
@@ -249,6 +249,13 @@ def track_points(video_path, *, selection: SelectionConfig = SelectionConfig(), 
         Track one field of interlaced video (y in field rows).
     diagnostics : dict, optional
         Filled with what the tracker did (background method, polarity, frames missing).
+    workers : int
+        Processes. With more than one (and a selection of at least
+        ``workers * _MIN_CHUNK_FRAMES`` frames, background mode 'clip', 8-bit video),
+        the selected frames are split into `workers` contiguous chunks, each tracked in
+        its own process from its own start frame (frame-exact decoding, never a seek),
+        with the one background model of the clip; see `_track_chunked`. 1 (default)
+        is the single-process path.
 
     Returns
     -------
@@ -264,10 +271,14 @@ def track_points(video_path, *, selection: SelectionConfig = SelectionConfig(), 
     from fishtrack.errors import UsageError
 
     config = config if config is not None else TrackConfig()
+    workers = 1 if workers is None else int(workers)
+    if workers < 1:
+        raise UsageError(f"Invalid --workers {workers}. Must be >= 1")
     if config.background not in ("clip", "warmup"):
         raise UsageError(f"Invalid background mode '{config.background}'. Must be one of: clip, warmup")
     kwargs = {"field": field} if field is not None else {}
     background_frames = None
+    grid = ()
     if config.background == "clip":
         # frames sampled across the selection (positions need not be exact: the
         # container's count is enough; a short stream just gives fewer samples)
@@ -287,6 +298,12 @@ def track_points(video_path, *, selection: SelectionConfig = SelectionConfig(), 
                     background_frames = np.stack(background_frames)
                 else:
                     background_frames = None
+    if (workers > 1 and background_frames is not None and background_frames.dtype == np.uint8
+            and len(grid) >= workers * _MIN_CHUNK_FRAMES):
+        points = _track_chunked(video_path, grid=grid, selection=selection, config=config, kwargs=kwargs,
+                                background_frames=background_frames, workers=workers, diagnostics=diagnostics)
+        if points is not None:
+            return points
     with open_video(video_path, fps=selection.fps, **kwargs) as v:
         frames = v.iter_frames(start=selection.start, end=selection.end, step=selection.step)
         if progress:
@@ -297,8 +314,96 @@ def track_points(video_path, *, selection: SelectionConfig = SelectionConfig(), 
                              background_frames=background_frames)
 
 
+_MIN_CHUNK_FRAMES = 200  # shorter chunks do not pay for the extra processes and warm-up
+_CHUNK_WARMUP_FRAMES = 50  # frames tracked before a chunk's first frame and dropped
+
+
+def _track_chunk(video_path, kwargs, fps, warm_start, first, end, step, background, config, frame_shape):
+    """One chunk in a worker process: per-frame measurements of frames ``first..end``.
+
+    Decoding starts at `warm_start` (frame-exact: `Video.iter_frames` decodes in order
+    from the stream's start, never seeking by timestamp); the frames before `first` only
+    warm the tracker's running state (expected size, search window, velocity) up.
+    """
+    import warnings
+
+    from fishtrack.points.auto import _as_uint8, observe_frames
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        with open_video(video_path, fps=fps, **kwargs) as v:
+            frames = _as_uint8(v.iter_frames(start=warm_start, end=end, step=step))
+            rows, obs, n_border = observe_frames(frames, background, config, frame_shape, keep_from=first)
+    return rows, obs, n_border, [str(w.message) for w in caught]
+
+
+def _track_chunked(video_path, *, grid, selection, config, kwargs, background_frames, workers, diagnostics):
+    """`track_points` over `workers` contiguous chunks in parallel processes.
+
+    The background is estimated once, here, from the clip-wide samples and sent to every
+    chunk. Each chunk returns its per-frame measurements (midline ends, shape evidence,
+    lengths...), and the clip-wide decisions -- implausible lengths against the clip's
+    median, and head-tail identity by one Viterbi pass (`resolve_head_tail`) -- are
+    taken once over the joined chunks, exactly as in one process: no seam can flip the
+    identity. A chunk's first frames differ from the one-process run only through the
+    tracker's running state, which is warmed up over the `_CHUNK_WARMUP_FRAMES` frames
+    before the seam, and through the slow selective background update
+    (``TrackConfig.background_update_every``), which each chunk restarts from the clip's
+    background (with updates off, or under camera-shift registration, chunks give the
+    one-process result exactly).
+
+    Returns None (the caller then runs one process) when the chunks do not join up into
+    the expected frames, e.g. a truncated file whose container claims more frames.
+    """
+    import concurrent.futures
+    import multiprocessing
+    import warnings
+
+    import numpy as np
+
+    from fishtrack.points.auto import points_from_observations
+    from fishtrack.segment import estimate_background
+
+    bg = estimate_background(np.asarray(background_frames), inpaint_static=config.inpaint_static,
+                             register=config.register)
+    frame_shape = background_frames.shape[1:]
+    step = int(selection.step or 1)
+    chunks = [c for c in np.array_split(np.asarray(grid), workers) if len(c)]
+    jobs = []
+    for k, c in enumerate(chunks):
+        first = int(c[0])
+        warm_start = max(int(grid[0]), first - _CHUNK_WARMUP_FRAMES * step)
+        end = int(c[-1]) if k < len(chunks) - 1 else selection.end
+        jobs.append((video_path, kwargs, selection.fps, warm_start, first, end, step, bg, config, frame_shape))
+    try:
+        ctx = multiprocessing.get_context("fork")
+        with concurrent.futures.ProcessPoolExecutor(max_workers=len(jobs), mp_context=ctx) as pool:
+            results = list(pool.map(_track_chunk, *zip(*jobs)))
+    except Exception:  # noqa: BLE001 - any failure of the parallel path: the one-process path decides
+        return None
+    rows, obs, n_border, messages = [], [], 0, []
+    for k, (r, o, nb, msg) in enumerate(results):
+        if k < len(chunks) - 1 and list(r) != [int(x) for x in chunks[k]]:
+            return None
+        rows += list(r)
+        obs += list(o)
+        n_border += nb
+        messages += msg
+    if not rows or rows != list(range(int(grid[0]), int(grid[0]) + step * len(rows), step)):
+        return None
+    for m in dict.fromkeys(messages):
+        warnings.warn(m)
+    with open_video(video_path, fps=selection.fps, **kwargs) as v:
+        fps = v.fps
+    diag = diagnostics if diagnostics is not None else {}
+    diag["workers"] = len(jobs)
+    return points_from_observations(rows, obs, background=bg, config=config, fps=fps, n_border=n_border,
+                                    diagnostics=diag)
+
+
 def run_track(video, *, out_dir, selection: SelectionConfig = SelectionConfig(),
-              calibration: CalibrationConfig = CalibrationConfig(), progress: bool = False, config=None):
+              calibration: CalibrationConfig = CalibrationConfig(), progress: bool = False, config=None,
+              workers: int = 1):
     """`fishtrack track`: write OUT/points.csv (and OUT/track.json with diagnostics).
 
     Returns the path of points.csv. Frames without a fish are rows of NaN points with
@@ -314,7 +419,7 @@ def run_track(video, *, out_dir, selection: SelectionConfig = SelectionConfig(),
     config = config if config is not None else TrackConfig()
     diagnostics: dict = {}
     points = track_points(video, selection=selection, progress=progress, config=config,
-                          field=calibration.field, diagnostics=diagnostics)
+                          field=calibration.field, diagnostics=diagnostics, workers=workers)
     info = {"video": str(video), "tracker": diagnostics, "track_config": config_to_dict(config),
             "selection": config_to_dict(selection)}
     try:
@@ -428,7 +533,7 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
                 params_path=None, make_report: bool = True, self_contained: bool = False,
                 smoothing: str = "auto", lateral_method: str = "path", bodypart_map=None,
                 trial_name=None, progress: bool = False, kinematics_config=None,
-                heading_ref_deg=None) -> Path:
+                heading_ref_deg=None, workers: int = 1) -> Path:
     """Points -> calibration -> kinematics (+ legacy numbers, model comparison) -> files + report.
 
     Points come from `points_path` (fishtrack points.csv or a single-animal DeepLabCut
@@ -500,7 +605,8 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
         if "track_points" not in globals():
             raise FishtrackError("automatic tracking is not available in this version; give --points FILE")
         field_kw = {"field": calibration.field} if calibration.field else {}
-        points = track_points(video, selection=selection, progress=progress, **field_kw)  # noqa: F821
+        points = track_points(video, selection=selection, progress=progress, workers=workers,  # noqa: F821
+                              **field_kw)
         points_format = "tracked"
         source = str(video)
     points = points.copy()

@@ -36,7 +36,7 @@ from fishtrack.schema import POINT_COLUMNS
 from fishtrack.segment import (Background, blob_contrast, difference_image, estimate_background, find_blobs,
                                frame_shift, measure_midline)
 
-__all__ = ["detect_points", "resolve_head_tail", "TrackDiagnostics"]
+__all__ = ["detect_points", "observe_frames", "points_from_observations", "resolve_head_tail", "TrackDiagnostics"]
 
 
 class TrackDiagnostics(dict):
@@ -428,25 +428,69 @@ def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = f
         samples = np.stack([buffer[i][1] for i in sample_idx])
     bg = estimate_background(samples, inpaint_static=config.inpaint_static, register=config.register)
     del samples
-    tracker = _Tracker(bg, config, shape)
-    n_border = 0
 
-    def handle(idx, frame):
-        nonlocal n_border
+    def drain():
+        while buffer:
+            yield buffer.pop(0)
+        yield from it
+
+    rows_frame, obs_list, n_border = observe_frames(drain(), bg, config, shape)
+    return points_from_observations(rows_frame, obs_list, background=bg, config=config, fps=fps,
+                                    n_border=n_border, diagnostics=diag)
+
+
+def observe_frames(frames, background, config: TrackConfig, frame_shape, *, keep_from=None):
+    """Track frames in order and keep the per-frame measurements (no identity yet).
+
+    The streaming half of `detect_points`, exposed so that chunks of a clip can be
+    measured in separate processes (`fishtrack.pipeline.track_points` with ``workers``)
+    and the clip-wide decisions (implausible lengths, head-tail identity) taken once
+    over the joined chunks by `points_from_observations`.
+
+    Parameters
+    ----------
+    frames : iterable of (frame_idx, uint8 frame)
+    background : Background
+        Updated in place when ``config.background_update_every`` > 0.
+    config : TrackConfig
+    frame_shape : tuple
+    keep_from : int, optional
+        Frames before this index are tracked (they warm the tracker's state up) but
+        not returned.
+
+    Returns
+    -------
+    (frame indices, list of measurement dicts or None, number of kept frames refused
+    because the fish touched the border)
+    """
+    tracker = _Tracker(background, config, frame_shape)
+    rows_frame, obs_list, n_border = [], [], 0
+    for idx, frame in frames:
         obs = tracker.observe(frame)
+        border = False
         if obs is not None and config.refuse_at_border and obs["touches"]:
             # part of the fish may be outside the frame: refuse rather than guess
-            n_border += 1
+            border = True
             obs = None
+        if keep_from is not None and idx < keep_from:
+            continue
+        n_border += int(border)
         rows_frame.append(idx)
         obs_list.append(obs)
+    return rows_frame, obs_list, n_border
 
-    for idx, frame in buffer:
-        handle(idx, frame)
-    buffer.clear()
-    for idx, frame in it:
-        handle(idx, frame)
 
+def points_from_observations(rows_frame, obs_list, *, background, config: TrackConfig = TrackConfig(),
+                             fps: float = float("nan"), n_border: int = 0,
+                             diagnostics: dict | None = None) -> pd.DataFrame:
+    """The clip-wide half of `detect_points`: points.csv rows from `observe_frames` output.
+
+    Implausible lengths are judged against the clip's median and head-tail identity is
+    decided by one Viterbi pass over all frames (`resolve_head_tail`), so measurements
+    joined from several chunks give the same decision as one pass.
+    """
+    diag = diagnostics if diagnostics is not None else {}
+    bg = background
     n = len(rows_frame)
     nanp = np.full(2, np.nan)
     end_a = np.array([o["end_a"] if o else nanp for o in obs_list])
