@@ -5,8 +5,8 @@ background mode ('clip': frames sampled across the clip in an extra pass; 'warmu
 pass), prints fps of decoding alone and of `pipeline.track_points` (decoding included),
 measured in the same child process, their ratio, and that process's peak resident memory.
 Then `track_points` with ``--workers`` counts (default 1 and 2) on the same file, in one
-child process: frames per second, speed-up over the first count, and whether the points
-are the same (within 1e-6 px).
+child process: frames per second, speed-up over the first count, and how far the points are
+from the first count's (the chunks restart the selective background refresh at a seam).
 """
 from __future__ import annotations
 
@@ -48,7 +48,7 @@ def _child(path: str, mode: str):
 
 def _child_workers(path: str, workers: list[int]):
     """`track_points` on the same file with each worker count, in one process: fps and
-    the speed-up over the first count; checks that the points are the same."""
+    the speed-up over the first count, and the largest point difference from it."""
     import numpy as np
 
     from fishtrack import pipeline
@@ -63,10 +63,14 @@ def _child_workers(path: str, workers: list[int]):
         xy = pts[["head_x_px", "head_y_px", "mid_x_px", "mid_y_px", "tail_x_px", "tail_y_px"]].to_numpy(float)
         if base is None:
             base = (t, xy)
-        same = bool(np.array_equal(np.isnan(xy), np.isnan(base[1])) and np.nanmax(np.abs(xy - base[1])) <= 1e-6)
+        same_nan = bool(np.array_equal(np.isnan(xy), np.isnan(base[1])))
+        diff = np.abs(xy - base[1])
         print(json.dumps({"workers": w, "chunks": diag.get("workers", 1), "n_frames": len(pts),
                           "track_fps": round(len(pts) / t, 1), "speedup": round(base[0] / t, 2),
-                          "same_points_as_first": same}), flush=True)
+                          "same_missing_frames": same_nan,
+                          "max_diff_px": float(np.nanmax(diff)) if np.isfinite(diff).any() else 0.0,
+                          "median_diff_px": float(np.nanmedian(diff)) if np.isfinite(diff).any() else 0.0}),
+              flush=True)
 
 
 def main():

@@ -31,7 +31,7 @@ def _small_chunks(monkeypatch):
 
 @pytest.fixture(scope="module")
 def long_straight(synth_video):
-    return synth_video("straight", seed=11, options=("n_frames=240",))
+    return synth_video("straight", seed=11, options=("n_frames=240", "noise_std=2"))
 
 
 def _n_swaps(points: pd.DataFrame, truth: pd.DataFrame) -> int:
@@ -43,22 +43,39 @@ def _n_swaps(points: pd.DataFrame, truth: pd.DataFrame) -> int:
     return int((d_tail[ok] < d_head[ok]).sum())
 
 
-def _assert_same(p1: pd.DataFrame, p2: pd.DataFrame):
+def _assert_same(p1: pd.DataFrame, p2: pd.DataFrame, atol_px: float = 1e-6, atol_quality: float = 1e-9):
     assert p2.frame.tolist() == p1.frame.tolist()
     a, b = p1[XY].to_numpy(float), p2[XY].to_numpy(float)
     np.testing.assert_array_equal(np.isnan(a), np.isnan(b))
-    np.testing.assert_allclose(b, a, rtol=0, atol=1e-6, equal_nan=True)
-    np.testing.assert_allclose(p2.quality.to_numpy(), p1.quality.to_numpy(), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(b, a, rtol=0, atol=atol_px, equal_nan=True)
+    np.testing.assert_allclose(p2.quality.to_numpy(), p1.quality.to_numpy(), rtol=0, atol=atol_quality)
     np.testing.assert_allclose(p2.time_s.to_numpy(), p1.time_s.to_numpy(), rtol=0, atol=1e-12)
 
 
-def test_two_workers_equal_one_worker_and_truth(long_straight):
+def test_two_workers_equal_one_worker_without_background_updates(long_straight):
+    cfg = TrackConfig(background_update_every=0)
     d1, d2 = {}, {}
-    p1 = pipeline.track_points(long_straight.path, diagnostics=d1)
-    p2 = pipeline.track_points(long_straight.path, workers=2, diagnostics=d2)
+    p1 = pipeline.track_points(long_straight.path, config=cfg, diagnostics=d1)
+    p2 = pipeline.track_points(long_straight.path, config=cfg, workers=2, diagnostics=d2)
     assert d2.get("workers") == 2 and "workers" not in d1  # the chunked path really ran
     assert p2.frame.tolist() == list(range(240))  # exact frames, none lost or doubled at the seam
     _assert_same(p1, p2)
+    assert _n_swaps(p2, long_straight.truth) == 0
+
+
+def test_two_workers_with_background_updates_and_truth(long_straight):
+    """Default config: the selective background refresh restarts from the clip's
+    background in the second chunk, so after the seam the points may differ from one
+    process by a fraction of a pixel (noise blended into the background differs); the
+    first chunk's points are the same computation as one process and must be identical
+    (its quality uses the clip's median length, which the second chunk moves a little)."""
+    d1, d2 = {}, {}
+    p1 = pipeline.track_points(long_straight.path, diagnostics=d1)
+    p2 = pipeline.track_points(long_straight.path, workers=2, diagnostics=d2)
+    assert d2.get("workers") == 2
+    assert p2.frame.tolist() == list(range(240))
+    _assert_same(p1[p1.frame < 120], p2[p2.frame < 120], atol_quality=1e-3)
+    _assert_same(p1, p2, atol_px=0.5, atol_quality=0.05)
     assert d2["n_frames"] == d1["n_frames"] == 240
     assert d2["n_frames_missing"] == d1["n_frames_missing"]
     truth = long_straight.truth
@@ -70,13 +87,15 @@ def test_two_workers_equal_one_worker_and_truth(long_straight):
     assert float(err.max()) < 3.0
 
 
-def test_selection_with_step_chunks_on_the_grid(long_straight):
-    sel = SelectionConfig(start=7, end=231, step=1)
-    p1 = pipeline.track_points(long_straight.path, selection=sel)
+def test_selection_with_step_chunks_on_the_grid(long_straight, monkeypatch):
+    monkeypatch.setattr(pipeline, "_MIN_CHUNK_FRAMES", 50)
+    sel = SelectionConfig(start=7, end=231, step=2)
+    cfg = TrackConfig(background_update_every=0)
+    p1 = pipeline.track_points(long_straight.path, selection=sel, config=cfg)
     d2 = {}
-    p2 = pipeline.track_points(long_straight.path, selection=sel, workers=2, diagnostics=d2)
+    p2 = pipeline.track_points(long_straight.path, selection=sel, config=cfg, workers=2, diagnostics=d2)
     assert d2.get("workers") == 2
-    assert p2.frame.tolist() == list(range(7, 232))
+    assert p2.frame.tolist() == list(range(7, 232, 2))
     _assert_same(p1, p2)
 
 
@@ -90,7 +109,8 @@ def test_short_selection_stays_in_one_process(long_straight, monkeypatch):
 @pytest.fixture(scope="module")
 def gap_video(tmp_path_factory):
     """A 240-frame straight swim with the fish absent in frames 112..127 (the seam of
-    two chunks is frame 120): those frames are replaced by the empty tank."""
+    two chunks is frame 120): those frames are replaced by the empty tank. Noise-free,
+    so the background refresh changes nothing and chunks must equal one process."""
     scene = pipeline.synth_scene("straight", options=["n_frames=240", "noise_std=0"])
     frames = [f for _, f in synth.render(scene, rng=np.random.default_rng(4))]
     empty = np.median(np.stack(frames[::8]), axis=0).astype(np.uint8)  # the fish moves: the median is the tank
