@@ -170,3 +170,10 @@ def test_cli_track_workers(long_straight, tmp_path):
     pts = read_points_csv(tmp_path / "w2" / "points.csv")
     assert pts.frame.tolist() == list(range(240))  # 2 x 120 frames < 2 x 200: one process, same file
     assert _n_swaps(pts, long_straight.truth) == 0
+
+
+def test_cli_analyze_rejects_zero_workers(long_straight, tmp_path):
+    bad = _cli("analyze", long_straight.path, "--out", tmp_path / "a", "--workers", "0", "--no-report")
+    assert bad.returncode == 2
+    assert bad.stderr.strip().splitlines()[-1].endswith("Invalid --workers 0. Must be >= 1")
+    assert "Traceback" not in bad.stderr and not (tmp_path / "a").exists()
