@@ -30,7 +30,7 @@ import numpy as np
 import pandas as pd
 
 from fishtrack.config import CalibrationConfig
-from fishtrack.errors import PointsError, UsageError
+from fishtrack.errors import PointsError, UsageError, require_positive
 from fishtrack.schema import KEYPOINTS
 
 #: Calibration methods (``CalibrationConfig.method``).
@@ -91,13 +91,7 @@ class Calibration:
 
 
 def _check_positive(value, option: str) -> float:
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise UsageError(f"{option} must be a positive number, but got {value!r}") from None
-    if not (math.isfinite(value) and value > 0):
-        raise UsageError(f"{option} must be a positive number, but got {value}")
-    return value
+    return require_positive(value, option)
 
 
 def _square_units(points: pd.DataFrame, pixel_aspect: float, row_scale: float):

@@ -60,19 +60,13 @@ from typing import Iterable
 import cv2
 import numpy as np
 
-from fishtrack.errors import UsageError
+from fishtrack.errors import UsageError, require_positive
 
 VARIANTS = ("2009", "pre2009")
 
 
 def _check_sigma(sigma) -> float:
-    try:
-        sigma = float(sigma)
-    except (TypeError, ValueError):
-        raise UsageError(f"sigma must be a positive number of pixels, but got {sigma!r}") from None
-    if not (math.isfinite(sigma) and sigma > 0):
-        raise UsageError(f"sigma must be a positive number of pixels, but got {sigma}")
-    return sigma
+    return require_positive(sigma, "sigma", expected="a positive number of pixels")
 
 
 def log_kernel_size(sigma: float) -> int:

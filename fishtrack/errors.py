@@ -35,3 +35,16 @@ class ModelError(FishtrackError):
 
 class OutputError(FishtrackError):
     """An output that cannot be written (permissions, disk full)."""
+
+
+def require_positive(value, name: str, *, expected: str = "a positive number") -> float:
+    """`value` as a finite float > 0, else a `UsageError` naming `name` and the value."""
+    import math
+
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise UsageError(f"{name} must be {expected}, but got {value!r}") from None
+    if not (math.isfinite(number) and number > 0):
+        raise UsageError(f"{name} must be {expected}, but got {number}")
+    return number
