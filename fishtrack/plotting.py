@@ -574,6 +574,11 @@ def plot_heading_reference(time_s, heading_rad, *, reference_rad, simulated: pd.
 
 
 # == multi-trial summary ============================================================================
+def _trial_linestyle(index: int) -> str:
+    """Line styles cycle with the colours, so trials that follow the same path stay distinguishable."""
+    return ("-", "--", "-.", ":")[index % 4]
+
+
 def plot_trial_trajectories(trials, *, from_origin: bool = True) -> Figure:
     """Mid-body trajectories of several trials on one figure.
 
@@ -595,12 +600,10 @@ def plot_trial_trajectories(trials, *, from_origin: bool = True) -> Figure:
         ok = np.isfinite(x) & np.isfinite(y)
         if not ok.any():
             continue
-        if from_origin:
-            first = int(np.flatnonzero(ok)[0])
-            x, y = x - x[first], y - y[first]
-        # line styles cycle too, so trials that follow the same path stay distinguishable
-        line, = ax.plot(x, y, linewidth=1.8, label=str(name), linestyle=("-", "--", "-.", ":")[n_drawn % 4])
         first = int(np.flatnonzero(ok)[0])
+        if from_origin:
+            x, y = x - x[first], y - y[first]
+        line, = ax.plot(x, y, linewidth=1.8, label=str(name), linestyle=_trial_linestyle(n_drawn))
         ax.plot([x[first]], [y[first]], marker="o", color=line.get_color(), linestyle="none")
         n_drawn += 1
     if n_drawn == 0:
@@ -638,7 +641,7 @@ def plot_trial_headings(trials, *, from_start: bool = True) -> Figure:
             continue
         if from_start:
             heading = heading - heading[np.flatnonzero(ok)[0]]
-        ax.plot(t, heading, linewidth=1.5, label=str(name), linestyle=("-", "--", "-.", ":")[n_drawn % 4])
+        ax.plot(t, heading, linewidth=1.5, label=str(name), linestyle=_trial_linestyle(n_drawn))
         n_drawn += 1
     if n_drawn == 0:
         ax.text(0.5, 0.5, "no headings", transform=ax.transAxes, ha="center", va="center")
