@@ -157,6 +157,8 @@ class PickSession:
         self.points_path = Path(points_path)
         self.selection = selection
         self._locked = False
+        self._auto_thread: threading.Thread | None = None
+        self._auto_stop = threading.Event()
         self.frames_source = FrameSource(video_path, fps=selection.fps)
         try:
             self._open(video_path, selection)
@@ -183,7 +185,6 @@ class PickSession:
         # assistance, filled lazily by background threads
         self.auto: dict[int, FrameRecord] = {}
         self.auto_status = "not started"
-        self._auto_thread: threading.Thread | None = None
         self._background: np.ndarray | None = None
         self._background_lock = threading.Lock()
         self._png_cache: OrderedDict[tuple, bytes] = OrderedDict()
@@ -246,6 +247,11 @@ class PickSession:
             write_points_csv(self.state.to_points_df(), self.points_path)
 
     def close(self):
+        # Stop and join the proposal thread before the decoders go away: a daemon thread
+        # left inside OpenCV at interpreter exit aborts the process (std::terminate).
+        self._auto_stop.set()
+        if self._auto_thread is not None:
+            self._auto_thread.join(timeout=30)
         self.frames_source.close()
         if self._locked:
             lock_path(self.points_path).unlink(missing_ok=True)
@@ -362,6 +368,12 @@ class PickSession:
             self.auto_status = "running"
             self._auto_thread.start()
 
+    def _frames_until_stopped(self, frames):
+        for item in frames:
+            if self._auto_stop.is_set():
+                return
+            yield item
+
     def _run_auto(self):
         try:
             from fishtrack.points.auto import detect_points
@@ -371,7 +383,10 @@ class PickSession:
         try:
             # no warnings.catch_warnings here: it is process-wide, not thread-safe
             with open_video(self.video_path, fps=self.selection.fps) as video:
-                df = detect_points(video.iter_frames(list(self.state.frames)), fps=self.info.fps)
+                df = detect_points(self._frames_until_stopped(video.iter_frames(list(self.state.frames))),
+                                   fps=self.info.fps)
+            if self._auto_stop.is_set():
+                return
             auto = {}
             for row in df.itertuples(index=False):
                 row = row._asdict()
