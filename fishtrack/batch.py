@@ -27,23 +27,36 @@ fails its own trial with ``MemoryError`` instead of swapping the machine. A work
 dies (crash, kill, watchdog) fails only the trial that killed it: a trial stopped by the
 watchdog is recognised by its idle ``.partial`` folder and fails at once; the other
 trials that were in flight are rerun one by one in fresh processes to find the culprit.
+
+Long trials
+-----------
+With the default analysis and ``workers > 1`` the pool hands spare processes to long
+trials: `plan_trial_workers` gives a trial ``k`` processes (``analyze --workers k``: its
+frames tracked in ``k`` chunks with exact seams) when that shortens the batch by the
+cost model `estimated_batch_s`, and the processes in use never exceed ``workers``.
+Trials start longest first. Chunk processes are forked by the trial's pool worker, so
+they inherit its address-space limit; they are killed with it at the deadline, by the
+watchdog or by any kill of the worker (``PR_SET_PDEATHSIG``), never left running.
 """
 from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
+import inspect
 import json
 import math
 import multiprocessing
 import os
 import re
 import signal
+import sys
 import threading
 import time
 import traceback
 import warnings
 from collections import Counter
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -118,7 +131,8 @@ class TrialResult:
 
     ``status`` is ``'done'`` (analysed now), ``'skipped'`` (complete and up to date from
     an earlier run) or ``'failed'`` (``error`` holds the one-line reason; ``traceback``
-    the developer's detail for unexpected errors, never shown to the user).
+    the developer's detail for unexpected errors, never shown to the user). ``workers``
+    is the processes the trial was given (see `plan_trial_workers`).
     """
 
     name: str
@@ -129,6 +143,7 @@ class TrialResult:
     elapsed_s: float = float("nan")
     trial_dir: str | None = None
     traceback: str | None = None
+    workers: int = 1
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -290,6 +305,33 @@ def _init_pool_worker(memory_limit_mb):
             limit = min(limit, hard)
         resource.setrlimit(resource.RLIMIT_AS, (limit, hard))
     _DEVNULL = open(os.devnull, "w")  # noqa: SIM115 - the watchdog writes here for the worker's life
+    if sys.platform.startswith("linux"):
+        os.register_at_fork(after_in_child=functools.partial(_die_with_parent, os.getpid()))
+
+
+def _die_with_parent(parent_pid):
+    """In a process forked by a pool worker (a trial's chunk): SIGKILL it when the worker dies.
+
+    A worker stopped by SIGKILL, the watchdog or the pool's terminate cannot stop its
+    children itself; the kernel does it (``prctl(PR_SET_PDEATHSIG)``, Linux).
+    """
+    import ctypes
+
+    with contextlib.suppress(Exception):
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL), 0, 0, 0)  # 1: PR_SET_PDEATHSIG
+    if os.getppid() != parent_pid:  # the worker died before prctl took effect
+        os._exit(1)
+
+
+def _kill_children():
+    """SIGKILL this pool worker's child processes (a timed-out trial's chunks) and reap them."""
+    children = multiprocessing.active_children()
+    for child in children:
+        with contextlib.suppress(Exception):
+            child.kill()
+    for child in children:
+        with contextlib.suppress(Exception):
+            child.join(5)
 
 
 @contextlib.contextmanager
@@ -300,6 +342,8 @@ def _deadline(timeout_s, hard_grace_s=HARD_TIMEOUT_GRACE_S):
         return
     if threading.current_thread() is threading.main_thread() and hasattr(signal, "setitimer"):
         def on_alarm(signum, frame):
+            if _IN_POOL_WORKER:  # the trial's chunk processes first, so that nothing waits on them
+                _kill_children()
             raise TrialTimeout(timeout_s)
 
         previous = signal.signal(signal.SIGALRM, on_alarm)
@@ -343,7 +387,8 @@ def _deadline(timeout_s, hard_grace_s=HARD_TIMEOUT_GRACE_S):
 
 
 def run_trial(trial: Trial, out_dir, *, timeout_s: float | None = DEFAULT_TIMEOUT_S, analyze=None,
-              make_report: bool = True, hard_grace_s: float = HARD_TIMEOUT_GRACE_S) -> TrialResult:
+              make_report: bool = True, hard_grace_s: float = HARD_TIMEOUT_GRACE_S,
+              workers: int = 1) -> TrialResult:
     """Analyse one trial into ``out_dir/<trial.name>/`` (the task every worker runs).
 
     Never raises for a bad trial: the error comes back, as one line, in the result.
@@ -364,6 +409,9 @@ def run_trial(trial: Trial, out_dir, *, timeout_s: float | None = DEFAULT_TIMEOU
     hard_grace_s : float
         In a pool worker, seconds past the deadline after which the watchdog kills the
         process (for a decoder stuck in C code).
+    workers : int
+        Processes for this trial; above 1 it is passed on as ``analyze(..., workers=k)``
+        (the analysis must take a ``workers`` parameter, see `accepts_workers`).
 
     Returns
     -------
@@ -382,8 +430,9 @@ def run_trial(trial: Trial, out_dir, *, timeout_s: float | None = DEFAULT_TIMEOU
             with _deadline(timeout_s, hard_grace_s):
                 before = input_fingerprint(trial.video)
                 fresh_dir(partial)
+                extra = {"workers": int(workers)} if workers > 1 else {}
                 analyze(trial.video, out_dir=partial, selection=trial.selection, calibration=trial.calibration,
-                        bias=trial.bias, make_report=make_report, trial_name=trial.name, progress=False)
+                        bias=trial.bias, make_report=make_report, trial_name=trial.name, progress=False, **extra)
                 after = input_fingerprint(trial.video)
                 if before != after:
                     raise FishtrackError(f"'{trial.video}' changed while it was being analysed; run the batch again")
@@ -422,7 +471,7 @@ def run_trial(trial: Trial, out_dir, *, timeout_s: float | None = DEFAULT_TIMEOU
     return TrialResult(
         name=trial.name, video=trial.video, status="failed" if error else "done", error=error,
         warnings=messages, elapsed_s=time.perf_counter() - started,
-        trial_dir=None if error else str(final), traceback=tb,
+        trial_dir=None if error else str(final), traceback=tb, workers=int(workers),
     )
 
 
@@ -501,23 +550,171 @@ def _pool(ctx, n, memory_limit_mb):
         executor.shutdown(wait=True)
 
 
+# == spare processes for long trials ==============================================================
+#: A trial's fixed work (start-up, calibration, fits, report) in frames of one-process
+#: tracking (320x240; measured by benchmarks/bench_batch.py).
+TRIAL_OVERHEAD_FRAMES = 500
+#: What chunking adds to a trial's wall time (the chunk pool's start, later chunks decoding
+#: their way to their seams, the warm-up frames), in frames of one-process tracking.
+CHUNK_OVERHEAD_FRAMES = 200
+#: Seconds the probe may spend opening one video before it is given up (then twice that
+#: for a decoder stuck in C code, and no trial is chunked).
+PROBE_TIMEOUT_S = 10.0
+
+
+def accepts_workers(analyze) -> bool:
+    """Whether `analyze` (None: the default analysis) takes a ``workers`` parameter."""
+    if analyze is None:
+        return True
+    try:
+        return "workers" in inspect.signature(analyze).parameters
+    except (TypeError, ValueError):
+        return False
+
+
+def trial_time_frames(n_frames: int | None, k: int = 1) -> float:
+    """A trial's estimated wall time with `k` processes, in frames of one-process tracking."""
+    n = n_frames or 0
+    return TRIAL_OVERHEAD_FRAMES + n / k + (CHUNK_OVERHEAD_FRAMES if k > 1 else 0)
+
+
+def max_chunks(n_frames: int | None) -> int:
+    """The most processes the tracker splits `n_frames` selected frames into (1: it does not)."""
+    from fishtrack.pipeline import _MIN_CHUNK_FRAMES
+
+    return max(1, (n_frames or 0) // _MIN_CHUNK_FRAMES)
+
+
+def estimated_batch_s(n_frames: int | None, k: int, *, waiting, workers: int) -> float:
+    """The batch's estimated finish (frames of one-process tracking) when a trial takes `k` processes.
+
+    The later of the trial's own time and all the work left (the trial's `k` processes,
+    held for its whole time, plus the `waiting` trials') spread over the `workers`.
+    """
+    own = trial_time_frames(n_frames, k)
+    rest = sum(trial_time_frames(m) for m in waiting)
+    return max(own, (k * own + rest) / workers)
+
+
+def plan_trial_workers(n_frames: int | None, *, free: int, waiting=(), workers: int) -> int:
+    """Processes for a trial about to start: the k whose `estimated_batch_s` is least.
+
+    Parameters
+    ----------
+    n_frames : int or None
+        The trial's selected frames (the container's count); None when unknown (1).
+    free : int
+        Pool processes not in use now; k never exceeds it.
+    waiting : sequence of int or None
+        Selected frames of the trials still waiting to start after this one.
+    workers : int
+        The batch's processes (``--workers``).
+
+    Returns
+    -------
+    int
+        At least 1 and at most `max_chunks`; ties go to fewer processes.
+    """
+    if n_frames is None:
+        return 1
+    candidates = range(1, max(1, min(int(free), max_chunks(n_frames))) + 1)
+    return min(candidates, key=lambda k: (estimated_batch_s(n_frames, k, waiting=waiting, workers=workers), k))
+
+
+def _selected_frames(trial: Trial) -> int | None:
+    """The trial's selected frames by the container's count (only the first frame decoded); None if unknown."""
+    from fishtrack.io.video import open_video
+
+    sel = trial.selection
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            with open_video(trial.video, fps=sel.fps, field=trial.calibration.field) as video:
+                n = video.info(exact=False).n_frames
+    except Exception:  # noqa: BLE001 - the trial itself reports what is wrong with the file
+        return None
+    start, step = int(sel.start or 0), int(sel.step or 1)
+    end = n - 1 if sel.end is None else min(int(sel.end), n - 1)
+    return (end - start) // step + 1 if n > 0 and end >= start else 0
+
+
+def _probe_trials(trials) -> list:
+    """`_selected_frames` of every trial, each under a deadline (run in a pool worker)."""
+    counts = []
+    for trial in trials:
+        try:
+            with _deadline(PROBE_TIMEOUT_S, PROBE_TIMEOUT_S):
+                counts.append(_selected_frames(trial))
+        except TrialTimeout:
+            counts.append(None)
+    return counts
+
+
+def _estimate_frames(trials, ctx, memory_limit_mb) -> list:
+    """Selected frames of each trial, probed in a worker process so that no file can crash the batch."""
+    try:
+        with _pool(ctx, 1, memory_limit_mb) as executor:
+            return executor.submit(_probe_trials, list(trials)).result()
+    except BrokenProcessPool:
+        return [None] * len(trials)
+
+
+def _run_pool(queue, out_dir, *, ctx, workers, memory_limit_mb, kwargs, chunk, on_result) -> list:
+    """Start the queued ``(trial, n_frames)`` in order while at most `workers` processes are in use.
+
+    Takes the started trials off `queue`. Returns the trials lost with a worker that
+    died (the pool is broken then, and no more trials are started on it).
+    """
+    lost, running, broken = [], {}, False
+    with _pool(ctx, min(workers, len(queue)), memory_limit_mb) as executor:
+        while running or (queue and not broken):
+            busy = sum(k for _, k in running.values())
+            while queue and not broken and busy < workers:
+                trial, n_frames = queue[0]
+                k = plan_trial_workers(n_frames, free=workers - busy, waiting=[m for _, m in queue[1:]],
+                                       workers=workers) if chunk else 1
+                try:
+                    future = executor.submit(run_trial, trial, str(out_dir), workers=k, **kwargs)
+                except BrokenProcessPool:
+                    broken = True
+                    break
+                queue.pop(0)
+                running[future] = (trial, k)
+                busy += k
+            if not running:
+                break
+            done, _ = wait(running, return_when=FIRST_COMPLETED)
+            for future in done:
+                trial, _k = running.pop(future)
+                try:
+                    on_result(future.result())
+                except BrokenProcessPool:
+                    lost.append(trial)
+                    broken = True
+    return lost
+
+
 def _run_local(trials, out_dir, *, workers, timeout_s, memory_limit_mb, analyze, make_report, on_result,
                hard_grace_s):
     ctx = _pool_context(analysis=analyze is None, report=make_report)
     kwargs = dict(timeout_s=timeout_s, analyze=analyze, make_report=make_report, hard_grace_s=hard_grace_s)
+    chunk = workers > 1 and accepts_workers(analyze)
+    n_frames = _estimate_frames(trials, ctx, memory_limit_mb) if chunk else [None] * len(trials)
+    queue = list(zip(trials, n_frames))
+    if chunk:
+        queue.sort(key=lambda item: -(item[1] or 0))  # longest first: the long ones never start last
     suspects = []
-    with _pool(ctx, min(workers, len(trials)), memory_limit_mb) as executor:
-        futures = {executor.submit(run_trial, t, str(out_dir), **kwargs): t for t in trials}
-        for future in as_completed(futures):
-            trial = futures[future]
-            try:
-                on_result(future.result())
-            except BrokenProcessPool:
-                suspects.append(trial)
-    # A worker died: every trial still in that pool was lost with it. A trial whose
-    # .partial folder has been idle longer than the deadline was the one stuck in C code
-    # (the watchdog stopped it): it fails now, without a second wait. The others are rerun
-    # one at a time, each in a fresh process, so only a trial that kills its worker fails.
+    while queue:
+        before = len(queue)
+        suspects += _run_pool(queue, out_dir, ctx=ctx, workers=workers, memory_limit_mb=memory_limit_mb,
+                              kwargs=kwargs, chunk=chunk, on_result=on_result)
+        if len(queue) == before:  # the pool could not start a single trial
+            suspects.append(queue.pop(0)[0])
+    # A worker died: every trial in flight in that pool was lost with it (the ones not yet
+    # started went on in a fresh pool). A trial whose .partial folder has been idle longer
+    # than the deadline was the one stuck in C code (the watchdog stopped it): it fails
+    # now, without a second wait. The others are rerun one at a time, each in a fresh
+    # one-process pool, so only a trial that kills its worker fails.
     for trial in suspects:
         partial = Path(out_dir) / f".{trial.name}.partial"
         if timeout_s and partial.exists() and _idle_s(partial) >= timeout_s:

@@ -585,6 +585,7 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
 
     # -- inputs ---------------------------------------------------------------------------
     video_info = None
+    track_diagnostics: dict = {}
     fps = selection.fps
     if video is not None:
         field_kw = {"field": calibration.field} if calibration.field else {}
@@ -606,7 +607,7 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
             raise FishtrackError("automatic tracking is not available in this version; give --points FILE")
         field_kw = {"field": calibration.field} if calibration.field else {}
         points = track_points(video, selection=selection, progress=progress, workers=workers,  # noqa: F821
-                              **field_kw)
+                              diagnostics=track_diagnostics, **field_kw)
         points_format = "tracked"
         source = str(video)
     points = points.copy()
@@ -665,6 +666,8 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
     summary["px_per_m"] = cal.px_per_m
     summary.update({k: v for k, v in kin_summary.items() if k not in summary})
     summary.update(model_summary)
+    if points_format == "tracked":  # processes that tracked the points (chunks of --workers)
+        summary["track_workers"] = int(track_diagnostics.get("workers", 1))
     summary.update({
         "trial_name": name,
         "calibration": cal.to_dict(),
