@@ -1,0 +1,700 @@
+"""Compiled inner loops of the midline measurement (`fishtrack.segment`), with numba.
+
+Each function here runs once per frame on small arrays (a few dozen midline stations,
+a few hundred outline points, rays of a few hundred samples). Written as NumPy calls
+they cost more in interpreter overhead than in arithmetic -- a few milliseconds per
+frame, several times the decoding of the frame itself. Compiled, they take
+microseconds. Compilation happens on first use and is cached on disk
+(``cache=True``), so only the first run after installing pays it.
+
+Points are ``(x, y)`` pixels of the image they are sampled from; images are float32
+arrays indexed ``[y, x]``. Bilinear sampling treats pixels outside the image as 0, as
+``cv2.remap`` with ``BORDER_CONSTANT`` does (without its 1/32-pixel quantisation).
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+_JIT = dict(cache=True, nogil=True)
+
+
+@njit(**_JIT)
+def sample(img, x, y):
+    """Bilinear value of `img` at (x, y); 0 outside."""
+    h, w = img.shape
+    if not (x > -1.0 and x < w and y > -1.0 and y < h):
+        return 0.0
+    fx0 = np.floor(x)
+    fy0 = np.floor(y)
+    ix, iy = int(fx0), int(fy0)
+    fx, fy = x - fx0, y - fy0
+    v = 0.0
+    if iy >= 0:
+        if ix >= 0:
+            v += (1.0 - fx) * (1.0 - fy) * img[iy, ix]
+        if ix + 1 < w:
+            v += fx * (1.0 - fy) * img[iy, ix + 1]
+    if iy + 1 < h:
+        if ix >= 0:
+            v += (1.0 - fx) * fy * img[iy + 1, ix]
+        if ix + 1 < w:
+            v += fx * fy * img[iy + 1, ix + 1]
+    return v
+
+
+# == polylines =============================================================================
+@njit(**_JIT)
+def resample(poly, n):
+    """`n` points evenly spaced by arc length along the polyline `poly` (M, 2)."""
+    m = poly.shape[0]
+    s = np.zeros(m)
+    for i in range(1, m):
+        s[i] = s[i - 1] + np.hypot(poly[i, 0] - poly[i - 1, 0], poly[i, 1] - poly[i - 1, 1])
+    out = np.empty((n, 2))
+    if s[-1] <= 0:
+        for i in range(n):
+            out[i, 0], out[i, 1] = poly[0, 0], poly[0, 1]
+        return out
+    t = np.linspace(0.0, s[-1], n)
+    out[:, 0] = np.interp(t, s, poly[:, 0])
+    out[:, 1] = np.interp(t, s, poly[:, 1])
+    return out
+
+
+@njit(**_JIT)
+def _gauss_kernel(sigma):
+    r = int(np.ceil(3 * sigma))
+    k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
+    return k / k.sum(), r
+
+
+@njit(**_JIT)
+def smooth_closed(pts, sigma):
+    """Gaussian smoothing of a closed outline (sigma in points)."""
+    if sigma <= 0.3:
+        return pts.copy()
+    k, r = _gauss_kernel(sigma)
+    n = pts.shape[0]
+    if n <= 2 * r + 1:
+        return pts.copy()
+    out = np.zeros((n, 2))
+    for i in range(n):
+        for q in range(-r, r + 1):
+            j = (i + q) % n
+            out[i, 0] += k[q + r] * pts[j, 0]
+            out[i, 1] += k[q + r] * pts[j, 1]
+    return out
+
+
+@njit(**_JIT)
+def smooth_open(pts, sigma):
+    """Gaussian smoothing of an open polyline (sigma in stations), reflected about its
+    end points so that the ends stay put."""
+    k, r = _gauss_kernel(sigma)
+    n = pts.shape[0]
+    if n <= 2 * r + 2:
+        return pts.copy()
+    ext = np.empty((n + 2 * r, 2))
+    for q in range(r):
+        ext[q] = 2 * pts[0] - pts[r - q]
+        ext[n + r + q] = 2 * pts[n - 1] - pts[n - 2 - q]
+    ext[r:n + r] = pts
+    out = np.zeros((n, 2))
+    for i in range(n):
+        for q in range(2 * r + 1):
+            out[i, 0] += k[q] * ext[i + q, 0]
+            out[i, 1] += k[q] * ext[i + q, 1]
+    return out
+
+
+@njit(**_JIT)
+def tangents(pts):
+    """Unit tangents of a polyline (central differences, one-sided at the ends)."""
+    n = pts.shape[0]
+    t = np.empty((n, 2))
+    for i in range(n):
+        if n == 1:
+            t[i, 0], t[i, 1] = 0.0, 0.0
+            continue
+        a = max(i - 1, 0)
+        b = min(i + 1, n - 1)
+        dx = (pts[b, 0] - pts[a, 0]) / (b - a)
+        dy = (pts[b, 1] - pts[a, 1]) / (b - a)
+        nrm = max(np.hypot(dx, dy), 1e-9)
+        t[i, 0], t[i, 1] = dx / nrm, dy / nrm
+    return t
+
+
+@njit(**_JIT)
+def arc_length(pts):
+    """Cumulative arc length at each point, from 0."""
+    s = np.zeros(pts.shape[0])
+    for i in range(1, pts.shape[0]):
+        s[i] = s[i - 1] + np.hypot(pts[i, 0] - pts[i - 1, 0], pts[i, 1] - pts[i - 1, 1])
+    return s
+
+
+# == outline ends ==========================================================================
+@njit(**_JIT)
+def turning(contour, k):
+    """Turning angle (rad) of a closed outline over +-k points; convex turns positive."""
+    n = contour.shape[0]
+    turn = np.empty(n)
+    area2 = 0.0
+    for i in range(n):
+        j = (i + 1) % n
+        area2 += contour[i, 0] * contour[j, 1] - contour[j, 0] * contour[i, 1]
+    for i in range(n):
+        f, b = (i + k) % n, (i - k) % n
+        a1 = np.arctan2(contour[i, 1] - contour[b, 1], contour[i, 0] - contour[b, 0])
+        a2 = np.arctan2(contour[f, 1] - contour[i, 1], contour[f, 0] - contour[i, 0])
+        d = a2 - a1
+        d = np.arctan2(np.sin(d), np.cos(d))  # wrapped to [-pi, pi]
+        turn[i] = -d if area2 < 0 else d
+    return turn
+
+
+@njit(**_JIT)
+def notch(e, turn, n):
+    """Move an end found on one lobe of a forked fin to the notch between the lobes.
+
+    A second peak of the outline's turning within an eighth of the outline, at least
+    0.6 times as sharp, with a dip between them below half the lower peak, makes the end
+    the bottom of that dip (the middle of the trailing edge).
+    """
+    w = max(3, n // 8)
+    guard = max(2, n // 60)
+    # the lobe the end sits on: climb to the local maximum of turning
+    while turn[(e + 1) % n] > turn[e]:
+        e = (e + 1) % n
+    while turn[(e - 1) % n] > turn[e]:
+        e = (e - 1) % n
+    best, best_val = -1, np.inf
+    vals = np.empty(w)
+    cand = np.empty(w, np.int64)
+    for sign in (-1, 1):
+        for q in range(w):
+            cand[q] = (e + (q + 1) * sign) % n
+            vals[q] = turn[cand[q]]
+        # every other peak in reach (noise makes small bumps; the lobe is the one with
+        # a real dip before it)
+        for q in range(max(1, guard), w - 1):
+            if vals[q] >= vals[q - 1] and vals[q] > vals[q + 1] and vals[q] >= 0.6 * turn[e]:
+                dip_q = 0
+                for u in range(1, q):
+                    if vals[u] < vals[dip_q]:
+                        dip_q = u
+                dip_val = vals[dip_q]
+                if dip_val < 0.5 * min(turn[e], vals[q]) and dip_val < best_val:
+                    best, best_val = cand[dip_q], dip_val
+    return e if best < 0 else best
+
+
+@njit(**_JIT)
+def find_ends(contour):
+    """Indices of the two ends on a closed outline: convex curvature peaks ~half a
+    perimeter apart, scored by turning plus reach along the outline's major axis (the
+    ends stick out along the body; fins sticking out sideways, such as pectorals, do
+    not)."""
+    n = contour.shape[0]
+    turn = turning(contour, max(2, n // 16))
+    cx, cy = contour[:, 0].mean(), contour[:, 1].mean()
+    sxx = syy = sxy = 0.0
+    for i in range(n):
+        dx, dy = contour[i, 0] - cx, contour[i, 1] - cy
+        sxx += dx * dx
+        syy += dy * dy
+        sxy += dx * dy
+    # major axis of the 2x2 covariance
+    ang = 0.5 * np.arctan2(2 * sxy, sxx - syy)
+    ux, uy = np.cos(ang), np.sin(ang)
+    reach = np.empty(n)
+    for i in range(n):
+        reach[i] = abs((contour[i, 0] - cx) * ux + (contour[i, 1] - cy) * uy)
+    reach /= max(reach.max(), 1e-9)
+    score = turn + 1.5 * reach
+    sm = np.empty(n)
+    for i in range(n):
+        acc = 0.0
+        for q in range(-2, 3):
+            acc += score[(i + q) % n]
+        sm[i] = acc / 5.0
+    i0 = int(np.argmax(sm))
+    j0, best = -1, -np.inf
+    for q in range(int(0.3 * n), int(0.7 * n) + 1):
+        c = (i0 + q) % n
+        if sm[c] > best:
+            j0, best = c, sm[c]
+    fine = turning(contour, max(2, n // 40))
+    return notch(i0, fine, n), notch(j0, fine, n)
+
+
+# == chords and tips =======================================================================
+@njit(**_JIT)
+def _dilate_1d(src, dst, k, value):
+    """``dst[j]`` = `value` where any of ``src[j-k..j+k]`` (inside the array) is `value`,
+    else ``not value``: a 1-D dilation (value True) or erosion (value False), in two
+    linear passes of distance to the nearest `value`."""
+    n = src.shape[0]
+    last = -(10 ** 9)
+    for j in range(n):
+        if src[j] == value:
+            last = j
+        dst[j] = (j - last) <= k
+    last = 10 ** 9
+    for j in range(n - 1, -1, -1):
+        if src[j] == value:
+            last = j
+        near = dst[j] or (last - j) <= k
+        dst[j] = value if near else (not value)
+
+
+@njit(**_JIT)
+def chords(memb, pts, normals, half_len, step):
+    """Centre and width of the body along normals, at the half-plateau crossings.
+
+    For each station the membership is sampled along its normal; the run of samples
+    above half the local peak that contains the peak nearest the station (holes up to
+    ~2 px bridged, a morphological closing) gives the two edges, located to a fraction
+    of a sample by linear interpolation. Returns (centre offsets along the normals,
+    widths, valid flags).
+    """
+    r = np.arange(-half_len, half_len + step / 2, step)
+    nr = r.shape[0]
+    m = pts.shape[0]
+    centres = np.zeros(m)
+    widths = np.zeros(m)
+    ok = np.zeros(m, np.bool_)
+    prof = np.empty(nr)
+    above = np.empty(nr, np.bool_)
+    dil = np.empty(nr, np.bool_)
+    k_ = max(1, int(round(2.0 / step)))
+    c0 = nr // 2
+    lo_i, hi_i = max(0, c0 - 3), min(nr, c0 + 4)
+    w0, w1 = max(0, c0 - 9), min(nr, c0 + 10)
+    for i in range(m):
+        for j in range(nr):
+            prof[j] = sample(memb, pts[i, 0] + normals[i, 0] * r[j], pts[i, 1] + normals[i, 1] * r[j])
+        peak_idx = lo_i
+        for j in range(lo_i, hi_i):
+            if prof[j] > prof[peak_idx]:
+                peak_idx = j
+        peak = prof[peak_idx]
+        for j in range(w0, w1):
+            peak = max(peak, prof[j])
+        level = 0.5 * peak
+        for j in range(nr):
+            above[j] = prof[j] >= level
+        # closing (dilation then erosion, 2 k_ + 1 samples; outside the array ignored)
+        _dilate_1d(above, dil, k_, True)
+        _dilate_1d(dil, above, k_, False)
+        a = peak_idx
+        while a >= 0 and above[a]:
+            a -= 1
+        a += 1
+        b = peak_idx
+        while b < nr and above[b]:
+            b += 1
+        b -= 1
+        if not (peak > 0.05 and above[peak_idx] and a > 0 and b < nr - 1):
+            continue
+        pa, pa1 = prof[a], prof[a - 1]
+        pb, pb1 = prof[b], prof[b + 1]
+        fa = min(max((level - pa1) / max(pa - pa1, 1e-9), 0.0), 1.0)
+        fb = min(max((pb - level) / max(pb - pb1, 1e-9), 0.0), 1.0)
+        ra = r[a - 1] + fa * step
+        rb = r[b] + fb * step
+        centres[i] = 0.5 * (ra + rb)
+        widths[i] = rb - ra
+        ok[i] = True
+    return centres, widths, ok
+
+
+@njit(**_JIT)
+def tip(memb, sx, sy, dx, dy, max_len, step, floor):
+    """Sub-pixel tip: the half-plateau crossing along a ray leaving the body.
+
+    The profile (smoothed over 5 samples) is followed while it stays above `floor`
+    (gaps up to 2 px bridged, for speckled fins); the tip is where it falls to half the
+    level it had in the last 3 px, so a semi-transparent fin's edge is found at its own
+    half contrast rather than cut off. Returns (x, y).
+    """
+    r = np.arange(0.0, max_len, step)
+    n = r.shape[0]
+    if n == 0:
+        return sx, sy
+    raw = np.empty(n)
+    for j in range(n):
+        raw[j] = sample(memb, sx + dx * r[j], sy + dy * r[j])
+    p = np.empty(n)
+    for j in range(n):
+        acc = 0.0
+        for q in range(max(0, j - 2), min(n, j + 3)):
+            acc += raw[q]
+        p[j] = acc / 5.0
+    first = -1
+    for j in range(n):
+        if p[j] > floor:
+            first = j
+            break
+    if first < 0 or first > int(2.0 / step):
+        return sx, sy
+    gap = int(round(2.0 / step))
+    last = first
+    for j in range(first + 1, n):
+        if p[j] > floor:
+            if j - last > gap:
+                break
+            last = j
+    back = max(0, last - int(round(3.0 / step)))
+    plateau = p[back]
+    for j in range(back, last + 1):
+        plateau = max(plateau, p[j])
+    level = 0.5 * plateau
+    j = last
+    while j > 0 and p[j] < level:
+        j -= 1
+    if j >= n - 1:
+        return sx + dx * r[n - 1], sy + dy * r[n - 1]
+    f = (p[j] - level) / max(p[j] - p[j + 1], 1e-9)
+    dist = r[j] + min(max(f, 0.0), 1.0) * step
+    return sx + dx * dist, sy + dy * dist
+
+
+@njit(**_JIT)
+def follow_ridge(memb, tx, ty, dx, dy, floor, max_len):
+    """Extend a tip along a faint, thin tail (a larva's fin fold) that the mask missed.
+
+    Steps 1 px at a time along the tail, re-centring on the brightest of nine lateral
+    samples (+-2 px, each averaged over 1 px along the tail); stops when even that falls
+    below `floor`. The tip then is the half-plateau crossing on the last stretch.
+    Returns the tip unchanged when there is no faint tail beyond it, or when the ridge
+    is solid fish (the lobes of a forked fin, the body).
+    """
+    nd = max(np.hypot(dx, dy), 1e-9)
+    dx, dy = dx / nd, dy / nd
+    px, py = tx, ty
+    moved = 0.0
+    for _ in range(int(max_len)):
+        qx, qy = px + dx, py + dy
+        nx, ny = -dy, dx
+        best_i, best_v = 0, -np.inf
+        for i in range(9):
+            off = -2.0 + 0.5 * i
+            acc = 0.0
+            for a in (-0.5, 0.0, 0.5):
+                acc += sample(memb, qx + off * nx + a * dx, qy + off * ny + a * dy)
+            v = acc / 3.0
+            if v > best_v:
+                best_i, best_v = i, v
+        if best_v < floor:
+            break
+        if best_v > 0.5:
+            return tx, ty
+        off = -2.0 + 0.5 * best_i
+        newx, newy = qx + 0.5 * off * nx, qy + 0.5 * off * ny
+        sx_, sy_ = newx - px, newy - py
+        ns = max(np.hypot(sx_, sy_), 1e-9)
+        dx, dy = 0.7 * dx + 0.3 * sx_ / ns, 0.7 * dy + 0.3 * sy_ / ns
+        nd = max(np.hypot(dx, dy), 1e-9)
+        dx, dy = dx / nd, dy / nd
+        px, py = newx, newy
+        moved += 1.0
+    if moved < 2:
+        return tx, ty
+    return tip(memb, px - 2.0 * dx, py - 2.0 * dy, dx, dy, 6.0, 0.25, floor)
+
+
+@njit(**_JIT)
+def _quadratic_axis(s, pts, q0, q1):
+    """Least-squares quadratic x(s), y(s) through ``pts[q0:q1+1]``: its point at
+    ``s[q0]`` and the unit direction from there to its value at s = 0."""
+    s0 = s[q0]
+    m = q1 - q0 + 1
+    # centred arc length keeps the normal equations well conditioned
+    sc = 0.0
+    for i in range(q0, q1 + 1):
+        sc += s[i]
+    sc /= m
+    a = np.zeros((3, 3))
+    bx = np.zeros(3)
+    by = np.zeros(3)
+    for i in range(q0, q1 + 1):
+        u = s[i] - sc
+        v = np.array([1.0, u, u * u])
+        for p in range(3):
+            bx[p] += v[p] * pts[i, 0]
+            by[p] += v[p] * pts[i, 1]
+            for q in range(3):
+                a[p, q] += v[p] * v[q]
+    cx = np.linalg.solve(a, bx)
+    cy = np.linalg.solve(a, by)
+    u0, ue = s0 - sc, -sc
+    p0x = cx[0] + cx[1] * u0 + cx[2] * u0 * u0
+    p0y = cy[0] + cy[1] * u0 + cy[2] * u0 * u0
+    ex = cx[0] + cx[1] * ue + cx[2] * ue * ue - p0x
+    ey = cy[0] + cy[1] * ue + cy[2] * ue * ue - p0y
+    ne = max(np.hypot(ex, ey), 1e-9)
+    return p0x, p0y, ex / ne, ey / ne
+
+
+@njit(**_JIT)
+def end_tips(memb, pts, reach, contour, length, floor, ridge_memb, use_ridge, ridge_floor):
+    """(trailing-edge tip, axis tip) of the end at ``pts[0]`` (pts ordered from that end),
+    as two (x, y) pairs.
+
+    The trailing-edge tip follows the last few percent of the midline (a bent caudal fin)
+    and lands on the middle of the fin's trailing edge: the outline points ahead of the
+    station at 5 % of the length and within 8 % of the length of the farthest one give
+    the edge's lateral extent, and the ray runs through its middle (the notch of a forked
+    fin, the centre of a truncate one, the point of a pointed one). With `use_ridge`, a
+    faint thin tail beyond that tip is followed in `ridge_memb`.
+
+    The axis tip extends the body axis near this end -- a quadratic in arc length
+    through the stations at 4-25 %, extrapolated -- to where the membership falls below
+    a fifth of the body's (the snout is body, not a faint fin). Over 10-40 % the body
+    already bends with the wave and pulled the tip toward the body's mean axis
+    (straight.avi: a 0.4 px lateral error at the tail-beat frequency); a straight line
+    over the front misses a body bent along an arc. When the 4-25 % and 10-40 % axes
+    differ by more than 20 degrees, the front stations are not a rigid head (a larva's
+    eyes can curl the first stations back on themselves) and the longer fit is used.
+    Moving light touching the snout (caustics) extended it up to 14 px onto the water
+    with a tenth as the floor; a larva's faint snout ahead of the eyes is still kept.
+    """
+    m = pts.shape[0] - 1
+    i1 = max(1, int(round(0.05 * m)))
+    i2 = i1 + max(1, int(round(0.06 * m)))
+    j1 = max(1, int(round(0.12 * m)))
+    j2 = max(j1 + 1, int(round(0.30 * m)))
+    dx, dy = pts[i1, 0] - pts[i2, 0], pts[i1, 1] - pts[i2, 1]
+    nd = max(np.hypot(dx, dy), 1e-9)
+    dx, dy = dx / nd, dy / nd
+    nx, ny = -dy, dx
+    n_ahead = 0
+    pmax = -np.inf
+    nc = contour.shape[0]
+    proj = np.empty(nc)
+    lat = np.empty(nc)
+    ahead = np.zeros(nc, np.bool_)
+    for i in range(nc):
+        rx, ry = contour[i, 0] - pts[i1, 0], contour[i, 1] - pts[i1, 1]
+        proj[i] = rx * dx + ry * dy
+        lat[i] = rx * nx + ry * ny
+        near = np.hypot(contour[i, 0] - pts[0, 0], contour[i, 1] - pts[0, 1]) < 0.12 * length + 3
+        if proj[i] > 0 and near:
+            ahead[i] = True
+            n_ahead += 1
+            pmax = max(pmax, proj[i])
+    sx, sy = pts[i1, 0], pts[i1, 1]
+    if n_ahead >= 3:
+        cut = pmax - max(0.08 * length, 1.5)
+        lo, hi = np.inf, -np.inf
+        for i in range(nc):
+            if ahead[i] and proj[i] >= cut:
+                lo = min(lo, lat[i])
+                hi = max(hi, lat[i])
+        c = 0.5 * (lo + hi)
+        sx, sy = sx + c * nx, sy + c * ny
+    back = np.hypot(pts[i1, 0] - pts[0, 0], pts[i1, 1] - pts[0, 1])
+    tx, ty = tip(memb, sx, sy, dx, dy, reach + back, 0.25, floor)
+    if use_ridge:
+        tx, ty = follow_ridge(ridge_memb, tx, ty, dx, dy, ridge_floor, 0.5 * length)
+    s = arc_length(pts)
+    have_front = have_body = False
+    fx = fy = fex = fey = 0.0
+    bex = bey = bx_ = by_ = 0.0
+    q0, q1 = max(1, int(round(0.04 * m))), max(3, int(round(0.25 * m)))
+    if q1 - q0 >= 3:
+        fx, fy, fex, fey = _quadratic_axis(s, pts, q0, q1)
+        have_front = True
+    q0, q1 = max(1, int(round(0.10 * m))), max(3, int(round(0.40 * m)))
+    if q1 - q0 >= 3:
+        bx_, by_, bex, bey = _quadratic_axis(s, pts, q0, q1)
+        have_body = True
+    if have_front and have_body and fex * bex + fey * bey < np.cos(np.radians(20.0)):
+        fx, fy, fex, fey = bx_, by_, bex, bey
+    if have_front:
+        hx, hy, ex, ey = fx, fy, fex, fey
+    else:
+        hx, hy = pts[j1, 0], pts[j1, 1]
+        ex, ey = pts[j1, 0] - pts[j2, 0], pts[j1, 1] - pts[j2, 1]
+    ne = max(np.hypot(ex, ey), 1e-9)
+    ex, ey = ex / ne, ey / ne
+    back_h = np.hypot(hx - pts[0, 0], hy - pts[0, 1])
+    ax, ay = tip(memb, hx, hy, ex, ey, reach + back_h, 0.25, max(floor, 0.2))
+    return tx, ty, ax, ay
+
+
+@njit(**_JIT)
+def _polyfit_vertex(ss, ws, a_, b_, deg):
+    """Arc-length fraction of the maximum of a least-squares polynomial of degree 2 or 3
+    through ``(ss, ws)[a_:b_+1]``: the vertex for degree 2 (NaN when not a maximum), the
+    best of 64 points across the range for degree 3."""
+    m = b_ - a_ + 1
+    sc = 0.0
+    for i in range(a_, b_ + 1):
+        sc += ss[i]
+    sc /= m
+    nb = deg + 1
+    a = np.zeros((nb, nb))
+    bv = np.zeros(nb)
+    for i in range(a_, b_ + 1):
+        u = ss[i] - sc
+        for p in range(nb):
+            bv[p] += u ** p * ws[i]
+            for q in range(nb):
+                a[p, q] += u ** (p + q)
+    c = np.linalg.solve(a, bv)
+    if deg == 2:
+        if c[2] >= 0:
+            return np.nan
+        return min(max(-c[1] / (2 * c[2]) + sc, ss[a_]), ss[b_])
+    best_s, best_v = ss[a_], -np.inf
+    for i in range(64):
+        s_ = ss[a_] + (ss[b_] - ss[a_]) * i / 63.0
+        u = s_ - sc
+        v = c[0] + c[1] * u + c[2] * u * u + c[3] * u * u * u
+        if v > best_v:
+            best_s, best_v = s_, v
+    return best_s
+
+
+@njit(**_JIT)
+def midline(cnt, memb, cm, rm, use_ridge_memb, n_points, n_iter, tip_floor, ridge_floor):
+    """The whole midline measurement of `fishtrack.segment.measure_midline` on a raw
+    outline `cnt` (N, 2); see there. Returns (ok, points, widths, end_a, end_b, axis_a,
+    axis_b, mid, width_px, s_mid, length_px, shape_evidence)."""
+    cnt = smooth_closed(cnt, max(1.0, cnt.shape[0] / 150.0))
+    i, j = find_ends(cnt)
+    n = cnt.shape[0]
+    n1 = (j - i) % n + 1
+    n2 = (i - j) % n + 1
+    side1 = np.empty((n1, 2))
+    side2 = np.empty((n2, 2))
+    for q in range(n1):
+        side1[q] = cnt[(i + q) % n]
+    for q in range(n2):
+        side2[q] = cnt[(i - q) % n]
+    s1 = resample(side1, n_points)
+    s2 = resample(side2, n_points)
+    pts = 0.5 * (s1 + s2)
+    widths = np.empty(n_points)
+    for q in range(n_points):
+        widths[q] = np.hypot(s1[q, 0] - s2[q, 0], s1[q, 1] - s2[q, 1])
+    max_half = max(0.5 * widths.max(), 2.0)
+    # a fin on one side lengthens that side: arc-length pairing then zigzags. Smooth
+    # the first midline strongly (ends fixed); the chords re-centre it afterwards.
+    pts = smooth_open(pts, 2.0)
+    m_in = n_points - 2
+    for _ in range(n_iter):
+        tang = tangents(resample(pts, n_points))
+        inner = pts[1:-1].copy()
+        normals = np.empty((m_in, 2))
+        for q in range(m_in):
+            normals[q, 0], normals[q, 1] = -tang[q + 1, 1], tang[q + 1, 0]
+        centres, w, valid = chords(cm, inner, normals, 1.6 * max_half + 3, 0.5)
+        n_valid = valid.sum()
+        if n_valid < max(3, n_points // 4):
+            break
+        if n_valid < m_in:
+            xv = np.flatnonzero(valid).astype(np.float64)
+            wv = w[valid]
+            for q in range(m_in):
+                if not valid[q]:
+                    w[q] = np.interp(float(q), xv, wv)
+        for q in range(m_in):
+            if valid[q]:
+                pts[q + 1, 0] = inner[q, 0] + normals[q, 0] * centres[q]
+                pts[q + 1, 1] = inner[q, 1] + normals[q, 1] * centres[q]
+        # light smoothing of the midline along its length
+        sm = pts.copy()
+        for q in range(1, n_points - 1):
+            sm[q] = 0.25 * pts[q - 1] + 0.5 * pts[q] + 0.25 * pts[q + 1]
+        pts = resample(sm, n_points)
+        widths[0] = widths[-1] = 0.0
+        widths[1:-1] = w
+        max_half = max(0.5 * w.max(), 2.0)
+    # tips: the local (fin) tip and the body-axis (snout) tip of each end
+    reach = 4.0 * max_half + 10.0
+    approx_len = arc_length(pts)[-1]
+    # a faint tail is followed only where the body ends thin (a larva's fin fold), never
+    # from a broad caudal fin, whose lobes would lead the ridge astray
+    thin = max(4.0, 0.3 * widths[1:-1].max())
+    ridge_a = use_ridge_memb and widths[1:5].min() > 0 and widths[1:5].max() <= thin
+    ridge_b = use_ridge_memb and widths[-5:-1].min() > 0 and widths[-5:-1].max() <= thin
+    ea_x, ea_y, aa_x, aa_y = end_tips(memb, pts, reach, cnt, approx_len, tip_floor, rm, ridge_a, ridge_floor)
+    eb_x, eb_y, ab_x, ab_y = end_tips(memb, pts[::-1].copy(), reach, cnt, approx_len, tip_floor, rm, ridge_b,
+                                      ridge_floor)
+    k = max(1, int(round(0.04 * (n_points - 1))))
+    nk = n_points - 2 * k
+    joined = np.empty((nk + 2, 2))
+    joined[0, 0], joined[0, 1] = ea_x, ea_y
+    joined[1:nk + 1] = pts[k:n_points - k]
+    joined[nk + 1, 0], joined[nk + 1, 1] = eb_x, eb_y
+    pts = resample(joined, n_points)
+    # widths at the new stations
+    tang = tangents(pts)
+    normals = np.empty((n_points, 2))
+    for q in range(n_points):
+        normals[q, 0], normals[q, 1] = -tang[q, 1], tang[q, 0]
+    centres, w, valid = chords(cm, pts[1:-1].copy(), normals[1:-1].copy(), 1.6 * max_half + 3, 0.5)
+    widths = np.zeros(n_points)
+    for q in range(m_in):
+        if valid[q]:
+            widths[q + 1] = w[q]
+    s_st = arc_length(pts)
+    length = s_st[-1]
+    res_nan = np.full(2, np.nan)
+    if length < 3:
+        return (False, pts, widths, res_nan, res_nan, res_nan, res_nan, res_nan, np.nan, np.nan, length, 0.0)
+    s_st = s_st / length
+    # widest cross-section (interior only)
+    lo, hi = max(1, n_points // 12), n_points - max(1, n_points // 12)
+    ws = widths[lo:hi]
+    ss = s_st[lo:hi]
+    im = int(np.argmax(ws))
+    s_mid = ss[im]
+    # the contiguous top (>= 90 % of the maximum) around the maximum
+    a_, b_ = im, im
+    while a_ > 0 and ws[a_ - 1] >= 0.9 * ws[im]:
+        a_ -= 1
+    while b_ < ws.shape[0] - 1 and ws[b_ + 1] >= 0.9 * ws[im]:
+        b_ += 1
+    fa, fb = -1, -1
+    for q in range(ws.shape[0]):
+        if ws[q] >= 0.95 * ws[im]:
+            if fa < 0:
+                fa = q
+            fb = q
+    if ss[fb] - ss[fa] > 0.15:
+        # a deep body with a long flat top (a sunfish): the widest point is ill-defined
+        # along it; take the middle of the flat stretch, as a person would
+        s_mid = 0.5 * (ss[fa] + ss[fb])
+    elif b_ - a_ >= 3:
+        # a cubic: the profile is steeper on the head side than on the tail side, and a
+        # parabola's vertex would slide toward the flatter side
+        s_mid = _polyfit_vertex(ss, ws, a_, b_, 3)
+    elif b_ - a_ == 2:
+        v = _polyfit_vertex(ss, ws, a_, b_, 2)
+        if v == v:
+            s_mid = v
+    mid = np.array([np.interp(s_mid, s_st, pts[:, 0]), np.interp(s_mid, s_st, pts[:, 1])])
+    # width exactly at mid, from a chord there
+    tx, ty = np.interp(s_mid, s_st, tang[:, 0]), np.interp(s_mid, s_st, tang[:, 1])
+    nt = max(np.hypot(tx, ty), 1e-9)
+    n_mid = np.array([[-ty / nt, tx / nt]])
+    c_mid, w_mid, v_mid = chords(cm, mid.reshape(1, 2).copy(), n_mid, 1.6 * max_half + 3, 0.25)
+    if v_mid[0]:
+        width_px = w_mid[0]
+        mid = mid + n_mid[0] * c_mid[0]
+    else:
+        width_px = np.interp(s_mid, s_st, widths)
+    # head evidence: the head end is blunt and wide within the first fifth
+    wmax = max(widths.max(), 1e-6)
+    q5 = n_points // 5
+    front = widths[1:q5 + 1].mean()
+    back = widths[n_points - q5 - 1:n_points - 1].mean()
+    evidence = (front - back) / wmax + 0.5 * (0.5 - s_mid)
+    return (True, pts, widths, np.array([ea_x, ea_y]), np.array([eb_x, eb_y]), np.array([aa_x, aa_y]),
+            np.array([ab_x, ab_y]), mid, width_px, s_mid, length, evidence)
