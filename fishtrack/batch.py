@@ -33,7 +33,7 @@ Long trials
 With the default analysis and ``workers > 1`` the pool hands spare processes to long
 trials: `plan_trial_workers` gives a trial ``k`` processes (``analyze --workers k``: its
 frames tracked in ``k`` chunks with exact seams) when that shortens the batch by the
-cost model `estimated_batch_s`, and the processes in use never exceed ``workers``.
+cost model `estimated_finish_frames`, and the processes in use never exceed ``workers``.
 Trials start longest first. Chunk processes are forked by the trial's pool worker, so
 they inherit its address-space limit; they are killed with it at the deadline, by the
 watchdog or by any kill of the worker (``PR_SET_PDEATHSIG``), never left running.
@@ -43,6 +43,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import functools
+import heapq
 import inspect
 import json
 import math
@@ -585,19 +586,22 @@ def max_chunks(n_frames: int | None) -> int:
     return max(1, (n_frames or 0) // _MIN_CHUNK_FRAMES)
 
 
-def estimated_batch_s(n_frames: int | None, k: int, *, waiting, workers: int) -> float:
-    """The batch's estimated finish (frames of one-process tracking) when a trial takes `k` processes.
+def estimated_finish_frames(n_frames: int | None, k: int, *, waiting, workers: int) -> float:
+    """When the batch would finish (frames of one-process tracking) if a trial took `k` processes now.
 
-    The later of the trial's own time and all the work left (the trial's `k` processes,
-    held for its whole time, plus the `waiting` trials') spread over the `workers`.
+    List scheduling: the trial holds `k` of the `workers` processes for its whole time;
+    each `waiting` trial, in order, takes the process that is free first (processes busy
+    with running trials count as free: their remaining time is not known).
     """
     own = trial_time_frames(n_frames, k)
-    rest = sum(trial_time_frames(m) for m in waiting)
-    return max(own, (k * own + rest) / workers)
+    free_at = [0.0] * (workers - k) + [own] * k
+    for m in waiting:
+        heapq.heapreplace(free_at, free_at[0] + trial_time_frames(m))
+    return max(free_at)
 
 
 def plan_trial_workers(n_frames: int | None, *, free: int, waiting=(), workers: int) -> int:
-    """Processes for a trial about to start: the k whose `estimated_batch_s` is least.
+    """Processes for a trial about to start: the k whose `estimated_finish_frames` is earliest.
 
     Parameters
     ----------
@@ -615,10 +619,14 @@ def plan_trial_workers(n_frames: int | None, *, free: int, waiting=(), workers: 
     int
         At least 1 and at most `max_chunks`; ties go to fewer processes.
     """
-    if n_frames is None:
+    most = min(int(free), max_chunks(n_frames))
+    if n_frames is None or most < 2:
         return 1
-    candidates = range(1, max(1, min(int(free), max_chunks(n_frames))) + 1)
-    return min(candidates, key=lambda k: (estimated_batch_s(n_frames, k, waiting=waiting, workers=workers), k))
+    waiting = list(waiting)
+    if sum(trial_time_frames(m) for m in waiting) >= (workers - 1) * trial_time_frames(n_frames):
+        return 1  # enough other work to keep every other process busy for as long as this trial lasts
+    return min(range(1, most + 1),
+               key=lambda k: (estimated_finish_frames(n_frames, k, waiting=waiting, workers=workers), k))
 
 
 def _selected_frames(trial: Trial) -> int | None:
