@@ -16,6 +16,14 @@ Run by hand (CPU-heavy; on a shared machine use ``nice``)::
    on the first tenth of the file to show memory does not grow with length.
 3. The projection, on paper, of hours for 1,000 trials on a 16-core machine and on a
    10-node Dask cluster from the measured per-frame and per-trial costs.
+4. Spare processes for long trials: one long trial alone (``--chunk-frames``, 3000, and a
+   short one of 600 frames) through ``batch --workers 1`` and ``--workers 2`` (the rule
+   gives it both processes: chunked tracking), and the mixed case, that long trial with
+   4 short ones, at 1 worker, at 2 workers by the rule, and at 2 workers with one
+   process per trial (an analysis without a ``workers`` parameter, which the batch never
+   chunks). From the same runs: the per-frame cost, the per-trial and the chunking
+   overheads in frames (the constants of `fishtrack.batch.trial_time_frames`).
+   ``--only-chunk`` runs this part alone.
 
 Prints one JSON object; the README's batch section quotes it.
 """
@@ -43,11 +51,19 @@ def _render_trials(folder: Path, n: int) -> list[Path]:
     return paths
 
 
-def _batch(videos, out: Path, workers: int) -> float:
+def one_process_analyze(video, *, out_dir, selection, calibration, bias, make_report, trial_name, progress):
+    """The default analysis without a ``workers`` parameter: the batch runs it in one process."""
+    from fishtrack import pipeline
+
+    pipeline.run_analyze(video, out_dir=out_dir, selection=selection, calibration=calibration, bias=bias,
+                         make_report=make_report, trial_name=trial_name, progress=progress)
+
+
+def _batch(videos, out: Path, workers: int, analyze=None) -> float:
     from fishtrack import pipeline
 
     started = time.perf_counter()
-    n_failed = pipeline.run_batch(videos, out_dir=out, workers=workers, force=True)
+    n_failed = pipeline.run_batch(videos, out_dir=out, workers=workers, force=True, _analyze=analyze)
     elapsed = time.perf_counter() - started
     if n_failed:
         raise SystemExit(f"{n_failed} trial(s) failed: see {out / 'failures.json'}")
@@ -100,11 +116,46 @@ def _child(mode: str, video: Path, out: Path, end: int) -> dict:
     return result
 
 
+def _chunking(tmp: Path, short_videos, long_frames: int) -> dict:
+    """Part 4: long trials through the batch at 1 and 2 workers, alone and with short ones."""
+    from fishtrack.io.tables import read_json
+
+    lengths = {"short_long": 600, "long": long_frames}
+    report = {}
+    for key, n in lengths.items():
+        video = tmp / f"{key}.avi"
+        _render_long(video, n)
+        t1 = _batch([video], tmp / f"{key}_w1", workers=1)
+        t2 = _batch([video], tmp / f"{key}_w2", workers=2)
+        chunks = read_json(tmp / f"{key}_w2" / key / "summary.json")["track_workers"]
+        report[key] = {"frames": n, "workers_1_s": t1, "workers_2_s": t2, "speed_up": t1 / t2,
+                       "track_workers_at_2": chunks}
+    mixed = [tmp / "long.avi", *short_videos]
+    t1 = _batch(mixed, tmp / "mixed_w1", workers=1)
+    t2 = _batch(mixed, tmp / "mixed_w2", workers=2)
+    t2_plain = _batch(mixed, tmp / "mixed_w2_plain", workers=2, analyze=one_process_analyze)
+    given = {t["name"]: t["workers"] for t in read_json(tmp / "mixed_w2" / "batch.json")["trials"]}
+    short_frames = [read_json(tmp / "mixed_w1" / v.stem / "summary.json")["n_frames"] for v in short_videos]
+    report["mixed"] = {"long_frames": long_frames, "short_frames": short_frames,
+                       "workers_1_s": t1, "workers_2_rule_s": t2, "workers_2_one_process_per_trial_s": t2_plain,
+                       "speed_up_rule": t1 / t2, "speed_up_one_process_per_trial": t1 / t2_plain,
+                       "workers_given": given}
+    # the constants of the rule, in frames of one-process tracking
+    per_frame_s = (report["long"]["workers_1_s"] - report["short_long"]["workers_1_s"]) / (long_frames - 600)
+    overhead_frames = report["long"]["workers_1_s"] / per_frame_s - long_frames
+    chunk_frames = report["long"]["workers_2_s"] / per_frame_s - overhead_frames - long_frames / 2
+    report["rule_constants"] = {"per_frame_s": per_frame_s, "trial_overhead_frames": overhead_frames,
+                                "chunk_overhead_frames": chunk_frames}
+    return report
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--trials", type=int, default=8)
     parser.add_argument("--long-frames", type=int, default=20000)
     parser.add_argument("--skip-long", action="store_true")
+    parser.add_argument("--chunk-frames", type=int, default=3000, help="the long trial of part 4")
+    parser.add_argument("--only-chunk", action="store_true", help="only part 4")
     parser.add_argument("--archive-trials", type=int, default=1000)
     parser.add_argument("--archive-frames", type=int, default=300,
                         help="frames per archive trial (10 s at 30 fps; the 2007 clips were 4-14 s)")
@@ -114,6 +165,11 @@ def main():
     with tempfile.TemporaryDirectory(prefix="bench_batch_") as tmp:
         tmp = Path(tmp)
         videos = _render_trials(tmp, args.trials)
+        if args.only_chunk:
+            report["chunking"] = _chunking(tmp, videos[:4], args.chunk_frames)
+            report["load_avg_end"] = os.getloadavg()
+            print(json.dumps(report, indent=2))
+            return
         t1 = _batch(videos, tmp / "out1", workers=1)
         t2 = _batch(videos, tmp / "out2", workers=2)
         from fishtrack.io.tables import read_json
@@ -134,6 +190,7 @@ def main():
             }
             long = report["long"]
             long["analyze_vs_decode_time"] = long["analyze"]["seconds"] / long["decode"]["seconds"]
+        report["chunking"] = _chunking(tmp, videos[:4], args.chunk_frames)
     report["load_avg_end"] = os.getloadavg()
 
     # -- projection: per-frame cost from the long trial (one core), per-trial overhead
