@@ -698,3 +698,120 @@ def midline(cnt, memb, cm, rm, use_ridge_memb, n_points, n_iter, tip_floor, ridg
     evidence = (front - back) / wmax + 0.5 * (0.5 - s_mid)
     return (True, pts, widths, np.array([ea_x, ea_y]), np.array([eb_x, eb_y]), np.array([aa_x, aa_y]),
             np.array([ab_x, ab_y]), mid, width_px, s_mid, length, evidence)
+
+
+# == foreground ============================================================================
+@njit(**_JIT)
+def difference(frame, bg, weight, is_color, polarity, luma_weight):
+    """Foreground strength of a window (see `fishtrack.segment.difference_image`).
+
+    frame : (h, w, c) uint8 window; bg : (h, w, cb) float32; weight : (h, w) float32.
+    Grey: the signed difference along the fish's polarity (green channel of an RGB
+    frame), clipped at 0. Colour: the brightness-discounted colour distance of
+    `fishtrack.segment.difference_image`. Both times `weight`.
+    """
+    h, w = frame.shape[0], frame.shape[1]
+    out = np.empty((h, w), np.float32)
+    g_ch = 1 if frame.shape[2] == 3 else 0
+    ch1, ch2 = min(1, frame.shape[2] - 1), min(2, frame.shape[2] - 1)  # a grey frame is R = G = B
+    pol = float(polarity) if polarity != 0 else -1.0
+    lw2 = luma_weight * luma_weight
+    for y in range(h):
+        for x in range(w):
+            if is_color:
+                f0, f1, f2 = float(frame[y, x, 0]), float(frame[y, x, ch1]), float(frame[y, x, ch2])
+                b0, b1, b2 = float(bg[y, x, 0]), float(bg[y, x, 1]), float(bg[y, x, 2])
+                bb = b0 * b0 + b1 * b1 + b2 * b2 + 1.0
+                alpha = (f0 * b0 + f1 * b1 + f2 * b2) / bb
+                c0, c1, c2 = f0 - alpha * b0, f1 - alpha * b1, f2 - alpha * b2
+                d = np.sqrt((c0 * c0 + c1 * c1 + c2 * c2 + lw2 * (alpha - 1.0) ** 2 * bb) / 3.0)
+            else:
+                d = max((float(frame[y, x, g_ch]) - bg[y, x, 0]) * pol, 0.0)
+            out[y, x] = d * weight[y, x]
+    return out
+
+
+@njit(**_JIT)
+def label_stats(lab, n, diff, high):
+    """Per-label statistics of a labelled window: (area, x0, y0, x1, y1 (exclusive),
+    centroid x, centroid y, mass = sum of `diff`, seeded = any pixel above `high`,
+    variance along the major axis, along the minor axis), each an array of n labels
+    (label 0, the background, included). Variances are unbiased, as `np.cov`'s."""
+    area = np.zeros(n)
+    x0 = np.full(n, 1 << 30)
+    y0 = np.full(n, 1 << 30)
+    x1 = np.zeros(n, np.int64)
+    y1 = np.zeros(n, np.int64)
+    sx = np.zeros(n)
+    sy = np.zeros(n)
+    sxx = np.zeros(n)
+    syy = np.zeros(n)
+    sxy = np.zeros(n)
+    mass = np.zeros(n)
+    seeded = np.zeros(n, np.bool_)
+    h, w = lab.shape
+    for y in range(h):
+        for x in range(w):
+            i = lab[y, x]
+            if i == 0:
+                continue
+            area[i] += 1
+            x0[i] = min(x0[i], x)
+            y0[i] = min(y0[i], y)
+            x1[i] = max(x1[i], x + 1)
+            y1[i] = max(y1[i], y + 1)
+            sx[i] += x
+            sy[i] += y
+            sxx[i] += x * x
+            syy[i] += y * y
+            sxy[i] += x * y
+            v = diff[y, x]
+            mass[i] += v
+            if v > high:
+                seeded[i] = True
+    cx = np.zeros(n)
+    cy = np.zeros(n)
+    ev_major = np.zeros(n)
+    ev_minor = np.zeros(n)
+    for i in range(1, n):
+        a = area[i]
+        if a == 0:
+            continue
+        cx[i], cy[i] = sx[i] / a, sy[i] / a
+        if a < 2:
+            continue
+        vxx = (sxx[i] - a * cx[i] * cx[i]) / (a - 1)
+        vyy = (syy[i] - a * cy[i] * cy[i]) / (a - 1)
+        vxy = (sxy[i] - a * cx[i] * cy[i]) / (a - 1)
+        tr, det = vxx + vyy, vxx * vyy - vxy * vxy
+        disc = np.sqrt(max(0.25 * tr * tr - det, 0.0))
+        ev_major[i] = 0.5 * tr + disc
+        ev_minor[i] = 0.5 * tr - disc
+    return area, x0, y0, x1, y1, cx, cy, mass, seeded, ev_major, ev_minor
+
+
+@njit(**_JIT)
+def fill_holes(solid, memb, lab_h, n_h):
+    """`memb` with the holes of a filled outline raised to at least 1: faint regions
+    (components `lab_h` of faint pixels inside `solid`) that do not open onto the
+    outline's rim (no pixel with an 8-neighbour outside `solid`) -- specular highlights,
+    caustics on the body; a pectoral fin lying on the rim keeps its grey levels."""
+    h, w = solid.shape
+    open_rim = np.zeros(n_h, np.bool_)
+    for y in range(h):
+        for x in range(w):
+            i = lab_h[y, x]
+            if i == 0 or open_rim[i]:
+                continue
+            for dy in (-1, 0, 1):
+                for dx in (-1, 0, 1):
+                    yy, xx = y + dy, x + dx
+                    if 0 <= yy < h and 0 <= xx < w and solid[yy, xx] == 0:
+                        open_rim[i] = True
+    out = memb.copy()
+    for y in range(h):
+        for x in range(w):
+            i = lab_h[y, x]
+            if i > 0 and not open_rim[i] and out[y, x] < 1.0:
+                out[y, x] = 1.0
+    return out

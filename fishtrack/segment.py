@@ -430,21 +430,6 @@ def estimate_background(samples, *, inpaint_static=True, register=True) -> Backg
                       weight=weight, luma_weight=luma_weight, registration=reg)
 
 
-def _colour_distance(f: np.ndarray, bg: np.ndarray, luma_weight: float) -> np.ndarray:
-    """Colour difference split into a chromatic and a brightness part, (..., 3) -> (...).
-
-    The frame colour is written as ``alpha * bg + chroma``: moving light (caustics,
-    flicker) mostly changes ``alpha``; a differently coloured animal changes ``chroma``.
-    Returns ``sqrt(|chroma|^2 + (luma_weight * |alpha - 1| * |bg|)^2) / sqrt(3)``.
-    """
-    bb = (bg * bg).sum(axis=-1) + 1.0
-    alpha = (f * bg).sum(axis=-1) / bb
-    chroma = f - alpha[..., None] * bg
-    c2 = (chroma * chroma).sum(axis=-1)
-    l2 = (alpha - 1.0) ** 2 * bb
-    return np.sqrt((c2 + (luma_weight * luma_weight) * l2) / 3.0)
-
-
 def frame_shift(frame: np.ndarray, background: Background, exclude=None) -> np.ndarray | None:
     """The camera's shift (dx, dy) px of `frame` against the background, when registering.
 
@@ -494,14 +479,14 @@ def difference_image(frame: np.ndarray, background: Background, roi=None, shift=
     f = frame[y0:y1, x0:x1]
     if f.ndim == 2:
         f = f[..., None]
-    if background.is_color:
-        diff = _colour_distance(f.astype(np.float32), bg, background.luma_weight).astype(np.float32)
-    else:
-        g = f[..., 1].astype(np.float32) if f.shape[-1] == 3 else f[..., 0].astype(np.float32)
-        diff = (g - bg[..., 0]) * float(background.polarity or -1)
-        np.maximum(diff, 0.0, out=diff)
-    if background.weight is not None:
-        diff *= background.weight[y0:y1, x0:x1]
+    if f.dtype != np.uint8:
+        f = np.clip(f, 0, 255).astype(np.uint8)
+    weight = background.weight[y0:y1, x0:x1] if background.weight is not None else np.ones(f.shape[:2], np.float32)
+    # colour: the frame written as alpha * bg + chroma; moving light (caustics, flicker)
+    # mostly changes alpha, a differently coloured animal changes chroma. The distance is
+    # sqrt(|chroma|^2 + (luma_weight * |alpha - 1| * |bg|)^2) / sqrt(3).
+    diff = K.difference(f, bg, weight, bool(background.is_color), int(background.polarity or -1),
+                        float(background.luma_weight))
     return diff
 
 
@@ -542,39 +527,29 @@ def find_blobs(diff: np.ndarray, *, high: float, low: float, min_area: int = 12,
     list of Blob, largest mass first (at most `max_blobs`)
     """
     lowm = (diff > low).astype(np.uint8)
-    if not lowm.any():
-        return []
-    n, lab, stats, cents = cv2.connectedComponentsWithStats(lowm, connectivity=8)
+    n, lab = cv2.connectedComponents(lowm, connectivity=8)
     if n <= 1:
         return []
-    # which low components contain a seed above `high`
-    seeded = np.zeros(n, bool)
-    seeded[np.unique(lab[diff > high])] = True
-    seeded[0] = False
-    idx = [i for i in range(1, n) if seeded[i] and stats[i, cv2.CC_STAT_AREA] >= min_area]
-    idx.sort(key=lambda i: -stats[i, cv2.CC_STAT_AREA])
+    # per component: area, box, centroid, mass, whether it holds a seed above `high`,
+    # and the principal second moments (one pass over the window)
+    area, bx0, by0, bx1, by1, cx, cy, mass, seeded, ev_major, ev_minor = K.label_stats(
+        lab, n, np.ascontiguousarray(diff, np.float32), float(high))
+    idx = [i for i in range(1, n) if seeded[i] and area[i] >= min_area]
+    idx.sort(key=lambda i: -area[i])
     H, W = frame_shape if frame_shape is not None else diff.shape
     ox, oy = offset
     blobs = []
     for i in idx[: max_blobs * 2]:
-        x, y, bw, bh, area = (int(v) for v in stats[i])
-        sub = lab[y:y + bh, x:x + bw] == i
-        dsub = diff[y:y + bh, x:x + bw]
-        vals = dsub[sub]
-        ys, xs = np.nonzero(sub)
-        wts = vals.astype(np.float64)
-        mass = float(wts.sum())
-        if xs.size >= 3:
-            cov = np.cov(np.vstack([xs, ys]).astype(float))
-            ev = np.linalg.eigvalsh(cov)
-            elong = float(np.sqrt(ev[1] / max(ev[0], 0.25)))
-            length = float(4.0 * np.sqrt(max(ev[1], 0.0)))
+        x, y, bw, bh = int(bx0[i]), int(by0[i]), int(bx1[i] - bx0[i]), int(by1[i] - by0[i])
+        if area[i] >= 3:
+            elong = float(np.sqrt(ev_major[i] / max(ev_minor[i], 0.25)))
+            length = float(4.0 * np.sqrt(max(ev_major[i], 0.0)))
         else:
             elong, length = 1.0, 1.0
         touches = (ox + x <= 1) or (oy + y <= 1) or (ox + x + bw >= W - 1) or (oy + y + bh >= H - 1)
-        blobs.append(Blob(mask=sub.astype(np.uint8), x0=ox + x, y0=oy + y, area=float(area),
-                          centroid=np.array([ox + cents[i][0], oy + cents[i][1]]), elongation=elong,
-                          length_px=length, mass=mass, touches_border=bool(touches),
+        blobs.append(Blob(mask=(lab[y:y + bh, x:x + bw] == i).astype(np.uint8), x0=ox + x, y0=oy + y,
+                          area=float(area[i]), centroid=np.array([ox + cx[i], oy + cy[i]]), elongation=elong,
+                          length_px=length, mass=float(mass[i]), touches_border=bool(touches),
                           contrast=float("nan")))
     blobs.sort(key=lambda b: -b.mass)
     blobs = blobs[:max_blobs]

@@ -27,10 +27,13 @@ in every frame (Appendix D); this replaces the clicks, with the same definitions
 from __future__ import annotations
 
 from collections import deque
+from statistics import median
 
+import cv2
 import numpy as np
 import pandas as pd
 
+from fishtrack import _kernels as K
 from fishtrack.config import TrackConfig
 from fishtrack.schema import POINT_COLUMNS
 from fishtrack.segment import (Background, blob_contrast, difference_image, estimate_background, find_blobs,
@@ -44,8 +47,6 @@ class TrackDiagnostics(dict):
 
 
 def _blur(diff):
-    import cv2
-
     return cv2.GaussianBlur(diff, (0, 0), 0.8)
 
 
@@ -71,9 +72,10 @@ class _Tracker:
         self.areas.append(area)
         self.lengths.append(length)
         self.contrasts.append(contrast)
-        self.area0 = float(np.median(self.areas))
-        self.length0 = float(np.median(self.lengths))
-        self.contrast0 = float(np.median(self.contrasts))
+        # statistics.median: these run every frame, on 25 numbers (np.median's overhead)
+        self.area0 = float(median(self.areas))
+        self.length0 = float(median(self.lengths))
+        self.contrast0 = float(median(self.contrasts))
 
     def thresholds(self, contrast=None):
         c = self.cfg
@@ -165,39 +167,27 @@ class _Tracker:
         # a tip ray has left the fish when the profile falls into the noise
         tip_floor = float(max(0.1, 2.0 * self.bg.noise / contrast))
         # keep only this fish in the membership (other objects nearby would bias chords)
-        import cv2
-
         near = cv2.dilate(sub_mask, np.ones((5, 5), np.uint8))
         memb = np.where(near > 0, memb, 0.0).astype(np.float32)
-        # inside the outline the fish is fish: for the chords, fill holes (specular
-        # highlights, caustics on the body) so they are not cut; the tips use the grey
-        # levels throughout (semi-transparent fins)
         # The outline comes from a body-level threshold (a fraction of the fish's own
         # contrast), not from the low grow threshold: faint blobs of moving light touching
         # the fish (caustics) must not become protrusions of its outline. Faint fins stay
         # in `memb`, where the tip rays find them.
         body = ((sub_mask > 0) & (diffb[wy0:wy1, wx0:wx1] >= self.cfg.outline_fraction * contrast)).astype(np.uint8)
-        n_c, lab_c, st_c, _ = cv2.connectedComponentsWithStats(body, connectivity=8)
+        n_c, lab_c = cv2.connectedComponents(body, connectivity=8)
         if n_c > 2:
-            body = (lab_c == 1 + int(np.argmax(st_c[1:, cv2.CC_STAT_AREA]))).astype(np.uint8)
+            body = (lab_c == 1 + int(np.argmax(np.bincount(lab_c.ravel(), minlength=n_c)[1:]))).astype(np.uint8)
         solid = np.zeros_like(body)
         cs, _ = cv2.findContours(body, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
         cv2.drawContours(solid, cs, -1, 1, thickness=-1)
         # inside the outline the fish is fish: for the chords, fill holes (specular
         # highlights, caustics on the body) so they are not cut; the tips use the grey
-        # levels throughout (semi-transparent fins)
-        depth = cv2.distanceTransform(solid, cv2.DIST_L2, 3)
-        # holes: faint regions inside the outline that do not open onto its rim (a
-        # pectoral fin lying on the rim is not a hole and keeps its grey levels)
+        # levels throughout (semi-transparent fins). A hole is a faint region inside the
+        # outline that does not open onto its rim (a pectoral fin lying on the rim is not
+        # a hole and keeps its grey levels).
         faint = ((solid > 0) & (memb < 0.5)).astype(np.uint8)
-        chord_memb = memb
-        if faint.any():
-            n_h, lab_h = cv2.connectedComponents(faint, connectivity=4)
-            if n_h > 1:
-                open_rim = np.unique(lab_h[(faint > 0) & (depth <= 1.5)])
-                hole = (lab_h > 0) & ~np.isin(lab_h, open_rim)
-                if hole.any():
-                    chord_memb = np.where(hole, np.maximum(memb, 1.0), memb).astype(np.float32)
+        n_h, lab_h = cv2.connectedComponents(faint, connectivity=4)
+        chord_memb = K.fill_holes(solid, memb, lab_h, n_h) if n_h > 1 else memb
         ml = measure_midline(solid, memb, offset=(x0 + wx0, y0 + wy0), n_points=self.cfg.n_midline_points,
                              chord_memb=chord_memb, tip_floor=tip_floor, ridge_memb=ridge_memb,
                              ridge_floor=float(max(0.1, 1.6 * self.bg.noise / contrast)))
@@ -232,8 +222,6 @@ class _Tracker:
         if self.n_since_update < c.background_update_every:
             return
         self.n_since_update = 0
-        import cv2
-
         img = self.bg.image
         if self.bg.is_color:
             f = frame.astype(np.float32) if frame.ndim == 3 else np.repeat(frame[..., None], 3, -1).astype(np.float32)
