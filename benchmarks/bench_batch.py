@@ -116,36 +116,46 @@ def _child(mode: str, video: Path, out: Path, end: int) -> dict:
     return result
 
 
-def _chunking(tmp: Path, short_videos, long_frames: int) -> dict:
-    """Part 4: long trials through the batch at 1 and 2 workers, alone and with short ones."""
+def _chunking(tmp: Path, short_videos, long_frames: int, repeats: int) -> dict:
+    """Part 4: long trials through the batch at 1 and 2 workers, alone and with short ones.
+
+    After a warm-up batch (the fork server's start and imports), each configuration runs
+    `repeats` times, interleaved, and its fastest time counts (the machine is shared).
+    """
     from fishtrack.io.tables import read_json
 
-    lengths = {"short_long": 600, "long": long_frames}
-    report = {}
-    for key, n in lengths.items():
+    _batch(short_videos[:1], tmp / "warm_up", workers=2)
+    runs = {}  # name -> (videos, workers, analyze)
+    for key, n in {"short_long": 600, "long": long_frames}.items():
         video = tmp / f"{key}.avi"
         _render_long(video, n)
-        t1 = _batch([video], tmp / f"{key}_w1", workers=1)
-        t2 = _batch([video], tmp / f"{key}_w2", workers=2)
-        chunks = read_json(tmp / f"{key}_w2" / key / "summary.json")["track_workers"]
-        report[key] = {"frames": n, "workers_1_s": t1, "workers_2_s": t2, "speed_up": t1 / t2,
-                       "track_workers_at_2": chunks}
+        runs[f"{key}_w1"] = ([video], 1, None)
+        runs[f"{key}_w2"] = ([video], 2, None)
     mixed = [tmp / "long.avi", *short_videos]
-    t1 = _batch(mixed, tmp / "mixed_w1", workers=1)
-    t2 = _batch(mixed, tmp / "mixed_w2", workers=2)
-    t2_plain = _batch(mixed, tmp / "mixed_w2_plain", workers=2, analyze=one_process_analyze)
-    given = {t["name"]: t["workers"] for t in read_json(tmp / "mixed_w2" / "batch.json")["trials"]}
-    short_frames = [read_json(tmp / "mixed_w1" / v.stem / "summary.json")["n_frames"] for v in short_videos]
-    report["mixed"] = {"long_frames": long_frames, "short_frames": short_frames,
-                       "workers_1_s": t1, "workers_2_rule_s": t2, "workers_2_one_process_per_trial_s": t2_plain,
-                       "speed_up_rule": t1 / t2, "speed_up_one_process_per_trial": t1 / t2_plain,
-                       "workers_given": given}
-    # the constants of the rule, in frames of one-process tracking
-    per_frame_s = (report["long"]["workers_1_s"] - report["short_long"]["workers_1_s"]) / (long_frames - 600)
-    overhead_frames = report["long"]["workers_1_s"] / per_frame_s - long_frames
-    chunk_frames = report["long"]["workers_2_s"] / per_frame_s - overhead_frames - long_frames / 2
-    report["rule_constants"] = {"per_frame_s": per_frame_s, "trial_overhead_frames": overhead_frames,
-                                "chunk_overhead_frames": chunk_frames}
+    runs.update({"mixed_w1": (mixed, 1, None), "mixed_w2": (mixed, 2, None),
+                 "mixed_w2_one_process_per_trial": (mixed, 2, one_process_analyze)})
+    times = {name: [] for name in runs}
+    for _ in range(repeats):
+        for name, (v, w, a) in runs.items():
+            times[name].append(_batch(v, tmp / name, workers=w, analyze=a))
+    best = {name: min(t) for name, t in times.items()}
+    report = {"repeats": repeats, "fastest_s": best}
+    for key, n in {"short_long": 600, "long": long_frames}.items():
+        report[key] = {"frames": n, "speed_up": best[f"{key}_w1"] / best[f"{key}_w2"],
+                       "track_workers_at_2": read_json(tmp / f"{key}_w2" / key / "summary.json")["track_workers"]}
+    report["mixed"] = {
+        "short_frames": [read_json(tmp / "mixed_w1" / v.stem / "summary.json")["n_frames"] for v in short_videos],
+        "speed_up_rule": best["mixed_w1"] / best["mixed_w2"],
+        "speed_up_one_process_per_trial": best["mixed_w1"] / best["mixed_w2_one_process_per_trial"],
+        "workers_given": {t["name"]: t["workers"] for t in read_json(tmp / "mixed_w2" / "batch.json")["trials"]},
+    }
+    # the constants of the rule (`fishtrack.batch.trial_time_frames`), in frames of one-process tracking
+    per_frame_s = (best["long_w1"] - best["short_long_w1"]) / (long_frames - 600)
+    overhead_frames = best["long_w1"] / per_frame_s - long_frames
+    report["rule_constants"] = {
+        "per_frame_s": per_frame_s, "trial_overhead_frames": overhead_frames,
+        "chunk_overhead_frames": best["long_w2"] / per_frame_s - overhead_frames - long_frames / 2,
+    }
     return report
 
 
@@ -156,6 +166,7 @@ def main():
     parser.add_argument("--skip-long", action="store_true")
     parser.add_argument("--chunk-frames", type=int, default=3000, help="the long trial of part 4")
     parser.add_argument("--only-chunk", action="store_true", help="only part 4")
+    parser.add_argument("--repeats", type=int, default=2, help="runs of each part-4 configuration (fastest counts)")
     parser.add_argument("--archive-trials", type=int, default=1000)
     parser.add_argument("--archive-frames", type=int, default=300,
                         help="frames per archive trial (10 s at 30 fps; the 2007 clips were 4-14 s)")
@@ -166,7 +177,7 @@ def main():
         tmp = Path(tmp)
         videos = _render_trials(tmp, args.trials)
         if args.only_chunk:
-            report["chunking"] = _chunking(tmp, videos[:4], args.chunk_frames)
+            report["chunking"] = _chunking(tmp, videos[:4], args.chunk_frames, args.repeats)
             report["load_avg_end"] = os.getloadavg()
             print(json.dumps(report, indent=2))
             return
@@ -190,7 +201,7 @@ def main():
             }
             long = report["long"]
             long["analyze_vs_decode_time"] = long["analyze"]["seconds"] / long["decode"]["seconds"]
-        report["chunking"] = _chunking(tmp, videos[:4], args.chunk_frames)
+        report["chunking"] = _chunking(tmp, videos[:4], args.chunk_frames, args.repeats)
     report["load_avg_end"] = os.getloadavg()
 
     # -- projection: per-frame cost from the long trial (one core), per-trial overhead
