@@ -147,10 +147,10 @@ def turning(contour, k):
         area2 += contour[i, 0] * contour[j, 1] - contour[j, 0] * contour[i, 1]
     for i in range(n):
         f, b = (i + k) % n, (i - k) % n
-        a1 = np.arctan2(contour[i, 1] - contour[b, 1], contour[i, 0] - contour[b, 0])
-        a2 = np.arctan2(contour[f, 1] - contour[i, 1], contour[f, 0] - contour[i, 0])
-        d = a2 - a1
-        d = np.arctan2(np.sin(d), np.cos(d))  # wrapped to [-pi, pi]
+        bx, by = contour[i, 0] - contour[b, 0], contour[i, 1] - contour[b, 1]
+        fx, fy = contour[f, 0] - contour[i, 0], contour[f, 1] - contour[i, 1]
+        # the angle from the backward to the forward chord, in [-pi, pi]
+        d = np.arctan2(bx * fy - by * fx, bx * fx + by * fy)
         turn[i] = -d if area2 < 0 else d
     return turn
 
@@ -251,6 +251,24 @@ def _dilate_1d(src, dst, k, value):
 
 
 @njit(**_JIT)
+def _ray(img, x, y, dx, dy, r, out, h, w):
+    """``out[j]`` = bilinear `img` at ``(x, y) + r[j] (dx, dy)``; without per-sample bounds
+    checks when the whole ray lies inside the image (the common case)."""
+    xa, ya = x + dx * r[0], y + dy * r[0]
+    xb, yb = x + dx * r[-1], y + dy * r[-1]
+    if not (min(xa, xb) >= 0 and max(xa, xb) < w - 1 and min(ya, yb) >= 0 and max(ya, yb) < h - 1):
+        for j in range(r.shape[0]):
+            out[j] = sample(img, x + dx * r[j], y + dy * r[j])
+        return
+    for j in range(r.shape[0]):
+        px, py = x + dx * r[j], y + dy * r[j]
+        ix, iy = int(px), int(py)
+        fx, fy = px - ix, py - iy
+        out[j] = ((1.0 - fy) * ((1.0 - fx) * img[iy, ix] + fx * img[iy, ix + 1])
+                  + fy * ((1.0 - fx) * img[iy + 1, ix] + fx * img[iy + 1, ix + 1]))
+
+
+@njit(**_JIT)
 def chords(memb, pts, normals, half_len, step):
     """Centre and width of the body along normals, at the half-plateau crossings.
 
@@ -273,9 +291,9 @@ def chords(memb, pts, normals, half_len, step):
     c0 = nr // 2
     lo_i, hi_i = max(0, c0 - 3), min(nr, c0 + 4)
     w0, w1 = max(0, c0 - 9), min(nr, c0 + 10)
+    hgt, wid = memb.shape
     for i in range(m):
-        for j in range(nr):
-            prof[j] = sample(memb, pts[i, 0] + normals[i, 0] * r[j], pts[i, 1] + normals[i, 1] * r[j])
+        _ray(memb, pts[i, 0], pts[i, 1], normals[i, 0], normals[i, 1], r, prof, hgt, wid)
         peak_idx = lo_i
         for j in range(lo_i, hi_i):
             if prof[j] > prof[peak_idx]:
@@ -325,8 +343,7 @@ def tip(memb, sx, sy, dx, dy, max_len, step, floor):
     if n == 0:
         return sx, sy
     raw = np.empty(n)
-    for j in range(n):
-        raw[j] = sample(memb, sx + dx * r[j], sy + dy * r[j])
+    _ray(memb, sx, sy, dx, dy, r, raw, memb.shape[0], memb.shape[1])
     p = np.empty(n)
     for j in range(n):
         acc = 0.0
@@ -814,4 +831,49 @@ def fill_holes(solid, memb, lab_h, n_h):
             i = lab_h[y, x]
             if i > 0 and not open_rim[i] and out[y, x] < 1.0:
                 out[y, x] = 1.0
+    return out
+
+
+@njit(**_JIT)
+def membership(diff, diffb, blob_mask, contrast, outline_level):
+    """Membership images of one fish from its window of the difference image.
+
+    Returns (memb, ridge_memb, body): ``ridge_memb`` = ``diff / contrast`` clipped to
+    [0, 1.5] (about 1 on the body, 0 on the background); ``memb`` the same but 0 farther
+    than 2 px (a 5 x 5 dilation) from `blob_mask`, so other objects nearby do not bias
+    the chords; ``body`` (uint8) the blob's pixels whose blurred difference `diffb` is
+    at least `outline_level`.
+    """
+    h, w = diff.shape
+    ridge = np.empty((h, w), np.float32)
+    memb = np.zeros((h, w), np.float32)
+    body = np.zeros((h, w), np.uint8)
+    rows = np.zeros((h, w), np.bool_)  # blob_mask dilated along x
+    for y in range(h):
+        for x in range(w):
+            v = diff[y, x] / contrast
+            ridge[y, x] = min(max(v, 0.0), 1.5)
+            if blob_mask[y, x]:
+                for xx in range(max(0, x - 2), min(w, x + 3)):
+                    rows[y, xx] = True
+                if diffb[y, x] >= outline_level:
+                    body[y, x] = 1
+    for y in range(h):
+        for x in range(w):
+            for yy in range(max(0, y - 2), min(h, y + 3)):
+                if rows[yy, x]:
+                    memb[y, x] = ridge[y, x]
+                    break
+    return memb, ridge, body
+
+
+@njit(**_JIT)
+def faint_inside(solid, memb, level):
+    """uint8 mask of the pixels inside `solid` whose membership is below `level`."""
+    h, w = solid.shape
+    out = np.zeros((h, w), np.uint8)
+    for y in range(h):
+        for x in range(w):
+            if solid[y, x] and memb[y, x] < level:
+                out[y, x] = 1
     return out

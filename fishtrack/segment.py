@@ -606,7 +606,8 @@ class Midline:
 
 def measure_midline(blob_mask: np.ndarray, memb: np.ndarray, *, offset=(0, 0), n_points: int = 41,
                     n_iter: int = 2, chord_memb: np.ndarray | None = None, tip_floor: float = 0.1,
-                    ridge_memb: np.ndarray | None = None, ridge_floor: float = 0.1) -> Midline | None:
+                    ridge_memb: np.ndarray | None = None, ridge_floor: float = 0.1,
+                    outline: np.ndarray | None = None) -> Midline | None:
     """Ordered midline, tips, widest point and width of one fish.
 
     Parameters
@@ -629,16 +630,20 @@ def measure_midline(blob_mask: np.ndarray, memb: np.ndarray, *, offset=(0, 0), n
         Position of the window in the frame; returned points are in frame pixels.
     n_points : int
         Number of midline stations.
+    outline : ndarray of shape (N, 1, 2) or (N, 2), optional
+        The mask's outer contour (``cv2.findContours``, ``CHAIN_APPROX_NONE``), when the
+        caller has it already.
 
     Returns
     -------
     Midline or None when the outline is too small to measure.
     """
-    mask = blob_mask.astype(np.uint8)
-    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    if not contours:
-        return None
-    cnt = max(contours, key=cv2.contourArea)[:, 0, :].astype(np.float64)
+    if outline is None:
+        contours, _ = cv2.findContours(blob_mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        if not contours:
+            return None
+        outline = max(contours, key=cv2.contourArea)
+    cnt = np.asarray(outline, np.float64).reshape(-1, 2)
     if len(cnt) < 12:
         return None
     memb = np.ascontiguousarray(memb, dtype=np.float32)

@@ -697,6 +697,74 @@ def _is_color(frame: np.ndarray) -> bool:
     return bool(np.abs(sample[..., 0] - sample[..., 1]).max() > 2 or np.abs(sample[..., 1] - sample[..., 2]).max() > 2)
 
 
+class prefetch:
+    """Iterate `items` (decoded frames) in a background thread, up to `depth` ahead.
+
+    Decoding (FFmpeg inside OpenCV) releases the GIL, so with a second core the next
+    frames decode while the caller tracks the current one; on one core it costs a
+    thread switch per frame. Use as a context manager *inside* the video's own ``with``
+    block: leaving it stops and joins the thread before the video is closed (a capture
+    released under a running ``read`` would crash). An exception raised by `items` is
+    raised again to the caller at the same position; warnings raised in the thread go
+    through the warnings machinery as usual (and are recorded by a ``catch_warnings``
+    around the whole loop).
+    """
+
+    _END = object()
+
+    def __init__(self, items, depth: int = 4):
+        import queue
+        import threading
+
+        self._items = items
+        self._queue = queue.Queue(maxsize=max(1, int(depth)))
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="fishtrack-decode", daemon=True)
+
+    def _put(self, entry) -> bool:
+        import queue
+
+        while not self._stop.is_set():
+            try:
+                self._queue.put(entry, timeout=0.05)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def _run(self):
+        try:
+            for item in self._items:
+                if not self._put((True, item)):
+                    break
+            else:
+                self._put((True, self._END))
+        except BaseException as exc:  # noqa: BLE001 - handed to the consumer, raised there
+            self._put((False, exc))
+        finally:
+            close = getattr(self._items, "close", None)
+            if close is not None:
+                close()
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __iter__(self):
+        while True:
+            ok, item = self._queue.get()
+            if not ok:
+                raise item
+            if item is self._END:
+                return
+            yield item
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join()
+        return False
+
+
 def open_video(source, *, fps: float | None = None, field: str | None = None) -> Video:
     """Open a video file, a folder of numbered images or a glob (see `Video`)."""
     return Video(source, fps=fps, field=field)

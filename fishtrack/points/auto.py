@@ -162,33 +162,35 @@ class _Tracker:
         sub_mask = np.zeros((wy1 - wy0, wx1 - wx0), np.uint8)
         sub_mask[by0 - wy0:by0 - wy0 + bh, bx0 - wx0:bx0 - wx0 + bw] = blob.mask
         contrast = max(blob.contrast, 1e-6)
-        memb = np.clip(diff[wy0:wy1, wx0:wx1] / contrast, 0.0, 1.5)
-        ridge_memb = memb.copy()  # unmasked: a faint tail beyond the mask is followed in it
+        # memb: difference over the fish's own contrast, 0 away from this fish (other
+        # objects nearby would bias the chords); ridge_memb: unmasked, a faint tail
+        # beyond the mask is followed in it. The outline (body) comes from a body-level
+        # threshold (a fraction of the fish's own contrast), not from the low grow
+        # threshold: faint blobs of moving light touching the fish (caustics) must not
+        # become protrusions of its outline. Faint fins stay in memb, where the tip rays
+        # find them.
+        memb, ridge_memb, body = K.membership(diff[wy0:wy1, wx0:wx1], diffb[wy0:wy1, wx0:wx1], sub_mask,
+                                              float(contrast), float(self.cfg.outline_fraction * contrast))
         # a tip ray has left the fish when the profile falls into the noise
         tip_floor = float(max(0.1, 2.0 * self.bg.noise / contrast))
-        # keep only this fish in the membership (other objects nearby would bias chords)
-        near = cv2.dilate(sub_mask, np.ones((5, 5), np.uint8))
-        memb = np.where(near > 0, memb, 0.0).astype(np.float32)
-        # The outline comes from a body-level threshold (a fraction of the fish's own
-        # contrast), not from the low grow threshold: faint blobs of moving light touching
-        # the fish (caustics) must not become protrusions of its outline. Faint fins stay
-        # in `memb`, where the tip rays find them.
-        body = ((sub_mask > 0) & (diffb[wy0:wy1, wx0:wx1] >= self.cfg.outline_fraction * contrast)).astype(np.uint8)
         n_c, lab_c = cv2.connectedComponents(body, connectivity=8)
         if n_c > 2:
             body = (lab_c == 1 + int(np.argmax(np.bincount(lab_c.ravel(), minlength=n_c)[1:]))).astype(np.uint8)
+        cs, _ = cv2.findContours(body, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        if not cs:
+            self.misses += 1
+            return None
         solid = np.zeros_like(body)
-        cs, _ = cv2.findContours(body, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
         cv2.drawContours(solid, cs, -1, 1, thickness=-1)
         # inside the outline the fish is fish: for the chords, fill holes (specular
         # highlights, caustics on the body) so they are not cut; the tips use the grey
         # levels throughout (semi-transparent fins). A hole is a faint region inside the
         # outline that does not open onto its rim (a pectoral fin lying on the rim is not
         # a hole and keeps its grey levels).
-        faint = ((solid > 0) & (memb < 0.5)).astype(np.uint8)
-        n_h, lab_h = cv2.connectedComponents(faint, connectivity=4)
+        n_h, lab_h = cv2.connectedComponents(K.faint_inside(solid, memb, 0.5), connectivity=4)
         chord_memb = K.fill_holes(solid, memb, lab_h, n_h) if n_h > 1 else memb
         ml = measure_midline(solid, memb, offset=(x0 + wx0, y0 + wy0), n_points=self.cfg.n_midline_points,
+                             outline=max(cs, key=cv2.contourArea),
                              chord_memb=chord_memb, tip_floor=tip_floor, ridge_memb=ridge_memb,
                              ridge_floor=float(max(0.1, 1.6 * self.bg.noise / contrast)))
         if ml is None:
