@@ -877,3 +877,55 @@ def faint_inside(solid, memb, level):
             if solid[y, x] and memb[y, x] < level:
                 out[y, x] = 1
     return out
+
+
+# == background ============================================================================
+@njit(**_JIT)
+def order_statistic(flat, position, centre, use_centre):
+    """Per column of `flat` (K, N): the value at fractional `position` (0..K-1) of the
+    sorted column, interpolated linearly between neighbours (``np.quantile``'s default
+    'linear' method at ``q = position / (K - 1)``; the median is position (K - 1) / 2).
+    With `use_centre`, of ``|flat - centre|`` instead (a median absolute deviation).
+
+    One column at a time, sorted by insertion (K is a few dozen samples): far faster
+    than NumPy's partition along the first, slowest axis of a frame stack.
+    """
+    k, n = flat.shape
+    out = np.empty(n, np.float32)
+    col = np.empty(k)
+    lo = int(np.floor(position))
+    hi = min(lo + 1, k - 1)
+    frac = position - lo
+    for j in range(n):
+        for i in range(k):
+            v = flat[i, j]
+            if use_centre:
+                v = abs(v - centre[j])
+            # insertion
+            q = i - 1
+            while q >= 0 and col[q] > v:
+                col[q + 1] = col[q]
+                q -= 1
+            col[q + 1] = v
+        out[j] = col[lo] + frac * (col[hi] - col[lo])
+    return out
+
+
+def warm_up() -> None:
+    """Compile (or load from the on-disk cache) every kernel with the argument types the
+    tracker uses, by tracking two tiny synthetic clips (grey and colour) in memory.
+
+    The first call after installing compiles for about half a minute; later processes
+    load the cache in well under a second. The test suite calls this once at its start,
+    so that no test with a short timeout pays the compilation.
+    """
+    import dataclasses
+
+    from fishtrack import synth
+    from fishtrack.config import TrackConfig
+    from fishtrack.points.auto import detect_points
+
+    for name in ("straight", "colour-robot"):
+        scene = dataclasses.replace(synth.PRESETS[name], n_frames=12)
+        frames = list(synth.render(scene, rng=np.random.default_rng(0)))
+        detect_points(frames, config=TrackConfig(warmup_frames=12, background_samples=12))

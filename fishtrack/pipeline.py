@@ -293,7 +293,7 @@ def track_points(video_path, *, selection: SelectionConfig = SelectionConfig(), 
                 pick = np.unique(grid[np.linspace(0, len(grid) - 1, min(k, len(grid))).round().astype(int)])
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
-                    background_frames = [f for _, f in v.iter_frames(frames=pick.tolist())]
+                    background_frames = v.sample_frames(pick.tolist())
                 if background_frames:
                     background_frames = np.stack(background_frames)
                 else:

@@ -106,6 +106,19 @@ def _as_float_stack(samples) -> tuple[np.ndarray, bool]:
     return arr.astype(np.float32), is_color
 
 
+
+def _quantile0(stack: np.ndarray, q: float | None = None, *, position: float | None = None,
+               centre: np.ndarray | None = None) -> np.ndarray:
+    """``np.quantile(stack, q, axis=0)`` (or the value at sorted `position`; of
+    ``|stack - centre|`` when `centre` is given), float32, per pixel of a frame stack."""
+    k = stack.shape[0]
+    flat = np.ascontiguousarray(stack, np.float32).reshape(k, -1)
+    pos = float(q) * (k - 1) if position is None else float(position)
+    c = (np.ascontiguousarray(centre, np.float32).reshape(-1) if centre is not None
+         else np.zeros(1, np.float32))
+    return K.order_statistic(flat, pos, c, centre is not None).reshape(stack.shape[1:])
+
+
 def _gray(img: np.ndarray) -> np.ndarray:
     if img.shape[-1] == 1:
         return img[..., 0]
@@ -282,7 +295,7 @@ def estimate_background(samples, *, inpaint_static=True, register=True) -> Backg
         # compact regions that differ strongly from the unaligned median; thin
         # misalignment edges are removed from that mask by an opening.
         g_all = np.stack([_gray(smp) for smp in stack])
-        g_med = np.median(g_all, axis=0)
+        g_med = _quantile0(g_all, 0.5)
         g0 = g_all[0]
         scale = min(1.0, 320.0 / max(g0.shape))
         n0 = float(max(1.4826 * np.median(np.abs(g0 - cv2.GaussianBlur(g0, (0, 0), 1.5))), 1.0))
@@ -311,9 +324,9 @@ def estimate_background(samples, *, inpaint_static=True, register=True) -> Backg
             stack = np.stack([shift_image(smp, -sh) for smp, sh in zip(stack, shifts)])
             reg = {"reference": ref, "window": win, "scale": scale,
                    "max_shift_px": float(np.abs(shifts).max())}
-    med = np.median(stack, axis=0) if k > 1 else stack[0].copy()
+    med = _quantile0(stack, 0.5) if k > 1 else stack[0].copy()
     if k >= 3:
-        mad = np.median(np.abs(stack - med[None]), axis=0).max(axis=-1) * 1.4826
+        mad = _quantile0(stack, 0.5, centre=med).max(axis=-1) * 1.4826
     else:
         mad = np.zeros(med.shape[:2], np.float32)
     grays = np.stack([_gray(s_) for s_ in stack])
@@ -330,7 +343,7 @@ def estimate_background(samples, *, inpaint_static=True, register=True) -> Backg
         # second brightest (dark fish) / second darkest (bright fish) sample: robust to
         # one noisy sample, clean wherever the fish uncovered the pixel at least twice
         kth = k - 2 if polarity < 0 else 1
-        q = np.partition(stack, kth, axis=0)[kth]
+        q = _quantile0(stack, position=kth)
         gap = (_gray(q) - _gray(med)) * (-polarity)
         ghost = (gap > max(6.0 * noise, 8.0)).astype(np.uint8)
         if ghost.any():
@@ -390,7 +403,7 @@ def estimate_background(samples, *, inpaint_static=True, register=True) -> Backg
         # polarity only, so the fish passing by does not count as a fluctuating
         # background (ripples and flicker deviate both ways)
         dev = np.minimum((grays - _gray(med)[None]) * float(polarity), 0.0)
-        mad = (np.percentile(-dev, 75, axis=0) / 0.674).astype(np.float32)
+        mad = (_quantile0(-dev, 0.75) / 0.674).astype(np.float32)
         if method.endswith("inpaint"):
             mad = np.where(region > 0, 0.0, mad).astype(np.float32)
     luma_weight = 1.0
@@ -418,7 +431,7 @@ def estimate_background(samples, *, inpaint_static=True, register=True) -> Backg
             mad_c = np.take_along_axis(d_sorted, np.maximum(cnt - 1, 0)[None] // 2, axis=0)[0]
             mad = (np.where(cnt > 0, mad_c, 0.0) * 1.4826 / 1.18).astype(np.float32)
         else:
-            mad = (np.median(d_all, axis=0) * 1.4826 / 1.18).astype(np.float32)
+            mad = (_quantile0(d_all, 0.5) * 1.4826 / 1.18).astype(np.float32)
         noise = float(max(noise * min(1.0, luma_weight * 1.5), np.median(mad), 0.75))
     # smooth the spread map (30 samples give a noisy per-pixel estimate) and only
     # down-weight clearly fluctuating background (ripples, caustics, flicker)

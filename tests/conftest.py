@@ -25,6 +25,16 @@ import pandas as pd
 import pytest
 
 
+
+def pytest_sessionstart(session):
+    """Compile (or load from the cache) the tracker's numba kernels once, before any
+    test's timeout runs: the first compilation after installing takes about half a
+    minute, which a test running fishtrack in a subprocess with a short timeout would
+    otherwise pay."""
+    from fishtrack import _kernels
+
+    _kernels.warm_up()
+
 @dataclass(frozen=True)
 class SynthVideo:
     path: Path  # the video file

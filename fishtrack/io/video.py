@@ -220,6 +220,12 @@ def _check_fps(fps) -> float | None:
     return fps
 
 
+# FourCCs (as `Video` reports them) whose every frame decodes on its own: seeking to a
+# frame costs one decode
+_INTRA_ONLY_CODECS = frozenset({"MJPG", "RAW", "PNG", "MPNG", "FFV1", "HFYU", "FFVH", "Y800", "GREY", "DIB",
+                                "RGBA", "I420", "YV12", "UYVY", "YUY2", "MJLS", "LJPG", "AVRP", "DVSD", "DV25"})
+
+
 class Video:
     """A video file or image sequence, read frame-accurately by 0-based index.
 
@@ -550,6 +556,38 @@ class Video:
                 yield index, frame
             return
         yield from self._stream(start, end, step)
+
+    def sample_frames(self, indices) -> list[np.ndarray]:
+        """Frames at about the given indices, for statistics that need no exact position
+        (the background model), without decoding the whole clip.
+
+        An intra-only video (MJPG, raw, PNG, FFV1, ...: every frame decodes on its own)
+        is read with one seek per frame, from a capture of its own; any other video, a
+        cut-short file and an image sequence are read in order (`iter_frames`, exact).
+        Frames that do not decode, or whose size differs from frame 0, are left out; when
+        seeking gives fewer than half the frames asked for, the in-order read decides.
+        """
+        indices = sorted({int(i) for i in indices})
+        seekable = (self._images is None and not self._cut_short and len(indices) > 1
+                    and self._codec.upper() in _INTRA_ONLY_CODECS)
+        if seekable:
+            cap = cv2.VideoCapture(self.source, cv2.CAP_FFMPEG)
+            out = []
+            try:
+                for index in indices:
+                    if not cap.isOpened() or not cap.set(cv2.CAP_PROP_POS_FRAMES, index):
+                        break
+                    ok, frame = cap.read()
+                    if not ok or frame is None:
+                        continue
+                    frame = cv2.cvtColor(frame, cv2.COLOR_BGR2RGB) if frame.ndim == 3 else frame
+                    if frame.shape == self._first_shape:
+                        out.append(self._apply_field(frame))
+            finally:
+                cap.release()
+            if len(out) >= max(1, len(indices) // 2):
+                return out
+        return [frame for _, frame in self.iter_frames(frames=indices)]
 
     def _stream(self, start, end, step):
         """start/end/step over a video whose length is not known yet: decode until it ends."""

@@ -1,0 +1,217 @@
+"""The compiled kernels of `fishtrack._kernels` against closed-form cases.
+
+Each kernel is checked on an image or outline whose answer is known exactly (linear
+ramps, anti-aliased bands, ellipses, rectangles), or against NumPy's own reference
+(quantiles), never against fishtrack itself.
+"""
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from fishtrack import _kernels as K
+from fishtrack.io.video import open_video, prefetch, write_video
+
+
+def _band(h, w, y_lo, y_hi, x_end=None):
+    """Membership 1 between rows y_lo and y_hi (and x < x_end), anti-aliased: each pixel
+    holds the fraction of its area [y - 0.5, y + 0.5] x [x - 0.5, x + 0.5] inside."""
+    ys = np.arange(h)[:, None]
+    xs = np.arange(w)[None, :]
+    cov_y = np.clip(np.minimum(ys + 0.5, y_hi) - np.maximum(ys - 0.5, y_lo), 0, 1)
+    cov_x = np.ones((1, w)) if x_end is None else np.clip(x_end - (xs - 0.5), 0, 1)
+    return (cov_y * cov_x).astype(np.float32)
+
+
+def test_bilinear_sample_is_exact_on_a_linear_ramp_and_zero_outside():
+    ys, xs = np.mgrid[0:20, 0:30].astype(np.float32)
+    img = 2 * xs + 3 * ys
+    for x, y in [(3.25, 4.5), (10.9, 0.1), (28.99, 18.5)]:
+        assert K.sample(img, x, y) == pytest.approx(2 * x + 3 * y, abs=1e-4)
+    assert K.sample(img, -1.5, 3.0) == 0.0
+    assert K.sample(img, 5.0, 21.0) == 0.0
+
+
+def test_resample_spaces_points_evenly_along_an_l_shaped_polyline():
+    poly = np.array([[0.0, 0.0], [30.0, 0.0], [30.0, 10.0]])  # length 40
+    out = K.resample(poly, 9)  # every 5 px
+    steps = np.hypot(*np.diff(out, axis=0).T)
+    assert np.allclose(out[[0, -1]], poly[[0, -1]])
+    assert np.allclose(out[6], [30.0, 0.0])
+    assert np.allclose(steps[:6], 5.0) and np.allclose(steps[6:], 5.0)
+
+
+@pytest.mark.parametrize("direction", [1, -1])
+def test_turning_of_a_convex_outline_sums_to_one_full_turn_either_way_round(direction):
+    t = np.linspace(0, 2 * np.pi, 200, endpoint=False)[::direction]
+    circle = np.column_stack([50 + 20 * np.cos(t), 50 + 20 * np.sin(t)])
+    turn = K.turning(circle, 1)
+    assert turn.sum() == pytest.approx(2 * np.pi, rel=1e-9)
+    assert (turn > 0).all()  # convex turns are positive, whichever the orientation
+
+
+def test_find_ends_of_an_ellipse_are_its_major_axis_vertices():
+    ang = np.radians(30.0)
+    t = np.linspace(0, 2 * np.pi, 240, endpoint=False)
+    ex, ey = 40 * np.cos(t), 8 * np.sin(t)
+    pts = np.column_stack([100 + ex * np.cos(ang) - ey * np.sin(ang), 80 + ex * np.sin(ang) + ey * np.cos(ang)])
+    i, j = K.find_ends(pts)
+    vertices = np.array([[100 + 40 * np.cos(ang), 80 + 40 * np.sin(ang)],
+                         [100 - 40 * np.cos(ang), 80 - 40 * np.sin(ang)]])
+    found = pts[[i, j]]
+    d = np.hypot(*(found[:, None] - vertices[None]).transpose(2, 0, 1))
+    assert d.min(axis=1).max() < 1.5  # both ends within 1.5 px of a vertex
+    assert d.argmin(axis=1)[0] != d.argmin(axis=1)[1]  # one at each end
+
+
+def test_chords_measure_an_antialiased_band_to_a_tenth_of_a_pixel_per_edge():
+    memb = _band(40, 80, 10.3, 20.7)
+    pts = np.column_stack([np.arange(10.0, 70.0, 5.0), np.full(12, 14.0)])
+    normals = np.tile([0.0, 1.0], (len(pts), 1))
+    centres, widths, ok = K.chords(memb, pts, normals, 12.0, 0.5)
+    assert ok.all()
+    # the half-level crossing of linearly interpolated pixel coverage lies within
+    # 1.5 - u - 0.5 / u <= 0.086 px of the true edge (u: the edge's place in its pixel)
+    assert np.allclose(widths, 10.4, atol=2 * 0.086)
+    assert np.allclose(14.0 + centres, 15.5, atol=0.086)  # the band's middle
+
+
+def test_chords_bridge_a_two_pixel_hole_but_not_a_wide_gap():
+    memb = _band(40, 20, 5.0, 25.0)  # edges at 5.0 and 25.0
+    memb[16:18] = 0.0  # a 2 px hole (a highlight on the body)
+    pts, normal = np.array([[10.0, 12.0]]), np.array([[0.0, 1.0]])
+    c, w, ok = K.chords(memb, pts, normal, 16.0, 0.5)
+    assert ok[0] and w[0] == pytest.approx(20.0, abs=0.05)
+    memb[16:24] = 0.0  # 8 px: two bodies; only the one under the station counts
+    c, w, ok = K.chords(memb, pts, normal, 16.0, 0.5)
+    assert ok[0] and w[0] == pytest.approx(10.5, abs=0.05)  # 5.0 to 15.5
+
+
+def test_tip_finds_the_end_of_a_band_at_its_half_contrast():
+    memb = _band(30, 80, 10.0, 20.0, x_end=52.25)
+    x, y = K.tip(memb, 30.0, 15.0, 1.0, 0.0, 40.0, 0.25, 0.1)
+    assert x == pytest.approx(52.25, abs=0.15) and y == pytest.approx(15.0)
+    faint = 0.3 * memb  # a semi-transparent fin: its own half level, not the body's
+    x, _ = K.tip(faint, 30.0, 15.0, 1.0, 0.0, 40.0, 0.25, 0.1)
+    assert x == pytest.approx(52.25, abs=0.15)
+
+
+@pytest.mark.parametrize("k", [5, 30, 31])
+def test_order_statistic_matches_numpy_quantiles_and_mad(k):
+    rng = np.random.default_rng(k)
+    stack = rng.normal(100, 20, (k, 7, 9)).astype(np.float32)
+    flat = stack.reshape(k, -1)
+    none = np.zeros(1, np.float32)
+    med = K.order_statistic(flat, 0.5 * (k - 1), none, False)
+    assert np.allclose(med, np.median(stack, axis=0).ravel(), atol=1e-4)
+    q75 = K.order_statistic(flat, 0.75 * (k - 1), none, False)
+    assert np.allclose(q75, np.percentile(stack, 75, axis=0).ravel(), atol=1e-3)
+    mad = K.order_statistic(flat, 0.5 * (k - 1), med, True)
+    assert np.allclose(mad, np.median(np.abs(stack - med.reshape(7, 9)), axis=0).ravel(), atol=1e-3)
+
+
+def test_label_stats_of_rectangles_are_the_closed_form_moments():
+    lab = np.zeros((30, 40), np.int32)
+    lab[5:9, 10:30] = 1  # 4 rows x 20 columns
+    lab[20:27, 2:5] = 2
+    diff = np.full((30, 40), 2.0, np.float32)
+    diff[6, 12] = 50.0
+    area, x0, y0, x1, y1, cx, cy, mass, seeded, ev_major, ev_minor = K.label_stats(lab, 3, diff, 10.0)
+    assert area[1] == 80 and (x0[1], y0[1], x1[1], y1[1]) == (10, 5, 30, 9)
+    assert (cx[1], cy[1]) == pytest.approx((19.5, 6.5))
+    # unbiased variance of n consecutive integers, each repeated: var = n (n^2 - 1) / 12 / ...
+    xs, ys = np.nonzero(lab.T == 1)
+    assert ev_major[1] == pytest.approx(np.var(xs, ddof=1))
+    assert ev_minor[1] == pytest.approx(np.var(ys, ddof=1))
+    assert mass[1] == pytest.approx(79 * 2.0 + 50.0)
+    assert seeded[1] and not seeded[2]
+
+
+def test_fill_holes_fills_an_inner_hole_but_not_a_notch_open_to_the_rim():
+    yy, xx = np.mgrid[0:40, 0:40]
+    solid = ((yy - 20) ** 2 + (xx - 20) ** 2 <= 15 ** 2).astype(np.uint8)
+    memb = solid.astype(np.float32)
+    hole = (yy - 20) ** 2 + (xx - 17) ** 2 <= 3 ** 2
+    notch = (abs(yy - 20) <= 1) & (xx >= 31)  # a faint fin along the rim
+    memb[hole] = 0.2
+    memb[notch & (solid > 0)] = 0.2
+    faint = ((solid > 0) & (memb < 0.5)).astype(np.uint8)
+    import cv2
+
+    n, lab = cv2.connectedComponents(faint, connectivity=4)
+    out = K.fill_holes(solid, memb, lab, n)
+    assert (out[hole] == 1.0).all()
+    assert (out[notch & (solid > 0)] == pytest.approx(0.2))
+
+
+def test_difference_is_the_signed_grey_difference_times_the_weight():
+    frame = np.zeros((2, 3, 3), np.uint8)
+    frame[..., 1] = [[10, 200, 90], [100, 100, 0]]
+    bg = np.full((2, 3, 1), 100.0, np.float32)
+    weight = np.array([[1, 1, 0.5], [1, 1, 1]], np.float32)
+    dark = K.difference(frame, bg, weight, False, -1, 1.0)  # dark-on-light: bg - frame
+    assert np.allclose(dark, [[90, 0, 5], [0, 0, 100]])
+    light = K.difference(frame, bg, weight, False, 1, 1.0)
+    assert np.allclose(light, [[0, 100, 0], [0, 0, 0]])
+
+
+def test_colour_difference_ignores_brightness_changes_when_luma_weight_is_zero():
+    bg = np.full((1, 2, 3), [40.0, 80.0, 160.0], np.float32)
+    frame = np.array([[[20, 40, 80], [160, 80, 40]]], np.uint8)  # half as bright; another colour
+    d = K.difference(frame, bg, np.ones((1, 2), np.float32), True, 0, 0.0)
+    assert d[0, 0] == pytest.approx(0.0, abs=0.01)
+    assert d[0, 1] > 30
+
+
+def test_prefetch_yields_in_order_and_raises_where_the_source_did():
+    def source():
+        for i in range(5):
+            if i == 3:
+                warnings.warn("frame 3 is odd")
+                raise ValueError("bad frame 3")
+            yield i
+
+    seen = []
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        with pytest.raises(ValueError, match="bad frame 3"):
+            with prefetch(source()) as items:
+                for i in items:
+                    seen.append(i)
+    assert seen == [0, 1, 2]
+    assert any("frame 3 is odd" in str(w.message) for w in caught)
+
+
+def test_prefetch_stops_its_thread_when_the_consumer_leaves_early():
+    produced = []
+
+    def endless():
+        i = 0
+        while True:
+            produced.append(i)
+            yield i
+            i += 1
+
+    with prefetch(endless(), depth=2) as items:
+        for i in items:
+            if i == 10:
+                break
+    n = len(produced)
+    assert n <= 10 + 1 + 2 + 1  # the consumed ones, the queue and one in hand
+    assert len(produced) == n  # the thread has stopped
+
+
+def test_sample_frames_by_seeking_gives_the_exact_frames_of_an_mjpg(tmp_path):
+    rng = np.random.default_rng(1)
+    frames = [np.full((24, 32, 3), 8 * i, np.uint8) + rng.integers(0, 3, (24, 32, 3), dtype=np.uint8)
+              for i in range(30)]
+    path = write_video(tmp_path / "ramp.avi", frames, fps=30.0)
+    pick = [0, 7, 13, 29]
+    with open_video(path) as v:
+        sampled = v.sample_frames(pick)
+        in_order = [f for _, f in v.iter_frames(frames=pick)]
+    assert len(sampled) == 4
+    for a, b in zip(sampled, in_order):
+        assert np.array_equal(a, b)
