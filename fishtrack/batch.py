@@ -552,11 +552,12 @@ def _pool(ctx, n, memory_limit_mb):
 
 
 # == spare processes for long trials ==============================================================
-#: A trial's fixed work (start-up, calibration, fits, report) in frames of one-process
-#: tracking (320x240; measured by benchmarks/bench_batch.py).
-TRIAL_OVERHEAD_FRAMES = 500
+#: A trial's fixed work (start-up, background pass, fits, files, report) in frames of
+#: one-process tracking: 2,011 measured by benchmarks/bench_batch.py (320x240, 2.1 ms a frame).
+TRIAL_OVERHEAD_FRAMES = 2000
 #: What chunking adds to a trial's wall time (the chunk pool's start, later chunks decoding
-#: their way to their seams, the warm-up frames), in frames of one-process tracking.
+#: their way to their seams, the warm-up frames), in frames of one-process tracking: a
+#: 600-frame trial alone already gained from 2 chunks (benchmarks/bench_batch.py).
 CHUNK_OVERHEAD_FRAMES = 200
 #: Seconds the probe may spend opening one video before it is given up (then twice that
 #: for a decoder stuck in C code, and no trial is chunked).

@@ -124,7 +124,8 @@ def test_plan_gives_spare_processes_to_long_trials_only():
     assert plan(3000, free=1, waiting=[], workers=2) == 1               # never more than are free
     assert plan(3000, free=2, waiting=[3000], workers=2) == 1           # an equal trial waits: one each
     assert plan(3000, free=2, waiting=[100] * 15, workers=2) == 1       # plenty of short work to share
-    assert plan(3000, free=2, waiting=[100], workers=2) == 2            # it alone would finish last
+    assert plan(3000, free=2, waiting=[120, 120, 90, 90], workers=2) == 1  # the benchmark's mixed batch
+    assert plan(10000, free=2, waiting=[100], workers=2) == 2           # it alone would finish last
     assert plan(3000, free=3, waiting=[100, 100], workers=3) == 2       # spare processes beyond the waiting
     for free in range(1, 5):
         for waiting in ([], [50], [500] * 3, [5000]):
