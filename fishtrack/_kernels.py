@@ -808,33 +808,6 @@ def label_stats(lab, n, diff, high):
 
 
 @njit(**_JIT)
-def fill_holes(solid, memb, lab_h, n_h):
-    """`memb` with the holes of a filled outline raised to at least 1: faint regions
-    (components `lab_h` of faint pixels inside `solid`) that do not open onto the
-    outline's rim (no pixel with an 8-neighbour outside `solid`) -- specular highlights,
-    caustics on the body; a pectoral fin lying on the rim keeps its grey levels."""
-    h, w = solid.shape
-    open_rim = np.zeros(n_h, np.bool_)
-    for y in range(h):
-        for x in range(w):
-            i = lab_h[y, x]
-            if i == 0 or open_rim[i]:
-                continue
-            for dy in (-1, 0, 1):
-                for dx in (-1, 0, 1):
-                    yy, xx = y + dy, x + dx
-                    if 0 <= yy < h and 0 <= xx < w and solid[yy, xx] == 0:
-                        open_rim[i] = True
-    out = memb.copy()
-    for y in range(h):
-        for x in range(w):
-            i = lab_h[y, x]
-            if i > 0 and not open_rim[i] and out[y, x] < 1.0:
-                out[y, x] = 1.0
-    return out
-
-
-@njit(**_JIT)
 def membership(diff, diffb, blob_mask, contrast, outline_level):
     """Membership images of one fish from its window of the difference image.
 
@@ -867,19 +840,6 @@ def membership(diff, diffb, blob_mask, contrast, outline_level):
     return memb, ridge, body
 
 
-@njit(**_JIT)
-def faint_inside(solid, memb, level):
-    """uint8 mask of the pixels inside `solid` whose membership is below `level`."""
-    h, w = solid.shape
-    out = np.zeros((h, w), np.uint8)
-    for y in range(h):
-        for x in range(w):
-            if solid[y, x] and memb[y, x] < level:
-                out[y, x] = 1
-    return out
-
-
-# == background ============================================================================
 @njit(**_JIT)
 def order_statistic(flat, position, centre, use_centre):
     """Per column of `flat` (K, N): the value at fractional `position` (0..K-1) of the
@@ -929,3 +889,102 @@ def warm_up() -> None:
         scene = dataclasses.replace(synth.PRESETS[name], n_frames=12)
         frames = list(synth.render(scene, rng=np.random.default_rng(0)))
         detect_points(frames, config=TrackConfig(warmup_frames=12, background_samples=12))
+
+
+@njit(**_JIT)
+def _flood(mask, labels, seed_y, seed_x, label, queue, diag):
+    """Label the component of `mask` (4- or, with `diag`, 8-connected) holding the seed;
+    returns its size."""
+    h, w = mask.shape
+    head, tail = 0, 1
+    queue[0] = seed_y * w + seed_x
+    labels[seed_y, seed_x] = label
+    while head < tail:
+        p = queue[head]
+        head += 1
+        y, x = p // w, p % w
+        for dy in (-1, 0, 1):
+            for dx in (-1, 0, 1):
+                if (dy == 0 and dx == 0) or (not diag and dy != 0 and dx != 0):
+                    continue
+                yy, xx = y + dy, x + dx
+                if 0 <= yy < h and 0 <= xx < w and mask[yy, xx] and labels[yy, xx] == 0:
+                    labels[yy, xx] = label
+                    queue[tail] = yy * w + xx
+                    tail += 1
+    return tail
+
+
+@njit(**_JIT)
+def fill_outline(body, memb, faint_level):
+    """The fish's outline region and the membership for its chords, in one pass.
+
+    Returns (body, solid, chord_memb): `body` reduced to its largest 8-connected
+    component; `solid` that component with everything inside its outer outline filled
+    (the background pixels not 4-connected to the window's border, as
+    ``cv2.drawContours`` of the external contour fills them); `chord_memb` = `memb` with
+    the holes raised to at least 1: 4-connected faint regions (membership below
+    `faint_level`) inside `solid` that do not open onto its rim (no pixel with an
+    8-neighbour outside `solid`) -- specular highlights, caustics on the body, whereas a
+    pectoral fin lying on the rim keeps its grey levels.
+    """
+    h, w = body.shape
+    queue = np.empty(h * w, np.int64)
+    labels = np.zeros((h, w), np.int32)
+    best, best_n, n_lab = 0, 0, 0
+    for y in range(h):
+        for x in range(w):
+            if body[y, x] and labels[y, x] == 0:
+                n_lab += 1
+                size = _flood(body, labels, y, x, n_lab, queue, True)
+                if size > best_n:
+                    best, best_n = n_lab, size
+    largest = np.zeros((h, w), np.uint8)
+    for y in range(h):
+        for x in range(w):
+            if labels[y, x] == best and best > 0:
+                largest[y, x] = 1
+    # outside: background 4-connected to the border
+    outside = np.zeros((h, w), np.int32)
+    free = largest == 0
+    for y in range(h):
+        for x in range(w):
+            if (y == 0 or x == 0 or y == h - 1 or x == w - 1) and free[y, x] and outside[y, x] == 0:
+                _flood(free, outside, y, x, 1, queue, False)
+    solid = np.zeros((h, w), np.uint8)
+    for y in range(h):
+        for x in range(w):
+            if outside[y, x] == 0:
+                solid[y, x] = 1
+    # faint regions inside, and which open onto the rim
+    faint = np.zeros((h, w), np.bool_)
+    for y in range(h):
+        for x in range(w):
+            faint[y, x] = solid[y, x] == 1 and memb[y, x] < faint_level
+    flab = np.zeros((h, w), np.int32)
+    n_f = 0
+    for y in range(h):
+        for x in range(w):
+            if faint[y, x] and flab[y, x] == 0:
+                n_f += 1
+                _flood(faint, flab, y, x, n_f, queue, False)
+    chord = memb.copy()
+    if n_f == 0:
+        return largest, solid, chord
+    open_rim = np.zeros(n_f + 1, np.bool_)
+    for y in range(h):
+        for x in range(w):
+            i = flab[y, x]
+            if i == 0 or open_rim[i]:
+                continue
+            for dy in (-1, 0, 1):
+                for dx in (-1, 0, 1):
+                    yy, xx = y + dy, x + dx
+                    if 0 <= yy < h and 0 <= xx < w and solid[yy, xx] == 0:
+                        open_rim[i] = True
+    for y in range(h):
+        for x in range(w):
+            i = flab[y, x]
+            if i > 0 and not open_rim[i] and chord[y, x] < 1.0:
+                chord[y, x] = 1.0
+    return largest, solid, chord

@@ -129,21 +129,22 @@ def test_label_stats_of_rectangles_are_the_closed_form_moments():
     assert seeded[1] and not seeded[2]
 
 
-def test_fill_holes_fills_an_inner_hole_but_not_a_notch_open_to_the_rim():
+def test_fill_outline_keeps_the_largest_part_fills_it_and_its_holes_but_not_a_rim_notch():
     yy, xx = np.mgrid[0:40, 0:40]
-    solid = ((yy - 20) ** 2 + (xx - 20) ** 2 <= 15 ** 2).astype(np.uint8)
-    memb = solid.astype(np.float32)
+    disc = (yy - 20) ** 2 + (xx - 20) ** 2 <= 15 ** 2
     hole = (yy - 20) ** 2 + (xx - 17) ** 2 <= 3 ** 2
-    notch = (abs(yy - 20) <= 1) & (xx >= 31)  # a faint fin along the rim
+    notch = (abs(yy - 20) <= 1) & (xx >= 31) & disc  # a faint fin along the rim
+    speck = (yy <= 1) & (xx <= 1)  # a smaller component
+    body = ((disc & ~hole) | speck).astype(np.uint8)
+    memb = disc.astype(np.float32)
     memb[hole] = 0.2
-    memb[notch & (solid > 0)] = 0.2
-    faint = ((solid > 0) & (memb < 0.5)).astype(np.uint8)
-    import cv2
-
-    n, lab = cv2.connectedComponents(faint, connectivity=4)
-    out = K.fill_holes(solid, memb, lab, n)
-    assert (out[hole] == 1.0).all()
-    assert (out[notch & (solid > 0)] == pytest.approx(0.2))
+    memb[notch] = 0.2
+    largest, solid, chord = K.fill_outline(body, memb, 0.5)
+    assert not largest[speck].any() and largest[disc & ~hole].all()
+    assert np.array_equal(solid.astype(bool), disc)  # the hole is inside the outline
+    assert (chord[hole] == 1.0).all()
+    assert np.allclose(chord[notch], 0.2)
+    assert np.array_equal(chord[~hole], memb[~hole])
 
 
 def test_difference_is_the_signed_grey_difference_times_the_weight():

@@ -173,22 +173,14 @@ class _Tracker:
                                               float(contrast), float(self.cfg.outline_fraction * contrast))
         # a tip ray has left the fish when the profile falls into the noise
         tip_floor = float(max(0.1, 2.0 * self.bg.noise / contrast))
-        n_c, lab_c = cv2.connectedComponents(body, connectivity=8)
-        if n_c > 2:
-            body = (lab_c == 1 + int(np.argmax(np.bincount(lab_c.ravel(), minlength=n_c)[1:]))).astype(np.uint8)
+        # the largest body component, its outline filled (solid), and for the chords the
+        # holes inside the outline filled (specular highlights, caustics on the body) so
+        # they are not cut; the tips use the grey levels throughout (semi-transparent fins)
+        body, solid, chord_memb = K.fill_outline(body, memb, 0.5)
         cs, _ = cv2.findContours(body, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
         if not cs:
             self.misses += 1
             return None
-        solid = np.zeros_like(body)
-        cv2.drawContours(solid, cs, -1, 1, thickness=-1)
-        # inside the outline the fish is fish: for the chords, fill holes (specular
-        # highlights, caustics on the body) so they are not cut; the tips use the grey
-        # levels throughout (semi-transparent fins). A hole is a faint region inside the
-        # outline that does not open onto its rim (a pectoral fin lying on the rim is not
-        # a hole and keeps its grey levels).
-        n_h, lab_h = cv2.connectedComponents(K.faint_inside(solid, memb, 0.5), connectivity=4)
-        chord_memb = K.fill_holes(solid, memb, lab_h, n_h) if n_h > 1 else memb
         ml = measure_midline(solid, memb, offset=(x0 + wx0, y0 + wy0), n_points=self.cfg.n_midline_points,
                              outline=max(cs, key=cv2.contourArea),
                              chord_memb=chord_memb, tip_floor=tip_floor, ridge_memb=ridge_memb,
