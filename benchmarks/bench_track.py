@@ -3,7 +3,7 @@
 Run by hand: ``python benchmarks/bench_track.py [--frames 1000 20000] [--cores 1 2]``.
 For each background mode ('clip': frames sampled across the clip, by seeking; 'warmup':
 the first frames) and each core count (the child process pinned to that many cores;
-tracking decodes in a second thread, which only a second core runs in parallel), prints
+OpenCV's own threads use a second one), prints
 fps of decoding alone and of `pipeline.track_points` (decoding included), measured in
 the same child process, their whole-run ratio, the steady per-frame ratio (without the
 run's fixed costs: loading the compiled kernels, building the background) and that

@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from fishtrack.config import CalibrationConfig, SelectionConfig
-from fishtrack.io.video import VideoInfo, open_video, prefetch
+from fishtrack.io.video import VideoInfo, open_video
 
 
 # == info =============================================================================
@@ -304,11 +304,8 @@ def track_points(video_path, *, selection: SelectionConfig = SelectionConfig(), 
                                 background_frames=background_frames, workers=workers, diagnostics=diagnostics)
         if points is not None:
             return points
-    with open_video(video_path, fps=selection.fps, **kwargs) as v, \
-            prefetch(v.iter_frames(start=selection.start, end=selection.end, step=selection.step)) as decoded:
-        # decoding runs a few frames ahead in its own thread (a second core decodes
-        # while this one tracks)
-        frames = iter(decoded)
+    with open_video(video_path, fps=selection.fps, **kwargs) as v:
+        frames = v.iter_frames(start=selection.start, end=selection.end, step=selection.step)
         if progress:
             from tqdm import tqdm
 
@@ -334,9 +331,8 @@ def _track_chunk(video_path, kwargs, fps, warm_start, first, end, step, backgrou
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        with open_video(video_path, fps=fps, **kwargs) as v, \
-                prefetch(v.iter_frames(start=warm_start, end=end, step=step)) as decoded:
-            frames = _as_uint8(iter(decoded))
+        with open_video(video_path, fps=fps, **kwargs) as v:
+            frames = _as_uint8(v.iter_frames(start=warm_start, end=end, step=step))
             rows, obs, n_border = observe_frames(frames, background, config, frame_shape, keep_from=first)
     return rows, obs, n_border, [str(w.message) for w in caught]
 

@@ -6,13 +6,11 @@ ramps, anti-aliased bands, ellipses, rectangles), or against NumPy's own referen
 """
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 import pytest
 
 from fishtrack import _kernels as K
-from fishtrack.io.video import open_video, prefetch, write_video
+from fishtrack.io.video import open_video, write_video
 
 
 def _band(h, w, y_lo, y_hi, x_end=None):
@@ -166,44 +164,6 @@ def test_colour_difference_ignores_brightness_changes_when_luma_weight_is_zero()
     assert d[0, 1] > 30
 
 
-def test_prefetch_yields_in_order_and_raises_where_the_source_did():
-    def source():
-        for i in range(5):
-            if i == 3:
-                warnings.warn("frame 3 is odd")
-                raise ValueError("bad frame 3")
-            yield i
-
-    seen = []
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        with pytest.raises(ValueError, match="bad frame 3"):
-            with prefetch(source()) as items:
-                for i in items:
-                    seen.append(i)
-    assert seen == [0, 1, 2]
-    assert any("frame 3 is odd" in str(w.message) for w in caught)
-
-
-def test_prefetch_stops_its_thread_when_the_consumer_leaves_early():
-    produced = []
-
-    def endless():
-        i = 0
-        while True:
-            produced.append(i)
-            yield i
-            i += 1
-
-    with prefetch(endless(), depth=2) as items:
-        for i in items:
-            if i == 10:
-                break
-    n = len(produced)
-    assert n <= 10 + 1 + 2 + 1  # the consumed ones, the queue and one in hand
-    assert len(produced) == n  # the thread has stopped
-
-
 def test_sample_frames_by_seeking_gives_the_exact_frames_of_an_mjpg(tmp_path):
     rng = np.random.default_rng(1)
     frames = [np.full((24, 32, 3), 8 * i, np.uint8) + rng.integers(0, 3, (24, 32, 3), dtype=np.uint8)
@@ -216,3 +176,4 @@ def test_sample_frames_by_seeking_gives_the_exact_frames_of_an_mjpg(tmp_path):
     assert len(sampled) == 4
     for a, b in zip(sampled, in_order):
         assert np.array_equal(a, b)
+
