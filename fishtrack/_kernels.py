@@ -16,10 +16,15 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+# Kernels called from Python are cached on disk. The ones called only from other kernels
+# are not: they are compiled into their callers' cached code anyway, and numba's cache
+# mishandles a function loaded both ways (a direct call after its caller was loaded from
+# the cache fails with "NRT_adapt_ndarray_to_python: descr is NULL").
 _JIT = dict(cache=True, nogil=True)
+_INNER = dict(cache=False, nogil=True)
 
 
-@njit(**_JIT)
+@njit(**_INNER)
 def sample(img, x, y):
     """Bilinear value of `img` at (x, y); 0 outside."""
     h, w = img.shape
@@ -44,7 +49,7 @@ def sample(img, x, y):
 
 
 # == polylines =============================================================================
-@njit(**_JIT)
+@njit(**_INNER)
 def resample(poly, n):
     """`n` points evenly spaced by arc length along the polyline `poly` (M, 2)."""
     m = poly.shape[0]
@@ -62,14 +67,14 @@ def resample(poly, n):
     return out
 
 
-@njit(**_JIT)
+@njit(**_INNER)
 def _gauss_kernel(sigma):
     r = int(np.ceil(3 * sigma))
     k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
     return k / k.sum(), r
 
 
-@njit(**_JIT)
+@njit(**_INNER)
 def smooth_closed(pts, sigma):
     """Gaussian smoothing of a closed outline (sigma in points)."""
     if sigma <= 0.3:
@@ -87,7 +92,7 @@ def smooth_closed(pts, sigma):
     return out
 
 
-@njit(**_JIT)
+@njit(**_INNER)
 def smooth_open(pts, sigma):
     """Gaussian smoothing of an open polyline (sigma in stations), reflected about its
     end points so that the ends stay put."""
@@ -108,7 +113,7 @@ def smooth_open(pts, sigma):
     return out
 
 
-@njit(**_JIT)
+@njit(**_INNER)
 def tangents(pts):
     """Unit tangents of a polyline (central differences, one-sided at the ends)."""
     n = pts.shape[0]
@@ -126,7 +131,7 @@ def tangents(pts):
     return t
 
 
-@njit(**_JIT)
+@njit(**_INNER)
 def arc_length(pts):
     """Cumulative arc length at each point, from 0."""
     s = np.zeros(pts.shape[0])
@@ -136,7 +141,7 @@ def arc_length(pts):
 
 
 # == outline ends ==========================================================================
-@njit(**_JIT)
+@njit(**_INNER)
 def turning(contour, k):
     """Turning angle (rad) of a closed outline over +-k points; convex turns positive."""
     n = contour.shape[0]
@@ -155,7 +160,7 @@ def turning(contour, k):
     return turn
 
 
-@njit(**_JIT)
+@njit(**_INNER)
 def notch(e, turn, n):
     """Move an end found on one lobe of a forked fin to the notch between the lobes.
 
@@ -191,7 +196,7 @@ def notch(e, turn, n):
     return e if best < 0 else best
 
 
-@njit(**_JIT)
+@njit(**_INNER)
 def find_ends(contour):
     """Indices of the two ends on a closed outline: convex curvature peaks ~half a
     perimeter apart, scored by turning plus reach along the outline's major axis (the
@@ -231,7 +236,7 @@ def find_ends(contour):
 
 
 # == chords and tips =======================================================================
-@njit(**_JIT)
+@njit(**_INNER)
 def _dilate_1d(src, dst, k, value):
     """``dst[j]`` = `value` where any of ``src[j-k..j+k]`` (inside the array) is `value`,
     else ``not value``: a 1-D dilation (value True) or erosion (value False), in two
@@ -250,7 +255,7 @@ def _dilate_1d(src, dst, k, value):
         dst[j] = value if near else (not value)
 
 
-@njit(**_JIT)
+@njit(**_INNER)
 def _ray(img, x, y, dx, dy, r, out, h, w):
     """``out[j]`` = bilinear `img` at ``(x, y) + r[j] (dx, dy)``; without per-sample bounds
     checks when the whole ray lies inside the image (the common case)."""
@@ -268,7 +273,7 @@ def _ray(img, x, y, dx, dy, r, out, h, w):
                   + fy * ((1.0 - fx) * img[iy + 1, ix] + fx * img[iy + 1, ix + 1]))
 
 
-@njit(**_JIT)
+@njit(**_INNER)
 def chords(memb, pts, normals, half_len, step):
     """Centre and width of the body along normals, at the half-plateau crossings.
 
@@ -329,7 +334,7 @@ def chords(memb, pts, normals, half_len, step):
     return centres, widths, ok
 
 
-@njit(**_JIT)
+@njit(**_INNER)
 def tip(memb, sx, sy, dx, dy, max_len, step, floor):
     """Sub-pixel tip: the half-plateau crossing along a ray leaving the body.
 
@@ -379,7 +384,7 @@ def tip(memb, sx, sy, dx, dy, max_len, step, floor):
     return sx + dx * dist, sy + dy * dist
 
 
-@njit(**_JIT)
+@njit(**_INNER)
 def follow_ridge(memb, tx, ty, dx, dy, floor, max_len):
     """Extend a tip along a faint, thin tail (a larva's fin fold) that the mask missed.
 
@@ -423,7 +428,7 @@ def follow_ridge(memb, tx, ty, dx, dy, floor, max_len):
     return tip(memb, px - 2.0 * dx, py - 2.0 * dy, dx, dy, 6.0, 0.25, floor)
 
 
-@njit(**_JIT)
+@njit(**_INNER)
 def _quadratic_axis(s, pts, q0, q1):
     """Least-squares quadratic x(s), y(s) through ``pts[q0:q1+1]``: its point at
     ``s[q0]`` and the unit direction from there to its value at s = 0."""
@@ -456,7 +461,7 @@ def _quadratic_axis(s, pts, q0, q1):
     return p0x, p0y, ex / ne, ey / ne
 
 
-@njit(**_JIT)
+@njit(**_INNER)
 def end_tips(memb, pts, reach, contour, length, floor, ridge_memb, use_ridge, ridge_floor):
     """(trailing-edge tip, axis tip) of the end at ``pts[0]`` (pts ordered from that end),
     as two (x, y) pairs.
@@ -543,7 +548,7 @@ def end_tips(memb, pts, reach, contour, length, floor, ridge_memb, use_ridge, ri
     return tx, ty, ax, ay
 
 
-@njit(**_JIT)
+@njit(**_INNER)
 def _polyfit_vertex(ss, ws, a_, b_, deg):
     """Arc-length fraction of the maximum of a least-squares polynomial of degree 2 or 3
     through ``(ss, ws)[a_:b_+1]``: the vertex for degree 2 (NaN when not a maximum), the
@@ -891,7 +896,7 @@ def warm_up() -> None:
         detect_points(frames, config=TrackConfig(warmup_frames=12, background_samples=12))
 
 
-@njit(**_JIT)
+@njit(**_INNER)
 def _flood(mask, labels, seed_y, seed_x, label, queue, diag):
     """Label the component of `mask` (4- or, with `diag`, 8-connected) holding the seed;
     returns its size."""
