@@ -123,7 +123,7 @@ class TrackConfig:
     fish's own contrast against the background (``*_fraction``); the larger applies.
     """
 
-    background: str = "clip"  # 'clip': frames sampled across the selection (one extra decoding pass); 'warmup': one pass
+    background: str = "clip"  # 'clip': frames sampled across the selection (seeked in intra-only video); 'warmup': one pass
     warmup_frames: int = 150  # frames buffered to build the background in 'warmup' mode
     background_samples: int = 30  # frames of the warm-up used for the median
     background_update_every: int = 25  # frames between selective background updates (0: never)
@@ -141,6 +141,7 @@ class TrackConfig:
     flip_cost: float = 40.0  # Viterbi cost of changing head-tail identity between frames
     motion_weight: float = 1.0  # weight of head-first motion evidence vs shape evidence
     n_midline_points: int = 41
+    mid_window_frames: int = 15  # running median of mid's place along the body (1: per frame)
 
 
 @dataclass(frozen=True)

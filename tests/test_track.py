@@ -70,7 +70,7 @@ def test_arc_bent_body(arc_video):
 
 
 def test_colour_robot_on_rippling_blue_tank(colour_video):
-    """Red robot, blue water, moving caustics: found, no swaps, sub-2-px medians."""
+    """Red robot, blue water, moving caustics: found, no swaps, the issue's mid targets."""
     pts = _track(colour_video)
     m, inview, err, swap = _errors(pts, colour_video.truth)
     found = np.isfinite(m.head_x_px.to_numpy())
@@ -78,7 +78,8 @@ def test_colour_robot_on_rippling_blue_tank(colour_video):
     assert found[inview].mean() >= 0.99
     assert not swap[found].any()
     assert np.median(err["head"][ok]) <= 1.0
-    assert np.median(err["mid"][ok]) <= 2.0
+    assert np.median(err["mid"][ok]) <= 1.0
+    assert np.percentile(err["mid"][ok], 95) <= 3.0
     assert np.median(err["tail"][ok]) <= 1.0
     assert np.percentile(err["tail"][ok], 95) <= 6.0  # the 4 px target is not met here yet (README)
 
@@ -379,3 +380,29 @@ def test_committed_sample_videos(name, mid_bound_px):
     assert np.median(err["tail"][ok]) <= 1.0
     rel = np.nanmedian(m.width_px[ok]) / np.nanmedian(m.width_px_t[ok]) - 1.0
     assert abs(rel) <= 0.02
+
+
+def test_mid_is_held_at_its_running_median_distance_behind_the_snout():
+    """Per-frame widest points jittering +-2 px along a straight body, head first or
+    reversed, give mid exactly at the median distance (12 px) behind the moving snout."""
+    from fishtrack.points.auto import _steady_mid
+
+    n, d = 30, 12.0
+    jitter = np.array([2.0, -2.0, 0.0] * 10)
+    head = np.column_stack([100.0 + 3.0 * np.arange(n), np.full(n, 50.0)])  # swims along +x
+    head_is_a = np.arange(n) % 4 < 2
+    obs, mid = [], np.full((n, 2), np.nan)
+    for i in range(n):
+        line = head[i] - np.outer(np.linspace(0.0, 60.0, 41), [1.0, 0.0])  # snout to tail
+        if i == 7:
+            obs.append(None)  # no fish
+            continue
+        obs.append({"midline": (line if head_is_a[i] else line[::-1]).astype(np.float32)})
+        mid[i] = head[i] - [d + jitter[i], 0.0]
+    mid[9] = np.nan  # a refused frame
+    out = _steady_mid(obs, mid, head, head_is_a, 15)
+    good = np.isfinite(mid).all(axis=1)
+    assert np.allclose(out[good, 0], head[good, 0] - d, atol=1e-4)
+    assert np.allclose(out[good, 1], 50.0)
+    assert np.isnan(out[[7, 9]]).all()
+    assert np.array_equal(_steady_mid(obs, mid, head, head_is_a, 1), mid, equal_nan=True)

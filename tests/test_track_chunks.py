@@ -68,13 +68,15 @@ def test_two_workers_with_background_updates_and_truth(long_straight):
     background in the second chunk, so after the seam the points may differ from one
     process by a fraction of a pixel (noise blended into the background differs); the
     first chunk's points are the same computation as one process and must be identical
-    (its quality uses the clip's median length, which the second chunk moves a little)."""
+    (its quality uses the clip's median length, which the second chunk moves a little) up
+    to half the mid's running-median window before the seam."""
     d1, d2 = {}, {}
     p1 = pipeline.track_points(long_straight.path, diagnostics=d1)
     p2 = pipeline.track_points(long_straight.path, workers=2, diagnostics=d2)
     assert d2.get("workers") == 2
     assert p2.frame.tolist() == list(range(240))
-    _assert_same(p1[p1.frame < 120], p2[p2.frame < 120], atol_quality=1e-3)
+    before = 120 - TrackConfig().mid_window_frames // 2
+    _assert_same(p1[p1.frame < before], p2[p2.frame < before], atol_quality=1e-3)
     _assert_same(p1, p2, atol_px=0.5, atol_quality=0.05)
     assert d2["n_frames"] == d1["n_frames"] == 240
     assert d2["n_frames_missing"] == d1["n_frames_missing"]

@@ -205,8 +205,9 @@ class _Tracker:
         q_area = float(np.exp(-abs(np.log(blob.area / a0)))) if a0 else 0.5
         q_contrast = float(min(1.0, blob.contrast / (10 * self.bg.noise)))
         quality = q_area * q_contrast * (0.7 if plausible_first else 1.0)
-        return dict(end_a=ml.end_a, end_b=ml.end_b, axis_a=ml.axis_a, axis_b=ml.axis_b, mid=ml.mid, width=ml.width_px, evidence=ml.shape_evidence,
-                    length=ml.length_px, centre=centre, touches=touches, quality=quality, area=blob.area)
+        return dict(end_a=ml.end_a, end_b=ml.end_b, axis_a=ml.axis_a, axis_b=ml.axis_b, mid=ml.mid,
+                    width=ml.width_px, evidence=ml.shape_evidence, length=ml.length_px, centre=centre,
+                    touches=touches, quality=quality, area=blob.area, midline=ml.points.astype(np.float32))
 
     def _maybe_update_background(self, frame, blob):
         c = self.cfg
@@ -462,6 +463,53 @@ def observe_frames(frames, background, config: TrackConfig, frame_shape, *, keep
     return rows_frame, obs_list, n_border
 
 
+def _steady_mid(obs_list, mid, head, head_is_a, window: int) -> np.ndarray:
+    """`mid` moved to the running median of its distance from the snout along the body.
+
+    The widest cross-section is an anatomical place, a fixed distance behind the snout;
+    frame by frame it is the maximum of a flat width profile, which jitters along the
+    body by a pixel or two (colour robot: median 1.0-1.2 px along the body, 0.3 px across
+    it). So the arc-length distance from the snout (`head`, projected onto the midline)
+    to the frame's widest point is replaced by its running median over `window` frames
+    (missing frames skipped), and `mid` is the midline point that far behind the snout.
+    The distance is measured from the reported snout, not from the midline's own end,
+    which moving light at the snout can stretch. Frames whose `mid` is NaN stay NaN. The
+    width stays the one measured at the frame's own widest chord (the best estimate of
+    the widest width, for the scale).
+    """
+    if window <= 1:
+        return mid
+    ok = np.array([o is not None and bool(np.isfinite(mid[i]).all() and np.isfinite(head[i]).all())
+                   for i, o in enumerate(obs_list)])
+    if not ok.any():
+        return mid
+    idx = np.flatnonzero(ok)
+    lines = np.stack([obs_list[i]["midline"] for i in idx]).astype(float)  # (k, M, 2), end A first
+    lines[~head_is_a[idx]] = lines[~head_is_a[idx], ::-1]  # snout end first
+    seg = np.diff(lines, axis=1)  # (k, M-1, 2)
+    seg_len = np.hypot(seg[..., 0], seg[..., 1])
+    s = np.concatenate([np.zeros((len(idx), 1)), np.cumsum(seg_len, axis=1)], axis=1)  # (k, M)
+
+    def arc_position(points):
+        # arc length of the nearest point of each midline to `points` (k, 2)
+        rel = points[:, None, :] - lines[:, :-1, :]
+        t = np.clip((rel * seg).sum(-1) / np.maximum(seg_len ** 2, 1e-12), 0.0, 1.0)
+        near = lines[:, :-1, :] + t[..., None] * seg
+        j = np.argmin(np.hypot(*(points[:, None, :] - near).transpose(2, 0, 1)), axis=1)
+        rows = np.arange(len(idx))
+        return s[rows, j] + t[rows, j] * seg_len[rows, j]
+
+    s_head = arc_position(head[idx])
+    dist = np.full(len(mid), np.nan)
+    dist[idx] = arc_position(mid[idx]) - s_head
+    steady = pd.Series(dist).rolling(int(window), center=True, min_periods=1).median().to_numpy()[idx]
+    target = np.clip(s_head + steady, 0.0, s[:, -1])
+    out = mid.copy()
+    for r, i in enumerate(idx):
+        out[i] = [np.interp(target[r], s[r], lines[r, :, 0]), np.interp(target[r], s[r], lines[r, :, 1])]
+    return out
+
+
 def points_from_observations(rows_frame, obs_list, *, background, config: TrackConfig = TrackConfig(),
                              fps: float = float("nan"), n_border: int = 0,
                              diagnostics: dict | None = None) -> pd.DataFrame:
@@ -503,6 +551,7 @@ def points_from_observations(rows_frame, obs_list, *, background, config: TrackC
     # the snout on the body axis, the tail tip following the fin
     head = np.where(head_is_a[:, None], axis_a, axis_b)
     tail = np.where(head_is_a[:, None], end_b, end_a)
+    mid = _steady_mid(obs_list, mid, head, head_is_a, config.mid_window_frames)
     frames_arr = np.asarray(rows_frame, np.int64)
     df = pd.DataFrame({
         "frame": frames_arr,
