@@ -362,12 +362,11 @@ def test_resolve_head_tail_misleading_stretch_cannot_buy_a_flip_mid_clip():
 SAMPLES = Path(__file__).parent.parent / "sample_videos"
 
 
-@pytest.mark.parametrize("name, mid_bound_px", [("colour_robot", 1.2), ("straight", 1.0), ("arc", 1.0)])
+@pytest.mark.parametrize("name, mid_bound_px", [("colour_robot", 1.0), ("straight", 0.5), ("arc", 0.5)])
 def test_committed_sample_videos(name, mid_bound_px):
     """The committed samples against their synth truth. colour_robot.avi: a red robot
     starting from rest on a rippling blue tank (the fish is in the per-pixel median of
-    the background samples; caustics). Its widest section sits on a flat, noisy width
-    profile: the mid median reached is 1.1 px, hence the 1.2 px bound there."""
+    the background samples; caustics)."""
     truth = pd.read_csv(SAMPLES / f"{name}.truth.csv")
     pts = pipeline.track_points(SAMPLES / f"{name}.avi", selection=SelectionConfig())
     m, inview, err, swap = _errors(pts, truth)
