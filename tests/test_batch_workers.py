@@ -22,6 +22,7 @@ import pytest
 from fishtrack import batch, pipeline
 from fishtrack.io.tables import read_json, read_points_csv, write_json
 from fishtrack.io.video import write_video
+from truth_checks import n_swaps
 
 XY = ["head_x_px", "head_y_px", "mid_x_px", "mid_y_px", "tail_x_px", "tail_y_px"]
 #: The documented seam tolerance of chunked tracking (README, tracking: <= 0.6 px).
@@ -139,13 +140,6 @@ def test_accepts_workers():
 
 
 # -- the real analysis -------------------------------------------------------------------------
-def _n_swaps(points: pd.DataFrame, truth: pd.DataFrame) -> int:
-    """Frames whose detected head is nearer the true tail than the true head."""
-    t = truth.set_index("frame").loc[points.frame]
-    d_head = np.hypot(points.head_x_px.values - t.head_x_px.values, points.head_y_px.values - t.head_y_px.values)
-    d_tail = np.hypot(points.head_x_px.values - t.tail_x_px.values, points.head_y_px.values - t.tail_y_px.values)
-    ok = np.isfinite(d_head)
-    return int((d_tail[ok] < d_head[ok]).sum())
 
 
 def test_one_long_trial_with_two_workers_is_chunked_like_analyze(long_swim, tmp_path):
@@ -165,7 +159,7 @@ def test_one_long_trial_with_two_workers_is_chunked_like_analyze(long_swim, tmp_
     assert s2["n_frames_missing"] == s1["n_frames_missing"]
 
     truth = pd.read_csv(long_swim.truth_csv)                             # the truth the synth wrote
-    assert _n_swaps(p1, truth) == _n_swaps(p2, truth) == 0               # the same head / tail identity
+    assert n_swaps(p1, truth) == n_swaps(p2, truth) == 0               # the same head / tail identity
     t = truth.set_index("frame").loc[p2.frame]
     err = np.hypot(p2.mid_x_px.values - t.mid_x_px.values, p2.mid_y_px.values - t.mid_y_px.values)
     assert np.nanmedian(err) < 1.5
@@ -189,7 +183,7 @@ def test_a_long_trial_beside_a_short_one_takes_the_spare_process(long_swim, synt
     assert read_json(tmp_path / "out" / "long" / "summary.json")["track_workers"] == 2
     assert read_json(tmp_path / "out" / "short" / "summary.json")["track_workers"] == 1
     p = read_points_csv(tmp_path / "out" / "long" / "points.csv")
-    assert p.frame.tolist() == list(range(500)) and _n_swaps(p, pd.read_csv(long_swim.truth_csv)) == 0
+    assert p.frame.tolist() == list(range(500)) and n_swaps(p, pd.read_csv(long_swim.truth_csv)) == 0
 
 
 def test_a_custom_analysis_gets_workers_only_when_it_takes_them(tiny_long, tmp_path):

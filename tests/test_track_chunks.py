@@ -20,6 +20,7 @@ from fishtrack.config import SelectionConfig, TrackConfig
 from fishtrack.errors import UsageError
 from fishtrack.io.tables import read_points_csv
 from fishtrack.io.video import write_video
+from truth_checks import n_swaps
 
 XY = ["head_x_px", "head_y_px", "mid_x_px", "mid_y_px", "tail_x_px", "tail_y_px", "width_px"]
 
@@ -34,13 +35,6 @@ def long_straight(synth_video):
     return synth_video("straight", seed=11, options=("n_frames=240", "noise_std=2"))
 
 
-def _n_swaps(points: pd.DataFrame, truth: pd.DataFrame) -> int:
-    """Frames whose detected head is nearer the true tail than the true head."""
-    t = truth.set_index("frame").loc[points.frame]
-    d_head = np.hypot(points.head_x_px.values - t.head_x_px.values, points.head_y_px.values - t.head_y_px.values)
-    d_tail = np.hypot(points.head_x_px.values - t.tail_x_px.values, points.head_y_px.values - t.tail_y_px.values)
-    ok = np.isfinite(d_head)
-    return int((d_tail[ok] < d_head[ok]).sum())
 
 
 def _assert_same(p1: pd.DataFrame, p2: pd.DataFrame, atol_px: float = 1e-6, atol_quality: float = 1e-9):
@@ -60,7 +54,7 @@ def test_two_workers_equal_one_worker_without_background_updates(long_straight):
     assert d2.get("workers") == 2 and "workers" not in d1  # the chunked path really ran
     assert p2.frame.tolist() == list(range(240))  # exact frames, none lost or doubled at the seam
     _assert_same(p1, p2)
-    assert _n_swaps(p2, long_straight.truth) == 0
+    assert n_swaps(p2, long_straight.truth) == 0
 
 
 def test_two_workers_with_background_updates_and_truth(long_straight):
@@ -81,7 +75,7 @@ def test_two_workers_with_background_updates_and_truth(long_straight):
     assert d2["n_frames"] == d1["n_frames"] == 240
     assert d2["n_frames_missing"] == d1["n_frames_missing"]
     truth = long_straight.truth
-    assert _n_swaps(p2, truth) == 0
+    assert n_swaps(p2, truth) == 0
     # the frames each side of the seam (120) are where the truth says
     seam = p2.set_index("frame").loc[115:125]
     t = truth.set_index("frame").loc[115:125]
@@ -133,7 +127,7 @@ def test_seam_where_the_fish_is_missing(gap_video):
     assert missing.head_x_px.isna().all() and (missing.quality == 0).all()
     found = p2[~p2.frame.isin(list(gap))]
     assert found.head_x_px.notna().mean() > 0.95
-    assert _n_swaps(p2, truth) == 0  # identity right on both sides of the gap at the seam
+    assert n_swaps(p2, truth) == 0  # identity right on both sides of the gap at the seam
 
 
 def test_colour_video_chunks_match_truth(synth_video):
@@ -144,7 +138,7 @@ def test_colour_video_chunks_match_truth(synth_video):
     v = synth_video("colour-robot", seed=12, options=("n_frames=240",))
     p2 = pipeline.track_points(v.path, workers=2)
     assert p2.frame.tolist() == list(range(240))
-    assert _n_swaps(p2, v.truth) == 0
+    assert n_swaps(p2, v.truth) == 0
     t = v.truth.set_index("frame").loc[p2.frame]
     err = np.hypot(p2.head_x_px.values - t.head_x_px.values, p2.head_y_px.values - t.head_y_px.values)
     assert np.nanmedian(err) <= 1.0 and np.isfinite(err).mean() > 0.95
@@ -171,7 +165,7 @@ def test_cli_track_workers(long_straight, tmp_path):
     assert ok.returncode == 0, ok.stderr
     pts = read_points_csv(tmp_path / "w2" / "points.csv")
     assert pts.frame.tolist() == list(range(240))  # 2 x 120 frames < 2 x 200: one process, same file
-    assert _n_swaps(pts, long_straight.truth) == 0
+    assert n_swaps(pts, long_straight.truth) == 0
 
 
 def test_cli_analyze_rejects_zero_workers(long_straight, tmp_path):
