@@ -463,8 +463,8 @@ def _quadratic_axis(s, pts, q0, q1):
 
 @njit(**_INNER)
 def end_tips(memb, pts, reach, contour, length, floor, ridge_memb, use_ridge, ridge_floor):
-    """(trailing-edge tip, axis tip) of the end at ``pts[0]`` (pts ordered from that end),
-    as two (x, y) pairs.
+    """(trailing-edge tip, axis tip, strict trailing-edge tip) of the end at ``pts[0]``
+    (pts ordered from that end), as three (x, y) pairs.
 
     The trailing-edge tip follows the last few percent of the midline (a bent caudal fin)
     and lands on the middle of the fin's trailing edge: the outline points ahead of the
@@ -520,8 +520,14 @@ def end_tips(memb, pts, reach, contour, length, floor, ridge_memb, use_ridge, ri
         sx, sy = sx + c * nx, sy + c * ny
     back = np.hypot(pts[i1, 0] - pts[0, 0], pts[i1, 1] - pts[0, 1])
     tx, ty = tip(memb, sx, sy, dx, dy, reach + back, 0.25, floor)
+    # the same ray stopped at a fifth of the body's contrast, as the snout's is: used where
+    # the tip above makes the body suddenly longer (moving light touching the fin). Not
+    # for a thin end whose faint fin fold is followed: there a longer body is the fold,
+    # found in some frames and missed in others (larva), not light
+    kx, ky = tip(memb, sx, sy, dx, dy, reach + back, 0.25, max(floor, 0.2))
     if use_ridge:
         tx, ty = follow_ridge(ridge_memb, tx, ty, dx, dy, ridge_floor, 0.5 * length)
+        kx, ky = tx, ty
     s = arc_length(pts)
     have_front = have_body = False
     fx = fy = fex = fey = 0.0
@@ -545,7 +551,7 @@ def end_tips(memb, pts, reach, contour, length, floor, ridge_memb, use_ridge, ri
     ex, ey = ex / ne, ey / ne
     back_h = np.hypot(hx - pts[0, 0], hy - pts[0, 1])
     ax, ay = tip(memb, hx, hy, ex, ey, reach + back_h, 0.25, max(floor, 0.2))
-    return tx, ty, ax, ay
+    return tx, ty, ax, ay, kx, ky
 
 
 @njit(**_INNER)
@@ -586,7 +592,8 @@ def _polyfit_vertex(ss, ws, a_, b_, deg):
 def midline(cnt, memb, cm, rm, use_ridge_memb, n_points, n_iter, tip_floor, ridge_floor):
     """The whole midline measurement of `fishtrack.segment.measure_midline` on a raw
     outline `cnt` (N, 2); see there. Returns (ok, points, widths, end_a, end_b, axis_a,
-    axis_b, mid, width_px, s_mid, length_px, shape_evidence)."""
+    axis_b, mid, width_px, s_mid, length_px, shape_evidence, strict_ends), the last the
+    (2, 2) trailing-edge tips of A and B at the stricter floor."""
     cnt = smooth_closed(cnt, max(1.0, cnt.shape[0] / 150.0))
     i, j = find_ends(cnt)
     n = cnt.shape[0]
@@ -645,9 +652,11 @@ def midline(cnt, memb, cm, rm, use_ridge_memb, n_points, n_iter, tip_floor, ridg
     thin = max(4.0, 0.3 * widths[1:-1].max())
     ridge_a = use_ridge_memb and widths[1:5].min() > 0 and widths[1:5].max() <= thin
     ridge_b = use_ridge_memb and widths[-5:-1].min() > 0 and widths[-5:-1].max() <= thin
-    ea_x, ea_y, aa_x, aa_y = end_tips(memb, pts, reach, cnt, approx_len, tip_floor, rm, ridge_a, ridge_floor)
-    eb_x, eb_y, ab_x, ab_y = end_tips(memb, pts[::-1].copy(), reach, cnt, approx_len, tip_floor, rm, ridge_b,
-                                      ridge_floor)
+    ea_x, ea_y, aa_x, aa_y, ka_x, ka_y = end_tips(memb, pts, reach, cnt, approx_len, tip_floor, rm, ridge_a,
+                                                  ridge_floor)
+    eb_x, eb_y, ab_x, ab_y, kb_x, kb_y = end_tips(memb, pts[::-1].copy(), reach, cnt, approx_len, tip_floor, rm,
+                                                  ridge_b, ridge_floor)
+    strict = np.array([[ka_x, ka_y], [kb_x, kb_y]])
     k = max(1, int(round(0.04 * (n_points - 1))))
     nk = n_points - 2 * k
     joined = np.empty((nk + 2, 2))
@@ -669,7 +678,8 @@ def midline(cnt, memb, cm, rm, use_ridge_memb, n_points, n_iter, tip_floor, ridg
     length = s_st[-1]
     res_nan = np.full(2, np.nan)
     if length < 3:
-        return (False, pts, widths, res_nan, res_nan, res_nan, res_nan, res_nan, np.nan, np.nan, length, 0.0)
+        return (False, pts, widths, res_nan, res_nan, res_nan, res_nan, res_nan, np.nan, np.nan, length, 0.0,
+                strict)
     s_st = s_st / length
     # widest cross-section (interior only)
     lo, hi = max(1, n_points // 12), n_points - max(1, n_points // 12)
@@ -719,7 +729,7 @@ def midline(cnt, memb, cm, rm, use_ridge_memb, n_points, n_iter, tip_floor, ridg
     back = widths[n_points - q5 - 1:n_points - 1].mean()
     evidence = (front - back) / wmax + 0.5 * (0.5 - s_mid)
     return (True, pts, widths, np.array([ea_x, ea_y]), np.array([eb_x, eb_y]), np.array([aa_x, aa_y]),
-            np.array([ab_x, ab_y]), mid, width_px, s_mid, length, evidence)
+            np.array([ab_x, ab_y]), mid, width_px, s_mid, length, evidence, strict)
 
 
 # == foreground ============================================================================

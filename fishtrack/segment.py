@@ -615,6 +615,8 @@ class Midline:
     shape_evidence: float
     axis_a: np.ndarray | None = None  # end A's tip on the body axis (used when A is the head)
     axis_b: np.ndarray | None = None
+    strict_a: np.ndarray | None = None  # end A's tip where the profile falls below 0.2 (not 0.1)
+    strict_b: np.ndarray | None = None
 
 
 def measure_midline(blob_mask: np.ndarray, memb: np.ndarray, *, offset=(0, 0), n_points: int = 41,
@@ -663,11 +665,12 @@ def measure_midline(blob_mask: np.ndarray, memb: np.ndarray, *, offset=(0, 0), n
     cm = memb if chord_memb is None else np.ascontiguousarray(chord_memb, dtype=np.float32)
     rm = memb if ridge_memb is None else np.ascontiguousarray(ridge_memb, dtype=np.float32)
     (ok, pts, widths, end_a, end_b, axis_a, axis_b, mid, width_px, s_mid, length,
-     evidence) = K.midline(cnt, memb, cm, rm, ridge_memb is not None, int(n_points), int(n_iter),
+     evidence, strict) = K.midline(cnt, memb, cm, rm, ridge_memb is not None, int(n_points), int(n_iter),
                            float(tip_floor), float(ridge_floor))
     if not ok:
         return None
     off = np.asarray(offset, float)
     return Midline(points=pts + off, widths=widths, end_a=end_a + off, end_b=end_b + off, mid=mid + off,
                    width_px=float(width_px), s_mid=float(s_mid), length_px=float(length),
-                   shape_evidence=float(evidence), axis_a=axis_a + off, axis_b=axis_b + off)
+                   shape_evidence=float(evidence), axis_a=axis_a + off, axis_b=axis_b + off,
+                   strict_a=strict[0] + off, strict_b=strict[1] + off)

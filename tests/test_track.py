@@ -81,7 +81,7 @@ def test_colour_robot_on_rippling_blue_tank(colour_video):
     assert np.median(err["mid"][ok]) <= 1.0
     assert np.percentile(err["mid"][ok], 95) <= 3.0
     assert np.median(err["tail"][ok]) <= 1.0
-    assert np.percentile(err["tail"][ok], 95) <= 6.0  # the 4 px target is not met here yet (README)
+    assert np.percentile(err["tail"][ok], 95) <= 4.0
 
 
 def test_fish_leaving_frame_is_nan_or_correct(leaving_video):
@@ -405,3 +405,28 @@ def test_mid_is_held_at_its_running_median_distance_behind_the_snout():
     assert np.allclose(out[good, 1], 50.0)
     assert np.isnan(out[[7, 9]]).all()
     assert np.array_equal(_steady_mid(obs, mid, head, head_is_a, 1), mid, equal_nan=True)
+
+
+def test_a_suddenly_longer_body_takes_the_strict_tail_tip():
+    """A body 60 px long whose tail ray overshoots to 70 px in one frame (light on the fin)
+    takes the strict tip there; a 2 px longer frame and an overshoot without a strict
+    alternative (a followed fin fold) keep their tips."""
+    from fishtrack.points.auto import _steady_tail
+
+    n = 20
+    head = np.column_stack([200.0 + 2.0 * np.arange(n), np.full(n, 80.0)])
+    reach = np.full(n, 60.0)
+    reach[5], reach[9], reach[12] = 70.0, 62.0, 72.0
+    strict_reach = np.full(n, 60.0)
+    strict_reach[9], strict_reach[12] = 61.0, 72.0
+    head_is_a = np.arange(n) % 3 != 0
+    obs = []
+    for i in range(n):
+        line = head[i] - np.outer(np.linspace(0.0, reach[i], 41), [1.0, 0.0])
+        obs.append({"midline": line if head_is_a[i] else line[::-1]})
+    tail = head - np.column_stack([reach, np.zeros(n)])
+    strict = head - np.column_stack([strict_reach, np.zeros(n)])
+    out = _steady_tail(obs, tail, strict, head, head_is_a, 15)
+    assert np.allclose(out[5], strict[5])
+    changed = np.flatnonzero(np.abs(out - tail).max(axis=1) > 1e-9)
+    assert changed.tolist() == [5]

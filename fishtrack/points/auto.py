@@ -207,7 +207,8 @@ class _Tracker:
         quality = q_area * q_contrast * (0.7 if plausible_first else 1.0)
         return dict(end_a=ml.end_a, end_b=ml.end_b, axis_a=ml.axis_a, axis_b=ml.axis_b, mid=ml.mid,
                     width=ml.width_px, evidence=ml.shape_evidence, length=ml.length_px, centre=centre,
-                    touches=touches, quality=quality, area=blob.area, midline=ml.points.astype(np.float32))
+                    touches=touches, quality=quality, area=blob.area, midline=ml.points.astype(np.float32),
+                    strict_a=ml.strict_a, strict_b=ml.strict_b)
 
     def _maybe_update_background(self, frame, blob):
         c = self.cfg
@@ -463,6 +464,45 @@ def observe_frames(frames, background, config: TrackConfig, frame_shape, *, keep
     return rows_frame, obs_list, n_border
 
 
+class _SnoutFirst:
+    """The kept midlines of the frames `idx`, each ordered from the snout end, with their
+    arc lengths, for measuring places along the body from the snout."""
+
+    def __init__(self, obs_list, idx, head_is_a):
+        lines = np.stack([obs_list[i]["midline"] for i in idx]).astype(float)  # (k, M, 2), end A first
+        lines[~head_is_a[idx]] = lines[~head_is_a[idx], ::-1]
+        self.lines = lines
+        self.seg = np.diff(lines, axis=1)  # (k, M-1, 2)
+        self.seg_len = np.hypot(self.seg[..., 0], self.seg[..., 1])
+        self.s = np.concatenate([np.zeros((len(idx), 1)), np.cumsum(self.seg_len, axis=1)], axis=1)
+
+    def arc_position(self, points):
+        """Arc length of the nearest point of each midline to `points` (k, 2)."""
+        rel = points[:, None, :] - self.lines[:, :-1, :]
+        t = np.clip((rel * self.seg).sum(-1) / np.maximum(self.seg_len ** 2, 1e-12), 0.0, 1.0)
+        near = self.lines[:, :-1, :] + t[..., None] * self.seg
+        j = np.argmin(np.hypot(*(points[:, None, :] - near).transpose(2, 0, 1)), axis=1)
+        rows = np.arange(len(points))
+        return self.s[rows, j] + t[rows, j] * self.seg_len[rows, j]
+
+    def point_at(self, arc):
+        """The point at arc length `arc` (k,) of each midline."""
+        return np.array([[np.interp(a, s, line[:, 0]), np.interp(a, s, line[:, 1])]
+                         for a, s, line in zip(arc, self.s, self.lines)])
+
+
+def _running_median(values, idx, n, window):
+    series = np.full(n, np.nan)
+    series[idx] = values
+    return pd.Series(series).rolling(int(window), center=True, min_periods=1).median().to_numpy()[idx]
+
+
+def _measured(obs_list, *arrays):
+    """Indices of the frames with an observation and finite values in every array."""
+    return np.flatnonzero([o is not None and all(np.isfinite(a[i]).all() for a in arrays)
+                           for i, o in enumerate(obs_list)])
+
+
 def _steady_mid(obs_list, mid, head, head_is_a, window: int) -> np.ndarray:
     """`mid` moved to the running median of its distance from the snout along the body.
 
@@ -477,36 +517,39 @@ def _steady_mid(obs_list, mid, head, head_is_a, window: int) -> np.ndarray:
     width stays the one measured at the frame's own widest chord (the best estimate of
     the widest width, for the scale).
     """
-    if window <= 1:
+    idx = _measured(obs_list, mid, head)
+    if window <= 1 or not idx.size:
         return mid
-    ok = np.array([o is not None and bool(np.isfinite(mid[i]).all() and np.isfinite(head[i]).all())
-                   for i, o in enumerate(obs_list)])
-    if not ok.any():
-        return mid
-    idx = np.flatnonzero(ok)
-    lines = np.stack([obs_list[i]["midline"] for i in idx]).astype(float)  # (k, M, 2), end A first
-    lines[~head_is_a[idx]] = lines[~head_is_a[idx], ::-1]  # snout end first
-    seg = np.diff(lines, axis=1)  # (k, M-1, 2)
-    seg_len = np.hypot(seg[..., 0], seg[..., 1])
-    s = np.concatenate([np.zeros((len(idx), 1)), np.cumsum(seg_len, axis=1)], axis=1)  # (k, M)
-
-    def arc_position(points):
-        # arc length of the nearest point of each midline to `points` (k, 2)
-        rel = points[:, None, :] - lines[:, :-1, :]
-        t = np.clip((rel * seg).sum(-1) / np.maximum(seg_len ** 2, 1e-12), 0.0, 1.0)
-        near = lines[:, :-1, :] + t[..., None] * seg
-        j = np.argmin(np.hypot(*(points[:, None, :] - near).transpose(2, 0, 1)), axis=1)
-        rows = np.arange(len(idx))
-        return s[rows, j] + t[rows, j] * seg_len[rows, j]
-
-    s_head = arc_position(head[idx])
-    dist = np.full(len(mid), np.nan)
-    dist[idx] = arc_position(mid[idx]) - s_head
-    steady = pd.Series(dist).rolling(int(window), center=True, min_periods=1).median().to_numpy()[idx]
-    target = np.clip(s_head + steady, 0.0, s[:, -1])
+    body = _SnoutFirst(obs_list, idx, head_is_a)
+    s_head = body.arc_position(head[idx])
+    steady = _running_median(body.arc_position(mid[idx]) - s_head, idx, len(mid), window)
     out = mid.copy()
-    for r, i in enumerate(idx):
-        out[i] = [np.interp(target[r], s[r], lines[r, :, 0]), np.interp(target[r], s[r], lines[r, :, 1])]
+    out[idx] = body.point_at(np.clip(s_head + steady, 0.0, body.s[:, -1]))
+    return out
+
+
+def _steady_tail(obs_list, tail, strict_tail, head, head_is_a, window: int) -> np.ndarray:
+    """`tail` where the body is suddenly longer than in the frames around it: the tip
+    found at the stricter floor (`strict_tail`, a fifth of the body's contrast).
+
+    Moving light touching the caudal fin (caustics) carries the tail ray beyond the fin,
+    along the body (colour robot: 5-12 px in 9 of 120 frames). The length from the snout
+    to the tail tip along the midline hardly changes from frame to frame, so a frame
+    whose length exceeds the running median over `window` frames by more than
+    max(3 px, 4 %) takes the strict tip, when that brings the length closer to the
+    median. A thin end whose faint fin fold is followed (a larva's) has no strict tip:
+    its length changes because the fold is found in some frames and missed in others.
+    """
+    idx = _measured(obs_list, tail, strict_tail, head)
+    if window <= 1 or not idx.size:
+        return tail
+    body = _SnoutFirst(obs_list, idx, head_is_a)
+    length = body.s[:, -1] - body.arc_position(head[idx])  # the tail tip ends the midline
+    typical = _running_median(length, idx, len(tail), window)
+    shorter = length - np.hypot(*(tail[idx] - strict_tail[idx]).T)
+    use = (length > typical + np.maximum(3.0, 0.04 * typical)) & (np.abs(shorter - typical) < length - typical)
+    out = tail.copy()
+    out[idx[use]] = strict_tail[idx[use]]
     return out
 
 
@@ -551,6 +594,10 @@ def points_from_observations(rows_frame, obs_list, *, background, config: TrackC
     # the snout on the body axis, the tail tip following the fin
     head = np.where(head_is_a[:, None], axis_a, axis_b)
     tail = np.where(head_is_a[:, None], end_b, end_a)
+    strict_a = np.array([o["strict_a"] if o else nanp for o in obs_list])
+    strict_b = np.array([o["strict_b"] if o else nanp for o in obs_list])
+    tail = _steady_tail(obs_list, tail, np.where(head_is_a[:, None], strict_b, strict_a), head, head_is_a,
+                        config.mid_window_frames)
     mid = _steady_mid(obs_list, mid, head, head_is_a, config.mid_window_frames)
     frames_arr = np.asarray(rows_frame, np.int64)
     df = pd.DataFrame({
