@@ -25,11 +25,15 @@ from pathlib import Path
 
 
 def _make(path: Path, n_frames: int):
+    """A fish of 88 px (18 px wide) circling the middle of a 640x480 frame, 1,500 frames a
+    lap, so that every length has the same fish in view throughout (a straight path
+    scaled to fit 20,000 frames gave a 5 px fish)."""
     from fishtrack import pipeline
 
     pipeline.run_synth(path, preset="straight", seed=0,
                        options=[f"n_frames={n_frames}", "width_px=640", "height_px=480", "noise_std=2",
-                                "speed_m_per_s=0.05"])
+                                "speed_m_per_s=0.05", "path=arc", "turn_radius_m=0.4", "px_per_m=353",
+                                "start_x_px=320", "start_y_px=380", "heading0_deg=0"])
 
 
 def _child(path: str, mode: str, cores: int):

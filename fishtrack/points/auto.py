@@ -491,6 +491,14 @@ class _SnoutFirst:
                          for a, s, line in zip(arc, self.s, self.lines)])
 
 
+def _blocks(obs_list, idx, head_is_a, size: int = 4096):
+    """(positions in `idx`, `_SnoutFirst` of those frames), a few thousand frames at a
+    time, so that the arrays of this step stay small however long the clip."""
+    for start in range(0, len(idx), size):
+        rows = np.arange(start, min(start + size, len(idx)))
+        yield rows, _SnoutFirst(obs_list, idx[rows], head_is_a)
+
+
 def _running_median(values, idx, n, window):
     series = np.full(n, np.nan)
     series[idx] = values
@@ -520,11 +528,14 @@ def _steady_mid(obs_list, mid, head, head_is_a, window: int) -> np.ndarray:
     idx = _measured(obs_list, mid, head)
     if window <= 1 or not idx.size:
         return mid
-    body = _SnoutFirst(obs_list, idx, head_is_a)
-    s_head = body.arc_position(head[idx])
-    steady = _running_median(body.arc_position(mid[idx]) - s_head, idx, len(mid), window)
+    s_head, dist = np.empty(len(idx)), np.empty(len(idx))
+    for rows, body in _blocks(obs_list, idx, head_is_a):
+        s_head[rows] = body.arc_position(head[idx[rows]])
+        dist[rows] = body.arc_position(mid[idx[rows]]) - s_head[rows]
+    steady = _running_median(dist, idx, len(mid), window)
     out = mid.copy()
-    out[idx] = body.point_at(np.clip(s_head + steady, 0.0, body.s[:, -1]))
+    for rows, body in _blocks(obs_list, idx, head_is_a):
+        out[idx[rows]] = body.point_at(np.clip(s_head[rows] + steady[rows], 0.0, body.s[:, -1]))
     return out
 
 
@@ -543,8 +554,9 @@ def _steady_tail(obs_list, tail, strict_tail, head, head_is_a, window: int) -> n
     idx = _measured(obs_list, tail, strict_tail, head)
     if window <= 1 or not idx.size:
         return tail
-    body = _SnoutFirst(obs_list, idx, head_is_a)
-    length = body.s[:, -1] - body.arc_position(head[idx])  # the tail tip ends the midline
+    length = np.empty(len(idx))
+    for rows, body in _blocks(obs_list, idx, head_is_a):
+        length[rows] = body.s[:, -1] - body.arc_position(head[idx[rows]])  # the tail tip ends the midline
     typical = _running_median(length, idx, len(tail), window)
     shorter = length - np.hypot(*(tail[idx] - strict_tail[idx]).T)
     use = (length > typical + np.maximum(3.0, 0.04 * typical)) & (np.abs(shorter - typical) < length - typical)
