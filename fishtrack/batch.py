@@ -553,11 +553,13 @@ def _pool(ctx, n, memory_limit_mb):
 
 # == spare processes for long trials ==============================================================
 #: A trial's fixed work (start-up, background pass, fits, files, report) in frames of
-#: one-process tracking: 2,011 measured by benchmarks/bench_batch.py (320x240, 2.1 ms a frame).
-TRIAL_OVERHEAD_FRAMES = 2000
+#: one-process analysis: 1,273 measured by benchmarks/bench_batch.py --only-chunk (320x240,
+#: 3.5 ms a frame of full analysis, compiled tracker).
+TRIAL_OVERHEAD_FRAMES = 1300
 #: What chunking adds to a trial's wall time (the chunk pool's start, later chunks decoding
-#: their way to their seams, the warm-up frames), in frames of one-process tracking: a
-#: 600-frame trial alone already gained from 2 chunks (benchmarks/bench_batch.py).
+#: their way to their seams, the warm-up frames), in the same frames. The same run's fit
+#: gave 416, but a 600-frame trial alone measured 1.19x faster with 2 chunks, which 416
+#: would refuse; 200 keeps that (and the mixed batch's choice of one process per trial).
 CHUNK_OVERHEAD_FRAMES = 200
 #: Seconds the probe may spend opening one video before it is given up (then twice that
 #: for a decoder stuck in C code, and no trial is chunked).
