@@ -1,14 +1,16 @@
-"""Compiled inner loops of the midline measurement (`fishtrack.segment`), with numba.
+"""Compiled inner loops of automatic tracking (`fishtrack.segment`,
+`fishtrack.points.auto`), with numba.
 
-Each function here runs once per frame on small arrays (a few dozen midline stations,
-a few hundred outline points, rays of a few hundred samples). Written as NumPy calls
-they cost more in interpreter overhead than in arithmetic -- a few milliseconds per
-frame, several times the decoding of the frame itself. Compiled, they take
-microseconds. Compilation happens on first use and is cached on disk
-(``cache=True``), so only the first run after installing pays it.
+Most functions here run once per frame on small arrays: the fish's window (a few
+hundred pixels a side), a few dozen midline stations, a few hundred outline points,
+rays of a few hundred samples. Written as NumPy calls they cost more in interpreter
+overhead than in arithmetic -- a few milliseconds per frame, several times the decoding
+of the frame itself. Compiled, they take microseconds. `order_statistic` runs once per
+clip, over the background samples. Compilation happens on first use and is cached on
+disk (``cache=True``), so only the first run after installing pays it.
 
-Points are ``(x, y)`` pixels of the image they are sampled from; images are float32
-arrays indexed ``[y, x]``. Bilinear sampling treats pixels outside the image as 0, as
+Points are ``(x, y)`` pixels of the image they are sampled from; images are arrays
+indexed ``[y, x]``. Bilinear sampling treats pixels outside the image as 0, as
 ``cv2.remap`` with ``BORDER_CONSTANT`` does (without its 1/32-pixel quantisation).
 """
 from __future__ import annotations
@@ -886,26 +888,6 @@ def order_statistic(flat, position, centre, use_centre):
     return out
 
 
-def warm_up() -> None:
-    """Compile (or load from the on-disk cache) every kernel with the argument types the
-    tracker uses, by tracking two tiny synthetic clips (grey and colour) in memory.
-
-    The first call after installing compiles for about half a minute; later processes
-    load the cache in well under a second. The test suite calls this once at its start,
-    so that no test with a short timeout pays the compilation.
-    """
-    import dataclasses
-
-    from fishtrack import synth
-    from fishtrack.config import TrackConfig
-    from fishtrack.points.auto import detect_points
-
-    for name in ("straight", "colour-robot"):
-        scene = dataclasses.replace(synth.PRESETS[name], n_frames=12)
-        frames = list(synth.render(scene, rng=np.random.default_rng(0)))
-        detect_points(frames, config=TrackConfig(warmup_frames=12, background_samples=12))
-
-
 @njit(**_INNER)
 def _flood(mask, labels, seed_y, seed_x, label, queue, diag):
     """Label the component of `mask` (4- or, with `diag`, 8-connected) holding the seed;
@@ -1003,3 +985,23 @@ def fill_outline(body, memb, faint_level):
             if i > 0 and not open_rim[i] and chord[y, x] < 1.0:
                 chord[y, x] = 1.0
     return largest, solid, chord
+
+
+def warm_up() -> None:
+    """Compile (or load from the on-disk cache) every kernel with the argument types the
+    tracker uses, by tracking two tiny synthetic clips (grey and colour) in memory.
+
+    The first call after installing compiles for about half a minute; later processes
+    load the cache in well under a second. The test suite calls this once at its start,
+    so that no test with a short timeout pays the compilation.
+    """
+    import dataclasses
+
+    from fishtrack import synth
+    from fishtrack.config import TrackConfig
+    from fishtrack.points.auto import detect_points
+
+    for name in ("straight", "colour-robot"):
+        scene = dataclasses.replace(synth.PRESETS[name], n_frames=12)
+        frames = list(synth.render(scene, rng=np.random.default_rng(0)))
+        detect_points(frames, config=TrackConfig(warmup_frames=12, background_samples=12))
