@@ -55,7 +55,7 @@ from numpy.polynomial import Polynomial
 from scipy import interpolate, optimize, signal
 
 from fishtrack.config import KinematicsConfig
-from fishtrack.errors import PointsError, UsageError
+from fishtrack.errors import PointsError, UsageError, require_positive
 from fishtrack.schema import KEYPOINTS
 
 SMOOTHING_METHODS = ("auto", "poly4", "butter", "spline")
@@ -71,12 +71,7 @@ def _world_columns():
 
 
 def _check_inputs(world_df, fps, body_length_m, smoothing, lateral_method, source):
-    try:
-        fps = float(fps)
-    except (TypeError, ValueError):
-        raise UsageError(f"--fps must be a positive number, but got {fps!r}") from None
-    if not (math.isfinite(fps) and fps > 0):
-        raise UsageError(f"--fps must be a positive number, but got {fps}")
+    fps = require_positive(fps, "--fps")
     if not (body_length_m is not None and math.isfinite(float(body_length_m)) and body_length_m > 0):
         raise UsageError(f"--body-length-m must be a positive number, but got {body_length_m}")
     if smoothing not in SMOOTHING_METHODS:

@@ -257,6 +257,14 @@ def _try(entry: FigureEntry, build) -> FigureEntry:
 
 
 # == background image of figure 1 =========================================================
+def _spread_picks(frames, n: int) -> list[int]:
+    """Up to `n` of the distinct `frames`, spread evenly from the first to the last."""
+    frames = sorted({int(f) for f in frames})
+    if not frames:
+        return []
+    return sorted({frames[int(round(i))] for i in np.linspace(0, len(frames) - 1, min(n, len(frames)))})
+
+
 def _composite_background(video_path, frames, *, n_frames: int = 6):
     """Up to `n_frames` frames spread over `frames`, composited into one image.
 
@@ -267,10 +275,9 @@ def _composite_background(video_path, frames, *, n_frames: int = 6):
     """
     from fishtrack.io.video import open_video
 
-    frames = sorted({int(f) for f in frames})
-    if not frames:
+    picks = _spread_picks(frames, n_frames)
+    if not picks:
         return None, "no frames"
-    picks = sorted({frames[int(round(i))] for i in np.linspace(0, len(frames) - 1, min(n_frames, len(frames)))})
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -302,10 +309,9 @@ def _trajectory_map_background(video_path, frames, *, max_frames: int = 60, sigm
     from fishtrack import edges
     from fishtrack.io.video import open_video, rgb_to_gray
 
-    frames = sorted({int(f) for f in frames})
-    if not frames:
+    picks = _spread_picks(frames, max_frames)
+    if not picks:
         return None, "no frames"
-    picks = sorted({frames[int(round(i))] for i in np.linspace(0, len(frames) - 1, min(max_frames, len(frames)))})
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")

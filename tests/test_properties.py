@@ -106,20 +106,27 @@ def test_any_non_number_cell_is_a_points_error_naming_column_and_line(table, col
         validate_points(raw, "t.csv")
 
 
-@FAST
-@given(st.binary(max_size=400))
-def test_arbitrary_bytes_are_a_points_error_or_a_valid_table(blob):
+def _read_bytes(blob: bytes, name: str, reader):
+    """`reader` on a file holding `blob`: the table, or None after checking that the
+    error was a one-line `PointsError` naming the file."""
     with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "junk.csv"
+        path = Path(tmp) / name
         path.write_bytes(blob)
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                table = read_points_csv(path)
+                return reader(path)
         except PointsError as exc:
             assert str(path) in str(exc) and "\n" not in str(exc)
-        else:
-            assert table["frame"].is_monotonic_increasing and not table["frame"].duplicated().any()
+            return None
+
+
+@FAST
+@given(st.binary(max_size=400))
+def test_arbitrary_bytes_are_a_points_error_or_a_valid_table(blob):
+    table = _read_bytes(blob, "junk.csv", read_points_csv)
+    if table is not None:
+        assert table["frame"].is_monotonic_increasing and not table["frame"].duplicated().any()
 
 
 # == kinematics on closed-form swims ================================================================
@@ -267,15 +274,9 @@ def test_any_gap_pattern_ends_in_a_result_or_a_points_error(missing, keypoint):
 def test_arbitrary_bytes_as_kinematics_are_a_points_error_or_a_table(blob):
     from fishtrack.io.trials import read_kinematics_csv
 
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "kinematics.csv"
-        path.write_bytes(blob)
-        try:
-            table = read_kinematics_csv(path)
-        except PointsError as exc:
-            assert str(path) in str(exc) and "\n" not in str(exc)
-        else:
-            assert "time_s" in table.columns
+    table = _read_bytes(blob, "kinematics.csv", read_kinematics_csv)
+    if table is not None:
+        assert "time_s" in table.columns
 
 
 @SLOW

@@ -117,6 +117,11 @@ class VideoInfo:
         return asdict(self)
 
 
+def _to_rgb(frame: np.ndarray) -> np.ndarray:
+    """A frame as OpenCV decodes it (BGR, or one channel) in RGB order."""
+    return cv2.cvtColor(frame, cv2.COLOR_BGR2RGB) if frame.ndim == 3 else frame
+
+
 def rgb_to_gray(frame: np.ndarray) -> np.ndarray:
     """Grayscale with MATLAB ``rgb2gray`` weights, in the input's integer type.
 
@@ -350,7 +355,7 @@ class Video:
             return None
         self._pos += 1
         self._check_timestamp()
-        return cv2.cvtColor(frame, cv2.COLOR_BGR2RGB) if frame.ndim == 3 else frame
+        return _to_rgb(frame)
 
     def _check_timestamp(self):
         """Warn once when the decoded frame's timestamp is not ``t0 + index / fps``.
@@ -385,8 +390,7 @@ class Video:
             raise VideoError(f"could not read frame {index} of '{self.source}': '{path}' is not a readable image")
         if frame.ndim == 3 and frame.shape[2] == 4:
             frame = frame[..., :3]
-        if frame.ndim == 3:
-            frame = cv2.cvtColor(frame, cv2.COLOR_BGR2RGB)
+        frame = _to_rgb(frame)
         if frame.dtype not in (np.uint8, np.uint16):
             raise VideoError(f"frame {index} of '{self.source}' ('{path}') has pixel type {frame.dtype}; expected 8 or 16 bit")
         return frame
@@ -580,7 +584,7 @@ class Video:
                     ok, frame = cap.read()
                     if not ok or frame is None:
                         continue
-                    frame = cv2.cvtColor(frame, cv2.COLOR_BGR2RGB) if frame.ndim == 3 else frame
+                    frame = _to_rgb(frame)
                     if frame.shape == self._first_shape:
                         out.append(self._apply_field(frame))
             finally:
