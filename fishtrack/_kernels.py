@@ -838,18 +838,24 @@ def membership(diff, diffb, blob_mask, contrast, outline_level):
     ridge = np.empty((h, w), np.float32)
     memb = np.zeros((h, w), np.float32)
     body = np.zeros((h, w), np.uint8)
-    rows = np.zeros((h, w), np.bool_)  # blob_mask dilated along x
+    y0, y1, x0, x1 = h, 0, w, 0  # the mask's box
     for y in range(h):
         for x in range(w):
-            v = diff[y, x] / contrast
-            ridge[y, x] = min(max(v, 0.0), 1.5)
+            ridge[y, x] = min(max(diff[y, x] / contrast, 0.0), 1.5)
+            if blob_mask[y, x]:
+                y0, y1 = min(y0, y), max(y1, y + 1)
+                x0, x1 = min(x0, x), max(x1, x + 1)
+                if diffb[y, x] >= outline_level:
+                    body[y, x] = 1
+    # the 5 x 5 dilation, along x then along y, inside the mask's box grown by 2
+    rows = np.zeros((h, w), np.bool_)
+    for y in range(y0, y1):
+        for x in range(x0, x1):
             if blob_mask[y, x]:
                 for xx in range(max(0, x - 2), min(w, x + 3)):
                     rows[y, xx] = True
-                if diffb[y, x] >= outline_level:
-                    body[y, x] = 1
-    for y in range(h):
-        for x in range(w):
+    for y in range(max(0, y0 - 2), min(h, y1 + 2)):
+        for x in range(max(0, x0 - 2), min(w, x1 + 2)):
             for yy in range(max(0, y - 2), min(h, y + 3)):
                 if rows[yy, x]:
                     memb[y, x] = ridge[y, x]
@@ -888,27 +894,67 @@ def order_statistic(flat, position, centre, use_centre):
     return out
 
 
+@njit(cache=False, nogil=True, inline="always")
+def _push(cond, state, y, x, w, queue, tail, value):
+    """Mark (y, x) with `value` and queue it when it has `cond` and is unmarked."""
+    if cond[y, x] and state[y, x] == 0:
+        state[y, x] = value
+        queue[tail] = y * w + x
+        return tail + 1
+    return tail
+
+
 @njit(**_INNER)
-def _flood(mask, labels, seed_y, seed_x, label, queue, diag):
-    """Label the component of `mask` (4- or, with `diag`, 8-connected) holding the seed;
-    returns its size."""
-    h, w = mask.shape
-    head, tail = 0, 1
-    queue[0] = seed_y * w + seed_x
-    labels[seed_y, seed_x] = label
+def _flood4(cond, state, value, queue, tail, y0, y1, x0, x1):
+    """Breadth-first 4-connected flood inside the box [y0, y1) x [x0, x1) from the
+    pixels ``queue[:tail]`` (already marked): each pixel with `cond` and ``state == 0``
+    reached gets `value`. Returns how many pixels the queue then holds (the seeds and
+    all reached, in ``queue[:n]``)."""
+    w = cond.shape[1]
+    head = 0
     while head < tail:
         p = queue[head]
         head += 1
         y, x = p // w, p % w
-        for dy in (-1, 0, 1):
-            for dx in (-1, 0, 1):
-                if (dy == 0 and dx == 0) or (not diag and dy != 0 and dx != 0):
-                    continue
-                yy, xx = y + dy, x + dx
-                if 0 <= yy < h and 0 <= xx < w and mask[yy, xx] and labels[yy, xx] == 0:
-                    labels[yy, xx] = label
-                    queue[tail] = yy * w + xx
-                    tail += 1
+        if y > y0:
+            tail = _push(cond, state, y - 1, x, w, queue, tail, value)
+        if y < y1 - 1:
+            tail = _push(cond, state, y + 1, x, w, queue, tail, value)
+        if x > x0:
+            tail = _push(cond, state, y, x - 1, w, queue, tail, value)
+        if x < x1 - 1:
+            tail = _push(cond, state, y, x + 1, w, queue, tail, value)
+    return tail
+
+
+@njit(**_INNER)
+def _flood8(cond, state, value, queue):
+    """The 8-connected component of `cond` holding the pixel ``queue[0]`` (already
+    marked), marked `value` in `state`; returns its size. (Unrolled neighbours: this
+    and `_flood4` were the tracker's costliest step as loops over offsets.)"""
+    h, w = cond.shape
+    head, tail = 0, 1
+    while head < tail:
+        p = queue[head]
+        head += 1
+        y, x = p // w, p % w
+        up, down, left, right = y > 0, y < h - 1, x > 0, x < w - 1
+        if up:
+            tail = _push(cond, state, y - 1, x, w, queue, tail, value)
+            if left:
+                tail = _push(cond, state, y - 1, x - 1, w, queue, tail, value)
+            if right:
+                tail = _push(cond, state, y - 1, x + 1, w, queue, tail, value)
+        if down:
+            tail = _push(cond, state, y + 1, x, w, queue, tail, value)
+            if left:
+                tail = _push(cond, state, y + 1, x - 1, w, queue, tail, value)
+            if right:
+                tail = _push(cond, state, y + 1, x + 1, w, queue, tail, value)
+        if left:
+            tail = _push(cond, state, y, x - 1, w, queue, tail, value)
+        if right:
+            tail = _push(cond, state, y, x + 1, w, queue, tail, value)
     return tail
 
 
@@ -928,62 +974,79 @@ def fill_outline(body, memb, faint_level):
     h, w = body.shape
     queue = np.empty(h * w, np.int64)
     labels = np.zeros((h, w), np.int32)
-    best, best_n, n_lab = 0, 0, 0
+    largest = np.zeros((h, w), np.uint8)
+    solid = np.zeros((h, w), np.uint8)
+    chord = memb.copy()
+    # the box of the body's pixels: the work stays inside it
+    by0, by1, bx0, bx1 = h, 0, w, 0
     for y in range(h):
         for x in range(w):
+            if body[y, x]:
+                by0, by1 = min(by0, y), max(by1, y + 1)
+                bx0, bx1 = min(bx0, x), max(bx1, x + 1)
+    best, best_n, n_lab = 0, 0, 0
+    for y in range(by0, by1):
+        for x in range(bx0, bx1):
             if body[y, x] and labels[y, x] == 0:
                 n_lab += 1
-                size = _flood(body, labels, y, x, n_lab, queue, True)
+                labels[y, x] = n_lab
+                queue[0] = y * w + x
+                size = _flood8(body, labels, n_lab, queue)
                 if size > best_n:
                     best, best_n = n_lab, size
-    largest = np.zeros((h, w), np.uint8)
-    for y in range(h):
-        for x in range(w):
-            if labels[y, x] == best and best > 0:
+    if best == 0:
+        return largest, solid, chord
+    ly0, ly1, lx0, lx1 = h, 0, w, 0
+    for y in range(by0, by1):
+        for x in range(bx0, bx1):
+            if labels[y, x] == best:
                 largest[y, x] = 1
-    # outside: background 4-connected to the border
-    outside = np.zeros((h, w), np.int32)
+                ly0, ly1 = min(ly0, y), max(ly1, y + 1)
+                lx0, lx1 = min(lx0, x), max(lx1, x + 1)
+    # outside: background 4-connected to the window's border. Beyond the component's
+    # box grown by 1 px all of it is, so the flood runs in that box from its rim
+    y0, y1, x0, x1 = max(0, ly0 - 1), min(h, ly1 + 1), max(0, lx0 - 1), min(w, lx1 + 1)
     free = largest == 0
-    for y in range(h):
-        for x in range(w):
-            if (y == 0 or x == 0 or y == h - 1 or x == w - 1) and free[y, x] and outside[y, x] == 0:
-                _flood(free, outside, y, x, 1, queue, False)
-    solid = np.zeros((h, w), np.uint8)
-    for y in range(h):
-        for x in range(w):
+    outside = np.zeros((h, w), np.uint8)
+    tail = 0
+    for y in range(y0, y1):
+        for x in range(x0, x1):
+            if (y == y0 or y == y1 - 1 or x == x0 or x == x1 - 1) and free[y, x]:
+                outside[y, x] = 1
+                queue[tail] = y * w + x
+                tail += 1
+    _flood4(free, outside, 1, queue, tail, y0, y1, x0, x1)
+    for y in range(y0, y1):
+        for x in range(x0, x1):
             if outside[y, x] == 0:
                 solid[y, x] = 1
-    # faint regions inside, and which open onto the rim
+    # faint regions inside, each raised unless it opens onto the rim
     faint = np.zeros((h, w), np.bool_)
-    for y in range(h):
-        for x in range(w):
+    for y in range(y0, y1):
+        for x in range(x0, x1):
             faint[y, x] = solid[y, x] == 1 and memb[y, x] < faint_level
-    flab = np.zeros((h, w), np.int32)
-    n_f = 0
-    for y in range(h):
-        for x in range(w):
-            if faint[y, x] and flab[y, x] == 0:
-                n_f += 1
-                _flood(faint, flab, y, x, n_f, queue, False)
-    chord = memb.copy()
-    if n_f == 0:
-        return largest, solid, chord
-    open_rim = np.zeros(n_f + 1, np.bool_)
-    for y in range(h):
-        for x in range(w):
-            i = flab[y, x]
-            if i == 0 or open_rim[i]:
+    seen = np.zeros((h, w), np.uint8)
+    for y in range(y0, y1):
+        for x in range(x0, x1):
+            if not faint[y, x] or seen[y, x]:
                 continue
-            for dy in (-1, 0, 1):
-                for dx in (-1, 0, 1):
-                    yy, xx = y + dy, x + dx
-                    if 0 <= yy < h and 0 <= xx < w and solid[yy, xx] == 0:
-                        open_rim[i] = True
-    for y in range(h):
-        for x in range(w):
-            i = flab[y, x]
-            if i > 0 and not open_rim[i] and chord[y, x] < 1.0:
-                chord[y, x] = 1.0
+            seen[y, x] = 1
+            queue[0] = y * w + x
+            n = _flood4(faint, seen, 1, queue, 1, y0, y1, x0, x1)
+            open_rim = False
+            for k in range(n):
+                py, px = queue[k] // w, queue[k] % w
+                for yy in range(max(0, py - 1), min(h, py + 2)):
+                    for xx in range(max(0, px - 1), min(w, px + 2)):
+                        if solid[yy, xx] == 0:
+                            open_rim = True
+                if open_rim:
+                    break
+            if not open_rim:
+                for k in range(n):
+                    py, px = queue[k] // w, queue[k] % w
+                    if chord[py, px] < 1.0:
+                        chord[py, px] = 1.0
     return largest, solid, chord
 
 

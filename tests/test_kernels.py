@@ -6,6 +6,7 @@ ramps, anti-aliased bands, ellipses, rectangles), or against NumPy's own referen
 """
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
@@ -143,6 +144,27 @@ def test_fill_outline_keeps_the_largest_part_fills_it_and_its_holes_but_not_a_ri
     assert (chord[hole] == 1.0).all()
     assert np.allclose(chord[notch], 0.2)
     assert np.array_equal(chord[~hole], memb[~hole])
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_fill_outline_fills_as_opencv_fills_the_outer_contour(seed):
+    """Against OpenCV's own tracing and filling of the largest part's outer contour, on
+    random blotches: C shapes whose mouth is open, rings, parts touching the window's
+    edge (the flood runs only in the part's box, which must not change the answer)."""
+    rng = np.random.default_rng(seed)
+    h, w = rng.integers(20, 60, 2)
+    noise = cv2.GaussianBlur(rng.random((h, w)).astype(np.float32), (0, 0), 2.5)
+    body = (noise > np.quantile(noise, rng.uniform(0.4, 0.8))).astype(np.uint8)
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(body, connectivity=8)
+    want_largest = (lab == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))).astype(np.uint8)
+    contours, _ = cv2.findContours(want_largest, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    want_solid = np.zeros_like(body)
+    cv2.drawContours(want_solid, contours, -1, 1, cv2.FILLED)
+    memb = np.ones((h, w), np.float32)
+    largest, solid, chord = K.fill_outline(body, memb, 0.5)
+    assert np.array_equal(largest, want_largest)
+    assert np.array_equal(solid, want_solid)
+    assert np.array_equal(chord, memb)
 
 
 def test_difference_is_the_signed_grey_difference_times_the_weight():
