@@ -590,6 +590,58 @@ def _polyfit_vertex(ss, ws, a_, b_, deg):
     return best_s
 
 
+@njit(**_INNER)
+def _two_sided_vertex(ss, ws, a_, b_):
+    """Vertex of two parabolas, one each side, sharing their apex, least squares
+    through ``(ss, ws)[a_:b_+1]`` (``w = w0 - k1 d^2`` before the apex, ``w0 - k2 d^2``
+    after it, ``d = s - s0``, k1, k2 >= 0), s0 searched on a 1/200 grid of the range.
+    Returns (s0, rms residual / max of ws); (NaN, inf) when no apex fits."""
+    best_s, best_r = np.nan, np.inf
+    if b_ - a_ < 3:
+        return best_s, best_r
+    wmax = 0.0
+    for i in range(a_, b_ + 1):
+        wmax = max(wmax, ws[i])
+    for g in range(1, 200):
+        s0 = ss[a_] + (ss[b_] - ss[a_]) * g / 200.0
+        n = 0.0
+        sq = sqq = sr = srr = sy = sqy = sry = 0.0
+        for i in range(a_, b_ + 1):
+            d = ss[i] - s0
+            y = ws[i]
+            n += 1.0
+            sy += y
+            if d < 0:
+                sq += d * d
+                sqq += d ** 4
+                sqy += d * d * y
+            else:
+                sr += d * d
+                srr += d ** 4
+                sry += d * d * y
+        if sqq <= 0 or srr <= 0:
+            continue
+        # normal equations of (w0, k1, k2), with k1 and k2 eliminated
+        den = n - sq * sq / sqq - sr * sr / srr
+        if den <= 1e-12:
+            continue
+        w0 = (sy - sq * sqy / sqq - sr * sry / srr) / den
+        k1 = (w0 * sq - sqy) / sqq
+        k2 = (w0 * sr - sry) / srr
+        if k1 < 0 or k2 < 0:
+            continue
+        res = 0.0
+        for i in range(a_, b_ + 1):
+            d = ss[i] - s0
+            e = ws[i] - (w0 - (k1 if d < 0 else k2) * d * d)
+            res += e * e
+        if res < best_r:
+            best_s, best_r = s0, res
+    if best_r == np.inf:
+        return best_s, best_r
+    return best_s, np.sqrt(best_r / (b_ - a_ + 1)) / max(wmax, 1e-9)
+
+
 @njit(**_JIT)
 def midline(cnt, memb, cm, rm, use_ridge_memb, n_points, n_iter, tip_floor, ridge_floor):
     """The whole midline measurement of `fishtrack.segment.measure_midline` on a raw
@@ -702,9 +754,27 @@ def midline(cnt, memb, cm, rm, use_ridge_memb, n_points, n_iter, tip_floor, ridg
                 fa = q
             fb = q
     if ss[fb] - ss[fa] > 0.15:
-        # a deep body with a long flat top (a sunfish): the widest point is ill-defined
-        # along it; take the middle of the flat stretch, as a person would
-        s_mid = 0.5 * (ss[fa] + ss[fb])
+        # a long top: a smooth peak steeper on one side (a trout's blunt head) is found
+        # by a parabola on each side meeting at the vertex; a bumpy plateau (a deep
+        # sunfish body, its fins) is fitted badly, and there the widest point is
+        # ill-defined along it: the middle of the flat stretch, as a person would take
+        ta, tb = im, im
+        while ta > 0 and ws[ta - 1] >= 0.85 * ws[im]:
+            ta -= 1
+        while tb < ws.shape[0] - 1 and ws[tb + 1] >= 0.85 * ws[im]:
+            tb += 1
+        s_v, rel_rms = _two_sided_vertex(ss, ws, ta, tb)
+        if rel_rms < 0.006:
+            # the vertex itself from the top 93 %: less of the flanks' misfit
+            ta, tb = im, im
+            while ta > 0 and ws[ta - 1] >= 0.93 * ws[im]:
+                ta -= 1
+            while tb < ws.shape[0] - 1 and ws[tb + 1] >= 0.93 * ws[im]:
+                tb += 1
+            s_top, _ = _two_sided_vertex(ss, ws, ta, tb)
+            s_mid = s_top if s_top == s_top else s_v
+        else:
+            s_mid = 0.5 * (ss[fa] + ss[fb])
     elif b_ - a_ >= 3:
         # a cubic: the profile is steeper on the head side than on the tail side, and a
         # parabola's vertex would slide toward the flatter side

@@ -167,6 +167,23 @@ def test_fill_outline_fills_as_opencv_fills_the_outer_contour(seed):
     assert np.array_equal(chord, memb)
 
 
+def test_two_sided_vertex_finds_the_apex_of_unequal_parabolas_and_flags_a_plateau():
+    s = np.linspace(0.0, 1.0, 41)
+    apex, w0 = 0.3125, 20.0  # between stations; head side 4x as curved as the tail side
+    w = np.where(s < apex, w0 - 400.0 * (s - apex) ** 2, w0 - 100.0 * (s - apex) ** 2)
+    top = np.flatnonzero(w >= 0.85 * w0)
+    s0, rel_rms = K._two_sided_vertex(s, w, top[0], top[-1])
+    assert s0 == pytest.approx(apex, abs=(s[top[-1]] - s[top[0]]) / 200)
+    assert rel_rms < 1e-3  # the grid misses the apex by a fraction of a step
+    # one symmetric parabola's vertex is the midpoint of the same top: 0.05 off
+    assert abs(0.5 * (s[top[0]] + s[top[-1]]) - apex) > 0.04
+    # a plateau with bumps (fins on a deep body) fits badly
+    bumpy = np.where(np.abs(s - 0.5) < 0.25, w0 - 1.0 * (np.arange(41) % 3 == 0), 0.5 * w0)
+    top = np.flatnonzero(bumpy >= 0.85 * w0)
+    _, rel_rms = K._two_sided_vertex(s, bumpy, top[0], top[-1])
+    assert rel_rms > 0.006
+
+
 def test_difference_is_the_signed_grey_difference_times_the_weight():
     frame = np.zeros((2, 3, 3), np.uint8)
     frame[..., 1] = [[10, 200, 90], [100, 100, 0]]

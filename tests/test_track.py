@@ -57,6 +57,22 @@ def test_accuracy_and_no_swaps(fixture, request):
     assert pts.quality.between(0, 1).all()
 
 
+def test_trout_blunt_head_mid_at_the_true_widest_point(synth_video):
+    """The trout preset: a blunt head widest at 0.2 body lengths and a long, gently
+    tapering body, so the top of the width profile (>= 95 % of the maximum) spans 0.18
+    body lengths, far steeper on the head side. The widest point is its vertex, not the
+    middle of that stretch (7.7 px behind, on this 265 px fish)."""
+    sv = synth_video("trout")
+    pts = _track(sv)
+    m, inview, err, swap = _errors(pts, sv.truth)
+    found = np.isfinite(m.head_x_px.to_numpy())
+    ok = inview & found
+    assert found[inview].mean() >= 0.99
+    assert np.median(err["mid"][ok]) <= 1.0
+    assert np.percentile(err["mid"][ok], 95) <= 3.0
+    assert not swap[found].any()
+
+
 def test_arc_bent_body(arc_video):
     pts = _track(arc_video)
     m, inview, err, swap = _errors(pts, arc_video.truth)
