@@ -110,6 +110,24 @@ def test_fish_leaving_frame_is_nan_or_correct(leaving_video):
     assert np.all(worst[partly] <= 3.0)
     assert (~inview).sum() > 0 and (~found).sum() > 0  # it did leave, and was refused
     assert (pts.quality[~np.isfinite(pts.head_x_px)] == 0).all()
+    # whole until the snout is 2.6 px from the edge (frame 48): still found
+    assert found[inview].mean() >= 0.99
+
+
+def test_fish_entering_tail_first_with_a_faint_fin_is_nan_or_correct(synth_video):
+    """Swimming in from the right edge, tail first, the caudal fin at 15 % opacity: while
+    the fin is cut by the edge the body is whole and well inside, so only the faint fin's
+    pixels on the edge column tell that the tail tip is not in view."""
+    sv = synth_video("leaving", options=("start_x_px=300", "heading0_deg=180", "fin_alpha=0.15",
+                                         "n_frames=40", "ramp_s=0.0"))
+    pts = _track(sv)
+    m, inview, err, swap = _errors(pts, sv.truth)
+    found = np.isfinite(m.head_x_px.to_numpy())
+    worst = np.maximum.reduce([err[k] for k in err])
+    partly = ~inview & found
+    assert (~inview).sum() >= 10
+    assert np.all(worst[partly] <= 3.0)
+    assert found[inview].mean() >= 0.99
 
 
 def test_no_fish_gives_nan_rows_and_goes_on(tmp_path):
