@@ -387,19 +387,25 @@ def tip(memb, sx, sy, dx, dy, max_len, step, floor):
 
 
 @njit(**_INNER)
-def follow_ridge(memb, tx, ty, dx, dy, floor, max_len):
+def follow_ridge(memb, solid, tx, ty, dx, dy, floor, max_len):
     """Extend a tip along a faint, thin tail (a larva's fin fold) that the mask missed.
 
     Steps 1 px at a time along the tail, re-centring on the brightest of nine lateral
     samples (+-2 px, each averaged over 1 px along the tail); stops when even that falls
-    below `floor`. The tip then is the half-plateau crossing on the last stretch.
+    below `floor` for more than 2 px. The tip then is the half-plateau crossing on the last stretch.
     Returns the tip unchanged when there is no faint tail beyond it, or when the ridge
-    is solid fish (the lobes of a forked fin, the body).
+    runs into solid fish: the fish's own outline region `solid` (the lobes of a forked
+    fin, the body in a C-bend) or anything broad (+-3 px either side still above half
+    the ridge: debris, another animal). A solid but thin ridge outside the outline is
+    followed: a larva's tail blurred by a fast beat, cut from the outline at a faint
+    neck.
     """
     nd = max(np.hypot(dx, dy), 1e-9)
     dx, dy = dx / nd, dy / nd
     px, py = tx, ty
+    gx, gy = tx, ty  # the last step on the ridge
     moved = 0.0
+    misses = 0
     for _ in range(int(max_len)):
         qx, qy = px + dx, py + dy
         nx, ny = -dy, dx
@@ -413,10 +419,23 @@ def follow_ridge(memb, tx, ty, dx, dy, floor, max_len):
             if v > best_v:
                 best_i, best_v = i, v
         if best_v < floor:
-            break
-        if best_v > 0.5:
-            return tx, ty
+            # a gap of up to 2 px (a speckled fold, a fainter stretch) is crossed straight
+            misses += 1
+            if misses > 2:
+                break
+            px, py = qx, qy
+            continue
+        misses = 0
         off = -2.0 + 0.5 * best_i
+        if best_v > 0.5:
+            cx_, cy_ = qx + off * nx, qy + off * ny
+            iy, ix = int(round(cy_)), int(round(cx_))
+            if 0 <= iy < solid.shape[0] and 0 <= ix < solid.shape[1] and solid[iy, ix] and moved >= 1:
+                return tx, ty
+            lo = sample(memb, cx_ - 3.0 * nx, cy_ - 3.0 * ny)
+            hi = sample(memb, cx_ + 3.0 * nx, cy_ + 3.0 * ny)
+            if lo > 0.5 * best_v and hi > 0.5 * best_v:
+                return tx, ty
         newx, newy = qx + 0.5 * off * nx, qy + 0.5 * off * ny
         sx_, sy_ = newx - px, newy - py
         ns = max(np.hypot(sx_, sy_), 1e-9)
@@ -424,10 +443,11 @@ def follow_ridge(memb, tx, ty, dx, dy, floor, max_len):
         nd = max(np.hypot(dx, dy), 1e-9)
         dx, dy = dx / nd, dy / nd
         px, py = newx, newy
+        gx, gy = px, py
         moved += 1.0
     if moved < 2:
         return tx, ty
-    return tip(memb, px - 2.0 * dx, py - 2.0 * dy, dx, dy, 6.0, 0.25, floor)
+    return tip(memb, gx - 2.0 * dx, gy - 2.0 * dy, dx, dy, 6.0, 0.25, floor)
 
 
 @njit(**_INNER)
@@ -464,7 +484,7 @@ def _quadratic_axis(s, pts, q0, q1):
 
 
 @njit(**_INNER)
-def end_tips(memb, pts, reach, contour, length, floor, ridge_memb, use_ridge, ridge_floor):
+def end_tips(memb, pts, reach, contour, length, floor, ridge_memb, use_ridge, ridge_floor, solid):
     """(trailing-edge tip, axis tip, strict trailing-edge tip) of the end at ``pts[0]``
     (pts ordered from that end), as three (x, y) pairs.
 
@@ -528,7 +548,7 @@ def end_tips(memb, pts, reach, contour, length, floor, ridge_memb, use_ridge, ri
     # found in some frames and missed in others (larva), not light
     kx, ky = tip(memb, sx, sy, dx, dy, reach + back, 0.25, max(floor, 0.2))
     if use_ridge:
-        tx, ty = follow_ridge(ridge_memb, tx, ty, dx, dy, ridge_floor, 0.5 * length)
+        tx, ty = follow_ridge(ridge_memb, solid, tx, ty, dx, dy, ridge_floor, 0.5 * length)
         kx, ky = tx, ty
     s = arc_length(pts)
     have_front = have_body = False
@@ -643,7 +663,7 @@ def _two_sided_vertex(ss, ws, a_, b_):
 
 
 @njit(**_JIT)
-def midline(cnt, memb, cm, rm, use_ridge_memb, n_points, n_iter, tip_floor, ridge_floor):
+def midline(cnt, memb, cm, rm, use_ridge_memb, n_points, n_iter, tip_floor, ridge_floor, solid):
     """The whole midline measurement of `fishtrack.segment.measure_midline` on a raw
     outline `cnt` (N, 2); see there. Returns (ok, points, widths, end_a, end_b, axis_a,
     axis_b, mid, width_px, s_mid, length_px, shape_evidence, strict_ends), the last the
@@ -707,9 +727,9 @@ def midline(cnt, memb, cm, rm, use_ridge_memb, n_points, n_iter, tip_floor, ridg
     ridge_a = use_ridge_memb and widths[1:5].min() > 0 and widths[1:5].max() <= thin
     ridge_b = use_ridge_memb and widths[-5:-1].min() > 0 and widths[-5:-1].max() <= thin
     ea_x, ea_y, aa_x, aa_y, ka_x, ka_y = end_tips(memb, pts, reach, cnt, approx_len, tip_floor, rm, ridge_a,
-                                                  ridge_floor)
+                                                  ridge_floor, solid)
     eb_x, eb_y, ab_x, ab_y, kb_x, kb_y = end_tips(memb, pts[::-1].copy(), reach, cnt, approx_len, tip_floor, rm,
-                                                  ridge_b, ridge_floor)
+                                                  ridge_b, ridge_floor, solid)
     strict = np.array([[ka_x, ka_y], [kb_x, kb_y]])
     k = max(1, int(round(0.04 * (n_points - 1))))
     nk = n_points - 2 * k

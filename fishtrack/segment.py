@@ -666,7 +666,7 @@ def measure_midline(blob_mask: np.ndarray, memb: np.ndarray, *, offset=(0, 0), n
     rm = memb if ridge_memb is None else np.ascontiguousarray(ridge_memb, dtype=np.float32)
     (ok, pts, widths, end_a, end_b, axis_a, axis_b, mid, width_px, s_mid, length,
      evidence, strict) = K.midline(cnt, memb, cm, rm, ridge_memb is not None, int(n_points), int(n_iter),
-                           float(tip_floor), float(ridge_floor))
+                           float(tip_floor), float(ridge_floor), np.ascontiguousarray(blob_mask, dtype=np.uint8))
     if not ok:
         return None
     off = np.asarray(offset, float)

@@ -184,6 +184,36 @@ def test_two_sided_vertex_finds_the_apex_of_unequal_parabolas_and_flags_a_platea
     assert rel_rms > 0.006
 
 
+def _ridge_image(segments, shape=(40, 80), width=2):
+    """Membership image of anti-aliased lines: (start, end, level) in pixel coordinates."""
+    img = np.zeros(shape, np.float32)
+    for (x0, y0), (x1, y1), level in segments:
+        layer = np.zeros(shape, np.float32)
+        cv2.line(layer, (int(x0 * 16), int(y0 * 16)), (int(x1 * 16), int(y1 * 16)), 1.0, width, cv2.LINE_AA,
+                 shift=4)
+        img = np.maximum(img, level * layer)
+    return img
+
+
+def test_follow_ridge_follows_a_thin_tail_outside_the_outline_across_a_gap_and_a_bend():
+    """From a tip at x = 70 the tail runs left: faint (0.3), a 2 px gap, then dark (0.8,
+    a tail blurred by a beat) bent 20 degrees, ending 30 px + 15 px beyond. Its end is
+    found; the same dark stretch inside the fish's outline, or a broad blob, is not
+    followed (lobes of a forked fin, the body, debris)."""
+    bend = (48.0, 20.0)
+    end = (bend[0] - 15.0 * np.cos(np.radians(20)), bend[1] + 15.0 * np.sin(np.radians(20)))
+    memb = _ridge_image([((70.0, 20.0), (58.0, 20.0), 0.3), ((56.0, 20.0), bend, 0.8), (bend, end, 0.8)])
+    outside = np.zeros(memb.shape, np.uint8)
+    x, y = K.follow_ridge(memb, outside, 70.0, 20.0, -1.0, 0.0, 0.1, 60.0)
+    assert np.hypot(x - end[0], y - end[1]) < 1.5
+    inside = np.zeros(memb.shape, np.uint8)
+    inside[15:26, 40:57] = 1  # the dark stretch is part of the fish's own outline
+    assert K.follow_ridge(memb, inside, 70.0, 20.0, -1.0, 0.0, 0.1, 60.0) == (70.0, 20.0)
+    blob = memb.copy()
+    cv2.circle(blob, (52, 20), 5, 0.8, -1)  # debris where the dark stretch starts
+    assert K.follow_ridge(blob, outside, 70.0, 20.0, -1.0, 0.0, 0.1, 60.0) == (70.0, 20.0)
+
+
 def test_difference_is_the_signed_grey_difference_times_the_weight():
     frame = np.zeros((2, 3, 3), np.uint8)
     frame[..., 1] = [[10, 200, 90], [100, 100, 0]]
