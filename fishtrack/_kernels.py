@@ -239,25 +239,6 @@ def find_ends(contour):
 
 # == chords and tips =======================================================================
 @njit(**_INNER)
-def _dilate_1d(src, dst, k, value):
-    """``dst[j]`` = `value` where any of ``src[j-k..j+k]`` (inside the array) is `value`,
-    else ``not value``: a 1-D dilation (value True) or erosion (value False), in two
-    linear passes of distance to the nearest `value`."""
-    n = src.shape[0]
-    last = -(10 ** 9)
-    for j in range(n):
-        if src[j] == value:
-            last = j
-        dst[j] = (j - last) <= k
-    last = 10 ** 9
-    for j in range(n - 1, -1, -1):
-        if src[j] == value:
-            last = j
-        near = dst[j] or (last - j) <= k
-        dst[j] = value if near else (not value)
-
-
-@njit(**_INNER)
 def _ray(img, x, y, dx, dy, r, out, h, w):
     """``out[j]`` = bilinear `img` at ``(x, y) + r[j] (dx, dy)``; without per-sample bounds
     checks when the whole ray lies inside the image (the common case)."""
@@ -273,6 +254,67 @@ def _ray(img, x, y, dx, dy, r, out, h, w):
         fx, fy = px - ix, py - iy
         out[j] = ((1.0 - fy) * ((1.0 - fx) * img[iy, ix] + fx * img[iy, ix + 1])
                   + fy * ((1.0 - fx) * img[iy + 1, ix] + fx * img[iy + 1, ix + 1]))
+
+
+@njit(**_INNER)
+def _closed_run(above, p, k):
+    """The run holding sample `p` of `above` after a 1-D closing with 2 k + 1 samples
+    (outside the array ignored), as (p is in a run, first, last index). The closing
+    keeps every True and fills a gap of False between two Trues of at most 2 k
+    samples, and one at either end of the array of at most k."""
+    n = above.shape[0]
+    if not above[p]:
+        l_ = p - 1
+        while l_ >= 0 and not above[l_]:
+            l_ -= 1
+        r_ = p + 1
+        while r_ < n and not above[r_]:
+            r_ += 1
+        if l_ >= 0 and r_ < n:
+            filled = r_ - l_ - 1 <= 2 * k
+        elif r_ < n:
+            filled = r_ <= k
+        elif l_ >= 0:
+            filled = n - 1 - l_ <= k
+        else:
+            filled = False
+        if not filled:
+            return False, p, p
+        a = l_ if l_ >= 0 else 0
+        b = r_ if r_ < n else n - 1
+    else:
+        a = b = p
+    while a > 0:
+        while a > 0 and above[a - 1]:
+            a -= 1
+        if a == 0:
+            break
+        l_ = a - 1
+        while l_ >= 0 and not above[l_]:
+            l_ -= 1
+        if l_ < 0:
+            if a <= k:
+                a = 0
+            break
+        if a - l_ - 1 > 2 * k:
+            break
+        a = l_
+    while b < n - 1:
+        while b < n - 1 and above[b + 1]:
+            b += 1
+        if b == n - 1:
+            break
+        r_ = b + 1
+        while r_ < n and not above[r_]:
+            r_ += 1
+        if r_ >= n:
+            if n - 1 - b <= k:
+                b = n - 1
+            break
+        if r_ - b - 1 > 2 * k:
+            break
+        b = r_
+    return True, a, b
 
 
 @njit(**_INNER)
@@ -293,7 +335,6 @@ def chords(memb, pts, normals, half_len, step):
     ok = np.zeros(m, np.bool_)
     prof = np.empty(nr)
     above = np.empty(nr, np.bool_)
-    dil = np.empty(nr, np.bool_)
     k_ = max(1, int(round(2.0 / step)))
     c0 = nr // 2
     lo_i, hi_i = max(0, c0 - 3), min(nr, c0 + 4)
@@ -311,18 +352,11 @@ def chords(memb, pts, normals, half_len, step):
         level = 0.5 * peak
         for j in range(nr):
             above[j] = prof[j] >= level
-        # closing (dilation then erosion, 2 k_ + 1 samples; outside the array ignored)
-        _dilate_1d(above, dil, k_, True)
-        _dilate_1d(dil, above, k_, False)
-        a = peak_idx
-        while a >= 0 and above[a]:
-            a -= 1
-        a += 1
-        b = peak_idx
-        while b < nr and above[b]:
-            b += 1
-        b -= 1
-        if not (peak > 0.05 and above[peak_idx] and a > 0 and b < nr - 1):
+        # the run around the peak after a closing (dilation then erosion, 2 k_ + 1
+        # samples, outside the array ignored), walked instead of computed: the closing
+        # fills inner gaps of up to 2 k_ samples and gaps of up to k_ at the array's ends
+        ok_run, a, b = _closed_run(above, peak_idx, k_)
+        if not (peak > 0.05 and ok_run and a > 0 and b < nr - 1):
             continue
         pa, pa1 = prof[a], prof[a - 1]
         pb, pb1 = prof[b], prof[b + 1]
@@ -838,19 +872,23 @@ def difference(frame, bg, weight, is_color, polarity, luma_weight):
     out = np.empty((h, w), np.float32)
     g_ch = 1 if frame.shape[2] == 3 else 0
     ch1, ch2 = min(1, frame.shape[2] - 1), min(2, frame.shape[2] - 1)  # a grey frame is R = G = B
-    pol = float(polarity) if polarity != 0 else -1.0
+    pol = np.float32(polarity if polarity != 0 else -1.0)
     lw2 = luma_weight * luma_weight
+    if not is_color:
+        # the common case in its own loop, in float32: no branch per pixel
+        for y in range(h):
+            for x in range(w):
+                d = (np.float32(frame[y, x, g_ch]) - bg[y, x, 0]) * pol
+                out[y, x] = (d if d > 0 else np.float32(0.0)) * weight[y, x]
+        return out
     for y in range(h):
         for x in range(w):
-            if is_color:
-                f0, f1, f2 = float(frame[y, x, 0]), float(frame[y, x, ch1]), float(frame[y, x, ch2])
-                b0, b1, b2 = float(bg[y, x, 0]), float(bg[y, x, 1]), float(bg[y, x, 2])
-                bb = b0 * b0 + b1 * b1 + b2 * b2 + 1.0
-                alpha = (f0 * b0 + f1 * b1 + f2 * b2) / bb
-                c0, c1, c2 = f0 - alpha * b0, f1 - alpha * b1, f2 - alpha * b2
-                d = np.sqrt((c0 * c0 + c1 * c1 + c2 * c2 + lw2 * (alpha - 1.0) ** 2 * bb) / 3.0)
-            else:
-                d = max((float(frame[y, x, g_ch]) - bg[y, x, 0]) * pol, 0.0)
+            f0, f1, f2 = float(frame[y, x, 0]), float(frame[y, x, ch1]), float(frame[y, x, ch2])
+            b0, b1, b2 = float(bg[y, x, 0]), float(bg[y, x, 1]), float(bg[y, x, 2])
+            bb = b0 * b0 + b1 * b1 + b2 * b2 + 1.0
+            alpha = (f0 * b0 + f1 * b1 + f2 * b2) / bb
+            c0, c1, c2 = f0 - alpha * b0, f1 - alpha * b1, f2 - alpha * b2
+            d = np.sqrt((c0 * c0 + c1 * c1 + c2 * c2 + lw2 * (alpha - 1.0) ** 2 * bb) / 3.0)
             out[y, x] = d * weight[y, x]
     return out
 
@@ -1048,6 +1086,127 @@ def _flood8(cond, state, value, queue):
     return tail
 
 
+@njit(**_INNER)
+def _fill_box(body, memb, faint_level):
+    """`fill_outline` on the box of the body's pixels grown by 1 px (the outside flood
+    seeded from its rim is the flood from the window's border there); returns
+    (largest, solid, chord, number of pixels raised), all of the box's size.
+
+    The floods run on flat copies padded by 2 px, the outer ring marked as a wall: no
+    pixel ever steps off the array, so neighbours are index offsets without bounds
+    checks (3-4x faster than 2-D indexing with checks).
+    """
+    h, w = body.shape
+    W = w + 4
+    N = (h + 4) * W
+    cond = np.zeros(N, np.uint8)  # the body
+    for y in range(h):
+        for x in range(w):
+            if body[y, x]:
+                cond[(y + 2) * W + x + 2] = 1
+    wall = np.int32(-1)
+    labels = np.zeros(N, np.int32)
+    for x in range(W):
+        labels[x] = wall
+        labels[N - W + x] = wall
+    for y in range(h + 4):
+        labels[y * W] = wall
+        labels[y * W + W - 1] = wall
+    queue = np.empty(N, np.int32)
+    off8 = np.array([-W - 1, -W, -W + 1, -1, 1, W - 1, W, W + 1], np.int32)
+    off4 = np.array([-W, -1, 1, W], np.int32)
+    best, best_n, n_lab = 0, 0, 0
+    for p0 in range(N):
+        if cond[p0] and labels[p0] == 0:
+            n_lab += 1
+            labels[p0] = n_lab
+            queue[0] = p0
+            head, tail = 0, 1
+            while head < tail:
+                p = queue[head]
+                head += 1
+                for k in range(8):
+                    q = p + off8[k]
+                    if cond[q] and labels[q] == 0:
+                        labels[q] = n_lab
+                        queue[tail] = q
+                        tail += 1
+            if tail > best_n:
+                best, best_n = n_lab, tail
+    largest = np.zeros((h, w), np.uint8)
+    solid = np.zeros((h, w), np.uint8)
+    chord = memb.copy()
+    n_raised = 0
+    if best == 0:
+        return largest, solid, chord, n_raised
+    # outside: the free pixels (not the largest part) 4-connected to the border, flooded
+    # from the padding's inner ring
+    state = np.zeros(N, np.uint8)  # 1 largest part, 2 outside, 3 wall
+    for p in range(N):
+        if labels[p] == best:
+            state[p] = 1
+        elif labels[p] == wall:
+            state[p] = 3
+    state[W + 1] = 2
+    queue[0] = W + 1
+    head, tail = 0, 1
+    while head < tail:
+        p = queue[head]
+        head += 1
+        for k in range(4):
+            q = p + off4[k]
+            if state[q] == 0:
+                state[q] = 2
+                queue[tail] = q
+                tail += 1
+    for y in range(h):
+        for x in range(w):
+            p = (y + 2) * W + x + 2
+            if state[p] == 1:
+                largest[y, x] = 1
+            if state[p] != 2:
+                solid[y, x] = 1
+    # faint regions inside (4-connected), each raised unless it opens onto the rim (a
+    # pixel with an 8-neighbour outside)
+    faint = np.zeros(N, np.uint8)  # 1 faint and unvisited, 2 visited
+    for y in range(h):
+        for x in range(w):
+            if solid[y, x] and memb[y, x] < faint_level:
+                faint[(y + 2) * W + x + 2] = 1
+    for p0 in range(N):
+        if faint[p0] != 1:
+            continue
+        faint[p0] = 2
+        queue[0] = p0
+        head, tail = 0, 1
+        while head < tail:
+            p = queue[head]
+            head += 1
+            for k in range(4):
+                q = p + off4[k]
+                if faint[q] == 1:
+                    faint[q] = 2
+                    queue[tail] = q
+                    tail += 1
+        open_rim = False
+        for u in range(tail):
+            p = queue[u]
+            for k in range(8):
+                if state[p + off8[k]] >= 2:
+                    open_rim = True
+                    break
+            if open_rim:
+                break
+        if not open_rim:
+            for u in range(tail):
+                p = queue[u]
+                y, x = p // W - 2, p % W - 2
+                if chord[y, x] < 1.0:
+                    chord[y, x] = 1.0
+                    n_raised += 1
+    return largest, solid, chord, n_raised
+
+
 @njit(**_JIT)
 def fill_outline(body, memb, faint_level):
     """The fish's outline region and the membership for its chords, in one pass.
@@ -1062,81 +1221,26 @@ def fill_outline(body, memb, faint_level):
     pectoral fin lying on the rim keeps its grey levels.
     """
     h, w = body.shape
-    queue = np.empty(h * w, np.int64)
-    labels = np.zeros((h, w), np.int32)
     largest = np.zeros((h, w), np.uint8)
     solid = np.zeros((h, w), np.uint8)
-    chord = memb.copy()
-    # the box of the body's pixels: the work stays inside it
+    # all the work inside the box of the body's pixels grown by 1 px: temporaries of
+    # the window's size were most of the cost (memory traffic, not arithmetic)
     by0, by1, bx0, bx1 = h, 0, w, 0
     for y in range(h):
         for x in range(w):
             if body[y, x]:
                 by0, by1 = min(by0, y), max(by1, y + 1)
                 bx0, bx1 = min(bx0, x), max(bx1, x + 1)
-    best, best_n, n_lab = 0, 0, 0
-    for y in range(by0, by1):
-        for x in range(bx0, bx1):
-            if body[y, x] and labels[y, x] == 0:
-                n_lab += 1
-                labels[y, x] = n_lab
-                queue[0] = y * w + x
-                size = _flood8(body, labels, n_lab, queue)
-                if size > best_n:
-                    best, best_n = n_lab, size
-    if best == 0:
-        return largest, solid, chord
-    ly0, ly1, lx0, lx1 = h, 0, w, 0
-    for y in range(by0, by1):
-        for x in range(bx0, bx1):
-            if labels[y, x] == best:
-                largest[y, x] = 1
-                ly0, ly1 = min(ly0, y), max(ly1, y + 1)
-                lx0, lx1 = min(lx0, x), max(lx1, x + 1)
-    # outside: background 4-connected to the window's border. Beyond the component's
-    # box grown by 1 px all of it is, so the flood runs in that box from its rim
-    y0, y1, x0, x1 = max(0, ly0 - 1), min(h, ly1 + 1), max(0, lx0 - 1), min(w, lx1 + 1)
-    free = largest == 0
-    outside = np.zeros((h, w), np.uint8)
-    tail = 0
-    for y in range(y0, y1):
-        for x in range(x0, x1):
-            if (y == y0 or y == y1 - 1 or x == x0 or x == x1 - 1) and free[y, x]:
-                outside[y, x] = 1
-                queue[tail] = y * w + x
-                tail += 1
-    _flood4(free, outside, 1, queue, tail, y0, y1, x0, x1)
-    for y in range(y0, y1):
-        for x in range(x0, x1):
-            if outside[y, x] == 0:
-                solid[y, x] = 1
-    # faint regions inside, each raised unless it opens onto the rim
-    faint = np.zeros((h, w), np.bool_)
-    for y in range(y0, y1):
-        for x in range(x0, x1):
-            faint[y, x] = solid[y, x] == 1 and memb[y, x] < faint_level
-    seen = np.zeros((h, w), np.uint8)
-    for y in range(y0, y1):
-        for x in range(x0, x1):
-            if not faint[y, x] or seen[y, x]:
-                continue
-            seen[y, x] = 1
-            queue[0] = y * w + x
-            n = _flood4(faint, seen, 1, queue, 1, y0, y1, x0, x1)
-            open_rim = False
-            for k in range(n):
-                py, px = queue[k] // w, queue[k] % w
-                for yy in range(max(0, py - 1), min(h, py + 2)):
-                    for xx in range(max(0, px - 1), min(w, px + 2)):
-                        if solid[yy, xx] == 0:
-                            open_rim = True
-                if open_rim:
-                    break
-            if not open_rim:
-                for k in range(n):
-                    py, px = queue[k] // w, queue[k] % w
-                    if chord[py, px] < 1.0:
-                        chord[py, px] = 1.0
+    if by1 == 0:
+        return largest, solid, memb
+    y0, y1, x0, x1 = max(0, by0 - 1), min(h, by1 + 1), max(0, bx0 - 1), min(w, bx1 + 1)
+    lg, sd, ch, n_raised = _fill_box(body[y0:y1, x0:x1], memb[y0:y1, x0:x1], faint_level)
+    largest[y0:y1, x0:x1] = lg
+    solid[y0:y1, x0:x1] = sd
+    if n_raised == 0:
+        return largest, solid, memb
+    chord = memb.copy()
+    chord[y0:y1, x0:x1] = ch
     return largest, solid, chord
 
 

@@ -9,6 +9,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from fishtrack import _kernels as K
 from fishtrack.io.video import open_video, write_video
@@ -212,6 +214,28 @@ def test_follow_ridge_follows_a_thin_tail_outside_the_outline_across_a_gap_and_a
     blob = memb.copy()
     cv2.circle(blob, (52, 20), 5, 0.8, -1)  # debris where the dark stretch starts
     assert K.follow_ridge(blob, outside, 70.0, 20.0, -1.0, 0.0, 0.1, 60.0) == (70.0, 20.0)
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.lists(st.booleans(), min_size=1, max_size=40), st.integers(0, 39), st.integers(1, 5))
+def test_closed_run_walk_is_the_run_of_the_explicit_closing(bits, p, k):
+    """The chord's run, walked from the peak, against a closing computed outright:
+    dilation then erosion by 2 k + 1 samples, outside the array ignored."""
+    above = np.array(bits, np.bool_)
+    p = p % above.size
+    n = above.size
+    dil = np.array([above[max(0, j - k):j + k + 1].any() for j in range(n)])
+    closed = np.array([dil[max(0, j - k):j + k + 1].all() for j in range(n)])
+    in_run, a, b = K._closed_run(above, p, k)
+    assert in_run == closed[p]
+    if in_run:
+        lo = p
+        while lo > 0 and closed[lo - 1]:
+            lo -= 1
+        hi = p
+        while hi < above.size - 1 and closed[hi + 1]:
+            hi += 1
+        assert (a, b) == (lo, hi)
 
 
 def test_difference_is_the_signed_grey_difference_times_the_weight():
