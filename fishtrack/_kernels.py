@@ -649,34 +649,60 @@ def _two_sided_vertex(ss, ws, a_, b_):
     """Vertex of two parabolas, one each side, sharing their apex, least squares
     through ``(ss, ws)[a_:b_+1]`` (``w = w0 - k1 d^2`` before the apex, ``w0 - k2 d^2``
     after it, ``d = s - s0``, k1, k2 >= 0), s0 searched on a 1/200 grid of the range.
-    Returns (s0, rms residual / max of ws); (NaN, inf) when no apex fits."""
+    Returns (s0, rms residual / max of ws); (NaN, inf) when no apex fits.
+
+    `ss` increasing. The sums of each side's normal equations are expanded in powers of
+    s0 over prefix sums of s^k and s^k w, and the residual is taken from the normal
+    equations (sum w^2 - beta . X'w), so each grid point costs the same whatever the
+    number of stations.
+    """
     best_s, best_r = np.nan, np.inf
     if b_ - a_ < 3:
         return best_s, best_r
+    m = b_ - a_ + 1
+    # prefix sums P[k][i] = sum over the first i stations of s^k (k = 0..4), Q[k] of s^k w
+    P = np.zeros((5, m + 1))
+    Q = np.zeros((3, m + 1))
     wmax = 0.0
-    for i in range(a_, b_ + 1):
-        wmax = max(wmax, ws[i])
+    yy = 0.0
+    sc = 0.5 * (ss[a_] + ss[b_])  # powers of s about the range's middle: no cancellation
+    for i in range(m):
+        sv, y = ss[a_ + i] - sc, ws[a_ + i]
+        wmax = max(wmax, y)
+        yy += y * y
+        pw = 1.0
+        for k in range(5):
+            P[k, i + 1] = P[k, i] + pw
+            if k < 3:
+                Q[k, i + 1] = Q[k, i] + pw * y
+            pw *= sv
+    split = 0  # stations [0, split) lie before s0
     for g in range(1, 200):
         s0 = ss[a_] + (ss[b_] - ss[a_]) * g / 200.0
-        n = 0.0
-        sq = sqq = sr = srr = sy = sqy = sry = 0.0
-        for i in range(a_, b_ + 1):
-            d = ss[i] - s0
-            y = ws[i]
-            n += 1.0
-            sy += y
-            if d < 0:
-                sq += d * d
-                sqq += d ** 4
-                sqy += d * d * y
-            else:
-                sr += d * d
-                srr += d ** 4
-                sry += d * d * y
+        while split < m and ss[a_ + split] < s0:
+            split += 1
+        if split == 0 or split == m:
+            continue
+        # left (before s0) and right sums of d^2, d^4, d^2 w with d = s - s0
+        s1 = s0 - sc
+        s2, s3 = s1 * s1, s1 * s1 * s1
+        s4 = s2 * s2
+        l0, l1, l2, l3, l4 = P[0, split], P[1, split], P[2, split], P[3, split], P[4, split]
+        r0, r1, r2 = P[0, m] - l0, P[1, m] - l1, P[2, m] - l2
+        r3, r4 = P[3, m] - l3, P[4, m] - l4
+        u0, u1, u2 = Q[0, split], Q[1, split], Q[2, split]
+        v0, v1, v2 = Q[0, m] - u0, Q[1, m] - u1, Q[2, m] - u2
+        sq = l2 - 2 * s1 * l1 + s2 * l0
+        sqq = l4 - 4 * s1 * l3 + 6 * s2 * l2 - 4 * s3 * l1 + s4 * l0
+        sqy = u2 - 2 * s1 * u1 + s2 * u0
+        sr = r2 - 2 * s1 * r1 + s2 * r0
+        srr = r4 - 4 * s1 * r3 + 6 * s2 * r2 - 4 * s3 * r1 + s4 * r0
+        sry = v2 - 2 * s1 * v1 + s2 * v0
+        sy = u0 + v0
         if sqq <= 0 or srr <= 0:
             continue
         # normal equations of (w0, k1, k2), with k1 and k2 eliminated
-        den = n - sq * sq / sqq - sr * sr / srr
+        den = m - sq * sq / sqq - sr * sr / srr
         if den <= 1e-12:
             continue
         w0 = (sy - sq * sqy / sqq - sr * sry / srr) / den
@@ -684,16 +710,12 @@ def _two_sided_vertex(ss, ws, a_, b_):
         k2 = (w0 * sr - sry) / srr
         if k1 < 0 or k2 < 0:
             continue
-        res = 0.0
-        for i in range(a_, b_ + 1):
-            d = ss[i] - s0
-            e = ws[i] - (w0 - (k1 if d < 0 else k2) * d * d)
-            res += e * e
+        res = max(yy - (w0 * sy - k1 * sqy - k2 * sry), 0.0)
         if res < best_r:
             best_s, best_r = s0, res
     if best_r == np.inf:
         return best_s, best_r
-    return best_s, np.sqrt(best_r / (b_ - a_ + 1)) / max(wmax, 1e-9)
+    return best_s, np.sqrt(best_r / m) / max(wmax, 1e-9)
 
 
 @njit(**_JIT)
