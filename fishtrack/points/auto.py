@@ -192,8 +192,7 @@ class _Tracker:
         # cut by the frame's border: the blob (grown down to the low threshold, so a
         # faint fin leaving first counts) has pixels on the frame's outermost rows or
         # columns. Within a pixel of them is not enough: a snout 2 px inside is whole
-        touches = blob.touches_border and (blob.x0 <= 0 or blob.y0 <= 0 or blob.x0 + bw >= self.W
-                                           or blob.y0 + bh >= self.H)
+        touches = blob.x0 <= 0 or blob.y0 <= 0 or blob.x0 + bw >= self.W or blob.y0 + bh >= self.H
         # history
         plausible_first = self.area0 is None
         self._remember(blob.area, ml.length_px, blob.contrast)
