@@ -645,6 +645,18 @@ def _polyfit_vertex(ss, ws, a_, b_, deg):
 
 
 @njit(**_INNER)
+def _top_range(ws, im, frac):
+    """First and last index of the contiguous run of `ws` at or above `frac` of its
+    value at `im`, around `im`."""
+    a_, b_ = im, im
+    while a_ > 0 and ws[a_ - 1] >= frac * ws[im]:
+        a_ -= 1
+    while b_ < ws.shape[0] - 1 and ws[b_ + 1] >= frac * ws[im]:
+        b_ += 1
+    return a_, b_
+
+
+@njit(**_INNER)
 def _two_sided_vertex(ss, ws, a_, b_):
     """Vertex of two parabolas, one each side, sharing their apex, least squares
     through ``(ss, ws)[a_:b_+1]`` (``w = w0 - k1 d^2`` before the apex, ``w0 - k2 d^2``
@@ -818,11 +830,7 @@ def midline(cnt, memb, cm, rm, use_ridge_memb, n_points, n_iter, tip_floor, ridg
     im = int(np.argmax(ws))
     s_mid = ss[im]
     # the contiguous top (>= 90 % of the maximum) around the maximum
-    a_, b_ = im, im
-    while a_ > 0 and ws[a_ - 1] >= 0.9 * ws[im]:
-        a_ -= 1
-    while b_ < ws.shape[0] - 1 and ws[b_ + 1] >= 0.9 * ws[im]:
-        b_ += 1
+    a_, b_ = _top_range(ws, im, 0.9)
     fa, fb = -1, -1
     for q in range(ws.shape[0]):
         if ws[q] >= 0.95 * ws[im]:
@@ -834,19 +842,11 @@ def midline(cnt, memb, cm, rm, use_ridge_memb, n_points, n_iter, tip_floor, ridg
         # by a parabola on each side meeting at the vertex; a bumpy plateau (a deep
         # sunfish body, its fins) is fitted badly, and there the widest point is
         # ill-defined along it: the middle of the flat stretch, as a person would take
-        ta, tb = im, im
-        while ta > 0 and ws[ta - 1] >= 0.85 * ws[im]:
-            ta -= 1
-        while tb < ws.shape[0] - 1 and ws[tb + 1] >= 0.85 * ws[im]:
-            tb += 1
+        ta, tb = _top_range(ws, im, 0.85)
         s_v, rel_rms = _two_sided_vertex(ss, ws, ta, tb)
         if rel_rms < 0.006:
             # the vertex itself from the top 93 %: less of the flanks' misfit
-            ta, tb = im, im
-            while ta > 0 and ws[ta - 1] >= 0.93 * ws[im]:
-                ta -= 1
-            while tb < ws.shape[0] - 1 and ws[tb + 1] >= 0.93 * ws[im]:
-                tb += 1
+            ta, tb = _top_range(ws, im, 0.93)
             s_top, _ = _two_sided_vertex(ss, ws, ta, tb)
             s_mid = s_top if s_top == s_top else s_v
         else:
@@ -1045,6 +1045,27 @@ def order_statistic(flat, position, centre, use_centre):
 
 
 @njit(**_INNER)
+def _flood_flat(state, offsets, queue, seed, match, value):
+    """Breadth-first flood on a flat padded image: from `seed`, every pixel reached
+    through `offsets` whose `state` is `match` gets `value` (the seed too). Returns the
+    count; the pixels are ``queue[:count]``. The caller's padding keeps every step on
+    the array."""
+    state[seed] = value
+    queue[0] = seed
+    head, tail = 0, 1
+    while head < tail:
+        p = queue[head]
+        head += 1
+        for k in range(offsets.shape[0]):
+            q = p + offsets[k]
+            if state[q] == match:
+                state[q] = value
+                queue[tail] = q
+                tail += 1
+    return tail
+
+
+@njit(**_INNER)
 def _fill_box(body, memb, faint_level):
     """`fill_outline` on the box of the body's pixels grown by 1 px (the outside flood
     seeded from its rim is the flood from the window's border there); returns
@@ -1057,13 +1078,14 @@ def _fill_box(body, memb, faint_level):
     h, w = body.shape
     W = w + 4
     N = (h + 4) * W
-    cond = np.zeros(N, np.uint8)  # the body
+    # labels: -1 the wall (the padding's outer ring), -2 a body pixel not labelled yet,
+    # 0 background, then each 8-connected part's number
+    wall, unlabelled = np.int32(-1), np.int32(-2)
+    labels = np.zeros(N, np.int32)
     for y in range(h):
         for x in range(w):
             if body[y, x]:
-                cond[(y + 2) * W + x + 2] = 1
-    wall = np.int32(-1)
-    labels = np.zeros(N, np.int32)
+                labels[(y + 2) * W + x + 2] = unlabelled
     for x in range(W):
         labels[x] = wall
         labels[N - W + x] = wall
@@ -1075,22 +1097,11 @@ def _fill_box(body, memb, faint_level):
     off4 = np.array([-W, -1, 1, W], np.int32)
     best, best_n, n_lab = 0, 0, 0
     for p0 in range(N):
-        if cond[p0] and labels[p0] == 0:
+        if labels[p0] == unlabelled:
             n_lab += 1
-            labels[p0] = n_lab
-            queue[0] = p0
-            head, tail = 0, 1
-            while head < tail:
-                p = queue[head]
-                head += 1
-                for k in range(8):
-                    q = p + off8[k]
-                    if cond[q] and labels[q] == 0:
-                        labels[q] = n_lab
-                        queue[tail] = q
-                        tail += 1
-            if tail > best_n:
-                best, best_n = n_lab, tail
+            size = _flood_flat(labels, off8, queue, p0, unlabelled, np.int32(n_lab))
+            if size > best_n:
+                best, best_n = n_lab, size
     largest = np.zeros((h, w), np.uint8)
     solid = np.zeros((h, w), np.uint8)
     chord = memb.copy()
@@ -1105,18 +1116,7 @@ def _fill_box(body, memb, faint_level):
             state[p] = 1
         elif labels[p] == wall:
             state[p] = 3
-    state[W + 1] = 2
-    queue[0] = W + 1
-    head, tail = 0, 1
-    while head < tail:
-        p = queue[head]
-        head += 1
-        for k in range(4):
-            q = p + off4[k]
-            if state[q] == 0:
-                state[q] = 2
-                queue[tail] = q
-                tail += 1
+    _flood_flat(state, off4, queue, W + 1, 0, 2)
     for y in range(h):
         for x in range(w):
             p = (y + 2) * W + x + 2
@@ -1134,18 +1134,7 @@ def _fill_box(body, memb, faint_level):
     for p0 in range(N):
         if faint[p0] != 1:
             continue
-        faint[p0] = 2
-        queue[0] = p0
-        head, tail = 0, 1
-        while head < tail:
-            p = queue[head]
-            head += 1
-            for k in range(4):
-                q = p + off4[k]
-                if faint[q] == 1:
-                    faint[q] = 2
-                    queue[tail] = q
-                    tail += 1
+        tail = _flood_flat(faint, off4, queue, p0, 1, 2)
         open_rim = False
         for u in range(tail):
             p = queue[u]
