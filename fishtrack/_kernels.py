@@ -54,10 +54,7 @@ def sample(img, x, y):
 @njit(**_INNER)
 def resample(poly, n):
     """`n` points evenly spaced by arc length along the polyline `poly` (M, 2)."""
-    m = poly.shape[0]
-    s = np.zeros(m)
-    for i in range(1, m):
-        s[i] = s[i - 1] + np.hypot(poly[i, 0] - poly[i - 1, 0], poly[i, 1] - poly[i - 1, 1])
+    s = arc_length(poly)
     out = np.empty((n, 2))
     if s[-1] <= 0:
         for i in range(n):
@@ -426,8 +423,8 @@ def follow_ridge(memb, solid, tx, ty, dx, dy, floor, max_len):
 
     Steps 1 px at a time along the tail, re-centring on the brightest of nine lateral
     samples (+-2 px, each averaged over 1 px along the tail); stops when even that falls
-    below `floor` for more than 2 px. The tip then is the half-plateau crossing on the last stretch.
-    Returns the tip unchanged when there is no faint tail beyond it, or when the ridge
+    below `floor` for more than 2 px. The tip then is the half-plateau crossing on the
+    last stretch. Returns the tip unchanged when there is no faint tail beyond it, or when the ridge
     runs into solid fish: the fish's own outline region `solid` (the lobes of a forked
     fin, the body in a C-bend) or anything broad (+-3 px either side still above half
     the ridge: debris, another animal). A solid but thin ridge outside the outline is
@@ -498,9 +495,10 @@ def _quadratic_axis(s, pts, q0, q1):
     a = np.zeros((3, 3))
     bx = np.zeros(3)
     by = np.zeros(3)
+    v = np.empty(3)
     for i in range(q0, q1 + 1):
         u = s[i] - sc
-        v = np.array([1.0, u, u * u])
+        v[0], v[1], v[2] = 1.0, u, u * u
         for p in range(3):
             bx[p] += v[p] * pts[i, 0]
             by[p] += v[p] * pts[i, 1]
@@ -580,10 +578,11 @@ def end_tips(memb, pts, reach, contour, length, floor, ridge_memb, use_ridge, ri
     # the tip above makes the body suddenly longer (moving light touching the fin). Not
     # for a thin end whose faint fin fold is followed: there a longer body is the fold,
     # found in some frames and missed in others (larva), not light
-    kx, ky = tip(memb, sx, sy, dx, dy, reach + back, 0.25, max(floor, 0.2))
     if use_ridge:
         tx, ty = follow_ridge(ridge_memb, solid, tx, ty, dx, dy, ridge_floor, 0.5 * length)
         kx, ky = tx, ty
+    else:
+        kx, ky = tip(memb, sx, sy, dx, dy, reach + back, 0.25, max(floor, 0.2))
     s = arc_length(pts)
     have_front = have_body = False
     fx = fy = fex = fey = 0.0

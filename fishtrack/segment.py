@@ -106,7 +106,6 @@ def _as_float_stack(samples) -> tuple[np.ndarray, bool]:
     return arr.astype(np.float32), is_color
 
 
-
 def _quantile0(stack: np.ndarray, q: float | None = None, *, position: float | None = None,
                centre: np.ndarray | None = None) -> np.ndarray:
     """``np.quantile(stack, q, axis=0)`` (or the value at sorted `position`; of
@@ -640,7 +639,7 @@ def measure_midline(blob_mask: np.ndarray, memb: np.ndarray, *, offset=(0, 0), n
         Membership below which a tip ray has left the fish (raise it above the noise).
     ridge_memb : ndarray of shape (h, w), float32, optional
         Unmasked membership in which a faint thin tail beyond the mask is followed
-        (`_follow_ridge`), with `ridge_floor` as its stopping level.
+        (`fishtrack._kernels.follow_ridge`), with `ridge_floor` as its stopping level.
     offset : (x0, y0)
         Position of the window in the frame; returned points are in frame pixels.
     n_points : int
