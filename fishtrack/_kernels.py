@@ -974,6 +974,59 @@ def label_stats(lab, n, diff, high):
 
 
 @njit(**_JIT)
+def masked_order_statistic(values, mask, q):
+    """The value at sorted position ``int(q * (n - 1))`` of the n `values` where `mask`
+    > 0 (``np.partition`` of ``values[mask > 0]``); NaN when the mask is empty."""
+    h, w = mask.shape
+    buf = np.empty(h * w, values.dtype)
+    n = 0
+    for y in range(h):
+        for x in range(w):
+            if mask[y, x] > 0:
+                buf[n] = values[y, x]
+                n += 1
+    if n == 0:
+        return np.nan
+    return float(_select(buf, n, int(q * (n - 1))))
+
+
+@njit(**_INNER)
+def _select(a, n, k):
+    """The k-th smallest of ``a[:n]`` (0-based), reordering `a` in place: Hoare's
+    quickselect with a median-of-three pivot (numba's ``np.partition`` sorts more than
+    it needs to and is several times slower here)."""
+    lo, hi = 0, n - 1
+    while hi > lo:
+        mid = (lo + hi) // 2
+        # median of three to a[mid], then it is the pivot
+        if a[mid] < a[lo]:
+            a[mid], a[lo] = a[lo], a[mid]
+        if a[hi] < a[lo]:
+            a[hi], a[lo] = a[lo], a[hi]
+        if a[hi] < a[mid]:
+            a[hi], a[mid] = a[mid], a[hi]
+        pivot = a[mid]
+        i, j = lo, hi
+        while i <= j:
+            while a[i] < pivot:
+                i += 1
+            while a[j] > pivot:
+                j -= 1
+            if i <= j:
+                a[i], a[j] = a[j], a[i]
+                i += 1
+                j -= 1
+        # now a[lo..j] <= pivot <= a[i..hi], and a[j+1..i-1] == pivot
+        if k <= j:
+            hi = j
+        elif k >= i:
+            lo = i
+        else:
+            return a[k]
+    return a[k]
+
+
+@njit(**_JIT)
 def membership(diff, diffb, blob_mask, contrast, outline_level):
     """Membership images of one fish from its window of the difference image.
 
@@ -1204,7 +1257,9 @@ def warm_up() -> None:
     from fishtrack.config import TrackConfig
     from fishtrack.points.auto import detect_points
 
-    for name in ("straight", "colour-robot"):
+    for name, grey in (("straight", True), ("colour-robot", False)):
         scene = dataclasses.replace(synth.PRESETS[name], n_frames=12)
         frames = list(synth.render(scene, rng=np.random.default_rng(0)))
+        if grey:  # as `fishtrack.io.video.Video` decodes grey footage: one channel
+            frames = [(i, np.ascontiguousarray(f[..., 1])) for i, f in frames]
         detect_points(frames, config=TrackConfig(warmup_frames=12, background_samples=12))

@@ -248,7 +248,9 @@ def track_points(video_path, *, selection: SelectionConfig = SelectionConfig(), 
     field : {None, 'top', 'bottom'}
         Track one field of interlaced video (y in field rows).
     diagnostics : dict, optional
-        Filled with what the tracker did (background method, polarity, frames missing).
+        Filled with what the tracker did (background method, polarity, frames missing),
+        and ``decoded``: 'grey, JPEG luma' or 'grey' when grey footage stored as RGB was
+        decoded to one channel (`fishtrack.io.video.Video` with ``grey``), else 'as stored'.
     workers : int
         Processes. With more than one (and a selection of at least
         ``workers * _MIN_CHUNK_FRAMES`` frames, background mode 'clip', 8-bit video),
@@ -268,7 +270,8 @@ def track_points(video_path, *, selection: SelectionConfig = SelectionConfig(), 
 
     import numpy as np
 
-    from fishtrack.errors import UsageError
+    from fishtrack.errors import UsageError, VideoError
+    from fishtrack.segment import looks_colour
 
     config = config if config is not None else TrackConfig()
     workers = 1 if workers is None else int(workers)
@@ -279,10 +282,11 @@ def track_points(video_path, *, selection: SelectionConfig = SelectionConfig(), 
     kwargs = {"field": field} if field is not None else {}
     background_frames = None
     grid = ()
-    if config.background == "clip":
-        # frames sampled across the selection (positions need not be exact: the
-        # container's count is enough; a short stream just gives fewer samples)
-        with open_video(video_path, fps=selection.fps, **kwargs) as v:
+    pick = []
+    with open_video(video_path, fps=selection.fps, **kwargs) as v:
+        if config.background == "clip":
+            # frames sampled across the selection (positions need not be exact: the
+            # container's count is enough; a short stream just gives fewer samples)
             n_est = v.info(exact=False).n_frames
             start = int(selection.start or 0)
             end = n_est - 1 if selection.end is None else min(int(selection.end), n_est - 1)
@@ -291,20 +295,33 @@ def track_points(video_path, *, selection: SelectionConfig = SelectionConfig(), 
                 grid = np.arange(start, end + 1, step)
                 k = max(1, int(config.background_samples))
                 pick = np.unique(grid[np.linspace(0, len(grid) - 1, min(k, len(grid))).round().astype(int)])
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore")
-                    background_frames = v.sample_frames(pick.tolist())
-                if background_frames:
-                    background_frames = np.stack(background_frames)
-                else:
-                    background_frames = None
-    if (workers > 1 and background_frames is not None and background_frames.dtype == np.uint8
-            and len(grid) >= workers * _MIN_CHUNK_FRAMES):
-        points = _track_chunked(video_path, grid=grid, selection=selection, config=config, kwargs=kwargs,
-                                background_frames=background_frames, workers=workers, diagnostics=diagnostics)
-        if points is not None:
-            return points
+                pick = pick.tolist()
+        # grey footage stored as RGB is decoded grey (an MJPG's JPEG luma alone, 2.5x
+        # faster); judged on a few colour frames, as the background model would judge it
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            try:
+                probe = (v.sample_frames(pick[::max(1, len(pick) // 5)]) if pick
+                         else [v.read_frame(int(selection.start or 0))])
+            except VideoError:  # a start past the end: reading the frames says so
+                probe = []
+        if probe and probe[0].ndim == 3 and probe[0].dtype == np.uint8 and not looks_colour(np.stack(probe)):
+            kwargs["grey"] = True
+        if diagnostics is not None:
+            diagnostics["decoded"] = ("grey, JPEG luma" if kwargs.get("grey") and v.info(exact=False).codec.upper()
+                                      == "MJPG" else "grey" if kwargs.get("grey") else "as stored")
     with open_video(video_path, fps=selection.fps, **kwargs) as v:
+        if pick:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                background_frames = v.sample_frames(pick)
+            background_frames = np.stack(background_frames) if background_frames else None
+        if (workers > 1 and background_frames is not None and background_frames.dtype == np.uint8
+                and len(grid) >= workers * _MIN_CHUNK_FRAMES):
+            points = _track_chunked(video_path, grid=grid, selection=selection, config=config, kwargs=kwargs,
+                                    background_frames=background_frames, workers=workers, diagnostics=diagnostics)
+            if points is not None:
+                return points
         frames = v.iter_frames(start=selection.start, end=selection.end, step=selection.step)
         if progress:
             from tqdm import tqdm

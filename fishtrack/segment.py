@@ -86,6 +86,15 @@ class Background:
                 "max_camera_shift_px": float(self.registration["max_shift_px"]) if self.registration else 0.0}
 
 
+def looks_colour(frames) -> bool:
+    """Whether RGB frames of shape (K, H, W, 3) show colour: their channels differ
+    systematically, not just where noise or JPEG chroma artefacts make single pixels
+    differ. Grey video stored as RGB is tracked on one channel."""
+    sub = np.asarray(frames)[:, ::4, ::4].astype(np.int16)
+    chroma = 0.5 * (np.abs(sub[..., 0] - sub[..., 1]) + np.abs(sub[..., 1] - sub[..., 2]))
+    return bool(chroma.mean() > 3.0 or np.percentile(chroma, 95) > 12.0)
+
+
 def _as_float_stack(samples) -> tuple[np.ndarray, bool]:
     """(K, H, W, C) float32 and whether the video is in colour."""
     arr = np.asarray(samples)
@@ -93,16 +102,9 @@ def _as_float_stack(samples) -> tuple[np.ndarray, bool]:
         arr = arr[..., None]
     if arr.ndim != 4:
         raise ValueError(f"Expected samples of shape (K, H, W[, C]), but got {arr.shape}")
-    if arr.shape[-1] == 3:
-        # colour when the channels differ systematically, not where noise or JPEG chroma
-        # artefacts make single pixels differ
-        sub = arr[:, ::4, ::4].astype(np.int16)
-        chroma = 0.5 * (np.abs(sub[..., 0] - sub[..., 1]) + np.abs(sub[..., 1] - sub[..., 2]))
-        is_color = bool(chroma.mean() > 3.0 or np.percentile(chroma, 95) > 12.0)
-        if not is_color:
-            arr = arr[..., 1:2]  # grey stored as RGB: one channel is enough
-    else:
-        is_color = False
+    is_color = arr.shape[-1] == 3 and looks_colour(arr)
+    if arr.shape[-1] == 3 and not is_color:
+        arr = arr[..., 1:2]  # grey stored as RGB: one channel is enough
     return arr.astype(np.float32), is_color
 
 
@@ -538,7 +540,7 @@ def find_blobs(diff: np.ndarray, *, high: float, low: float, min_area: int = 12,
     -------
     list of Blob, largest mass first (at most `max_blobs`)
     """
-    lowm = (diff > low).astype(np.uint8)
+    lowm = cv2.compare(diff, float(low), cv2.CMP_GT)  # 255 above `low`, else 0
     n, lab = cv2.connectedComponents(lowm, connectivity=8)
     if n <= 1:
         return []
@@ -572,11 +574,8 @@ def blob_contrast(blob: Blob, diff: np.ndarray, offset=(0, 0)) -> float:
     """60th percentile of `diff` over a blob's pixels: the body's level, not its darkest spots."""
     ox, oy = offset
     h, w = blob.mask.shape
-    vals = diff[blob.y0 - oy:blob.y0 - oy + h, blob.x0 - ox:blob.x0 - ox + w][blob.mask > 0]
-    if vals.size == 0:
-        return float("nan")
-    k = int(0.6 * (vals.size - 1))
-    return float(np.partition(vals, k)[k])
+    return K.masked_order_statistic(np.asarray(diff, np.float32)[blob.y0 - oy:blob.y0 - oy + h,
+                                                                  blob.x0 - ox:blob.x0 - ox + w], blob.mask, 0.6)
 
 
 # == midline =============================================================================

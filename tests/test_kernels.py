@@ -113,6 +113,20 @@ def test_order_statistic_matches_numpy_quantiles_and_mad(k):
     assert np.allclose(mad, np.median(np.abs(stack - med.reshape(7, 9)), axis=0).ravel(), atol=1e-3)
 
 
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 12), st.integers(1, 12), st.integers(0, 2**32 - 1), st.floats(0.0, 1.0))
+def test_masked_order_statistic_is_the_sorted_value_of_the_masked_pixels(h, w, seed, q):
+    rng = np.random.default_rng(seed)
+    values = rng.integers(0, 20, (h, w)).astype(np.float32)  # ties included
+    mask = (rng.random((h, w)) < 0.5).astype(np.uint8)
+    got = K.masked_order_statistic(values, mask, q)
+    picked = sorted(values[mask > 0].tolist())
+    if not picked:
+        assert np.isnan(got)
+    else:
+        assert got == picked[int(q * (len(picked) - 1))]
+
+
 def test_label_stats_of_rectangles_are_the_closed_form_moments():
     lab = np.zeros((30, 40), np.int32)
     lab[5:9, 10:30] = 1  # 4 rows x 20 columns

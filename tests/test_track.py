@@ -230,6 +230,25 @@ def test_detect_points_empty_iterable():
     assert list(pts.columns) == list(POINT_COLUMNS) and len(pts) == 0
 
 
+def test_grey_footage_is_tracked_from_the_jpeg_luma_with_the_same_points(straight_video, colour_video):
+    """Grey MJPG is decoded from the JPEG luma alone; the points must not depend on it
+    (the colour decode's green channel and the luma differ by rounding only)."""
+    from fishtrack.io.video import open_video
+
+    diag: dict = {}
+    pts = _track(straight_video, diagnostics=diag, config=TrackConfig(background="warmup"))
+    assert diag["decoded"] == "grey, JPEG luma"
+    with open_video(straight_video.path) as v:  # RGB frames, as stored
+        rgb = detect_points(v.iter_frames(), config=TrackConfig(background="warmup"))
+    cols = ["head_x_px", "head_y_px", "mid_x_px", "mid_y_px", "tail_x_px", "tail_y_px"]
+    a, b = pts[cols].to_numpy(), rgb[cols].to_numpy()
+    assert np.array_equal(np.isnan(a), np.isnan(b))
+    assert np.nanmedian(np.abs(a - b)) < 0.01 and np.nanmax(np.abs(a - b)) < 0.5
+    diag = {}
+    pipeline.track_points(colour_video.path, selection=SelectionConfig(end=10), diagnostics=diag)
+    assert diag["decoded"] == "as stored"
+
+
 def test_track_config_is_recorded(tmp_path, lossless_video):
     out = pipeline.run_track(lossless_video.path, out_dir=tmp_path / "t", selection=SelectionConfig(end=20),
                              config=TrackConfig(flip_cost=10.0))

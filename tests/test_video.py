@@ -71,9 +71,13 @@ CODECS = ["mjpg", "ffv1", "raw", "mp4v",
 
 
 # -- frame accuracy ------------------------------------------------------------------------
+GREY = pytest.mark.parametrize("grey", [False, True], ids=["rgb", "grey"])
+
+
+@GREY
 @pytest.mark.parametrize("codec", CODECS)
-def test_every_frame_is_the_kth_decoded_frame(videos, codec):
-    with open_video(videos[codec]) as v:
+def test_every_frame_is_the_kth_decoded_frame(videos, codec, grey):
+    with open_video(videos[codec], grey=grey) as v:
         seen = [(idx, read_code(frame)) for idx, frame in v.iter_frames()]
         info = v.info()
     assert seen == [(k, k) for k in range(N_FRAMES)]
@@ -81,17 +85,19 @@ def test_every_frame_is_the_kth_decoded_frame(videos, codec):
     assert info.n_frames_exact and info.kind == "video"
 
 
+@GREY
 @pytest.mark.parametrize("codec", CODECS)
-def test_start_end_step_selection(videos, codec):
-    with open_video(videos[codec]) as v:
+def test_start_end_step_selection(videos, codec, grey):
+    with open_video(videos[codec], grey=grey) as v:
         seen = [(idx, read_code(frame)) for idx, frame in v.iter_frames(start=3, end=30, step=4)]
     assert seen == [(k, k) for k in range(3, 31, 4)]
 
 
+@GREY
 @pytest.mark.parametrize("codec", CODECS)
-def test_random_and_backward_access(videos, codec):
+def test_random_and_backward_access(videos, codec, grey):
     order = np.random.default_rng(5).permutation(N_FRAMES)[:12].tolist() + [39, 20, 19, 0, 0, 1]
-    with open_video(videos[codec]) as v:
+    with open_video(videos[codec], grey=grey) as v:
         assert [read_code(v.read_frame(k)) for k in order] == order
         assert [read_code(v.read_frame(k)) for k in range(N_FRAMES - 1, -1, -7)] == list(range(N_FRAMES - 1, -1, -7))
 
@@ -189,30 +195,32 @@ def test_wrong_container_frame_count_is_resolved_by_decoding(videos, tmp_path, c
         assert messages == []
 
 
-def test_raw_mjpeg_stream_without_any_frame_count(tmp_path):
+@GREY
+def test_raw_mjpeg_stream_without_any_frame_count(tmp_path, grey):
     path = tmp_path / "stream.mjpeg"
     with open(path, "wb") as f:
         for k in range(25):
             ok, buf = cv2.imencode(".jpg", barcode(k))
             f.write(buf.tobytes())
-    with open_video(path, fps=50) as v:
+    with open_video(path, fps=50, grey=grey) as v:
         assert v.info(exact=False).container_n_frames == -1
         assert [read_code(fr) for _, fr in v.iter_frames(step=2)] == list(range(0, 25, 2))
         assert v.info().n_frames == 25 and v.fps == 50
 
 
 # -- damaged files --------------------------------------------------------------------------------
-def test_truncated_avi_yields_frames_before_the_cut_with_a_warning(videos, tmp_path):
+@GREY
+def test_truncated_avi_yields_frames_before_the_cut_with_a_warning(videos, tmp_path, grey):
     data = videos["mjpg"].read_bytes()
     path = tmp_path / "cut.avi"
     path.write_bytes(data[: len(data) // 2])
-    with open_video(path) as v:
+    with open_video(path, grey=grey) as v:
         with pytest.warns(UserWarning, match=r"decoding stopped at frame (\d+), but the container reports 40"):
             seen = [(i, read_code(f)) for i, f in v.iter_frames()]
     m = len(seen)
     assert 0 < m < N_FRAMES
     assert seen == [(k, k) for k in range(m)]
-    with open_video(path) as v:
+    with open_video(path, grey=grey) as v:
         with pytest.raises(VideoError, match=rf"could not read frame 39 .* stopped at frame {m} .* truncated"):
             v.read_frame(39)
 
@@ -224,8 +232,9 @@ def _video_chunks(data):
     return chunks
 
 
+@GREY
 @pytest.mark.parametrize("where", ["header", "early", "middle", "near_end", "all_but_2"])
-def test_cut_through_a_frame_gives_exactly_the_whole_frames_before_it(videos, tmp_path, where):
+def test_cut_through_a_frame_gives_exactly_the_whole_frames_before_it(videos, tmp_path, where, grey):
     # FFmpeg drops a frame cut early but decodes one cut near its end with the rest
     # concealed; either way the result must be frames 0..19, each exactly itself
     data = videos["mjpg"].read_bytes()
@@ -234,17 +243,18 @@ def test_cut_through_a_frame_gives_exactly_the_whole_frames_before_it(videos, tm
            "all_but_2": 8 + size - 2}[where]
     path = tmp_path / "torn.avi"
     path.write_bytes(data[: start + cut])
-    with open_video(path) as v:
+    with open_video(path, grey=grey) as v:
         with pytest.warns(UserWarning, match="decoding stopped at frame 20, but the container reports 40"):
             frames = list(v.iter_frames())
         assert v.n_frames == 20
     assert [(i, read_code(f)) for i, f in frames] == [(k, k) for k in range(20)]
-    intact = open_video(videos["mjpg"])
+    intact = open_video(videos["mjpg"], grey=grey)
     np.testing.assert_array_equal(frames[19][1], intact.read_frame(19))
 
 
+@GREY
 @pytest.mark.filterwarnings("ignore:.*decoding stopped at frame 39")
-def test_dropped_frame_in_avi_is_named_in_a_warning(videos, tmp_path):
+def test_dropped_frame_in_avi_is_named_in_a_warning(videos, tmp_path, grey):
     # a capture that dropped frame 10 writes a zero-size chunk there (here: size 0 plus a
     # JUNK chunk over the old data, offsets unchanged); FFmpeg skips it, so decoded frame
     # 10 shows the code 11 and is stamped 440 ms, not 400 ms
@@ -254,14 +264,15 @@ def test_dropped_frame_in_avi_is_named_in_a_warning(videos, tmp_path):
     d[start + 8:start + 16] = b"JUNK" + struct.pack("<I", size - 8)
     path = tmp_path / "dropped.avi"
     path.write_bytes(bytes(d))
-    with open_video(path) as v:
+    with open_video(path, grey=grey) as v:
         with pytest.warns(UserWarning, match=r"decoded frame 10 is stamped 440.0 ms, but at 25 frames/s it "
                                              r"should be 400.0 ms; the file skips \(dropped\) frames"):
             codes = [read_code(f) for _, f in v.iter_frames()]
     assert codes == list(range(10)) + list(range(11, N_FRAMES))
 
 
-def test_damaged_frame_mid_file_stops_there(videos, tmp_path):
+@GREY
+def test_damaged_frame_mid_file_stops_there(videos, tmp_path, grey):
     d = bytearray(videos["mjpg"].read_bytes())
     chunks, i = [], d.find(b"movi")
     while (i := d.find(b"00dc", i + 1)) >= 0 and len(chunks) < N_FRAMES:
@@ -271,7 +282,7 @@ def test_damaged_frame_mid_file_stops_there(videos, tmp_path):
     d[j + 8 + 20:j + 8 + size - 2] = b"\x55" * (size - 22)  # keep the JPEG's start marker, trash the rest
     path = tmp_path / "damaged.avi"
     path.write_bytes(bytes(d))
-    with open_video(path) as v:
+    with open_video(path, grey=grey) as v:
         with pytest.warns(UserWarning, match="decoding stopped at frame 20, but the container reports 40"):
             seen = [read_code(f) for _, f in v.iter_frames()]
     assert seen == list(range(20))
@@ -392,6 +403,42 @@ def test_fields_of_interlaced_ntsc_dv(tmp_path):
         assert [read_code(f) for _, f in v.iter_frames()] == [0, 1, 2]
     with open_video(path, field="bottom") as v:
         assert [read_code(f) for _, f in v.iter_frames()] == [500, 501, 502]
+
+
+# -- grey footage --------------------------------------------------------------------------------
+def _grey_scene(k, h=96, w=160):
+    """Smooth grey content (a dark disc moving over a shaded background) with the
+    frame's code in the top rows."""
+    yy, xx = np.mgrid[0:h, 0:w]
+    g = 120 + 60 * xx / w + 20 * np.sin(yy / 9.0)
+    g[(xx - 30 - 4 * k) ** 2 + (yy - 60) ** 2 < 15 ** 2] = 40
+    f = np.repeat(np.clip(g, 0, 255).astype(np.uint8)[..., None], 3, -1)
+    f[:32] = barcode(k, 32, w)
+    return f
+
+
+def test_grey_mjpg_is_decoded_from_the_jpeg_luma_with_the_same_pixels(tmp_path):
+    path = write_video(tmp_path / "grey.avi", (_grey_scene(k) for k in range(20)), fps=25, codec="mjpg")
+    with open_video(path) as colour, open_video(path, grey=True) as grey:
+        assert grey._jpeg_luma  # the fast path, not FFmpeg's colour decode
+        assert grey.frame_shape == (96, 160) and not grey.info().is_color
+        for (i, c), (j, g) in zip(colour.iter_frames(), grey.iter_frames()):
+            assert i == j and g.shape == (96, 160) and g.dtype == np.uint8 and read_code(g[:32]) == i
+            # on grey content the JPEG's luma is the decoded green channel, up to the
+            # two decoders' rounding
+            assert np.abs(g.astype(int) - c[..., 1]).max() <= 2
+        samples = grey.sample_frames([3, 11, 19])
+    assert [read_code(f[:32]) for f in samples] == [3, 11, 19] and all(f.shape == (96, 160) for f in samples)
+
+
+def test_grey_mode_of_a_colour_codec_or_image_sequence_is_its_green_channel(videos, tmp_path):
+    for k in range(3):
+        write_image(tmp_path / f"img_{k:03d}.png", _grey_scene(k) * np.uint8(1) + np.uint8([0, 0, 9]))
+    with open_video(tmp_path, fps=10) as colour, open_video(tmp_path, fps=10, grey=True) as grey:
+        np.testing.assert_array_equal(grey.read_frame(2), colour.read_frame(2)[..., 1])
+    with open_video(videos["ffv1"], grey=True) as v:
+        assert not v._jpeg_luma
+        np.testing.assert_array_equal(v.read_frame(5), barcode(5)[..., 1])
 
 
 # -- grayscale and selection ---------------------------------------------------------------------

@@ -12,6 +12,16 @@ Frames come out as ``uint8`` (or ``uint16`` for 16-bit image sequences) arrays o
 shape ``(height, width, 3)`` in RGB order, or ``(height, width)`` for single-channel
 image sequences.
 
+Grey footage
+------------
+``grey=True`` gives every frame as one ``(height, width)`` channel, for footage whose
+content is grey (R = G = B up to compression noise), as most lab cameras record. An
+MJPG video's frames are then decoded from each JPEG's luma alone (the demuxer's packets,
+decoded by libjpeg without the chroma planes and the colour conversion: about 2.5x
+faster than a colour decode, and a seek costs no decode); a packet libjpeg cannot parse
+ends the stream there, as a frame the decoder rejects does. Other sources give the
+green channel of their colour decode. Frame indices are the same in both modes.
+
 Coordinates: x to the right, y down, (0, 0) at the centre of the top-left pixel.
 
 Interlaced video
@@ -248,10 +258,15 @@ class Video:
     field : {None, 'top', 'bottom'}, optional
         Read one field of interlaced video: rows 0, 2, 4, ... ('top') or 1, 3, 5, ...
         ('bottom'), half the height (module docstring).
+    grey : bool
+        Frames as one grey channel ``(H, W)`` (module docstring, "Grey footage"); for
+        grey content only: a colour video's hue is lost.
     """
 
-    def __init__(self, source, *, fps: float | None = None, field: str | None = None):
+    def __init__(self, source, *, fps: float | None = None, field: str | None = None, grey: bool = False):
         self.source = str(source)
+        self.grey = bool(grey)
+        self._jpeg_luma = False  # grey MJPG: packets decoded by libjpeg, luma only (set once opened)
         self._fps_override = _check_fps(fps)
         if field is not None and field not in FIELDS:
             raise UsageError(f"Invalid field '{field}'. Must be one of: {', '.join(FIELDS)} (or none)")
@@ -304,7 +319,10 @@ class Video:
         # FourCC 0 is an uncompressed (BI_RGB) AVI
         self._codec = ("".join(chr((fourcc >> 8 * i) & 0xFF) for i in range(4)).strip("\x00 ")
                        if fourcc else "raw")
-        first = self._decode_next()
+        if self.grey and self._codec.upper() == "MJPG":
+            first = self._first_jpeg_luma(cap)
+        else:
+            first = self._decode_next()
         if first is None:
             self.close()
             claim = (f" (the container reports {self._container_n_frames} frames; the file may be truncated)"
@@ -315,6 +333,18 @@ class Video:
         self._pending = first  # keep the decoded first frame for the first read
         self.kind = "video"
 
+    def _first_jpeg_luma(self, cap):
+        """Frame 0 of a grey MJPG from its JPEG's luma; if libjpeg cannot decode it to the
+        container's frame size (Huffman tables left out, two fields in one packet, ...),
+        the whole file is read through FFmpeg's decoder instead."""
+        size = (int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)), int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)))
+        self._jpeg_luma = bool(cap.set(cv2.CAP_PROP_FORMAT, -1))
+        first = self._decode_next() if self._jpeg_luma else None
+        if first is None or first.shape != size:
+            self._jpeg_luma = False
+            self._open_capture()
+            first = self._decode_next()
+        return first
     def _check_avi_header(self):
         """Refuse an AVI whose RIFF header is damaged; warn when its two frame rates disagree.
 
@@ -342,8 +372,9 @@ class Video:
                 f"'{self.source}' is not a video that OpenCV/FFmpeg can decode "
                 f"(expected AVI, MP4, MOV, ... or a folder of numbered images){hint}"
             )
-        # Decode every frame in order; ask the backend not to convert colour spaces on
-        # its own beyond BGR.
+        # grey MJPG: the demuxer's packets, decoded here (luma only)
+        if self._jpeg_luma:
+            cap.set(cv2.CAP_PROP_FORMAT, -1)
         self._cap = cap
         self._pos = 0
         self._pending = None
@@ -351,10 +382,20 @@ class Video:
 
     def _decode_next(self) -> np.ndarray | None:
         ok, frame = self._cap.read()
-        if not ok or frame is None:
+        frame = self._converted(frame) if ok and frame is not None else None
+        if frame is None:
             return None
         self._pos += 1
         self._check_timestamp()
+        return frame
+
+    def _converted(self, frame: np.ndarray) -> np.ndarray | None:
+        """What the capture gave (a BGR frame, or a JPEG packet when reading luma) as
+        this video's frames are: RGB, or grey; None for a packet libjpeg rejects."""
+        if self._jpeg_luma:
+            return cv2.imdecode(frame, cv2.IMREAD_GRAYSCALE) if frame.size else None
+        if self.grey and frame.ndim == 3:
+            return np.ascontiguousarray(frame[..., 1])  # grey content: R = G = B
         return _to_rgb(frame)
 
     def _check_timestamp(self):
@@ -390,7 +431,7 @@ class Video:
             raise VideoError(f"could not read frame {index} of '{self.source}': '{path}' is not a readable image")
         if frame.ndim == 3 and frame.shape[2] == 4:
             frame = frame[..., :3]
-        frame = _to_rgb(frame)
+        frame = np.ascontiguousarray(frame[..., 1]) if self.grey and frame.ndim == 3 else _to_rgb(frame)
         if frame.dtype not in (np.uint8, np.uint16):
             raise VideoError(f"frame {index} of '{self.source}' ('{path}') has pixel type {frame.dtype}; expected 8 or 16 bit")
         return frame
@@ -576,15 +617,17 @@ class Video:
                     and self._codec.upper() in _INTRA_ONLY_CODECS)
         if seekable:
             cap = cv2.VideoCapture(self.source, cv2.CAP_FFMPEG)
+            if self._jpeg_luma:
+                cap.set(cv2.CAP_PROP_FORMAT, -1)  # a seek then costs no decode
             out = []
             try:
                 for index in indices:
                     if not cap.isOpened() or not cap.set(cv2.CAP_PROP_POS_FRAMES, index):
                         break
                     ok, frame = cap.read()
-                    if not ok or frame is None:
+                    frame = self._converted(frame) if ok and frame is not None else None
+                    if frame is None:
                         continue
-                    frame = _to_rgb(frame)
                     if frame.shape == self._first_shape:
                         out.append(self._apply_field(frame))
             finally:
@@ -739,9 +782,9 @@ def _is_color(frame: np.ndarray) -> bool:
     return bool(np.abs(sample[..., 0] - sample[..., 1]).max() > 2 or np.abs(sample[..., 1] - sample[..., 2]).max() > 2)
 
 
-def open_video(source, *, fps: float | None = None, field: str | None = None) -> Video:
+def open_video(source, *, fps: float | None = None, field: str | None = None, grey: bool = False) -> Video:
     """Open a video file, a folder of numbered images or a glob (see `Video`)."""
-    return Video(source, fps=fps, field=field)
+    return Video(source, fps=fps, field=field, grey=grey)
 
 
 def read_video_info(source, *, fps: float | None = None, exact: bool = True,

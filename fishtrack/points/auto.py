@@ -26,8 +26,8 @@ in every frame (Appendix D); this replaces the clicks, with the same definitions
 """
 from __future__ import annotations
 
+import math
 from collections import deque
-from statistics import median
 
 import cv2
 import numpy as np
@@ -48,6 +48,14 @@ class TrackDiagnostics(dict):
 
 def _blur(diff):
     return cv2.GaussianBlur(diff, (0, 0), 0.8)
+
+
+def _median(values) -> float:
+    """Median of a few numbers (``statistics.median``, without its overhead: it runs
+    three times a frame)."""
+    v = sorted(values)
+    n = len(v)
+    return float(v[n // 2]) if n % 2 else (v[n // 2 - 1] + v[n // 2]) / 2
 
 
 class _Tracker:
@@ -72,10 +80,9 @@ class _Tracker:
         self.areas.append(area)
         self.lengths.append(length)
         self.contrasts.append(contrast)
-        # statistics.median: these run every frame, on 25 numbers (np.median's overhead)
-        self.area0 = float(median(self.areas))
-        self.length0 = float(median(self.lengths))
-        self.contrast0 = float(median(self.contrasts))
+        self.area0 = _median(self.areas)
+        self.length0 = _median(self.lengths)
+        self.contrast0 = _median(self.contrasts)
 
     def thresholds(self, contrast=None):
         c = self.cfg
@@ -92,10 +99,10 @@ class _Tracker:
         if self.last_bbox is None or self.misses > 0 or self.length0 is None:
             return None
         x0, y0, x1, y1 = self.last_bbox
-        m = self.cfg.roi_margin_bl * self.length0 + 8 + 2.0 * float(np.hypot(*self.velocity))
-        cx, cy = self.velocity
-        return (int(max(0, np.floor(x0 - m + min(cx, 0)))), int(max(0, np.floor(y0 - m + min(cy, 0)))),
-                int(min(self.W, np.ceil(x1 + m + max(cx, 0)))), int(min(self.H, np.ceil(y1 + m + max(cy, 0)))))
+        cx, cy = float(self.velocity[0]), float(self.velocity[1])
+        m = self.cfg.roi_margin_bl * self.length0 + 8 + 2.0 * math.hypot(cx, cy)
+        return (max(0, math.floor(x0 - m + min(cx, 0))), max(0, math.floor(y0 - m + min(cy, 0))),
+                min(self.W, math.ceil(x1 + m + max(cx, 0))), min(self.H, math.ceil(y1 + m + max(cy, 0))))
 
     def _choose(self, blobs):
         if not blobs:
@@ -104,20 +111,22 @@ class _Tracker:
         if a0 is None:
             # no history: the strongest elongated component
             def score(b):
-                return np.log(b.mass + 1) + np.log(min(1.0, b.elongation / 2.0)) - (1.0 if b.touches_border else 0.0)
+                return math.log(b.mass + 1) + math.log(min(1.0, b.elongation / 2.0)) - (1.0 if b.touches_border else 0.0)
             best = max(blobs, key=score)
             if best.area < self.cfg.min_area_px:
                 return None
             return best
-        pred = self.last_centre + self.velocity if self.last_centre is not None else None
-        best, best_s = None, -np.inf
+        pred = None
+        if self.last_centre is not None:
+            pred = (float(self.last_centre[0] + self.velocity[0]), float(self.last_centre[1] + self.velocity[1]))
+        best, best_s = None, -math.inf
         for b in blobs:
             ratio = b.area / a0
             if not (0.35 < ratio < 2.8):
                 continue
-            s = -2.0 * abs(np.log(ratio)) + 0.3 * np.log(b.mass + 1)
+            s = -2.0 * abs(math.log(ratio)) + 0.3 * math.log(b.mass + 1)
             if pred is not None and self.misses < 10:
-                d = float(np.hypot(*(b.centroid - pred))) / max(l0, 1.0)
+                d = math.hypot(float(b.centroid[0]) - pred[0], float(b.centroid[1]) - pred[1]) / max(l0, 1.0)
                 if d > 1.0 + 0.5 * self.misses:
                     continue
                 s -= 3.0 * d * d
@@ -205,7 +214,7 @@ class _Tracker:
         self.misses = 0
         self._maybe_update_background(frame, blob)
         a0 = self.area0
-        q_area = float(np.exp(-abs(np.log(blob.area / a0)))) if a0 else 0.5
+        q_area = math.exp(-abs(math.log(blob.area / a0))) if a0 else 0.5
         q_contrast = float(min(1.0, blob.contrast / (10 * self.bg.noise)))
         quality = q_area * q_contrast * (0.7 if plausible_first else 1.0)
         return dict(end_a=ml.end_a, end_b=ml.end_b, axis_a=ml.axis_a, axis_b=ml.axis_b, mid=ml.mid,
