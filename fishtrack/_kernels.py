@@ -1243,6 +1243,125 @@ def fill_outline(body, memb, faint_level):
     return largest, solid, chord
 
 
+# == clip-wide identity and places along the body ==========================================
+@njit(**_JIT)
+def match_ends(end_a, end_b, evidence, idx, body_len, flip_cost, hard_margin):
+    """Step 1 of `fishtrack.points.auto.resolve_head_tail`: pair the ends of consecutive
+    found frames `idx` by distance, swapping A and B (and the sign of `evidence`) in
+    place where the crossed pairing is shorter. Returns (swapped, flip cost into each
+    frame of `idx`)."""
+    n, m = end_a.shape[0], idx.shape[0]
+    swapped = np.zeros(n, np.bool_)
+    trans = np.zeros(m)
+    for k in range(1, m):
+        t, p = idx[k], idx[k - 1]
+        same = (np.hypot(end_a[t, 0] - end_a[p, 0], end_a[t, 1] - end_a[p, 1])
+                + np.hypot(end_b[t, 0] - end_b[p, 0], end_b[t, 1] - end_b[p, 1]))
+        cross = (np.hypot(end_a[t, 0] - end_b[p, 0], end_a[t, 1] - end_b[p, 1])
+                 + np.hypot(end_b[t, 0] - end_a[p, 0], end_b[t, 1] - end_a[p, 1]))
+        if cross < same:
+            for c in range(2):
+                end_a[t, c], end_b[t, c] = end_b[t, c], end_a[t, c]
+            evidence[t] = -evidence[t]
+            swapped[t] = True
+            same, cross = cross, same
+        margin = (cross - same) / body_len
+        gap = t - p
+        if margin > hard_margin and gap <= 3:
+            trans[k] = np.inf
+        else:
+            trans[k] = flip_cost * min(max(margin / 1.0, 0.02), 1.0) / (1.0 + 0.2 * (gap - 1))
+    return swapped, trans
+
+
+@njit(**_JIT)
+def motion_log_odds(centre, end_a, end_b, idx, body_len):
+    """Step 2 of `resolve_head_tail`, from motion: the centre's velocity over two found
+    frames either side, along A - B, in 1 % of a body length per frame, clipped to
+    +-2 (0 where undefined)."""
+    n, m = end_a.shape[0], idx.shape[0]
+    out = np.zeros(n)
+    for k in range(m):
+        t = idx[k]
+        lo_k, hi_k = max(0, k - 2), min(m - 1, k + 2)
+        if hi_k == lo_k:
+            continue
+        t0, t1 = idx[lo_k], idx[hi_k]
+        vx = (centre[t1, 0] - centre[t0, 0]) / (t1 - t0)
+        vy = (centre[t1, 1] - centre[t0, 1]) / (t1 - t0)
+        ux, uy = end_a[t, 0] - end_b[t, 0], end_a[t, 1] - end_b[t, 1]
+        un = np.hypot(ux, uy)
+        if un <= 0:
+            continue
+        along = vx * (ux / un) + vy * (uy / un)
+        out[t] = min(max(along / (0.01 * body_len), -2.0), 2.0)
+    return out
+
+
+@njit(**_JIT)
+def viterbi_two_state(cost0, cost1, trans):
+    """Step 3 of `resolve_head_tail`: the cheapest state sequence (0: A is the head,
+    1: B is) for per-frame costs `cost0`, `cost1` and a cost `trans[k]` of changing
+    state into frame k; ties keep the state."""
+    m = cost0.shape[0]
+    back = np.zeros((m, 2), np.int8)
+    acc0, acc1 = cost0[0], cost1[0]
+    for k in range(1, m):
+        stay0, flip0 = acc0, acc1 + trans[k]
+        stay1, flip1 = acc1, acc0 + trans[k]
+        back[k, 0] = 0 if stay0 <= flip0 else 1
+        back[k, 1] = 1 if stay1 <= flip1 else 0
+        acc0, acc1 = min(stay0, flip0) + cost0[k], min(stay1, flip1) + cost1[k]
+    state = np.zeros(m, np.int8)
+    state[m - 1] = 0 if acc0 <= acc1 else 1
+    for k in range(m - 1, 0, -1):
+        state[k - 1] = back[k, state[k]]
+    return state
+
+
+@njit(**_JIT)
+def arc_lengths(lines):
+    """Cumulative arc length (k, M) along each of k polylines (k, M, 2), 0 at the first point."""
+    k, m = lines.shape[0], lines.shape[1]
+    s = np.zeros((k, m))
+    for r in range(k):
+        for j in range(m - 1):
+            s[r, j + 1] = s[r, j] + np.hypot(lines[r, j + 1, 0] - lines[r, j, 0], lines[r, j + 1, 1] - lines[r, j, 1])
+    return s
+
+
+@njit(**_JIT)
+def nearest_arc(lines, s, points):
+    """Arc length along each polyline (k, M, 2), with cumulative lengths `s` (k, M), of
+    its point nearest to ``points[r]`` (the first segment's on a tie)."""
+    k, m = lines.shape[0], lines.shape[1]
+    out = np.empty(k)
+    for r in range(k):
+        best, best_arc = np.inf, 0.0
+        for j in range(m - 1):
+            sx, sy = lines[r, j + 1, 0] - lines[r, j, 0], lines[r, j + 1, 1] - lines[r, j, 1]
+            seg_len = np.hypot(sx, sy)
+            rx, ry = points[r, 0] - lines[r, j, 0], points[r, 1] - lines[r, j, 1]
+            t = min(max((rx * sx + ry * sy) / max(seg_len ** 2, 1e-12), 0.0), 1.0)
+            d = np.hypot(points[r, 0] - (lines[r, j, 0] + t * sx), points[r, 1] - (lines[r, j, 1] + t * sy))
+            if d < best:
+                best, best_arc = d, s[r, j] + t * seg_len
+        out[r] = best_arc
+    return out
+
+
+@njit(**_JIT)
+def point_at_arc(lines, s, arc):
+    """The point at arc length ``arc[r]`` along each polyline (k, M, 2) (``np.interp`` of
+    its x and y over `s`, clamped at the ends)."""
+    k = lines.shape[0]
+    out = np.empty((k, 2))
+    for r in range(k):
+        out[r, 0] = np.interp(arc[r], s[r], lines[r, :, 0])
+        out[r, 1] = np.interp(arc[r], s[r], lines[r, :, 1])
+    return out
+
+
 def warm_up() -> None:
     """Compile (or load from the on-disk cache) every kernel with the argument types the
     tracker uses, by tracking two tiny synthetic clips (grey and colour) in memory.

@@ -127,6 +127,53 @@ def test_masked_order_statistic_is_the_sorted_value_of_the_masked_pixels(h, w, s
         assert got == picked[int(q * (len(picked) - 1))]
 
 
+@settings(max_examples=40, deadline=None)
+@given(st.integers(1, 9), st.integers(0, 2**32 - 1))
+def test_viterbi_two_state_finds_the_cheapest_of_all_state_sequences(m, seed):
+    import itertools
+
+    rng = np.random.default_rng(seed)
+    cost0, cost1 = rng.exponential(1.0, m), rng.exponential(1.0, m)
+    trans = rng.exponential(1.0, m)
+    trans[rng.random(m) < 0.2] = np.inf  # some changes forbidden
+    costs = np.stack([cost0, cost1])
+
+    def total(seq):
+        return sum(costs[q, k] for k, q in enumerate(seq)) + sum(
+            trans[k] for k in range(1, m) if seq[k] != seq[k - 1])
+
+    best = min(total(seq) for seq in itertools.product((0, 1), repeat=m))
+    state = K.viterbi_two_state(cost0, cost1, trans)
+    assert total(state) == pytest.approx(best, rel=1e-12)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_nearest_arc_and_point_at_arc_against_a_densely_sampled_polyline(seed):
+    rng = np.random.default_rng(seed)
+    k, m = 3, 12
+    x = np.cumsum(rng.uniform(0.5, 3.0, (k, m)), axis=1)  # increasing x: no self-approach
+    y = np.cumsum(rng.normal(0, 1.0, (k, m)), axis=1)
+    lines = np.ascontiguousarray(np.stack([x, y], -1))
+    s = K.arc_lengths(lines)
+    seg = np.hypot(np.diff(x, axis=1), np.diff(y, axis=1))
+    np.testing.assert_allclose(s[:, -1], seg.sum(1))
+    arc = rng.uniform(0, s[:, -1])
+    on = K.point_at_arc(lines, s, arc)
+    np.testing.assert_allclose(K.nearest_arc(lines, s, on), arc, atol=1e-9)
+    # off the line: the arc of the nearest of 2,000 samples per segment
+    pts = on + rng.normal(0, 2.0, (k, 2))
+    got = K.nearest_arc(lines, s, pts)
+    f = np.linspace(0, 1, 2001)
+    for r in range(k):
+        dense = lines[r, :-1, None, :] + f[None, :, None] * np.diff(lines[r], axis=0)[:, None, :]
+        d = np.hypot(*(dense - pts[r]).transpose(2, 0, 1))
+        j = np.unravel_index(np.argmin(d), d.shape)
+        near = K.point_at_arc(lines[r:r + 1], s[r:r + 1], np.array([got[r]]))[0]
+        # the point found is as near as the nearest sample, and no sample is nearer
+        assert d[j] - 1e-3 <= np.hypot(*(near - pts[r])) <= d[j] + 1e-9
+
+
 def test_label_stats_of_rectangles_are_the_closed_form_moments():
     lab = np.zeros((30, 40), np.int32)
     lab[5:9, 10:30] = 1  # 4 rows x 20 columns

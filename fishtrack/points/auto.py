@@ -288,66 +288,25 @@ def resolve_head_tail(end_a, end_b, centre, evidence, length, *, flip_cost=40.0,
     A = end_a.copy()
     B = end_b.copy()
     ev = np.asarray(evidence, float).copy()
-    swapped = np.zeros(n, bool)
-    trans = np.zeros(idx.size)  # flip cost into each valid frame
     L = np.nanmedian(np.asarray(length, float)[idx])
     L = L if np.isfinite(L) and L > 0 else 1.0
-    # 1. end matching between consecutive found frames
-    for k in range(1, idx.size):
-        t, p = idx[k], idx[k - 1]
-        same = np.hypot(*(A[t] - A[p])) + np.hypot(*(B[t] - B[p]))
-        cross = np.hypot(*(A[t] - B[p])) + np.hypot(*(B[t] - A[p]))
-        if cross < same:
-            A[t], B[t] = B[t].copy(), A[t].copy()
-            ev[t] = -ev[t]
-            swapped[t] = True
-            same, cross = cross, same
-        margin = (cross - same) / L  # ~2 when the fish barely moved, 0 when ambiguous
-        gap = t - p
-        if margin > hard_margin and gap <= 3:
-            # the ends moved much less than the body is long: a swap here is physically
-            # impossible, whatever the per-frame evidence says. A finite cost would let a
-            # stretch of consistently misleading frames (per-frame evidence is strongly
-            # correlated in time, not independent) buy a flip in the middle of the clip.
-            trans[k] = np.inf
-        else:
-            trans[k] = flip_cost * float(np.clip(margin / 1.0, 0.02, 1.0)) / (1.0 + 0.2 * (gap - 1))
-    # 2. per-frame log-odds that A is the head
+    # 1. end matching between consecutive found frames (A and B swapped in place). Where
+    # the crossed pairing is longer than the direct one by more than `hard_margin` body
+    # lengths (about 2 when the fish barely moved, 0 when ambiguous) and the frames are
+    # at most 3 apart, the flip cost is infinite: a swap there is physically impossible,
+    # whatever the per-frame evidence says. A finite cost would let a stretch of
+    # consistently misleading frames (per-frame evidence is strongly correlated in time,
+    # not independent) buy a flip in the middle of the clip.
+    swapped, trans = K.match_ends(A, B, ev, idx, float(L), float(flip_cost), float(hard_margin))
+    # 2. per-frame log-odds that A is the head: shape, and motion (fish swim head-first)
     lo_shape = np.clip(ev / 0.15, -3.0, 3.0)
-    c = np.asarray(centre, float)
-    lo_motion = np.zeros(n)
-    for k in range(idx.size):
-        t = idx[k]
-        lo_k, hi_k = max(0, k - 2), min(idx.size - 1, k + 2)
-        if hi_k == lo_k:
-            continue
-        t0, t1 = idx[lo_k], idx[hi_k]
-        v = (c[t1] - c[t0]) / (t1 - t0)
-        u = A[t] - B[t]
-        un = np.hypot(*u)
-        if un <= 0:
-            continue
-        along = float(np.dot(v, u / un))
-        lo_motion[t] = np.clip(along / (0.01 * L), -2.0, 2.0)
+    lo_motion = K.motion_log_odds(np.ascontiguousarray(centre, dtype=float), A, B, idx, float(L))
     lo = lo_shape + motion_weight * lo_motion
     lo = lo[idx]
     # 3. Viterbi, states 0: A is head, 1: B is head
     cost0 = np.logaddexp(0, -lo)  # -log sigmoid(lo)
     cost1 = np.logaddexp(0, lo)
-    m = idx.size
-    back = np.zeros((m, 2), np.int8)
-    acc = np.array([cost0[0], cost1[0]])
-    for k in range(1, m):
-        stay0, flip0 = acc[0], acc[1] + trans[k]
-        stay1, flip1 = acc[1], acc[0] + trans[k]
-        back[k, 0] = 0 if stay0 <= flip0 else 1
-        back[k, 1] = 1 if stay1 <= flip1 else 0
-        acc = np.array([min(stay0, flip0) + cost0[k], min(stay1, flip1) + cost1[k]])
-    state = np.zeros(m, np.int8)
-    state[-1] = int(np.argmin(acc))
-    for k in range(m - 1, 0, -1):
-        state[k - 1] = back[k, state[k]]
-    a_head = state == 0
+    a_head = K.viterbi_two_state(cost0, cost1, trans) == 0
     # back to the caller's A/B labels
     head_is_a[idx] = np.where(swapped[idx], ~a_head, a_head)
     return head_is_a
@@ -483,24 +442,16 @@ class _SnoutFirst:
     def __init__(self, obs_list, idx, head_is_a):
         lines = np.stack([obs_list[i]["midline"] for i in idx]).astype(float)  # (k, M, 2), end A first
         lines[~head_is_a[idx]] = lines[~head_is_a[idx], ::-1]
-        self.lines = lines
-        self.seg = np.diff(lines, axis=1)  # (k, M-1, 2)
-        self.seg_len = np.hypot(self.seg[..., 0], self.seg[..., 1])
-        self.s = np.concatenate([np.zeros((len(idx), 1)), np.cumsum(self.seg_len, axis=1)], axis=1)
+        self.lines = np.ascontiguousarray(lines)
+        self.s = K.arc_lengths(self.lines)  # (k, M)
 
     def arc_position(self, points):
         """Arc length of the nearest point of each midline to `points` (k, 2)."""
-        rel = points[:, None, :] - self.lines[:, :-1, :]
-        t = np.clip((rel * self.seg).sum(-1) / np.maximum(self.seg_len ** 2, 1e-12), 0.0, 1.0)
-        near = self.lines[:, :-1, :] + t[..., None] * self.seg
-        j = np.argmin(np.hypot(*(points[:, None, :] - near).transpose(2, 0, 1)), axis=1)
-        rows = np.arange(len(points))
-        return self.s[rows, j] + t[rows, j] * self.seg_len[rows, j]
+        return K.nearest_arc(self.lines, self.s, np.ascontiguousarray(points, dtype=float))
 
     def point_at(self, arc):
         """The point at arc length `arc` (k,) of each midline."""
-        return np.array([[np.interp(a, s, line[:, 0]), np.interp(a, s, line[:, 1])]
-                         for a, s, line in zip(arc, self.s, self.lines)])
+        return K.point_at_arc(self.lines, self.s, np.ascontiguousarray(arc, dtype=float))
 
 
 def _blocks(obs_list, idx, head_is_a, size: int = 4096):
@@ -519,8 +470,12 @@ def _running_median(values, idx, n, window):
 
 def _measured(obs_list, *arrays):
     """Indices of the frames with an observation and finite values in every array."""
-    return np.flatnonzero([o is not None and all(np.isfinite(a[i]).all() for a in arrays)
-                           for i, o in enumerate(obs_list)])
+    ok = np.array([o is not None for o in obs_list], bool)
+    if not ok.size:
+        return np.flatnonzero(ok)
+    for a in arrays:
+        ok &= np.isfinite(np.asarray(a, float).reshape(len(obs_list), -1)).all(axis=1)
+    return np.flatnonzero(ok)
 
 
 def _steady_mid(obs_list, mid, head, head_is_a, window: int) -> np.ndarray:
