@@ -881,46 +881,36 @@ def midline(cnt, memb, cm, rm, use_ridge_memb, n_points, n_iter, tip_floor, ridg
 
 # == foreground ============================================================================
 @njit(**_JIT)
-def difference(frame, bg, weight, window, bg_origin, is_color, polarity, luma_weight):
+def difference(frame, bg, weight, is_color, polarity, luma_weight):
     """Foreground strength of a window (see `fishtrack.segment.difference_image`).
 
-    frame : (H, W, c) uint8; bg : (Hb, Wb, cb) float32; weight : (H, W) float32, or
-    (0, 0) for none. The window ``(x0, y0, x1, y1)`` (exclusive upper bounds) of `frame`
-    and `weight`, against `bg` from ``bg_origin = (bx, by)`` on. The arrays are passed
-    whole, not as slices: a C-contiguous array's rows vectorize, a sliced window's
-    (numba's 'A' layout) do not (4 us against 17 us for a 20,000-pixel window).
+    frame : (h, w, c) uint8 window; bg : (h, w, cb) float32; weight : (h, w) float32.
     Grey: the signed difference along the fish's polarity (green channel of an RGB
     frame), clipped at 0. Colour: the brightness-discounted colour distance of
     `fishtrack.segment.difference_image`. Both times `weight`.
     """
-    x0, y0, x1, y1 = window
-    bx, by = bg_origin
-    h, w = y1 - y0, x1 - x0
+    h, w = frame.shape[0], frame.shape[1]
     out = np.empty((h, w), np.float32)
-    has_weight = weight.shape[0] > 0
     g_ch = 1 if frame.shape[2] == 3 else 0
     ch1, ch2 = min(1, frame.shape[2] - 1), min(2, frame.shape[2] - 1)  # a grey frame is R = G = B
     pol = np.float32(polarity if polarity != 0 else -1.0)
     lw2 = luma_weight * luma_weight
-    one = np.float32(1.0)
     if not is_color:
         # the common case in its own loop, in float32: no branch per pixel
         for y in range(h):
             for x in range(w):
-                d = (np.float32(frame[y0 + y, x0 + x, g_ch]) - bg[by + y, bx + x, 0]) * pol
-                wt = weight[y0 + y, x0 + x] if has_weight else one
-                out[y, x] = (d if d > 0 else np.float32(0.0)) * wt
+                d = (np.float32(frame[y, x, g_ch]) - bg[y, x, 0]) * pol
+                out[y, x] = (d if d > 0 else np.float32(0.0)) * weight[y, x]
         return out
     for y in range(h):
         for x in range(w):
-            fy, fx, gy, gx = y0 + y, x0 + x, by + y, bx + x
-            f0, f1, f2 = float(frame[fy, fx, 0]), float(frame[fy, fx, ch1]), float(frame[fy, fx, ch2])
-            b0, b1, b2 = float(bg[gy, gx, 0]), float(bg[gy, gx, 1]), float(bg[gy, gx, 2])
+            f0, f1, f2 = float(frame[y, x, 0]), float(frame[y, x, ch1]), float(frame[y, x, ch2])
+            b0, b1, b2 = float(bg[y, x, 0]), float(bg[y, x, 1]), float(bg[y, x, 2])
             bb = b0 * b0 + b1 * b1 + b2 * b2 + 1.0
             alpha = (f0 * b0 + f1 * b1 + f2 * b2) / bb
             c0, c1, c2 = f0 - alpha * b0, f1 - alpha * b1, f2 - alpha * b2
             d = np.sqrt((c0 * c0 + c1 * c1 + c2 * c2 + lw2 * (alpha - 1.0) ** 2 * bb) / 3.0)
-            out[y, x] = d * (weight[fy, fx] if has_weight else 1.0)
+            out[y, x] = d * weight[y, x]
     return out
 
 

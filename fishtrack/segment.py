@@ -482,25 +482,26 @@ def difference_image(frame: np.ndarray, background: Background, roi=None, shift=
         Both scaled down where the background itself fluctuates (ripples, caustics).
     """
     h, w = background.image.shape[:2]
-    x0, y0, x1, y1 = (int(v) for v in roi) if roi is not None else (0, 0, w, h)
+    x0, y0, x1, y1 = roi if roi is not None else (0, 0, w, h)
     if shift is not None and np.abs(shift).max() > 0.05:
         # the background moved with the camera: cut it from where this window came from
         m = np.float32([[1, 0, -x0 + shift[0]], [0, 1, -y0 + shift[1]]])
         bg = cv2.warpAffine(background.image, m, (x1 - x0, y1 - y0), flags=cv2.INTER_LINEAR,
                             borderMode=cv2.BORDER_REPLICATE).reshape((y1 - y0, x1 - x0, -1))
-        bg_origin = (0, 0)
     else:
-        bg, bg_origin = background.image, (x0, y0)
-    f = frame[..., None] if frame.ndim == 2 else frame
+        bg = background.image[y0:y1, x0:x1]
+    f = frame[y0:y1, x0:x1]
+    if f.ndim == 2:
+        f = f[..., None]
     if f.dtype != np.uint8:
         f = np.clip(f, 0, 255).astype(np.uint8)
-    weight = background.weight if background.weight is not None else np.ones((0, 0), np.float32)
+    weight = background.weight[y0:y1, x0:x1] if background.weight is not None else np.ones(f.shape[:2], np.float32)
     # colour: the frame written as alpha * bg + chroma; moving light (caustics, flicker)
     # mostly changes alpha, a differently coloured animal changes chroma. The distance is
     # sqrt(|chroma|^2 + (luma_weight * |alpha - 1| * |bg|)^2) / sqrt(3).
-    return K.difference(np.ascontiguousarray(f), np.ascontiguousarray(bg), np.ascontiguousarray(weight),
-                        (x0, y0, x1, y1), bg_origin, bool(background.is_color), int(background.polarity or -1),
+    diff = K.difference(f, bg, weight, bool(background.is_color), int(background.polarity or -1),
                         float(background.luma_weight))
+    return diff
 
 
 # == blobs ===============================================================================

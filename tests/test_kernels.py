@@ -304,24 +304,16 @@ def test_difference_is_the_signed_grey_difference_times_the_weight():
     frame[..., 1] = [[10, 200, 90], [100, 100, 0]]
     bg = np.full((2, 3, 1), 100.0, np.float32)
     weight = np.array([[1, 1, 0.5], [1, 1, 1]], np.float32)
-    whole = (0, 0, 3, 2)
-    dark = K.difference(frame, bg, weight, whole, (0, 0), False, -1, 1.0)  # dark-on-light: bg - frame
+    dark = K.difference(frame, bg, weight, False, -1, 1.0)  # dark-on-light: bg - frame
     assert np.allclose(dark, [[90, 0, 5], [0, 0, 100]])
-    light = K.difference(frame, bg, weight, whole, (0, 0), False, 1, 1.0)
+    light = K.difference(frame, bg, weight, False, 1, 1.0)
     assert np.allclose(light, [[0, 100, 0], [0, 0, 0]])
-    # a window of the frame and the weight, against the background from another origin
-    bg2 = np.zeros((4, 4, 1), np.float32)
-    bg2[2:4, 1:3, 0] = 100.0
-    part = K.difference(frame, bg2, weight, (1, 0, 3, 2), (1, 2), False, -1, 1.0)
-    assert np.allclose(part, [[0, 5], [0, 100]])
-    no_weight = K.difference(frame, bg, np.ones((0, 0), np.float32), whole, (0, 0), False, -1, 1.0)
-    assert np.allclose(no_weight, [[90, 0, 10], [0, 0, 100]])
 
 
 def test_colour_difference_ignores_brightness_changes_when_luma_weight_is_zero():
     bg = np.full((1, 2, 3), [40.0, 80.0, 160.0], np.float32)
     frame = np.array([[[20, 40, 80], [160, 80, 40]]], np.uint8)  # half as bright; another colour
-    d = K.difference(frame, bg, np.ones((1, 2), np.float32), (0, 0, 2, 1), (0, 0), True, 0, 0.0)
+    d = K.difference(frame, bg, np.ones((1, 2), np.float32), True, 0, 0.0)
     assert d[0, 0] == pytest.approx(0.0, abs=0.01)
     assert d[0, 1] > 30
 
