@@ -730,11 +730,12 @@ def _two_sided_vertex(ss, ws, a_, b_):
 
 
 @njit(**_JIT)
-def midline(cnt, memb, cm, rm, use_ridge_memb, n_points, n_iter, tip_floor, ridge_floor, solid):
+def midline(cnt, memb, cm, rm, use_ridge_memb, n_points, n_iter, tip_floor, ridge_floor, solid, ox, oy):
     """The whole midline measurement of `fishtrack.segment.measure_midline` on a raw
     outline `cnt` (N, 2); see there. Returns (ok, points, widths, end_a, end_b, axis_a,
     axis_b, mid, width_px, s_mid, length_px, shape_evidence, strict_ends), the last the
-    (2, 2) trailing-edge tips of A and B at the stricter floor."""
+    (2, 2) trailing-edge tips of A and B at the stricter floor. Returned points are
+    offset by (ox, oy): the window's position in the frame."""
     cnt = smooth_closed(cnt, max(1.0, cnt.shape[0] / 150.0))
     i, j = find_ends(cnt)
     n = cnt.shape[0]
@@ -875,8 +876,15 @@ def midline(cnt, memb, cm, rm, use_ridge_memb, n_points, n_iter, tip_floor, ridg
     front = widths[1:q5 + 1].mean()
     back = widths[n_points - q5 - 1:n_points - 1].mean()
     evidence = (front - back) / wmax + 0.5 * (0.5 - s_mid)
-    return (True, pts, widths, np.array([ea_x, ea_y]), np.array([eb_x, eb_y]), np.array([aa_x, aa_y]),
-            np.array([ab_x, ab_y]), mid, width_px, s_mid, length, evidence, strict)
+    for q in range(n_points):
+        pts[q, 0] += ox
+        pts[q, 1] += oy
+    for q in range(2):
+        strict[q, 0] += ox
+        strict[q, 1] += oy
+    return (True, pts, widths, np.array([ea_x + ox, ea_y + oy]), np.array([eb_x + ox, eb_y + oy]),
+            np.array([aa_x + ox, aa_y + oy]), np.array([ab_x + ox, ab_y + oy]), np.array([mid[0] + ox, mid[1] + oy]),
+            width_px, s_mid, length, evidence, strict)
 
 
 # == foreground ============================================================================

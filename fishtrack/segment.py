@@ -32,6 +32,7 @@ semi-transparent caudal fin is kept. ``mid`` is the midline point of the widest 
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -548,16 +549,17 @@ def find_blobs(diff: np.ndarray, *, high: float, low: float, min_area: int = 12,
     # and the principal second moments (one pass over the window)
     area, bx0, by0, bx1, by1, cx, cy, mass, seeded, ev_major, ev_minor = K.label_stats(
         lab, n, np.ascontiguousarray(diff, np.float32), float(high))
-    idx = [i for i in range(1, n) if seeded[i] and area[i] >= min_area]
-    idx.sort(key=lambda i: -area[i])
+    # the seeded components large enough, largest first (a stable sort, as list.sort)
+    idx = np.flatnonzero(seeded[1:] & (area[1:] >= min_area)) + 1
+    idx = idx[np.argsort(-area[idx], kind="stable")].tolist()
     H, W = frame_shape if frame_shape is not None else diff.shape
     ox, oy = offset
     blobs = []
     for i in idx[: max_blobs * 2]:
         x, y, bw, bh = int(bx0[i]), int(by0[i]), int(bx1[i] - bx0[i]), int(by1[i] - by0[i])
         if area[i] >= 3:
-            elong = float(np.sqrt(ev_major[i] / max(ev_minor[i], 0.25)))
-            length = float(4.0 * np.sqrt(max(ev_major[i], 0.0)))
+            elong = math.sqrt(ev_major[i] / max(ev_minor[i], 0.25))
+            length = 4.0 * math.sqrt(max(ev_major[i], 0.0))
         else:
             elong, length = 1.0, 1.0
         touches = (ox + x <= 1) or (oy + y <= 1) or (ox + x + bw >= W - 1) or (oy + y + bh >= H - 1)
@@ -664,11 +666,11 @@ def measure_midline(blob_mask: np.ndarray, memb: np.ndarray, *, offset=(0, 0), n
     rm = memb if ridge_memb is None else np.ascontiguousarray(ridge_memb, dtype=np.float32)
     (ok, pts, widths, end_a, end_b, axis_a, axis_b, mid, width_px, s_mid, length,
      evidence, strict) = K.midline(cnt, memb, cm, rm, ridge_memb is not None, int(n_points), int(n_iter),
-                           float(tip_floor), float(ridge_floor), np.ascontiguousarray(blob_mask, dtype=np.uint8))
+                           float(tip_floor), float(ridge_floor), np.ascontiguousarray(blob_mask, dtype=np.uint8),
+                           float(offset[0]), float(offset[1]))
     if not ok:
         return None
-    off = np.asarray(offset, float)
-    return Midline(points=pts + off, widths=widths, end_a=end_a + off, end_b=end_b + off, mid=mid + off,
+    return Midline(points=pts, widths=widths, end_a=end_a, end_b=end_b, mid=mid,
                    width_px=float(width_px), s_mid=float(s_mid), length_px=float(length),
-                   shape_evidence=float(evidence), axis_a=axis_a + off, axis_b=axis_b + off,
-                   strict_a=strict[0] + off, strict_b=strict[1] + off)
+                   shape_evidence=float(evidence), axis_a=axis_a, axis_b=axis_b,
+                   strict_a=strict[0], strict_b=strict[1])
