@@ -7,7 +7,9 @@ OpenCV's own threads use a second one), prints
 fps of decoding alone and of `pipeline.track_points` (decoding included), measured in
 the same child process, their whole-run ratio, the steady per-frame ratio (without the
 run's fixed costs: loading the compiled kernels, building the background) and that
-process's peak resident memory. Then `track_points` with ``--workers`` counts (default 1
+process's peak resident memory. Decoding alone is `Video.iter_frames` as any reader
+gets the frames (RGB); the tracker decodes grey footage grey (an MJPG's JPEG luma), so
+the grey decode's fps and the ratio against it are given too. Then `track_points` with ``--workers`` counts (default 1
 and 2) on the same file, in one child process: frames per second, speed-up over the
 first count, and how far the points are from the first count's (the chunks restart the
 selective background refresh at a seam).
@@ -56,6 +58,10 @@ def _child(path: str, mode: str, cores: int):
     with open_video(path) as v:
         n = sum(1 for _ in v.iter_frames())
     t_dec = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    with open_video(path, grey=True) as v:
+        n_grey = sum(1 for _ in v.iter_frames())
+    t_dec_grey = time.perf_counter() - t0
     config = TrackConfig(background=mode)
     t0 = time.perf_counter()
     pts = pipeline.track_points(path, selection=SelectionConfig(), config=config)
@@ -72,6 +78,8 @@ def _child(path: str, mode: str, cores: int):
     print(json.dumps({"mode": mode, "cores": len(os.sched_getaffinity(0)), "n_frames": n,
                       "decode_fps": round(n / t_dec, 1), "track_fps": round(len(pts) / t_trk, 1),
                       "ratio": round((len(pts) / t_trk) / (n / t_dec), 3),
+                      "decode_grey_fps": round(n_grey / t_dec_grey, 1),
+                      "ratio_vs_grey_decode": round((len(pts) / t_trk) / (n_grey / t_dec_grey), 3),
                       "steady_track_ms_per_frame": round(1e3 * per_frame_s, 3),
                       "steady_decode_ms_per_frame": round(1e3 * t_dec / n, 3),
                       "steady_ratio": round((t_dec / n) / per_frame_s, 3),

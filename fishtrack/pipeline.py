@@ -296,22 +296,28 @@ def track_points(video_path, *, selection: SelectionConfig = SelectionConfig(), 
                 k = max(1, int(config.background_samples))
                 pick = np.unique(grid[np.linspace(0, len(grid) - 1, min(k, len(grid))).round().astype(int)])
                 pick = pick.tolist()
-        # grey footage stored as RGB is decoded grey (an MJPG's JPEG luma alone, 2.5x
-        # faster); judged on a few colour frames, as the background model would judge it
+        # grey footage stored as RGB is decoded grey, as the background model would judge
+        # it (`looks_colour`): an MJPG from its JPEG luma alone, 2.5x faster, judged on 5
+        # colour samples (a seek through the colour decoder costs several decodes; the grey
+        # samples are then read at no decode cost); any other video on all its samples
+        jpeg = v.kind == "video" and v.info(exact=False).codec.upper() == "MJPG"
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             try:
-                probe = (v.sample_frames(pick[::max(1, len(pick) // 5)]) if pick
+                probe = (v.sample_frames(pick[::max(1, len(pick) // 5)] if jpeg else pick) if pick
                          else [v.read_frame(int(selection.start or 0))])
             except VideoError:  # a start past the end: reading the frames says so
                 probe = []
-        if probe and probe[0].ndim == 3 and probe[0].dtype == np.uint8 and not looks_colour(np.stack(probe)):
-            kwargs["grey"] = True
-        if diagnostics is not None:
-            diagnostics["decoded"] = ("grey, JPEG luma" if kwargs.get("grey") and v.info(exact=False).codec.upper()
-                                      == "MJPG" else "grey" if kwargs.get("grey") else "as stored")
+        grey = (bool(probe) and probe[0].ndim == 3 and probe[0].dtype == np.uint8
+                and not looks_colour(np.stack(probe)))
+        if pick and not jpeg and probe:
+            background_frames = np.stack([np.ascontiguousarray(f[..., 1]) for f in probe] if grey else probe)
+    if grey:
+        kwargs["grey"] = True
+    if diagnostics is not None:
+        diagnostics["decoded"] = "grey, JPEG luma" if grey and jpeg else "grey" if grey else "as stored"
     with open_video(video_path, fps=selection.fps, **kwargs) as v:
-        if pick:
+        if pick and jpeg:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 background_frames = v.sample_frames(pick)
