@@ -95,6 +95,9 @@ def _child_workers(path: str, workers: list[int]):
     from fishtrack import pipeline
     from fishtrack.config import SelectionConfig
 
+    # the process's one-off costs (imports, loading the compiled kernels) before timing,
+    # or the first count would carry them alone
+    pipeline.track_points(path, selection=SelectionConfig(end=20))
     base = None
     for w in workers:
         t0 = time.perf_counter()
