@@ -299,7 +299,8 @@ def track_points(video_path, *, selection: SelectionConfig = SelectionConfig(), 
         # grey footage stored as RGB is decoded grey, as the background model would judge
         # it (`looks_colour`): an MJPG from its JPEG luma alone, 2.5x faster, judged on 5
         # colour samples (a seek through the colour decoder costs several decodes; the grey
-        # samples are then read at no decode cost); any other video on all its samples
+        # samples are then read in order, the skipped packets undecoded); any other video on
+        # all its samples
         jpeg = v.kind == "video" and v.info(exact=False).codec.upper() == "MJPG"
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")

@@ -427,8 +427,8 @@ def test_grey_mjpg_is_decoded_from_the_jpeg_luma_with_the_same_pixels(tmp_path):
             # on grey content the JPEG's luma is the decoded green channel, up to the
             # two decoders' rounding
             assert np.abs(g.astype(int) - c[..., 1]).max() <= 2
-        samples = grey.sample_frames([3, 11, 19])
-    assert [read_code(f[:32]) for f in samples] == [3, 11, 19] and all(f.shape == (96, 160) for f in samples)
+        samples = grey.sample_frames(range(20))  # every index: a seek on packets once landed on 2 for 1
+    assert [read_code(f[:32]) for f in samples] == list(range(20)) and all(f.shape == (96, 160) for f in samples)
 
 
 def test_grey_mode_of_a_colour_codec_or_image_sequence_is_its_green_channel(videos, tmp_path):

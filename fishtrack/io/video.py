@@ -18,9 +18,9 @@ Grey footage
 content is grey (R = G = B up to compression noise), as most lab cameras record. An
 MJPG video's frames are then decoded from each JPEG's luma alone (the demuxer's packets,
 decoded by libjpeg without the chroma planes and the colour conversion: about 2.5x
-faster than a colour decode, and a seek costs no decode); a packet libjpeg cannot parse
-ends the stream there, as a frame the decoder rejects does. Other sources give the
-green channel of their colour decode. Frame indices are the same in both modes.
+faster than a colour decode, and a skipped frame costs no decode); a packet libjpeg
+cannot parse ends the stream there, as a frame the decoder rejects does. Other sources
+give the green channel of their colour decode. Frame indices are the same in both modes.
 
 Coordinates: x to the right, y down, (0, 0) at the centre of the top-left pixel.
 
@@ -608,17 +608,18 @@ class Video:
 
         An intra-only video (MJPG, raw, PNG, FFV1, ...: every frame decodes on its own)
         is read with one seek per frame, from a capture of its own; any other video, a
-        cut-short file and an image sequence are read in order (`iter_frames`, exact).
+        cut-short file, an image sequence and a grey MJPG (whose skipped packets are not
+        decoded) are read in order (`iter_frames`, exact).
         Frames that do not decode, or whose size differs from frame 0, are left out; when
         seeking gives fewer than half the frames asked for, the in-order read decides.
         """
         indices = sorted({int(i) for i in indices})
+        # grey MJPG reads its packets in order instead: skipping a packet costs no decode
+        # there, and OpenCV's seek on packets lands on frame 2 when asked for frame 1
         seekable = (self._images is None and not self._cut_short and len(indices) > 1
-                    and self._codec.upper() in _INTRA_ONLY_CODECS)
+                    and self._codec.upper() in _INTRA_ONLY_CODECS and not self._jpeg_luma)
         if seekable:
             cap = cv2.VideoCapture(self.source, cv2.CAP_FFMPEG)
-            if self._jpeg_luma:
-                cap.set(cv2.CAP_PROP_FORMAT, -1)  # a seek then costs no decode
             out = []
             try:
                 for index in indices:
