@@ -315,9 +315,9 @@ def track_points(video_path, *, selection: SelectionConfig = SelectionConfig(), 
             background_frames = np.stack([np.ascontiguousarray(f[..., 1]) for f in probe] if grey else probe)
     if grey:
         kwargs["grey"] = True
-    if diagnostics is not None:
-        diagnostics["decoded"] = "grey, JPEG luma" if grey and jpeg else "grey" if grey else "as stored"
     with open_video(video_path, fps=selection.fps, **kwargs) as v:
+        if diagnostics is not None:
+            diagnostics["decoded"] = "grey, JPEG luma" if v.jpeg_luma else "grey" if grey else "as stored"
         if pick and jpeg:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")

@@ -420,7 +420,7 @@ def _grey_scene(k, h=96, w=160):
 def test_grey_mjpg_is_decoded_from_the_jpeg_luma_with_the_same_pixels(tmp_path):
     path = write_video(tmp_path / "grey.avi", (_grey_scene(k) for k in range(20)), fps=25, codec="mjpg")
     with open_video(path) as colour, open_video(path, grey=True) as grey:
-        assert grey._jpeg_luma  # the fast path, not FFmpeg's colour decode
+        assert grey.jpeg_luma and not colour.jpeg_luma  # the fast path, not FFmpeg's colour decode
         assert grey.frame_shape == (96, 160) and not grey.info().is_color
         for (i, c), (j, g) in zip(colour.iter_frames(), grey.iter_frames()):
             assert i == j and g.shape == (96, 160) and g.dtype == np.uint8 and read_code(g[:32]) == i
@@ -437,7 +437,7 @@ def test_grey_mode_of_a_colour_codec_or_image_sequence_is_its_green_channel(vide
     with open_video(tmp_path, fps=10) as colour, open_video(tmp_path, fps=10, grey=True) as grey:
         np.testing.assert_array_equal(grey.read_frame(2), colour.read_frame(2)[..., 1])
     with open_video(videos["ffv1"], grey=True) as v:
-        assert not v._jpeg_luma
+        assert not v.jpeg_luma
         np.testing.assert_array_equal(v.read_frame(5), barcode(5)[..., 1])
 
 

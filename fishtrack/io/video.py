@@ -345,6 +345,12 @@ class Video:
             self._open_capture()
             first = self._decode_next()
         return first
+
+    @property
+    def jpeg_luma(self) -> bool:
+        """Whether frames are decoded from the JPEG luma alone (grey MJPG; "Grey footage")."""
+        return self._jpeg_luma
+
     def _check_avi_header(self):
         """Refuse an AVI whose RIFF header is damaged; warn when its two frame rates disagree.
 

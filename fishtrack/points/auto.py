@@ -111,7 +111,8 @@ class _Tracker:
         if a0 is None:
             # no history: the strongest elongated component
             def score(b):
-                return math.log(b.mass + 1) + math.log(min(1.0, b.elongation / 2.0)) - (1.0 if b.touches_border else 0.0)
+                elongated = max(min(1.0, b.elongation / 2.0), 1e-12)  # math.log(0) would raise
+                return math.log(b.mass + 1) + math.log(elongated) - (1.0 if b.touches_border else 0.0)
             best = max(blobs, key=score)
             if best.area < self.cfg.min_area_px:
                 return None
