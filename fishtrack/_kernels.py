@@ -1330,11 +1330,9 @@ def viterbi_two_state(cost0, cost1, trans):
 @njit(**_JIT)
 def arc_lengths(lines):
     """Cumulative arc length (k, M) along each of k polylines (k, M, 2), 0 at the first point."""
-    k, m = lines.shape[0], lines.shape[1]
-    s = np.zeros((k, m))
-    for r in range(k):
-        for j in range(m - 1):
-            s[r, j + 1] = s[r, j] + np.hypot(lines[r, j + 1, 0] - lines[r, j, 0], lines[r, j + 1, 1] - lines[r, j, 1])
+    s = np.zeros((lines.shape[0], lines.shape[1]))
+    for r in range(lines.shape[0]):
+        s[r] = arc_length(lines[r])
     return s
 
 

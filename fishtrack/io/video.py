@@ -396,8 +396,9 @@ class Video:
         return frame
 
     def _converted(self, frame: np.ndarray) -> np.ndarray | None:
-        """What the capture gave (a BGR frame, or a JPEG packet when reading luma) as
-        this video's frames are: RGB, or grey; None for a packet libjpeg rejects."""
+        """A decoded BGR frame (from the capture or an image file), or a JPEG packet when
+        reading luma, as this video's frames are: RGB, or grey; None for a packet libjpeg
+        rejects."""
         if self._jpeg_luma:
             return cv2.imdecode(frame, cv2.IMREAD_GRAYSCALE) if frame.size else None
         if self.grey and frame.ndim == 3:
@@ -437,7 +438,7 @@ class Video:
             raise VideoError(f"could not read frame {index} of '{self.source}': '{path}' is not a readable image")
         if frame.ndim == 3 and frame.shape[2] == 4:
             frame = frame[..., :3]
-        frame = np.ascontiguousarray(frame[..., 1]) if self.grey and frame.ndim == 3 else _to_rgb(frame)
+        frame = self._converted(frame)
         if frame.dtype not in (np.uint8, np.uint16):
             raise VideoError(f"frame {index} of '{self.source}' ('{path}') has pixel type {frame.dtype}; expected 8 or 16 bit")
         return frame
