@@ -923,62 +923,101 @@ def difference(frame, bg, weight, is_color, polarity, luma_weight):
 
 
 @njit(**_JIT)
-def label_stats(lab, n, diff, high):
-    """Per-label statistics of a labelled window: (area, x0, y0, x1, y1 (exclusive),
-    centroid x, centroid y, mass = sum of `diff`, seeded = any pixel above `high`,
-    variance along the major axis, along the minor axis), each an array of n labels
-    (label 0, the background, included). Variances are unbiased, as `np.cov`'s."""
-    area = np.zeros(n)
-    x0 = np.full(n, 1 << 30)
-    y0 = np.full(n, 1 << 30)
-    x1 = np.zeros(n, np.int64)
-    y1 = np.zeros(n, np.int64)
-    sx = np.zeros(n)
-    sy = np.zeros(n)
-    sxx = np.zeros(n)
-    syy = np.zeros(n)
-    sxy = np.zeros(n)
-    mass = np.zeros(n)
-    seeded = np.zeros(n, np.bool_)
-    h, w = lab.shape
+def label_components(diff, low, high, min_area):
+    """Hysteresis components of a window: the 8-connected components of ``diff > low``
+    numbered 1, 2, ... in the raster order of their first pixel, with their
+    statistics, in one pass (``cv2.connectedComponents``, then a pass per statistic).
+
+    Returns (lab, area, x0, y0, x1, y1 (exclusive), centroid x, centroid y, mass = sum
+    of `diff`, seeded = any pixel above `high`, variance along the major axis, along the
+    minor axis, chosen): `lab` the (h, w) int32 label image (0 below `low`), each
+    statistic an array over the labels (label 0, the background, included; variances
+    unbiased, as ``np.cov``'s), `chosen` the seeded labels of at least `min_area` pixels,
+    largest first (ties in label order).
+
+    The flood runs on a flat copy padded by 1 px of zeros: no step leaves the array
+    (see `_fill_box`), and only the pixels above `low` are visited twice.
+    """
+    h, w = diff.shape
+    W = w + 2
+    N = (h + 2) * W
+    unlabelled = np.int32(-2)
+    state = np.zeros(N, np.int32)  # -2 above `low` and not labelled yet, 0 below, else the label
+    n_above = 0
+    for y in range(h):
+        row = (y + 1) * W + 1
+        for x in range(w):
+            if diff[y, x] > low:
+                state[row + x] = unlabelled
+                n_above += 1
+    cap = n_above + 1
+    area = np.zeros(cap)
+    x0 = np.zeros(cap, np.int64)
+    y0 = np.zeros(cap, np.int64)
+    x1 = np.zeros(cap, np.int64)
+    y1 = np.zeros(cap, np.int64)
+    cx = np.zeros(cap)
+    cy = np.zeros(cap)
+    mass = np.zeros(cap)
+    seeded = np.zeros(cap, np.bool_)
+    ev_major = np.zeros(cap)
+    ev_minor = np.zeros(cap)
+    queue = np.empty(max(n_above, 1), np.int32)
+    off8 = np.array([-W - 1, -W, -W + 1, -1, 1, W - 1, W, W + 1], np.int32)
+    n = 0
     for y in range(h):
         for x in range(w):
-            i = lab[y, x]
-            if i == 0:
+            p0 = (y + 1) * W + x + 1
+            if state[p0] != unlabelled:
                 continue
-            area[i] += 1
-            x0[i] = min(x0[i], x)
-            y0[i] = min(y0[i], y)
-            x1[i] = max(x1[i], x + 1)
-            y1[i] = max(y1[i], y + 1)
-            sx[i] += x
-            sy[i] += y
-            sxx[i] += x * x
-            syy[i] += y * y
-            sxy[i] += x * y
-            v = diff[y, x]
-            mass[i] += v
-            if v > high:
-                seeded[i] = True
-    cx = np.zeros(n)
-    cy = np.zeros(n)
-    ev_major = np.zeros(n)
-    ev_minor = np.zeros(n)
-    for i in range(1, n):
-        a = area[i]
-        if a == 0:
-            continue
-        cx[i], cy[i] = sx[i] / a, sy[i] / a
-        if a < 2:
-            continue
-        vxx = (sxx[i] - a * cx[i] * cx[i]) / (a - 1)
-        vyy = (syy[i] - a * cy[i] * cy[i]) / (a - 1)
-        vxy = (sxy[i] - a * cx[i] * cy[i]) / (a - 1)
-        tr, det = vxx + vyy, vxx * vyy - vxy * vxy
-        disc = np.sqrt(max(0.25 * tr * tr - det, 0.0))
-        ev_major[i] = 0.5 * tr + disc
-        ev_minor[i] = 0.5 * tr - disc
-    return area, x0, y0, x1, y1, cx, cy, mass, seeded, ev_major, ev_minor
+            n += 1
+            size = _flood_flat(state, off8, queue, p0, unlabelled, np.int32(n))
+            bx0, by0, bx1, by1 = w, h, 0, 0
+            sx = sy = sxx = syy = sxy = m = 0.0
+            seed = False
+            for u in range(size):
+                q = queue[u]
+                qy, qx = q // W - 1, q % W - 1
+                bx0, bx1 = min(bx0, qx), max(bx1, qx + 1)
+                by0, by1 = min(by0, qy), max(by1, qy + 1)
+                sx += qx
+                sy += qy
+                sxx += qx * qx
+                syy += qy * qy
+                sxy += qx * qy
+                v = diff[qy, qx]
+                m += v
+                if v > high:
+                    seed = True
+            a = float(size)
+            area[n], x0[n], y0[n], x1[n], y1[n] = a, bx0, by0, bx1, by1
+            mass[n], seeded[n] = m, seed
+            cx[n], cy[n] = sx / a, sy / a
+            if size >= 2:
+                vxx = (sxx - a * cx[n] * cx[n]) / (a - 1)
+                vyy = (syy - a * cy[n] * cy[n]) / (a - 1)
+                vxy = (sxy - a * cx[n] * cy[n]) / (a - 1)
+                tr, det = vxx + vyy, vxx * vyy - vxy * vxy
+                disc = np.sqrt(max(0.25 * tr * tr - det, 0.0))
+                ev_major[n] = 0.5 * tr + disc
+                ev_minor[n] = 0.5 * tr - disc
+    lab = state.reshape(h + 2, W)[1:h + 1, 1:w + 1]  # a view: no copy
+    k = n + 1
+    n_chosen = 0
+    for i in range(1, k):
+        if seeded[i] and area[i] >= min_area:
+            n_chosen += 1
+    chosen = np.empty(n_chosen, np.int64)
+    keys = np.empty(n_chosen)
+    c = 0
+    for i in range(1, k):
+        if seeded[i] and area[i] >= min_area:
+            chosen[c] = i
+            keys[c] = -area[i]
+            c += 1
+    chosen = chosen[np.argsort(keys, kind="mergesort")]
+    return (lab, area[:k], x0[:k], y0[:k], x1[:k], y1[:k], cx[:k], cy[:k], mass[:k], seeded[:k], ev_major[:k],
+            ev_minor[:k], chosen)
 
 
 @njit(**_JIT)

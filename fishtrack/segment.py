@@ -541,17 +541,12 @@ def find_blobs(diff: np.ndarray, *, high: float, low: float, min_area: int = 12,
     -------
     list of Blob, largest mass first (at most `max_blobs`)
     """
-    lowm = cv2.compare(diff, float(low), cv2.CMP_GT)  # 255 above `low`, else 0
-    n, lab = cv2.connectedComponents(lowm, connectivity=8)
-    if n <= 1:
-        return []
-    # per component: area, box, centroid, mass, whether it holds a seed above `high`,
-    # and the principal second moments (one pass over the window)
-    area, bx0, by0, bx1, by1, cx, cy, mass, seeded, ev_major, ev_minor = K.label_stats(
-        lab, n, np.ascontiguousarray(diff, np.float32), float(high))
-    # the seeded components large enough, largest first (a stable sort, as list.sort)
-    idx = np.flatnonzero(seeded[1:] & (area[1:] >= min_area)) + 1
-    idx = idx[np.argsort(-area[idx], kind="stable")].tolist()
+    # components above `low` (8-connected) with their area, box, centroid, mass, whether
+    # they hold a seed above `high` and their principal second moments, and the seeded
+    # ones large enough, largest first: one compiled pass over the window
+    (lab, area, bx0, by0, bx1, by1, cx, cy, mass, seeded, ev_major, ev_minor, chosen) = K.label_components(
+        np.ascontiguousarray(diff, np.float32), float(low), float(high), float(min_area))
+    idx = chosen.tolist()
     H, W = frame_shape if frame_shape is not None else diff.shape
     ox, oy = offset
     blobs = []

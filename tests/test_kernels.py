@@ -174,21 +174,58 @@ def test_nearest_arc_and_point_at_arc_against_a_densely_sampled_polyline(seed):
         assert d[j] - 1e-3 <= np.hypot(*(near - pts[r])) <= d[j] + 1e-9
 
 
-def test_label_stats_of_rectangles_are_the_closed_form_moments():
-    lab = np.zeros((30, 40), np.int32)
-    lab[5:9, 10:30] = 1  # 4 rows x 20 columns
-    lab[20:27, 2:5] = 2
-    diff = np.full((30, 40), 2.0, np.float32)
-    diff[6, 12] = 50.0
-    area, x0, y0, x1, y1, cx, cy, mass, seeded, ev_major, ev_minor = K.label_stats(lab, 3, diff, 10.0)
-    assert area[1] == 80 and (x0[1], y0[1], x1[1], y1[1]) == (10, 5, 30, 9)
-    assert (cx[1], cy[1]) == pytest.approx((19.5, 6.5))
-    # unbiased variance of n consecutive integers, each repeated: var = n (n^2 - 1) / 12 / ...
-    xs, ys = np.nonzero(lab.T == 1)
-    assert ev_major[1] == pytest.approx(np.var(xs, ddof=1))
-    assert ev_minor[1] == pytest.approx(np.var(ys, ddof=1))
-    assert mass[1] == pytest.approx(79 * 2.0 + 50.0)
-    assert seeded[1] and not seeded[2]
+def test_label_components_of_rectangles_are_the_closed_form_moments():
+    diff = np.zeros((30, 40), np.float32)
+    diff[5:9, 10:30] = 2.0  # 4 rows x 20 columns
+    diff[6, 12] = 50.0  # its seed
+    diff[20:27, 2:5] = 2.0  # 7 x 3, no seed
+    diff[0, 39] = 60.0  # a seeded speck, below the minimum area
+    (lab, area, x0, y0, x1, y1, cx, cy, mass, seeded, ev_major, ev_minor,
+     chosen) = K.label_components(diff, 1.0, 10.0, 4.0)
+    # raster order of the first pixel: the speck (row 0), the long rectangle, the short one
+    assert len(area) == 4 and lab[0, 39] == 1 and lab[5, 10] == 2 and lab[20, 2] == 3
+    assert area[2] == 80 and (x0[2], y0[2], x1[2], y1[2]) == (10, 5, 30, 9)
+    assert (cx[2], cy[2]) == pytest.approx((19.5, 6.5))
+    # unbiased variances of a 20 x 4 grid: along x, 4 copies of 0..19: (20^2 - 1) / 12
+    # times 80 / 79; along y, 20 copies of 0..3: (4^2 - 1) / 12 times 80 / 79
+    assert ev_major[2] == pytest.approx((20 ** 2 - 1) / 12 * 80 / 79)
+    assert ev_minor[2] == pytest.approx((4 ** 2 - 1) / 12 * 80 / 79)
+    assert mass[2] == pytest.approx(79 * 2.0 + 50.0)
+    assert seeded[1] and seeded[2] and not seeded[3]
+    assert chosen.tolist() == [2]  # the speck is too small, the short rectangle unseeded
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2 ** 31 - 1), st.integers(1, 40), st.integers(1, 40), st.floats(0.2, 0.8))
+def test_label_components_match_opencv_and_brute_force_statistics(seed, h, w, density):
+    rng = np.random.default_rng(seed)
+    diff = (rng.random((h, w)) < density) * rng.uniform(1.0, 20.0, (h, w))
+    diff = cv2.GaussianBlur(diff.astype(np.float32), (3, 3), 0)  # larger, rounder parts
+    low, high = 2.0, 12.0
+    (lab, area, x0, y0, x1, y1, cx, cy, mass, seeded, ev_major, ev_minor,
+     chosen) = K.label_components(diff, low, high, 3.0)
+    n, cv_lab = cv2.connectedComponents((diff > low).astype(np.uint8), connectivity=8)
+    assert len(area) == n
+    # the same parts as OpenCV's, numbered in the raster order of their first pixel
+    # (OpenCV's block scan numbers them in another order)
+    first = [np.flatnonzero(cv_lab.ravel() == i)[0] for i in range(1, n)]
+    ref = np.zeros_like(cv_lab)
+    for new, i in enumerate(np.argsort(first) + 1, start=1):
+        ref[cv_lab == i] = new
+    np.testing.assert_array_equal(lab, ref)
+    for i in range(1, n):
+        ys, xs = np.nonzero(ref == i)
+        assert area[i] == len(xs)
+        assert (x0[i], y0[i], x1[i], y1[i]) == (xs.min(), ys.min(), xs.max() + 1, ys.max() + 1)
+        assert (cx[i], cy[i]) == pytest.approx((xs.mean(), ys.mean()))
+        assert mass[i] == pytest.approx(float(diff[ys, xs].astype(float).sum()), rel=1e-9)
+        assert seeded[i] == bool((diff[ys, xs] > high).any())
+        if len(xs) >= 2:
+            ev = np.linalg.eigvalsh(np.cov(np.vstack([xs, ys]).astype(float)))
+            assert (ev_minor[i], ev_major[i]) == pytest.approx((ev[0], ev[1]), abs=1e-9)
+    want = [i for i in range(1, n) if seeded[i] and area[i] >= 3]
+    want.sort(key=lambda i: -area[i])  # stable: ties keep label order
+    assert chosen.tolist() == want
 
 
 def test_fill_outline_keeps_the_largest_part_fills_it_and_its_holes_but_not_a_rim_notch():
