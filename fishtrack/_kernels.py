@@ -237,20 +237,18 @@ def find_ends(contour):
 # == chords and tips =======================================================================
 @njit(**_INNER)
 def _ray(img, x, y, dx, dy, r, out, h, w):
-    """``out[j]`` = bilinear `img` at ``(x, y) + r[j] (dx, dy)``; without per-sample bounds
-    checks when the whole ray lies inside the image (the common case)."""
-    xa, ya = x + dx * r[0], y + dy * r[0]
-    xb, yb = x + dx * r[-1], y + dy * r[-1]
-    if not (min(xa, xb) >= 0 and max(xa, xb) < w - 1 and min(ya, yb) >= 0 and max(ya, yb) < h - 1):
-        for j in range(r.shape[0]):
-            out[j] = sample(img, x + dx * r[j], y + dy * r[j])
-        return
+    """``out[j]`` = bilinear `img` at ``(x, y) + r[j] (dx, dy)``; without bounds checks
+    for the samples whose four neighbours lie inside the image (rays often leave a
+    fish's small window: the others go through `sample`)."""
     for j in range(r.shape[0]):
         px, py = x + dx * r[j], y + dy * r[j]
-        ix, iy = int(px), int(py)
-        fx, fy = px - ix, py - iy
-        out[j] = ((1.0 - fy) * ((1.0 - fx) * img[iy, ix] + fx * img[iy, ix + 1])
-                  + fy * ((1.0 - fx) * img[iy + 1, ix] + fx * img[iy + 1, ix + 1]))
+        if px >= 0.0 and py >= 0.0 and px < w - 1 and py < h - 1:
+            ix, iy = int(px), int(py)
+            fx, fy = px - ix, py - iy
+            out[j] = ((1.0 - fy) * ((1.0 - fx) * img[iy, ix] + fx * img[iy, ix + 1])
+                      + fy * ((1.0 - fx) * img[iy + 1, ix] + fx * img[iy + 1, ix + 1]))
+        else:
+            out[j] = sample(img, px, py)
 
 
 @njit(**_INNER)
@@ -516,7 +514,7 @@ def _quadratic_axis(s, pts, q0, q1):
 
 
 @njit(**_INNER)
-def end_tips(memb, pts, reach, contour, length, floor, ridge_memb, use_ridge, ridge_floor, solid):
+def end_tips(memb, pts, reach, contour, length, floor, ridge_memb, use_ridge, ridge_floor, solid, rox, roy):
     """(trailing-edge tip, axis tip, strict trailing-edge tip) of the end at ``pts[0]``
     (pts ordered from that end), as three (x, y) pairs.
 
@@ -525,7 +523,8 @@ def end_tips(memb, pts, reach, contour, length, floor, ridge_memb, use_ridge, ri
     station at 5 % of the length and within 8 % of the length of the farthest one give
     the edge's lateral extent, and the ray runs through its middle (the notch of a forked
     fin, the centre of a truncate one, the point of a pointed one). With `use_ridge`, a
-    faint thin tail beyond that tip is followed in `ridge_memb`.
+    faint thin tail beyond that tip is followed in `ridge_memb` (with `solid` in its
+    window, whose origin is at (-rox, -roy) in this end's coordinates).
 
     The axis tip extends the body axis near this end -- a quadratic in arc length
     through the stations at 4-25 %, extrapolated -- to where the membership falls below
@@ -579,7 +578,8 @@ def end_tips(memb, pts, reach, contour, length, floor, ridge_memb, use_ridge, ri
     # for a thin end whose faint fin fold is followed: there a longer body is the fold,
     # found in some frames and missed in others (larva), not light
     if use_ridge:
-        tx, ty = follow_ridge(ridge_memb, solid, tx, ty, dx, dy, ridge_floor, 0.5 * length)
+        tx, ty = follow_ridge(ridge_memb, solid, tx + rox, ty + roy, dx, dy, ridge_floor, 0.5 * length)
+        tx, ty = tx - rox, ty - roy
         kx, ky = tx, ty
     else:
         kx, ky = tip(memb, sx, sy, dx, dy, reach + back, 0.25, max(floor, 0.2))
@@ -730,12 +730,18 @@ def _two_sided_vertex(ss, ws, a_, b_):
 
 
 @njit(**_JIT)
-def midline(cnt, memb, cm, rm, use_ridge_memb, n_points, n_iter, tip_floor, ridge_floor, solid, ox, oy):
+def midline(cnt, memb, cm, rdiff, r_contrast, r_window, r_origin, use_ridge_memb, n_points, n_iter, tip_floor,
+            ridge_floor, solid, ox, oy):
     """The whole midline measurement of `fishtrack.segment.measure_midline` on a raw
     outline `cnt` (N, 2); see there. Returns (ok, points, widths, end_a, end_b, axis_a,
     axis_b, mid, width_px, s_mid, length_px, shape_evidence, strict_ends), the last the
     (2, 2) trailing-edge tips of A and B at the stricter floor. Returned points are
-    offset by (ox, oy): the window's position in the frame."""
+    offset by (ox, oy): the window's position in the frame.
+
+    The ridge membership, ``rdiff / r_contrast`` clipped to [0, 1.5] over `r_window`
+    (x0, y0, x1, y1) of `rdiff`, where `memb`'s window has its origin at `r_origin`
+    (x, y), is built only when an end is thin enough to follow a faint tail from: a
+    fish's is not, and that window is several times the fish's own."""
     cnt = smooth_closed(cnt, max(1.0, cnt.shape[0] / 150.0))
     i, j = find_ends(cnt)
     n = cnt.shape[0]
@@ -794,10 +800,26 @@ def midline(cnt, memb, cm, rm, use_ridge_memb, n_points, n_iter, tip_floor, ridg
     thin = max(4.0, 0.3 * widths[1:-1].max())
     ridge_a = use_ridge_memb and widths[1:5].min() > 0 and widths[1:5].max() <= thin
     ridge_b = use_ridge_memb and widths[-5:-1].min() > 0 and widths[-5:-1].max() <= thin
+    rwx0, rwy0, rwx1, rwy1 = r_window
+    rx, ry = r_origin[0] - rwx0, r_origin[1] - rwy0
+    if ridge_a or ridge_b:
+        rh, rw = rwy1 - rwy0, rwx1 - rwx0
+        rm = np.empty((rh, rw), np.float32)
+        for y in range(rh):
+            for x in range(rw):
+                rm[y, x] = min(max(rdiff[y + rwy0, x + rwx0] / r_contrast, 0.0), 1.5)
+        r_solid = np.zeros((rh, rw), np.uint8)
+        for y in range(solid.shape[0]):
+            for x in range(solid.shape[1]):
+                if 0 <= y + ry < rh and 0 <= x + rx < rw:
+                    r_solid[y + ry, x + rx] = solid[y, x]
+    else:
+        rm = memb
+        r_solid = solid
     ea_x, ea_y, aa_x, aa_y, ka_x, ka_y = end_tips(memb, pts, reach, cnt, approx_len, tip_floor, rm, ridge_a,
-                                                  ridge_floor, solid)
+                                                  ridge_floor, r_solid, float(rx), float(ry))
     eb_x, eb_y, ab_x, ab_y, kb_x, kb_y = end_tips(memb, pts[::-1].copy(), reach, cnt, approx_len, tip_floor, rm,
-                                                  ridge_b, ridge_floor, solid)
+                                                  ridge_b, ridge_floor, r_solid, float(rx), float(ry))
     strict = np.array([[ka_x, ka_y], [kb_x, kb_y]])
     k = max(1, int(round(0.04 * (n_points - 1))))
     nk = n_points - 2 * k
@@ -1077,20 +1099,18 @@ def _select(a, n, k):
 def membership(diff, diffb, blob_mask, contrast, outline_level):
     """Membership images of one fish from its window of the difference image.
 
-    Returns (memb, ridge_memb, body): ``ridge_memb`` = ``diff / contrast`` clipped to
-    [0, 1.5] (about 1 on the body, 0 on the background); ``memb`` the same but 0 farther
-    than 2 px (a 5 x 5 dilation) from `blob_mask`, so other objects nearby do not bias
-    the chords; ``body`` (uint8) the blob's pixels whose blurred difference `diffb` is
-    at least `outline_level`.
+    Returns (memb, body): ``memb`` = ``diff / contrast`` clipped to [0, 1.5] (about 1
+    on the body, 0 on the background) within 2 px (a 5 x 5 dilation) of `blob_mask`
+    and 0 farther, so other objects nearby do not bias the chords; ``body`` (uint8) the
+    blob's pixels whose blurred difference `diffb` is at least `outline_level`. A window
+    3 px larger than the mask's box holds all of both.
     """
     h, w = diff.shape
-    ridge = np.empty((h, w), np.float32)
     memb = np.zeros((h, w), np.float32)
     body = np.zeros((h, w), np.uint8)
     y0, y1, x0, x1 = h, 0, w, 0  # the mask's box
     for y in range(h):
         for x in range(w):
-            ridge[y, x] = min(max(diff[y, x] / contrast, 0.0), 1.5)
             if blob_mask[y, x]:
                 y0, y1 = min(y0, y), max(y1, y + 1)
                 x0, x1 = min(x0, x), max(x1, x + 1)
@@ -1107,9 +1127,9 @@ def membership(diff, diffb, blob_mask, contrast, outline_level):
         for x in range(max(0, x0 - 2), min(w, x1 + 2)):
             for yy in range(max(0, y - 2), min(h, y + 3)):
                 if rows[yy, x]:
-                    memb[y, x] = ridge[y, x]
+                    memb[y, x] = min(max(diff[y, x] / contrast, 0.0), 1.5)
                     break
-    return memb, ridge, body
+    return memb, body
 
 
 @njit(**_JIT)

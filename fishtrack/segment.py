@@ -616,8 +616,8 @@ class Midline:
 
 def measure_midline(blob_mask: np.ndarray, memb: np.ndarray, *, offset=(0, 0), n_points: int = 41,
                     n_iter: int = 2, chord_memb: np.ndarray | None = None, tip_floor: float = 0.1,
-                    ridge_memb: np.ndarray | None = None, ridge_floor: float = 0.1,
-                    outline: np.ndarray | None = None) -> Midline | None:
+                    ridge_memb: np.ndarray | None = None, ridge_floor: float = 0.1, ridge_contrast: float = 1.0,
+                    ridge_window=None, ridge_origin=(0, 0), outline: np.ndarray | None = None) -> Midline | None:
     """Ordered midline, tips, widest point and width of one fish.
 
     Parameters
@@ -633,9 +633,13 @@ def measure_midline(blob_mask: np.ndarray, memb: np.ndarray, *, offset=(0, 0), n
         default `memb`.
     tip_floor : float
         Membership below which a tip ray has left the fish (raise it above the noise).
-    ridge_memb : ndarray of shape (h, w), float32, optional
+    ridge_memb : ndarray, float32, optional
         Unmasked membership in which a faint thin tail beyond the mask is followed
-        (`fishtrack._kernels.follow_ridge`), with `ridge_floor` as its stopping level.
+        (`fishtrack._kernels.follow_ridge`), with `ridge_floor` as its stopping level:
+        ``ridge_memb / ridge_contrast`` clipped to [0, 1.5] (so the difference image
+        itself can be given, with the body's contrast), over ``ridge_window`` (x0, y0,
+        x1, y1; default all of it), with `memb`'s window at ``ridge_origin`` (x, y) in
+        it: a tail can reach beyond the small window of the body.
     offset : (x0, y0)
         Position of the window in the frame; returned points are in frame pixels.
     n_points : int
@@ -659,8 +663,11 @@ def measure_midline(blob_mask: np.ndarray, memb: np.ndarray, *, offset=(0, 0), n
     memb = np.ascontiguousarray(memb, dtype=np.float32)
     cm = memb if chord_memb is None else np.ascontiguousarray(chord_memb, dtype=np.float32)
     rm = memb if ridge_memb is None else np.ascontiguousarray(ridge_memb, dtype=np.float32)
+    rwin = (0, 0, rm.shape[1], rm.shape[0]) if ridge_window is None else tuple(int(v) for v in ridge_window)
     (ok, pts, widths, end_a, end_b, axis_a, axis_b, mid, width_px, s_mid, length,
-     evidence, strict) = K.midline(cnt, memb, cm, rm, ridge_memb is not None, int(n_points), int(n_iter),
+     evidence, strict) = K.midline(cnt, memb, cm, rm, float(ridge_contrast), rwin,
+                                   (int(ridge_origin[0]), int(ridge_origin[1])),
+                                   ridge_memb is not None, int(n_points), int(n_iter),
                            float(tip_floor), float(ridge_floor), np.ascontiguousarray(blob_mask, dtype=np.uint8),
                            float(offset[0]), float(offset[1]))
     if not ok:

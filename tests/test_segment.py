@@ -153,6 +153,41 @@ def test_midline_follows_a_strong_bend():
     assert ends[0][0] == pytest.approx(cx - r, abs=2.0) and ends[1][0] == pytest.approx(cx + r, abs=2.0)
 
 
+def _larva(h=80, w=160, s=8):
+    """A body (ellipse) ending in a thin stalk (3 px wide) to x = 95.125 (pixel centres),
+    and beyond it a faint fin fold (membership 0.35, 2 px wide) to x = 125.125: the
+    body's membership and the membership with the fold. 8x supersampled."""
+    big = np.zeros((h * s, w * s), np.float32)
+    S = lambda v: int((v + 0.5) * s)  # noqa: E731
+    cv2.ellipse(big, (S(45), S(40)), (20 * s, 7 * s), 0, 0, 360, 1.0, -1)
+    cv2.rectangle(big, (S(60), S(40) - int(1.5 * s)), (S(95), S(40) + int(1.5 * s)), 1.0, -1)
+    body = cv2.resize(big, (w, h), interpolation=cv2.INTER_AREA)
+    fold = np.zeros_like(big)
+    cv2.rectangle(fold, (S(95), S(40) - s), (S(125), S(40) + s), 0.35, -1)
+    return body, np.maximum(body, cv2.resize(fold, (w, h), interpolation=cv2.INTER_AREA))
+
+
+def test_midline_follows_a_faint_fold_beyond_a_thin_end_in_a_ridge_window_of_any_size():
+    body, ridge = _larva()
+    mask = (body >= 0.5).astype(np.uint8)
+    memb = np.where(cv2.dilate(mask, np.ones((5, 5), np.uint8)) > 0, body, 0).astype(np.float32)
+    alone = measure_midline(mask, memb)
+    whole = measure_midline(mask, memb, ridge_memb=ridge)
+    tail = lambda ml: max([ml.end_a, ml.end_b], key=lambda p: p[0])  # noqa: E731
+    assert tail(alone)[0] == pytest.approx(95.125, abs=0.3)  # the stalk's end: the mask's
+    assert tail(whole)[0] == pytest.approx(125.125, abs=0.3) and abs(tail(whole)[1] - 40) < 0.3
+    # the body in its own small window, the fold in the whole image (scaled, part of it)
+    ys, xs = np.nonzero(mask)
+    x0, y0, x1, y1 = xs.min() - 3, ys.min() - 3, xs.max() + 4, ys.max() + 4
+    small = dict(offset=(x0, y0), ridge_origin=(x0, y0))
+    for extra in ({"ridge_memb": ridge}, {"ridge_memb": 4 * ridge, "ridge_contrast": 4.0,
+                                          "ridge_window": (10, 5, 150, 75)}):
+        cut = measure_midline(np.ascontiguousarray(mask[y0:y1, x0:x1]), np.ascontiguousarray(memb[y0:y1, x0:x1]),
+                              **small, **extra)
+        for a, b in ((cut.end_a, whole.end_a), (cut.end_b, whole.end_b), (cut.mid, whole.mid)):
+            np.testing.assert_allclose(a, b, atol=1e-6)
+
+
 def test_shape_evidence_points_at_the_wide_end():
     """A teardrop: blunt wide end at +x, thin end at -x."""
     h, w, s = 60, 120, 8

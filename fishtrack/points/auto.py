@@ -162,25 +162,29 @@ class _Tracker:
         if blob is None:
             self.misses += 1
             return None
-        # membership: difference over the fish's own contrast
         x0, y0 = window[0], window[1]
         bx0, by0 = blob.x0 - x0, blob.y0 - y0
         bh, bw = blob.mask.shape
-        pad = int(max(8, 0.45 * max(bh, bw)))  # room for a faint tail beyond the mask
+        dh, dw = diff.shape
+        # the fish's own box, 3 px round its mask: memb, body and solid are 0 outside it
+        cx0, cy0 = max(0, bx0 - 3), max(0, by0 - 3)
+        cx1, cy1 = min(dw, bx0 + bw + 3), min(dh, by0 + bh + 3)
+        box_mask = np.zeros((cy1 - cy0, cx1 - cx0), np.uint8)
+        box_mask[by0 - cy0:by0 - cy0 + bh, bx0 - cx0:bx0 - cx0 + bw] = blob.mask
+        # and the room for a faint tail beyond the mask, where a ridge may be followed
+        pad = int(max(8, 0.45 * max(bh, bw)))
         wx0, wy0 = max(0, bx0 - pad), max(0, by0 - pad)
-        wx1, wy1 = min(diff.shape[1], bx0 + bw + pad), min(diff.shape[0], by0 + bh + pad)
-        sub_mask = np.zeros((wy1 - wy0, wx1 - wx0), np.uint8)
-        sub_mask[by0 - wy0:by0 - wy0 + bh, bx0 - wx0:bx0 - wx0 + bw] = blob.mask
+        wx1, wy1 = min(dw, bx0 + bw + pad), min(dh, by0 + bh + pad)
         contrast = max(blob.contrast, 1e-6)
         # memb: difference over the fish's own contrast, 0 away from this fish (other
-        # objects nearby would bias the chords); ridge_memb: unmasked, a faint tail
-        # beyond the mask is followed in it. The outline (body) comes from a body-level
-        # threshold (a fraction of the fish's own contrast), not from the low grow
-        # threshold: faint blobs of moving light touching the fish (caustics) must not
-        # become protrusions of its outline. Faint fins stay in memb, where the tip rays
-        # find them.
-        memb, ridge_memb, body = K.membership(diff[wy0:wy1, wx0:wx1], diffb[wy0:wy1, wx0:wx1], sub_mask,
-                                              float(contrast), float(self.cfg.outline_fraction * contrast))
+        # objects nearby would bias the chords); the ridge (a faint tail beyond the
+        # mask) is followed in the unmasked difference. The outline (body) comes from a
+        # body-level threshold (a fraction of the fish's own contrast), not from the low
+        # grow threshold: faint blobs of moving light touching the fish (caustics) must
+        # not become protrusions of its outline. Faint fins stay in memb, where the tip
+        # rays find them.
+        memb, body = K.membership(diff[cy0:cy1, cx0:cx1], diffb[cy0:cy1, cx0:cx1], box_mask,
+                                  float(contrast), float(self.cfg.outline_fraction * contrast))
         # a tip ray has left the fish when the profile falls into the noise
         tip_floor = float(max(0.1, 2.0 * self.bg.noise / contrast))
         # the largest body component, its outline filled (solid), and for the chords the
@@ -191,9 +195,11 @@ class _Tracker:
         if not cs:
             self.misses += 1
             return None
-        ml = measure_midline(solid, memb, offset=(x0 + wx0, y0 + wy0), n_points=self.cfg.n_midline_points,
+        ml = measure_midline(solid, memb, offset=(x0 + cx0, y0 + cy0), n_points=self.cfg.n_midline_points,
                              outline=max(cs, key=cv2.contourArea),
-                             chord_memb=chord_memb, tip_floor=tip_floor, ridge_memb=ridge_memb,
+                             chord_memb=chord_memb, tip_floor=tip_floor, ridge_memb=diff,
+                             ridge_contrast=float(contrast), ridge_window=(wx0, wy0, wx1, wy1),
+                             ridge_origin=(cx0, cy0),
                              ridge_floor=float(max(0.1, 1.6 * self.bg.noise / contrast)))
         if ml is None:
             self.misses += 1
