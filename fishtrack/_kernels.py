@@ -239,7 +239,8 @@ def find_ends(contour):
 def _ray(img, x, y, dx, dy, r, out, h, w):
     """``out[j]`` = bilinear `img` at ``(x, y) + r[j] (dx, dy)``; without bounds checks
     for the samples whose four neighbours lie inside the image (rays often leave a
-    fish's small window: the others go through `sample`)."""
+    fish's small window: the others go through `sample`). Written out here, not as a
+    call per sample: that call made rays twice as slow."""
     for j in range(r.shape[0]):
         px, py = x + dx * r[j], y + dy * r[j]
         if px >= 0.0 and py >= 0.0 and px < w - 1 and py < h - 1:
@@ -344,6 +345,8 @@ def chords(memb, pts, normals, half_len, step):
         peak = prof[peak_idx]
         for j in range(w0, w1):
             peak = max(peak, prof[j])
+        if not peak > 0.05:
+            continue
         level = 0.5 * peak
         for j in range(nr):
             above[j] = prof[j] >= level
@@ -351,7 +354,7 @@ def chords(memb, pts, normals, half_len, step):
         # samples, outside the array ignored), walked instead of computed: the closing
         # fills inner gaps of up to 2 k_ samples and gaps of up to k_ at the array's ends
         ok_run, a, b = _closed_run(above, peak_idx, k_)
-        if not (peak > 0.05 and ok_run and a > 0 and b < nr - 1):
+        if not (ok_run and a > 0 and b < nr - 1):
             continue
         pa, pa1 = prof[a], prof[a - 1]
         pb, pb1 = prof[b], prof[b + 1]
@@ -950,96 +953,91 @@ def label_components(diff, low, high, min_area):
     numbered 1, 2, ... in the raster order of their first pixel, with their
     statistics, in one pass (``cv2.connectedComponents``, then a pass per statistic).
 
-    Returns (lab, area, x0, y0, x1, y1 (exclusive), centroid x, centroid y, mass = sum
-    of `diff`, seeded = any pixel above `high`, variance along the major axis, along the
-    minor axis, chosen): `lab` the (h, w) int32 label image (0 below `low`), each
-    statistic an array over the labels (label 0, the background, included; variances
-    unbiased, as ``np.cov``'s), `chosen` the seeded labels of at least `min_area` pixels,
-    largest first (ties in label order).
+    Returns (lab, stats, chosen): `lab` the (h, w) int32 label image (0 below `low`);
+    `stats` (n + 1, 11) float64, a row per label (label 0, the background, included):
+    area, x0, y0, x1, y1 (exclusive), centroid x, centroid y, mass = sum of `diff`,
+    seeded = any pixel above `high` (1 or 0), variance along the major axis, along the
+    minor axis (unbiased, as ``np.cov``'s); `chosen` the seeded labels of at least
+    `min_area` pixels, largest first (ties in label order). One array of statistics, not
+    eleven: returning each array to Python costs about a microsecond.
 
     The flood runs on a flat copy padded by 1 px of zeros: no step leaves the array
-    (see `_fill_box`), and only the pixels above `low` are visited twice.
+    (see `_fill_box`); after the first pass over the window only the pixels above
+    `low` are visited.
     """
     h, w = diff.shape
     W = w + 2
     N = (h + 2) * W
     unlabelled = np.int32(-2)
     state = np.zeros(N, np.int32)  # -2 above `low` and not labelled yet, 0 below, else the label
+    above = np.empty(h * w, np.int32)  # the pixels above `low`, in raster order
     n_above = 0
     for y in range(h):
         row = (y + 1) * W + 1
         for x in range(w):
             if diff[y, x] > low:
                 state[row + x] = unlabelled
+                above[n_above] = row + x
                 n_above += 1
-    cap = n_above + 1
-    area = np.zeros(cap)
-    x0 = np.zeros(cap, np.int64)
-    y0 = np.zeros(cap, np.int64)
-    x1 = np.zeros(cap, np.int64)
-    y1 = np.zeros(cap, np.int64)
-    cx = np.zeros(cap)
-    cy = np.zeros(cap)
-    mass = np.zeros(cap)
-    seeded = np.zeros(cap, np.bool_)
-    ev_major = np.zeros(cap)
-    ev_minor = np.zeros(cap)
+    stats = np.zeros((n_above + 1, 11))
     queue = np.empty(max(n_above, 1), np.int32)
     off8 = np.array([-W - 1, -W, -W + 1, -1, 1, W - 1, W, W + 1], np.int32)
+    inv_w = 1.0 / W
     n = 0
-    for y in range(h):
-        for x in range(w):
-            p0 = (y + 1) * W + x + 1
-            if state[p0] != unlabelled:
-                continue
-            n += 1
-            size = _flood_flat(state, off8, queue, p0, unlabelled, np.int32(n))
-            bx0, by0, bx1, by1 = w, h, 0, 0
-            sx = sy = sxx = syy = sxy = m = 0.0
-            seed = False
-            for u in range(size):
-                q = queue[u]
-                qy, qx = q // W - 1, q % W - 1
-                bx0, bx1 = min(bx0, qx), max(bx1, qx + 1)
-                by0, by1 = min(by0, qy), max(by1, qy + 1)
-                sx += qx
-                sy += qy
-                sxx += qx * qx
-                syy += qy * qy
-                sxy += qx * qy
-                v = diff[qy, qx]
-                m += v
-                if v > high:
-                    seed = True
-            a = float(size)
-            area[n], x0[n], y0[n], x1[n], y1[n] = a, bx0, by0, bx1, by1
-            mass[n], seeded[n] = m, seed
-            cx[n], cy[n] = sx / a, sy / a
-            if size >= 2:
-                vxx = (sxx - a * cx[n] * cx[n]) / (a - 1)
-                vyy = (syy - a * cy[n] * cy[n]) / (a - 1)
-                vxy = (sxy - a * cx[n] * cy[n]) / (a - 1)
-                tr, det = vxx + vyy, vxx * vyy - vxy * vxy
-                disc = np.sqrt(max(0.25 * tr * tr - det, 0.0))
-                ev_major[n] = 0.5 * tr + disc
-                ev_minor[n] = 0.5 * tr - disc
+    for u0 in range(n_above):
+        p0 = above[u0]
+        if state[p0] != unlabelled:
+            continue
+        n += 1
+        size = _flood_flat(state, off8, queue, p0, unlabelled, np.int32(n))
+        bx0, by0, bx1, by1 = w, h, 0, 0
+        sx = sy = sxx = syy = sxy = m = 0.0
+        seed = False
+        for u in range(size):
+            q = queue[u]
+            # row and column without an integer division: (q + 1/2) / W is at least
+            # 1 / (2 W) from an integer, far beyond the rounding of a double
+            qr = int((q + 0.5) * inv_w)
+            qy, qx = qr - 1, q - qr * W - 1
+            bx0, bx1 = min(bx0, qx), max(bx1, qx + 1)
+            by0, by1 = min(by0, qy), max(by1, qy + 1)
+            sx += qx
+            sy += qy
+            sxx += qx * qx
+            syy += qy * qy
+            sxy += qx * qy
+            v = diff[qy, qx]
+            m += v
+            if v > high:
+                seed = True
+        a = float(size)
+        cx, cy = sx / a, sy / a
+        st = stats[n]
+        st[0], st[1], st[2], st[3], st[4], st[5], st[6] = a, bx0, by0, bx1, by1, cx, cy
+        st[7], st[8] = m, 1.0 if seed else 0.0
+        if size >= 2:
+            vxx = (sxx - a * cx * cx) / (a - 1)
+            vyy = (syy - a * cy * cy) / (a - 1)
+            vxy = (sxy - a * cx * cy) / (a - 1)
+            tr, det = vxx + vyy, vxx * vyy - vxy * vxy
+            disc = np.sqrt(max(0.25 * tr * tr - det, 0.0))
+            st[9] = 0.5 * tr + disc
+            st[10] = 0.5 * tr - disc
     lab = state.reshape(h + 2, W)[1:h + 1, 1:w + 1]  # a view: no copy
-    k = n + 1
     n_chosen = 0
-    for i in range(1, k):
-        if seeded[i] and area[i] >= min_area:
+    for i in range(1, n + 1):
+        if stats[i, 8] > 0 and stats[i, 0] >= min_area:
             n_chosen += 1
     chosen = np.empty(n_chosen, np.int64)
     keys = np.empty(n_chosen)
     c = 0
-    for i in range(1, k):
-        if seeded[i] and area[i] >= min_area:
+    for i in range(1, n + 1):
+        if stats[i, 8] > 0 and stats[i, 0] >= min_area:
             chosen[c] = i
-            keys[c] = -area[i]
+            keys[c] = -stats[i, 0]
             c += 1
     chosen = chosen[np.argsort(keys, kind="mergesort")]
-    return (lab, area[:k], x0[:k], y0[:k], x1[:k], y1[:k], cx[:k], cy[:k], mass[:k], seeded[:k], ev_major[:k],
-            ev_minor[:k], chosen)
+    return lab, stats[:n + 1], chosen
 
 
 @njit(**_JIT)
@@ -1096,39 +1094,25 @@ def _select(a, n, k):
 
 
 @njit(**_JIT)
-def membership(diff, diffb, blob_mask, contrast, outline_level):
+def membership(diff, diffb, blob_mask, near, contrast, outline_level):
     """Membership images of one fish from its window of the difference image.
 
     Returns (memb, body): ``memb`` = ``diff / contrast`` clipped to [0, 1.5] (about 1
-    on the body, 0 on the background) within 2 px (a 5 x 5 dilation) of `blob_mask`
-    and 0 farther, so other objects nearby do not bias the chords; ``body`` (uint8) the
-    blob's pixels whose blurred difference `diffb` is at least `outline_level`. A window
-    3 px larger than the mask's box holds all of both.
+    on the body, 0 on the background) where `near` is set (the mask dilated by 2 px,
+    ``cv2.dilate`` with a 5 x 5 square) and 0 elsewhere, so other objects nearby do not
+    bias the chords; ``body`` (uint8) the blob's pixels whose blurred difference
+    `diffb` is at least `outline_level`. A window 3 px larger than the mask's box holds
+    all of both.
     """
     h, w = diff.shape
     memb = np.zeros((h, w), np.float32)
     body = np.zeros((h, w), np.uint8)
-    y0, y1, x0, x1 = h, 0, w, 0  # the mask's box
     for y in range(h):
         for x in range(w):
-            if blob_mask[y, x]:
-                y0, y1 = min(y0, y), max(y1, y + 1)
-                x0, x1 = min(x0, x), max(x1, x + 1)
-                if diffb[y, x] >= outline_level:
-                    body[y, x] = 1
-    # the 5 x 5 dilation, along x then along y, inside the mask's box grown by 2
-    rows = np.zeros((h, w), np.bool_)
-    for y in range(y0, y1):
-        for x in range(x0, x1):
-            if blob_mask[y, x]:
-                for xx in range(max(0, x - 2), min(w, x + 3)):
-                    rows[y, xx] = True
-    for y in range(max(0, y0 - 2), min(h, y1 + 2)):
-        for x in range(max(0, x0 - 2), min(w, x1 + 2)):
-            for yy in range(max(0, y - 2), min(h, y + 3)):
-                if rows[yy, x]:
-                    memb[y, x] = min(max(diff[y, x] / contrast, 0.0), 1.5)
-                    break
+            if near[y, x]:
+                memb[y, x] = min(max(diff[y, x] / contrast, 0.0), 1.5)
+            if blob_mask[y, x] and diffb[y, x] >= outline_level:
+                body[y, x] = 1
     return memb, body
 
 
@@ -1201,10 +1185,14 @@ def _fill_box(body, memb, faint_level):
     # 0 background, then each 8-connected part's number
     wall, unlabelled = np.int32(-1), np.int32(-2)
     labels = np.zeros(N, np.int32)
+    pixels = np.empty(h * w, np.int32)  # the body's, in raster order
+    n_px = 0
     for y in range(h):
         for x in range(w):
             if body[y, x]:
                 labels[(y + 2) * W + x + 2] = unlabelled
+                pixels[n_px] = (y + 2) * W + x + 2
+                n_px += 1
     for x in range(W):
         labels[x] = wall
         labels[N - W + x] = wall
@@ -1215,7 +1203,8 @@ def _fill_box(body, memb, faint_level):
     off8 = np.array([-W - 1, -W, -W + 1, -1, 1, W - 1, W, W + 1], np.int32)
     off4 = np.array([-W, -1, 1, W], np.int32)
     best, best_n, n_lab = 0, 0, 0
-    for p0 in range(N):
+    for u in range(n_px):
+        p0 = pixels[u]
         if labels[p0] == unlabelled:
             n_lab += 1
             size = _flood_flat(labels, off8, queue, p0, unlabelled, np.int32(n_lab))

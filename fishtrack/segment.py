@@ -544,8 +544,9 @@ def find_blobs(diff: np.ndarray, *, high: float, low: float, min_area: int = 12,
     # components above `low` (8-connected) with their area, box, centroid, mass, whether
     # they hold a seed above `high` and their principal second moments, and the seeded
     # ones large enough, largest first: one compiled pass over the window
-    (lab, area, bx0, by0, bx1, by1, cx, cy, mass, seeded, ev_major, ev_minor, chosen) = K.label_components(
-        np.ascontiguousarray(diff, np.float32), float(low), float(high), float(min_area))
+    lab, stats, chosen = K.label_components(np.ascontiguousarray(diff, np.float32), float(low), float(high),
+                                            float(min_area))
+    area, bx0, by0, bx1, by1, cx, cy, mass, _, ev_major, ev_minor = stats.T
     idx = chosen.tolist()
     H, W = frame_shape if frame_shape is not None else diff.shape
     ox, oy = offset

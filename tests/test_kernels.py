@@ -180,8 +180,8 @@ def test_label_components_of_rectangles_are_the_closed_form_moments():
     diff[6, 12] = 50.0  # its seed
     diff[20:27, 2:5] = 2.0  # 7 x 3, no seed
     diff[0, 39] = 60.0  # a seeded speck, below the minimum area
-    (lab, area, x0, y0, x1, y1, cx, cy, mass, seeded, ev_major, ev_minor,
-     chosen) = K.label_components(diff, 1.0, 10.0, 4.0)
+    lab, stats, chosen = K.label_components(diff, 1.0, 10.0, 4.0)
+    area, x0, y0, x1, y1, cx, cy, mass, seeded, ev_major, ev_minor = stats.T
     # raster order of the first pixel: the speck (row 0), the long rectangle, the short one
     assert len(area) == 4 and lab[0, 39] == 1 and lab[5, 10] == 2 and lab[20, 2] == 3
     assert area[2] == 80 and (x0[2], y0[2], x1[2], y1[2]) == (10, 5, 30, 9)
@@ -202,8 +202,8 @@ def test_label_components_match_opencv_and_brute_force_statistics(seed, h, w, de
     diff = (rng.random((h, w)) < density) * rng.uniform(1.0, 20.0, (h, w))
     diff = cv2.GaussianBlur(diff.astype(np.float32), (3, 3), 0)  # larger, rounder parts
     low, high = 2.0, 12.0
-    (lab, area, x0, y0, x1, y1, cx, cy, mass, seeded, ev_major, ev_minor,
-     chosen) = K.label_components(diff, low, high, 3.0)
+    lab, stats, chosen = K.label_components(diff, low, high, 3.0)
+    area, x0, y0, x1, y1, cx, cy, mass, seeded, ev_major, ev_minor = stats.T
     n, cv_lab = cv2.connectedComponents((diff > low).astype(np.uint8), connectivity=8)
     assert len(area) == n
     # the same parts as OpenCV's, numbered in the raster order of their first pixel
@@ -368,3 +368,23 @@ def test_sample_frames_by_seeking_gives_the_exact_frames_of_an_mjpg(tmp_path):
     for a, b in zip(sampled, in_order):
         assert np.array_equal(a, b)
 
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2 ** 31 - 1), st.integers(4, 30), st.integers(4, 30))
+def test_membership_is_the_clipped_difference_within_2_px_of_the_mask(seed, h, w):
+    rng = np.random.default_rng(seed)
+    diff = rng.uniform(-20.0, 80.0, (h, w)).astype(np.float32)
+    diffb = rng.uniform(0.0, 60.0, (h, w)).astype(np.float32)
+    mask = (rng.random((h, w)) < 0.15).astype(np.uint8)
+    near = cv2.dilate(mask, np.ones((5, 5), np.uint8))
+    memb, body = K.membership(diff, diffb, mask, near, 40.0, 30.0)
+    ys, xs = np.mgrid[0:h, 0:w]
+    my, mx = np.nonzero(mask)
+    for y in range(h):
+        for x in range(w):
+            # brute force: a mask pixel within 2 px in both directions (a 5 x 5 square)
+            close = bool(np.any((np.abs(my - y) <= 2) & (np.abs(mx - x) <= 2)))
+            want = min(max(float(diff[y, x]) / 40.0, 0.0), 1.5) if close else 0.0
+            assert memb[y, x] == np.float32(want)
+    np.testing.assert_array_equal(body, (mask > 0) & (diffb >= 30.0))

@@ -46,6 +46,9 @@ class TrackDiagnostics(dict):
     """What the tracker did (background method, polarity, frames missing, ...)."""
 
 
+_SQUARE5 = np.ones((5, 5), np.uint8)
+
+
 def _blur(diff):
     return cv2.GaussianBlur(diff, (0, 0), 0.8)
 
@@ -183,7 +186,8 @@ class _Tracker:
         # grow threshold: faint blobs of moving light touching the fish (caustics) must
         # not become protrusions of its outline. Faint fins stay in memb, where the tip
         # rays find them.
-        memb, body = K.membership(diff[cy0:cy1, cx0:cx1], diffb[cy0:cy1, cx0:cx1], box_mask,
+        near = cv2.dilate(box_mask, _SQUARE5)  # within 2 px of the mask
+        memb, body = K.membership(diff[cy0:cy1, cx0:cx1], diffb[cy0:cy1, cx0:cx1], box_mask, near,
                                   float(contrast), float(self.cfg.outline_fraction * contrast))
         # a tip ray has left the fish when the profile falls into the noise
         tip_floor = float(max(0.1, 2.0 * self.bg.noise / contrast))
