@@ -85,7 +85,8 @@ def smooth_closed(pts, sigma):
     out = np.zeros((n, 2))
     for i in range(n):
         for q in range(-r, r + 1):
-            j = (i + q) % n
+            j = i + q  # (i + q) % n, without a division: |q| < n
+            j = j - n if j >= n else (j + n if j < 0 else j)
             out[i, 0] += k[q + r] * pts[j, 0]
             out[i, 1] += k[q + r] * pts[j, 1]
     return out
@@ -147,10 +148,12 @@ def turning(contour, k):
     turn = np.empty(n)
     area2 = 0.0
     for i in range(n):
-        j = (i + 1) % n
+        j = i + 1 if i + 1 < n else 0
         area2 += contour[i, 0] * contour[j, 1] - contour[j, 0] * contour[i, 1]
     for i in range(n):
-        f, b = (i + k) % n, (i - k) % n
+        f, b = i + k, i - k  # (i +- k) % n, without a division: k < n
+        f = f - n if f >= n else f
+        b = b + n if b < 0 else b
         bx, by = contour[i, 0] - contour[b, 0], contour[i, 1] - contour[b, 1]
         fx, fy = contour[f, 0] - contour[i, 0], contour[f, 1] - contour[i, 1]
         # the angle from the backward to the forward chord, in [-pi, pi]
@@ -222,7 +225,8 @@ def find_ends(contour):
     for i in range(n):
         acc = 0.0
         for q in range(-2, 3):
-            acc += score[(i + q) % n]
+            j = i + q  # (i + q) % n, without a division
+            acc += score[j - n if j >= n else (j + n if j < 0 else j)]
         sm[i] = acc / 5.0
     i0 = int(np.argmax(sm))
     j0, best = -1, -np.inf
@@ -238,9 +242,9 @@ def find_ends(contour):
 @njit(**_INNER)
 def _ray(img, x, y, dx, dy, r, out, h, w):
     """``out[j]`` = bilinear `img` at ``(x, y) + r[j] (dx, dy)``; without bounds checks
-    for the samples whose four neighbours lie inside the image (rays often leave a
-    fish's small window: the others go through `sample`). Written out here, not as a
-    call per sample: that call made rays twice as slow."""
+    for the samples whose four neighbours lie inside the image, 0 for those with none
+    (rays often leave a fish's small window), `sample` for the few in between. Written
+    out here, not as a call per sample: that call made rays twice as slow."""
     for j in range(r.shape[0]):
         px, py = x + dx * r[j], y + dy * r[j]
         if px >= 0.0 and py >= 0.0 and px < w - 1 and py < h - 1:
@@ -248,6 +252,8 @@ def _ray(img, x, y, dx, dy, r, out, h, w):
             fx, fy = px - ix, py - iy
             out[j] = ((1.0 - fy) * ((1.0 - fx) * img[iy, ix] + fx * img[iy, ix + 1])
                       + fy * ((1.0 - fx) * img[iy + 1, ix] + fx * img[iy + 1, ix + 1]))
+        elif px <= -1.0 or py <= -1.0 or px >= w or py >= h:
+            out[j] = 0.0  # no neighbour inside (what `sample` gives there)
         else:
             out[j] = sample(img, px, py)
 
