@@ -1099,16 +1099,14 @@ def _select(a, n, k):
     return a[k]
 
 
-@njit(**_JIT)
-def membership(diff, diffb, blob_mask, near, contrast, outline_level):
+@njit(**_INNER)
+def _membership(diff, diffb, blob_mask, near, contrast, outline_level):
     """Membership images of one fish from its window of the difference image.
 
     Returns (memb, body): ``memb`` = ``diff / contrast`` clipped to [0, 1.5] (about 1
-    on the body, 0 on the background) where `near` is set (the mask dilated by 2 px,
-    ``cv2.dilate`` with a 5 x 5 square) and 0 elsewhere, so other objects nearby do not
-    bias the chords; ``body`` (uint8) the blob's pixels whose blurred difference
-    `diffb` is at least `outline_level`. A window 3 px larger than the mask's box holds
-    all of both.
+    on the body, 0 on the background) where `near` is set (the mask dilated by 2 px)
+    and 0 elsewhere, so other objects nearby do not bias the chords; ``body`` (uint8)
+    the blob's pixels whose blurred difference `diffb` is at least `outline_level`.
     """
     h, w = diff.shape
     memb = np.zeros((h, w), np.float32)
@@ -1268,19 +1266,9 @@ def _fill_box(body, memb, faint_level):
     return largest, solid, chord, n_raised
 
 
-@njit(**_JIT)
-def fill_outline(body, memb, faint_level):
-    """The fish's outline region and the membership for its chords, in one pass.
-
-    Returns (body, solid, chord_memb): `body` reduced to its largest 8-connected
-    component; `solid` that component with everything inside its outer outline filled
-    (the background pixels not 4-connected to the window's border, as
-    ``cv2.drawContours`` of the external contour fills them); `chord_memb` = `memb` with
-    the holes raised to at least 1: 4-connected faint regions (membership below
-    `faint_level`) inside `solid` that do not open onto its rim (no pixel with an
-    8-neighbour outside `solid`) -- specular highlights, caustics on the body, whereas a
-    pectoral fin lying on the rim keeps its grey levels.
-    """
+@njit(**_INNER)
+def _fill_outline(body, memb, faint_level):
+    """`fill_outline`, callable from other kernels."""
     h, w = body.shape
     largest = np.zeros((h, w), np.uint8)
     solid = np.zeros((h, w), np.uint8)
@@ -1303,6 +1291,80 @@ def fill_outline(body, memb, faint_level):
     chord = memb.copy()
     chord[y0:y1, x0:x1] = ch
     return largest, solid, chord
+
+
+@njit(**_JIT)
+def fill_outline(body, memb, faint_level):
+    """The fish's outline region and the membership for its chords, in one pass.
+
+    Returns (body, solid, chord_memb): `body` reduced to its largest 8-connected
+    component; `solid` that component with everything inside its outer outline filled
+    (the background pixels not 4-connected to the window's border, as
+    ``cv2.drawContours`` of the external contour fills them); `chord_memb` = `memb` with
+    the holes raised to at least 1: 4-connected faint regions (membership below
+    `faint_level`) inside `solid` that do not open onto its rim (no pixel with an
+    8-neighbour outside `solid`) -- specular highlights, caustics on the body, whereas a
+    pectoral fin lying on the rim keeps its grey levels.
+    """
+    return _fill_outline(body, memb, faint_level)
+
+
+@njit(**_JIT)
+def fish_images(diff, diffb, blob_mask, bx0, by0, box, q, outline_fraction, faint_level):
+    """Everything of one fish that the midline needs, from its blob, in one call.
+
+    `blob_mask` (uint8) is the blob's pixels in its bounding box, whose corner is at
+    (bx0, by0) in the window of `diff` and `diffb`; `box` = (x0, y0, x1, y1) the fish's
+    own box in that window, the mask's box grown by 3 px. Returns (contrast, memb, body,
+    solid, chord_memb): the blob's contrast, the value at sorted position
+    ``int(q * (n - 1))`` of `diffb` over its n pixels (`masked_order_statistic`), and, in
+    the box, the membership images of `_membership` (the mask dilated by 2 px, the
+    outline level ``outline_fraction`` times the contrast) and the outline of
+    `fill_outline`. One call instead of four round trips through Python and OpenCV.
+    """
+    mh, mw = blob_mask.shape
+    buf = np.empty(mh * mw, np.float32)
+    n = 0
+    for y in range(mh):
+        for x in range(mw):
+            if blob_mask[y, x]:
+                buf[n] = diffb[by0 + y, bx0 + x]
+                n += 1
+    contrast = float(_select(buf, n, int(q * (n - 1)))) if n > 0 else np.nan
+    x0, y0, x1, y1 = box
+    h, w = y1 - y0, x1 - x0
+    mask = np.zeros((h, w), np.uint8)
+    for y in range(mh):
+        for x in range(mw):
+            mask[by0 - y0 + y, bx0 - x0 + x] = blob_mask[y, x]
+    # within 2 px of the mask (a 5 x 5 dilation, as cv2.dilate): along x, then along y,
+    # each a running count over the 5 samples
+    rows = np.zeros((h, w), np.uint8)
+    for y in range(h):
+        run = 0
+        for x in range(min(2, w)):
+            run += mask[y, x]
+        for x in range(w):
+            if x + 2 < w:
+                run += mask[y, x + 2]
+            if x >= 3:
+                run -= mask[y, x - 3]
+            rows[y, x] = 1 if run > 0 else 0
+    near = np.zeros((h, w), np.uint8)
+    for x in range(w):
+        run = 0
+        for y in range(min(2, h)):
+            run += rows[y, x]
+        for y in range(h):
+            if y + 2 < h:
+                run += rows[y + 2, x]
+            if y >= 3:
+                run -= rows[y - 3, x]
+            near[y, x] = 1 if run > 0 else 0
+    c = max(contrast, 1e-6) if contrast == contrast else 1e-6
+    memb, body = _membership(diff[y0:y1, x0:x1], diffb[y0:y1, x0:x1], mask, near, c, outline_fraction * c)
+    body, solid, chord = _fill_outline(body, memb, faint_level)
+    return contrast, memb, body, solid, chord
 
 
 # == clip-wide identity and places along the body ==========================================

@@ -371,20 +371,32 @@ def test_sample_frames_by_seeking_gives_the_exact_frames_of_an_mjpg(tmp_path):
 
 
 @settings(max_examples=40, deadline=None)
-@given(st.integers(0, 2 ** 31 - 1), st.integers(4, 30), st.integers(4, 30))
-def test_membership_is_the_clipped_difference_within_2_px_of_the_mask(seed, h, w):
+@given(st.integers(0, 2 ** 31 - 1), st.integers(4, 30), st.integers(4, 30), st.integers(0, 6), st.integers(0, 6))
+def test_fish_images_contrast_and_membership_against_brute_force(seed, mh, mw, bx0, by0):
+    """The blob's contrast is its 60th-percentile value; memb is the clipped difference
+    within 2 px (a 5 x 5 square) of the mask and 0 beyond; body the mask's pixels above
+    the outline level; solid and chord_memb those of `fill_outline` on that body."""
     rng = np.random.default_rng(seed)
+    h, w = by0 + mh + 5, bx0 + mw + 5  # the window: the mask box and a margin
     diff = rng.uniform(-20.0, 80.0, (h, w)).astype(np.float32)
     diffb = rng.uniform(0.0, 60.0, (h, w)).astype(np.float32)
-    mask = (rng.random((h, w)) < 0.15).astype(np.uint8)
-    near = cv2.dilate(mask, np.ones((5, 5), np.uint8))
-    memb, body = K.membership(diff, diffb, mask, near, 40.0, 30.0)
-    ys, xs = np.mgrid[0:h, 0:w]
-    my, mx = np.nonzero(mask)
-    for y in range(h):
-        for x in range(w):
-            # brute force: a mask pixel within 2 px in both directions (a 5 x 5 square)
+    blob = (rng.random((mh, mw)) < 0.4).astype(np.uint8)
+    blob[0, 0] = 1  # at least one pixel
+    box = (max(0, bx0 - 3), max(0, by0 - 3), min(w, bx0 + mw + 3), min(h, by0 + mh + 3))
+    contrast, memb, body, solid, chord = K.fish_images(diff, diffb, blob, bx0, by0, box, 0.6, 0.5, 0.5)
+    vals = np.sort(diffb[by0:by0 + mh, bx0:bx0 + mw][blob > 0])
+    assert contrast == vals[int(0.6 * (len(vals) - 1))]
+    x0, y0, x1, y1 = box
+    my, mx = np.nonzero(blob)
+    my, mx = my + by0 - y0, mx + bx0 - x0  # in the box
+    body_want = np.zeros((y1 - y0, x1 - x0), bool)
+    for y in range(y1 - y0):
+        for x in range(x1 - x0):
             close = bool(np.any((np.abs(my - y) <= 2) & (np.abs(mx - x) <= 2)))
-            want = min(max(float(diff[y, x]) / 40.0, 0.0), 1.5) if close else 0.0
+            want = min(max(float(diff[y0 + y, x0 + x]) / contrast, 0.0), 1.5) if close else 0.0
             assert memb[y, x] == np.float32(want)
-    np.testing.assert_array_equal(body, (mask > 0) & (diffb >= 30.0))
+            body_want[y, x] = bool(np.any((my == y) & (mx == x))) and diffb[y0 + y, x0 + x] >= 0.5 * contrast
+    ref_body, ref_solid, ref_chord = K.fill_outline(body_want.astype(np.uint8), memb, 0.5)
+    np.testing.assert_array_equal(body, ref_body)
+    np.testing.assert_array_equal(solid, ref_solid)
+    np.testing.assert_array_equal(chord, ref_chord)

@@ -44,6 +44,7 @@ images are `VideoError` s with one-line messages.
 from __future__ import annotations
 
 import glob
+import math
 import os
 import re
 import warnings
@@ -412,7 +413,8 @@ class Video:
         a variable-rate file has irregular stamps; fishtrack still counts decoded frames,
         so from there on ``time_s = frame / fps`` is not the capture time.
         """
-        if self._timestamp_warned or not np.isfinite(self._container_fps):
+        # math.isfinite, not NumPy's: this runs once a frame
+        if self._timestamp_warned or not math.isfinite(self._container_fps):
             return
         stamp_ms = float(self._cap.get(cv2.CAP_PROP_POS_MSEC))
         index = self._pos - 1
@@ -422,7 +424,7 @@ class Video:
             return
         period_ms = 1000.0 / self._container_fps
         expected_ms = self._t0_ms + index * period_ms
-        if np.isfinite(stamp_ms) and abs(stamp_ms - expected_ms) > 0.5 * period_ms:
+        if math.isfinite(stamp_ms) and abs(stamp_ms - expected_ms) > 0.5 * period_ms:
             self._timestamp_warned = True
             warnings.warn(
                 f"'{self.source}': decoded frame {index} is stamped {stamp_ms:.1f} ms, but at "

@@ -36,7 +36,7 @@ import pandas as pd
 from fishtrack import _kernels as K
 from fishtrack.config import TrackConfig
 from fishtrack.schema import POINT_COLUMNS
-from fishtrack.segment import (Background, blob_contrast, difference_image, estimate_background, find_blobs,
+from fishtrack.segment import (Background, difference_image, estimate_background, find_blobs,
                                frame_shift, measure_midline)
 
 __all__ = ["detect_points", "observe_frames", "points_from_observations", "resolve_head_tail", "TrackDiagnostics"]
@@ -44,9 +44,6 @@ __all__ = ["detect_points", "observe_frames", "points_from_observations", "resol
 
 class TrackDiagnostics(dict):
     """What the tracker did (background method, polarity, frames missing, ...)."""
-
-
-_SQUARE5 = np.ones((5, 5), np.uint8)
 
 
 def _blur(diff):
@@ -160,8 +157,6 @@ class _Tracker:
             blob = self._choose(blobs)
             if blob is not None or attempt is None:
                 break
-        if blob is not None:
-            blob.contrast = blob_contrast(blob, diffb, offset=window[:2])
         if blob is None:
             self.misses += 1
             return None
@@ -172,29 +167,27 @@ class _Tracker:
         # the fish's own box, 3 px round its mask: memb, body and solid are 0 outside it
         cx0, cy0 = max(0, bx0 - 3), max(0, by0 - 3)
         cx1, cy1 = min(dw, bx0 + bw + 3), min(dh, by0 + bh + 3)
-        box_mask = np.zeros((cy1 - cy0, cx1 - cx0), np.uint8)
-        box_mask[by0 - cy0:by0 - cy0 + bh, bx0 - cx0:bx0 - cx0 + bw] = blob.mask
         # and the room for a faint tail beyond the mask, where a ridge may be followed
         pad = int(max(8, 0.45 * max(bh, bw)))
         wx0, wy0 = max(0, bx0 - pad), max(0, by0 - pad)
         wx1, wy1 = min(dw, bx0 + bw + pad), min(dh, by0 + bh + pad)
-        contrast = max(blob.contrast, 1e-6)
-        # memb: difference over the fish's own contrast, 0 away from this fish (other
-        # objects nearby would bias the chords); the ridge (a faint tail beyond the
-        # mask) is followed in the unmasked difference. The outline (body) comes from a
+        # In the box, one kernel (`fishtrack._kernels.fish_images`): the blob's contrast
+        # (60th percentile of the blurred difference: the body's level, not its darkest
+        # spots); memb, the difference over that contrast, 0 farther than 2 px from the
+        # blob (other objects nearby would bias the chords); the outline (body) from a
         # body-level threshold (a fraction of the fish's own contrast), not from the low
         # grow threshold: faint blobs of moving light touching the fish (caustics) must
-        # not become protrusions of its outline. Faint fins stay in memb, where the tip
-        # rays find them.
-        near = cv2.dilate(box_mask, _SQUARE5)  # within 2 px of the mask
-        memb, body = K.membership(diff[cy0:cy1, cx0:cx1], diffb[cy0:cy1, cx0:cx1], box_mask, near,
-                                  float(contrast), float(self.cfg.outline_fraction * contrast))
+        # not become protrusions of its outline, and faint fins stay in memb, where the
+        # tip rays find them; the largest body component, its outline filled (solid),
+        # and for the chords the holes inside the outline filled (specular highlights,
+        # caustics on the body) so they are not cut; the tips use the grey levels
+        # throughout (semi-transparent fins). The ridge (a faint tail beyond the mask) is
+        # followed in the unmasked difference.
+        blob.contrast, memb, body, solid, chord_memb = K.fish_images(
+            diff, diffb, blob.mask, bx0, by0, (cx0, cy0, cx1, cy1), 0.6, float(self.cfg.outline_fraction), 0.5)
+        contrast = max(blob.contrast, 1e-6)
         # a tip ray has left the fish when the profile falls into the noise
         tip_floor = float(max(0.1, 2.0 * self.bg.noise / contrast))
-        # the largest body component, its outline filled (solid), and for the chords the
-        # holes inside the outline filled (specular highlights, caustics on the body) so
-        # they are not cut; the tips use the grey levels throughout (semi-transparent fins)
-        body, solid, chord_memb = K.fill_outline(body, memb, 0.5)
         cs, _ = cv2.findContours(body, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
         if not cs:
             self.misses += 1
