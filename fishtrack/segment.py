@@ -667,10 +667,9 @@ def measure_midline(blob_mask: np.ndarray, memb: np.ndarray, *, offset=(0, 0), n
     rwin = (0, 0, rm.shape[1], rm.shape[0]) if ridge_window is None else tuple(int(v) for v in ridge_window)
     (ok, pts, widths, end_a, end_b, axis_a, axis_b, mid, width_px, s_mid, length,
      evidence, strict) = K.midline(cnt, memb, cm, rm, float(ridge_contrast), rwin,
-                                   (int(ridge_origin[0]), int(ridge_origin[1])),
-                                   ridge_memb is not None, int(n_points), int(n_iter),
-                           float(tip_floor), float(ridge_floor), np.ascontiguousarray(blob_mask, dtype=np.uint8),
-                           float(offset[0]), float(offset[1]))
+                                   (int(ridge_origin[0]), int(ridge_origin[1])), ridge_memb is not None,
+                                   int(n_points), int(n_iter), float(tip_floor), float(ridge_floor),
+                                   np.ascontiguousarray(blob_mask, dtype=np.uint8), float(offset[0]), float(offset[1]))
     if not ok:
         return None
     return Midline(points=pts, widths=widths, end_a=end_a, end_b=end_b, mid=mid,

@@ -193,7 +193,7 @@ class _Tracker:
             self.misses += 1
             return None
         ml = measure_midline(solid, memb, offset=(x0 + cx0, y0 + cy0), n_points=self.cfg.n_midline_points,
-                             outline=max(cs, key=cv2.contourArea),
+                             outline=cs[0] if len(cs) == 1 else max(cs, key=cv2.contourArea),
                              chord_memb=chord_memb, tip_floor=tip_floor, ridge_memb=diff,
                              ridge_contrast=float(contrast), ridge_window=(wx0, wy0, wx1, wy1),
                              ridge_origin=(cx0, cy0),
