@@ -1176,7 +1176,8 @@ def _flood_flat(state, offsets, queue, seed, match, value):
 def _fill_box(body, memb, faint_level):
     """`fill_outline` on the box of the body's pixels grown by 1 px (the outside flood
     seeded from its rim is the flood from the window's border there); returns
-    (largest, solid, chord, number of pixels raised), all of the box's size.
+    (largest, solid, chord, number of pixels raised), all of the box's size (chord only
+    when a pixel was raised: 0 x 0 otherwise).
 
     The floods run on flat copies padded by 2 px, the outer ring marked as a wall: no
     pixel ever steps off the array, so neighbours are index offsets without bounds
@@ -1216,7 +1217,9 @@ def _fill_box(body, memb, faint_level):
                 best, best_n = n_lab, size
     largest = np.zeros((h, w), np.uint8)
     solid = np.zeros((h, w), np.uint8)
-    chord = memb.copy()
+    # the chord membership is made only when a hole is raised (rare), not copied from
+    # `memb` (a strided view) every time
+    chord = np.empty((0, 0), np.float32)
     n_raised = 0
     if best == 0:
         return largest, solid, chord, n_raised
@@ -1257,6 +1260,11 @@ def _fill_box(body, memb, faint_level):
             if open_rim:
                 break
         if not open_rim:
+            if chord.shape[0] == 0:
+                chord = np.empty((h, w), np.float32)
+                for y in range(h):
+                    for x in range(w):
+                        chord[y, x] = memb[y, x]
             for u in range(tail):
                 p = queue[u]
                 y, x = p // W - 2, p % W - 2

@@ -400,3 +400,25 @@ def test_fish_images_contrast_and_membership_against_brute_force(seed, mh, mw, b
     np.testing.assert_array_equal(body, ref_body)
     np.testing.assert_array_equal(solid, ref_solid)
     np.testing.assert_array_equal(chord, ref_chord)
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.integers(0, 2 ** 31 - 1), st.integers(3, 40), st.integers(3, 40), st.floats(0.3, 0.8))
+def test_fill_outline_matches_scipy_components_and_hole_filling(seed, h, w, density):
+    """The largest 8-connected part and its outline filled (the background not
+    4-connected to the border, as scipy's binary_fill_holes takes it), on random shapes
+    full of concavities, holes and other parts."""
+    from scipy import ndimage
+
+    rng = np.random.default_rng(seed)
+    body = (rng.random((h, w)) < density).astype(np.uint8)
+    memb = rng.uniform(0.0, 1.2, (h, w)).astype(np.float32)
+    largest, solid, _ = K.fill_outline(body, memb, 0.5)
+    lab, n = ndimage.label(body, structure=np.ones((3, 3)))
+    if n == 0:
+        assert not largest.any() and not solid.any()
+        return
+    sizes = ndimage.sum(body, lab, index=range(1, n + 1))
+    first = 1 + int(np.argmax(sizes))  # the first of the largest, in raster order
+    np.testing.assert_array_equal(largest, lab == first)
+    np.testing.assert_array_equal(solid, ndimage.binary_fill_holes(lab == first))
