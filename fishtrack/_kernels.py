@@ -1317,6 +1317,25 @@ def fill_outline(body, memb, faint_level):
     return _fill_outline(body, memb, faint_level)
 
 
+@njit(**_INNER)
+def _dilate5_x(img):
+    """1 where any of the 5 pixels img[y, x - 2 .. x + 2] (those inside) is set, else 0:
+    a running count along each row."""
+    h, w = img.shape
+    out = np.zeros((h, w), np.uint8)
+    for y in range(h):
+        run = 0
+        for x in range(min(2, w)):
+            run += img[y, x]
+        for x in range(w):
+            if x + 2 < w:
+                run += img[y, x + 2]
+            if x >= 3:
+                run -= img[y, x - 3]
+            out[y, x] = 1 if run > 0 else 0
+    return out
+
+
 @njit(**_JIT)
 def fish_images(diff, diffb, blob_mask, bx0, by0, box, q, outline_fraction, faint_level):
     """Everything of one fish that the midline needs, from its blob, in one call.
@@ -1345,30 +1364,8 @@ def fish_images(diff, diffb, blob_mask, bx0, by0, box, q, outline_fraction, fain
     for y in range(mh):
         for x in range(mw):
             mask[by0 - y0 + y, bx0 - x0 + x] = blob_mask[y, x]
-    # within 2 px of the mask (a 5 x 5 dilation, as cv2.dilate): along x, then along y,
-    # each a running count over the 5 samples
-    rows = np.zeros((h, w), np.uint8)
-    for y in range(h):
-        run = 0
-        for x in range(min(2, w)):
-            run += mask[y, x]
-        for x in range(w):
-            if x + 2 < w:
-                run += mask[y, x + 2]
-            if x >= 3:
-                run -= mask[y, x - 3]
-            rows[y, x] = 1 if run > 0 else 0
-    near = np.zeros((h, w), np.uint8)
-    for x in range(w):
-        run = 0
-        for y in range(min(2, h)):
-            run += rows[y, x]
-        for y in range(h):
-            if y + 2 < h:
-                run += rows[y + 2, x]
-            if y >= 3:
-                run -= rows[y - 3, x]
-            near[y, x] = 1 if run > 0 else 0
+    # within 2 px of the mask (a 5 x 5 dilation, as cv2.dilate): along x, then along y
+    near = np.ascontiguousarray(_dilate5_x(np.ascontiguousarray(_dilate5_x(mask).T)).T)
     c = max(contrast, 1e-6) if contrast == contrast else 1e-6
     memb, body = _membership(diff[y0:y1, x0:x1], diffb[y0:y1, x0:x1], mask, near, c, outline_fraction * c)
     body, solid, chord = _fill_outline(body, memb, faint_level)
