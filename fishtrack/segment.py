@@ -665,6 +665,9 @@ def measure_midline(blob_mask: np.ndarray, memb: np.ndarray, *, offset=(0, 0), n
     cm = memb if chord_memb is None else np.ascontiguousarray(chord_memb, dtype=np.float32)
     rm = memb if ridge_memb is None else np.ascontiguousarray(ridge_memb, dtype=np.float32)
     rwin = (0, 0, rm.shape[1], rm.shape[0]) if ridge_window is None else tuple(int(v) for v in ridge_window)
+    if not (len(rwin) == 4 and 0 <= rwin[0] < rwin[2] <= rm.shape[1] and 0 <= rwin[1] < rwin[3] <= rm.shape[0]):
+        raise ValueError(f"ridge_window {ridge_window} is not a non-empty (x0, y0, x1, y1) inside ridge_memb of "
+                         f"shape {rm.shape}")
     (ok, pts, widths, end_a, end_b, axis_a, axis_b, mid, width_px, s_mid, length,
      evidence, strict) = K.midline(cnt, memb, cm, rm, float(ridge_contrast), rwin,
                                    (int(ridge_origin[0]), int(ridge_origin[1])), ridge_memb is not None,

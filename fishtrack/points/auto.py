@@ -171,18 +171,13 @@ class _Tracker:
         pad = int(max(8, 0.45 * max(bh, bw)))
         wx0, wy0 = max(0, bx0 - pad), max(0, by0 - pad)
         wx1, wy1 = min(dw, bx0 + bw + pad), min(dh, by0 + bh + pad)
-        # In the box, one kernel (`fishtrack._kernels.fish_images`): the blob's contrast
-        # (60th percentile of the blurred difference: the body's level, not its darkest
-        # spots); memb, the difference over that contrast, 0 farther than 2 px from the
-        # blob (other objects nearby would bias the chords); the outline (body) from a
-        # body-level threshold (a fraction of the fish's own contrast), not from the low
-        # grow threshold: faint blobs of moving light touching the fish (caustics) must
-        # not become protrusions of its outline, and faint fins stay in memb, where the
-        # tip rays find them; the largest body component, its outline filled (solid),
-        # and for the chords the holes inside the outline filled (specular highlights,
-        # caustics on the body) so they are not cut; the tips use the grey levels
-        # throughout (semi-transparent fins). The ridge (a faint tail beyond the mask) is
-        # followed in the unmasked difference.
+        # one kernel for the fish's box (`fishtrack._kernels.fish_images`): its contrast
+        # (60th percentile of the blurred difference: the body, not its darkest spots);
+        # memb, the difference over it, 0 beyond 2 px of the blob (nearby objects would
+        # bias the chords); the outline from a body-level threshold, not the low grow one
+        # (caustics touching the fish must not become protrusions; faint fins stay in
+        # memb for the tip rays), filled, its holes (highlights) raised for the chords.
+        # A faint tail beyond the mask is followed in the unmasked difference.
         blob.contrast, memb, body, solid, chord_memb = K.fish_images(
             diff, diffb, blob.mask, bx0, by0, (cx0, cy0, cx1, cy1), 0.6, float(self.cfg.outline_fraction), 0.5)
         contrast = max(blob.contrast, 1e-6)
