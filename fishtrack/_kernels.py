@@ -1050,6 +1050,12 @@ def label_components(diff, low, high, min_area):
 def masked_order_statistic(values, mask, q):
     """The value at sorted position ``int(q * (n - 1))`` of the n `values` where `mask`
     > 0 (``np.partition`` of ``values[mask > 0]``); NaN when the mask is empty."""
+    return _masked_order_statistic(values, mask, q)
+
+
+@njit(**_INNER)
+def _masked_order_statistic(values, mask, q):
+    """`masked_order_statistic`, callable from other kernels."""
     h, w = mask.shape
     buf = np.empty(h * w, values.dtype)
     n = 0
@@ -1350,14 +1356,7 @@ def fish_images(diff, diffb, blob_mask, bx0, by0, box, q, outline_fraction, fain
     `fill_outline`. One call instead of four round trips through Python and OpenCV.
     """
     mh, mw = blob_mask.shape
-    buf = np.empty(mh * mw, np.float32)
-    n = 0
-    for y in range(mh):
-        for x in range(mw):
-            if blob_mask[y, x]:
-                buf[n] = diffb[by0 + y, bx0 + x]
-                n += 1
-    contrast = float(_select(buf, n, int(q * (n - 1)))) if n > 0 else np.nan
+    contrast = _masked_order_statistic(diffb[by0:by0 + mh, bx0:bx0 + mw], blob_mask, q)
     x0, y0, x1, y1 = box
     h, w = y1 - y0, x1 - x0
     mask = np.zeros((h, w), np.uint8)
