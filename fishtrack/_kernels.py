@@ -741,6 +741,14 @@ def _two_sided_vertex(ss, ws, a_, b_):
 @njit(**_JIT)
 def midline(cnt, memb, cm, rdiff, r_contrast, r_window, r_origin, use_ridge_memb, n_points, n_iter, tip_floor,
             ridge_floor, solid, ox, oy):
+    """`_midline` (see there), callable from Python."""
+    return _midline(cnt, memb, cm, rdiff, r_contrast, r_window, r_origin, use_ridge_memb, n_points, n_iter,
+                    tip_floor, ridge_floor, solid, ox, oy)
+
+
+@njit(**_INNER)
+def _midline(cnt, memb, cm, rdiff, r_contrast, r_window, r_origin, use_ridge_memb, n_points, n_iter, tip_floor,
+             ridge_floor, solid, ox, oy):
     """The whole midline measurement of `fishtrack.segment.measure_midline` on a raw
     outline `cnt` (N, 2); see there. Returns (ok, points, widths, end_a, end_b, axis_a,
     axis_b, mid, width_px, s_mid, length_px, shape_evidence, strict_ends), the last the
@@ -955,6 +963,12 @@ def difference(frame, bg, weight, is_color, polarity, luma_weight):
 
 @njit(**_JIT)
 def label_components(diff, low, high, min_area):
+    """`_label_components` (see there), callable from Python."""
+    return _label_components(diff, low, high, min_area)
+
+
+@njit(**_INNER)
+def _label_components(diff, low, high, min_area):
     """Hysteresis components of a window: the 8-connected components of ``diff > low``
     numbered 1, 2, ... in the raster order of their first pixel, with their
     statistics, in one pass (``cv2.connectedComponents``, then a pass per statistic).
@@ -1344,6 +1358,12 @@ def _dilate5_x(img):
 
 @njit(**_JIT)
 def fish_images(diff, diffb, blob_mask, bx0, by0, box, q, outline_fraction, faint_level):
+    """`_fish_images` (see there), callable from Python."""
+    return _fish_images(diff, diffb, blob_mask, bx0, by0, box, q, outline_fraction, faint_level)
+
+
+@njit(**_INNER)
+def _fish_images(diff, diffb, blob_mask, bx0, by0, box, q, outline_fraction, faint_level):
     """Everything of one fish that the midline needs, from its blob, in one call.
 
     `blob_mask` (uint8) is the blob's pixels in its bounding box, whose corner is at
@@ -1369,6 +1389,115 @@ def fish_images(diff, diffb, blob_mask, bx0, by0, box, q, outline_fraction, fain
     memb, body = _membership(diff[y0:y1, x0:x1], diffb[y0:y1, x0:x1], mask, near, c, outline_fraction * c)
     body, solid, chord = _fill_outline(body, memb, faint_level)
     return contrast, memb, body, solid, chord
+
+
+# == one frame of the tracker ================================================================
+@njit(**_JIT)
+def select_fish(diff, diffb, low, high, min_area, ox, oy, frame_h, frame_w, area0, length0, pred_x, pred_y,
+                has_pred, misses, max_blobs, q, outline_fraction, faint_level):
+    """The fish in one window of the tracker, and its images for the midline, in one call.
+
+    `diff` and `diffb` (its blur) are the window at (ox, oy) of a frame of `frame_h` x
+    `frame_w` px. The hysteresis components (`_label_components`: seeds above `high`,
+    grown above `low`, at least `min_area` px); of the 2 * `max_blobs` largest, the
+    `max_blobs` of most mass, in that order, are the candidates
+    (`fishtrack.segment.find_blobs`). Without a history (``area0 <= 0``) the one of most
+    ``log(mass + 1) + log(min(1, elongation / 2))``, less 1 when it comes within 1 px of
+    the frame's border. With one: the candidates from 0.35 to 2.8 times the expected
+    area `area0`, scored ``-2 |log(area / area0)| + 0.3 log(mass + 1)``, less
+    ``3 d^2`` for the distance d from the predicted centre (`pred_x`, `pred_y`) in
+    body lengths `length0`, and refused beyond ``1 + 0.5 misses`` (with a prediction
+    and fewer than 10 misses in a row); the first of the highest score wins.
+
+    Returns (found, blob, boxes, memb, body, solid, chord_memb): `blob` = (x0, y0 in the
+    frame, width, height, area, centroid x, y in the frame, mass, contrast) of the
+    chosen component; `boxes` = its own box in the window, the mask's grown by 3 px
+    (x0, y0, x1, y1), then the room for a faint tail beyond it, grown by
+    ``max(8, 0.45 * max(width, height))``; the images are `_fish_images` over the
+    fish's own box.
+    """
+    lab, stats, chosen = _label_components(diffb, low, high, min_area)
+    n_cand = min(chosen.shape[0], 2 * max_blobs)
+    keys = np.empty(n_cand)
+    for c in range(n_cand):
+        keys[c] = -stats[chosen[c], 7]
+    order = np.argsort(keys, kind="mergesort")  # stable: equal masses stay largest first
+    best, best_s = -1, -np.inf
+    for r in range(min(n_cand, max_blobs)):
+        i = chosen[order[r]]
+        st = stats[i]
+        area, mass = st[0], st[7]
+        if area0 <= 0:
+            x, y = int(st[1]), int(st[2])
+            bw, bh = int(st[3]) - x, int(st[4]) - y
+            elong = np.sqrt(st[9] / max(st[10], 0.25)) if area >= 3 else 1.0
+            touches = (ox + x <= 1 or oy + y <= 1 or ox + x + bw >= frame_w - 1 or oy + y + bh >= frame_h - 1)
+            s = np.log(mass + 1) + np.log(max(min(1.0, elong / 2.0), 1e-12)) - (1.0 if touches else 0.0)
+        else:
+            ratio = area / area0
+            if not (0.35 < ratio < 2.8):
+                continue
+            s = -2.0 * abs(np.log(ratio)) + 0.3 * np.log(mass + 1)
+            if has_pred and misses < 10:
+                d = np.hypot(ox + st[5] - pred_x, oy + st[6] - pred_y) / max(length0, 1.0)
+                if d > 1.0 + 0.5 * misses:
+                    continue
+                s -= 3.0 * d * d
+        if s > best_s:
+            best, best_s = i, s
+    blob = np.zeros(9)
+    boxes = np.zeros(8, np.int64)
+    if best < 0 or (area0 <= 0 and stats[best, 0] < min_area):
+        empty = np.zeros((0, 0), np.float32)
+        return False, blob, boxes, empty, np.zeros((0, 0), np.uint8), np.zeros((0, 0), np.uint8), empty
+    st = stats[best]
+    x, y = int(st[1]), int(st[2])
+    bw, bh = int(st[3]) - x, int(st[4]) - y
+    mask = np.empty((bh, bw), np.uint8)
+    for yy in range(bh):
+        for xx in range(bw):
+            mask[yy, xx] = 1 if lab[y + yy, x + xx] == best else 0
+    dh, dw = diff.shape
+    boxes[0], boxes[1] = max(0, x - 3), max(0, y - 3)
+    boxes[2], boxes[3] = min(dw, x + bw + 3), min(dh, y + bh + 3)
+    pad = int(max(8.0, 0.45 * max(bh, bw)))
+    boxes[4], boxes[5] = max(0, x - pad), max(0, y - pad)
+    boxes[6], boxes[7] = min(dw, x + bw + pad), min(dh, y + bh + pad)
+    contrast, memb, body, solid, chord = _fish_images(diff, diffb, mask, x, y,
+                                                      (boxes[0], boxes[1], boxes[2], boxes[3]), q,
+                                                      outline_fraction, faint_level)
+    blob[0], blob[1], blob[2], blob[3] = ox + x, oy + y, bw, bh
+    blob[4], blob[5], blob[6], blob[7], blob[8] = st[0], ox + st[5], oy + st[6], st[7], contrast
+    return True, blob, boxes, memb, body, solid, chord
+
+
+@njit(**_JIT)
+def midline_into(values, line, outline, memb, cm, rdiff, r_contrast, r_window, r_origin, n_points, n_iter,
+                 tip_floor, ridge_floor, solid, ox, oy):
+    """`_midline` of an OpenCV outline (N, 1, 2) int32, with a ridge image, written into
+    the tracker's per-frame store instead of returned (a dozen results boxed for Python
+    cost more than they are worth, once a frame): ``values[:18]`` = end A, end B, A and
+    B on the body axis, mid, the strict tips of A and B (x, y each), then width_px,
+    s_mid, length_px, shape_evidence; `line` (n_points, 2) float32 the midline from A to
+    B. Returns whether the midline was measured (False for an outline of fewer than 12
+    points, as `fishtrack.segment.measure_midline`, or a body under 3 px long)."""
+    n = outline.shape[0]
+    if n < 12:
+        return False
+    cnt = np.empty((n, 2))
+    for k in range(n):
+        cnt[k, 0], cnt[k, 1] = outline[k, 0, 0], outline[k, 0, 1]
+    (ok, pts, widths, end_a, end_b, axis_a, axis_b, mid, width_px, s_mid, length,
+     evidence, strict) = _midline(cnt, memb, cm, rdiff, r_contrast, r_window, r_origin, True, n_points, n_iter,
+                                  tip_floor, ridge_floor, solid, ox, oy)
+    if not ok:
+        return False
+    for k, p in enumerate((end_a, end_b, axis_a, axis_b, mid, strict[0], strict[1])):
+        values[2 * k], values[2 * k + 1] = p[0], p[1]
+    values[14], values[15], values[16], values[17] = width_px, s_mid, length, evidence
+    for k in range(n_points):
+        line[k, 0], line[k, 1] = pts[k, 0], pts[k, 1]
+    return True
 
 
 # == clip-wide identity and places along the body ==========================================

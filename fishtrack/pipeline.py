@@ -357,8 +357,8 @@ def _track_chunk(video_path, kwargs, fps, warm_start, first, end, step, backgrou
         warnings.simplefilter("always")
         with open_video(video_path, fps=fps, **kwargs) as v:
             frames = _as_uint8(v.iter_frames(start=warm_start, end=end, step=step))
-            rows, obs, n_border = observe_frames(frames, background, config, frame_shape, keep_from=first)
-    return rows, obs, n_border, [str(w.message) for w in caught]
+            obs, n_border = observe_frames(frames, background, config, frame_shape, keep_from=first)
+    return obs.trimmed(), n_border, [str(w.message) for w in caught]
 
 
 def _track_chunked(video_path, *, grid, selection, config, kwargs, background_frames, workers, diagnostics):
@@ -385,7 +385,7 @@ def _track_chunked(video_path, *, grid, selection, config, kwargs, background_fr
 
     import numpy as np
 
-    from fishtrack.points.auto import points_from_observations
+    from fishtrack.points.auto import Observations, points_from_observations
     from fishtrack.segment import estimate_background
 
     bg = estimate_background(np.asarray(background_frames), inpaint_static=config.inpaint_static,
@@ -405,15 +405,15 @@ def _track_chunked(video_path, *, grid, selection, config, kwargs, background_fr
             results = list(pool.map(_track_chunk, *zip(*jobs)))
     except Exception:  # noqa: BLE001 - any failure of the parallel path: the one-process path decides
         return None
-    rows, obs, n_border, messages = [], [], 0, []
-    for k, (r, o, nb, msg) in enumerate(results):
-        if k < len(chunks) - 1 and list(r) != [int(x) for x in chunks[k]]:
+    parts, n_border, messages = [], 0, []
+    for k, (o, nb, msg) in enumerate(results):
+        if k < len(chunks) - 1 and not np.array_equal(o.frames, chunks[k]):
             return None
-        rows += list(r)
-        obs += list(o)
+        parts.append(o)
         n_border += nb
         messages += msg
-    if not rows or rows != list(range(int(grid[0]), int(grid[0]) + step * len(rows), step)):
+    obs = Observations.concatenate(parts)
+    if not len(obs) or not np.array_equal(obs.frames, int(grid[0]) + step * np.arange(len(obs))):
         return None
     for m in dict.fromkeys(messages):
         warnings.warn(m)
@@ -421,7 +421,7 @@ def _track_chunked(video_path, *, grid, selection, config, kwargs, background_fr
         fps = v.fps
     diag = diagnostics if diagnostics is not None else {}
     diag["workers"] = len(jobs)
-    return points_from_observations(rows, obs, background=bg, config=config, fps=fps, n_border=n_border,
+    return points_from_observations(obs, background=bg, config=config, fps=fps, n_border=n_border,
                                     diagnostics=diag)
 
 

@@ -434,6 +434,19 @@ def test_committed_sample_videos(name, mid_bound_px):
     assert abs(rel) <= 0.02
 
 
+def _observations(lines):
+    """Tracker observations holding these midlines, end A first (None: no fish)."""
+    from fishtrack.points.auto import Observations
+
+    obs = Observations(41, capacity=4)  # small: the store must grow on the way
+    for i, line in enumerate(lines):
+        _, slot_line = obs.slot()
+        if line is not None:
+            slot_line[:] = line
+        obs.commit(i, line is not None)
+    return obs
+
+
 def test_mid_is_held_at_its_running_median_distance_behind_the_snout():
     """Per-frame widest points jittering +-2 px along a straight body, head first or
     reversed, give mid exactly at the median distance (12 px) behind the moving snout."""
@@ -443,15 +456,16 @@ def test_mid_is_held_at_its_running_median_distance_behind_the_snout():
     jitter = np.array([2.0, -2.0, 0.0] * 10)
     head = np.column_stack([100.0 + 3.0 * np.arange(n), np.full(n, 50.0)])  # swims along +x
     head_is_a = np.arange(n) % 4 < 2
-    obs, mid = [], np.full((n, 2), np.nan)
+    lines, mid = [], np.full((n, 2), np.nan)
     for i in range(n):
         line = head[i] - np.outer(np.linspace(0.0, 60.0, 41), [1.0, 0.0])  # snout to tail
         if i == 7:
-            obs.append(None)  # no fish
+            lines.append(None)  # no fish
             continue
-        obs.append({"midline": (line if head_is_a[i] else line[::-1]).astype(np.float32)})
+        lines.append(line if head_is_a[i] else line[::-1])
         mid[i] = head[i] - [d + jitter[i], 0.0]
     mid[9] = np.nan  # a refused frame
+    obs = _observations(lines)
     out = _steady_mid(obs, mid, head, head_is_a, 15)
     good = np.isfinite(mid).all(axis=1)
     assert np.allclose(out[good, 0], head[good, 0] - d, atol=1e-4)
@@ -473,10 +487,11 @@ def test_a_suddenly_longer_body_takes_the_strict_tail_tip():
     strict_reach = np.full(n, 60.0)
     strict_reach[9], strict_reach[12] = 61.0, 72.0
     head_is_a = np.arange(n) % 3 != 0
-    obs = []
+    lines = []
     for i in range(n):
         line = head[i] - np.outer(np.linspace(0.0, reach[i], 41), [1.0, 0.0])
-        obs.append({"midline": line if head_is_a[i] else line[::-1]})
+        lines.append(line if head_is_a[i] else line[::-1])
+    obs = _observations(lines)
     tail = head - np.column_stack([reach, np.zeros(n)])
     strict = head - np.column_stack([strict_reach, np.zeros(n)])
     out = _steady_tail(obs, tail, strict, head, head_is_a, 15)

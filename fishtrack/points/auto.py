@@ -3,8 +3,10 @@
 `detect_points` streams frames once: the first `TrackConfig.warmup_frames` are buffered
 to build the background (`fishtrack.segment.estimate_background`), then every frame is
 segmented inside a window around the predicted fish (the whole frame when the fish is
-lost), its midline measured (`fishtrack.segment.measure_midline`), and a few numbers per
-frame are kept. Memory is bounded by the warm-up buffer, whatever the clip's length.
+lost), its midline measured (the compiled steps behind `fishtrack.segment.find_blobs` and
+`fishtrack.segment.measure_midline`, called directly: `_Tracker.observe`), and a few
+numbers and the midline per frame are kept (`Observations`). Memory is the warm-up
+buffer and a few hundred bytes a frame.
 
 Head-tail identity is decided once for the whole clip, not frame by frame:
 
@@ -36,10 +38,10 @@ import pandas as pd
 from fishtrack import _kernels as K
 from fishtrack.config import TrackConfig
 from fishtrack.schema import POINT_COLUMNS
-from fishtrack.segment import (Background, difference_image, estimate_background, find_blobs,
-                               frame_shift, measure_midline)
+from fishtrack.segment import Background, difference_image, estimate_background, frame_shift
 
-__all__ = ["detect_points", "observe_frames", "points_from_observations", "resolve_head_tail", "TrackDiagnostics"]
+__all__ = ["detect_points", "observe_frames", "points_from_observations", "resolve_head_tail", "Observations",
+           "TrackDiagnostics"]
 
 
 class TrackDiagnostics(dict):
@@ -58,6 +60,79 @@ def _median(values) -> float:
     return float(v[n // 2]) if n % 2 else (v[n // 2 - 1] + v[n // 2]) / 2
 
 
+class Observations:
+    """The per-frame measurements of `observe_frames`, as columns.
+
+    ``frames`` (n,) int64 frame indices; ``found`` (n,) bool, whether a fish was
+    measured; ``values`` (n, len(FIELDS)) float64, NaN in rows without a fish;
+    ``midlines`` (n, M, 2) float32, each frame's midline from end A to end B. A few
+    hundred bytes a frame: per-frame dicts of small arrays had cost ten times that,
+    most of the memory a long clip grew by. The first 18 fields are written by the
+    midline kernel (`fishtrack._kernels.midline_into`), in its order.
+    """
+
+    FIELDS = (("end_a", 2), ("end_b", 2), ("axis_a", 2), ("axis_b", 2), ("mid", 2), ("strict_a", 2),
+              ("strict_b", 2), ("width", 1), ("s_mid", 1), ("length", 1), ("evidence", 1), ("centre", 2),
+              ("touches", 1), ("quality", 1), ("area", 1))
+    COLUMNS = {}  # name -> column (a number) or columns (a slice, for x and y) of `values`
+    N_VALUES = 0
+    for _name, _width in FIELDS:
+        COLUMNS[_name] = slice(N_VALUES, N_VALUES + _width) if _width > 1 else N_VALUES
+        N_VALUES += _width
+    del _name, _width
+
+    def __init__(self, n_midline_points: int, capacity: int = 1024):
+        self.n = 0
+        self.frames = np.empty(capacity, np.int64)
+        self.found = np.zeros(capacity, bool)
+        self.values = np.empty((capacity, self.N_VALUES))
+        self.midlines = np.empty((capacity, n_midline_points, 2), np.float32)
+
+    def __len__(self):
+        return self.n
+
+    def slot(self):
+        """(values row, midline) of the next frame, to be written in place, then kept
+        by `commit` (or overwritten by the next frame's)."""
+        if self.n == len(self.frames):
+            grown = len(self.frames) * 2
+            for name in ("frames", "found", "values", "midlines"):
+                old = getattr(self, name)
+                new = np.zeros((grown,) + old.shape[1:], old.dtype)
+                new[:self.n] = old[:self.n]
+                setattr(self, name, new)
+        return self.values[self.n], self.midlines[self.n]
+
+    def commit(self, frame_idx: int, found: bool):
+        """Keep the slot's row as frame `frame_idx`'s (NaN values when not `found`)."""
+        self.frames[self.n] = frame_idx
+        self.found[self.n] = found
+        if not found:
+            self.values[self.n] = np.nan
+        self.n += 1
+
+    def trimmed(self) -> "Observations":
+        """The same rows in arrays of their own length (to send to another process)."""
+        out = Observations.__new__(Observations)
+        out.n = self.n
+        for name in ("frames", "found", "values", "midlines"):
+            setattr(out, name, getattr(self, name)[:self.n].copy())
+        return out
+
+    @classmethod
+    def concatenate(cls, parts) -> "Observations":
+        """The rows of `parts`, in order (chunks of one clip)."""
+        out = cls.__new__(cls)
+        out.n = sum(p.n for p in parts)
+        for name in ("frames", "found", "values", "midlines"):
+            setattr(out, name, np.concatenate([getattr(p, name)[:p.n] for p in parts]))
+        return out
+
+    def get(self, name: str) -> np.ndarray:
+        """A copy of one field over the kept rows: (n, 2) for points, (n,) for numbers."""
+        return self.values[:self.n, self.COLUMNS[name]].copy()
+
+
 class _Tracker:
     def __init__(self, background: Background, config: TrackConfig, frame_shape):
         self.bg = background
@@ -66,12 +141,15 @@ class _Tracker:
         self.areas = deque(maxlen=25)
         self.lengths = deque(maxlen=25)
         self.contrasts = deque(maxlen=25)
-        self.last_centre = None
+        self.last_centre = None  # (x, y) px
         self.last_bbox = None
-        self.velocity = np.zeros(2)
+        self.velocity = (0.0, 0.0)  # px a frame
         self.misses = 0
-        self.bg_work = background.image.copy()
         self.n_since_update = 0
+        c = self.cfg
+        self._outline_fraction = float(c.outline_fraction)
+        self._n_points = int(c.n_midline_points)
+        self._min_area = float(c.min_area_px)
 
     # expected fish: running medians, refreshed when a detection is added
     area0 = length0 = contrast0 = None
@@ -99,46 +177,30 @@ class _Tracker:
         if self.last_bbox is None or self.misses > 0 or self.length0 is None:
             return None
         x0, y0, x1, y1 = self.last_bbox
-        cx, cy = float(self.velocity[0]), float(self.velocity[1])
+        cx, cy = self.velocity
         m = self.cfg.roi_margin_bl * self.length0 + 8 + 2.0 * math.hypot(cx, cy)
         return (max(0, math.floor(x0 - m + min(cx, 0))), max(0, math.floor(y0 - m + min(cy, 0))),
                 min(self.W, math.ceil(x1 + m + max(cx, 0))), min(self.H, math.ceil(y1 + m + max(cy, 0))))
 
-    def _choose(self, blobs):
-        if not blobs:
-            return None
-        a0, l0 = self.area0, self.length0
-        if a0 is None:
-            # no history: the strongest elongated component
-            def score(b):
-                elongated = max(min(1.0, b.elongation / 2.0), 1e-12)  # math.log(0) would raise
-                return math.log(b.mass + 1) + math.log(elongated) - (1.0 if b.touches_border else 0.0)
-            best = max(blobs, key=score)
-            if best.area < self.cfg.min_area_px:
-                return None
-            return best
-        pred = None
-        if self.last_centre is not None:
-            pred = (float(self.last_centre[0] + self.velocity[0]), float(self.last_centre[1] + self.velocity[1]))
-        best, best_s = None, -math.inf
-        for b in blobs:
-            ratio = b.area / a0
-            if not (0.35 < ratio < 2.8):
-                continue
-            s = -2.0 * abs(math.log(ratio)) + 0.3 * math.log(b.mass + 1)
-            if pred is not None and self.misses < 10:
-                d = math.hypot(float(b.centroid[0]) - pred[0], float(b.centroid[1]) - pred[1]) / max(l0, 1.0)
-                if d > 1.0 + 0.5 * self.misses:
-                    continue
-                s -= 3.0 * d * d
-            if s > best_s:
-                best, best_s = b, s
-        return best
+    def observe(self, frame, values, line) -> bool:
+        """Measure one frame into `values` and `line` (a slot of `Observations`): whether
+        a plausible fish was found.
 
-    def observe(self, frame):
-        """Measure one frame: dict of numbers, or None when no plausible fish."""
+        The search window is the predicted fish's box grown by `roi_margin_bl` body
+        lengths (the whole frame when the fish was lost). In it, one compiled call
+        (`fishtrack._kernels.select_fish`) finds the components, chooses the fish by
+        plausibility (size against the running median, distance from the predicted
+        centre) and makes its images: its contrast (60th percentile of the blurred
+        difference: the body, not its darkest spots); the membership, the difference
+        over the contrast, 0 beyond 2 px of the blob (nearby objects would bias the
+        chords); the outline from a body-level threshold, not the low grow one
+        (caustics touching the fish must not become protrusions; faint fins stay in the
+        membership for the tip rays), filled, its holes (highlights) raised for the
+        chords. The midline kernel then follows a faint tail beyond the mask in the
+        unmasked difference, over the box grown for it.
+        """
+        c = self.cfg
         roi = self._roi()
-        blob = None
         shift = None
         if self.bg.registration is not None:
             excl = None
@@ -147,81 +209,68 @@ class _Tracker:
                 x0, y0, x1, y1 = self.last_bbox
                 excl = (x0 - m, y0 - m, x1 + m, y1 + m)
             shift = frame_shift(frame, self.bg, exclude=excl)
+        if self.area0 is None:
+            area0 = length0 = -1.0
+        else:
+            area0, length0 = float(self.area0), float(self.length0)
+        has_pred = self.last_centre is not None
+        pred_x, pred_y = ((self.last_centre[0] + self.velocity[0], self.last_centre[1] + self.velocity[1])
+                          if has_pred else (0.0, 0.0))
+        high, low = self.thresholds()
         for attempt in (roi, None):
             window = attempt if attempt is not None else (0, 0, self.W, self.H)
             diff = difference_image(frame, self.bg, window, shift=shift)
-            diffb = _blur(diff)
-            high, low = self.thresholds()
-            blobs = find_blobs(diffb, high=high, low=low, min_area=self.cfg.min_area_px,
-                               offset=window[:2], frame_shape=(self.H, self.W))
-            blob = self._choose(blobs)
-            if blob is not None or attempt is None:
+            found, blob, boxes, memb, body, solid, chord_memb = K.select_fish(
+                diff, _blur(diff), float(low), float(high), self._min_area, window[0], window[1], self.H, self.W,
+                area0, length0, float(pred_x), float(pred_y), has_pred, self.misses, 8, 0.6,
+                self._outline_fraction, 0.5)
+            if found or attempt is None:
                 break
-        if blob is None:
+        if not found:
             self.misses += 1
-            return None
-        x0, y0 = window[0], window[1]
-        bx0, by0 = blob.x0 - x0, blob.y0 - y0
-        bh, bw = blob.mask.shape
-        dh, dw = diff.shape
-        # the fish's own box, 3 px round its mask: memb, body and solid are 0 outside it
-        cx0, cy0 = max(0, bx0 - 3), max(0, by0 - 3)
-        cx1, cy1 = min(dw, bx0 + bw + 3), min(dh, by0 + bh + 3)
-        # and the room for a faint tail beyond the mask, where a ridge may be followed
-        pad = int(max(8, 0.45 * max(bh, bw)))
-        wx0, wy0 = max(0, bx0 - pad), max(0, by0 - pad)
-        wx1, wy1 = min(dw, bx0 + bw + pad), min(dh, by0 + bh + pad)
-        # one kernel for the fish's box (`fishtrack._kernels.fish_images`): its contrast
-        # (60th percentile of the blurred difference: the body, not its darkest spots);
-        # memb, the difference over it, 0 beyond 2 px of the blob (nearby objects would
-        # bias the chords); the outline from a body-level threshold, not the low grow one
-        # (caustics touching the fish must not become protrusions; faint fins stay in
-        # memb for the tip rays), filled, its holes (highlights) raised for the chords.
-        # A faint tail beyond the mask is followed in the unmasked difference.
-        blob.contrast, memb, body, solid, chord_memb = K.fish_images(
-            diff, diffb, blob.mask, bx0, by0, (cx0, cy0, cx1, cy1), 0.6, float(self.cfg.outline_fraction), 0.5)
-        contrast = max(blob.contrast, 1e-6)
-        # a tip ray has left the fish when the profile falls into the noise
-        tip_floor = float(max(0.1, 2.0 * self.bg.noise / contrast))
+            return False
+        bx0, by0, bw, bh, area, cx, cy, _, blob_contrast = blob.tolist()
+        bx0, by0, bw, bh = int(bx0), int(by0), int(bw), int(bh)
+        cx0, cy0, _, _, wx0, wy0, wx1, wy1 = boxes.tolist()
+        contrast = max(blob_contrast, 1e-6)
         cs, _ = cv2.findContours(body, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
         if not cs:
             self.misses += 1
-            return None
-        ml = measure_midline(solid, memb, offset=(x0 + cx0, y0 + cy0), n_points=self.cfg.n_midline_points,
-                             outline=cs[0] if len(cs) == 1 else max(cs, key=cv2.contourArea),
-                             chord_memb=chord_memb, tip_floor=tip_floor, ridge_memb=diff,
-                             ridge_contrast=float(contrast), ridge_window=(wx0, wy0, wx1, wy1),
-                             ridge_origin=(cx0, cy0),
-                             ridge_floor=float(max(0.1, 1.6 * self.bg.noise / contrast)))
-        if ml is None:
+            return False
+        # a tip ray has left the fish when the profile falls into the noise
+        noise = self.bg.noise
+        ok = K.midline_into(values, line, cs[0] if len(cs) == 1 else max(cs, key=cv2.contourArea), memb,
+                            chord_memb, diff, float(contrast), (wx0, wy0, wx1, wy1), (cx0, cy0), self._n_points, 2,
+                            float(max(0.1, 2.0 * noise / contrast)), float(max(0.1, 1.6 * noise / contrast)),
+                            solid, float(window[0] + cx0), float(window[1] + cy0))
+        if not ok:
             self.misses += 1
-            return None
-        centre = blob.centroid
+            return False
         # cut by the frame's border: the blob (grown down to the low threshold, so a
         # faint fin leaving first counts) has pixels on the frame's outermost rows or
         # columns. Within a pixel of them is not enough: a snout 2 px inside is whole
-        touches = blob.x0 <= 0 or blob.y0 <= 0 or blob.x0 + bw >= self.W or blob.y0 + bh >= self.H
+        touches = bx0 <= 0 or by0 <= 0 or bx0 + bw >= self.W or by0 + bh >= self.H
         # history
         plausible_first = self.area0 is None
-        self._remember(blob.area, ml.length_px, blob.contrast)
+        self._remember(area, values[_LENGTH], blob_contrast)
         if self.last_centre is not None and self.misses == 0:
-            self.velocity = 0.5 * self.velocity + 0.5 * (centre - self.last_centre)
-        elif self.last_centre is None or self.misses > 0:
-            self.velocity = np.zeros(2)
-        self.last_centre = centre
-        self.last_bbox = (blob.x0, blob.y0, blob.x0 + bw, blob.y0 + bh)
+            self.velocity = (0.5 * self.velocity[0] + 0.5 * (cx - self.last_centre[0]),
+                             0.5 * self.velocity[1] + 0.5 * (cy - self.last_centre[1]))
+        else:
+            self.velocity = (0.0, 0.0)
+        self.last_centre = (cx, cy)
+        self.last_bbox = (bx0, by0, bx0 + bw, by0 + bh)
         self.misses = 0
-        self._maybe_update_background(frame, blob)
-        a0 = self.area0
-        q_area = math.exp(-abs(math.log(blob.area / a0))) if a0 else 0.5
-        q_contrast = float(min(1.0, blob.contrast / (10 * self.bg.noise)))
-        quality = q_area * q_contrast * (0.7 if plausible_first else 1.0)
-        return dict(end_a=ml.end_a, end_b=ml.end_b, axis_a=ml.axis_a, axis_b=ml.axis_b, mid=ml.mid,
-                    width=ml.width_px, evidence=ml.shape_evidence, length=ml.length_px, centre=centre,
-                    touches=touches, quality=quality, area=blob.area, midline=ml.points.astype(np.float32),
-                    strict_a=ml.strict_a, strict_b=ml.strict_b)
+        self._maybe_update_background(frame, bx0, by0, bw, bh)
+        q_area = math.exp(-abs(math.log(area / self.area0)))
+        q_contrast = float(min(1.0, blob_contrast / (10 * noise)))
+        values[_CENTRE_X], values[_CENTRE_Y] = cx, cy
+        values[_TOUCHES] = 1.0 if touches else 0.0
+        values[_QUALITY] = q_area * q_contrast * (0.7 if plausible_first else 1.0)
+        values[_AREA] = area
+        return True
 
-    def _maybe_update_background(self, frame, blob):
+    def _maybe_update_background(self, frame, bx0, by0, bw, bh):
         c = self.cfg
         if c.background_update_every <= 0 or self.bg.registration is not None:
             return
@@ -239,12 +288,16 @@ class _Tracker:
         # do not learn where anything currently differs (the fish and a margin, other movers)
         diff = difference_image(frame, self.bg)
         learn = (diff <= self.thresholds()[1]).astype(np.uint8)
-        bh, bw = blob.mask.shape
         grow = int(max(5, 0.3 * (self.length0 or 20)))
-        learn[max(0, blob.y0 - grow):blob.y0 + bh + grow, max(0, blob.x0 - grow):blob.x0 + bw + grow] = 0
+        learn[max(0, by0 - grow):by0 + bh + grow, max(0, bx0 - grow):bx0 + bw + grow] = 0
         if dst.base is not None and not dst.flags["C_CONTIGUOUS"]:
             return
         cv2.accumulateWeighted(f, dst, float(c.background_update_rate), mask=learn)
+
+
+_LENGTH = Observations.COLUMNS["length"]
+_CENTRE_X, _CENTRE_Y = range(Observations.COLUMNS["centre"].start, Observations.COLUMNS["centre"].stop)
+_TOUCHES, _QUALITY, _AREA = (Observations.COLUMNS[k] for k in ("touches", "quality", "area"))
 
 
 def resolve_head_tail(end_a, end_b, centre, evidence, length, *, flip_cost=40.0, motion_weight=1.0,
@@ -366,7 +419,6 @@ def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = f
         buf_bytes += item[1].nbytes
         if len(buffer) >= cap or buf_bytes > 300e6:
             break
-    rows_frame, obs_list = [], []
     diag = diagnostics if diagnostics is not None else {}
     if not buffer:
         diag.update(n_frames=0, n_frames_missing=0)
@@ -388,9 +440,9 @@ def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = f
             yield buffer.pop(0)
         yield from it
 
-    rows_frame, obs_list, n_border = observe_frames(drain(), bg, config, shape)
-    return points_from_observations(rows_frame, obs_list, background=bg, config=config, fps=fps,
-                                    n_border=n_border, diagnostics=diag)
+    obs, n_border = observe_frames(drain(), bg, config, shape)
+    return points_from_observations(obs, background=bg, config=config, fps=fps, n_border=n_border,
+                                    diagnostics=diag)
 
 
 def observe_frames(frames, background, config: TrackConfig, frame_shape, *, keep_from=None):
@@ -414,32 +466,31 @@ def observe_frames(frames, background, config: TrackConfig, frame_shape, *, keep
 
     Returns
     -------
-    (frame indices, list of measurement dicts or None, number of kept frames refused
-    because the fish touched the border)
+    (Observations of the kept frames, number of them refused because the fish touched
+    the border)
     """
     tracker = _Tracker(background, config, frame_shape)
-    rows_frame, obs_list, n_border = [], [], 0
+    obs = Observations(int(config.n_midline_points))
+    n_border = 0
+    refuse = bool(config.refuse_at_border)
     for idx, frame in frames:
-        obs = tracker.observe(frame)
-        border = False
-        if obs is not None and config.refuse_at_border and obs["touches"]:
-            # part of the fish may be outside the frame: refuse rather than guess
-            border = True
-            obs = None
+        values, line = obs.slot()
+        found = tracker.observe(frame, values, line)
+        border = found and refuse and values[_TOUCHES] > 0
         if keep_from is not None and idx < keep_from:
             continue
+        # part of the fish may be outside the frame: refuse rather than guess
         n_border += int(border)
-        rows_frame.append(idx)
-        obs_list.append(obs)
-    return rows_frame, obs_list, n_border
+        obs.commit(idx, found and not border)
+    return obs, n_border
 
 
 class _SnoutFirst:
     """The kept midlines of the frames `idx`, each ordered from the snout end, with their
     arc lengths, for measuring places along the body from the snout."""
 
-    def __init__(self, obs_list, idx, head_is_a):
-        lines = np.stack([obs_list[i]["midline"] for i in idx]).astype(float)  # (k, M, 2), end A first
+    def __init__(self, obs, idx, head_is_a):
+        lines = obs.midlines[idx].astype(float)  # (k, M, 2), end A first
         lines[~head_is_a[idx]] = lines[~head_is_a[idx], ::-1]
         self.lines = np.ascontiguousarray(lines)
         self.s = K.arc_lengths(self.lines)  # (k, M)
@@ -453,12 +504,12 @@ class _SnoutFirst:
         return K.point_at_arc(self.lines, self.s, np.ascontiguousarray(arc, dtype=float))
 
 
-def _blocks(obs_list, idx, head_is_a, size: int = 4096):
+def _blocks(obs, idx, head_is_a, size: int = 4096):
     """(positions in `idx`, `_SnoutFirst` of those frames), a few thousand frames at a
     time, so that the arrays of this step stay small however long the clip."""
     for start in range(0, len(idx), size):
         rows = np.arange(start, min(start + size, len(idx)))
-        yield rows, _SnoutFirst(obs_list, idx[rows], head_is_a)
+        yield rows, _SnoutFirst(obs, idx[rows], head_is_a)
 
 
 def _running_median(values, idx, n, window):
@@ -467,17 +518,15 @@ def _running_median(values, idx, n, window):
     return pd.Series(series).rolling(int(window), center=True, min_periods=1).median().to_numpy()[idx]
 
 
-def _measured(obs_list, *arrays):
+def _measured(obs, *arrays):
     """Indices of the frames with an observation and finite values in every array."""
-    ok = np.array([o is not None for o in obs_list], bool)
-    if not ok.size:
-        return np.flatnonzero(ok)
+    ok = obs.found[:len(obs)].copy()
     for a in arrays:
-        ok &= np.isfinite(np.asarray(a, float).reshape(len(obs_list), -1)).all(axis=1)
+        ok &= np.isfinite(np.asarray(a, float).reshape(len(obs), -1)).all(axis=1)
     return np.flatnonzero(ok)
 
 
-def _steady_mid(obs_list, mid, head, head_is_a, window: int) -> np.ndarray:
+def _steady_mid(obs, mid, head, head_is_a, window: int) -> np.ndarray:
     """`mid` moved to the running median of its distance from the snout along the body.
 
     The widest cross-section is an anatomical place, a fixed distance behind the snout;
@@ -491,21 +540,21 @@ def _steady_mid(obs_list, mid, head, head_is_a, window: int) -> np.ndarray:
     width stays the one measured at the frame's own widest chord (the best estimate of
     the widest width, for the scale).
     """
-    idx = _measured(obs_list, mid, head)
+    idx = _measured(obs, mid, head)
     if window <= 1 or not idx.size:
         return mid
     s_head, dist = np.empty(len(idx)), np.empty(len(idx))
-    for rows, body in _blocks(obs_list, idx, head_is_a):
+    for rows, body in _blocks(obs, idx, head_is_a):
         s_head[rows] = body.arc_position(head[idx[rows]])
         dist[rows] = body.arc_position(mid[idx[rows]]) - s_head[rows]
     steady = _running_median(dist, idx, len(mid), window)
     out = mid.copy()
-    for rows, body in _blocks(obs_list, idx, head_is_a):
+    for rows, body in _blocks(obs, idx, head_is_a):
         out[idx[rows]] = body.point_at(np.clip(s_head[rows] + steady[rows], 0.0, body.s[:, -1]))
     return out
 
 
-def _steady_tail(obs_list, tail, strict_tail, head, head_is_a, window: int) -> np.ndarray:
+def _steady_tail(obs, tail, strict_tail, head, head_is_a, window: int) -> np.ndarray:
     """`tail` where the body is suddenly longer than in the frames around it: the tip
     found at the stricter floor (`strict_tail`, a fifth of the body's contrast).
 
@@ -517,11 +566,11 @@ def _steady_tail(obs_list, tail, strict_tail, head, head_is_a, window: int) -> n
     median. A thin end whose faint fin fold is followed (a larva's) has no strict tip:
     its length changes because the fold is found in some frames and missed in others.
     """
-    idx = _measured(obs_list, tail, strict_tail, head)
+    idx = _measured(obs, tail, strict_tail, head)
     if window <= 1 or not idx.size:
         return tail
     length = np.empty(len(idx))
-    for rows, body in _blocks(obs_list, idx, head_is_a):
+    for rows, body in _blocks(obs, idx, head_is_a):
         length[rows] = body.s[:, -1] - body.arc_position(head[idx[rows]])  # the tail tip ends the midline
     typical = _running_median(length, idx, len(tail), window)
     shorter = length - np.hypot(*(tail[idx] - strict_tail[idx]).T)
@@ -531,7 +580,7 @@ def _steady_tail(obs_list, tail, strict_tail, head, head_is_a, window: int) -> n
     return out
 
 
-def points_from_observations(rows_frame, obs_list, *, background, config: TrackConfig = TrackConfig(),
+def points_from_observations(obs: Observations, *, background, config: TrackConfig = TrackConfig(),
                              fps: float = float("nan"), n_border: int = 0,
                              diagnostics: dict | None = None) -> pd.DataFrame:
     """The clip-wide half of `detect_points`: points.csv rows from `observe_frames` output.
@@ -542,16 +591,12 @@ def points_from_observations(rows_frame, obs_list, *, background, config: TrackC
     """
     diag = diagnostics if diagnostics is not None else {}
     bg = background
-    n = len(rows_frame)
-    nanp = np.full(2, np.nan)
-    end_a = np.array([o["end_a"] if o else nanp for o in obs_list])
-    end_b = np.array([o["end_b"] if o else nanp for o in obs_list])
-    mid = np.array([o["mid"] if o else nanp for o in obs_list])
-    centre = np.array([o["centre"] if o else nanp for o in obs_list])
-    width = np.array([o["width"] if o else np.nan for o in obs_list])
-    evidence = np.array([o["evidence"] if o else 0.0 for o in obs_list])
-    length = np.array([o["length"] if o else np.nan for o in obs_list])
-    quality = np.array([o["quality"] if o else 0.0 for o in obs_list])
+    n = len(obs)
+    found = obs.found[:n]
+    end_a, end_b, mid, centre = (obs.get(k) for k in ("end_a", "end_b", "mid", "centre"))
+    width, length = obs.get("width"), obs.get("length")
+    evidence = np.where(found, obs.get("evidence"), 0.0)
+    quality = np.where(found, obs.get("quality"), 0.0)
     # implausible length (a merged or broken mask) -> missing
     if np.isfinite(length).any():
         lmed = np.nanmedian(length)
@@ -565,19 +610,17 @@ def points_from_observations(rows_frame, obs_list, *, background, config: TrackC
             np.isfinite(length), length, lmed) / lmed)) * 2), 0.0)
     head_is_a = resolve_head_tail(end_a, end_b, centre, evidence, length, flip_cost=config.flip_cost,
                                   motion_weight=config.motion_weight)
-    axis_a = np.array([o["axis_a"] if o else nanp for o in obs_list])
-    axis_b = np.array([o["axis_b"] if o else nanp for o in obs_list])
+    axis_a, axis_b = obs.get("axis_a"), obs.get("axis_b")
     axis_a[~np.isfinite(end_a).all(axis=1)] = np.nan
     axis_b[~np.isfinite(end_b).all(axis=1)] = np.nan
     # the snout on the body axis, the tail tip following the fin
     head = np.where(head_is_a[:, None], axis_a, axis_b)
     tail = np.where(head_is_a[:, None], end_b, end_a)
-    strict_a = np.array([o["strict_a"] if o else nanp for o in obs_list])
-    strict_b = np.array([o["strict_b"] if o else nanp for o in obs_list])
-    tail = _steady_tail(obs_list, tail, np.where(head_is_a[:, None], strict_b, strict_a), head, head_is_a,
+    strict_a, strict_b = obs.get("strict_a"), obs.get("strict_b")
+    tail = _steady_tail(obs, tail, np.where(head_is_a[:, None], strict_b, strict_a), head, head_is_a,
                         config.mid_window_frames)
-    mid = _steady_mid(obs_list, mid, head, head_is_a, config.mid_window_frames)
-    frames_arr = np.asarray(rows_frame, np.int64)
+    mid = _steady_mid(obs, mid, head, head_is_a, config.mid_window_frames)
+    frames_arr = obs.frames[:n].copy()
     df = pd.DataFrame({
         "frame": frames_arr,
         "time_s": frames_arr / float(fps) if fps and np.isfinite(fps) else np.full(n, np.nan),
