@@ -928,15 +928,16 @@ def _midline(cnt, memb, cm, rdiff, r_contrast, r_window, r_origin, use_ridge_mem
 
 # == foreground ============================================================================
 @njit(**_JIT)
-def difference(frame, bg, weight, is_color, polarity, luma_weight):
-    """Foreground strength of a window (see `fishtrack.segment.difference_image`).
+def difference(frame, fx, fy, bg, bx, by, weight, h, w, is_color, polarity, luma_weight):
+    """Foreground strength of an `h` x `w` window (see `fishtrack.segment.difference_image`).
 
-    frame : (h, w, c) uint8 window; bg : (h, w, cb) float32; weight : (h, w) float32.
-    Grey: the signed difference along the fish's polarity (green channel of an RGB
-    frame), clipped at 0. Colour: the brightness-discounted colour distance of
+    The window of `frame` (H, W, c) uint8 and of `weight` (H, W) float32 at (fx, fy),
+    against the window of `bg` (Hb, Wb, cb) float32 at (bx, by): whole arrays and
+    offsets, not views of the windows, which would compile to strided loops five times
+    slower. Grey: the signed difference along the fish's polarity (green channel of an
+    RGB frame), clipped at 0. Colour: the brightness-discounted colour distance of
     `fishtrack.segment.difference_image`. Both times `weight`.
     """
-    h, w = frame.shape[0], frame.shape[1]
     out = np.empty((h, w), np.float32)
     g_ch = 1 if frame.shape[2] == 3 else 0
     ch1, ch2 = min(1, frame.shape[2] - 1), min(2, frame.shape[2] - 1)  # a grey frame is R = G = B
@@ -946,18 +947,19 @@ def difference(frame, bg, weight, is_color, polarity, luma_weight):
         # the common case in its own loop, in float32: no branch per pixel
         for y in range(h):
             for x in range(w):
-                d = (np.float32(frame[y, x, g_ch]) - bg[y, x, 0]) * pol
-                out[y, x] = (d if d > 0 else np.float32(0.0)) * weight[y, x]
+                d = (np.float32(frame[fy + y, fx + x, g_ch]) - bg[by + y, bx + x, 0]) * pol
+                out[y, x] = (d if d > 0 else np.float32(0.0)) * weight[fy + y, fx + x]
         return out
     for y in range(h):
         for x in range(w):
-            f0, f1, f2 = float(frame[y, x, 0]), float(frame[y, x, ch1]), float(frame[y, x, ch2])
-            b0, b1, b2 = float(bg[y, x, 0]), float(bg[y, x, 1]), float(bg[y, x, 2])
+            f0 = float(frame[fy + y, fx + x, 0])
+            f1, f2 = float(frame[fy + y, fx + x, ch1]), float(frame[fy + y, fx + x, ch2])
+            b0, b1, b2 = float(bg[by + y, bx + x, 0]), float(bg[by + y, bx + x, 1]), float(bg[by + y, bx + x, 2])
             bb = b0 * b0 + b1 * b1 + b2 * b2 + 1.0
             alpha = (f0 * b0 + f1 * b1 + f2 * b2) / bb
             c0, c1, c2 = f0 - alpha * b0, f1 - alpha * b1, f2 - alpha * b2
             d = np.sqrt((c0 * c0 + c1 * c1 + c2 * c2 + lw2 * (alpha - 1.0) ** 2 * bb) / 3.0)
-            out[y, x] = d * weight[y, x]
+            out[y, x] = d * weight[fy + y, fx + x]
     return out
 
 

@@ -341,16 +341,16 @@ def test_difference_is_the_signed_grey_difference_times_the_weight():
     frame[..., 1] = [[10, 200, 90], [100, 100, 0]]
     bg = np.full((2, 3, 1), 100.0, np.float32)
     weight = np.array([[1, 1, 0.5], [1, 1, 1]], np.float32)
-    dark = K.difference(frame, bg, weight, False, -1, 1.0)  # dark-on-light: bg - frame
+    dark = K.difference(frame, 0, 0, bg, 0, 0, weight, 2, 3, False, -1, 1.0)  # dark-on-light: bg - frame
     assert np.allclose(dark, [[90, 0, 5], [0, 0, 100]])
-    light = K.difference(frame, bg, weight, False, 1, 1.0)
+    light = K.difference(frame, 0, 0, bg, 0, 0, weight, 2, 3, False, 1, 1.0)
     assert np.allclose(light, [[0, 100, 0], [0, 0, 0]])
 
 
 def test_colour_difference_ignores_brightness_changes_when_luma_weight_is_zero():
     bg = np.full((1, 2, 3), [40.0, 80.0, 160.0], np.float32)
     frame = np.array([[[20, 40, 80], [160, 80, 40]]], np.uint8)  # half as bright; another colour
-    d = K.difference(frame, bg, np.ones((1, 2), np.float32), True, 0, 0.0)
+    d = K.difference(frame, 0, 0, bg, 0, 0, np.ones((1, 2), np.float32), 1, 2, True, 0, 0.0)
     assert d[0, 0] == pytest.approx(0.0, abs=0.01)
     assert d[0, 1] > 30
 
@@ -400,6 +400,95 @@ def test_fish_images_contrast_and_membership_against_brute_force(seed, mh, mw, b
     np.testing.assert_array_equal(body, ref_body)
     np.testing.assert_array_equal(solid, ref_solid)
     np.testing.assert_array_equal(chord, ref_chord)
+
+
+def _select(diff, *, area0=-1.0, length0=-1.0, pred=None, misses=0, ox=0, oy=0, frame=(200, 300)):
+    """`K.select_fish` on a window whose blur is the window itself (thresholds 10 / 50)."""
+    has_pred = pred is not None
+    px, py = pred if has_pred else (0.0, 0.0)
+    return K.select_fish(diff, diff, 10.0, 50.0, 4.0, ox, oy, frame[0], frame[1], float(area0), float(length0),
+                         float(px), float(py), has_pred, misses, 8, 0.6, 0.25, 0.5)
+
+
+def _square_and_bar():
+    """A compact bright square (10 x 10 at 100: mass 10,000) and a long fainter bar
+    (40 x 6 at 60: mass 14,400, centred at (79.5, 62.5)) in a 100 x 120 window."""
+    diff = np.zeros((100, 120), np.float32)
+    diff[20:30, 20:30] = 100.0
+    diff[60:66, 60:100] = 60.0
+    return diff
+
+
+def test_select_fish_without_history_takes_the_elongated_component():
+    """No history: log(mass + 1) + log(min(1, elongation / 2)) picks the bar (elongation
+    sqrt(((40^2 - 1) / 12) / ((6^2 - 1) / 12)) = 6.8, so no penalty) over the square
+    (elongation 1: log 0.5 off), even when the square is made heavier; its box, area,
+    centroid and mass are the bar's, in frame pixels (window at 7, 5)."""
+    diff = _square_and_bar()
+    diff[20:30, 20:30] = 200.0  # mass 20,000 > 14,400, but log(20001) + log(0.5) < log(14401)
+    found, blob, boxes, memb, body, solid, chord = _select(diff, ox=7, oy=5)
+    assert found
+    assert blob[:8].tolist() == [67.0, 65.0, 40.0, 6.0, 240.0, 86.5, 67.5, 14400.0]
+    assert blob[8] == 60.0  # the contrast: every pixel is 60
+    # its own box, 3 px round it, and the room for a faint tail, max(8, 0.45 * 40) = 18 px round it
+    assert boxes.tolist() == [57, 57, 103, 69, 42, 42, 118, 84]
+    assert body.shape == (12, 46) and body.sum() == 240 and solid.sum() == 240
+
+
+def test_select_fish_with_history_weighs_size_and_the_predicted_place():
+    """With an expected area and a prediction: the component of the expected size near
+    the prediction wins; one beyond a body length from it is refused (none found), until
+    misses widen the allowance by half a body length each; a component of the wrong size
+    (ratio outside 0.35-2.8) is never taken."""
+    diff = _square_and_bar()
+    found, blob, *_ = _select(diff, area0=100, length0=12, pred=(25.0, 25.0))
+    assert found and blob[4] == 100.0  # the square, at the prediction
+    found, blob, *_ = _select(diff, area0=240, length0=40, pred=(80.0, 60.0))
+    assert found and blob[4] == 240.0  # the bar
+    # the square expected, predicted 15 px off its centre (24.5, 24.5): 1.25 lengths of 12
+    found, *_ = _select(diff, area0=100, length0=12, pred=(39.5, 24.5))
+    assert not found
+    found, blob, *_ = _select(diff, area0=100, length0=12, pred=(39.5, 24.5), misses=1)
+    assert found and blob[4] == 100.0
+    # nothing of about 30 px: the square is 3.3 times that, the bar 8
+    found, *_ = _select(diff, area0=30, length0=12, pred=(25.0, 25.0))
+    assert not found
+
+
+def test_select_fish_images_are_those_of_fish_images_on_the_chosen_mask():
+    """The images come from `fish_images` (tested against brute force) on the chosen
+    component's mask, over its own box."""
+    rng = np.random.default_rng(3)
+    diff = _square_and_bar() + rng.uniform(0.0, 8.0, (100, 120)).astype(np.float32)
+    found, blob, boxes, memb, body, solid, chord = _select(diff)
+    x0, y0 = int(blob[0]), int(blob[1])
+    mask = np.zeros((int(blob[3]), int(blob[2])), np.uint8)
+    mask[:] = diff[y0:y0 + mask.shape[0], x0:x0 + mask.shape[1]] > 10.0
+    want = K.fish_images(diff, diff, mask, x0, y0, tuple(int(v) for v in boxes[:4]), 0.6, 0.25, 0.5)
+    assert blob[8] == want[0]
+    for got, ref in zip((memb, body, solid, chord), want[1:]):
+        np.testing.assert_array_equal(got, ref)
+
+
+def test_midline_into_writes_the_midline_of_measure_midline():
+    """The row the tracker keeps holds what `measure_midline` returns for the same fish."""
+    from fishtrack.segment import measure_midline
+
+    memb = np.zeros((40, 90), np.float32)
+    cv2.ellipse(memb, (45, 20), (35, 8), 10, 0, 360, 1.0, -1)
+    mask = (memb > 0.5).astype(np.uint8)
+    ml = measure_midline(mask, memb, offset=(100, 50), ridge_memb=memb)
+    (outline,), _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    values, line = np.full(18, np.nan), np.zeros((41, 2), np.float32)
+    assert K.midline_into(values, line, outline, memb, memb, memb, 1.0, (0, 0, 90, 40), (0, 0), 41, 2, 0.1, 0.1,
+                          mask, 100.0, 50.0)
+    want = np.concatenate([ml.end_a, ml.end_b, ml.axis_a, ml.axis_b, ml.mid, ml.strict_a, ml.strict_b,
+                           [ml.width_px, ml.s_mid, ml.length_px, ml.shape_evidence]])
+    np.testing.assert_array_equal(values, want)
+    np.testing.assert_array_equal(line, ml.points.astype(np.float32))
+    # too small an outline to measure
+    assert not K.midline_into(values, line, outline[:11], memb, memb, memb, 1.0, (0, 0, 90, 40), (0, 0), 41, 2,
+                              0.1, 0.1, mask, 100.0, 50.0)
 
 
 @settings(max_examples=80, deadline=None)

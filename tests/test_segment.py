@@ -84,6 +84,34 @@ def test_brightness_flicker_is_down_weighted_in_colour():
     assert fish > 5 * water
 
 
+@pytest.mark.parametrize("colour", [False, True])
+def test_a_window_of_the_difference_is_the_same_window_of_the_whole_frame_difference(colour):
+    """Invariance: the difference over a roi equals the full-frame difference cut to it,
+    for grey (a 2-D frame, as the luma decoder gives) and colour frames, windows at the
+    corners included; a camera shift of 0 changes nothing."""
+    samples = (_moving_samples(bg=(40, 95, 190), fg=(200, 40, 40)) if colour else _moving_samples())
+    bg = estimate_background(samples if colour else samples[..., 1])
+    frame = samples[3] if colour else np.ascontiguousarray(samples[3][..., 1])
+    whole = difference_image(frame, bg)
+    h, w = whole.shape
+    for x0, y0, x1, y1 in [(0, 0, w, h), (0, 0, 17, 9), (w - 23, h - 11, w, h), (30, 35, 61, 58)]:
+        part = difference_image(frame, bg, (x0, y0, x1, y1))
+        assert part.shape == (y1 - y0, x1 - x0)
+        assert np.array_equal(part, whole[y0:y1, x0:x1])
+        assert np.array_equal(difference_image(frame, bg, (x0, y0, x1, y1), shift=(0.0, 0.0)), part)
+
+
+def test_difference_refuses_a_frame_of_another_size_and_a_roi_outside_it():
+    samples = _moving_samples()
+    bg = estimate_background(samples)
+    h, w = samples.shape[1:3]
+    with pytest.raises(ValueError, match=f"frame of {w} x {h} px like the background, but got {w - 1} x {h}"):
+        difference_image(samples[3][:, :-1], bg)
+    for roi in [(0, 0, w + 1, 10), (-1, 0, 10, 10), (5, 5, 5, 10)]:
+        with pytest.raises(ValueError, match=r"roi \(x0, y0, x1, y1\) inside the"):
+            difference_image(samples[3], bg, roi)
+
+
 def test_find_blobs_hysteresis_keeps_faint_fin_and_rejects_noise():
     diff = np.zeros((60, 100), np.float32)
     diff[25:35, 20:60] = 100.0  # body

@@ -434,6 +434,35 @@ def test_committed_sample_videos(name, mid_bound_px):
     assert abs(rel) <= 0.02
 
 
+def test_observations_keep_committed_rows_only_and_join_in_order():
+    """A slot not committed (a warm-up frame of a chunk) is overwritten by the next
+    frame's; a frame without a fish reads NaN whatever was written into its slot; chunks
+    joined give the rows of one pass, in order; the store grows past its capacity."""
+    from fishtrack.points.auto import Observations
+
+    def run(frames):
+        obs = Observations(41, capacity=2)
+        for i in frames:
+            values, line = obs.slot()
+            values[:] = i
+            line[:] = -i
+            if i == 3:
+                continue  # tracked, not kept
+            obs.commit(i, found=i != 5)
+        return obs
+
+    whole = run(range(10))
+    assert whole.frames.tolist()[:len(whole)] == [0, 1, 2, 4, 5, 6, 7, 8, 9]
+    assert whole.found[:len(whole)].tolist() == [True] * 4 + [False] + [True] * 4
+    length = whole.get("length")
+    assert np.isnan(length[4]) and length[3] == 4.0 and length[-1] == 9.0
+    assert whole.get("mid").shape == (9, 2)
+    joined = Observations.concatenate([run(range(0, 6)).trimmed(), run(range(6, 10)).trimmed()])
+    assert len(joined) == len(whole)
+    for name in ("frames", "found", "values", "midlines"):
+        np.testing.assert_array_equal(getattr(joined, name), getattr(whole, name)[:len(whole)])
+
+
 def _observations(lines):
     """Tracker observations holding these midlines, end A first (None: no fish)."""
     from fishtrack.points.auto import Observations

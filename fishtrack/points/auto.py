@@ -28,6 +28,7 @@ in every frame (Appendix D); this replaces the clicks, with the same definitions
 """
 from __future__ import annotations
 
+import bisect
 import math
 from collections import deque
 
@@ -52,12 +53,22 @@ def _blur(diff):
     return cv2.GaussianBlur(diff, (0, 0), 0.8)
 
 
-def _median(values) -> float:
-    """Median of a few numbers (``statistics.median``, without its overhead: it runs
-    three times a frame)."""
-    v = sorted(values)
-    n = len(v)
-    return float(v[n // 2]) if n % 2 else (v[n // 2 - 1] + v[n // 2]) / 2
+class _RunningMedian:
+    """Median of the last `size` values added, from a sorted copy kept by bisection (the
+    tracker updates three of these every frame; sorting them anew cost 10 us)."""
+
+    def __init__(self, size: int):
+        self.recent = deque(maxlen=size)
+        self.ordered = []
+
+    def add(self, value: float) -> float:
+        """Add `value` (dropping the oldest when full); the median of the values now held."""
+        if len(self.recent) == self.recent.maxlen:
+            del self.ordered[bisect.bisect_left(self.ordered, self.recent[0])]
+        self.recent.append(value)
+        bisect.insort(self.ordered, value)
+        v, n = self.ordered, len(self.ordered)
+        return float(v[n // 2]) if n % 2 else (v[n // 2 - 1] + v[n // 2]) / 2
 
 
 class Observations:
@@ -138,9 +149,7 @@ class _Tracker:
         self.bg = background
         self.cfg = config
         self.H, self.W = frame_shape[:2]
-        self.areas = deque(maxlen=25)
-        self.lengths = deque(maxlen=25)
-        self.contrasts = deque(maxlen=25)
+        self.areas, self.lengths, self.contrasts = _RunningMedian(25), _RunningMedian(25), _RunningMedian(25)
         self.last_centre = None  # (x, y) px
         self.last_bbox = None
         self.velocity = (0.0, 0.0)  # px a frame
@@ -155,12 +164,9 @@ class _Tracker:
     area0 = length0 = contrast0 = None
 
     def _remember(self, area, length, contrast):
-        self.areas.append(area)
-        self.lengths.append(length)
-        self.contrasts.append(contrast)
-        self.area0 = _median(self.areas)
-        self.length0 = _median(self.lengths)
-        self.contrast0 = _median(self.contrasts)
+        self.area0 = self.areas.add(area)
+        self.length0 = self.lengths.add(length)
+        self.contrast0 = self.contrasts.add(contrast)
 
     def thresholds(self, contrast=None):
         c = self.cfg
@@ -252,7 +258,7 @@ class _Tracker:
         touches = bx0 <= 0 or by0 <= 0 or bx0 + bw >= self.W or by0 + bh >= self.H
         # history
         plausible_first = self.area0 is None
-        self._remember(area, values[_LENGTH], blob_contrast)
+        self._remember(area, float(values[_LENGTH]), blob_contrast)
         if self.last_centre is not None and self.misses == 0:
             self.velocity = (0.5 * self.velocity[0] + 0.5 * (cx - self.last_centre[0]),
                              0.5 * self.velocity[1] + 0.5 * (cy - self.last_centre[1]))
@@ -283,11 +289,11 @@ class _Tracker:
             f = frame.astype(np.float32) if frame.ndim == 3 else np.repeat(frame[..., None], 3, -1).astype(np.float32)
             dst = img
         else:
-            f = (frame[..., 1] if frame.ndim == 3 else frame).astype(np.float32)
+            # grey 8-bit as it is: accumulateWeighted converts one channel exactly (not three)
+            f = np.ascontiguousarray(frame[..., 1]) if frame.ndim == 3 else frame
             dst = img[..., 0] if img.ndim == 3 else img
         # do not learn where anything currently differs (the fish and a margin, other movers)
-        diff = difference_image(frame, self.bg)
-        learn = (diff <= self.thresholds()[1]).astype(np.uint8)
+        learn = cv2.compare(difference_image(frame, self.bg), float(self.thresholds()[1]), cv2.CMP_LE)
         grow = int(max(5, 0.3 * (self.length0 or 20)))
         learn[max(0, by0 - grow):by0 + bh + grow, max(0, bx0 - grow):bx0 + bw + grow] = 0
         if dst.base is not None and not dst.flags["C_CONTIGUOUS"]:
