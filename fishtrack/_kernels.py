@@ -928,38 +928,47 @@ def _midline(cnt, memb, cm, rdiff, r_contrast, r_window, r_origin, use_ridge_mem
 
 # == foreground ============================================================================
 @njit(**_JIT)
-def difference(frame, fx, fy, bg, bx, by, weight, h, w, is_color, polarity, luma_weight):
-    """Foreground strength of an `h` x `w` window (see `fishtrack.segment.difference_image`).
+def difference_grey(frame, fx, fy, bg, bx, by, weight, h, w, polarity):
+    """Foreground strength of an `h` x `w` window of a grey frame (see
+    `fishtrack.segment.difference_image`): the signed difference along the fish's
+    polarity, clipped at 0, times the weight.
 
-    The window of `frame` (H, W, c) uint8 and of `weight` (H, W) float32 at (fx, fy),
-    against the window of `bg` (Hb, Wb, cb) float32 at (bx, by): whole arrays and
-    offsets, not views of the windows, which would compile to strided loops five times
-    slower. Grey: the signed difference along the fish's polarity (green channel of an
-    RGB frame), clipped at 0. Colour: the brightness-discounted colour distance of
-    `fishtrack.segment.difference_image`. Both times `weight`.
+    The window of `frame` (H, W) uint8 and of `weight` (H, W) float32 at (fx, fy),
+    against the window of `bg` (Hb, Wb) float32 at (bx, by). Whole arrays and offsets,
+    read a row at a time through contiguous row views: views of the windows compile to
+    strided loops, and offset indices to checked ones, each several times slower.
     """
     out = np.empty((h, w), np.float32)
-    g_ch = 1 if frame.shape[2] == 3 else 0
-    ch1, ch2 = min(1, frame.shape[2] - 1), min(2, frame.shape[2] - 1)  # a grey frame is R = G = B
     pol = np.float32(polarity if polarity != 0 else -1.0)
-    lw2 = luma_weight * luma_weight
-    if not is_color:
-        # the common case in its own loop, in float32: no branch per pixel
-        for y in range(h):
-            for x in range(w):
-                d = (np.float32(frame[fy + y, fx + x, g_ch]) - bg[by + y, bx + x, 0]) * pol
-                out[y, x] = (d if d > 0 else np.float32(0.0)) * weight[fy + y, fx + x]
-        return out
+    zero = np.float32(0.0)
     for y in range(h):
+        f_row, b_row = frame[fy + y, fx:fx + w], bg[by + y, bx:bx + w]
+        w_row, o_row = weight[fy + y, fx:fx + w], out[y]
         for x in range(w):
-            f0 = float(frame[fy + y, fx + x, 0])
-            f1, f2 = float(frame[fy + y, fx + x, ch1]), float(frame[fy + y, fx + x, ch2])
-            b0, b1, b2 = float(bg[by + y, bx + x, 0]), float(bg[by + y, bx + x, 1]), float(bg[by + y, bx + x, 2])
+            d = (np.float32(f_row[x]) - b_row[x]) * pol
+            o_row[x] = (d if d > 0 else zero) * w_row[x]
+    return out
+
+
+@njit(**_JIT)
+def difference_colour(frame, fx, fy, bg, bx, by, weight, h, w, luma_weight):
+    """Foreground strength of an `h` x `w` window of a colour frame (see
+    `fishtrack.segment.difference_image`): the brightness-discounted colour distance,
+    times the weight. `frame` (H, W, 3) uint8, `bg` (Hb, Wb, 3) float32, `weight` (H,
+    W) float32, as `difference_grey`."""
+    out = np.empty((h, w), np.float32)
+    lw2 = luma_weight * luma_weight
+    for y in range(h):
+        f_row, b_row = frame[fy + y, fx:fx + w], bg[by + y, bx:bx + w]
+        w_row, o_row = weight[fy + y, fx:fx + w], out[y]
+        for x in range(w):
+            f0, f1, f2 = float(f_row[x, 0]), float(f_row[x, 1]), float(f_row[x, 2])
+            b0, b1, b2 = float(b_row[x, 0]), float(b_row[x, 1]), float(b_row[x, 2])
             bb = b0 * b0 + b1 * b1 + b2 * b2 + 1.0
             alpha = (f0 * b0 + f1 * b1 + f2 * b2) / bb
             c0, c1, c2 = f0 - alpha * b0, f1 - alpha * b1, f2 - alpha * b2
             d = np.sqrt((c0 * c0 + c1 * c1 + c2 * c2 + lw2 * (alpha - 1.0) ** 2 * bb) / 3.0)
-            out[y, x] = d * weight[fy + y, fx + x]
+            o_row[x] = d * w_row[x]
     return out
 
 

@@ -490,7 +490,7 @@ def difference_image(frame: np.ndarray, background: Background, roi=None, shift=
                          f"{frame.shape[1]} x {frame.shape[0]}")
     if not (0 <= x0 < x1 <= w and 0 <= y0 < y1 <= h):
         raise ValueError(f"Expected a roi (x0, y0, x1, y1) inside the {w} x {h} frame, but got {roi}")
-    # the kernel takes whole arrays and the window's offsets (views would be strided)
+    # the kernels take whole arrays and the window's offsets (views would be strided)
     bg, bx, by = background.image, x0, y0
     if shift is not None and np.abs(shift).max() > 0.05:
         # the background moved with the camera: cut it from where this window came from
@@ -498,18 +498,22 @@ def difference_image(frame: np.ndarray, background: Background, roi=None, shift=
         bg = cv2.warpAffine(background.image, m, (x1 - x0, y1 - y0), flags=cv2.INTER_LINEAR,
                             borderMode=cv2.BORDER_REPLICATE).reshape((y1 - y0, x1 - x0, -1))
         bx = by = 0
-    f, fx, fy = frame, x0, y0
     weight = background.weight if background.weight is not None else np.ones((h, w), np.float32)
-    if f.dtype != np.uint8:
-        f, fx, fy = np.clip(f[y0:y1, x0:x1], 0, 255).astype(np.uint8), 0, 0
-        weight = np.ascontiguousarray(weight[y0:y1, x0:x1])
-    f = np.ascontiguousarray(f[..., None] if f.ndim == 2 else f)
-    # colour: the frame written as alpha * bg + chroma; moving light (caustics, flicker)
-    # mostly changes alpha, a differently coloured animal changes chroma. The distance is
-    # sqrt(|chroma|^2 + (luma_weight * |alpha - 1| * |bg|)^2) / sqrt(3).
-    diff = K.difference(f, fx, fy, bg, bx, by, weight, y1 - y0, x1 - x0, bool(background.is_color),
-                        int(background.polarity or -1), float(background.luma_weight))
-    return diff
+    f, fx, fy = frame, x0, y0
+    if f.dtype != np.uint8 or (f.ndim == 3 and not background.is_color):
+        # a window of its own: 8-bit, and for grey differencing its green channel alone
+        f = f[y0:y1, x0:x1] if f.dtype == np.uint8 else np.clip(f[y0:y1, x0:x1], 0, 255).astype(np.uint8)
+        f = f[..., 1] if f.ndim == 3 and not background.is_color else f
+        f, fx, fy, weight = np.ascontiguousarray(f), 0, 0, np.ascontiguousarray(weight[y0:y1, x0:x1])
+    if background.is_color:
+        # the frame written as alpha * bg + chroma; moving light (caustics, flicker)
+        # mostly changes alpha, a differently coloured animal changes chroma. The distance
+        # is sqrt(|chroma|^2 + (luma_weight * |alpha - 1| * |bg|)^2) / sqrt(3).
+        f = np.ascontiguousarray(np.repeat(f[..., None], 3, -1) if f.ndim == 2 else f)
+        return K.difference_colour(f, fx, fy, bg, bx, by, weight, y1 - y0, x1 - x0,
+                                   float(background.luma_weight))
+    return K.difference_grey(np.ascontiguousarray(f), fx, fy, bg[..., 0], bx, by, weight, y1 - y0, x1 - x0,
+                             int(background.polarity or -1))
 
 
 # == blobs ===============================================================================

@@ -337,20 +337,21 @@ def test_closed_run_walk_is_the_run_of_the_explicit_closing(bits, p, k):
 
 
 def test_difference_is_the_signed_grey_difference_times_the_weight():
-    frame = np.zeros((2, 3, 3), np.uint8)
-    frame[..., 1] = [[10, 200, 90], [100, 100, 0]]
-    bg = np.full((2, 3, 1), 100.0, np.float32)
-    weight = np.array([[1, 1, 0.5], [1, 1, 1]], np.float32)
-    dark = K.difference(frame, 0, 0, bg, 0, 0, weight, 2, 3, False, -1, 1.0)  # dark-on-light: bg - frame
+    frame = np.zeros((4, 5), np.uint8)
+    frame[1:3, 1:4] = [[10, 200, 90], [100, 100, 0]]  # the window at (1, 1)
+    bg = np.full((2, 3), 100.0, np.float32)  # the background's own window
+    weight = np.ones((4, 5), np.float32)
+    weight[1, 3] = 0.5
+    dark = K.difference_grey(frame, 1, 1, bg, 0, 0, weight, 2, 3, -1)  # dark-on-light: bg - frame
     assert np.allclose(dark, [[90, 0, 5], [0, 0, 100]])
-    light = K.difference(frame, 0, 0, bg, 0, 0, weight, 2, 3, False, 1, 1.0)
+    light = K.difference_grey(frame, 1, 1, bg, 0, 0, weight, 2, 3, 1)
     assert np.allclose(light, [[0, 100, 0], [0, 0, 0]])
 
 
 def test_colour_difference_ignores_brightness_changes_when_luma_weight_is_zero():
     bg = np.full((1, 2, 3), [40.0, 80.0, 160.0], np.float32)
     frame = np.array([[[20, 40, 80], [160, 80, 40]]], np.uint8)  # half as bright; another colour
-    d = K.difference(frame, 0, 0, bg, 0, 0, np.ones((1, 2), np.float32), 1, 2, True, 0, 0.0)
+    d = K.difference_colour(frame, 0, 0, bg, 0, 0, np.ones((1, 2), np.float32), 1, 2, 0.0)
     assert d[0, 0] == pytest.approx(0.0, abs=0.01)
     assert d[0, 1] > 30
 
