@@ -1157,28 +1157,92 @@ def order_statistic(flat, position, centre, use_centre):
     sorted column, interpolated linearly between neighbours (``np.quantile``'s default
     'linear' method at ``q = position / (K - 1)``; the median is position (K - 1) / 2).
     With `use_centre`, of ``|flat - centre|`` instead (a median absolute deviation).
+    `order_statistics` at one position."""
+    return _order_statistics(flat, np.array([position], np.float64), centre, 1 if use_centre else 0, 1.0)[0]
 
-    One column at a time, sorted by insertion (K is a few dozen samples): far faster
-    than NumPy's partition along the first, slowest axis of a frame stack.
-    """
+
+@njit(**_JIT)
+def order_statistics(flat, positions, centre, transform, polarity):
+    """`order_statistic` at several `positions` from one sort: (len(positions), N), of
+    the values (`transform` 0), of ``|flat - centre|`` (1), or of the deviations from
+    `centre` against the sign of `polarity`, ``max((centre - flat) * polarity, 0)``
+    (2; float32 arithmetic throughout, as NumPy's on float32 arrays)."""
+    return _order_statistics(flat, positions, centre, transform, polarity)
+
+
+@njit(**_INNER)
+def _sorting_network(n):
+    """The comparators (i, j), i < j, of Batcher's odd-even merge sort of `n` values (a
+    power of 2), in the order to apply them: 191 for 32 values."""
+    pairs = []
+    p = 1
+    while p < n:
+        k = p
+        while k >= 1:
+            for j in range(k % p, n - k, 2 * k):
+                for i in range(min(k, n - j - k)):
+                    if (i + j) // (2 * p) == (i + j + k) // (2 * p):
+                        pairs.append((i + j, i + j + k))
+            k //= 2
+        p *= 2
+    out = np.empty((len(pairs), 2), np.int64)
+    for q in range(len(pairs)):
+        out[q, 0], out[q, 1] = pairs[q]
+    return out
+
+
+@njit(**_INNER)
+def _order_statistics(flat, positions, centre, transform, polarity):
+    """`order_statistics`: every column sorted by a fixed sorting network, applied to a
+    block of columns at a time, each comparator a min and a max along the block's
+    contiguous rows (vectorised; a per-column insertion sort, branching on every value,
+    took four times as long over a frame). The K values are padded to a power of 2
+    with +inf, which sorts last. Exactly the sorted values, so exactly the order
+    statistics."""
     k, n = flat.shape
-    out = np.empty(n, np.float32)
-    col = np.empty(k)
-    lo = int(np.floor(position))
-    hi = min(lo + 1, k - 1)
-    frac = position - lo
-    for j in range(n):
+    m = 1
+    while m < k:
+        m *= 2
+    net = _sorting_network(m)
+    n_pos = positions.shape[0]
+    out = np.empty((n_pos, n), np.float32)
+    lo = np.empty(n_pos, np.int64)
+    hi = np.empty(n_pos, np.int64)
+    frac = np.empty(n_pos)
+    for t in range(n_pos):
+        lo[t] = int(np.floor(positions[t]))
+        hi[t] = min(lo[t] + 1, k - 1)
+        frac[t] = positions[t] - lo[t]
+    block = 256
+    buf = np.empty((m, block), np.float32)
+    inf = np.float32(np.inf)
+    pol, zero = np.float32(polarity), np.float32(0.0)
+    for j0 in range(0, n, block):
+        nb = min(block, n - j0)
         for i in range(k):
-            v = flat[i, j]
-            if use_centre:
-                v = abs(v - centre[j])
-            # insertion
-            q = i - 1
-            while q >= 0 and col[q] > v:
-                col[q + 1] = col[q]
-                q -= 1
-            col[q + 1] = v
-        out[j] = col[lo] + frac * (col[hi] - col[lo])
+            row = buf[i]
+            if transform == 1:
+                for b in range(nb):
+                    row[b] = abs(flat[i, j0 + b] - centre[j0 + b])
+            elif transform == 2:
+                for b in range(nb):
+                    row[b] = max((centre[j0 + b] - flat[i, j0 + b]) * pol, zero)
+            else:
+                for b in range(nb):
+                    row[b] = flat[i, j0 + b]
+        for i in range(k, m):
+            buf[i, :] = inf
+        for c in range(net.shape[0]):
+            r0, r1 = buf[net[c, 0]], buf[net[c, 1]]
+            for b in range(block):
+                a, z = r0[b], r1[b]
+                r0[b] = min(a, z)
+                r1[b] = max(a, z)
+        for t in range(n_pos):
+            r_lo, r_hi, f = buf[lo[t]], buf[hi[t]], frac[t]
+            for b in range(nb):
+                v0 = float(r_lo[b])
+                out[t, j0 + b] = v0 + f * (float(r_hi[b]) - v0)
     return out
 
 

@@ -113,12 +113,23 @@ def _quantile0(stack: np.ndarray, q: float | None = None, *, position: float | N
                centre: np.ndarray | None = None) -> np.ndarray:
     """``np.quantile(stack, q, axis=0)`` (or the value at sorted `position`; of
     ``|stack - centre|`` when `centre` is given), float32, per pixel of a frame stack."""
+    pos = float(q) * (stack.shape[0] - 1) if position is None else float(position)
+    return _order_stats(stack, [pos], centre=centre)[0]
+
+
+def _order_stats(stack: np.ndarray, positions, *, centre: np.ndarray | None = None,
+                 against: int = 0) -> list[np.ndarray]:
+    """The values at sorted `positions` (0..K-1, fractional: interpolated) per pixel of
+    a frame stack, from one sort; of ``|stack - centre|`` when `centre` is given, or with
+    ``against`` = +-1 of the deviations from `centre` against that sign,
+    ``max((centre - stack) * against, 0)``."""
     k = stack.shape[0]
     flat = np.ascontiguousarray(stack, np.float32).reshape(k, -1)
-    pos = float(q) * (k - 1) if position is None else float(position)
     c = (np.ascontiguousarray(centre, np.float32).reshape(-1) if centre is not None
          else np.zeros(1, np.float32))
-    return K.order_statistic(flat, pos, c, centre is not None).reshape(stack.shape[1:])
+    transform = 0 if centre is None else 2 if against else 1
+    out = K.order_statistics(flat, np.asarray(positions, np.float64), c, transform, float(against or 1))
+    return [o.reshape(stack.shape[1:]) for o in out]
 
 
 def _gray(img: np.ndarray) -> np.ndarray:
@@ -290,6 +301,11 @@ def estimate_background(samples, *, inpaint_static=True, register=True) -> Backg
     stack, is_color = _as_float_stack(samples)
     k = stack.shape[0]
     reg = None
+    # the order statistics of the samples wanted below, from one sort: the median, and the
+    # second brightest and second darkest for the ghost step (`sorted_at`, recomputed
+    # if the samples are aligned to a camera shift)
+    positions = [0.5 * (k - 1), float(max(k - 2, 0)), float(min(1, k - 1))]
+    sorted_at = None
     if register and k >= 3:
         # camera shift: align every sample to the first by phase correlation of
         # gradient images; only when the shifts are real (consistent, strong peaks)
@@ -297,7 +313,11 @@ def estimate_background(samples, *, inpaint_static=True, register=True) -> Backg
         # compact regions that differ strongly from the unaligned median; thin
         # misalignment edges are removed from that mask by an opening.
         g_all = np.stack([_gray(smp) for smp in stack])
-        g_med = _quantile0(g_all, 0.5)
+        if is_color:
+            g_med = _quantile0(g_all, 0.5)
+        else:  # grey: the median of the stack itself, taken with the other order statistics
+            sorted_at = dict(zip(positions, _order_stats(stack, positions)))
+            g_med = sorted_at[positions[0]][..., 0]
         g0 = g_all[0]
         scale = min(1.0, 320.0 / max(g0.shape))
         n0 = float(max(1.4826 * np.median(np.abs(g0 - cv2.GaussianBlur(g0, (0, 0), 1.5))), 1.0))
@@ -324,9 +344,12 @@ def estimate_background(samples, *, inpaint_static=True, register=True) -> Backg
         if (texture > 0.02 and strong.mean() > 0.8 and np.abs(shifts[strong]).max() > 0.5
                 and np.abs(shifts).max() < 0.05 * max(g0.shape)):
             stack = np.stack([shift_image(smp, -sh) for smp, sh in zip(stack, shifts)])
+            sorted_at = None
             reg = {"reference": ref, "window": win, "scale": scale,
                    "max_shift_px": float(np.abs(shifts).max())}
-    med = _quantile0(stack, 0.5) if k > 1 else stack[0].copy()
+    if sorted_at is None:
+        sorted_at = dict(zip(positions, _order_stats(stack, positions)))
+    med = sorted_at[positions[0]] if k > 1 else stack[0].copy()
     if k >= 3:
         mad = _quantile0(stack, 0.5, centre=med).max(axis=-1) * 1.4826
     else:
@@ -345,7 +368,7 @@ def estimate_background(samples, *, inpaint_static=True, register=True) -> Backg
         # second brightest (dark fish) / second darkest (bright fish) sample: robust to
         # one noisy sample, clean wherever the fish uncovered the pixel at least twice
         kth = k - 2 if polarity < 0 else 1
-        q = _quantile0(stack, position=kth)
+        q = sorted_at[float(kth)]
         gap = (_gray(q) - _gray(med)) * (-polarity)
         ghost = (gap > max(6.0 * noise, 8.0)).astype(np.uint8)
         if ghost.any():
@@ -404,8 +427,9 @@ def estimate_background(samples, *, inpaint_static=True, register=True) -> Backg
         # spread of the background itself: from the deviations away from the fish's
         # polarity only, so the fish passing by does not count as a fluctuating
         # background (ripples and flicker deviate both ways)
-        dev = np.minimum((grays - _gray(med)[None]) * float(polarity), 0.0)
-        mad = (_quantile0(-dev, 0.75) / 0.674).astype(np.float32)
+        # (of -min((grays - med) * polarity, 0), in one pass over the samples)
+        (dev_q75,) = _order_stats(grays, [0.75 * (k - 1)], centre=_gray(med), against=int(polarity))
+        mad = (dev_q75 / 0.674).astype(np.float32)
         if method.endswith("inpaint"):
             mad = np.where(region > 0, 0.0, mad).astype(np.float32)
     luma_weight = 1.0

@@ -113,6 +113,27 @@ def test_order_statistic_matches_numpy_quantiles_and_mad(k):
     assert np.allclose(mad, np.median(np.abs(stack - med.reshape(7, 9)), axis=0).ravel(), atol=1e-3)
 
 
+@pytest.mark.parametrize("k", [1, 2, 3, 16, 17, 30, 33])
+def test_order_statistics_are_exactly_the_sorted_values_interpolated(k):
+    """Several positions from one sorting network: exactly ``v[lo] + f (v[hi] - v[lo])``
+    of each column sorted by NumPy (in float64, stored as float32), for sample counts
+    around powers of 2 (the network pads with +inf); of ``|x - c|`` and of the one-sided
+    deviation ``max((c - x) * polarity, 0)`` too, with ties (integer levels)."""
+    rng = np.random.default_rng(k)
+    flat = rng.integers(90, 110, (k, 700)).astype(np.float32)
+    centre = rng.integers(95, 105, 700).astype(np.float32)
+    positions = np.array([0.0, 0.5 * (k - 1), 0.75 * (k - 1), k - 1.0])
+    values = {0: flat, 1: np.abs(flat - centre), 2: np.maximum((centre - flat) * np.float32(-1), np.float32(0))}
+    for transform, v in values.items():
+        got = K.order_statistics(flat, positions, centre, transform, -1.0)
+        srt = np.sort(v, axis=0).astype(np.float64)
+        for t, pos in enumerate(positions):
+            lo = int(np.floor(pos))
+            hi = min(lo + 1, k - 1)
+            want = (srt[lo] + (pos - lo) * (srt[hi] - srt[lo])).astype(np.float32)
+            np.testing.assert_array_equal(got[t], want)
+
+
 @settings(max_examples=60, deadline=None)
 @given(st.integers(1, 12), st.integers(1, 12), st.integers(0, 2**32 - 1), st.floats(0.0, 1.0))
 def test_masked_order_statistic_is_the_sorted_value_of_the_masked_pixels(h, w, seed, q):
