@@ -138,6 +138,12 @@ def _gray(img: np.ndarray) -> np.ndarray:
     return img @ np.asarray([0.298936, 0.587043, 0.114021], np.float32)
 
 
+def _grays(stack: np.ndarray) -> np.ndarray:
+    """(K, H, W) grey levels of a (K, H, W, C) stack: a view of a grey one (a copy of
+    30 frames costs tens of ms, most of it in fresh memory's page faults)."""
+    return stack[..., 0] if stack.shape[-1] == 1 else np.stack([_gray(s_) for s_ in stack])
+
+
 def _static_object(median_gray: np.ndarray, polarity_hint: int | None, min_elong: float = 1.8):
     """The largest elongated object of the median image that does not touch the border.
 
@@ -312,7 +318,7 @@ def estimate_background(samples, *, inpaint_static=True, register=True) -> Backg
         # The moving fish is masked out (it would otherwise be what gets aligned):
         # compact regions that differ strongly from the unaligned median; thin
         # misalignment edges are removed from that mask by an opening.
-        g_all = np.stack([_gray(smp) for smp in stack])
+        g_all = _grays(stack)
         if is_color:
             g_med = _quantile0(g_all, 0.5)
         else:  # grey: the median of the stack itself, taken with the other order statistics
@@ -354,7 +360,7 @@ def estimate_background(samples, *, inpaint_static=True, register=True) -> Backg
         mad = _quantile0(stack, 0.5, centre=med).max(axis=-1) * 1.4826
     else:
         mad = np.zeros(med.shape[:2], np.float32)
-    grays = np.stack([_gray(s_) for s_ in stack])
+    grays = _grays(stack)
     # camera noise: robust sigma of the high-pass of one frame
     resid = grays[0] - cv2.GaussianBlur(grays[0], (0, 0), 1.5)
     noise = float(max(1.4826 * np.median(np.abs(resid - np.median(resid))), 0.75))
