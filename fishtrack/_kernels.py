@@ -383,10 +383,16 @@ def tip(memb, sx, sy, dx, dy, max_len, step, floor):
     level it had in the last 3 px, so a semi-transparent fin's edge is found at its own
     half contrast rather than cut off. Returns (x, y).
     """
+    r, p = _tip_profile(memb, sx, sy, dx, dy, max_len, step)
+    return _tip_on(r, p, sx, sy, dx, dy, step, floor)
+
+
+@njit(**_INNER)
+def _tip_profile(memb, sx, sy, dx, dy, max_len, step):
+    """The distances along a tip ray and its profile smoothed over 5 samples (`tip`),
+    to find the tip at more than one floor without sampling the ray again."""
     r = np.arange(0.0, max_len, step)
     n = r.shape[0]
-    if n == 0:
-        return sx, sy
     raw = np.empty(n)
     _ray(memb, sx, sy, dx, dy, r, raw, memb.shape[0], memb.shape[1])
     p = np.empty(n)
@@ -395,6 +401,15 @@ def tip(memb, sx, sy, dx, dy, max_len, step, floor):
         for q in range(max(0, j - 2), min(n, j + 3)):
             acc += raw[q]
         p[j] = acc / 5.0
+    return r, p
+
+
+@njit(**_INNER)
+def _tip_on(r, p, sx, sy, dx, dy, step, floor):
+    """`tip` on a ray's profile from `_tip_profile`."""
+    n = r.shape[0]
+    if n == 0:
+        return sx, sy
     first = -1
     for j in range(n):
         if p[j] > floor:
@@ -581,7 +596,8 @@ def end_tips(memb, pts, reach, contour, length, floor, ridge_memb, use_ridge, ri
         c = 0.5 * (lo + hi)
         sx, sy = sx + c * nx, sy + c * ny
     back = np.hypot(pts[i1, 0] - pts[0, 0], pts[i1, 1] - pts[0, 1])
-    tx, ty = tip(memb, sx, sy, dx, dy, reach + back, 0.25, floor)
+    r_tip, p_tip = _tip_profile(memb, sx, sy, dx, dy, reach + back, 0.25)
+    tx, ty = _tip_on(r_tip, p_tip, sx, sy, dx, dy, 0.25, floor)
     # the same ray stopped at a fifth of the body's contrast, as the snout's is: used where
     # the tip above makes the body suddenly longer (moving light touching the fin). Not
     # for a thin end whose faint fin fold is followed: there a longer body is the fold,
@@ -591,7 +607,7 @@ def end_tips(memb, pts, reach, contour, length, floor, ridge_memb, use_ridge, ri
         tx, ty = tx - rox, ty - roy
         kx, ky = tx, ty
     else:
-        kx, ky = tip(memb, sx, sy, dx, dy, reach + back, 0.25, max(floor, 0.2))
+        kx, ky = _tip_on(r_tip, p_tip, sx, sy, dx, dy, 0.25, max(floor, 0.2))
     s = arc_length(pts)
     have_front = have_body = False
     fx = fy = fex = fey = 0.0
@@ -1431,6 +1447,30 @@ def _dilate5_x(img):
     return out
 
 
+@njit(**_INNER)
+def _dilate5(img):
+    """The 5 x 5 square dilation of a 0/1 image (as ``cv2.dilate``, pixels outside
+    ignored): `_dilate5_x` along the rows, then a running count down the columns of
+    that, a row at a time (no transposed copies)."""
+    h, w = img.shape
+    rows = _dilate5_x(img)
+    out = np.zeros((h, w), np.uint8)
+    count = np.zeros(w, np.int32)
+    for y in range(min(2, h)):
+        for x in range(w):
+            count[x] += rows[y, x]
+    for y in range(h):
+        if y + 2 < h:
+            for x in range(w):
+                count[x] += rows[y + 2, x]
+        if y >= 3:
+            for x in range(w):
+                count[x] -= rows[y - 3, x]
+        for x in range(w):
+            out[y, x] = 1 if count[x] > 0 else 0
+    return out
+
+
 @njit(**_JIT)
 def fish_images(diff, diffb, blob_mask, bx0, by0, box, q, outline_fraction, faint_level):
     """`_fish_images` (see there), callable from Python."""
@@ -1459,7 +1499,7 @@ def _fish_images(diff, diffb, blob_mask, bx0, by0, box, q, outline_fraction, fai
         for x in range(mw):
             mask[by0 - y0 + y, bx0 - x0 + x] = blob_mask[y, x]
     # within 2 px of the mask (a 5 x 5 dilation, as cv2.dilate): along x, then along y
-    near = np.ascontiguousarray(_dilate5_x(np.ascontiguousarray(_dilate5_x(mask).T)).T)
+    near = _dilate5(mask)
     c = max(contrast, 1e-6) if contrast == contrast else 1e-6
     memb, body = _membership(diff[y0:y1, x0:x1], diffb[y0:y1, x0:x1], mask, near, c, outline_fraction * c)
     body, solid, chord = _fill_outline(body, memb, faint_level)
