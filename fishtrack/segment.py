@@ -233,7 +233,26 @@ def _colour_ghost_removal(stack: np.ndarray, med: np.ndarray, noise: float):
             found = True
             med = np.where(ghost[..., None] > 0, q, med).astype(np.float32)
     fish_free = (fish_s - (med @ f_dir)[None]) < thr
-    del k
+    # where the fish covered a pixel in about half the samples, the median is a blend of
+    # fish and background; along the thin curve where that happens the ghost above is
+    # opened away. Wherever some samples show the fish, the background is the median of
+    # the others when the two medians differ by more than the noise (a robot circling:
+    # the blend had streaked the spread along its path and down-weighted the fish itself
+    # there, its snout 12 px off in colour_robot.avi)
+    cnt = fish_free.sum(axis=0)
+    ys, xs = np.nonzero((cnt < k) & (cnt > 0))
+    if ys.size:
+        vals = np.where(fish_free[:, ys, xs, None], stack[:, ys, xs], np.inf)  # (K, n, 3)
+        vals.sort(axis=0)
+        c = cnt[ys, xs][None, :, None]
+        lower = np.take_along_axis(vals, (c - 1) // 2, axis=0)[0]
+        upper = np.take_along_axis(vals, c // 2, axis=0)[0]
+        free_med = (0.5 * (lower + upper)).astype(np.float32)  # np.median's, per channel
+        off = np.sqrt(((free_med - med[ys, xs]) ** 2).sum(axis=-1) / 3.0) > 3.0 * noise
+        if off.any():
+            med = med.copy()
+            med[ys[off], xs[off]] = free_med[off]
+            found = True
     return med, fish_free, found
 
 

@@ -69,6 +69,29 @@ def test_colour_robot_on_blue_water_of_equal_luminance():
     assert d[10, 10] < 3
 
 
+def test_colour_background_where_the_fish_lay_in_half_the_samples_is_the_water():
+    """A red robot on blue water lies along a thin band (2 px, too thin for the ghost
+    mask's opening) in exactly half of 30 samples, and swims elsewhere in the others.
+    The per-pixel median there is a blend of red and blue; the background must be the
+    water (the median of the samples showing it), and the band must not be down-weighted
+    as a fluctuating background (which would dim the fish itself there)."""
+    water, red = np.array([40, 80, 170], np.float32), np.array([205, 45, 40], np.float32)
+    rng = np.random.default_rng(0)
+    frames = []
+    for k in range(30):
+        img = np.broadcast_to(water, (60, 100, 3)).copy()
+        x = 5 + 3 * k  # a robot swimming by, so that its colour is learned
+        img[8:18, x:x + 14] = red
+        if k < 15:
+            img[40:42, 10:90] = red  # lying edge-on along the band
+        frames.append(np.clip(img + rng.normal(0, 1.5, img.shape), 0, 255).astype(np.uint8))
+    bg = estimate_background(np.stack(frames))
+    assert bg.is_color
+    band = bg.image[40:42, 12:88].reshape(-1, 3)
+    assert np.abs(band - water).max() < 4.0
+    assert bg.weight[40:42, 12:88].min() > 0.9
+
+
 def test_brightness_flicker_is_down_weighted_in_colour():
     red, blue = (200, 40, 40), (40, 95, 190)
     rng = np.random.default_rng(1)
