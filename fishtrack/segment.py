@@ -176,6 +176,36 @@ def _static_object(median_gray: np.ndarray, polarity_hint: int | None, min_elong
     return best[0], best[1]
 
 
+def _median_of_free(stack: np.ndarray, free: np.ndarray, med: np.ndarray, noise: float) -> tuple[np.ndarray, bool]:
+    """`med` (H, W, C) with the per-pixel median of the samples marked `free` (K, H, W:
+    those showing the background) wherever some, not all, samples show the fish and the
+    two medians differ by more than 3x the noise; and whether any pixel changed.
+
+    Where a fish covered a pixel in about half the samples, the median is a blend of fish
+    and background; along the thin curve where that happens the ghost masks are opened
+    away. A robot circling over the same water left such curves along its path: the
+    blend streaked the spread there and down-weighted the fish itself (colour_robot.avi:
+    its snout 12 px off).
+    """
+    k = stack.shape[0]
+    cnt = free.sum(axis=0)
+    ys, xs = np.nonzero((cnt < k) & (cnt > 0))
+    if not ys.size:
+        return med, False
+    vals = np.where(free[:, ys, xs, None], stack[:, ys, xs], np.inf)  # (K, n, C), the fish's last
+    vals.sort(axis=0)
+    c = cnt[ys, xs][None, :, None]
+    lower = np.take_along_axis(vals, (c - 1) // 2, axis=0)[0]
+    upper = np.take_along_axis(vals, c // 2, axis=0)[0]
+    free_med = (0.5 * (lower + upper)).astype(np.float32)  # np.median's, per channel
+    off = np.sqrt(((free_med - med[ys, xs]) ** 2).sum(axis=-1) / med.shape[-1]) > 3.0 * noise
+    if not off.any():
+        return med, False
+    med = med.copy()
+    med[ys[off], xs[off]] = free_med[off]
+    return med, True
+
+
 def _colour_ghost_removal(stack: np.ndarray, med: np.ndarray, noise: float):
     """Remove a fish that the per-pixel median of colour samples contains.
 
@@ -219,7 +249,6 @@ def _colour_ghost_removal(stack: np.ndarray, med: np.ndarray, noise: float):
         return med, None, False
     f_dir = (f_vec / f_norm).astype(np.float32)
     fish_s = stack @ f_dir  # (K, H, W)
-    k = stack.shape[0]
     order = np.argpartition(fish_s, 1, axis=0)[1]  # the second least fishy sample
     q = np.take_along_axis(stack, order[None, ..., None], axis=0)[0]
     thr = max(0.3 * f_norm, 6.0 * noise)
@@ -233,27 +262,8 @@ def _colour_ghost_removal(stack: np.ndarray, med: np.ndarray, noise: float):
             found = True
             med = np.where(ghost[..., None] > 0, q, med).astype(np.float32)
     fish_free = (fish_s - (med @ f_dir)[None]) < thr
-    # where the fish covered a pixel in about half the samples, the median is a blend of
-    # fish and background; along the thin curve where that happens the ghost above is
-    # opened away. Wherever some samples show the fish, the background is the median of
-    # the others when the two medians differ by more than the noise (a robot circling:
-    # the blend had streaked the spread along its path and down-weighted the fish itself
-    # there, its snout 12 px off in colour_robot.avi)
-    cnt = fish_free.sum(axis=0)
-    ys, xs = np.nonzero((cnt < k) & (cnt > 0))
-    if ys.size:
-        vals = np.where(fish_free[:, ys, xs, None], stack[:, ys, xs], np.inf)  # (K, n, 3)
-        vals.sort(axis=0)
-        c = cnt[ys, xs][None, :, None]
-        lower = np.take_along_axis(vals, (c - 1) // 2, axis=0)[0]
-        upper = np.take_along_axis(vals, c // 2, axis=0)[0]
-        free_med = (0.5 * (lower + upper)).astype(np.float32)  # np.median's, per channel
-        off = np.sqrt(((free_med - med[ys, xs]) ** 2).sum(axis=-1) / 3.0) > 3.0 * noise
-        if off.any():
-            med = med.copy()
-            med[ys[off], xs[off]] = free_med[off]
-            found = True
-    return med, fish_free, found
+    med, blended = _median_of_free(stack, fish_free, med, noise)
+    return med, fish_free, found or blended
 
 
 def _appearance_polarity(grays: np.ndarray, noise: float) -> tuple[int, float]:
