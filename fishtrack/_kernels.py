@@ -1235,17 +1235,18 @@ def _order_statistics(flat, positions, centre, transform, polarity):
     pol, zero = np.float32(polarity), np.float32(0.0)
     for j0 in range(0, n, block):
         nb = min(block, n - j0)
+        c_row = centre[j0:j0 + nb] if transform != 0 else centre[:0]
         for i in range(k):
-            row = buf[i]
+            row, f_row = buf[i], flat[i, j0:j0 + nb]  # contiguous row views: vectorised loops
             if transform == 1:
                 for b in range(nb):
-                    row[b] = abs(flat[i, j0 + b] - centre[j0 + b])
+                    row[b] = abs(f_row[b] - c_row[b])
             elif transform == 2:
                 for b in range(nb):
-                    row[b] = max((centre[j0 + b] - flat[i, j0 + b]) * pol, zero)
+                    row[b] = max((c_row[b] - f_row[b]) * pol, zero)
             else:
                 for b in range(nb):
-                    row[b] = flat[i, j0 + b]
+                    row[b] = f_row[b]
         for i in range(k, m):
             buf[i, :] = inf
         for c in range(net.shape[0]):

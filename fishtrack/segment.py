@@ -367,15 +367,17 @@ def estimate_background(samples, *, inpaint_static=True, register=True) -> Backg
             return r
 
         ref = masked_reg(g0)
-        win = cv2.createHanningWindow(ref.shape[::-1], cv2.CV_32F)
-        shifts, resp = [], []
-        for g in g_all:
-            sh, r = estimate_shift(ref, masked_reg(g), win, scale)
-            shifts.append(sh)
-            resp.append(r)
-        shifts = np.array(shifts)
-        strong = np.array(resp) > 0.3
+        # a floor without texture cannot be registered: then the shifts are not estimated
         texture = float(np.mean(ref > 4.0 * n0))
+        shifts, resp = [], []
+        if texture > 0.02:
+            win = cv2.createHanningWindow(ref.shape[::-1], cv2.CV_32F)
+            for g in g_all:
+                sh, r = estimate_shift(ref, masked_reg(g), win, scale)
+                shifts.append(sh)
+                resp.append(r)
+        shifts = np.array(shifts).reshape(-1, 2)
+        strong = np.array(resp) > 0.3
         if (texture > 0.02 and strong.mean() > 0.8 and np.abs(shifts[strong]).max() > 0.5
                 and np.abs(shifts).max() < 0.05 * max(g0.shape)):
             stack = np.stack([shift_image(smp, -sh) for smp, sh in zip(stack, shifts)])

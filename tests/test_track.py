@@ -418,8 +418,8 @@ SAMPLES = Path(__file__).parent.parent / "sample_videos"
 @pytest.mark.parametrize("name, mid_bound_px", [("colour_robot", 1.0), ("straight", 0.5), ("arc", 0.5)])
 def test_committed_sample_videos(name, mid_bound_px):
     """The committed samples against their synth truth. colour_robot.avi: a red robot
-    starting from rest on a rippling blue tank (the fish is in the per-pixel median of
-    the background samples; caustics)."""
+    starting from rest on a rippling blue tank, circling over the same water (the fish is
+    in the per-pixel median of the background samples, or half in it; caustics)."""
     truth = pd.read_csv(SAMPLES / f"{name}.truth.csv")
     pts = pipeline.track_points(SAMPLES / f"{name}.avi", selection=SelectionConfig())
     m, inview, err, swap = _errors(pts, truth)
@@ -430,6 +430,11 @@ def test_committed_sample_videos(name, mid_bound_px):
     assert np.median(err["head"][ok]) <= 1.0
     assert np.median(err["mid"][ok]) <= mid_bound_px
     assert np.median(err["tail"][ok]) <= 1.0
+    # the issue's 95th-percentile targets (colour_robot's head was 5.2 px while its
+    # background held a red-blue blend along the robot's path)
+    assert np.percentile(err["head"][ok], 95) <= 3.0
+    assert np.percentile(err["mid"][ok], 95) <= 3.0
+    assert np.percentile(err["tail"][ok], 95) <= 4.0
     rel = np.nanmedian(m.width_px[ok]) / np.nanmedian(m.width_px_t[ok]) - 1.0
     assert abs(rel) <= 0.02
 

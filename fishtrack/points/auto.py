@@ -91,6 +91,7 @@ class Observations:
         COLUMNS[_name] = slice(N_VALUES, N_VALUES + _width) if _width > 1 else N_VALUES
         N_VALUES += _width
     del _name, _width
+    ARRAYS = ("frames", "found", "values", "midlines")
 
     def __init__(self, n_midline_points: int, capacity: int = 1024):
         self.n = 0
@@ -107,7 +108,7 @@ class Observations:
         by `commit` (or overwritten by the next frame's)."""
         if self.n == len(self.frames):
             grown = len(self.frames) * 2
-            for name in ("frames", "found", "values", "midlines"):
+            for name in self.ARRAYS:
                 old = getattr(self, name)
                 new = np.zeros((grown,) + old.shape[1:], old.dtype)
                 new[:self.n] = old[:self.n]
@@ -126,7 +127,7 @@ class Observations:
         """The same rows in arrays of their own length (to send to another process)."""
         out = Observations.__new__(Observations)
         out.n = self.n
-        for name in ("frames", "found", "values", "midlines"):
+        for name in self.ARRAYS:
             setattr(out, name, getattr(self, name)[:self.n].copy())
         return out
 
@@ -135,7 +136,7 @@ class Observations:
         """The rows of `parts`, in order (chunks of one clip)."""
         out = cls.__new__(cls)
         out.n = sum(p.n for p in parts)
-        for name in ("frames", "found", "values", "midlines"):
+        for name in cls.ARRAYS:
             setattr(out, name, np.concatenate([getattr(p, name)[:p.n] for p in parts]))
         return out
 
@@ -205,7 +206,6 @@ class _Tracker:
         chords. The midline kernel then follows a faint tail beyond the mask in the
         unmasked difference, over the box grown for it.
         """
-        c = self.cfg
         roi = self._roi()
         shift = None
         if self.bg.registration is not None:
