@@ -1091,19 +1091,21 @@ def _label_components(diff, low, high, min_area):
 def masked_order_statistic(values, mask, q):
     """The value at sorted position ``int(q * (n - 1))`` of the n `values` where `mask`
     > 0 (``np.partition`` of ``values[mask > 0]``); NaN when the mask is empty."""
-    return _masked_order_statistic(values, mask, q)
+    return _masked_order_statistic(values, 0, 0, mask, q)
 
 
 @njit(**_INNER)
-def _masked_order_statistic(values, mask, q):
-    """`masked_order_statistic`, callable from other kernels."""
+def _masked_order_statistic(values, x0, y0, mask, q):
+    """`masked_order_statistic` of the window of `values` at (x0, y0) of the mask's size,
+    callable from other kernels (rows read through contiguous row views)."""
     h, w = mask.shape
     buf = np.empty(h * w, values.dtype)
     n = 0
     for y in range(h):
+        v_row, m_row = values[y0 + y, x0:x0 + w], mask[y]
         for x in range(w):
-            if mask[y, x] > 0:
-                buf[n] = values[y, x]
+            if m_row[x] > 0:
+                buf[n] = v_row[x]
                 n += 1
     if n == 0:
         return np.nan
@@ -1147,23 +1149,26 @@ def _select(a, n, k):
 
 
 @njit(**_INNER)
-def _membership(diff, diffb, blob_mask, near, contrast, outline_level):
-    """Membership images of one fish from its window of the difference image.
+def _membership(diff, diffb, x0, y0, blob_mask, near, contrast, outline_level):
+    """Membership images of one fish from the window at (x0, y0) of the difference image
+    of the size of `blob_mask` (read a row at a time through contiguous row views).
 
     Returns (memb, body): ``memb`` = ``diff / contrast`` clipped to [0, 1.5] (about 1
     on the body, 0 on the background) where `near` is set (the mask dilated by 2 px)
     and 0 elsewhere, so other objects nearby do not bias the chords; ``body`` (uint8)
     the blob's pixels whose blurred difference `diffb` is at least `outline_level`.
     """
-    h, w = diff.shape
+    h, w = blob_mask.shape
     memb = np.zeros((h, w), np.float32)
     body = np.zeros((h, w), np.uint8)
     for y in range(h):
+        d_row, b_row = diff[y0 + y, x0:x0 + w], diffb[y0 + y, x0:x0 + w]
+        m_row, n_row, memb_row, body_row = blob_mask[y], near[y], memb[y], body[y]
         for x in range(w):
-            if near[y, x]:
-                memb[y, x] = min(max(diff[y, x] / contrast, 0.0), 1.5)
-            if blob_mask[y, x] and diffb[y, x] >= outline_level:
-                body[y, x] = 1
+            if n_row[x]:
+                memb_row[x] = min(max(d_row[x] / contrast, 0.0), 1.5)
+            if m_row[x] and b_row[x] >= outline_level:
+                body_row[x] = 1
     return memb, body
 
 
@@ -1492,7 +1497,7 @@ def _fish_images(diff, diffb, blob_mask, bx0, by0, box, q, outline_fraction, fai
     `fill_outline`. One call instead of four round trips through Python and OpenCV.
     """
     mh, mw = blob_mask.shape
-    contrast = _masked_order_statistic(diffb[by0:by0 + mh, bx0:bx0 + mw], blob_mask, q)
+    contrast = _masked_order_statistic(diffb, bx0, by0, blob_mask, q)
     x0, y0, x1, y1 = box
     h, w = y1 - y0, x1 - x0
     mask = np.zeros((h, w), np.uint8)
@@ -1502,7 +1507,7 @@ def _fish_images(diff, diffb, blob_mask, bx0, by0, box, q, outline_fraction, fai
     # within 2 px of the mask (a 5 x 5 dilation, as cv2.dilate): along x, then along y
     near = _dilate5(mask)
     c = max(contrast, 1e-6) if contrast == contrast else 1e-6
-    memb, body = _membership(diff[y0:y1, x0:x1], diffb[y0:y1, x0:x1], mask, near, c, outline_fraction * c)
+    memb, body = _membership(diff, diffb, x0, y0, mask, near, c, outline_fraction * c)
     body, solid, chord = _fill_outline(body, memb, faint_level)
     return contrast, memb, body, solid, chord
 
