@@ -5,9 +5,14 @@ Most functions here run once per frame on small arrays: the fish's window (a few
 hundred pixels a side), a few dozen midline stations, a few hundred outline points,
 rays of a few hundred samples. Written as NumPy calls they cost more in interpreter
 overhead than in arithmetic -- a few milliseconds per frame, several times the decoding
-of the frame itself. Compiled, they take microseconds. `order_statistic` runs once per
-clip, over the background samples. Compilation happens on first use and is cached on
-disk (``cache=True``), so only the first run after installing pays it.
+of the frame itself. Compiled, they take microseconds. The tracker makes two calls per
+frame (`select_fish`, `midline_into`) besides the difference; `order_statistics` runs
+once per clip, over the background samples. Compilation happens on first use and is
+cached on disk (``cache=True``), so only the first run after installing pays it.
+
+Windows of a larger image are read through contiguous row views of the whole array
+(``img[y0 + y, x0:x1]``), not as a 2-D view of the window or with offset indices: numba
+compiles those to strided or bounds-wrapping loops several times slower.
 
 Points are ``(x, y)`` pixels of the image they are sampled from; images are arrays
 indexed ``[y, x]``. Bilinear sampling treats pixels outside the image as 0, as

@@ -561,6 +561,8 @@ def difference_image(frame: np.ndarray, background: Background, roi=None, shift=
         bx = by = 0
     weight = background.weight if background.weight is not None else np.ones((h, w), np.float32)
     f, fx, fy = frame, x0, y0
+    if f.ndim == 3 and f.shape[-1] == 1:
+        f = f[..., 0]  # one channel: a grey frame
     if f.dtype != np.uint8 or (f.ndim == 3 and not background.is_color):
         # a window of its own: 8-bit, and for grey differencing its green channel alone
         f = f[y0:y1, x0:x1] if f.dtype == np.uint8 else np.clip(f[y0:y1, x0:x1], 0, 255).astype(np.uint8)

@@ -124,6 +124,22 @@ def test_a_window_of_the_difference_is_the_same_window_of_the_whole_frame_differ
         assert np.array_equal(difference_image(frame, bg, (x0, y0, x1, y1), shift=(0.0, 0.0)), part)
 
 
+def test_difference_of_a_frame_in_any_layout_is_that_of_its_grey_or_colour_content():
+    """A grey frame as (H, W), (H, W, 1) or R = G = B (H, W, 3), 8-bit or float, gives the
+    same difference against a grey background; a grey frame against a colour background
+    is differenced as R = G = B."""
+    samples = _moving_samples()
+    bg = estimate_background(samples[..., 1])
+    grey = np.ascontiguousarray(samples[3][..., 1])
+    want = difference_image(grey, bg, (10, 20, 70, 60))
+    for frame in (grey[..., None], samples[3], grey.astype(np.float32)):
+        np.testing.assert_array_equal(difference_image(frame, bg, (10, 20, 70, 60)), want)
+    colour = estimate_background(_moving_samples(bg=(40, 95, 190), fg=(200, 40, 40)))
+    flat = np.full(samples.shape[1:3], 120, np.uint8)
+    np.testing.assert_array_equal(difference_image(flat[..., None], colour),
+                                  difference_image(np.repeat(flat[..., None], 3, -1), colour))
+
+
 def test_difference_refuses_a_frame_of_another_size_and_a_roi_outside_it():
     samples = _moving_samples()
     bg = estimate_background(samples)
