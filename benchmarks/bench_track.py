@@ -46,7 +46,7 @@ def _child(path: str, mode: str, cores: int, repeats: int):
     """Decode-only, then decode + tracking, on `cores` CPU cores of this process.
 
     The process's one-off costs (importing pandas and numba's registries, loading the
-    compiled kernels: about 1.5 s, once per process however long the clip) are paid
+    compiled kernels: about a second, once per process however long the clip) are paid
     before timing, by tracking the first 20 frames, and reported apart. Each of
     `repeats` rounds then times the RGB decode, the grey decode and the tracking of the
     whole clip back to back (the tracking's own fixed costs, building the background,

@@ -30,6 +30,8 @@ from numba import njit
 _JIT = dict(cache=True, nogil=True)
 _INNER = dict(cache=False, nogil=True)
 
+MIN_OUTLINE_POINTS = 12  # fewer outline points than this are too small a fish to measure
+
 
 @njit(**_INNER)
 def sample(img, x, y):
@@ -1517,6 +1519,41 @@ def _fish_images(diff, diffb, blob_mask, bx0, by0, box, q, outline_fraction, fai
     return contrast, memb, body, solid, chord
 
 
+# == blobs ===================================================================================
+@njit(**_INNER)
+def _candidates(stats, chosen, max_blobs, ox, oy, frame_h, frame_w):
+    """The blobs worth considering among `_label_components`' `chosen` labels: of the
+    2 * `max_blobs` largest, the `max_blobs` of most mass, in that order (a stable sort:
+    equal masses stay largest first). Returns (labels, elongation, touches_border): the
+    elongation sqrt(major / max(minor, 0.25)) of the second moments (1 under 3 px);
+    touching when the blob comes within 1 px of the border of the `frame_h` x `frame_w`
+    frame, the window being at (ox, oy) in it."""
+    n = min(chosen.shape[0], 2 * max_blobs)
+    keys = np.empty(n)
+    for c in range(n):
+        keys[c] = -stats[chosen[c], 7]
+    labels = chosen[:n][np.argsort(keys, kind="mergesort")][:max_blobs]
+    elong = np.ones(labels.shape[0])
+    touches = np.zeros(labels.shape[0], np.bool_)
+    for r in range(labels.shape[0]):
+        st = stats[labels[r]]
+        x, y = int(st[1]), int(st[2])
+        bw, bh = int(st[3]) - x, int(st[4]) - y
+        if st[0] >= 3:
+            elong[r] = np.sqrt(st[9] / max(st[10], 0.25))
+        touches[r] = ox + x <= 1 or oy + y <= 1 or ox + x + bw >= frame_w - 1 or oy + y + bh >= frame_h - 1
+    return labels, elong, touches
+
+
+@njit(**_JIT)
+def blob_candidates(diff, low, high, min_area, ox, oy, frame_h, frame_w, max_blobs):
+    """`_label_components` of the window, then its `_candidates`: (lab, stats, labels,
+    elongation, touches_border) for `fishtrack.segment.find_blobs`."""
+    lab, stats, chosen = _label_components(diff, low, high, min_area)
+    labels, elong, touches = _candidates(stats, chosen, max_blobs, ox, oy, frame_h, frame_w)
+    return lab, stats, labels, elong, touches
+
+
 # == one frame of the tracker ================================================================
 @njit(**_JIT)
 def select_fish(diff, diffb, low, high, min_area, ox, oy, frame_h, frame_w, area0, length0, pred_x, pred_y,
@@ -1525,9 +1562,8 @@ def select_fish(diff, diffb, low, high, min_area, ox, oy, frame_h, frame_w, area
 
     `diff` and `diffb` (its blur) are the window at (ox, oy) of a frame of `frame_h` x
     `frame_w` px. The hysteresis components (`_label_components`: seeds above `high`,
-    grown above `low`, at least `min_area` px); of the 2 * `max_blobs` largest, the
-    `max_blobs` of most mass, in that order, are the candidates
-    (`fishtrack.segment.find_blobs`). Without a history (``area0 <= 0``) the one of most
+    grown above `low`, at least `min_area` px) and their `_candidates`, as
+    `fishtrack.segment.find_blobs` has them. Without a history (``area0 <= 0``) the one of most
     ``log(mass + 1) + log(min(1, elongation / 2))``, less 1 when it comes within 1 px of
     the frame's border. With one: the candidates from 0.35 to 2.8 times the expected
     area `area0`, scored ``-2 |log(area / area0)| + 0.3 log(mass + 1)``, less
@@ -1543,22 +1579,14 @@ def select_fish(diff, diffb, low, high, min_area, ox, oy, frame_h, frame_w, area
     fish's own box.
     """
     lab, stats, chosen = _label_components(diffb, low, high, min_area)
-    n_cand = min(chosen.shape[0], 2 * max_blobs)
-    keys = np.empty(n_cand)
-    for c in range(n_cand):
-        keys[c] = -stats[chosen[c], 7]
-    order = np.argsort(keys, kind="mergesort")  # stable: equal masses stay largest first
+    labels, elong, touches = _candidates(stats, chosen, max_blobs, ox, oy, frame_h, frame_w)
     best, best_s = -1, -np.inf
-    for r in range(min(n_cand, max_blobs)):
-        i = chosen[order[r]]
+    for r in range(labels.shape[0]):
+        i = labels[r]
         st = stats[i]
         area, mass = st[0], st[7]
         if area0 <= 0:
-            x, y = int(st[1]), int(st[2])
-            bw, bh = int(st[3]) - x, int(st[4]) - y
-            elong = np.sqrt(st[9] / max(st[10], 0.25)) if area >= 3 else 1.0
-            touches = (ox + x <= 1 or oy + y <= 1 or ox + x + bw >= frame_w - 1 or oy + y + bh >= frame_h - 1)
-            s = np.log(mass + 1) + np.log(max(min(1.0, elong / 2.0), 1e-12)) - (1.0 if touches else 0.0)
+            s = np.log(mass + 1) + np.log(max(min(1.0, elong[r] / 2.0), 1e-12)) - (1.0 if touches[r] else 0.0)
         else:
             ratio = area / area0
             if not (0.35 < ratio < 2.8):
@@ -1605,10 +1633,11 @@ def midline_into(values, line, outline, memb, cm, rdiff, r_contrast, r_window, r
     cost more than they are worth, once a frame): ``values[:18]`` = end A, end B, A and
     B on the body axis, mid, the strict tips of A and B (x, y each), then width_px,
     s_mid, length_px, shape_evidence; `line` (n_points, 2) float32 the midline from A to
-    B. Returns whether the midline was measured (False for an outline of fewer than 12
-    points, as `fishtrack.segment.measure_midline`, or a body under 3 px long)."""
+    B. Returns whether the midline was measured (False for an outline of fewer than
+    `MIN_OUTLINE_POINTS` points, as `fishtrack.segment.measure_midline`, or a body under
+    3 px long)."""
     n = outline.shape[0]
-    if n < 12:
+    if n < MIN_OUTLINE_POINTS:
         return False
     cnt = np.empty((n, 2))
     for k in range(n):

@@ -616,29 +616,22 @@ def find_blobs(diff: np.ndarray, *, high: float, low: float, min_area: int = 12,
     list of Blob, largest mass first (at most `max_blobs`)
     """
     # components above `low` (8-connected) with their area, box, centroid, mass, whether
-    # they hold a seed above `high` and their principal second moments, and the seeded
-    # ones large enough, largest first: one compiled pass over the window
-    lab, stats, chosen = K.label_components(np.ascontiguousarray(diff, np.float32), float(low), float(high),
-                                            float(min_area))
-    area, bx0, by0, bx1, by1, cx, cy, mass, _, ev_major, ev_minor = stats.T
-    idx = chosen.tolist()
+    # they hold a seed above `high` and their principal second moments; of the seeded
+    # ones large enough, the candidates by size and mass (the tracker's own ranking,
+    # `fishtrack._kernels._candidates`): one compiled pass over the window
     H, W = frame_shape if frame_shape is not None else diff.shape
     ox, oy = offset
+    lab, stats, labels, elong, touches = K.blob_candidates(
+        np.ascontiguousarray(diff, np.float32), float(low), float(high), float(min_area), int(ox), int(oy),
+        int(H), int(W), int(max_blobs))
     blobs = []
-    for i in idx[: max_blobs * 2]:
-        x, y, bw, bh = int(bx0[i]), int(by0[i]), int(bx1[i] - bx0[i]), int(by1[i] - by0[i])
-        if area[i] >= 3:
-            elong = math.sqrt(ev_major[i] / max(ev_minor[i], 0.25))
-            length = 4.0 * math.sqrt(max(ev_major[i], 0.0))
-        else:
-            elong, length = 1.0, 1.0
-        touches = (ox + x <= 1) or (oy + y <= 1) or (ox + x + bw >= W - 1) or (oy + y + bh >= H - 1)
+    for i, e, t in zip(labels.tolist(), elong.tolist(), touches.tolist()):
+        area, bx0, by0, bx1, by1, cx, cy, mass, _, ev_major, _ = stats[i].tolist()
+        x, y, bw, bh = int(bx0), int(by0), int(bx1 - bx0), int(by1 - by0)
+        length = 4.0 * math.sqrt(max(ev_major, 0.0)) if area >= 3 else 1.0
         blobs.append(Blob(mask=(lab[y:y + bh, x:x + bw] == i).astype(np.uint8), x0=ox + x, y0=oy + y,
-                          area=float(area[i]), centroid=np.array([ox + cx[i], oy + cy[i]]), elongation=elong,
-                          length_px=length, mass=float(mass[i]), touches_border=bool(touches),
-                          contrast=float("nan")))
-    blobs.sort(key=lambda b: -b.mass)
-    blobs = blobs[:max_blobs]
+                          area=area, centroid=np.array([ox + cx, oy + cy]), elongation=e, length_px=length,
+                          mass=mass, touches_border=t, contrast=float("nan")))
     return blobs
 
 
@@ -733,7 +726,7 @@ def measure_midline(blob_mask: np.ndarray, memb: np.ndarray, *, offset=(0, 0), n
             return None
         outline = max(contours, key=cv2.contourArea)
     cnt = np.asarray(outline, np.float64).reshape(-1, 2)
-    if len(cnt) < 12:
+    if len(cnt) < K.MIN_OUTLINE_POINTS:
         return None
     memb = np.ascontiguousarray(memb, dtype=np.float32)
     cm = memb if chord_memb is None else np.ascontiguousarray(chord_memb, dtype=np.float32)

@@ -49,6 +49,11 @@ class TrackDiagnostics(dict):
     """What the tracker did (background method, polarity, frames missing, ...)."""
 
 
+_MAX_BLOBS = 8  # candidates considered a frame (`fishtrack.segment.find_blobs`' default)
+_CONTRAST_QUANTILE = 0.6  # the fish's contrast: this quantile of its blurred difference
+_FAINT_HOLE_LEVEL = 0.5  # membership under which a hole inside the outline is raised for the chords
+
+
 def _blur(diff):
     return cv2.GaussianBlur(diff, (0, 0), 0.8)
 
@@ -228,8 +233,8 @@ class _Tracker:
             diff = difference_image(frame, self.bg, window, shift=shift)
             found, blob, boxes, memb, body, solid, chord_memb = K.select_fish(
                 diff, _blur(diff), float(low), float(high), self._min_area, window[0], window[1], self.H, self.W,
-                area0, length0, float(pred_x), float(pred_y), has_pred, self.misses, 8, 0.6,
-                self._outline_fraction, 0.5)
+                area0, length0, float(pred_x), float(pred_y), has_pred, self.misses, _MAX_BLOBS,
+                _CONTRAST_QUANTILE, self._outline_fraction, _FAINT_HOLE_LEVEL)
             if found or attempt is None:
                 break
         if not found:
