@@ -22,7 +22,7 @@ Run by hand (CPU-heavy; on a shared machine use ``nice``)::
    4 short ones, at 1 worker, at 2 workers by the rule, and at 2 workers with one
    process per trial (an analysis without a ``workers`` parameter, which the batch never
    chunks). From the same runs: the per-frame cost, the per-trial and the chunking
-   overheads in frames (the constants of `fishtrack.batch.trial_time_frames`).
+   overheads in frames (the constants of `fishtrack.app.batch.trial_time_frames`).
    ``--only-chunk`` runs this part alone.
 
 Prints one JSON object; the README's batch section quotes it.
@@ -40,7 +40,7 @@ from pathlib import Path
 
 
 def _render_trials(folder: Path, n: int) -> list[Path]:
-    from fishtrack import pipeline
+    from fishtrack.app import pipeline
 
     presets = ["straight", "arc", "s-curve"]
     paths = []
@@ -53,14 +53,14 @@ def _render_trials(folder: Path, n: int) -> list[Path]:
 
 def one_process_analyze(video, *, out_dir, selection, calibration, bias, make_report, trial_name, progress):
     """The default analysis without a ``workers`` parameter: the batch runs it in one process."""
-    from fishtrack import pipeline
+    from fishtrack.app import pipeline
 
     pipeline.run_analyze(video, out_dir=out_dir, selection=selection, calibration=calibration, bias=bias,
                          make_report=make_report, trial_name=trial_name, progress=progress)
 
 
 def _batch(videos, out: Path, workers: int, analyze=None) -> float:
-    from fishtrack import pipeline
+    from fishtrack.app import pipeline
 
     started = time.perf_counter()
     n_failed = pipeline.run_batch(videos, out_dir=out, workers=workers, force=True, _analyze=analyze)
@@ -73,8 +73,8 @@ def _batch(videos, out: Path, workers: int, analyze=None) -> float:
 def _render_long(path: Path, n_frames: int):
     import numpy as np
 
-    from fishtrack import synth
-    from fishtrack.io.video import write_video
+    from fishtrack.synth import scene as synth
+    from fishtrack.video.reader import write_video
 
     scene = synth.parse_options(["speed_m_per_s=0", "ramp_s=0", "n_frames=30", "width_px=320", "height_px=240",
                                  "noise_std=2"], synth.get_preset("straight"))
@@ -88,11 +88,11 @@ warnings.simplefilter("ignore")
 mode, video, out, end = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4])
 started = time.perf_counter()
 if mode == "decode":
-    from fishtrack.io.video import open_video
+    from fishtrack.video.reader import open_video
     with open_video(video) as v:
         n = sum(1 for _ in v.iter_frames(end=end))
 else:
-    from fishtrack import pipeline
+    from fishtrack.app import pipeline
     from fishtrack.config import SelectionConfig
     from fishtrack.io.tables import read_json
     pipeline.run_analyze(video, out_dir=out, make_report=False, selection=SelectionConfig(end=end))
@@ -149,7 +149,7 @@ def _chunking(tmp: Path, short_videos, long_frames: int, repeats: int) -> dict:
         "speed_up_one_process_per_trial": best["mixed_w1"] / best["mixed_w2_one_process_per_trial"],
         "workers_given": {t["name"]: t["workers"] for t in read_json(tmp / "mixed_w2" / "batch.json")["trials"]},
     }
-    # the constants of the rule (`fishtrack.batch.trial_time_frames`), in frames of one-process tracking
+    # the constants of the rule (`fishtrack.app.batch.trial_time_frames`), in frames of one-process tracking
     per_frame_s = (best["long_w1"] - best["short_long_w1"]) / (long_frames - 600)
     overhead_frames = best["long_w1"] / per_frame_s - long_frames
     report["rule_constants"] = {

@@ -4,7 +4,7 @@ The baseline the tracking benchmark is measured against. Writes a synthetic clip
 temporary folder, then times, in the same run:
 
 - ``cv2``: a bare ``cv2.VideoCapture.read()`` loop (BGR frames, no checks);
-- ``iter_frames``: ``fishtrack.io.video.Video.iter_frames()`` (RGB, frame-accurate,
+- ``iter_frames``: ``fishtrack.video.reader.Video.iter_frames()`` (RGB, frame-accurate,
   size-checked), the path every fishtrack stage reads through;
 - ``iter_frames+gray``: the same plus ``rgb_to_gray`` (what edges / tracking need);
 - ``edges``: plus ``log_edges`` on every frame (MATLAB ``edge(I, 'log')``, sigma 2).
@@ -23,8 +23,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from fishtrack.edges import log_edges
-from fishtrack.io.video import open_video, rgb_to_gray, write_video
+from fishtrack.legacy.edges import log_edges
+from fishtrack.video.reader import open_video, rgb_to_gray, write_video
 
 
 def synthetic_frames(n_frames: int, width: int, height: int, seed: int = 0):

@@ -1,6 +1,6 @@
-"""Accuracy and speed of `fishtrack.kinematics` (run by hand: ``nice python benchmarks/bench_kinematics.py``).
+"""Accuracy and speed of `fishtrack.kinematics.analysis` (run by hand: ``nice python benchmarks/bench_kinematics.py``).
 
-Accuracy: relative errors against the exact truth of `fishtrack.synth` scenes (their
+Accuracy: relative errors against the exact truth of `fishtrack.synth.scene` scenes (their
 keypoints, no video: this isolates the kinematics from the tracker), for each
 smoothing. Speed: seconds per clip of 1,000 and 20,000 frames, and frames per second.
 """
@@ -12,10 +12,10 @@ import warnings
 
 import numpy as np
 
-from fishtrack import synth
-from fishtrack.calibrate import compute_calibration, points_to_world
+from fishtrack.synth import scene as synth
+from fishtrack.kinematics.calibration import compute_calibration, points_to_world
 from fishtrack.config import CalibrationConfig
-from fishtrack.kinematics import compute_kinematics
+from fishtrack.kinematics.analysis import compute_kinematics
 
 KEYS = ("tail_beat_hz", "tail_amplitude_m", "tail_h1_m", "tail_h2_m", "head_amplitude_m")
 

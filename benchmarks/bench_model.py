@@ -68,9 +68,9 @@ def main(argv=None):
     ap.add_argument("--seconds", type=float, default=12.0)
     args = ap.parse_args(argv)
 
-    from fishtrack import pipeline
-    from fishtrack.compare import compare_with_model
-    from fishtrack.io.params import read_model_params, write_model_params
+    from fishtrack.app import pipeline
+    from fishtrack.model.compare import compare_with_model
+    from fishtrack.model.params_file import read_model_params, write_model_params
     from fishtrack.io.trials import read_kinematics_csv
     from fishtrack.model import CHAPTER2_PARAMS, THESIS_HAND_TUNED, ModelParams
 
@@ -149,7 +149,7 @@ def main(argv=None):
     if args.docs:
         import cv2
 
-        from fishtrack import plotting
+        from fishtrack.report import plots as plotting
         from fishtrack.io.figures import render_figure
         from fishtrack.io.tables import write_bytes
 

@@ -25,10 +25,12 @@ def main():
 
     import warnings
 
-    from fishtrack import pipeline, report
+    from fishtrack.app import pipeline
+
+    from fishtrack.report import html as report
     from fishtrack.io.tables import read_json, read_points_csv
     from fishtrack.io.trials import read_kinematics_csv
-    from fishtrack.io.video import open_video
+    from fishtrack.video.reader import open_video
 
     work = Path(args.work or tempfile.mkdtemp(prefix="bench_report_"))
     video = work / "arc300.avi"
@@ -44,7 +46,7 @@ def main():
     summary = read_json(trial / "summary.json")
     with open_video(video) as v:
         info = v.info(exact=False)
-    from fishtrack.compare import compare_with_model
+    from fishtrack.model.compare import compare_with_model
 
     comparison = compare_with_model(kinematics, bias=1.0)  # not timed: the report's model figures need it
     assert len(kinematics) == 300, len(kinematics)

@@ -1,4 +1,4 @@
-"""Rendering speed of `fishtrack.synth` (CPU time of one process), and the image-vs-truth
+"""Rendering speed of `fishtrack.synth.scene` (CPU time of one process), and the image-vs-truth
 geometry on noise-free frames. Run by hand: ``nice python benchmarks/bench_synth.py``.
 
 Figures go into the README's synth section; nothing here is asserted.
@@ -12,7 +12,7 @@ import time
 import numpy as np
 from scipy import ndimage
 
-from fishtrack import synth
+from fishtrack.synth import scene as synth
 
 
 def render_rate(scene, n=60):

@@ -34,7 +34,7 @@ def _make(path: Path, n_frames: int):
     """A fish of 88 px (18 px wide) circling the middle of a 640x480 frame, 1,500 frames a
     lap, so that every length has the same fish in view throughout (a straight path
     scaled to fit 20,000 frames gave a 5 px fish)."""
-    from fishtrack import pipeline
+    from fishtrack.app import pipeline
 
     pipeline.run_synth(path, preset="straight", seed=0,
                        options=[f"n_frames={n_frames}", "width_px=640", "height_px=480", "noise_std=2",
@@ -59,9 +59,9 @@ def _child(path: str, mode: str, cores: int, repeats: int):
     import os
     import statistics
 
-    from fishtrack import pipeline
+    from fishtrack.app import pipeline
     from fishtrack.config import SelectionConfig, TrackConfig
-    from fishtrack.io.video import open_video
+    from fishtrack.video.reader import open_video
 
     if cores:
         os.sched_setaffinity(0, set(sorted(os.sched_getaffinity(0))[:cores]))
@@ -116,7 +116,7 @@ def _child_workers(path: str, workers: list[int]):
     the speed-up over the first count, and the largest point difference from it."""
     import numpy as np
 
-    from fishtrack import pipeline
+    from fishtrack.app import pipeline
     from fishtrack.config import SelectionConfig
 
     # the process's one-off costs (imports, loading the compiled kernels) before timing,

@@ -48,7 +48,7 @@ def main():
     args = parser.parse_args()
     from playwright.sync_api import sync_playwright
 
-    from fishtrack import pipeline
+    from fishtrack.app import pipeline
 
     work = Path(args.work)
     trials = []

@@ -5,8 +5,8 @@ The pipeline runs one way::
     video -> frames -> (LoG edges, segmentation) -> points -> calibration
           -> kinematics -> model simulation -> comparison -> report
 
-Each stage is a module with pure functions; ``fishtrack.pipeline`` wires them together
-and ``fishtrack.cli`` is the command line.
+Each stage is a module with pure functions; ``fishtrack.app.pipeline`` wires them together
+and ``fishtrack.app.cli`` is the command line.
 """
 import os as _os
 

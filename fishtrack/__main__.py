@@ -1,5 +1,5 @@
 import sys
 
-from fishtrack.cli import main
+from fishtrack.app.cli import main
 
 sys.exit(main())

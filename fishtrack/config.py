@@ -27,7 +27,7 @@ class SelectionConfig:
 
 @dataclass(frozen=True)
 class CalibrationConfig:
-    """How pixels become metres (see `fishtrack.calibrate`)."""
+    """How pixels become metres (see `fishtrack.kinematics.calibration`)."""
 
     body_width_m: float = DEFAULT_BODY_WIDTH_M
     body_length_m: float = DEFAULT_BODY_LENGTH_M
@@ -117,7 +117,7 @@ def to_toml(values: dict) -> str:
 
 @dataclass(frozen=True)
 class TrackConfig:
-    """Automatic head / mid / tail detection (see `fishtrack.points.auto`).
+    """Automatic head / mid / tail detection (see `fishtrack.points.tracker`).
 
     Thresholds are in multiples of the camera noise (``*_sigma``) or fractions of the
     fish's own contrast against the background (``*_fraction``); the larger applies.
@@ -146,7 +146,7 @@ class TrackConfig:
 
 @dataclass(frozen=True)
 class KinematicsConfig:
-    """How points become kinematics (see `fishtrack.kinematics`)."""
+    """How points become kinematics (see `fishtrack.kinematics.analysis`)."""
 
     smoothing: str = "auto"  # 'auto' | 'poly4' | 'butter' | 'spline'
     lateral_method: str = "path"  # 'path' | 'line'

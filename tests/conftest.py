@@ -1,7 +1,7 @@
 """Shared, session-scoped fixtures: small synthetic videos with exact ground truth.
 
 Owned by SYNTH. Every video is rendered once per test session into a temporary folder
-by `fishtrack.pipeline.run_synth` (the same code path as ``fishtrack synth``), so the
+by `fishtrack.app.pipeline.run_synth` (the same code path as ``fishtrack synth``), so the
 files are real MJPG (or lossless) AVIs decoded by OpenCV/FFmpeg.
 
 Use ``synth_video`` for a custom scene::
@@ -13,8 +13,8 @@ Use ``synth_video`` for a custom scene::
 or one of the named fixtures (``straight_video``, ``arc_video``, ``s_curve_video``,
 ``colour_video``, ``light_on_dark_video``, ``nuisance_video``, ``leaving_video``,
 ``still_video``, ``lossless_video``, ``from_model_video``). ``truth`` is the points.csv-layout DataFrame
-(`fishtrack.synth.truth`), ``summary`` the true kinematics
-(`fishtrack.synth.truth_summary`). Do not modify the files; copy them first.
+(`fishtrack.synth.scene.truth`), ``summary`` the true kinematics
+(`fishtrack.synth.scene.truth_summary`). Do not modify the files; copy them first.
 """
 from __future__ import annotations
 
@@ -25,15 +25,27 @@ import pandas as pd
 import pytest
 
 
-
 def pytest_sessionstart(session):
     """Compile (or load from the cache) the tracker's numba kernels once, before any
     test's timeout runs: the first compilation after installing takes about half a
     minute, which a test running fishtrack in a subprocess with a short timeout would
-    otherwise pay."""
-    from fishtrack import _kernels
+    otherwise pay. Tracking two tiny clips (grey and colour) in memory compiles every
+    kernel with the argument types the tracker uses."""
+    import dataclasses
 
-    _kernels.warm_up()
+    import numpy as np
+
+    from fishtrack.config import TrackConfig
+    from fishtrack.points.tracker import detect_points
+    from fishtrack.synth import scene as synth
+
+    for name, grey in (("straight", True), ("colour-robot", False)):
+        scene = dataclasses.replace(synth.PRESETS[name], n_frames=12)
+        frames = list(synth.render(scene, rng=np.random.default_rng(0)))
+        if grey:  # as `fishtrack.video.reader.Video` decodes grey footage: one channel
+            frames = [(i, np.ascontiguousarray(f[..., 1])) for i, f in frames]
+        detect_points(frames, config=TrackConfig(warmup_frames=12, background_samples=12))
+
 
 @dataclass(frozen=True)
 class SynthVideo:
@@ -42,7 +54,7 @@ class SynthVideo:
     truth_json: Path  # <stem>.truth.json beside it
     truth: pd.DataFrame  # points.csv columns (+ heading_rad, head/tail_lateral_m, in_view_frac)
     summary: dict  # true kinematics (tail_beat_hz, tail_h1_m, px_per_m, ...)
-    scene: object  # the fishtrack.synth.SynthScene rendered
+    scene: object  # the fishtrack.synth.scene.SynthScene rendered
 
 
 @pytest.fixture(scope="session")
@@ -51,7 +63,8 @@ def synth_video(tmp_path_factory):
 
     Renders once per distinct argument set per session and returns a `SynthVideo`.
     """
-    from fishtrack import pipeline, synth
+    from fishtrack.app import pipeline
+    from fishtrack.synth import scene as synth
 
     cache: dict = {}
     root = tmp_path_factory.mktemp("synth")

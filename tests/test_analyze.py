@@ -1,6 +1,6 @@
 """`fishtrack analyze` from points files (fishtrack and DeepLabCut), end to end.
 
-Truth comes from closed forms written here and from `fishtrack.synth`'s exact
+Truth comes from closed forms written here and from `fishtrack.synth.scene`'s exact
 keypoints and `truth_summary` (no video needed: ``analyze --points`` works without one).
 """
 import dataclasses
@@ -11,8 +11,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from fishtrack import pipeline, synth
-from fishtrack.cli import main
+from fishtrack.app import pipeline
+
+from fishtrack.synth import scene as synth
+from fishtrack.app.cli import main
 from fishtrack.config import CalibrationConfig, SelectionConfig
 from fishtrack.errors import PointsError, UsageError
 from fishtrack.io.dlc import format_dlc_csv, read_dlc_csv
@@ -290,7 +292,7 @@ def test_dlc_errors(tmp_path):
 
 # == model comparison and report (when those stages are installed) ===============================
 def test_bias_runs_the_model_comparison(arc_csv, tmp_path):
-    pytest.importorskip("fishtrack.compare")
+    pytest.importorskip("fishtrack.model.compare")
     out = tmp_path / "m"
     pipeline.run_analyze(out_dir=out, points_path=arc_csv, bias=0.0, make_report=False,
                          selection=SelectionConfig(fps=30.0))
@@ -300,14 +302,14 @@ def test_bias_runs_the_model_comparison(arc_csv, tmp_path):
 
 
 def test_report_is_written(arc_csv, tmp_path):
-    pytest.importorskip("fishtrack.report")
+    pytest.importorskip("fishtrack.report.html")
     out = tmp_path / "r"
     pipeline.run_analyze(out_dir=out, points_path=arc_csv, selection=SelectionConfig(fps=30.0))
     assert (out / "report.html").is_file()
 
 
 def test_bad_params_file_fails_before_writing(arc_csv, tmp_path, capsys):
-    pytest.importorskip("fishtrack.compare")
+    pytest.importorskip("fishtrack.model.compare")
     params = tmp_path / "model.toml"
     params.write_text("this is = = not toml\n")
     out = tmp_path / "o"

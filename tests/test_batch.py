@@ -19,12 +19,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fishtrack import batch, pipeline
+from fishtrack.app import batch
+
+from fishtrack.app import pipeline
 from fishtrack.config import CalibrationConfig, SelectionConfig
 from fishtrack.errors import ConfigError, UsageError
-from fishtrack.io.manifest import read_manifest
+from fishtrack.app.manifest import read_manifest
 from fishtrack.io.tables import read_json, write_json
-from fishtrack.io.video import open_video, write_video
+from fishtrack.video.reader import open_video, write_video
 
 TESTS_DIR = Path(__file__).resolve().parent
 
@@ -312,7 +314,7 @@ _INTERRUPT_DRIVER = """
 import sys
 sys.path.insert(0, {tests!r})
 import test_batch
-from fishtrack import pipeline
+from fishtrack.app import pipeline
 if __name__ == "__main__":
     try:
         pipeline.run_batch(sys.argv[2:], out_dir=sys.argv[1], workers=2, _analyze=test_batch.sleeping_analyze)
@@ -353,7 +355,7 @@ def test_a_trials_warnings_are_kept_once_each_and_capped(tmp_path, videos):
 
 def test_a_second_batch_into_the_same_folder_is_refused(tmp_path, videos):
     from fishtrack.errors import OutputError
-    from fishtrack.io.manifest import batch_lock
+    from fishtrack.app.manifest import batch_lock
 
     out = tmp_path / "out"
     out.mkdir()
@@ -372,7 +374,7 @@ def test_a_second_batch_into_the_same_folder_is_refused(tmp_path, videos):
      "--scheduler expected an address such as tcp://HOST:8786, but got 'head-node:8786'"),
 ])
 def test_bad_batch_usage_is_one_line_exit_2(tmp_path, capsys, argv, message):
-    from fishtrack.cli import main
+    from fishtrack.app.cli import main
 
     assert main(["batch", *argv, "--out", str(tmp_path / "out")]) == 2
     assert capsys.readouterr().err == f"fishtrack batch: error: {message}\n"

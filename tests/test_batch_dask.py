@@ -16,11 +16,13 @@ import pytest
 
 distributed = pytest.importorskip("distributed")
 
-from fishtrack import batch, pipeline  # noqa: E402
+from fishtrack.app import batch  # noqa: E402
+
+from fishtrack.app import pipeline
 from fishtrack.config import SelectionConfig  # noqa: E402
 from fishtrack.errors import UsageError  # noqa: E402
 from fishtrack.io.tables import read_json, read_points_csv, write_json  # noqa: E402
-from fishtrack.io.video import open_video, write_video  # noqa: E402
+from fishtrack.video.reader import open_video, write_video  # noqa: E402
 
 
 def dask_frames_analyze(video, *, out_dir, selection, calibration, bias, make_report, trial_name, progress):
@@ -117,7 +119,7 @@ def test_bad_scheduler_address_is_a_usage_error(videos, tmp_path):
 
 def test_missing_dask_names_the_pip_install(videos, tmp_path):
     code = ("import sys; sys.modules['distributed'] = None\n"
-            "from fishtrack.cli import main\n"
+            "from fishtrack.app.cli import main\n"
             f"sys.exit(main(['batch', {str(videos[0])!r}, '--out', {str(tmp_path / 'o')!r}, "
             "'--scheduler', 'tcp://127.0.0.1:8786']))\n")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)

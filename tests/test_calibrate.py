@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from fishtrack.calibrate import compute_calibration, points_to_world
+from fishtrack.kinematics.calibration import compute_calibration, points_to_world
 from fishtrack.config import CalibrationConfig
 from fishtrack.errors import PointsError, UsageError
 

@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 import pytest
 
-from fishtrack.io.video import write_video
+from fishtrack.video.reader import write_video
 
 H, W = 48, 80
 

@@ -8,9 +8,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from fishtrack.compare import Trial, compare_with_model, fit_corrections
+from fishtrack.model.compare import Trial, compare_with_model, fit_corrections
 from fishtrack.errors import ModelError, PointsError
-from fishtrack.io.params import read_model_params
+from fishtrack.model.params_file import read_model_params
 from fishtrack.io.tables import write_csv, write_json
 from fishtrack.model import ModelParams, simulate
 
@@ -244,7 +244,7 @@ def test_cli_fit_model_missing_trial_folder(tmp_path):
 @pytest.mark.slow
 @pytest.mark.filterwarnings("ignore:.*no clear tail beat")  # 5 frames per beat: the positions suffice
 def test_tracking_a_from_model_video_closes_the_loop(synth_video, tmp_path):
-    from fishtrack import pipeline
+    from fishtrack.app import pipeline
     from fishtrack.io.tables import read_json
 
     video = synth_video("from-model", options=("n_frames=100", "fps=10", "width_px=320", "height_px=240"),

@@ -2,14 +2,14 @@
 
 The reference below is written from the rule in MATLAB's ``edge.m`` / ``fspecial.m``
 (plain Python loops, replicate padding by clamping indices); it shares no code with
-`fishtrack.edges`.
+`fishtrack.legacy.edges`.
 """
 import math
 
 import numpy as np
 import pytest
 
-from fishtrack.edges import (log_edges, log_kernel, log_kernel_size, log_response, log_threshold,
+from fishtrack.legacy.edges import (log_edges, log_kernel, log_kernel_size, log_response, log_threshold,
                              log_zero_crossings, trajectory_map)
 from fishtrack.errors import FishtrackError
 

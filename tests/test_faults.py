@@ -3,7 +3,7 @@
 Every case must end in one clear line naming the file and the problem (exit code 1 or
 2), or in a correct partial result with a warning; never a traceback, a hang or a
 silently wrong number. Most cases run the real command line, in a subprocess
-(``python -m fishtrack``) or, for the many small table cases, through `fishtrack.cli.main`
+(``python -m fishtrack``) or, for the many small table cases, through `fishtrack.app.cli.main`
 in this process (the same code path, minus the interpreter start-up).
 
 Real mechanisms where they exist: files are really truncated and corrupted on disk and
@@ -27,11 +27,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from fishtrack import batch, pipeline
-from fishtrack.cli import main as cli_main
+from fishtrack.app import batch
+
+from fishtrack.app import pipeline
+from fishtrack.app.cli import main as cli_main
 from fishtrack.config import CalibrationConfig, SelectionConfig
 from fishtrack.io.tables import read_json, read_points_csv, write_json
-from fishtrack.io.video import open_video
+from fishtrack.video.reader import open_video
 
 SMALL = ("width_px=64", "height_px=48", "n_frames=16")          # decode-level cases
 TRACKABLE = ("width_px=160", "height_px=120", "n_frames=24")    # cases analysed end to end
@@ -45,7 +47,7 @@ def run_cli(*args, prefix=(), cwd=None, timeout=180):
 
 
 def in_process_cli(argv):
-    """`fishtrack.cli.main(argv)` with its stderr captured: (exit code, stderr lines)."""
+    """`fishtrack.app.cli.main(argv)` with its stderr captured: (exit code, stderr lines)."""
     err = io.StringIO()
     with contextlib.redirect_stderr(err):
         try:
@@ -411,7 +413,7 @@ def no_dac_prefix(tmp_path_factory):
 
 _DRIVER = """
 import sys
-from fishtrack.cli import main
+from fishtrack.app.cli import main
 for argv in {cases!r}:
     code = main(argv)
     print("EXIT", code, file=sys.stderr, flush=True)

@@ -1,4 +1,4 @@
-"""The compiled kernels of `fishtrack._kernels` against closed-form cases.
+"""The compiled kernels of `fishtrack.points._kernels` against closed-form cases.
 
 Each kernel is checked on an image or outline whose answer is known exactly (linear
 ramps, anti-aliased bands, ellipses, rectangles), or against NumPy's own reference
@@ -12,8 +12,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from fishtrack import _kernels as K
-from fishtrack.io.video import open_video, write_video
+from fishtrack.points import _kernels as K
+from fishtrack.video.reader import open_video, write_video
 
 
 def _band(h, w, y_lo, y_hi, x_end=None):
@@ -494,7 +494,7 @@ def test_select_fish_images_are_those_of_fish_images_on_the_chosen_mask():
 
 def test_midline_into_writes_the_midline_of_measure_midline():
     """The row the tracker keeps holds what `measure_midline` returns for the same fish."""
-    from fishtrack.segment import measure_midline
+    from fishtrack.points.segment import measure_midline
 
     memb = np.zeros((40, 90), np.float32)
     cv2.ellipse(memb, (45, 20), (35, 8), 10, 0, 360, 1.0, -1)

@@ -15,7 +15,7 @@ from hypothesis import given, settings, strategies as st
 
 from fishtrack.config import KinematicsConfig
 from fishtrack.errors import PointsError, UsageError
-from fishtrack.kinematics import compute_kinematics, estimate_frequency, fit_circle
+from fishtrack.kinematics.analysis import compute_kinematics, estimate_frequency, fit_circle
 from fishtrack.schema import KINEMATICS_COLUMNS, SUMMARY_KEYS
 
 BL = 0.254

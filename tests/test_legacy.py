@@ -17,7 +17,7 @@ import pandas as pd
 import pytest
 
 from fishtrack.errors import PointsError
-from fishtrack.legacy import DATA_FILE_COLUMNS, calc_deriv, calc_dist, compute_legacy, format_legacy_data
+from fishtrack.legacy.script import DATA_FILE_COLUMNS, calc_deriv, calc_dist, compute_legacy, format_legacy_data
 from fishtrack.schema import LEGACY_KEYS
 
 E = np.array([1.0, -1.0, 0.0, -1.0, 1.0])

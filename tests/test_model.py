@@ -15,7 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fishtrack.errors import ConfigError, ModelError
-from fishtrack.io.params import read_model_params, write_model_params
+from fishtrack.model.params_file import read_model_params, write_model_params
 from fishtrack.model import (ModelParams, bias_to_moments, moments_to_bias, reynolds_number, simulate,
                              tail_deflection_eq29, thrust_components)
 from fishtrack.model.bias import bias_to_deflections, duties_to_bias

@@ -22,7 +22,7 @@ import pandas as pd
 import pytest
 
 from fishtrack.config import SelectionConfig
-from fishtrack.io.video import write_video
+from fishtrack.video.reader import write_video
 from fishtrack.picker.server import start_picker
 
 CHROMIUM = os.environ.get("FISHTRACK_CHROMIUM") or shutil.which("chromium")

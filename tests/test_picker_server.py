@@ -18,10 +18,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from fishtrack import pipeline
+from fishtrack.app import pipeline
 from fishtrack.config import SelectionConfig
 from fishtrack.errors import OutputError, PointsError
-from fishtrack.io.video import write_video
+from fishtrack.video.reader import write_video
 from fishtrack.picker.server import PickSession, sidecar_path, start_picker
 
 W, H, N_FRAMES = 160, 120, 8

@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 from matplotlib.figure import Figure
 
-from fishtrack import plotting
+from fishtrack.report import plots as plotting
 from fishtrack.errors import PointsError
 from fishtrack.schema import KINEMATICS_COLUMNS
 
@@ -34,7 +34,7 @@ def circle_trial(n=120, *, extra=True):
     for key in ("head", "mid", "tail"):
         k[f"{key}_lateral_m"] = lat[key]
     k.update(heading_rad=heading, speed_m_per_s=np.full(n, U_M_PER_S), curvature_per_m=np.full(n, 1 / R_M))
-    if extra:  # optional columns, named as fishtrack.kinematics names them (mid: no prefix)
+    if extra:  # optional columns, named as fishtrack.kinematics.analysis names them (mid: no prefix)
         k["distance_m"] = U_M_PER_S * t
         k["accel_m_per_s2"] = np.zeros(n)
         for key in ("head", "tail"):

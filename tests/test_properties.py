@@ -28,7 +28,7 @@ from fishtrack.errors import PointsError
 from fishtrack.io.tables import read_points_csv, validate_points, write_points_csv
 from fishtrack.schema import POINT_COLUMNS, POINT_COORD_COLUMNS
 
-kinematics = pytest.importorskip("fishtrack.kinematics")
+kinematics = pytest.importorskip("fishtrack.kinematics.analysis")
 
 FAST = settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 SLOW = settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -10,10 +10,10 @@ import pandas as pd
 import pytest
 
 import fishtrack
-from fishtrack import report
+from fishtrack.report import html as report
 from fishtrack.errors import OutputError, PointsError, UsageError
 from fishtrack.io.tables import write_csv, write_json, write_text
-from fishtrack.io.video import write_video
+from fishtrack.video.reader import write_video
 from fishtrack.schema import SUMMARY_KEYS
 
 try:
@@ -141,7 +141,7 @@ def test_trial_report_figures_exist_and_are_pngs(trial_report):
 
 
 def test_png_at_300_dpi(tmp_path):
-    from fishtrack import plotting
+    from fishtrack.report import plots as plotting
     from fishtrack.io.figures import save_figure
 
     kin, _ = circle_trial(30)
@@ -212,7 +212,7 @@ def test_self_contained_inlines_the_same_pngs(tmp_path):
 def test_model_figures_with_rms_error(tmp_path):
     """With a real `compare_with_model` result: the model's lines are its simulation and the
     RMS on the figure is the RMS of the plotted error."""
-    from fishtrack.compare import compare_with_model
+    from fishtrack.model.compare import compare_with_model
 
     kin, pts = circle_trial(60)
     comparison = compare_with_model(kin, bias=1.0)
@@ -404,7 +404,7 @@ def test_cli_report(tmp_path, monkeypatch, capsys):
     import logging
     import warnings
 
-    from fishtrack import cli
+    from fishtrack.app import cli
 
     monkeypatch.setattr(warnings, "showwarning", warnings.showwarning)  # cli.main replaces it
     monkeypatch.setattr(logging, "basicConfig", lambda **kw: None)
@@ -485,8 +485,8 @@ def test_a_malformed_failures_json_is_a_clear_error(tmp_path):
 
 
 def test_every_figure_is_drawn_from_real_kinematics():
-    """Guards the column names: fishtrack.kinematics' own output must feed figures 1-10."""
-    from fishtrack.kinematics import compute_kinematics
+    """Guards the column names: fishtrack.kinematics.analysis' own output must feed figures 1-10."""
+    from fishtrack.kinematics.analysis import compute_kinematics
 
     kin_in, pts = circle_trial(240)
     world = kin_in[["frame"] + [f"{k}_{a}_m" for k in ("head", "mid", "tail") for a in ("x", "y")]]

@@ -12,7 +12,7 @@ import threading
 import pandas as pd
 import pytest
 
-from fishtrack import report
+from fishtrack.report import html as report
 from fishtrack.io.tables import read_json, write_csv, write_json, write_text
 
 try:

@@ -1,11 +1,11 @@
-"""Background model, foreground and midline (fishtrack.segment) on drawn shapes with known answers."""
+"""Background model, foreground and midline (fishtrack.points.segment) on drawn shapes with known answers."""
 from __future__ import annotations
 
 import cv2
 import numpy as np
 import pytest
 
-from fishtrack.segment import (blob_contrast, difference_image, estimate_background, find_blobs,
+from fishtrack.points.segment import (blob_contrast, difference_image, estimate_background, find_blobs,
                                measure_midline)
 
 

@@ -19,10 +19,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import ndimage, optimize
 
-from fishtrack import synth
+from fishtrack.synth import scene as synth
 from fishtrack.errors import UsageError
 from fishtrack.io.tables import read_points_csv
-from fishtrack.io.video import open_video
+from fishtrack.video.reader import open_video
 
 FAST = dict(width_px=240, height_px=180, n_frames=40)
 
@@ -481,7 +481,7 @@ def test_h1_h2_override_sets_the_deflections():
 
 
 def test_arrays_path_without_trajectory_is_a_usage_error(tmp_path):
-    from fishtrack import pipeline
+    from fishtrack.app import pipeline
 
     with pytest.raises(UsageError, match="needs a trajectory: give --set trajectory=SIM.csv"):
         pipeline.run_synth(tmp_path / "m.avi", preset="straight", options=["path=arrays"])
@@ -489,7 +489,8 @@ def test_arrays_path_without_trajectory_is_a_usage_error(tmp_path):
 
 
 def test_from_model_preset_follows_the_model(tmp_path):
-    from fishtrack import model, pipeline
+    from fishtrack import model
+    from fishtrack.app import pipeline
 
     opts = ["n_frames=40", "width_px=200", "height_px=150", "fps=20"]
     scene = pipeline.synth_scene("from-model", options=opts, bias=1.2)
@@ -509,7 +510,7 @@ def test_from_model_preset_follows_the_model(tmp_path):
 
 
 def test_trajectory_csv_is_rendered(tmp_path):
-    from fishtrack import pipeline
+    from fishtrack.app import pipeline
 
     t = np.linspace(0, 2, 41)
     csv = tmp_path / "sim.csv"
@@ -676,7 +677,8 @@ def test_committed_samples_match_the_renderer(name):
 
 
 def test_from_model_trajectory_csv_takes_the_tail_from_its_bias(tmp_path):
-    from fishtrack import model, pipeline
+    from fishtrack import model
+    from fishtrack.app import pipeline
     from fishtrack.io.tables import write_csv
 
     sim = model.simulate(bias=1.4, duration_s=2.0, output_hz=30)
@@ -692,7 +694,7 @@ def test_from_model_trajectory_csv_takes_the_tail_from_its_bias(tmp_path):
 
 
 def test_unwritable_output_is_one_line_error(tmp_path):
-    from fishtrack import pipeline
+    from fishtrack.app import pipeline
     from fishtrack.errors import OutputError
 
     blocker = tmp_path / "file"

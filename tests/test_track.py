@@ -1,6 +1,6 @@
-"""Automatic head / mid / tail tracking against synthetic truth (fishtrack.points.auto).
+"""Automatic head / mid / tail tracking against synthetic truth (fishtrack.points.tracker).
 
-Truth comes from `fishtrack.synth` (exact, analytic geometry rendered anti-aliased and
+Truth comes from `fishtrack.synth.scene` (exact, analytic geometry rendered anti-aliased and
 encoded as real MJPG), never from the tracker itself. Tolerances are the figures the
 README states, with a margin for these short, small clips.
 """
@@ -12,11 +12,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from fishtrack import pipeline
+from fishtrack.app import pipeline
 from fishtrack.config import SelectionConfig, TrackConfig
 from fishtrack.io.tables import read_json, read_points_csv
-from fishtrack.io.video import write_video
-from fishtrack.points.auto import detect_points, resolve_head_tail
+from fishtrack.video.reader import write_video
+from fishtrack.points.tracker import detect_points, resolve_head_tail
 from fishtrack.schema import POINT_COLUMNS
 
 
@@ -233,7 +233,7 @@ def test_detect_points_empty_iterable():
 def test_grey_footage_is_tracked_from_the_jpeg_luma_with_the_same_points(straight_video, colour_video):
     """Grey MJPG is decoded from the JPEG luma alone; the points must not depend on it
     (the colour decode's green channel and the luma differ by rounding only)."""
-    from fishtrack.io.video import open_video
+    from fishtrack.video.reader import open_video
 
     diag: dict = {}
     pts = _track(straight_video, diagnostics=diag, config=TrackConfig(background="warmup"))
@@ -443,7 +443,7 @@ def test_observations_keep_committed_rows_only_and_join_in_order():
     """A slot not committed (a warm-up frame of a chunk) is overwritten by the next
     frame's; a frame without a fish reads NaN whatever was written into its slot; chunks
     joined give the rows of one pass, in order; the store grows past its capacity."""
-    from fishtrack.points.auto import Observations
+    from fishtrack.points.tracker import Observations
 
     def run(frames):
         obs = Observations(41, capacity=2)
@@ -470,7 +470,7 @@ def test_observations_keep_committed_rows_only_and_join_in_order():
 
 def _observations(lines):
     """Tracker observations holding these midlines, end A first (None: no fish)."""
-    from fishtrack.points.auto import Observations
+    from fishtrack.points.tracker import Observations
 
     obs = Observations(41, capacity=4)  # small: the store must grow on the way
     for i, line in enumerate(lines):
@@ -484,7 +484,7 @@ def _observations(lines):
 def test_mid_is_held_at_its_running_median_distance_behind_the_snout():
     """Per-frame widest points jittering +-2 px along a straight body, head first or
     reversed, give mid exactly at the median distance (12 px) behind the moving snout."""
-    from fishtrack.points.auto import _steady_mid
+    from fishtrack.points.tracker import _steady_mid
 
     n, d = 30, 12.0
     jitter = np.array([2.0, -2.0, 0.0] * 10)
@@ -512,7 +512,7 @@ def test_a_suddenly_longer_body_takes_the_strict_tail_tip():
     """A body 60 px long whose tail ray overshoots to 70 px in one frame (light on the fin)
     takes the strict tip there; a 2 px longer frame and an overshoot without a strict
     alternative (a followed fin fold) keep their tips."""
-    from fishtrack.points.auto import _steady_tail
+    from fishtrack.points.tracker import _steady_tail
 
     n = 20
     head = np.column_stack([200.0 + 2.0 * np.arange(n), np.full(n, 80.0)])

@@ -15,11 +15,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from fishtrack import pipeline, synth
+from fishtrack.app import pipeline
+
+from fishtrack.synth import scene as synth
 from fishtrack.config import SelectionConfig, TrackConfig
 from fishtrack.errors import UsageError
 from fishtrack.io.tables import read_points_csv
-from fishtrack.io.video import write_video
+from fishtrack.video.reader import write_video
 from truth_checks import n_swaps
 
 XY = ["head_x_px", "head_y_px", "mid_x_px", "mid_y_px", "tail_x_px", "tail_y_px", "width_px"]

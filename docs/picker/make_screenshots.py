@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 from playwright.sync_api import sync_playwright
 
-from fishtrack import pipeline
+from fishtrack.app import pipeline
 from fishtrack.picker.state import width_points_from
 
 HERE = Path(__file__).resolve().parent

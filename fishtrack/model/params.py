@@ -172,7 +172,7 @@ CHAPTER2_PARAMS = ModelParams(added_mass_kg=0.34, cd_surge=1.2, cd_sway=4.4)
 THESIS_HAND_TUNED = {"inertia_factor": 2.04 / 0.68, "surge_drag_factor": 5.5,
                      "sway_drag_factor": 3.0, "rot_drag_factor": 3.0}
 
-# -- dict / TOML conversion (the file itself is read in fishtrack.io.params) -----------------
+# -- dict / TOML conversion (the file itself: fishtrack.model.params_file) -----------------
 _UNIT_SUFFIXES = ("_kg_m2", "_kg_m3", "_kg_m", "_n_m", "_pa_s", "_m2", "_m4", "_kg", "_hz", "_pa",
                   "_m", "_deg")
 _UNIT_NAMES = {"_kg_m2": "kg m^2", "_kg_m3": "kg/m^3", "_kg_m": "kg/m", "_n_m": "N m", "_pa_s": "Pa s",

@@ -45,7 +45,7 @@ from fishtrack import __version__
 from fishtrack.config import SelectionConfig
 from fishtrack.errors import FishtrackError, OutputError, PointsError
 from fishtrack.io.tables import read_json, read_points_csv, write_json, write_points_csv
-from fishtrack.io.video import open_video, rgb_to_gray, select_frames
+from fishtrack.video.reader import open_video, rgb_to_gray, select_frames
 from fishtrack.picker.state import (
     LOW_QUALITY, SLOT_LABELS, SLOTS, FrameRecord, PickState, check_identity, session_identity,
     width_points_from,
@@ -86,7 +86,7 @@ def sidecar_path(points_path) -> Path:
 class FrameSource:
     """Decoded frames by index, with a small LRU cache; thread-safe.
 
-    `fishtrack.io.video.Video` decodes in order from the start (frame-accurate), so
+    `fishtrack.video.reader.Video` decodes in order from the start (frame-accurate), so
     stepping back re-decodes; the cache makes back-and-forth stepping cheap.
     """
 
@@ -316,7 +316,7 @@ class PickSession:
         if view == "raw":
             image = rgb
         elif view == "edges":
-            from fishtrack.edges import log_edges
+            from fishtrack.legacy.edges import log_edges
 
             edges, _ = log_edges(rgb_to_gray(rgb))
             image = np.where(edges, 0, 255).astype(np.uint8)  # imshow(~BW1): black edges on white
@@ -324,8 +324,8 @@ class PickSession:
             background = self.background()
             if isinstance(background, np.ndarray):
                 image = background_view(rgb, background)
-            else:  # fishtrack.segment's model: foreground strength in intensity levels
-                from fishtrack.segment import difference_image
+            else:  # fishtrack.points.segment's model: foreground strength in intensity levels
+                from fishtrack.points.segment import difference_image
 
                 diff = difference_image(rgb, background)
                 top = max(float(np.percentile(diff, 99.9)), 8.0 * float(background.noise), 8.0)
@@ -340,7 +340,7 @@ class PickSession:
     def background(self):
         """Background of the selection from up to 15 frames spread over it (computed once).
 
-        `fishtrack.segment.estimate_background` (the tracker's own model, so the view
+        `fishtrack.points.segment.estimate_background` (the tracker's own model, so the view
         shows what the tracker sees) when available, else a plain per-pixel median.
         """
         with self._background_lock:
@@ -351,7 +351,7 @@ class PickSession:
                 with open_video(self.video_path, fps=self.selection.fps) as video:
                     samples = [f for _, f in video.iter_frames(picks)]
                 try:
-                    from fishtrack.segment import estimate_background
+                    from fishtrack.points.segment import estimate_background
                 except ImportError:
                     self._background = median_background(samples)
                 else:
@@ -376,7 +376,7 @@ class PickSession:
 
     def _run_auto(self):
         try:
-            from fishtrack.points.auto import detect_points
+            from fishtrack.points.tracker import detect_points
         except ImportError as exc:
             self.auto_status = f"unavailable ({exc})"
             return
@@ -592,7 +592,7 @@ class PickerServer(ThreadingHTTPServer):
         """Serve until Ctrl-C (KeyboardInterrupt propagates after a clean close) or `shutdown`.
 
         Opens the default browser first when `open_browser` (default: the `open_browser`
-        attribute, set by `fishtrack.pipeline.run_pick`).
+        attribute, set by `fishtrack.app.pipeline.run_pick`).
         """
         if self.open_browser if open_browser is None else open_browser:
             import webbrowser

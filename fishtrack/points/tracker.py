@@ -1,10 +1,10 @@
 """Automatic head / mid / tail points, head-tail identity and quality.
 
 `detect_points` streams frames once: the first `TrackConfig.warmup_frames` are buffered
-to build the background (`fishtrack.segment.estimate_background`), then every frame is
+to build the background (`fishtrack.points.segment.estimate_background`), then every frame is
 segmented inside a window around the predicted fish (the whole frame when the fish is
-lost), its midline measured (the compiled steps behind `fishtrack.segment.find_blobs` and
-`fishtrack.segment.measure_midline`, called directly: `_Tracker.observe`), and a few
+lost), its midline measured (the compiled steps behind `fishtrack.points.segment.find_blobs` and
+`fishtrack.points.segment.measure_midline`, called directly: `_Tracker.observe`), and a few
 numbers and the midline per frame are kept (`Observations`). Memory is the warm-up
 buffer and a few hundred bytes a frame.
 
@@ -36,10 +36,10 @@ import cv2
 import numpy as np
 import pandas as pd
 
-from fishtrack import _kernels as K
+from fishtrack.points import _kernels as K
 from fishtrack.config import TrackConfig
 from fishtrack.schema import POINT_COLUMNS
-from fishtrack.segment import Background, difference_image, estimate_background, frame_shift
+from fishtrack.points.segment import Background, difference_image, estimate_background, frame_shift
 
 __all__ = ["detect_points", "observe_frames", "points_from_observations", "resolve_head_tail", "Observations",
            "TrackDiagnostics"]
@@ -49,7 +49,7 @@ class TrackDiagnostics(dict):
     """What the tracker did (background method, polarity, frames missing, ...)."""
 
 
-_MAX_BLOBS = 8  # candidates considered a frame (`fishtrack.segment.find_blobs`' default)
+_MAX_BLOBS = 8  # candidates considered a frame (`fishtrack.points.segment.find_blobs`' default)
 _CONTRAST_QUANTILE = 0.6  # the fish's contrast: this quantile of its blurred difference
 _FAINT_HOLE_LEVEL = 0.5  # membership under which a hole inside the outline is raised for the chords
 
@@ -84,7 +84,7 @@ class Observations:
     ``midlines`` (n, M, 2) float32, each frame's midline from end A to end B. A few
     hundred bytes a frame: per-frame dicts of small arrays had cost ten times that,
     most of the memory a long clip grew by. The first 18 fields are written by the
-    midline kernel (`fishtrack._kernels.midline_into`), in its order.
+    midline kernel (`fishtrack.points._kernels.midline_into`), in its order.
     """
 
     FIELDS = (("end_a", 2), ("end_b", 2), ("axis_a", 2), ("axis_b", 2), ("mid", 2), ("strict_a", 2),
@@ -200,7 +200,7 @@ class _Tracker:
 
         The search window is the predicted fish's box grown by `roi_margin_bl` body
         lengths (the whole frame when the fish was lost). In it, one compiled call
-        (`fishtrack._kernels.select_fish`) finds the components, chooses the fish by
+        (`fishtrack.points._kernels.select_fish`) finds the components, chooses the fish by
         plausibility (size against the running median, distance from the predicted
         centre) and makes its images: its contrast (60th percentile of the blurred
         difference: the body, not its darkest spots); the membership, the difference
@@ -402,14 +402,14 @@ def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = f
     Parameters
     ----------
     frames : iterable of (frame_idx, ndarray of shape (H, W, 3) or (H, W), uint8)
-        Frames in increasing order (e.g. `fishtrack.io.video.Video.iter_frames`), read
+        Frames in increasing order (e.g. `fishtrack.video.reader.Video.iter_frames`), read
         once.
     config : TrackConfig
     fps : float
         Frame rate, for ``time_s = frame / fps`` (NaN when unknown).
     background_frames : array_like of shape (K, H, W[, 3]), optional
         Frames sampled across the whole clip for the background (what
-        `fishtrack.pipeline.track_points` passes). Without them the first
+        `fishtrack.app.pipeline.track_points` passes). Without them the first
         ``config.warmup_frames`` frames are buffered and used.
     diagnostics : dict, optional
         Filled with what the tracker did: background method, polarity, noise,
@@ -460,7 +460,7 @@ def observe_frames(frames, background, config: TrackConfig, frame_shape, *, keep
     """Track frames in order and keep the per-frame measurements (no identity yet).
 
     The streaming half of `detect_points`, exposed so that chunks of a clip can be
-    measured in separate processes (`fishtrack.pipeline.track_points` with ``workers``)
+    measured in separate processes (`fishtrack.app.pipeline.track_points` with ``workers``)
     and the clip-wide decisions (implausible lengths, head-tail identity) taken once
     over the joined chunks by `points_from_observations`.
 

@@ -265,7 +265,7 @@ def log_edges(gray: np.ndarray, *, sigma: float = 2.0, threshold: float | None =
     Parameters
     ----------
     gray : ndarray of shape (H, W), uint8, uint16 or float
-        One grayscale frame (use `fishtrack.io.video.rgb_to_gray` for RGB, as the
+        One grayscale frame (use `fishtrack.video.reader.rgb_to_gray` for RGB, as the
         2007 script's ``rgb2gray``).
     sigma : float
         Gaussian standard deviation, px (default 2, MATLAB's).

@@ -13,7 +13,7 @@ each two frame rows high. World coordinates follow DESIGN.md: x right, y up::
     y_m = -(y_px * row_scale + row_offset) / px_per_m
 
 with ``row_scale`` = 2 for a field (else 1) and ``row_offset`` = 1 for the bottom field
-(its row j is frame row 2j + 1; else 0), matching `fishtrack.io.video`'s fields.
+(its row j is frame row 2j + 1; else 0), matching `fishtrack.video.reader`'s fields.
 
 Departure from the 2007 script: the script took the scale from the width clicked on the
 *first* frame only (``scaleFactor = F_width / F_width_known``); one bad click biases every

@@ -1,7 +1,7 @@
 """Synthetic top-view videos of a swimming fish, with exact ground truth.
 
 Pure rendering: scenes in, frames and DataFrames out. Writing the video and the truth
-files is `fishtrack.pipeline.run_synth`'s job.
+files is `fishtrack.app.pipeline.run_synth`'s job.
 
 Geometry
 --------
@@ -629,7 +629,7 @@ def _axis_distances(scene, geo, times, centres, n_per_cycle):
 def axis_deflections(scene, geo, n_per_cycle: int = 180):
     """The tail tip's signed distance (m, positive left) from the body's neutral axis line.
 
-    The H1 / H2 definition (Table 5.1) shared with `fishtrack.kinematics`: the neutral
+    The H1 / H2 definition (Table 5.1) shared with `fishtrack.kinematics.analysis`: the neutral
     axis is the straight line through the beat-free mid keypoint along the beat-free
     direction mid -> snout (the front body's axis, from which the thesis's tail
     deflection H and tail angle ``tan psi = H / (L - a)``, Eq. 2.9 / 2.15, are measured).
@@ -647,7 +647,7 @@ def axis_deflections(scene, geo, n_per_cycle: int = 180):
         Steady scenes: minus the minimum and the maximum over one beat cycle (180 samples)
         and the cycle mean. The s-curve, whose bend keeps changing: the means over the
         clip's beat cycles of the distance at the beat's extreme instants (the wave's
-        ``sin = -1 / +1`` at the tail, as `fishtrack.kinematics` values each peak), and
+        ``sin = -1 / +1`` at the tail, as `fishtrack.kinematics.analysis` values each peak), and
         the mean of the two.
     """
     L = scene.body_length_m
@@ -1156,7 +1156,7 @@ def truth(scene: SynthScene, *, field: str | None = None) -> pd.DataFrame:
     midline), ``mid`` = midline point at the widest cross-section, ``width_px`` = body
     width there perpendicular to the midline, as the length in image pixels of that
     cross-section (with square pixels ``body_width_m * px_per_m``; with non-square ones
-    it depends on the direction, as `fishtrack.calibrate` expects). ``source='auto'``, ``quality=1``. Points outside the frame keep their
+    it depends on the direction, as `fishtrack.kinematics.calibration` expects). ``source='auto'``, ``quality=1``. Points outside the frame keep their
     true coordinates. Extra columns: ``heading_rad`` (world, of the body axis at mid),
     ``head_lateral_m``, ``tail_lateral_m`` (relative to the swimming path, positive
     left), ``in_view_frac`` (fraction of outline vertices inside the frame).
@@ -1200,7 +1200,7 @@ def truth_summary(scene: SynthScene) -> dict:
     ``tail_h1_m`` / ``tail_h2_m`` its mean peak excursions to the right / left of the
     body's neutral axis line (Table 5.1; H2 > H1 for a positive bias; see
     `axis_deflections`: the line through the beat-free mid along the beat-free
-    mid -> snout direction, the definition `fishtrack.kinematics` measures),
+    mid -> snout direction, the definition `fishtrack.kinematics.analysis` measures),
     ``tail_mean_offset_m`` the tail's mean offset from that line, ``head_amplitude_m``
     half the snout's peak-to-peak excursion, and
     ``head_tail_phase_deg`` the phase of the fundamental by which the tail lags the head,

@@ -42,7 +42,7 @@ Pipeline of `compute_kinematics`
      by total least squares, oriented by the body axis (orientation-free; the body axis
      itself when the points spread across the body). Right only for a straight swim.
 
-The 2007 script's own numbers are in `fishtrack.legacy`.
+The 2007 script's own numbers are in `fishtrack.legacy.script`.
 """
 from __future__ import annotations
 
@@ -662,7 +662,7 @@ def compute_kinematics(world_df: pd.DataFrame, *, fps: float, body_length_m: flo
     ----------
     world_df : DataFrame
         One row per frame with ``frame`` and ``{head,mid,tail}_{x,y}_m`` (x right, y up,
-        metres), e.g. from `fishtrack.calibrate.points_to_world`. Other columns are ignored.
+        metres), e.g. from `fishtrack.kinematics.calibration.points_to_world`. Other columns are ignored.
         Frames must be strictly increasing; missing frames and NaN points are gaps.
     fps : float
         Frame rate of ``frame``, Hz. ``time_s = frame / fps``.
@@ -711,7 +711,7 @@ def compute_kinematics(world_df: pd.DataFrame, *, fps: float, body_length_m: flo
     deflection, this keeps the mean offset of an asymmetric (biased) beat, which is what
     the model's H1 / H2 describe (Sec. 2.3, Eq. 2.17), and, for a fish whose body bends
     along a curved path, that bend too (``tail_mean_offset_m``, the median offset of the
-    tail's reference). `fishtrack.synth.truth_summary` uses the same definition.
+    tail's reference). `fishtrack.synth.scene.truth_summary` uses the same definition.
     ``tail_amplitude_m`` is half the mean peak-to-peak excursion across the tail's own
     swimming path (``(H1 + H2) / 2`` only when the tail's path is parallel to the front
     body's axis; on a tightly bent body the axis-line distance is foreshortened);
@@ -981,7 +981,7 @@ def compute_kinematics(world_df: pd.DataFrame, *, fps: float, body_length_m: flo
     kin["curvature_per_m"] = full(curvature)
     kin["tail_offset_m"] = full(tail_offset)
     kin["heading_fit_rad"] = full(heading_smooth)
-    kin["heading_smooth_rad"] = kin["heading_fit_rad"]  # the name fishtrack.compare looks for
+    kin["heading_smooth_rad"] = kin["heading_fit_rad"]  # the name fishtrack.model.compare looks for
     kin["turn_rate_rad_per_s"] = full(turn_rate)
     kin["turn_rate_deg_per_s"] = full(np.degrees(turn_rate))
     kin["distance_m"] = full(distance)

@@ -2,7 +2,7 @@
 
 The per-trial report has a header (video, calibration, points, version, the full
 configuration), a results table with every key of ``summary.json`` and its unit, the
-figures of `fishtrack.plotting` (PNG at 300 dpi under ``DIR/figures/``, with a caption
+figures of `fishtrack.report.plots` (PNG at 300 dpi under ``DIR/figures/``, with a caption
 each) and links to the trial's data files. ``self_contained=True`` inlines the figures
 as base64 ``data:`` URIs so the one HTML file can be mailed.
 
@@ -31,7 +31,7 @@ import numpy as np
 import pandas as pd
 
 import fishtrack
-from fishtrack import plotting
+from fishtrack.report import plots as plotting
 from fishtrack.errors import FishtrackError, PointsError, UsageError
 from fishtrack.io.figures import save_figure
 from fishtrack.io.tables import write_csv, write_text
@@ -273,7 +273,7 @@ def _composite_background(video_path, frames, *, n_frames: int = 6):
     halfway to the background so the tracks over it stay visible. Returns
     ``(image, label)`` or ``(None, reason)``.
     """
-    from fishtrack.io.video import open_video
+    from fishtrack.video.reader import open_video
 
     picks = _spread_picks(frames, n_frames)
     if not picks:
@@ -303,11 +303,11 @@ def _composite_background(video_path, frames, *, n_frames: int = 6):
 
 
 def _trajectory_map_background(video_path, frames, *, max_frames: int = 60, sigma: float = 2.0):
-    """The 2007 script's LoG trajectory map (`fishtrack.edges.trajectory_map`) over up to
+    """The 2007 script's LoG trajectory map (`fishtrack.legacy.edges.trajectory_map`) over up to
     `max_frames` frames spread over `frames`, saturated at 1 as MATLAB's ``imshow(K)``
     shows it. Returns ``(image, label)`` or ``(None, reason)``."""
-    from fishtrack import edges
-    from fishtrack.io.video import open_video, rgb_to_gray
+    from fishtrack.legacy import edges
+    from fishtrack.video.reader import open_video, rgb_to_gray
 
     picks = _spread_picks(frames, max_frames)
     if not picks:
@@ -658,7 +658,7 @@ def write_trial_report(out_dir, *, points, kinematics, summary, config: dict, vi
         When given, figure 1 draws frames of the video under the tracks.
     comparison : ComparisonResult, optional
         ``.summary`` (dict) and ``.simulated`` (SIM columns on the measured times) of
-        `fishtrack.compare.compare_with_model`; adds the model figures.
+        `fishtrack.model.compare.compare_with_model`; adds the model figures.
     legacy : dict, optional
         The 2007 script's numbers (``legacy.json``): its scalars are tabled beside
         fishtrack's value of the same quantity.

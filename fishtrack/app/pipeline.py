@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from fishtrack.config import CalibrationConfig, SelectionConfig
-from fishtrack.io.video import VideoInfo, open_video
+from fishtrack.video.reader import VideoInfo, open_video
 
 
 # == info =============================================================================
@@ -35,9 +35,9 @@ def run_edges(video, *, frame_idx: int, out, sigma: float = 2.0, threshold=None,
     """
     import numpy as np
 
-    from fishtrack import edges as edges_mod
+    from fishtrack.legacy import edges as edges_mod
     from fishtrack.errors import UsageError, VideoError
-    from fishtrack.io.video import rgb_to_gray, write_image
+    from fishtrack.video.reader import rgb_to_gray, write_image
 
     sigma = edges_mod._check_sigma(sigma)
     with open_video(video, fps=fps if selection is None or selection.fps is None else selection.fps,
@@ -100,7 +100,7 @@ def synth_scene(preset: str = "straight", *, options=(), bias=None):
 
     import numpy as np
 
-    from fishtrack import synth
+    from fishtrack.synth import scene as synth
 
     scene = synth.parse_options(options, synth.get_preset(preset))
     if bias is not None:
@@ -132,8 +132,9 @@ def _synth_from_model(scene):
     ``bias_to_deflections`` (or the scene's ``h1_m``/``h2_m``) and the beat frequency the
     model's ``tail_beat_hz``.
     """
-    from fishtrack import model, synth
-    from fishtrack.io.params import read_model_params
+    from fishtrack import model
+    from fishtrack.synth import scene as synth
+    from fishtrack.model.params_file import read_model_params
 
     params = model.ModelParams() if scene.model_params is None else read_model_params(scene.model_params)
     duration_s = (scene.n_frames - 1) / scene.fps
@@ -148,8 +149,10 @@ def _model_tail(scene, params=None):
     """The scene with the model's tail deflections for its bias and the model's beat rate."""
     import dataclasses
 
-    from fishtrack import model, synth
-    from fishtrack.io.params import read_model_params
+    from fishtrack import model
+
+    from fishtrack.synth import scene as synth
+    from fishtrack.model.params_file import read_model_params
 
     if params is None:
         params = model.ModelParams() if scene.model_params is None else read_model_params(scene.model_params)
@@ -171,11 +174,11 @@ def run_synth(out, *, preset: str = "straight", seed: int = 0, options=(), bias=
     out : str or Path
         The video, ``.avi`` (codec from the scene, MJPG by default) or ``.mp4`` (mp4v).
     preset : str
-        A key of `fishtrack.synth.PRESETS`.
+        A key of `fishtrack.synth.scene.PRESETS`.
     seed : int
         Seed of the `numpy.random.Generator` behind every random nuisance.
     options : list of str
-        ``KEY=VALUE`` overrides of `fishtrack.synth.SynthScene` fields.
+        ``KEY=VALUE`` overrides of `fishtrack.synth.scene.SynthScene` fields.
     bias : float, optional
         Tail bias B (overrides the scene's).
     progress : bool
@@ -183,10 +186,10 @@ def run_synth(out, *, preset: str = "straight", seed: int = 0, options=(), bias=
     """
     import numpy as np
 
-    from fishtrack import synth
+    from fishtrack.synth import scene as synth
     from fishtrack.errors import UsageError
     from fishtrack.io.tables import write_csv, write_json
-    from fishtrack.io.video import write_video
+    from fishtrack.video.reader import write_video
 
     video_path, truth_csv, truth_json = synth_outputs(out)
     if video_path.is_dir():
@@ -233,7 +236,7 @@ def track_points(video_path, *, selection: SelectionConfig = SelectionConfig(), 
                  config=None, field: str | None = None, diagnostics: dict | None = None, workers: int = 1):
     """Automatic head / mid / tail points of the selected frames of a video.
 
-    Streams the video once (`fishtrack.points.auto.detect_points`); memory does not grow
+    Streams the video once (`fishtrack.points.tracker.detect_points`); memory does not grow
     with the clip's length.
 
     Parameters
@@ -250,7 +253,7 @@ def track_points(video_path, *, selection: SelectionConfig = SelectionConfig(), 
     diagnostics : dict, optional
         Filled with what the tracker did (background method, polarity, frames missing),
         and ``decoded``: 'grey, JPEG luma' or 'grey' when grey footage stored as RGB was
-        decoded to one channel (`fishtrack.io.video.Video` with ``grey``), else 'as stored'.
+        decoded to one channel (`fishtrack.video.reader.Video` with ``grey``), else 'as stored'.
     workers : int
         Processes. With more than one (and a selection of at least
         ``workers * _MIN_CHUNK_FRAMES`` frames, background mode 'clip', 8-bit video),
@@ -264,14 +267,14 @@ def track_points(video_path, *, selection: SelectionConfig = SelectionConfig(), 
     DataFrame with the points.csv columns, one row per selected frame.
     """
     from fishtrack.config import TrackConfig
-    from fishtrack.points.auto import detect_points
+    from fishtrack.points.tracker import detect_points
 
     import warnings
 
     import numpy as np
 
     from fishtrack.errors import UsageError, VideoError
-    from fishtrack.segment import looks_colour
+    from fishtrack.points.segment import looks_colour
 
     config = config if config is not None else TrackConfig()
     workers = 1 if workers is None else int(workers)
@@ -351,7 +354,7 @@ def _track_chunk(video_path, kwargs, fps, warm_start, first, end, step, backgrou
     """
     import warnings
 
-    from fishtrack.points.auto import _as_uint8, observe_frames
+    from fishtrack.points.tracker import _as_uint8, observe_frames
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -385,8 +388,8 @@ def _track_chunked(video_path, *, grid, selection, config, kwargs, background_fr
 
     import numpy as np
 
-    from fishtrack.points.auto import Observations, points_from_observations
-    from fishtrack.segment import estimate_background
+    from fishtrack.points.tracker import Observations, points_from_observations
+    from fishtrack.points.segment import estimate_background
 
     bg = estimate_background(np.asarray(background_frames), inpaint_static=config.inpaint_static,
                              register=config.register)
@@ -447,7 +450,7 @@ def run_track(video, *, out_dir, selection: SelectionConfig = SelectionConfig(),
     info = {"video": str(video), "tracker": diagnostics, "track_config": config_to_dict(config),
             "selection": config_to_dict(selection)}
     try:
-        from fishtrack.calibrate import compute_calibration
+        from fishtrack.kinematics.calibration import compute_calibration
 
         cal = compute_calibration(points, calibration, source=str(video))
         info["calibration"] = cal.to_dict() if hasattr(cal, "to_dict") else (
@@ -531,7 +534,7 @@ def _analyze_model_params(params_path):
     """Model parameters from a TOML file (MODEL's reader), or None for Appendix A's."""
     if params_path is None:
         return None
-    from fishtrack.io.params import read_model_params
+    from fishtrack.model.params_file import read_model_params
 
     return read_model_params(params_path)
 
@@ -582,7 +585,13 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
 
     import numpy as np
 
-    from fishtrack import __version__, calibrate, kinematics as kin_mod, legacy as legacy_mod
+    from fishtrack import __version__
+
+    from fishtrack.kinematics import calibration as calibrate
+
+    from fishtrack.kinematics import analysis as kin_mod
+
+    from fishtrack.legacy import script as legacy_mod
     from fishtrack.config import KinematicsConfig, config_to_dict
     from fishtrack.errors import FishtrackError, PointsError, UsageError
     from fishtrack.io import dlc
@@ -667,7 +676,7 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
     model_summary = {}
     if bias is not None or h1_m is not None:
         try:
-            from fishtrack import compare as compare_mod
+            from fishtrack.model import compare as compare_mod
         except ImportError:
             warnings.warn("the model comparison is not available in this version; skipped --bias / --h1 --h2")
         else:
@@ -723,7 +732,7 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
     write_json(summary, out_dir / "summary.json")
     if make_report:
         try:
-            from fishtrack import report
+            from fishtrack.report import html as report
         except ImportError:
             warnings.warn("the report is not available in this version; skipped report.html")
         else:
@@ -742,7 +751,7 @@ def run_simulate(*, out, bias=None, h1_m=None, h2_m=None, duration_s=None, close
     Defaults: 30 s, bias 0, compass at 0.25 Hz (the prototype's), Appendix A parameters
     (or `params_path`, a TOML file as written by ``fit-model``).
     """
-    from fishtrack.io.params import read_model_params
+    from fishtrack.model.params_file import read_model_params
     from fishtrack.io.tables import write_csv
     from fishtrack.model import ModelParams, simulate
     from fishtrack.model.simulate import DEFAULT_DURATION_S, DEFAULT_SAMPLE_HZ
@@ -799,9 +808,9 @@ def run_fit_model(trial_dirs, *, out, params_path=None, factors=None, holdout=No
     compare.FitResult
         The fit (its factors, uncertainties and held-out errors); the file is at `out`.
     """
-    from fishtrack.compare import DEFAULT_FIT, Trial, fit_corrections
+    from fishtrack.model.compare import DEFAULT_FIT, Trial, fit_corrections
     from fishtrack.errors import ModelError
-    from fishtrack.io.params import read_model_params, write_model_params
+    from fishtrack.model.params_file import read_model_params, write_model_params
     from fishtrack.io.trials import read_trial_dir
     from fishtrack.model import ModelParams
 
@@ -847,7 +856,7 @@ def run_batch(videos, *, out_dir, workers: int = 1, scheduler=None, manifest=Non
     """Analyse every trial into ``out_dir/<trial>/`` as `run_analyze` does; return the number that failed.
 
     Trials come from `videos` and / or the `manifest` (CSV or TOML, see
-    `fishtrack.io.manifest`), which sets per-trial start, end, step, fps, bias and body
+    `fishtrack.app.manifest`), which sets per-trial start, end, step, fps, bias and body
     width over `selection` / `calibration`. Trials run in `workers` local processes, or
     on the Dask cluster at `scheduler`; complete, up-to-date trials are skipped unless
     `force`. Writes ``out_dir/batch.json`` (every trial's status, time and warnings),
@@ -859,9 +868,9 @@ def run_batch(videos, *, out_dir, workers: int = 1, scheduler=None, manifest=Non
     """
     import warnings
 
-    from fishtrack import batch
+    from fishtrack.app import batch
     from fishtrack.errors import FishtrackError
-    from fishtrack.io.manifest import read_manifest
+    from fishtrack.app.manifest import read_manifest
     from fishtrack.io.tables import write_json
 
     entries = read_manifest(manifest) if manifest else []
@@ -883,7 +892,7 @@ def run_batch(videos, *, out_dir, workers: int = 1, scheduler=None, manifest=Non
     write_json([{"trial": r.name, "video": r.video, "error": r.error} for r in failed], out_dir / "failures.json")
     ok_dirs = [r.trial_dir for r in results if r.status != "failed"]
     try:
-        from fishtrack.report import write_summary_report
+        from fishtrack.report.html import write_summary_report
     except ImportError:
         warnings.warn("the multi-trial summary report is not available in this install; skipped summary.html")
     else:
@@ -905,6 +914,6 @@ def run_report(trial_dirs, *, out, failures=None) -> Path:
     Trial folders with an ``error.txt`` (or no ``summary.json``) are listed as failed;
     `failures` adds ``(name, message)`` pairs (e.g. from a batch run).
     """
-    from fishtrack.report import write_summary_report
+    from fishtrack.report.html import write_summary_report
 
     return write_summary_report(trial_dirs, out, failures=failures)

@@ -3,7 +3,7 @@
 Legacy mode exists so that a lab can check the numbers it published with the 2007
 MATLAB script against the new tool: every quantity below keeps the script's name, its
 units and its quirks. Each quirk carries a one-line comment ``# quirk: ...; corrected:``
-saying what `fishtrack.kinematics` does instead. Line numbers (L1445, ...) are those of
+saying what `fishtrack.kinematics.analysis` does instead. Line numbers (L1445, ...) are those of
 the OCR'd thesis text; "seed note N" refers to the list of the script's errors in the
 README ("Departures from the 2007 script").
 

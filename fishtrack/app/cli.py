@@ -1,6 +1,6 @@
 """The ``fishtrack`` command line: argparse subcommands, thin.
 
-Each subcommand parses its options and calls one function of `fishtrack.pipeline`.
+Each subcommand parses its options and calls one function of `fishtrack.app.pipeline`.
 Errors print one line on stderr and exit 1 (bad data) or 2 (bad usage); a traceback
 only with ``--debug``. Warnings print as one ``warning:`` line each.
 """
@@ -125,7 +125,7 @@ def _threshold(text):
 
 # -- subcommands ---------------------------------------------------------------------
 def _cmd_info(args):
-    from fishtrack import pipeline
+    from fishtrack.app import pipeline
 
     info = pipeline.run_info(args.video, fps=args.fps, field=args.field)
     if args.json:
@@ -148,7 +148,7 @@ def _add_info(sub):
 
 
 def _cmd_edges(args):
-    from fishtrack import pipeline
+    from fishtrack.app import pipeline
 
     if args.sigma <= 0:
         raise UsageError(f"--sigma must be positive, but got {args.sigma}")
@@ -173,7 +173,7 @@ def _add_edges(sub):
 
 
 def _cmd_track(args):
-    from fishtrack import pipeline
+    from fishtrack.app import pipeline
 
     if args.workers < 1:
         raise UsageError(f"Invalid --workers {args.workers}. Must be >= 1")
@@ -193,7 +193,7 @@ def _add_track(sub):
 
 
 def _cmd_pick(args):
-    from fishtrack import pipeline
+    from fishtrack.app import pipeline
 
     server = pipeline.run_pick(args.video, points_path=args.points, selection=_selection(args), port=args.port,
                                open_browser=not args.no_browser)
@@ -228,7 +228,7 @@ def _add_pick(sub):
 
 
 def _cmd_analyze(args):
-    from fishtrack import pipeline
+    from fishtrack.app import pipeline
 
     if args.video is None and args.points is None:
         raise UsageError("analyze needs a VIDEO, or --points FILE (with --fps and a calibration)")
@@ -280,7 +280,7 @@ def _add_analyze(sub):
 
 
 def _cmd_simulate(args):
-    from fishtrack import pipeline
+    from fishtrack.app import pipeline
 
     if (args.h1 is None) != (args.h2 is None):
         raise UsageError("--h1 and --h2 go together; give both")
@@ -322,12 +322,12 @@ def _add_simulate(sub):
 
 
 def _cmd_synth(args):
-    from fishtrack import pipeline
+    from fishtrack.app import pipeline
 
     if args.list:
         import dataclasses
 
-        from fishtrack import synth
+        from fishtrack.synth import scene as synth
 
         default = synth.SynthScene()
         print("presets (differences from the defaults):")
@@ -359,7 +359,7 @@ def _add_synth(sub):
 
 
 def _cmd_fit_model(args):
-    from fishtrack import pipeline
+    from fishtrack.app import pipeline
 
     factors = None
     if args.factors:
@@ -390,7 +390,7 @@ def _add_fit_model(sub):
 
 
 def _cmd_batch(args):
-    from fishtrack import pipeline
+    from fishtrack.app import pipeline
 
     n_failed = pipeline.run_batch(args.videos, out_dir=args.out, workers=args.workers,
                                   scheduler=args.scheduler, manifest=args.manifest, force=args.force,
@@ -420,7 +420,7 @@ def _add_batch(sub):
 
 
 def _cmd_report(args):
-    from fishtrack import pipeline
+    from fishtrack.app import pipeline
 
     pipeline.run_report(args.trials, out=args.out)
 

@@ -256,7 +256,7 @@ def input_fingerprint(video) -> dict:
     dict with ``path``, ``size_bytes``, ``mtime_ns`` (the newest file's) and ``n_files``;
     ``size_bytes`` is None when the input does not exist.
     """
-    from fishtrack.io.video import IMAGE_EXTENSIONS
+    from fishtrack.video.reader import IMAGE_EXTENSIONS
 
     video = str(video)
     if os.path.isdir(video):

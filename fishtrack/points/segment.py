@@ -38,7 +38,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from fishtrack import _kernels as K
+from fishtrack.points import _kernels as K
 
 __all__ = [
     "Background", "estimate_background", "difference_image", "Blob", "find_blobs", "blob_contrast",
@@ -618,7 +618,7 @@ def find_blobs(diff: np.ndarray, *, high: float, low: float, min_area: int = 12,
     # components above `low` (8-connected) with their area, box, centroid, mass, whether
     # they hold a seed above `high` and their principal second moments; of the seeded
     # ones large enough, the candidates by size and mass (the tracker's own ranking,
-    # `fishtrack._kernels._candidates`): one compiled pass over the window
+    # `fishtrack.points._kernels._candidates`): one compiled pass over the window
     H, W = frame_shape if frame_shape is not None else diff.shape
     ox, oy = offset
     lab, stats, labels, elong, touches = K.blob_candidates(
@@ -703,7 +703,7 @@ def measure_midline(blob_mask: np.ndarray, memb: np.ndarray, *, offset=(0, 0), n
         Membership below which a tip ray has left the fish (raise it above the noise).
     ridge_memb : ndarray, float32, optional
         Unmasked membership in which a faint thin tail beyond the mask is followed
-        (`fishtrack._kernels.follow_ridge`), with `ridge_floor` as its stopping level:
+        (`fishtrack.points._kernels.follow_ridge`), with `ridge_floor` as its stopping level:
         ``ridge_memb / ridge_contrast`` clipped to [0, 1.5] (so the difference image
         itself can be given, with the body's contrast), over ``ridge_window`` (x0, y0,
         x1, y1; default all of it), with `memb`'s window at ``ridge_origin`` (x, y) in

@@ -207,7 +207,7 @@ def compare_with_model(kinematics_df: pd.DataFrame, *, bias: float | None = None
     Parameters
     ----------
     kinematics_df : DataFrame
-        From `fishtrack.kinematics.compute_kinematics` (needs ``time_s, mid_x_m, mid_y_m``
+        From `fishtrack.kinematics.analysis.compute_kinematics` (needs ``time_s, mid_x_m, mid_y_m``
         and ``heading_rad``; uses ``heading_fit_rad`` and ``analysed`` when present).
     bias : float, optional
         The trial's tail bias B (drives the model through Eqs. 2.9, 2.17).

@@ -65,7 +65,7 @@ from pathlib import Path
 from fishtrack import __version__
 from fishtrack.config import CalibrationConfig, SelectionConfig, config_to_dict
 from fishtrack.errors import FishtrackError, UsageError
-from fishtrack.io.manifest import (
+from fishtrack.app.manifest import (
     ManifestEntry,
     batch_lock,
     fresh_dir,
@@ -279,7 +279,7 @@ def _one_line(message) -> str:
 
 
 def _default_analyze(video, **kwargs):
-    from fishtrack import pipeline
+    from fishtrack.app import pipeline
 
     return pipeline.run_analyze(video, **kwargs)
 
@@ -404,7 +404,7 @@ def run_trial(trial: Trial, out_dir, *, timeout_s: float | None = DEFAULT_TIMEOU
     analyze : callable, optional
         The analysis, called as ``analyze(video, out_dir=..., selection=..., calibration=...,
         bias=..., make_report=..., trial_name=..., progress=False)``; default
-        `fishtrack.pipeline.run_analyze`. Must be picklable (a module-level function).
+        `fishtrack.app.pipeline.run_analyze`. Must be picklable (a module-level function).
     make_report : bool
         Whether each trial writes its own ``report.html``.
     hard_grace_s : float
@@ -488,8 +488,8 @@ def default_memory_limit_mb(workers: int) -> float | None:
 
 #: Imported once by the fork server, so each new worker starts with them loaded (the
 #: stages import lazily; a missing optional module is skipped).
-_PRELOAD = ["fishtrack.batch", "fishtrack.pipeline", "fishtrack.points.auto", "fishtrack.calibrate",
-            "fishtrack.kinematics", "fishtrack.legacy", "fishtrack.compare"]
+_PRELOAD = ["fishtrack.app.batch", "fishtrack.app.pipeline", "fishtrack.points.tracker", "fishtrack.kinematics.calibration",
+            "fishtrack.kinematics.analysis", "fishtrack.legacy.script", "fishtrack.model.compare"]
 
 
 def _pool_context(*, analysis: bool = True, report: bool = True):
@@ -502,7 +502,7 @@ def _pool_context(*, analysis: bool = True, report: bool = True):
     ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
     if ctx.get_start_method() == "forkserver":
         preload = _PRELOAD if analysis else _PRELOAD[:1]
-        ctx.set_forkserver_preload(preload + ["fishtrack.report"] if analysis and report else preload)
+        ctx.set_forkserver_preload(preload + ["fishtrack.report.html"] if analysis and report else preload)
     return ctx
 
 
@@ -584,7 +584,7 @@ def trial_time_frames(n_frames: int | None, k: int = 1) -> float:
 
 def max_chunks(n_frames: int | None) -> int:
     """The most processes the tracker splits `n_frames` selected frames into (1: it does not)."""
-    from fishtrack.pipeline import _MIN_CHUNK_FRAMES
+    from fishtrack.app.pipeline import _MIN_CHUNK_FRAMES
 
     return max(1, (n_frames or 0) // _MIN_CHUNK_FRAMES)
 
@@ -634,7 +634,7 @@ def plan_trial_workers(n_frames: int | None, *, free: int, waiting=(), workers: 
 
 def _selected_frames(trial: Trial) -> int | None:
     """The trial's selected frames by the container's count (only the first frame decoded); None if unknown."""
-    from fishtrack.io.video import open_video
+    from fishtrack.video.reader import open_video
 
     sel = trial.selection
     try:

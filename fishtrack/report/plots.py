@@ -3,7 +3,7 @@
 Each ``plot_*`` function takes tables (points, kinematics, simulation) and returns a
 `matplotlib.figure.Figure`. Nothing here computes physics: positions, distances,
 speeds, accelerations, headings, turn rates, fits and the tail-beat frequency come from
-`fishtrack.kinematics` (the columns of ``kinematics.csv`` and the keys of
+`fishtrack.kinematics.analysis` (the columns of ``kinematics.csv`` and the keys of
 ``summary.json``). The only numbers made here are for display: degrees from radians,
 body lengths from metres, and the amplitude spectrum of the tail deflection, whose peak
 marker is nevertheless ``summary['tail_beat_hz']``.
@@ -44,7 +44,7 @@ FIGSIZE_SQUARE_IN = (6.4, 5.2)
 # Optional kinematics columns, per keypoint ({k} is head / mid / tail). The first name
 # found is used; the report omits a figure (with a note) when none is present.
 # The mid body's columns may also go without a prefix (``distance_m`` is the mid body's
-# distance in `fishtrack.kinematics`): see `MID_FALLBACK`.
+# distance in `fishtrack.kinematics.analysis`): see `MID_FALLBACK`.
 DISTANCE_COLUMNS = ("{k}_distance_m",)
 SPEED_COLUMNS = ("{k}_speed_m_per_s",)
 ACCEL_COLUMNS = ("{k}_accel_m_per_s2", "{k}_acceleration_m_per_s2")
@@ -396,7 +396,7 @@ def tail_spectrum(time_s, lateral_m, *, oversample: int = 8):
 def plot_tail_spectrum(kinematics: pd.DataFrame, *, tail_beat_hz=None) -> Figure:
     """Amplitude spectrum of the tail's lateral deflection, the tail-beat peak marked.
 
-    The marker is the trial's ``tail_beat_hz`` (from `fishtrack.kinematics`), not a
+    The marker is the trial's ``tail_beat_hz`` (from `fishtrack.kinematics.analysis`), not a
     maximum searched here.
     """
     _require(kinematics, ["time_s", "tail_lateral_m"], "the tail-spectrum figure")

@@ -1,0 +1,1 @@
+"""From points to kinematics: calibration (pixels to metres) and the analysis."""

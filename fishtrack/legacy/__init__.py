@@ -1,0 +1,1 @@
+"""The 2007 MATLAB script's own numbers and its MATLAB-exact LoG edges."""

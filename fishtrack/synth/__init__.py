@@ -1,0 +1,1 @@
+"""Synthetic top-view videos of a swimming fish with exact ground truth."""
