@@ -17,6 +17,28 @@ class UsageError(FishtrackError):
     exit_code = 2
 
 
+class OptionError(UsageError):
+    """A bad option value, naming the option by its field in the stage's options object.
+
+    Stage code knows no command line: it writes ``{field}`` in the message for each
+    option it names, e.g. ``OptionError("{step} must be a whole number >= 1, but got 0",
+    "step")``. ``str()`` spells the field as is; the app layer re-spells it as the user
+    did (``--step`` on the command line, ``selection.step`` in a TOML file) with `render`.
+    """
+
+    def __init__(self, template: str, *options: str):
+        self.template = template
+        self.options = options
+        super().__init__(self.render(lambda field: field))
+
+    def render(self, spell) -> str:
+        """The message with each named option spelled by ``spell(field) -> str``."""
+        text = self.template
+        for field in self.options:
+            text = text.replace("{" + field + "}", spell(field))
+        return text
+
+
 class VideoError(FishtrackError):
     """A video or image sequence that cannot be opened or decoded."""
 
