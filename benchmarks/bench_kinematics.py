@@ -5,17 +5,16 @@ keypoints, no video: this isolates the kinematics from the tracker), for each
 smoothing. Speed: seconds per clip of 1,000 and 20,000 frames, and frames per second.
 """
 import dataclasses
-import math
 import sys
 import time
 import warnings
 
 import numpy as np
 
-from fishtrack.synth import scene as synth
-from fishtrack.kinematics.calibration import compute_calibration, points_to_world
 from fishtrack.config import CalibrationConfig
 from fishtrack.kinematics.analysis import compute_kinematics
+from fishtrack.kinematics.calibration import compute_calibration, points_to_world
+from fishtrack.synth import scene as synth
 
 KEYS = ("tail_beat_hz", "tail_amplitude_m", "tail_h1_m", "tail_h2_m", "head_amplitude_m")
 

@@ -69,10 +69,10 @@ def main(argv=None):
     args = ap.parse_args(argv)
 
     from fishtrack.app import pipeline
-    from fishtrack.model.compare import compare_with_model
-    from fishtrack.model.params_file import read_model_params, write_model_params
     from fishtrack.io.trials import read_kinematics_csv
     from fishtrack.model import CHAPTER2_PARAMS, THESIS_HAND_TUNED, ModelParams
+    from fishtrack.model.compare import compare_with_model
+    from fishtrack.model.params_file import read_model_params, write_model_params
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -149,9 +149,9 @@ def main(argv=None):
     if args.docs:
         import cv2
 
-        from fishtrack.report import plots as plotting
         from fishtrack.io.figures import render_figure
         from fishtrack.io.tables import write_bytes
+        from fishtrack.report import plots as plotting
 
         docs = Path(args.docs)
         tiles = []

@@ -26,10 +26,9 @@ def main():
     import warnings
 
     from fishtrack.app import pipeline
-
-    from fishtrack.report import html as report
     from fishtrack.io.tables import read_json, read_points_csv
     from fishtrack.io.trials import read_kinematics_csv
+    from fishtrack.report import html as report
     from fishtrack.video.reader import open_video
 
     work = Path(args.work or tempfile.mkdtemp(prefix="bench_report_"))

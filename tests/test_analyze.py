@@ -12,14 +12,13 @@ import pandas as pd
 import pytest
 
 from fishtrack.app import pipeline
-
-from fishtrack.synth import scene as synth
 from fishtrack.app.cli import main
 from fishtrack.config import CalibrationConfig, SelectionConfig
 from fishtrack.errors import PointsError, UsageError
 from fishtrack.io.dlc import format_dlc_csv, read_dlc_csv
 from fishtrack.io.tables import read_points_csv, write_points_csv
 from fishtrack.schema import KINEMATICS_COLUMNS, LEGACY_KEYS, POINT_COLUMNS, SUMMARY_KEYS
+from fishtrack.synth import scene as synth
 
 PX_PER_M = 400.0
 

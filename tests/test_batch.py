@@ -19,12 +19,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fishtrack.app import batch
-
-from fishtrack.app import pipeline
+from fishtrack.app import batch, pipeline
+from fishtrack.app.manifest import read_manifest
 from fishtrack.config import CalibrationConfig, SelectionConfig
 from fishtrack.errors import ConfigError, UsageError
-from fishtrack.app.manifest import read_manifest
 from fishtrack.io.tables import read_json, write_json
 from fishtrack.video.reader import open_video, write_video
 
@@ -354,8 +352,8 @@ def test_a_trials_warnings_are_kept_once_each_and_capped(tmp_path, videos):
 
 
 def test_a_second_batch_into_the_same_folder_is_refused(tmp_path, videos):
-    from fishtrack.errors import OutputError
     from fishtrack.app.manifest import batch_lock
+    from fishtrack.errors import OutputError
 
     out = tmp_path / "out"
     out.mkdir()
@@ -391,10 +389,9 @@ def test_bad_workers_and_timeout_options():
 # -- killed half-way, then rerun (the real analysis, through the command line) -----------------
 def _run_on_a_terminal(cmd, timeout=240):
     """Run `cmd` with its stdout and stderr on a pseudo-terminal; (exit code, what it printed)."""
+    import fcntl
     import pty
     import select
-
-    import fcntl
     import struct
     import termios
 

@@ -16,9 +16,10 @@ import pytest
 
 distributed = pytest.importorskip("distributed")
 
-from fishtrack.app import batch  # noqa: E402
-
-from fishtrack.app import pipeline
+from fishtrack.app import (
+    batch,  # noqa: E402
+    pipeline,
+)
 from fishtrack.config import SelectionConfig  # noqa: E402
 from fishtrack.errors import UsageError  # noqa: E402
 from fishtrack.io.tables import read_json, read_points_csv, write_json  # noqa: E402

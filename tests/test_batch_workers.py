@@ -18,13 +18,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from truth_checks import n_swaps
 
-from fishtrack.app import batch
-
-from fishtrack.app import pipeline
+from fishtrack.app import batch, pipeline
 from fishtrack.io.tables import read_json, read_points_csv, write_json
 from fishtrack.video.reader import write_video
-from truth_checks import n_swaps
 
 XY = ["head_x_px", "head_y_px", "mid_x_px", "mid_y_px", "tail_x_px", "tail_y_px"]
 #: The documented seam tolerance of chunked tracking (README, tracking: <= 0.6 px).

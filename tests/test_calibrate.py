@@ -6,9 +6,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from fishtrack.kinematics.calibration import compute_calibration, points_to_world
 from fishtrack.config import CalibrationConfig
 from fishtrack.errors import PointsError, UsageError
+from fishtrack.kinematics.calibration import compute_calibration, points_to_world
 
 
 def points(n=20, *, width_px=25.4, head=(100.0, 50.0), mid=(70.0, 50.0), tail=(0.0, 50.0), quality=1.0):

@@ -8,11 +8,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from fishtrack.model.compare import Trial, compare_with_model, fit_corrections
 from fishtrack.errors import ModelError, PointsError
-from fishtrack.model.params_file import read_model_params
 from fishtrack.io.tables import write_csv, write_json
 from fishtrack.model import ModelParams, simulate
+from fishtrack.model.compare import Trial, compare_with_model, fit_corrections
+from fishtrack.model.params_file import read_model_params
 
 TABLE_51 = {0.0: (0.01026, 0.0130), 1.0: (0.00380, 0.0143), 1.2: (0.00338, 0.0188), 1.4: (0.00100, 0.0188)}
 

@@ -10,9 +10,17 @@ from hypothesis import strategies as st
 
 from fishtrack.errors import ModelError
 from fishtrack.model import simulate
-from fishtrack.model.controller import (KC_PER_RAD, FirmwareController, bias_from_error_compass,
-                                        bias_from_error_world, compass_angle_from_pulse, compass_pulse_from_angle,
-                                        compass_to_world_deg, world_to_compass_deg, wrap_error_deg)
+from fishtrack.model.controller import (
+    KC_PER_RAD,
+    FirmwareController,
+    bias_from_error_compass,
+    bias_from_error_world,
+    compass_angle_from_pulse,
+    compass_pulse_from_angle,
+    compass_to_world_deg,
+    world_to_compass_deg,
+    wrap_error_deg,
+)
 
 
 # == Eq. 4.1 ================================================================================

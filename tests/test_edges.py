@@ -9,9 +9,16 @@ import math
 import numpy as np
 import pytest
 
-from fishtrack.legacy.edges import (log_edges, log_kernel, log_kernel_size, log_response, log_threshold,
-                             log_zero_crossings, trajectory_map)
 from fishtrack.errors import FishtrackError
+from fishtrack.legacy.edges import (
+    log_edges,
+    log_kernel,
+    log_kernel_size,
+    log_response,
+    log_threshold,
+    log_zero_crossings,
+    trajectory_map,
+)
 
 
 # -- independent slow reference ---------------------------------------------------------

@@ -27,9 +27,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from fishtrack.app import batch
-
-from fishtrack.app import pipeline
+from fishtrack.app import batch, pipeline
 from fishtrack.app.cli import main as cli_main
 from fishtrack.config import CalibrationConfig, SelectionConfig
 from fishtrack.io.tables import read_json, read_points_csv, write_json

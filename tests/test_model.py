@@ -15,11 +15,18 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fishtrack.errors import ConfigError, ModelError
-from fishtrack.model.params_file import read_model_params, write_model_params
-from fishtrack.model import (ModelParams, bias_to_moments, moments_to_bias, reynolds_number, simulate,
-                             tail_deflection_eq29, thrust_components)
+from fishtrack.model import (
+    ModelParams,
+    bias_to_moments,
+    moments_to_bias,
+    reynolds_number,
+    simulate,
+    tail_deflection_eq29,
+    thrust_components,
+)
 from fishtrack.model.bias import bias_to_deflections, duties_to_bias
 from fishtrack.model.dynamics import moment_arms
+from fishtrack.model.params_file import read_model_params, write_model_params
 from fishtrack.schema import SIM_COLUMNS
 
 RHO = 1000.0

@@ -22,8 +22,8 @@ import pandas as pd
 import pytest
 
 from fishtrack.config import SelectionConfig
-from fishtrack.video.reader import write_video
 from fishtrack.picker.server import start_picker
+from fishtrack.video.reader import write_video
 
 CHROMIUM = os.environ.get("FISHTRACK_CHROMIUM") or shutil.which("chromium")
 try:

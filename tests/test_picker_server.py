@@ -21,8 +21,8 @@ import pytest
 from fishtrack.app import pipeline
 from fishtrack.config import SelectionConfig
 from fishtrack.errors import OutputError, PointsError
-from fishtrack.video.reader import write_video
 from fishtrack.picker.server import PickSession, sidecar_path, start_picker
+from fishtrack.video.reader import write_video
 
 W, H, N_FRAMES = 160, 120, 8
 

@@ -13,7 +13,12 @@ from hypothesis import strategies as st
 from fishtrack.errors import PointsError
 from fishtrack.io.tables import read_points_csv, write_points_csv
 from fishtrack.picker.state import (
-    SLOTS, FrameRecord, PickState, check_identity, session_identity, width_points_from,
+    SLOTS,
+    FrameRecord,
+    PickState,
+    check_identity,
+    session_identity,
+    width_points_from,
 )
 from fishtrack.schema import POINT_COLUMNS
 

@@ -10,8 +10,8 @@ import pandas as pd
 import pytest
 from matplotlib.figure import Figure
 
-from fishtrack.report import plots as plotting
 from fishtrack.errors import PointsError
+from fishtrack.report import plots as plotting
 from fishtrack.schema import KINEMATICS_COLUMNS
 
 FPS, R_M, U_M_PER_S, F_HZ, A_M, PPM, L_M = 30.0, 0.5, 0.1, 2.0, 0.02, 500.0, 0.254

@@ -10,11 +10,11 @@ import pandas as pd
 import pytest
 
 import fishtrack
-from fishtrack.report import html as report
 from fishtrack.errors import OutputError, PointsError, UsageError
 from fishtrack.io.tables import write_csv, write_json, write_text
-from fishtrack.video.reader import write_video
+from fishtrack.report import html as report
 from fishtrack.schema import SUMMARY_KEYS
+from fishtrack.video.reader import write_video
 
 try:
     from tests.test_plotting import A_M, F_HZ, FPS, L_M, PPM, R_M, U_M_PER_S, circle_trial
@@ -141,8 +141,8 @@ def test_trial_report_figures_exist_and_are_pngs(trial_report):
 
 
 def test_png_at_300_dpi(tmp_path):
-    from fishtrack.report import plots as plotting
     from fishtrack.io.figures import save_figure
+    from fishtrack.report import plots as plotting
 
     kin, _ = circle_trial(30)
     saved = save_figure(plotting.plot_speed(kin), tmp_path / "speed.png")

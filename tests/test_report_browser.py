@@ -12,8 +12,8 @@ import threading
 import pandas as pd
 import pytest
 
-from fishtrack.report import html as report
 from fishtrack.io.tables import read_json, write_csv, write_json, write_text
+from fishtrack.report import html as report
 
 try:
     from tests.test_report import _write_trial_dir, circle_summary, circle_trial

@@ -5,8 +5,7 @@ import cv2
 import numpy as np
 import pytest
 
-from fishtrack.points.segment import (blob_contrast, difference_image, estimate_background, find_blobs,
-                               measure_midline)
+from fishtrack.points.segment import blob_contrast, difference_image, estimate_background, find_blobs, measure_midline
 
 
 def _ellipse_frame(shape, centre, axes, angle_deg, bg, fg):

@@ -19,9 +19,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import ndimage, optimize
 
-from fishtrack.synth import scene as synth
 from fishtrack.errors import UsageError
 from fishtrack.io.tables import read_points_csv
+from fishtrack.synth import scene as synth
 from fishtrack.video.reader import open_video
 
 FAST = dict(width_px=240, height_px=180, n_frames=40)

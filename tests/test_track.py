@@ -15,9 +15,9 @@ import pytest
 from fishtrack.app import pipeline
 from fishtrack.config import SelectionConfig, TrackConfig
 from fishtrack.io.tables import read_json, read_points_csv
-from fishtrack.video.reader import write_video
 from fishtrack.points.tracker import detect_points, resolve_head_tail
 from fishtrack.schema import POINT_COLUMNS
+from fishtrack.video.reader import write_video
 
 
 def _errors(points: pd.DataFrame, truth: pd.DataFrame):

@@ -14,15 +14,14 @@ import sys
 import numpy as np
 import pandas as pd
 import pytest
+from truth_checks import n_swaps
 
 from fishtrack.app import pipeline
-
-from fishtrack.synth import scene as synth
 from fishtrack.config import SelectionConfig, TrackConfig
 from fishtrack.errors import UsageError
 from fishtrack.io.tables import read_points_csv
+from fishtrack.synth import scene as synth
 from fishtrack.video.reader import write_video
-from truth_checks import n_swaps
 
 XY = ["head_x_px", "head_y_px", "mid_x_px", "mid_y_px", "tail_x_px", "tail_y_px", "width_px"]
 

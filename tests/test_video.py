@@ -15,8 +15,15 @@ import numpy as np
 import pytest
 
 from fishtrack.errors import FishtrackError, UsageError, VideoError
-from fishtrack.video.reader import (RGB2GRAY_WEIGHTS, open_video, read_video_info, rgb_to_gray, select_frames,
-                                write_image, write_video)
+from fishtrack.video.reader import (
+    RGB2GRAY_WEIGHTS,
+    open_video,
+    read_video_info,
+    rgb_to_gray,
+    select_frames,
+    write_image,
+    write_video,
+)
 
 N_FRAMES = 40
 H, W = 64, 128

@@ -55,7 +55,7 @@ and its zero-crossing search) and ``fspecial.m`` ('log'); D. Marr and E. Hildret
 from __future__ import annotations
 
 import math
-from typing import Iterable
+from collections.abc import Iterable
 
 import cv2
 import numpy as np

@@ -116,7 +116,7 @@ class ModelParams:
     def omega_rad_per_s(self) -> float:
         return 2 * math.pi * self.tail_beat_hz
 
-    def replace(self, **changes) -> "ModelParams":
+    def replace(self, **changes) -> ModelParams:
         """A copy with some fields changed (validated)."""
         return dataclasses.replace(self, **changes)
 

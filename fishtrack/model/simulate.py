@@ -27,8 +27,13 @@ from scipy.integrate import solve_ivp
 
 from fishtrack.errors import ModelError
 from fishtrack.model.bias import bias_to_deflections, measured_to_deflections, saturate_bias
-from fishtrack.model.controller import (FirmwareController, compass_angle_from_pulse, compass_pulse_from_angle,
-                                        compass_to_world_deg, world_to_compass_deg)
+from fishtrack.model.controller import (
+    FirmwareController,
+    compass_angle_from_pulse,
+    compass_pulse_from_angle,
+    compass_to_world_deg,
+    world_to_compass_deg,
+)
 from fishtrack.model.dynamics import Dynamics
 from fishtrack.model.params import ModelParams
 from fishtrack.schema import SIM_COLUMNS

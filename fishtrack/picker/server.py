@@ -45,11 +45,17 @@ from fishtrack import __version__
 from fishtrack.config import SelectionConfig
 from fishtrack.errors import FishtrackError, OutputError, PointsError
 from fishtrack.io.tables import read_json, read_points_csv, write_json, write_points_csv
-from fishtrack.video.reader import open_video, rgb_to_gray, select_frames
 from fishtrack.picker.state import (
-    LOW_QUALITY, SLOT_LABELS, SLOTS, FrameRecord, PickState, check_identity, session_identity,
+    LOW_QUALITY,
+    SLOT_LABELS,
+    SLOTS,
+    FrameRecord,
+    PickState,
+    check_identity,
+    session_identity,
     width_points_from,
 )
+from fishtrack.video.reader import open_video, rgb_to_gray, select_frames
 
 VIEWS = ("raw", "edges", "background")
 _STATIC = {"picker.js": "text/javascript; charset=utf-8", "picker.css": "text/css; charset=utf-8"}
@@ -419,7 +425,7 @@ class _Handler(BaseHTTPRequestHandler):
         pass
 
     @property
-    def app(self) -> "PickerServer":
+    def app(self) -> PickerServer:
         return self.server  # type: ignore[return-value]
 
     # -- guards -------------------------------------------------------------------

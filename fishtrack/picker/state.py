@@ -82,7 +82,7 @@ class FrameRecord:
     def get(self, slot: str) -> Point | None:
         return getattr(self, slot)
 
-    def with_point(self, slot: str, xy: Point | None) -> "FrameRecord":
+    def with_point(self, slot: str, xy: Point | None) -> FrameRecord:
         """A copy with `slot` set (or cleared with None); edits make the record manual."""
         if slot not in SLOTS:
             raise PointsError(f"Invalid point '{slot}'. Must be one of: {', '.join(SLOTS)}")
@@ -120,7 +120,7 @@ class FrameRecord:
             return float("nan")
         return math.hypot(self.width2[0] - self.width1[0], self.width2[1] - self.width1[1])
 
-    def points_equal(self, other: "FrameRecord") -> bool:
+    def points_equal(self, other: FrameRecord) -> bool:
         return all(self.get(s) == other.get(s) for s in SLOTS)
 
     def to_json(self) -> dict:
@@ -130,7 +130,7 @@ class FrameRecord:
         return out
 
     @classmethod
-    def from_json(cls, data, *, what: str = "record") -> "FrameRecord":
+    def from_json(cls, data, *, what: str = "record") -> FrameRecord:
         """Parse ``{"width1": [x, y] | null, ..., "source": "manual"}``; unknown keys are errors."""
         if not isinstance(data, dict):
             raise PointsError(f"{what}: expected an object with keys {list(SLOTS)}, but got {type(data).__name__}")

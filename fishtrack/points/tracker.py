@@ -36,10 +36,10 @@ import cv2
 import numpy as np
 import pandas as pd
 
-from fishtrack.points import _kernels as K
 from fishtrack.config import TrackConfig
-from fishtrack.schema import POINT_COLUMNS
+from fishtrack.points import _kernels as K
 from fishtrack.points.segment import Background, difference_image, estimate_background, frame_shift
+from fishtrack.schema import POINT_COLUMNS
 
 __all__ = ["detect_points", "observe_frames", "points_from_observations", "resolve_head_tail", "Observations",
            "TrackDiagnostics"]
@@ -128,7 +128,7 @@ class Observations:
             self.values[self.n] = np.nan
         self.n += 1
 
-    def trimmed(self) -> "Observations":
+    def trimmed(self) -> Observations:
         """The same rows in arrays of their own length (to send to another process)."""
         out = Observations.__new__(Observations)
         out.n = self.n
@@ -137,7 +137,7 @@ class Observations:
         return out
 
     @classmethod
-    def concatenate(cls, parts) -> "Observations":
+    def concatenate(cls, parts) -> Observations:
         """The rows of `parts`, in order (chunks of one clip)."""
         out = cls.__new__(cls)
         out.n = sum(p.n for p in parts)
