@@ -10,13 +10,12 @@ and ``fishtrack.app.cli`` is the command line.
 """
 import os as _os
 
-__version__ = "0.1.0"
-
 # OpenCV and its FFmpeg backend print decoder chatter on stderr; fishtrack reports
 # problems itself, one line each.
 _os.environ.setdefault("OPENCV_LOG_LEVEL", "ERROR")
 _os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
 
 from fishtrack.errors import FishtrackError  # noqa: E402
+from fishtrack.version import __version__  # noqa: E402
 
 __all__ = ["__version__", "FishtrackError"]

@@ -62,9 +62,7 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from fishtrack import __version__
-from fishtrack.config import CalibrationConfig, SelectionConfig, config_to_dict
-from fishtrack.errors import FishtrackError, UsageError
+from fishtrack.version import provenance
 from fishtrack.app.manifest import (
     ManifestEntry,
     batch_lock,
@@ -76,6 +74,8 @@ from fishtrack.app.manifest import (
     remove_tree,
     write_done_marker,
 )
+from fishtrack.config import CalibrationConfig, SelectionConfig, config_to_dict
+from fishtrack.errors import FishtrackError, UsageError
 
 #: Default per-trial deadline, seconds (``--timeout-s``; 0 or None disables it).
 DEFAULT_TIMEOUT_S = 3600.0
@@ -438,7 +438,7 @@ def run_trial(trial: Trial, out_dir, *, timeout_s: float | None = DEFAULT_TIMEOU
                 if before != after:
                     raise FishtrackError(f"'{trial.video}' changed while it was being analysed; run the batch again")
                 write_done_marker(partial, {
-                    "fishtrack_version": __version__,
+                    **provenance(),
                     "trial": trial.name,
                     "video": trial.video,
                     "input": before,

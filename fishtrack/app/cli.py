@@ -9,8 +9,10 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import sys
 import warnings
+from pathlib import Path
 
 from fishtrack import __version__
 from fishtrack.config import CalibrationConfig, SelectionConfig
@@ -26,9 +28,32 @@ class _Parser(argparse.ArgumentParser):
                      if " " in self.prog else f"fishtrack: error: {message}\n")
 
 
-def _progress() -> bool:
-    """Progress bars only on a terminal."""
-    return sys.stderr.isatty()
+def _progress(args=None) -> bool:
+    """Progress bars only on a terminal (they go to stderr), and not with ``--quiet``."""
+    return sys.stderr.isatty() and not getattr(args, "quiet", False)
+
+
+def _say(args, *lines: str) -> None:
+    """What a command did, on stdout, terminal or not (scripts and batch logs read it); not with --quiet."""
+    if getattr(args, "quiet", False):
+        return
+    for line in lines:
+        print(line, flush=True)
+
+
+def _figure(value, fmt: str, unit: str) -> str:
+    """One headline figure: NaN / missing values as 'n/a', never as 'nan m'."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        return "n/a"
+    return f"{number:{fmt}} {unit}" if math.isfinite(number) else "n/a"
+
+
+def _add_quiet(p):
+    # SUPPRESS: the subcommand's flag must not reset a `fishtrack --quiet COMMAND` given before it
+    p.add_argument("-q", "--quiet", action="store_true", default=argparse.SUPPRESS,
+                   help="print nothing on success (errors and warnings still go to stderr)")
 
 
 # -- shared option groups ---------------------------------------------------------
@@ -81,7 +106,8 @@ def _add_calibration(p):
     g.add_argument("--pixel-aspect", type=_fraction, default=1.0,
                    help="pixel width / height, e.g. 10/11 for NTSC DV (default 1)")
     g.add_argument("--field", choices=("top", "bottom"), default=None,
-                   help="analyse one field of interlaced video: half-height frames at the same rate, each row two lines tall")
+                   help="analyse one field of interlaced video: half-height frames at the same rate, "
+                        "each row two lines tall")
 
 
 def _calibration(args) -> CalibrationConfig:
@@ -152,9 +178,10 @@ def _cmd_edges(args):
 
     if args.sigma <= 0:
         raise UsageError(f"--sigma must be positive, but got {args.sigma}")
-    pipeline.run_edges(args.video, frame_idx=args.frame, out=args.out, sigma=args.sigma,
+    image_path = pipeline.run_edges(args.video, frame_idx=args.frame, out=args.out, sigma=args.sigma,
                        threshold=args.threshold, fps=args.fps, trajectory_map=args.trajectory_map,
                        selection=_selection(args) if args.trajectory_map else None, field=args.field)
+    _say(args, f"fishtrack edges: wrote {image_path}")
 
 
 def _add_edges(sub):
@@ -169,6 +196,7 @@ def _add_edges(sub):
     p.add_argument("--field", choices=("top", "bottom"), default=None,
                    help="use one field of interlaced video (rows 0,2,4,... or 1,3,5,...: half the height)")
     _add_selection(p)
+    _add_quiet(p)
     p.set_defaults(func=_cmd_edges)
 
 
@@ -177,8 +205,11 @@ def _cmd_track(args):
 
     if args.workers < 1:
         raise UsageError(f"Invalid --workers {args.workers}. Must be >= 1")
-    pipeline.run_track(args.video, out_dir=args.out, selection=_selection(args),
-                       calibration=_calibration(args), progress=_progress(), workers=args.workers)
+    points_path = pipeline.run_track(args.video, out_dir=args.out, selection=_selection(args),
+                                     calibration=_calibration(args), progress=_progress(args), workers=args.workers)
+    tracker = json.loads((Path(args.out) / "track.json").read_text()).get("tracker", {})
+    _say(args, f"fishtrack track: wrote {points_path} ({tracker.get('n_frames', '?')} frames, "
+               f"{tracker.get('n_frames_missing', 0)} without a fish) and {Path(args.out) / 'track.json'}")
 
 
 def _add_track(sub):
@@ -189,6 +220,7 @@ def _add_track(sub):
     _add_calibration(p)
     p.add_argument("--workers", type=int, default=1,
                    help="processes: long selections are split into this many chunks (default 1)")
+    _add_quiet(p)
     p.set_defaults(func=_cmd_track)
 
 
@@ -238,14 +270,27 @@ def _cmd_analyze(args):
         raise UsageError("give either --bias or --h1/--h2, not both")
     if args.workers < 1:
         raise UsageError(f"Invalid --workers {args.workers}. Must be >= 1")
-    pipeline.run_analyze(
+    out_dir = pipeline.run_analyze(
         args.video, out_dir=args.out, points_path=args.points, selection=_selection(args),
         calibration=_calibration(args), bias=args.bias, h1_m=args.h1, h2_m=args.h2,
         params_path=args.params, make_report=not args.no_report, self_contained=args.self_contained,
         smoothing=args.smoothing, lateral_method=args.lateral, bodypart_map=args.map,
-        trial_name=args.trial_name, progress=_progress(), heading_ref_deg=args.heading_ref,
+        trial_name=args.trial_name, progress=_progress(args), heading_ref_deg=args.heading_ref,
         workers=args.workers,
     )
+    summary = json.loads((out_dir / "summary.json").read_text())
+    main_output = out_dir / "report.html" if not args.no_report else out_dir / "summary.json"
+    headline = [
+        f"distance {_figure(summary.get('distance_m'), '.3f', 'm')}",
+        f"mean speed {_figure(summary.get('mean_speed_m_per_s'), '.3f', 'm/s')} "
+        f"({_figure(summary.get('mean_speed_bl_per_s'), '.2f', 'body lengths/s')})",
+        f"tail beat {_figure(summary.get('tail_beat_hz'), '.2f', 'Hz')}",
+        f"tail amplitude {_figure(summary.get('tail_amplitude_m'), '.4f', 'm')}",
+    ]
+    if "model_rms_error_pct" in summary:
+        headline.append(f"model rms error {_figure(summary['model_rms_error_pct'], '.1f', '% of distance')}")
+    _say(args, f"fishtrack analyze: wrote {main_output} (points, kinematics and summary beside it in {out_dir})",
+         "  " + "; ".join(headline))
 
 
 def _add_analyze(sub):
@@ -276,6 +321,7 @@ def _add_analyze(sub):
     p.add_argument("--self-contained", action="store_true", help="inline the figures into report.html")
     p.add_argument("--workers", type=int, default=1,
                    help="tracking processes: a long selection is split into this many chunks (default 1)")
+    _add_quiet(p)
     p.set_defaults(func=_cmd_analyze)
 
 
@@ -298,11 +344,17 @@ def _cmd_simulate(args):
         raise UsageError("--heading-ref needs --closed-loop")
     if not args.output_hz > 0:
         raise UsageError(f"--output-hz must be positive, but got {args.output_hz}")
-    pipeline.run_simulate(
+    sim_path = pipeline.run_simulate(
         out=args.out, bias=args.bias, h1_m=args.h1, h2_m=args.h2, duration_s=args.duration,
         closed_loop=args.closed_loop, heading_ref_deg=args.heading_ref, heading0_deg=args.heading0_deg,
         sample_hz=args.sample_hz, params_path=args.params, output_hz=args.output_hz,
     )
+    import pandas as pd  # (only here: the other commands need not load it for their start-up)
+
+    last = pd.read_csv(sim_path).iloc[-1]
+    _say(args, f"fishtrack simulate: wrote {sim_path} ({_figure(last['time_s'], '.1f', 's')}; ends at "
+               f"x {_figure(last['x_m'], '.3f', 'm')}, y {_figure(last['y_m'], '.3f', 'm')}, heading "
+               f"{_figure(math.degrees(last['heading_rad']), '.1f', 'deg')})")
 
 
 def _add_simulate(sub):
@@ -318,6 +370,7 @@ def _add_simulate(sub):
     p.add_argument("--sample-hz", type=float, default=None, help="compass rate, Hz (default 0.25, the prototype's)")
     p.add_argument("--output-hz", type=float, default=50.0, help="rows per second in SIM.csv (default 50)")
     p.add_argument("--params", default=None, help="model parameters TOML")
+    _add_quiet(p)
     p.set_defaults(func=_cmd_simulate)
 
 
@@ -341,8 +394,10 @@ def _cmd_synth(args):
         return
     if args.out is None:
         raise UsageError("synth: expected an output video path (OUT.avi), or --list")
-    pipeline.run_synth(args.out, preset=args.preset, seed=args.seed, options=args.set or [], bias=args.bias,
-                       progress=_progress())
+    video_path = pipeline.run_synth(args.out, preset=args.preset, seed=args.seed, options=args.set or [],
+                                    bias=args.bias, progress=_progress(args))
+    _, truth_csv, truth_json = pipeline.synth_outputs(video_path)
+    _say(args, f"fishtrack synth: wrote {video_path}, with its ground truth in {truth_csv} and {truth_json}")
 
 
 def _add_synth(sub):
@@ -355,6 +410,7 @@ def _add_synth(sub):
     p.add_argument("--bias", type=float, default=None, help="tail bias B")
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="override one scene option, e.g. --set noise_std=4 (repeatable)")
+    _add_quiet(p)
     p.set_defaults(func=_cmd_synth)
 
 
@@ -366,13 +422,13 @@ def _cmd_fit_model(args):
         factors = [f.strip() for f in args.factors.split(",") if f.strip()]
     result = pipeline.run_fit_model(args.trials, out=args.out, params_path=args.params, factors=factors,
                                     holdout=args.holdout)
-    print(f"fitted on {len(result.fit_trials)} trial(s); rms position residual {result.cost:.4f} m")
-    for name, value in result.factors.items():
-        print(f"  {name:>20} = {value:.4g} +/- {result.std[name]:.2g}")
-    for label, errors in (("fit", result.train), ("held out", result.heldout)):
-        for name, pct in errors.items():
-            print(f"  {label:>9}: {name}: rms error {pct:.2f} % of distance")
-    print(f"wrote {args.out}")
+    lines = [f"fishtrack fit-model: wrote {args.out} (fitted on {len(result.fit_trials)} trial(s); "
+             f"rms position residual {result.cost:.4f} m)"]
+    lines += [f"  {name:>20} = {value:.4g} +/- {result.std[name]:.2g}" for name, value in result.factors.items()]
+    lines += [f"  {label:>9}: {name}: rms error {pct:.2f} % of distance"
+              for label, errors in (("fit", result.train), ("held out", result.heldout))
+              for name, pct in errors.items()]
+    _say(args, *lines)
 
 
 def _add_fit_model(sub):
@@ -386,6 +442,7 @@ def _add_fit_model(sub):
                         "(default inertia,surge_drag,lateral_drag)")
     p.add_argument("--holdout", action="append", default=None, metavar="TRIAL_DIR",
                    help="a trial to judge but not fit (repeatable; default: leave-one-out cross-validation)")
+    _add_quiet(p)
     p.set_defaults(func=_cmd_fit_model)
 
 
@@ -395,8 +452,14 @@ def _cmd_batch(args):
     n_failed = pipeline.run_batch(args.videos, out_dir=args.out, workers=args.workers,
                                   scheduler=args.scheduler, manifest=args.manifest, force=args.force,
                                   selection=_selection(args), calibration=_calibration(args),
-                                  progress=_progress(), timeout_s=args.timeout_s,
+                                  progress=_progress(args), timeout_s=args.timeout_s,
                                   memory_limit_mb=args.max_memory_mb, make_report=not args.no_report)
+    out_dir = Path(args.out)
+    statuses = [t.get("status") for t in json.loads((out_dir / "batch.json").read_text())["trials"]]
+    counts = ", ".join(f"{statuses.count(s)} {s}" for s in dict.fromkeys(statuses)) or "no trials"
+    _say(args, f"fishtrack batch: {len(statuses)} trial(s) in {out_dir}: {counts}",
+         f"  summary {out_dir / 'summary.html'}; status of each trial {out_dir / 'batch.json'}"
+         + (f"; failures {out_dir / 'failures.json'}" if n_failed else ""))
     if n_failed:
         raise SystemExit(1)
 
@@ -416,27 +479,34 @@ def _add_batch(sub):
     p.add_argument("--no-report", action="store_true", help="skip each trial's report.html (the summary is kept)")
     _add_selection(p)
     _add_calibration(p)
+    _add_quiet(p)
     p.set_defaults(func=_cmd_batch)
 
 
 def _cmd_report(args):
     from fishtrack.app import pipeline
 
-    pipeline.run_report(args.trials, out=args.out)
+    html_path = Path(pipeline.run_report(args.trials, out=args.out))
+    _say(args, f"fishtrack report: wrote {html_path} ({len(args.trials)} trial folder(s); "
+               f"table {html_path.with_suffix('.csv')})")
 
 
 def _add_report(sub):
     p = sub.add_parser("report", help="multi-trial summary of analysed trial folders")
     p.add_argument("trials", nargs="+", metavar="DIR")
     p.add_argument("--out", required=True, help="output SUMMARY.html")
+    _add_quiet(p)
     p.set_defaults(func=_cmd_report)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="fishtrack", description="Kinematics of swimming fish and fish-like robots from top-view video.",
+    """The ``fishtrack`` parser with every subcommand (each sets ``func``, the function that runs it)."""
+    parser = _Parser(prog="fishtrack",
+                     description="Kinematics of swimming fish and fish-like robots from top-view video.",
                      epilog="Run `fishtrack COMMAND --help` for the options of one command.")
     parser.add_argument("--version", action="version", version=f"fishtrack {__version__}")
     parser.add_argument("--debug", action="store_true", help="show tracebacks and debug logging")
+    parser.add_argument("-q", "--quiet", action="store_true", help="print nothing on success (same as COMMAND --quiet)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for add in (_add_info, _add_edges, _add_track, _add_pick, _add_analyze, _add_simulate, _add_synth,
                 _add_fit_model, _add_batch, _add_report):
@@ -449,6 +519,7 @@ def _one_line(message) -> str:
 
 
 def main(argv=None) -> int:
+    """Run ``fishtrack ARGV``; return the exit status (0, 1 bad data, 2 bad usage, 130 interrupted)."""
     parser = build_parser()
     # --debug may come anywhere on the line
     argv = list(sys.argv[1:] if argv is None else argv)

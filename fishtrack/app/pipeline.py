@@ -12,6 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from fishtrack.config import CalibrationConfig, SelectionConfig
+from fishtrack.version import provenance
 from fishtrack.video.reader import VideoInfo, open_video
 
 
@@ -35,8 +36,8 @@ def run_edges(video, *, frame_idx: int, out, sigma: float = 2.0, threshold=None,
     """
     import numpy as np
 
-    from fishtrack.legacy import edges as edges_mod
     from fishtrack.errors import UsageError, VideoError
+    from fishtrack.legacy import edges as edges_mod
     from fishtrack.video.reader import rgb_to_gray, write_image
 
     sigma = edges_mod._check_sigma(sigma)
@@ -133,8 +134,8 @@ def _synth_from_model(scene):
     model's ``tail_beat_hz``.
     """
     from fishtrack import model
-    from fishtrack.synth import scene as synth
     from fishtrack.model.params_file import read_model_params
+    from fishtrack.synth import scene as synth
 
     params = model.ModelParams() if scene.model_params is None else read_model_params(scene.model_params)
     duration_s = (scene.n_frames - 1) / scene.fps
@@ -150,9 +151,8 @@ def _model_tail(scene, params=None):
     import dataclasses
 
     from fishtrack import model
-
-    from fishtrack.synth import scene as synth
     from fishtrack.model.params_file import read_model_params
+    from fishtrack.synth import scene as synth
 
     if params is None:
         params = model.ModelParams() if scene.model_params is None else read_model_params(scene.model_params)
@@ -186,9 +186,9 @@ def run_synth(out, *, preset: str = "straight", seed: int = 0, options=(), bias=
     """
     import numpy as np
 
-    from fishtrack.synth import scene as synth
     from fishtrack.errors import UsageError
     from fishtrack.io.tables import write_csv, write_json
+    from fishtrack.synth import scene as synth
     from fishtrack.video.reader import write_video
 
     video_path, truth_csv, truth_json = synth_outputs(out)
@@ -266,15 +266,14 @@ def track_points(video_path, *, selection: SelectionConfig = SelectionConfig(), 
     -------
     DataFrame with the points.csv columns, one row per selected frame.
     """
-    from fishtrack.config import TrackConfig
-    from fishtrack.points.tracker import detect_points
-
     import warnings
 
     import numpy as np
 
+    from fishtrack.config import TrackConfig
     from fishtrack.errors import UsageError, VideoError
     from fishtrack.points.segment import looks_colour
+    from fishtrack.points.tracker import detect_points
 
     config = config if config is not None else TrackConfig()
     workers = 1 if workers is None else int(workers)
@@ -388,8 +387,8 @@ def _track_chunked(video_path, *, grid, selection, config, kwargs, background_fr
 
     import numpy as np
 
-    from fishtrack.points.tracker import Observations, points_from_observations
     from fishtrack.points.segment import estimate_background
+    from fishtrack.points.tracker import Observations, points_from_observations
 
     bg = estimate_background(np.asarray(background_frames), inpaint_static=config.inpaint_static,
                              register=config.register)
@@ -448,7 +447,7 @@ def run_track(video, *, out_dir, selection: SelectionConfig = SelectionConfig(),
     points = track_points(video, selection=selection, progress=progress, config=config,
                           field=calibration.field, diagnostics=diagnostics, workers=workers)
     info = {"video": str(video), "tracker": diagnostics, "track_config": config_to_dict(config),
-            "selection": config_to_dict(selection)}
+            "selection": config_to_dict(selection), **provenance()}
     try:
         from fishtrack.kinematics.calibration import compute_calibration
 
@@ -585,17 +584,13 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
 
     import numpy as np
 
-    from fishtrack import __version__
-
-    from fishtrack.kinematics import calibration as calibrate
-
-    from fishtrack.kinematics import analysis as kin_mod
-
-    from fishtrack.legacy import script as legacy_mod
     from fishtrack.config import KinematicsConfig, config_to_dict
     from fishtrack.errors import FishtrackError, PointsError, UsageError
     from fishtrack.io import dlc
     from fishtrack.io.tables import write_csv, write_json, write_text
+    from fishtrack.kinematics import analysis as kin_mod
+    from fishtrack.kinematics import calibration as calibrate
+    from fishtrack.legacy import script as legacy_mod
     from fishtrack.schema import KINEMATICS_COLUMNS, POINT_COLUMNS, SUMMARY_KEYS
 
     out_dir = Path(out_dir)
@@ -712,7 +707,7 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
                    "points_format": points_format},
         "video_info": video_info.to_dict() if video_info is not None else None,
         "config": config,
-        "fishtrack_version": __version__,
+        **provenance(),
         "outputs": list(ANALYZE_OUTPUTS),
     })
     if comparison is not None:
@@ -751,9 +746,9 @@ def run_simulate(*, out, bias=None, h1_m=None, h2_m=None, duration_s=None, close
     Defaults: 30 s, bias 0, compass at 0.25 Hz (the prototype's), Appendix A parameters
     (or `params_path`, a TOML file as written by ``fit-model``).
     """
-    from fishtrack.model.params_file import read_model_params
     from fishtrack.io.tables import write_csv
     from fishtrack.model import ModelParams, simulate
+    from fishtrack.model.params_file import read_model_params
     from fishtrack.model.simulate import DEFAULT_DURATION_S, DEFAULT_SAMPLE_HZ
 
     params = read_model_params(params_path) if params_path is not None else ModelParams()
@@ -808,11 +803,11 @@ def run_fit_model(trial_dirs, *, out, params_path=None, factors=None, holdout=No
     compare.FitResult
         The fit (its factors, uncertainties and held-out errors); the file is at `out`.
     """
-    from fishtrack.model.compare import DEFAULT_FIT, Trial, fit_corrections
     from fishtrack.errors import ModelError
-    from fishtrack.model.params_file import read_model_params, write_model_params
     from fishtrack.io.trials import read_trial_dir
     from fishtrack.model import ModelParams
+    from fishtrack.model.compare import DEFAULT_FIT, Trial, fit_corrections
+    from fishtrack.model.params_file import read_model_params, write_model_params
 
     params = read_model_params(params_path) if params_path is not None else ModelParams()
     dirs = list(trial_dirs) + [d for d in (holdout or []) if d not in list(trial_dirs)]
@@ -869,8 +864,8 @@ def run_batch(videos, *, out_dir, workers: int = 1, scheduler=None, manifest=Non
     import warnings
 
     from fishtrack.app import batch
-    from fishtrack.errors import FishtrackError
     from fishtrack.app.manifest import read_manifest
+    from fishtrack.errors import FishtrackError
     from fishtrack.io.tables import write_json
 
     entries = read_manifest(manifest) if manifest else []

@@ -31,11 +31,11 @@ import numpy as np
 import pandas as pd
 
 import fishtrack
-from fishtrack.report import plots as plotting
 from fishtrack.errors import FishtrackError, PointsError, UsageError
 from fishtrack.io.figures import save_figure
 from fishtrack.io.tables import write_csv, write_text
 from fishtrack.io.trials import expand_trial_dirs, present_data_files, read_batch_failures, read_trial_dir
+from fishtrack.report import plots as plotting
 from fishtrack.schema import KEYPOINTS, MODEL_SUMMARY_KEYS, SUMMARY_KEYS
 
 # == units and descriptions of summary keys ==============================================
@@ -734,8 +734,9 @@ def write_trial_report(out_dir, *, points, kinematics, summary, config: dict, vi
                                 + (f" ({format_value(summary['n_frames_bridged'])} bridged by interpolation)"
                                    if summary.get("n_frames_bridged") else ""))),
         ("Model comparison", "yes" if comparison is not None else "no"),
-        ("fishtrack version", _esc(fishtrack.__version__)),
-        ("Generated", _esc(_dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"))),
+        ("fishtrack version", _esc(fishtrack.__version__ + (f" (commit {summary['fishtrack_commit'][:12]})"
+                                                           if summary.get("fishtrack_commit") else ""))),
+        ("Generated", _esc(_dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC"))),
     ])
     files = present_data_files(out_dir)
     links = "".join(f"<li><a href=\"{_esc(f)}\">{_esc(f)}</a></li>" for f in files) or "<li>none found</li>"
@@ -862,7 +863,7 @@ def write_summary_report(trial_dirs, out, *, failures=None, dpi: int = 300) -> P
         f"<h1>fishtrack summary: {len(ok)} trial{'s' if len(ok) != 1 else ''}"
         f"{f', {len(failed)} failed' if failed else ''}</h1>\n"
         f"<p class=\"meta\">fishtrack {_esc(fishtrack.__version__)}, generated "
-        f"{_esc(_dt.datetime.now(_dt.timezone.utc).strftime('%Y-%m-%d %H:%M UTC'))}. Bias, H1 and H2 as the "
+        f"{_esc(_dt.datetime.now(_dt.UTC).strftime('%Y-%m-%d %H:%M UTC'))}. Bias, H1 and H2 as the "
         "thesis's Table 5.1; RMS error as its Table 5.2 (n/a: no model comparison ran).</p>\n"
         f"<h2>Trials</h2>\n{table_html}\n<p><a href=\"{_esc(csv_rel)}\">{_esc(csv_path.name)}</a> (this table as CSV)"
         f"</p>\n{failed_html}\n<h2>Trajectories and headings</h2>\n{figure_html}\n"
