@@ -2,7 +2,12 @@
 
 Counts a function's body without its docstring (nested functions count in their parent
 too). The compiled kernels (`fishtrack/points/_kernels*`) are exempt: a kernel is one loop
-nest, written out for speed. Usage: ``python .ci/function_lengths.py [PATH ...]``.
+nest, written out for speed.
+
+A ratchet for the functions that were already longer when the limit came in: each is listed
+in `.ci/long_functions.txt` with its length then, and may shrink but not grow; once it is
+split under the limit its line must go (a stale entry fails too, so the list only shrinks).
+Usage: ``python .ci/function_lengths.py [PATH ...]``.
 """
 from __future__ import annotations
 
@@ -12,6 +17,18 @@ from pathlib import Path
 
 MAX_LINES = 80
 EXEMPT = ("fishtrack/points/_kernels",)
+BASELINE = Path(__file__).with_name("long_functions.txt")
+
+
+def read_baseline(path: Path = BASELINE) -> dict[tuple[str, str], int]:
+    """Return ``{(file, function): lines}`` from the baseline (``file function lines`` rows)."""
+    rows = {}
+    for line in path.read_text(encoding="utf-8").splitlines() if path.exists() else []:
+        line = line.split("#", 1)[0].strip()
+        if line:
+            file, name, lines = line.split()
+            rows[(file, name)] = int(lines)
+    return rows
 
 
 def long_functions(path: Path):
@@ -31,13 +48,23 @@ def long_functions(path: Path):
 
 
 def main(argv: list[str]) -> int:
-    """Print every over-long function; return 1 if there is one."""
+    """Print every over-long function and stale baseline entry; return 1 if there is one."""
     roots = [Path(a) for a in argv] or [Path("fishtrack")]
     files = [f for r in roots for f in ([r] if r.is_file() else sorted(r.rglob("*.py")))]
     found = [(f, *row) for f in files if not str(f).startswith(EXEMPT) for row in long_functions(f)]
+    baseline = read_baseline()
+    failed = False
     for f, lines, name, lineno in found:
-        print(f"{f}:{lineno}: {name} has {lines} lines of code (at most {MAX_LINES})")
-    return 1 if found else 0
+        allowed = baseline.pop((f.as_posix(), name), None)
+        if allowed is None or lines > allowed:
+            limit = MAX_LINES if allowed is None else f"{allowed}, its length in {BASELINE.name}"
+            print(f"{f}:{lineno}: {name} has {lines} lines of code (at most {limit})")
+            failed = True
+    for (file, name), lines in baseline.items():
+        if not argv or any(file.startswith(Path(a).as_posix()) for a in argv):
+            print(f"{BASELINE.name}: {file} {name} is no longer over {MAX_LINES} lines: drop its entry")
+            failed = True
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":

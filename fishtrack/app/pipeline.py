@@ -554,7 +554,7 @@ def _heading_error_summary(kinematics, heading_ref_deg: float) -> dict:
             "heading_error_final_deg": float(np.degrees(np.mean(last_quarter)))}
 
 
-def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionConfig = SelectionConfig(),
+def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionConfig = SelectionConfig(),  # noqa: C901
                 calibration: CalibrationConfig = CalibrationConfig(), bias=None, h1_m=None, h2_m=None,
                 params_path=None, make_report: bool = True, self_contained: bool = False,
                 smoothing: str = "auto", lateral_method: str = "path", bodypart_map=None,

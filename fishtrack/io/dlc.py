@@ -91,7 +91,7 @@ def _frame_index(label: str, row: int, path) -> int:
                       f"but got {label!r}")
 
 
-def read_dlc_csv(path, *, bodypart_map=None, min_likelihood: float = DEFAULT_MIN_LIKELIHOOD) -> pd.DataFrame:
+def read_dlc_csv(path, *, bodypart_map=None, min_likelihood: float = DEFAULT_MIN_LIKELIHOOD) -> pd.DataFrame:  # noqa: C901
     """Read a single-animal DeepLabCut CSV as a fishtrack points table.
 
     Parameters

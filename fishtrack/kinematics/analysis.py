@@ -653,7 +653,7 @@ def _axis_offset(tail, tail_ref, mid_ref, bx, by):
 
 
 # == the analysis =============================================================================
-def compute_kinematics(world_df: pd.DataFrame, *, fps: float, body_length_m: float,
+def compute_kinematics(world_df: pd.DataFrame, *, fps: float, body_length_m: float,  # noqa: C901
                        smoothing: str | None = None, lateral_method: str | None = None,
                        config: KinematicsConfig | None = None, source: str = "points table"):
     """Kinematics of one trial from world-unit points.

@@ -447,7 +447,7 @@ def _fit_once(trials, prepared, base: ModelParams, names, rtol, fit_pose):
     return sol, make, fields_, groups
 
 
-def fit_corrections(trials, *, params: ModelParams | None = None, factors=DEFAULT_FIT, fit_on=None,
+def fit_corrections(trials, *, params: ModelParams | None = None, factors=DEFAULT_FIT, fit_on=None,  # noqa: C901
                     cross_validate: bool = True, initial_velocity: str = "measured",
                     fit_initial_pose: bool = True, rtol: float = 1e-6) -> FitResult:
     """Fit the model's correction factors to trials by least squares on the positions.

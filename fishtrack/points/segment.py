@@ -314,7 +314,7 @@ def shift_image(img: np.ndarray, shift) -> np.ndarray:
     return out.reshape(img.shape)
 
 
-def estimate_background(samples, *, inpaint_static=True, register=True) -> Background:
+def estimate_background(samples, *, inpaint_static=True, register=True) -> Background:  # noqa: C901
     """Background model from frames sampled across a clip.
 
     Parameters

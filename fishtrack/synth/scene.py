@@ -327,7 +327,7 @@ def get_preset(name: str) -> SynthScene:
     return PRESETS[name]
 
 
-def validate_scene(scene: SynthScene, *, need_trajectory: bool = True) -> SynthScene:
+def validate_scene(scene: SynthScene, *, need_trajectory: bool = True) -> SynthScene:  # noqa: C901
     """Check a scene's options; raise `UsageError` naming the option and the value.
 
     ``need_trajectory=False`` accepts ``path='arrays'`` without arrays yet (they come
@@ -1006,7 +1006,7 @@ def colours(scene: SynthScene):
     return bg, fish, fin
 
 
-def render(scene: SynthScene, *, rng: np.random.Generator | None = None, frames=None):
+def render(scene: SynthScene, *, rng: np.random.Generator | None = None, frames=None):  # noqa: C901
     """Render the scene's frames.
 
     Parameters
