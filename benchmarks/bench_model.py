@@ -120,7 +120,8 @@ def main(argv=None):
     print("| held-out B = 1, 1.2: RMS % of distance | | " + " | ".join(
         ", ".join(f"{v:.2f}" for v in f.heldout.values()) for f in (fit, fit4, fit3r)) + " |")
 
-    print("\n| bias | distance (m) | Ch. 2 model RMS (m, %) | Appendix A RMS (m, %) | fitted RMS (m, %) | thesis Table 5.2 (m, %) |")
+    print("\n| bias | distance (m) | Ch. 2 model RMS (m, %) | Appendix A RMS (m, %) | fitted RMS (m, %) "
+          "| thesis Table 5.2 (m, %) |")
     print("|---|---|---|---|---|---|")
     thesis = {0.0: (0.0240, 3.56), 1.0: (0.0634, 8.14), 1.2: (0.0418, 7.83), 1.4: (0.0887, 9.12)}
     results = {}

@@ -87,7 +87,7 @@ def browser_session(srv, video):
         box = page.locator("#canvas").bounding_box()
         frames = srv.session.state.frames
         t0 = time.perf_counter()
-        for i, f in enumerate(frames):
+        for f in frames:
             page.wait_for_function("() => window.fishtrackPicker.imageLoaded()")
             t = truth.loc[f]
             head, tail = (t.head_x_px, t.head_y_px), (t.tail_x_px, t.tail_y_px)

@@ -1,3 +1,5 @@
+"""``python -m fishtrack``: run the fishtrack command line and exit with its status."""
+
 import sys
 
 from fishtrack.app.cli import main

@@ -123,7 +123,8 @@ class TrackConfig:
     fish's own contrast against the background (``*_fraction``); the larger applies.
     """
 
-    background: str = "clip"  # 'clip': frames sampled across the selection (seeked in intra-only video); 'warmup': one pass
+    # 'clip': frames sampled across the selection (seeked in intra-only video); 'warmup': one pass
+    background: str = "clip"
     warmup_frames: int = 150  # frames buffered to build the background in 'warmup' mode
     background_samples: int = 30  # frames of the warm-up used for the median
     background_update_every: int = 25  # frames between selective background updates (0: never)

@@ -146,8 +146,10 @@ def test_bad_csv_manifest_is_one_clear_error(tmp_path, text, match):
 
 
 @pytest.mark.parametrize("text, match", [
-    ('[[trial]]\nvideo = "a.avi"\nbody_length = 0.25\n', r"trial 1: unknown key 'body_length'; did you mean 'body_length_m'"),
-    ('[[trial]]\nvideo = "a.avi"\nbody_width_m = "2 in"\n', r"'body_width_m' expected a number of metres, but got '2 in'"),
+    ('[[trial]]\nvideo = "a.avi"\nbody_length = 0.25\n',
+     r"trial 1: unknown key 'body_length'; did you mean 'body_length_m'"),
+    ('[[trial]]\nvideo = "a.avi"\nbody_width_m = "2 in"\n',
+     r"'body_width_m' expected a number of metres, but got '2 in'"),
     ('[[trial]]\nvideo = "a.avi"\nbody_length_m = 254\n', r"'body_length_m' expected metres between"),
     ('[[trial]]\nvideo = "a.avi"\nstart = true\n', r"'start' expected a number, but got True"),
     ('[[trial]]\nstart = 1\n', r"trial 1: no 'video'"),

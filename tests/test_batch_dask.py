@@ -14,16 +14,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-distributed = pytest.importorskip("distributed")
+from fishtrack.app import batch, pipeline
+from fishtrack.config import SelectionConfig
+from fishtrack.errors import UsageError
+from fishtrack.io.tables import read_json, read_points_csv, write_json
+from fishtrack.video.reader import open_video, write_video
 
-from fishtrack.app import (
-    batch,  # noqa: E402
-    pipeline,
-)
-from fishtrack.config import SelectionConfig  # noqa: E402
-from fishtrack.errors import UsageError  # noqa: E402
-from fishtrack.io.tables import read_json, read_points_csv, write_json  # noqa: E402
-from fishtrack.video.reader import open_video, write_video  # noqa: E402
+# fishtrack imports Dask only when a batch is given --scheduler, so the imports above work
+# without it; the whole module is skipped when it is missing.
+distributed = pytest.importorskip("distributed")
 
 
 def dask_frames_analyze(video, *, out_dir, selection, calibration, bias, make_report, trial_name, progress):
@@ -89,7 +88,9 @@ def test_batch_on_a_dask_cluster_runs_the_real_analysis_and_lists_the_failure(cl
     proc = subprocess.run([sys.executable, "-m", "fishtrack", "batch", str(good), "--out", str(out), "--manifest",
                            str(manifest), "--no-report", "--scheduler", cluster.scheduler_address],
                           capture_output=True, text=True, timeout=120)
-    assert (proc.returncode, proc.stdout, proc.stderr) == (0, "", "")
+    # no progress bar off a terminal; stdout says where the batch's record is
+    assert (proc.returncode, proc.stderr) == (0, "")
+    assert str(out / "batch.json") in proc.stdout
     assert [t["status"] for t in read_json(out / "batch.json")["trials"]] == ["skipped"]
 
 
@@ -114,7 +115,8 @@ def test_a_hanging_trial_on_dask_hits_its_deadline(cluster, videos, tmp_path):
 
 
 def test_bad_scheduler_address_is_a_usage_error(videos, tmp_path):
-    with pytest.raises(UsageError, match=r"--scheduler expected an address such as tcp://HOST:8786, but got 'localhost'"):
+    with pytest.raises(UsageError,
+                       match=r"--scheduler expected an address such as tcp://HOST:8786, but got 'localhost'"):
         batch.run_trials(batch.plan_trials(videos[:1]), tmp_path, scheduler="localhost")
 
 

@@ -76,7 +76,8 @@ def test_non_square_pixels(axis_deg):
     aspect, ppm, width_m = 10 / 11, 1000.0, 0.05
     a = math.radians(axis_deg)
     ux, uy = math.cos(a), math.sin(a)
-    world = {"head": (0.3 + 0.125 * ux, 0.2 + 0.125 * uy), "mid": (0.3, 0.2), "tail": (0.3 - 0.125 * ux, 0.2 - 0.125 * uy)}
+    world = {"head": (0.3 + 0.125 * ux, 0.2 + 0.125 * uy), "mid": (0.3, 0.2),
+             "tail": (0.3 - 0.125 * ux, 0.2 - 0.125 * uy)}
     px = {k: (x * ppm / aspect, -y * ppm) for k, (x, y) in world.items()}
     # the width segment (perpendicular to the axis in the world) as the image shows it
     wx, wy = -uy * width_m * ppm / aspect, ux * width_m * ppm

@@ -279,7 +279,8 @@ def test_one_line_errors_for_unreadable_videos_on_the_command_line(tmp_path):
     (tmp_path / "notes.avi").write_text("hello\n")
     proc = run_cli("info", tmp_path / "zero.avi")
     assert proc.returncode == 1 and proc.stdout == ""
-    assert proc.stderr == f"fishtrack info: error: '{tmp_path / 'zero.avi'}' is empty (0 bytes); expected a video file\n"
+    assert proc.stderr == (f"fishtrack info: error: '{tmp_path / 'zero.avi'}' is empty (0 bytes); "
+                           "expected a video file\n")
     proc = run_cli("info", tmp_path / "notes.avi")
     assert proc.returncode == 1
     assert proc.stderr.startswith(f"fishtrack info: error: '{tmp_path / 'notes.avi'}' is not a video")

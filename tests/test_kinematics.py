@@ -175,7 +175,7 @@ def test_heading_unwrapped_through_180_degrees():
 def test_speed_within_two_percent_after_startup():
     # from rest: speed = U tanh(t / ramp), distance = U ramp log cosh(t / ramp)
     U, ramp, fps = 0.127, 0.5, 30.0
-    kin, s = run(swim(radius=0.6, speed=U, ramp_s=ramp, n=300))
+    kin, s = run(swim(radius=0.6, speed=U, ramp_s=ramp, fps=fps, n=300), fps=fps)
     t = kin["time_s"].to_numpy()
     true_speed = U * np.tanh(t / ramp)
     after = t > 4 * ramp
@@ -451,7 +451,8 @@ def test_unsorted_and_duplicate_frames():
 def test_frames_too_sparse_for_a_regular_grid():
     df = swim(n=20)
     df.loc[19, "frame"] = 10 ** 9  # a typo in the last frame number
-    with pytest.raises(PointsError, match=r"20 frames spread over frames 0 to 1000000000 \(1000000001 at a step of 1\)"):
+    with pytest.raises(PointsError,
+                       match=r"20 frames spread over frames 0 to 1000000000 \(1000000001 at a step of 1\)"):
         compute_kinematics(df, fps=30, body_length_m=BL)
 
 

@@ -245,7 +245,8 @@ def test_click_at_a_pixel_centre_gives_exactly_that_pixel_at_any_zoom_and_pan(pa
     points = thread_server.session.points_path
     open_page(page, thread_server.url)
     s, ox, oy = 10, 3, -193  # screen px per image px, and where the image's outer corner is
-    page.evaluate(f"() => {{ const P = window.fishtrackPicker; P.S.view = {{s: {s}, ox: {ox}, oy: {oy}}}; P.render(); }}")
+    page.evaluate("() => { const P = window.fishtrackPicker; "
+                  f"P.S.view = {{s: {s}, ox: {ox}, oy: {oy}}}; P.render(); }}")
     marks, size = find_marks(page)
     x, y = targets(0)["width1"]
     # the drawn pixel (x, y) covers screen [ox + s x, ox + s (x + 1)): its centre is ox + s (x + 0.5)

@@ -257,7 +257,8 @@ def test_midline_follows_a_faint_fold_beyond_a_thin_end_in_a_ridge_window_of_any
 def test_a_ridge_window_outside_the_ridge_image_is_refused():
     body, ridge = _larva()
     mask = (body >= 0.5).astype(np.uint8)
-    with pytest.raises(ValueError, match=r"ridge_window \(0, 0, 200, 80\) is not .* inside ridge_memb of shape \(80, 160\)"):
+    with pytest.raises(ValueError,
+                       match=r"ridge_window \(0, 0, 200, 80\) is not .* inside ridge_memb of shape \(80, 160\)"):
         measure_midline(mask, body, ridge_memb=ridge, ridge_window=(0, 0, 200, 80))
 
 

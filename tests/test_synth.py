@@ -244,7 +244,7 @@ def test_straight_path_has_no_turn_and_rest_start():
     # the local midline direction at mid only yaws with the wave (A k = 0.025 rad), no trend
     assert np.ptp(tr.heading_rad) < 0.06
     half = len(tr) // 2
-    assert abs(tr.heading_rad[:45].mean() - tr.heading_rad[45:90].mean()) < 0.01
+    assert abs(tr.heading_rad[:half].mean() - tr.heading_rad[half:].mean()) < 0.01
     ppm = synth.geometry(scene).px_per_m
     x, y = tr.mid_x_px / ppm, -tr.mid_y_px / ppm
     cycle = int(scene.fps / scene.tail_beat_hz)

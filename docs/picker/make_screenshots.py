@@ -40,7 +40,8 @@ def main():
         pipeline.run_synth(video, preset="straight", seed=0)
         truth_csv = tmp / "straight.truth.csv"
     truth = pd.read_csv(truth_csv).set_index("frame")
-    server = subprocess.Popen([sys.executable, "-m", "fishtrack", "pick", str(video), "--points", str(tmp / "points.csv"),
+    server = subprocess.Popen([sys.executable, "-m", "fishtrack", "pick", str(video),
+                               "--points", str(tmp / "points.csv"),
                                "--start", "20", "--end", "60", "--step", "4", "--no-browser"],
                               stdout=subprocess.PIPE, text=True)
     url = [server.stdout.readline() for _ in range(2)][1].split("open ", 1)[1].strip()

@@ -163,7 +163,8 @@ def _entry(source: str, values: dict, base: Path) -> ManifestEntry:
     if "name" in options:
         name = options["name"]
         if name in (".", "..") or "/" in name or "\\" in name or name.startswith("."):
-            raise ConfigError(f"{source}: 'name' {name!r} is not a usable folder name; expected letters, digits, - or _")
+            raise ConfigError(f"{source}: 'name' {name!r} is not a usable folder name; "
+                              "expected letters, digits, - or _")
     video = _resolve_video(options.pop("video"), base)
     return ManifestEntry(video=video, options=options, line=source)
 

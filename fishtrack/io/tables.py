@@ -63,12 +63,14 @@ def atomic_write(path, mode="w", **open_kwargs):
 
 
 def write_text(text: str, path) -> Path:
+    """Write `text` to `path` atomically as UTF-8, newlines untranslated; return the path."""
     with atomic_write(path, "w", encoding="utf-8", newline="") as f:
         f.write(text)
     return Path(path)
 
 
 def write_bytes(data: bytes, path) -> Path:
+    """Write `data` to `path` atomically; return the path."""
     with atomic_write(path, "wb") as f:
         f.write(data)
     return Path(path)
@@ -100,6 +102,7 @@ def write_json(obj, path) -> Path:
 
 
 def read_json(path) -> dict:
+    """Read a JSON file, with one-line PointsErrors for a missing, unreadable or invalid file."""
     path = Path(path)
     try:
         with open(path, encoding="utf-8") as f:

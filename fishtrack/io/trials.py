@@ -67,7 +67,8 @@ def read_trial_dir(path) -> dict:
     try:
         trial["summary"] = read_json(path / "summary.json")
         if not isinstance(trial["summary"], dict):
-            raise PointsError(f"'{path / 'summary.json'}' holds a {type(trial['summary']).__name__}; expected an object")
+            raise PointsError(f"'{path / 'summary.json'}' holds a {type(trial['summary']).__name__}; "
+                              "expected an object")
     except PointsError as exc:
         trial["summary"], trial["error"] = None, str(exc)
         return trial

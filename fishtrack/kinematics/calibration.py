@@ -87,6 +87,7 @@ class Calibration:
     first_frame_px_per_m: float = math.nan
 
     def to_dict(self) -> dict:
+        """All fields as a plain dict (field name -> value)."""
         return dataclasses.asdict(self)
 
 
@@ -196,7 +197,8 @@ def compute_calibration(points_df: pd.DataFrame, config: CalibrationConfig = Cal
         try:
             x1, y1, x2, y2 = (float(v) for v in config.ref_segment_px)
         except (TypeError, ValueError):
-            raise UsageError(f"--ref-segment expected 4 numbers X1,Y1,X2,Y2, but got {config.ref_segment_px!r}") from None
+            raise UsageError("--ref-segment expected 4 numbers X1,Y1,X2,Y2, "
+                             f"but got {config.ref_segment_px!r}") from None
         if not all(math.isfinite(v) for v in (x1, y1, x2, y2)):
             raise UsageError(f"--ref-segment expected finite numbers, but got {config.ref_segment_px!r}")
         length_px = math.hypot((x2 - x1) * pixel_aspect, (y2 - y1) * row_scale)

@@ -114,6 +114,7 @@ class ModelParams:
 
     @property
     def omega_rad_per_s(self) -> float:
+        """Tail-beat angular frequency 2 pi f, rad/s."""
         return 2 * math.pi * self.tail_beat_hz
 
     def replace(self, **changes) -> ModelParams:

@@ -104,9 +104,11 @@ class FrameSource:
 
     @property
     def video(self):
+        """The open `fishtrack.video.reader.Video` the frames are decoded from."""
         return self._video
 
     def get(self, frame_idx: int) -> np.ndarray:
+        """Frame `frame_idx` as `Video.read_frame` gives it, from the cache when it holds it."""
         with self._lock:
             if frame_idx in self._cache:
                 self._cache.move_to_end(frame_idx)
@@ -118,6 +120,7 @@ class FrameSource:
             return frame
 
     def close(self):
+        """Close the video."""
         with self._lock:
             self._video.close()
 
@@ -253,6 +256,7 @@ class PickSession:
             write_points_csv(self.state.to_points_df(), self.points_path)
 
     def close(self):
+        """Stop the proposal thread, close the video and release the points file's lock."""
         # Stop and join the proposal thread before the decoders go away: a daemon thread
         # left inside OpenCV at interpreter exit aborts the process (std::terminate).
         self._auto_stop.set()
@@ -265,6 +269,7 @@ class PickSession:
 
     # -- JSON views -------------------------------------------------------------------
     def session_json(self) -> dict:
+        """What the page needs to start (served at ``GET /api/session``): video size, frames, slots, views."""
         return {
             "video_name": self.video_path.name, "n_frames": self.info.n_frames,
             "width": self.info.width, "height": self.info.height,
@@ -275,6 +280,7 @@ class PickSession:
         }
 
     def state_json(self) -> dict:
+        """The points, progress and proposals so far (served at ``GET /api/state``)."""
         with self.lock:
             done, total = self.state.progress()
             return {
@@ -286,6 +292,7 @@ class PickSession:
             }
 
     def assist_json(self, frame: int) -> dict:
+        """The automatic and predicted points of `frame` (served at ``GET /api/assist/<frame>``)."""
         with self.lock:
             self.state.record(frame)  # checks the frame is selected
             auto = self.auto.get(frame)
@@ -295,6 +302,7 @@ class PickSession:
                     "auto_status": self.auto_status}
 
     def set_record(self, frame, data) -> dict:
+        """Store the page's record of `frame` and save the file (served at ``POST /api/record``)."""
         record = FrameRecord.from_json(data, what=f"frame {frame}")
         with self.lock:
             changed = self.state.set_record(frame, record)
@@ -310,6 +318,7 @@ class PickSession:
 
     # -- images ----------------------------------------------------------------------
     def frame_png(self, frame: int, view: str) -> bytes:
+        """Frame `frame` in `view` as PNG bytes, cached (served at ``GET /api/frame/<frame>?view=``)."""
         self.state.record(frame)  # checks the frame is selected
         if view not in VIEWS:
             raise PointsError(f"Invalid view '{view}'. Must be one of: {', '.join(VIEWS)}")
@@ -397,7 +406,7 @@ class PickSession:
             for row in df.itertuples(index=False):
                 row = row._asdict()
 
-                def pt(k):
+                def pt(k, row=row):
                     x, y = float(row[f"{k}_x_px"]), float(row[f"{k}_y_px"])
                     return (x, y) if math.isfinite(x) and math.isfinite(y) else None
 
@@ -522,7 +531,8 @@ class _Handler(BaseHTTPRequestHandler):
             raise PointsError(f"bad Content-Length {self.headers.get('Content-Length')!r}") from None
         if length < 0 or length > _MAX_BODY_BYTES:
             self.close_connection = True
-            self._error(HTTPStatus.REQUEST_ENTITY_TOO_LARGE, f"request of {length} bytes; expected at most {_MAX_BODY_BYTES}")
+            self._error(HTTPStatus.REQUEST_ENTITY_TOO_LARGE,
+                        f"request of {length} bytes; expected at most {_MAX_BODY_BYTES}")
             return
         raw = self.rfile.read(length) if length else b""
         if path != "/api/record":
@@ -588,10 +598,12 @@ class PickerServer(ThreadingHTTPServer):
 
     @property
     def port(self) -> int:
+        """The TCP port the server listens on (127.0.0.1)."""
         return self.server_address[1]
 
     @property
     def url(self) -> str:
+        """The page's address, with the session token."""
         return f"http://127.0.0.1:{self.port}/?token={self.token}"
 
     def serve(self, *, open_browser: bool | None = None):
@@ -610,6 +622,7 @@ class PickerServer(ThreadingHTTPServer):
             self.close()
 
     def close(self):
+        """Release the port, then close the session."""
         self.server_close()
         self.session.close()
 

@@ -80,6 +80,7 @@ class FrameRecord:
     quality: float = float("nan")
 
     def get(self, slot: str) -> Point | None:
+        """The point in `slot` (one of `SLOTS`), None when not placed."""
         return getattr(self, slot)
 
     def with_point(self, slot: str, xy: Point | None) -> FrameRecord:
@@ -100,10 +101,12 @@ class FrameRecord:
 
     @property
     def is_complete(self) -> bool:
+        """Whether all four points are placed."""
         return all(self.get(s) is not None for s in SLOTS)
 
     @property
     def is_empty(self) -> bool:
+        """Whether no point is placed."""
         return all(self.get(s) is None for s in SLOTS)
 
     @property
@@ -121,9 +124,11 @@ class FrameRecord:
         return math.hypot(self.width2[0] - self.width1[0], self.width2[1] - self.width1[1])
 
     def points_equal(self, other: FrameRecord) -> bool:
+        """Whether `other` has the same four points (source and quality aside)."""
         return all(self.get(s) == other.get(s) for s in SLOTS)
 
     def to_json(self) -> dict:
+        """The record as JSON: slot -> [x, y] or null, ``source``, ``quality`` (null for NaN)."""
         out = {s: (None if self.get(s) is None else list(self.get(s))) for s in SLOTS}
         out["source"] = self.source
         out["quality"] = None if math.isnan(self.quality) else self.quality
@@ -136,7 +141,8 @@ class FrameRecord:
             raise PointsError(f"{what}: expected an object with keys {list(SLOTS)}, but got {type(data).__name__}")
         unknown = sorted(set(data) - set(SLOTS) - {"source", "quality"})
         if unknown:
-            raise PointsError(f"{what}: unknown key(s) {unknown}; expected some of {list(SLOTS) + ['source', 'quality']}")
+            raise PointsError(f"{what}: unknown key(s) {unknown}; "
+                              f"expected some of {list(SLOTS) + ['source', 'quality']}")
         source = data.get("source", "manual")
         if source not in POINT_SOURCES:
             raise PointsError(f"{what}: Invalid source {source!r}. Must be one of: {', '.join(POINT_SOURCES)}")
@@ -225,6 +231,7 @@ class PickState:
             )
 
     def record(self, frame) -> FrameRecord:
+        """The record of `frame` (empty if it has none); PointsError if the frame is not selected."""
         return self.records.get(self._check_frame(frame), FrameRecord())
 
     def is_done(self, frame) -> bool:
@@ -266,6 +273,7 @@ class PickState:
         return slot
 
     def move(self, frame, slot: str, x: float, y: float):
+        """Place (or move) the `slot` point of `frame` at (x, y) px; the record becomes manual."""
         self.set_record(frame, self.record(frame).with_point(slot, (x, y)))
 
     def nudge(self, frame, slot: str, dx: float, dy: float):
@@ -326,6 +334,7 @@ class PickState:
         self._apply(change.frame, change.before)
 
     def redo(self) -> int | None:
+        """Redo the last undone change; returns the frame it touched, or None if nothing to redo."""
         if not self._redo:
             return None
         change = self._redo.pop()
@@ -335,10 +344,12 @@ class PickState:
 
     @property
     def can_undo(self) -> bool:
+        """Whether there is a change to undo."""
         return bool(self._undo)
 
     @property
     def can_redo(self) -> bool:
+        """Whether there is an undone change to redo."""
         return bool(self._redo)
 
     # -- navigation -----------------------------------------------------------------
@@ -435,7 +446,7 @@ class PickState:
             row = row._asdict()
             what = f"'{path}' frame {row['frame']}"
 
-            def pt(prefix):
+            def pt(prefix, row=row, what=what):
                 return _point((row[f"{prefix}_x_px"], row[f"{prefix}_y_px"]), what=f"{what} {prefix}")
 
             head, tail, mid = pt("head"), pt("tail"), pt("mid")

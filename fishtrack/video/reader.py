@@ -125,6 +125,7 @@ class VideoInfo:
     field: str | None = None
 
     def to_dict(self) -> dict:
+        """All fields as a plain dict (field name -> value)."""
         return asdict(self)
 
 
@@ -442,12 +443,14 @@ class Video:
             frame = frame[..., :3]
         frame = self._converted(frame)
         if frame.dtype not in (np.uint8, np.uint16):
-            raise VideoError(f"frame {index} of '{self.source}' ('{path}') has pixel type {frame.dtype}; expected 8 or 16 bit")
+            raise VideoError(f"frame {index} of '{self.source}' ('{path}') has pixel type {frame.dtype}; "
+                             "expected 8 or 16 bit")
         return frame
 
     # -- information ---------------------------------------------------------------
     @property
     def fps(self) -> float:
+        """Frame rate, frames/s: the `fps` given when opening, else the container's (NaN if neither)."""
         return self._fps_override if self._fps_override is not None else self._container_fps
 
     def count_frames(self) -> int:
@@ -683,6 +686,7 @@ class Video:
                           f"using frames up to {n - 1}")
 
     def close(self):
+        """Release the decoder; closing twice is harmless."""
         if self._cap is not None:
             self._cap.release()
             self._cap = None
