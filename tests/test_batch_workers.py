@@ -3,7 +3,7 @@
 The rule (`batch.plan_trial_workers`) is checked on its own; the real analysis runs in a
 real pool on synthetic videos and is checked against the one-worker run, against
 ``fishtrack analyze --workers 2`` and against the synthetic truth. The fault tests use
-stand-in analyses that fork their chunk processes exactly as `pipeline._track_chunked`
+stand-in analyses that fork their chunk processes exactly as `fishtrack.points.parallel.track_chunked`
 does (a fork-context `ProcessPoolExecutor` inside the trial's pool worker) and check that
 no chunk process outlives its trial.
 """
@@ -50,7 +50,7 @@ def _chunk_limits(_):
 
 def chunked_analyze(video, *, out_dir, selection, calibration, bias, make_report, trial_name, progress,
                     workers=1):
-    """Forks `workers` chunk processes as `pipeline._track_chunked` does; by the video's name:
+    """Forks `workers` chunk processes as `fishtrack.points.parallel.track_chunked` does; by the video's name:
     hang* chunks never finish (the deadline), stuck* also blocks SIGALRM (only the hard
     watchdog can end it), crash* kills its own worker once its chunks run, limit* records
     the chunks' address-space limits."""

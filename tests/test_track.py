@@ -319,7 +319,7 @@ def test_cli_track_bad_inputs_one_line_errors(tmp_path):
 def test_track_config_bad_background_mode(lossless_video):
     from fishtrack.errors import UsageError
 
-    with pytest.raises(UsageError, match="Invalid background mode 'median'"):
+    with pytest.raises(UsageError, match="background must be one of clip, warmup, but got 'median'"):
         pipeline.track_points(lossless_video.path, selection=SelectionConfig(),
                               config=TrackConfig(background="median"))
 

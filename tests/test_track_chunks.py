@@ -3,7 +3,7 @@ processes gives the one-process result: the same frames, the same points, the sa
 head-tail identity across the seams (checked against the synthetic truth), also when a
 seam falls where the fish is missing.
 
-The chunk threshold (`pipeline._MIN_CHUNK_FRAMES`, 200 frames a chunk) is lowered for
+The chunk threshold (`fishtrack.points.parallel.MIN_CHUNK_FRAMES`, 200 frames a chunk) is lowered for
 these ~240-frame clips so that two chunks of 120 frames are used.
 """
 from __future__ import annotations
@@ -20,6 +20,7 @@ from fishtrack.app import pipeline
 from fishtrack.config import SelectionConfig, TrackConfig
 from fishtrack.errors import UsageError
 from fishtrack.io.tables import read_points_csv
+from fishtrack.points import parallel
 from fishtrack.synth import scene as synth
 from fishtrack.video.reader import write_video
 
@@ -28,7 +29,7 @@ XY = ["head_x_px", "head_y_px", "mid_x_px", "mid_y_px", "tail_x_px", "tail_y_px"
 
 @pytest.fixture(autouse=True)
 def _small_chunks(monkeypatch):
-    monkeypatch.setattr(pipeline, "_MIN_CHUNK_FRAMES", 100)
+    monkeypatch.setattr(parallel, "MIN_CHUNK_FRAMES", 100)
 
 
 @pytest.fixture(scope="module")
@@ -85,7 +86,7 @@ def test_two_workers_with_background_updates_and_truth(long_straight):
 
 
 def test_selection_with_step_chunks_on_the_grid(long_straight, monkeypatch):
-    monkeypatch.setattr(pipeline, "_MIN_CHUNK_FRAMES", 50)
+    monkeypatch.setattr(parallel, "MIN_CHUNK_FRAMES", 50)
     sel = SelectionConfig(start=7, end=231, step=2)
     cfg = TrackConfig(background_update_every=0)
     p1 = pipeline.track_points(long_straight.path, selection=sel, config=cfg)
@@ -97,7 +98,7 @@ def test_selection_with_step_chunks_on_the_grid(long_straight, monkeypatch):
 
 
 def test_short_selection_stays_in_one_process(long_straight, monkeypatch):
-    monkeypatch.setattr(pipeline, "_MIN_CHUNK_FRAMES", 200)
+    monkeypatch.setattr(parallel, "MIN_CHUNK_FRAMES", 200)
     d = {}
     p = pipeline.track_points(long_straight.path, workers=2, diagnostics=d)
     assert "workers" not in d and len(p) == 240
@@ -148,7 +149,7 @@ def test_colour_video_chunks_match_truth(synth_video):
 
 
 def test_invalid_workers_is_a_usage_error(long_straight):
-    with pytest.raises(UsageError, match=r"Invalid --workers 0\. Must be >= 1"):
+    with pytest.raises(UsageError, match="workers must be >= 1, but got 0"):
         pipeline.track_points(long_straight.path, workers=0)
 
 
@@ -160,7 +161,7 @@ def _cli(*args):
 def test_cli_track_workers(long_straight, tmp_path):
     bad = _cli("track", long_straight.path, "--out", tmp_path / "bad", "--workers", "0")
     assert bad.returncode == 2
-    assert bad.stderr.strip().splitlines()[-1].endswith("Invalid --workers 0. Must be >= 1")
+    assert bad.stderr.strip().splitlines()[-1].endswith("--workers must be >= 1, but got 0")
     assert "Traceback" not in bad.stderr
     ok = _cli("track", long_straight.path, "--out", tmp_path / "w2", "--workers", "2")
     assert ok.returncode == 0, ok.stderr
@@ -172,5 +173,5 @@ def test_cli_track_workers(long_straight, tmp_path):
 def test_cli_analyze_rejects_zero_workers(long_straight, tmp_path):
     bad = _cli("analyze", long_straight.path, "--out", tmp_path / "a", "--workers", "0", "--no-report")
     assert bad.returncode == 2
-    assert bad.stderr.strip().splitlines()[-1].endswith("Invalid --workers 0. Must be >= 1")
+    assert bad.stderr.strip().splitlines()[-1].endswith("--workers must be >= 1, but got 0")
     assert "Traceback" not in bad.stderr and not (tmp_path / "a").exists()

@@ -41,6 +41,7 @@ watchdog or by any kill of the worker (``PR_SET_PDEATHSIG``), never left running
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import dataclasses
 import functools
 import heapq
@@ -50,6 +51,7 @@ import math
 import multiprocessing
 import os
 import re
+import resource
 import signal
 import sys
 import threading
@@ -62,7 +64,10 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from fishtrack.version import provenance
+import cv2
+from tqdm.auto import tqdm
+
+from fishtrack.app.analyze import run_analyze
 from fishtrack.app.manifest import (
     ManifestEntry,
     batch_lock,
@@ -71,11 +76,17 @@ from fishtrack.app.manifest import (
     marker_files_intact,
     publish_dir,
     read_done_marker,
+    read_manifest,
     remove_tree,
     write_done_marker,
 )
 from fishtrack.config import CalibrationConfig, SelectionConfig, config_to_dict
-from fishtrack.errors import FishtrackError, UsageError
+from fishtrack.errors import FishtrackError, OutputError, UsageError
+from fishtrack.io.tables import write_json
+from fishtrack.points import parallel
+from fishtrack.report.html import write_summary_report
+from fishtrack.version import provenance
+from fishtrack.video.reader import open_video
 
 #: Default per-trial deadline, seconds (``--timeout-s``; 0 or None disables it).
 DEFAULT_TIMEOUT_S = 3600.0
@@ -147,6 +158,7 @@ class TrialResult:
     workers: int = 1
 
     def to_dict(self) -> dict:
+        """Return the result as plain JSON-ready values."""
         return dataclasses.asdict(self)
 
 
@@ -279,9 +291,8 @@ def _one_line(message) -> str:
 
 
 def _default_analyze(video, **kwargs):
-    from fishtrack.app import pipeline
-
-    return pipeline.run_analyze(video, **kwargs)
+    """`run_analyze` of one trial (a module-level function, so it pickles by name)."""
+    return run_analyze(video, **kwargs)
 
 
 _IN_POOL_WORKER = False
@@ -294,12 +305,8 @@ def _init_pool_worker(memory_limit_mb):
     _IN_POOL_WORKER = True
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
     with contextlib.suppress(Exception):
-        import cv2
-
         cv2.setNumThreads(1)
     if memory_limit_mb:
-        import resource
-
         limit = int(memory_limit_mb * 2**20)
         _soft, hard = resource.getrlimit(resource.RLIMIT_AS)
         if hard != resource.RLIM_INFINITY:
@@ -316,8 +323,6 @@ def _die_with_parent(parent_pid):
     A worker stopped by SIGKILL, the watchdog or the pool's terminate cannot stop its
     children itself; the kernel does it (``prctl(PR_SET_PDEATHSIG)``, Linux).
     """
-    import ctypes
-
     with contextlib.suppress(Exception):
         ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL), 0, 0, 0)  # 1: PR_SET_PDEATHSIG
     if os.getppid() != parent_pid:  # the worker died before prctl took effect
@@ -365,7 +370,6 @@ def _deadline(timeout_s, hard_grace_s=HARD_TIMEOUT_GRACE_S):
                 faulthandler.cancel_dump_traceback_later()
         return
     # A worker thread (Dask): an asynchronous exception, raised at the thread's next Python step.
-    import ctypes
 
     thread_id = threading.get_ident()
     lock = threading.Lock()
@@ -488,8 +492,9 @@ def default_memory_limit_mb(workers: int) -> float | None:
 
 #: Imported once by the fork server, so each new worker starts with them loaded (the
 #: stages import lazily; a missing optional module is skipped).
-_PRELOAD = ["fishtrack.app.batch", "fishtrack.app.pipeline", "fishtrack.points.tracker", "fishtrack.kinematics.calibration",
-            "fishtrack.kinematics.analysis", "fishtrack.legacy.script", "fishtrack.model.compare"]
+_PRELOAD = ["fishtrack.app.batch", "fishtrack.app.analyze", "fishtrack.points.tracker",
+            "fishtrack.kinematics.calibration", "fishtrack.kinematics.analysis", "fishtrack.legacy.script",
+            "fishtrack.model.compare"]
 
 
 def _pool_context(*, analysis: bool = True, report: bool = True):
@@ -584,9 +589,7 @@ def trial_time_frames(n_frames: int | None, k: int = 1) -> float:
 
 def max_chunks(n_frames: int | None) -> int:
     """The most processes the tracker splits `n_frames` selected frames into (1: it does not)."""
-    from fishtrack.app.pipeline import _MIN_CHUNK_FRAMES
-
-    return max(1, (n_frames or 0) // _MIN_CHUNK_FRAMES)
+    return max(1, (n_frames or 0) // parallel.MIN_CHUNK_FRAMES)
 
 
 def estimated_finish_frames(n_frames: int | None, k: int, *, waiting, workers: int) -> float:
@@ -634,8 +637,6 @@ def plan_trial_workers(n_frames: int | None, *, free: int, waiting=(), workers: 
 
 def _selected_frames(trial: Trial) -> int | None:
     """The trial's selected frames by the container's count (only the first frame decoded); None if unknown."""
-    from fishtrack.video.reader import open_video
-
     sel = trial.selection
     try:
         with warnings.catch_warnings():
@@ -743,7 +744,7 @@ def _run_local(trials, out_dir, *, workers, timeout_s, memory_limit_mb, analyze,
 
 
 def _run_dask(trials, out_dir, *, scheduler, timeout_s, analyze, make_report, on_result, connect_timeout_s=20.0):
-    try:
+    try:  # the optional extra fishtrack[dask]
         from distributed import Client
         from distributed import as_completed as dask_as_completed
     except ImportError:
@@ -826,8 +827,6 @@ def run_trials(trials, out_dir, *, workers: int = 1, scheduler: str | None = Non
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        from fishtrack.errors import OutputError
-
         raise OutputError(f"cannot create '{out_dir}': {exc.strerror or exc}") from exc
     if memory_limit_mb is None:
         memory_limit_mb = default_memory_limit_mb(workers)
@@ -839,8 +838,6 @@ def run_trials(trials, out_dir, *, workers: int = 1, scheduler: str | None = Non
 
 def _run_trials_locked(trials, out_dir, *, workers, scheduler, force, timeout_s, memory_limit_mb, progress,
                        analyze, make_report, hard_grace_s):
-    from tqdm.auto import tqdm
-
     results: dict[str, TrialResult] = {}
     todo = []
     for trial in trials:
@@ -853,7 +850,7 @@ def _run_trials_locked(trials, out_dir, *, workers, scheduler, force, timeout_s,
 
     bar = tqdm(total=len(trials), unit="trial", desc="trials", disable=not progress, leave=True)
     try:
-        for name, result in results.items():
+        for name in results:
             bar.update(1)
             if progress:
                 bar.write(f"{name}: skipped (complete and up to date; --force redoes it)")
@@ -879,3 +876,59 @@ def _run_trials_locked(trials, out_dir, *, workers, scheduler, force, timeout_s,
     finally:
         bar.close()
     return [results[t.name] for t in trials if t.name in results]
+
+
+# == the commands: batch, report =================================================================
+def run_batch(videos, *, out_dir, workers: int = 1, scheduler=None, manifest=None, force=False,
+              selection: SelectionConfig = SelectionConfig(), calibration: CalibrationConfig = CalibrationConfig(),
+              progress: bool = False, timeout_s: float | None = None, memory_limit_mb: float | None = None,
+              make_report: bool = True, _analyze=None) -> int:
+    """Analyse every trial into ``out_dir/<trial>/`` as `run_analyze` does; return the number that failed.
+
+    Trials come from `videos` and / or the `manifest` (CSV or TOML, see
+    `fishtrack.app.manifest`), which sets per-trial start, end, step, fps, bias and body
+    width over `selection` / `calibration`. Trials run in `workers` local processes, or
+    on the Dask cluster at `scheduler`; complete, up-to-date trials are skipped unless
+    `force`. Writes ``out_dir/batch.json`` (every trial's status, time and warnings),
+    ``out_dir/failures.json`` (failed trials with their one-line errors) and the
+    multi-trial ``out_dir/summary.html`` (+ ``summary.csv``). Each trial's warnings are
+    re-issued as ``"trial 'NAME': ..."``, each failure (without `progress`, whose status
+    lines show it) as ``"trial 'NAME' failed: ..."``, then one count of the failures.
+    `_analyze` replaces `run_analyze` (tests).
+    """
+    entries = read_manifest(manifest) if manifest else []
+    trials = plan_trials(videos, manifest=entries, selection=selection, calibration=calibration)
+    results = run_trials(
+        trials, out_dir, workers=workers, scheduler=scheduler, force=force,
+        timeout_s=DEFAULT_TIMEOUT_S if timeout_s is None else timeout_s,
+        memory_limit_mb=memory_limit_mb, progress=progress, analyze=_analyze, make_report=make_report,
+    )
+    out_dir = Path(out_dir)
+    for result in results:
+        for message in result.warnings:
+            warnings.warn(f"trial '{result.name}': {message}")
+    failed = [r for r in results if r.status == "failed"]
+    if not progress:  # (on a terminal the status lines said it already)
+        for result in failed:
+            warnings.warn(f"trial '{result.name}' failed: {result.error}")
+    write_json({"fishtrack_batch": 1, "trials": [r.to_dict() for r in results]}, out_dir / "batch.json")
+    write_json([{"trial": r.name, "video": r.video, "error": r.error} for r in failed], out_dir / "failures.json")
+    ok_dirs = [r.trial_dir for r in results if r.status != "failed"]
+    try:
+        write_summary_report(ok_dirs, out_dir / "summary.html", failures=[(r.name, r.error) for r in failed])
+    except FishtrackError as exc:
+        warnings.warn(f"could not write the summary report '{out_dir / 'summary.html'}': {exc}")
+        return len(failed) + 1
+    if failed:
+        warnings.warn(f"{len(failed)} of {len(results)} trials failed; they are listed in "
+                      f"'{out_dir / 'failures.json'}' and '{out_dir / 'summary.html'}'")
+    return len(failed)
+
+
+def run_report(trial_dirs, *, out, failures=None) -> Path:
+    """Multi-trial summary: ``out`` (HTML), its table as CSV beside it, the trajectories figure.
+
+    Trial folders with an ``error.txt`` (or no ``summary.json``) are listed as failed;
+    `failures` adds ``(name, message)`` pairs (e.g. from a batch run).
+    """
+    return write_summary_report(trial_dirs, out, failures=failures)

@@ -1,6 +1,6 @@
 """The ``fishtrack`` command line: argparse subcommands, thin.
 
-Each subcommand parses its options and calls one function of `fishtrack.app.pipeline`.
+Each subcommand parses its options and calls the run function of its `fishtrack.app` module.
 Errors print one line on stderr and exit 1 (bad data) or 2 (bad usage); a traceback
 only with ``--debug``. Warnings print as one ``warning:`` line each.
 """
@@ -16,7 +16,7 @@ from pathlib import Path
 
 from fishtrack import __version__
 from fishtrack.config import CalibrationConfig, SelectionConfig
-from fishtrack.errors import FishtrackError, UsageError
+from fishtrack.errors import FishtrackError, OptionError, UsageError
 from fishtrack.schema import DEFAULT_BODY_LENGTH_M, DEFAULT_BODY_WIDTH_M
 
 
@@ -151,9 +151,9 @@ def _threshold(text):
 
 # -- subcommands ---------------------------------------------------------------------
 def _cmd_info(args):
-    from fishtrack.app import pipeline
+    from fishtrack.app import frames  # this command's stages only (start-up time)
 
-    info = pipeline.run_info(args.video, fps=args.fps, field=args.field)
+    info = frames.run_info(args.video, fps=args.fps, field=args.field)
     if args.json:
         # NaN (no frame rate for an image sequence without --fps) as JSON null
         values = {k: None if isinstance(v, float) and v != v else v for k, v in info.to_dict().items()}
@@ -174,11 +174,11 @@ def _add_info(sub):
 
 
 def _cmd_edges(args):
-    from fishtrack.app import pipeline
+    from fishtrack.app import frames  # this command's stages only (start-up time)
 
     if args.sigma <= 0:
         raise UsageError(f"--sigma must be positive, but got {args.sigma}")
-    image_path = pipeline.run_edges(args.video, frame_idx=args.frame, out=args.out, sigma=args.sigma,
+    image_path = frames.run_edges(args.video, frame_idx=args.frame, out=args.out, sigma=args.sigma,
                        threshold=args.threshold, fps=args.fps, trajectory_map=args.trajectory_map,
                        selection=_selection(args) if args.trajectory_map else None, field=args.field)
     _say(args, f"fishtrack edges: wrote {image_path}")
@@ -201,11 +201,9 @@ def _add_edges(sub):
 
 
 def _cmd_track(args):
-    from fishtrack.app import pipeline
+    from fishtrack.app import track as track_app  # this command's stages only (start-up time)
 
-    if args.workers < 1:
-        raise UsageError(f"Invalid --workers {args.workers}. Must be >= 1")
-    points_path = pipeline.run_track(args.video, out_dir=args.out, selection=_selection(args),
+    points_path = track_app.run_track(args.video, out_dir=args.out, selection=_selection(args),
                                      calibration=_calibration(args), progress=_progress(args), workers=args.workers)
     tracker = json.loads((Path(args.out) / "track.json").read_text()).get("tracker", {})
     _say(args, f"fishtrack track: wrote {points_path} ({tracker.get('n_frames', '?')} frames, "
@@ -225,9 +223,9 @@ def _add_track(sub):
 
 
 def _cmd_pick(args):
-    from fishtrack.app import pipeline
+    from fishtrack.app import track as track_app  # this command's stages only (start-up time)
 
-    server = pipeline.run_pick(args.video, points_path=args.points, selection=_selection(args), port=args.port,
+    server = track_app.run_pick(args.video, points_path=args.points, selection=_selection(args), port=args.port,
                                open_browser=not args.no_browser)
     done, total = server.session.state.progress()
     print(f"fishtrack pick: {done} of {total} frames done in '{args.points}'", flush=True)
@@ -260,17 +258,9 @@ def _add_pick(sub):
 
 
 def _cmd_analyze(args):
-    from fishtrack.app import pipeline
+    from fishtrack.app import analyze as analyze_app  # this command's stages only (start-up time)
 
-    if args.video is None and args.points is None:
-        raise UsageError("analyze needs a VIDEO, or --points FILE (with --fps and a calibration)")
-    if (args.h1 is None) != (args.h2 is None):
-        raise UsageError("--h1 and --h2 go together; give both")
-    if args.bias is not None and args.h1 is not None:
-        raise UsageError("give either --bias or --h1/--h2, not both")
-    if args.workers < 1:
-        raise UsageError(f"Invalid --workers {args.workers}. Must be >= 1")
-    out_dir = pipeline.run_analyze(
+    out_dir = analyze_app.run_analyze(
         args.video, out_dir=args.out, points_path=args.points, selection=_selection(args),
         calibration=_calibration(args), bias=args.bias, h1_m=args.h1, h2_m=args.h2,
         params_path=args.params, make_report=not args.no_report, self_contained=args.self_contained,
@@ -326,7 +316,7 @@ def _add_analyze(sub):
 
 
 def _cmd_simulate(args):
-    from fishtrack.app import pipeline
+    from fishtrack.app import modelling  # this command's stages only (start-up time)
 
     if (args.h1 is None) != (args.h2 is None):
         raise UsageError("--h1 and --h2 go together; give both")
@@ -344,7 +334,7 @@ def _cmd_simulate(args):
         raise UsageError("--heading-ref needs --closed-loop")
     if not args.output_hz > 0:
         raise UsageError(f"--output-hz must be positive, but got {args.output_hz}")
-    sim_path = pipeline.run_simulate(
+    sim_path = modelling.run_simulate(
         out=args.out, bias=args.bias, h1_m=args.h1, h2_m=args.h2, duration_s=args.duration,
         closed_loop=args.closed_loop, heading_ref_deg=args.heading_ref, heading0_deg=args.heading0_deg,
         sample_hz=args.sample_hz, params_path=args.params, output_hz=args.output_hz,
@@ -375,7 +365,7 @@ def _add_simulate(sub):
 
 
 def _cmd_synth(args):
-    from fishtrack.app import pipeline
+    from fishtrack.app import synthetic  # this command's stages only (start-up time)
 
     if args.list:
         import dataclasses
@@ -394,9 +384,9 @@ def _cmd_synth(args):
         return
     if args.out is None:
         raise UsageError("synth: expected an output video path (OUT.avi), or --list")
-    video_path = pipeline.run_synth(args.out, preset=args.preset, seed=args.seed, options=args.set or [],
+    video_path = synthetic.run_synth(args.out, preset=args.preset, seed=args.seed, options=args.set or [],
                                     bias=args.bias, progress=_progress(args))
-    _, truth_csv, truth_json = pipeline.synth_outputs(video_path)
+    _, truth_csv, truth_json = synthetic.synth_outputs(video_path)
     _say(args, f"fishtrack synth: wrote {video_path}, with its ground truth in {truth_csv} and {truth_json}")
 
 
@@ -415,12 +405,12 @@ def _add_synth(sub):
 
 
 def _cmd_fit_model(args):
-    from fishtrack.app import pipeline
+    from fishtrack.app import modelling  # this command's stages only (start-up time)
 
     factors = None
     if args.factors:
         factors = [f.strip() for f in args.factors.split(",") if f.strip()]
-    result = pipeline.run_fit_model(args.trials, out=args.out, params_path=args.params, factors=factors,
+    result = modelling.run_fit_model(args.trials, out=args.out, params_path=args.params, factors=factors,
                                     holdout=args.holdout)
     lines = [f"fishtrack fit-model: wrote {args.out} (fitted on {len(result.fit_trials)} trial(s); "
              f"rms position residual {result.cost:.4f} m)"]
@@ -447,9 +437,9 @@ def _add_fit_model(sub):
 
 
 def _cmd_batch(args):
-    from fishtrack.app import pipeline
+    from fishtrack.app import batch as batch_app  # this command's stages only (start-up time)
 
-    n_failed = pipeline.run_batch(args.videos, out_dir=args.out, workers=args.workers,
+    n_failed = batch_app.run_batch(args.videos, out_dir=args.out, workers=args.workers,
                                   scheduler=args.scheduler, manifest=args.manifest, force=args.force,
                                   selection=_selection(args), calibration=_calibration(args),
                                   progress=_progress(args), timeout_s=args.timeout_s,
@@ -484,9 +474,9 @@ def _add_batch(sub):
 
 
 def _cmd_report(args):
-    from fishtrack.app import pipeline
+    from fishtrack.app import batch as batch_app  # this command's stages only (start-up time)
 
-    html_path = Path(pipeline.run_report(args.trials, out=args.out))
+    html_path = Path(batch_app.run_report(args.trials, out=args.out))
     _say(args, f"fishtrack report: wrote {html_path} ({len(args.trials)} trial folder(s); "
                f"table {html_path.with_suffix('.csv')})")
 
@@ -518,6 +508,12 @@ def _one_line(message) -> str:
     return " ".join(str(message).split())
 
 
+#: The command-line flag of each options-object field that stage code may name in an
+#: `OptionError` (fields without a flag are shown by name).
+OPTION_FLAGS = {"workers": "--workers", "start": "--start", "end": "--end", "step": "--step", "fps": "--fps",
+                "field": "--field"}
+
+
 def main(argv=None) -> int:
     """Run ``fishtrack ARGV``; return the exit status (0, 1 bad data, 2 bad usage, 130 interrupted)."""
     parser = build_parser()
@@ -542,7 +538,9 @@ def main(argv=None) -> int:
     except FishtrackError as exc:
         if debug:
             raise
-        print(f"fishtrack {args.command}: error: {_one_line(exc)}", file=sys.stderr)
+        # stage code names options by their field; the user typed flags
+        message = exc.render(lambda field: OPTION_FLAGS.get(field, field)) if isinstance(exc, OptionError) else exc
+        print(f"fishtrack {args.command}: error: {_one_line(message)}", file=sys.stderr)
         return exc.exit_code
     except KeyboardInterrupt:
         print(f"fishtrack {args.command}: interrupted", file=sys.stderr)

@@ -1,0 +1,296 @@
+"""``fishtrack analyze``: points -> calibration -> kinematics -> legacy numbers, model -> files, report."""
+from __future__ import annotations
+
+import dataclasses
+import math
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from fishtrack.app.track import track_points
+from fishtrack.config import CalibrationConfig, KinematicsConfig, SelectionConfig, config_to_dict
+from fishtrack.errors import PointsError, UsageError
+from fishtrack.io import dlc
+from fishtrack.io.tables import read_points_csv, write_csv, write_json, write_text
+from fishtrack.kinematics import analysis as kin_mod
+from fishtrack.kinematics import calibration as calibrate
+from fishtrack.legacy import script as legacy_mod
+from fishtrack.model import compare as compare_mod
+from fishtrack.model.params_file import read_model_params
+from fishtrack.report import html as report
+from fishtrack.schema import KINEMATICS_COLUMNS, POINT_COLUMNS, POINT_COORD_COLUMNS, SUMMARY_KEYS
+from fishtrack.version import provenance
+from fishtrack.video.reader import open_video
+
+#: Files `run_analyze` writes into its output folder (besides the report).
+ANALYZE_OUTPUTS = ("points.csv", "kinematics.csv", "summary.json", "legacy.json", "legacy_data.txt",
+                   "points_dlc.csv")
+
+
+def _analyze_read_points(points_path, bodypart_map):
+    """A points file: fishtrack points.csv or a single-animal DeepLabCut CSV."""
+    if dlc.is_dlc_csv(points_path):
+        return dlc.read_dlc_csv(points_path, bodypart_map=bodypart_map), "deeplabcut"
+    if bodypart_map:
+        warnings.warn(f"--map applies to DeepLabCut files only; '{points_path}' is a fishtrack points CSV, "
+                      f"so --map is ignored")
+    return read_points_csv(points_path), "fishtrack"
+
+
+def _analyze_select(points, selection: SelectionConfig, source):
+    """Apply --start/--end/--step to the rows of a points file (0-based, end inclusive)."""
+    if selection.step is not None and selection.step < 1:
+        raise UsageError(f"--step must be at least 1, but got {selection.step}")
+    if selection.start is not None and selection.start < 0:
+        raise UsageError(f"--start must be >= 0, but got {selection.start}")
+    frames = points["frame"].to_numpy()
+    start = selection.start or 0
+    keep = frames >= start
+    if selection.end is not None:
+        keep &= frames <= selection.end
+    if (selection.step or 1) > 1:
+        keep &= (frames - start) % selection.step == 0
+    if not keep.any():
+        raise PointsError(f"'{source}': no frame in the selection --start {start} --end {selection.end} "
+                          f"--step {selection.step} (the file has frames {int(frames.min())} to {int(frames.max())})")
+    return points.loc[keep].reset_index(drop=True)
+
+
+def _analyze_model_params(params_path):
+    """Model parameters from a TOML file (MODEL's reader), or None for Appendix A's."""
+    if params_path is None:
+        return None
+
+    return read_model_params(params_path)
+
+
+def _heading_error_summary(kinematics, heading_ref_deg: float) -> dict:
+    """Wrapped heading error against a reference (Eq. 3.1, the short way round), in degrees."""
+    heading = kinematics["heading_rad"].to_numpy(float)
+    error_rad = np.angle(np.exp(1j * (heading - np.radians(heading_ref_deg))))
+    error_rad = error_rad[np.isfinite(error_rad)]
+    if error_rad.size == 0:
+        return {"heading_ref_deg": heading_ref_deg, "heading_error_rms_deg": float("nan"),
+                "heading_error_final_deg": float("nan")}
+    last_quarter = error_rad[-max(1, error_rad.size // 4):]
+    return {"heading_ref_deg": heading_ref_deg,
+            "heading_error_rms_deg": float(np.degrees(np.sqrt(np.mean(error_rad ** 2)))),
+            "heading_error_final_deg": float(np.degrees(np.mean(last_quarter)))}
+
+
+@dataclasses.dataclass(frozen=True)
+class _AnalyzeInput:
+    """The points to analyse and where they came from."""
+
+    points: object  # DataFrame with the points.csv columns, time_s from frame / fps
+    points_format: str  # 'fishtrack', 'deeplabcut' or 'tracked'
+    source: str  # the file named in messages
+    fps: float  # frames/s
+    video_info: object  # VideoInfo, or None without a video
+    track_diagnostics: dict
+
+
+def _check_analyze_options(video, points_path, out_dir: Path, selection: SelectionConfig, smoothing: str,
+                           lateral_method: str, bias, h1_m, h2_m, workers: int) -> None:
+    """Refuse contradictory or invalid options before anything is read."""
+    if video is None and points_path is None:
+        raise UsageError("analyze needs a VIDEO, or --points FILE (with --fps and a calibration)")
+    if smoothing not in kin_mod.SMOOTHING_METHODS:
+        raise UsageError(f"invalid --smoothing {smoothing!r}; must be one of {list(kin_mod.SMOOTHING_METHODS)}")
+    if lateral_method not in kin_mod.LATERAL_METHODS:
+        raise UsageError(f"invalid --lateral {lateral_method!r}; must be one of {list(kin_mod.LATERAL_METHODS)}")
+    if (h1_m is None) != (h2_m is None):
+        raise UsageError("--h1 and --h2 go together; give both")
+    if bias is not None and h1_m is not None:
+        raise UsageError("give either --bias or --h1/--h2, not both")
+    if selection.fps is not None and not (math.isfinite(selection.fps) and selection.fps > 0):
+        raise UsageError(f"--fps must be a positive number, but got {selection.fps}")
+    if workers is None or workers < 1:
+        raise UsageError(f"--workers must be >= 1, but got {workers}")
+    if out_dir.exists() and not out_dir.is_dir():
+        raise UsageError(f"--out '{out_dir}' is a file; expected a folder")
+
+
+def _analyze_input(video, points_path, selection: SelectionConfig, calibration: CalibrationConfig,
+                   bodypart_map, progress: bool, workers: int) -> _AnalyzeInput:
+    """Read (or track) the points, find the frame rate, and set time_s = frame / fps."""
+    video_info = None
+    track_diagnostics: dict = {}
+    fps = selection.fps
+    field_kw = {"field": calibration.field} if calibration.field else {}
+    if video is not None:
+        with open_video(video, fps=selection.fps, **field_kw) as v:
+            video_info = v.info(exact=False)
+        if fps is None:
+            fps = video_info.fps
+    if fps is None or not (math.isfinite(fps) and fps > 0):
+        if video is None:
+            raise UsageError(f"analyze --points '{points_path}' without a VIDEO needs --fps (the frame rate "
+                             f"of the points' frames)")
+        raise UsageError(f"'{video}' has no frame rate; give --fps")
+    if points_path is not None:
+        points, points_format = _analyze_read_points(points_path, bodypart_map)
+        source = str(points_path)
+        points = _analyze_select(points, selection, source)
+    else:
+        points = track_points(video, selection=selection, progress=progress, workers=workers,
+                              diagnostics=track_diagnostics, **field_kw)
+        points_format = "tracked"
+        source = str(video)
+    points = points.copy()
+    time_from_frames = points["frame"].to_numpy(float) / fps
+    given = points["time_s"].to_numpy(float)
+    both = np.isfinite(given)
+    if both.any() and np.max(np.abs(given[both] - time_from_frames[both])) > 0.5 / fps:
+        warnings.warn(f"'{source}': its time_s disagrees with frame / fps at {fps:g} frames/s; "
+                      f"using frame / fps")
+    points["time_s"] = time_from_frames
+    return _AnalyzeInput(points, points_format, source, float(fps), video_info, track_diagnostics)
+
+
+def _first_frame_width_known(points) -> bool:
+    """Whether the first frame with head, mid and tail has a width: the 2007 script's scale."""
+    if "width_px" not in points or any(c not in points for c in POINT_COORD_COLUMNS):
+        return "width_px" in points  # compute_legacy names the missing columns
+    complete = np.all(np.isfinite(points[list(POINT_COORD_COLUMNS)].to_numpy(float)), axis=1)
+    widths = points["width_px"].to_numpy(float)[complete]
+    return bool(widths.size) and math.isfinite(widths[0]) and widths[0] > 0
+
+
+def _analyze_legacy(points, *, fps: float, step: int, calibration: CalibrationConfig, cal, source: str) -> dict:
+    """The 2007 script's own numbers; ``{"error": ...}`` (and a warning) when they cannot be had.
+
+    The script scales by the first frame's width; with a calibration other than the
+    body width, the legacy numbers use fishtrack's scale instead, and so do they when
+    the first frame has no width.
+    """
+    legacy_scale = None if calibration.method == "body-width" else cal.px_per_m
+    if legacy_scale is None and not _first_frame_width_known(points):
+        legacy_scale = cal.px_per_m
+        scale_source = "fishtrack calibration (no width in the first frame)"
+    else:
+        scale_source = None
+    try:
+        legacy = legacy_mod.compute_legacy(points, fps=fps, step=step, body_width_m=calibration.body_width_m,
+                                           scale_px_per_m=legacy_scale, source=source)
+    except PointsError as exc:
+        warnings.warn(f"legacy (2007 script) numbers not computed: {exc}")
+        return {"error": str(exc)}
+    if scale_source is not None:
+        legacy["scaleFactor_source"] = scale_source
+    return legacy
+
+
+def _analyze_config(selection, calibration, kin_config, *, bias, h1_m, h2_m, params_path, make_report,
+                    heading_ref_deg) -> dict:
+    """The options of the run, as recorded in summary.json's ``config``."""
+    return {
+        "selection": config_to_dict(selection),
+        "calibration": config_to_dict(calibration),
+        "kinematics": config_to_dict(kin_config),
+        "model": {"bias": bias, "h1_m": h1_m, "h2_m": h2_m,
+                  "params_path": str(params_path) if params_path is not None else None},
+        "make_report": make_report,
+        "heading_ref_deg": heading_ref_deg,
+    }
+
+
+def _analyze_summary(inp: _AnalyzeInput, *, cal, kin_df, kin_summary: dict, legacy: dict, model_summary: dict,
+                     comparison, config: dict, name: str, video, points_path, heading_ref_deg) -> dict:
+    """summary.json: the contract's keys first, then the rest of the kinematics, model, inputs and provenance."""
+    summary = {key: kin_summary.get(key, math.nan) for key in SUMMARY_KEYS}
+    if heading_ref_deg is not None:
+        summary.update(_heading_error_summary(kin_df, float(heading_ref_deg)))
+    summary["px_per_m"] = cal.px_per_m
+    summary.update({k: v for k, v in kin_summary.items() if k not in summary})
+    summary.update(model_summary)
+    if inp.points_format == "tracked":  # processes that tracked the points (chunks of --workers)
+        summary["track_workers"] = int(inp.track_diagnostics.get("workers", 1))
+    summary.update({
+        "trial_name": name,
+        "calibration": cal.to_dict(),
+        "px_per_m_spread": cal.px_per_m_spread,
+        "legacy_turnRad": legacy.get("turnRad", math.nan),
+        "legacy_totalDist_m": legacy.get("totalDist", math.nan),
+        "inputs": {"video": str(video) if video is not None else None,
+                   "points": str(points_path) if points_path is not None else None,
+                   "points_format": inp.points_format},
+        "video_info": inp.video_info.to_dict() if inp.video_info is not None else None,
+        "config": config,
+        **provenance(),
+        "outputs": list(ANALYZE_OUTPUTS),
+    })
+    if comparison is not None:
+        summary["model"] = model_summary
+    return summary
+
+
+def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionConfig = SelectionConfig(),
+                calibration: CalibrationConfig = CalibrationConfig(), bias=None, h1_m=None, h2_m=None,
+                params_path=None, make_report: bool = True, self_contained: bool = False,
+                smoothing: str = "auto", lateral_method: str = "path", bodypart_map=None,
+                trial_name=None, progress: bool = False, kinematics_config=None,
+                heading_ref_deg=None, workers: int = 1) -> Path:
+    """Points -> calibration -> kinematics (+ legacy numbers, model comparison) -> files + report.
+
+    Points come from `points_path` (fishtrack points.csv or a single-animal DeepLabCut
+    CSV, bodyparts by name or `bodypart_map`) or, without it, from tracking `video`
+    (`track_points`). Without a video, ``selection.fps`` is required. Everything is
+    computed and checked before the first file is written, and every file is written
+    atomically, so a bad input leaves `out_dir` as it was.
+
+    Writes into `out_dir`: ``points.csv``, ``kinematics.csv``, ``summary.json``,
+    ``legacy.json``, ``legacy_data.txt`` (the 2007 script's data file, 8 columns),
+    ``points_dlc.csv`` (DeepLabCut layout) and, unless ``make_report=False``,
+    ``report.html`` with ``figures/``. Returns `out_dir`.
+
+    ``heading_ref_deg`` (a closed-loop trial's reference heading, world degrees CCW from
+    +x) adds ``heading_ref_deg``, ``heading_error_rms_deg`` and
+    ``heading_error_final_deg`` (the wrapped error, Eq. 3.1, RMS over the trial and mean
+    over its last quarter; heading minus reference, + = left of it) to the summary, and
+    the heading-vs-reference figure.
+    """
+    out_dir = Path(out_dir)
+    _check_analyze_options(video, points_path, out_dir, selection, smoothing, lateral_method, bias, h1_m, h2_m,
+                           workers)
+    kin_config = kinematics_config or KinematicsConfig(smoothing=smoothing, lateral_method=lateral_method)
+    with_model = bias is not None or h1_m is not None
+    params = _analyze_model_params(params_path) if with_model else None
+    inp = _analyze_input(video, points_path, selection, calibration, bodypart_map, progress, workers)
+
+    # -- analysis (nothing is written until all of it has worked) ---------------------------
+    cal = calibrate.compute_calibration(inp.points, calibration, source=inp.source)
+    world = calibrate.points_to_world(inp.points, cal)
+    kin_df, kin_summary = kin_mod.compute_kinematics(world, fps=inp.fps, body_length_m=calibration.body_length_m,
+                                                     config=kin_config, source=inp.source)
+    step = int(kin_summary.get("frame_step", selection.step or 1))
+    legacy = _analyze_legacy(inp.points, fps=inp.fps, step=step, calibration=calibration, cal=cal,
+                             source=inp.source)
+    comparison, model_summary = None, {}
+    if with_model:
+        comparison = compare_mod.compare_with_model(kin_df, bias=bias, h1_m=h1_m, h2_m=h2_m, params=params)
+        model_summary = dict(comparison.summary)
+    config = _analyze_config(selection, calibration, kin_config, bias=bias, h1_m=h1_m, h2_m=h2_m,
+                             params_path=params_path, make_report=make_report, heading_ref_deg=heading_ref_deg)
+    name = trial_name or Path(video if video is not None else points_path).stem
+    summary = _analyze_summary(inp, cal=cal, kin_df=kin_df, kin_summary=kin_summary, legacy=legacy,
+                               model_summary=model_summary, comparison=comparison, config=config, name=name,
+                               video=video, points_path=points_path, heading_ref_deg=heading_ref_deg)
+    points_out = inp.points[list(POINT_COLUMNS)]
+    ordered = list(KINEMATICS_COLUMNS) + [c for c in kin_df.columns if c not in KINEMATICS_COLUMNS]
+    legacy_json = dict(legacy)
+    legacy_json["notes"] = legacy_mod.__doc__.split("\n\n")[0].replace("\n", " ")
+
+    # -- outputs ----------------------------------------------------------------------------
+    write_csv(points_out, out_dir / "points.csv")
+    write_csv(kin_df[ordered], out_dir / "kinematics.csv", float_format="%.9g")
+    write_json(legacy_json, out_dir / "legacy.json")
+    write_text(legacy_mod.format_legacy_data(legacy) if "dataM" in legacy else "", out_dir / "legacy_data.txt")
+    write_text(dlc.format_dlc_csv(points_out), out_dir / "points_dlc.csv")
+    write_json(summary, out_dir / "summary.json")
+    if make_report:
+        report.write_trial_report(out_dir, points=points_out, kinematics=kin_df[ordered], summary=summary,
+                                  config=config, video_info=inp.video_info, video_path=video,
+                                  comparison=comparison, legacy=legacy, self_contained=self_contained)
+    return out_dir

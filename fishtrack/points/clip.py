@@ -1,0 +1,134 @@
+"""Tracking a whole clip: background samples across it, grey decoding, one process or chunks.
+
+`track_clip` is what ``fishtrack track`` and `fishtrack.track` run: it samples frames
+across the selection for the background model, decides whether colour footage is really
+grey (and then decodes one channel, from the JPEG luma alone for MJPG), and streams the
+selected frames once through `fishtrack.points.tracker.detect_points`, or through
+`fishtrack.points.parallel.track_chunked` with more than one worker.
+"""
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+from tqdm import tqdm
+
+from fishtrack.config import SelectionConfig, TrackConfig
+from fishtrack.errors import OptionError, VideoError
+from fishtrack.points import parallel
+from fishtrack.points.segment import looks_colour
+from fishtrack.points.tracker import detect_points
+from fishtrack.video.reader import open_video
+
+#: Background modes of `TrackConfig.background`.
+BACKGROUND_MODES = ("clip", "warmup")
+#: Colour samples judged when MJPG footage may be grey (a colour seek costs several decodes).
+_GREY_PROBE_SAMPLES = 5
+
+
+def _background_sample_frames(video, selection: SelectionConfig, n_samples: int):
+    """(the selection's frame grid, up to `n_samples` frame indices spread evenly over it).
+
+    Positions need not be exact: the container's count is enough, and a short stream
+    just gives fewer samples.
+    """
+    n_est = video.info(exact=False).n_frames
+    start = int(selection.start or 0)
+    end = n_est - 1 if selection.end is None else min(int(selection.end), n_est - 1)
+    step = int(selection.step or 1)
+    if n_est <= 0 or end < start:
+        return np.arange(0), []
+    grid = np.arange(start, end + 1, step)
+    k = max(1, int(n_samples))
+    pick = np.unique(grid[np.linspace(0, len(grid) - 1, min(k, len(grid))).round().astype(int)])
+    return grid, pick.tolist()
+
+
+def track_clip(video_path, *, selection: SelectionConfig = SelectionConfig(), config: TrackConfig | None = None,
+               field: str | None = None, diagnostics: dict | None = None, workers: int = 1,
+               progress: bool = False):
+    """Automatic head / mid / tail points of the selected frames of a video.
+
+    Streams the video once (`fishtrack.points.tracker.detect_points`); memory does not grow
+    with the clip's length.
+
+    Parameters
+    ----------
+    video_path : str or Path
+        Video file, folder of numbered images or glob.
+    selection : SelectionConfig
+        ``start/end/step`` (end inclusive) and ``fps`` (overrides the container's rate).
+    config : TrackConfig, optional
+        The tracker's options (defaults: ``TrackConfig()``).
+    field : {None, 'top', 'bottom'}
+        Track one field of interlaced video (y in field rows).
+    diagnostics : dict, optional
+        Filled with what the tracker did (background method, polarity, frames missing),
+        and ``decoded``: 'grey, JPEG luma' or 'grey' when grey footage stored as RGB was
+        decoded to one channel (`fishtrack.video.reader.Video` with ``grey``), else 'as stored'.
+    workers : int
+        Processes. With more than one (and a selection of at least
+        ``workers * parallel.MIN_CHUNK_FRAMES`` frames, background mode 'clip', 8-bit
+        video), the selected frames are split into `workers` contiguous chunks, each
+        tracked in its own process from its own start frame (frame-exact decoding, never
+        a seek), with the one background model of the clip
+        (`fishtrack.points.parallel.track_chunked`). 1 (default) is one process.
+    progress : bool
+        Show a tqdm bar on stderr.
+
+    Returns
+    -------
+    DataFrame with the points.csv columns, one row per selected frame.
+    """
+    config = config if config is not None else TrackConfig()
+    workers = 1 if workers is None else int(workers)
+    if workers < 1:
+        raise OptionError(f"{{workers}} must be >= 1, but got {workers}", "workers")
+    if config.background not in BACKGROUND_MODES:
+        raise OptionError(f"{{background}} must be one of {', '.join(BACKGROUND_MODES)}, "
+                          f"but got '{config.background}'", "background")
+    open_kwargs = {"field": field} if field is not None else {}
+    background_frames = None
+    grid, pick = np.arange(0), []
+    with open_video(video_path, fps=selection.fps, **open_kwargs) as v:
+        if config.background == "clip":
+            grid, pick = _background_sample_frames(v, selection, config.background_samples)
+        # grey footage stored as RGB is decoded grey, as the background model would judge
+        # it (`looks_colour`): an MJPG from its JPEG luma alone, 2.5x faster, judged on 5
+        # colour samples (a seek through the colour decoder costs several decodes; the grey
+        # samples are then read in order, the skipped packets undecoded); any other video on
+        # all its samples
+        jpeg = v.kind == "video" and v.info(exact=False).codec.upper() == "MJPG"
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            try:
+                probe = (v.sample_frames(pick[::max(1, len(pick) // _GREY_PROBE_SAMPLES)] if jpeg else pick)
+                         if pick else [v.read_frame(int(selection.start or 0))])
+            except VideoError:  # a start past the end: reading the frames says so
+                probe = []
+        grey = (bool(probe) and probe[0].ndim == 3 and probe[0].dtype == np.uint8
+                and not looks_colour(np.stack(probe)))
+        if pick and not jpeg and probe:
+            background_frames = np.stack([np.ascontiguousarray(f[..., 1]) for f in probe] if grey else probe)
+    if grey:
+        open_kwargs["grey"] = True
+    with open_video(video_path, fps=selection.fps, **open_kwargs) as v:
+        if diagnostics is not None:
+            diagnostics["decoded"] = "grey, JPEG luma" if v.jpeg_luma else "grey" if grey else "as stored"
+        if pick and jpeg:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                background_frames = v.sample_frames(pick)
+            background_frames = np.stack(background_frames) if background_frames else None
+        if (workers > 1 and background_frames is not None and background_frames.dtype == np.uint8
+                and len(grid) >= workers * parallel.MIN_CHUNK_FRAMES):
+            points = parallel.track_chunked(video_path, frames_grid=grid, end=selection.end, fps=selection.fps,
+                                            config=config, open_kwargs=open_kwargs,
+                                            background_frames=background_frames, workers=workers,
+                                            diagnostics=diagnostics)
+            if points is not None:
+                return points
+        frames = v.iter_frames(start=selection.start, end=selection.end, step=selection.step)
+        frames = tqdm(frames, desc="track", unit="frame", leave=False, disable=not progress)
+        return detect_points(frames, config=config, fps=v.fps, diagnostics=diagnostics,
+                             background_frames=background_frames)

@@ -1,0 +1,92 @@
+"""A clip tracked in contiguous chunks, one process each, decided as one clip.
+
+The background is estimated once from the clip-wide samples and sent to every chunk.
+Each chunk returns its per-frame measurements (midline ends, shape evidence, lengths...),
+and the clip-wide decisions -- implausible lengths against the clip's median, and
+head-tail identity by one Viterbi pass (`fishtrack.points.tracker.resolve_head_tail`) --
+are taken once over the joined chunks, exactly as in one process: no seam can flip the
+identity. A chunk's first frames differ from the one-process run only through the
+tracker's running state, which is warmed up over the `CHUNK_WARMUP_FRAMES` frames before
+the seam, and through the slow selective background update
+(``TrackConfig.background_update_every``), which each chunk restarts from the clip's
+background (with updates off, or under camera-shift registration, chunks give the
+one-process result exactly).
+"""
+from __future__ import annotations
+
+import concurrent.futures
+import multiprocessing
+import warnings
+
+import numpy as np
+
+from fishtrack.config import TrackConfig
+from fishtrack.points.segment import estimate_background
+from fishtrack.points.tracker import Observations, _as_uint8, observe_frames, points_from_observations
+from fishtrack.video.reader import open_video
+
+MIN_CHUNK_FRAMES = 200  # shorter chunks do not pay for the extra processes and warm-up
+CHUNK_WARMUP_FRAMES = 50  # frames tracked before a chunk's first frame and dropped
+
+
+def _track_chunk(video_path, open_kwargs, fps, warm_start, first, end, step, background, config, frame_shape):
+    """One chunk in a worker process: per-frame measurements of frames ``first..end``.
+
+    Decoding starts at `warm_start` (frame-exact: `Video.iter_frames` decodes in order
+    from the stream's start, never seeking by timestamp); the frames before `first` only
+    warm the tracker's running state (expected size, search window, velocity) up.
+    """
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        with open_video(video_path, fps=fps, **open_kwargs) as v:
+            frames = _as_uint8(v.iter_frames(start=warm_start, end=end, step=step))
+            obs, n_border = observe_frames(frames, background, config, frame_shape, keep_from=first)
+    return obs.trimmed(), n_border, [str(w.message) for w in caught]
+
+
+def track_chunked(video_path, *, frames_grid, end, fps, config: TrackConfig, open_kwargs: dict,
+                  background_frames: np.ndarray, workers: int, diagnostics: dict | None = None):
+    """Points of the frames `frames_grid` (evenly stepped), tracked in `workers` processes.
+
+    `end` is the selection's last frame (None: to the end of the stream), `fps` the
+    frame-rate override, `open_kwargs` what `open_video` needs to decode as the caller
+    does (field, grey). Returns None (the caller then runs one process) when the chunks
+    do not join up into the expected frames, e.g. a truncated file whose container
+    claims more frames, or when the process pool fails.
+    """
+    frames_grid = np.asarray(frames_grid)
+    bg = estimate_background(np.asarray(background_frames), inpaint_static=config.inpaint_static,
+                             register=config.register)
+    frame_shape = background_frames.shape[1:]
+    step = int(frames_grid[1] - frames_grid[0]) if len(frames_grid) > 1 else 1
+    chunks = [c for c in np.array_split(frames_grid, workers) if len(c)]
+    jobs = []
+    for k, chunk in enumerate(chunks):
+        first = int(chunk[0])
+        warm_start = max(int(frames_grid[0]), first - CHUNK_WARMUP_FRAMES * step)
+        chunk_end = int(chunk[-1]) if k < len(chunks) - 1 else end
+        jobs.append((video_path, open_kwargs, fps, warm_start, first, chunk_end, step, bg, config, frame_shape))
+    try:
+        ctx = multiprocessing.get_context("fork")
+        with concurrent.futures.ProcessPoolExecutor(max_workers=len(jobs), mp_context=ctx) as pool:
+            results = list(pool.map(_track_chunk, *zip(*jobs)))
+    except Exception:  # noqa: BLE001 - any failure of the parallel path: the one-process path decides
+        return None
+    parts, n_border, messages = [], 0, []
+    for k, (obs, chunk_border, chunk_messages) in enumerate(results):
+        if k < len(chunks) - 1 and not np.array_equal(obs.frames, chunks[k]):
+            return None
+        parts.append(obs)
+        n_border += chunk_border
+        messages += chunk_messages
+    obs = Observations.concatenate(parts)
+    if not len(obs) or not np.array_equal(obs.frames, int(frames_grid[0]) + step * np.arange(len(obs))):
+        return None
+    for message in dict.fromkeys(messages):
+        warnings.warn(message)
+    with open_video(video_path, fps=fps, **open_kwargs) as v:
+        video_fps = v.fps
+    diag = diagnostics if diagnostics is not None else {}
+    diag["workers"] = len(jobs)
+    return points_from_observations(obs, background=bg, config=config, fps=video_fps, n_border=n_border,
+                                    diagnostics=diag)
