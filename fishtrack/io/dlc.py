@@ -91,7 +91,102 @@ def _frame_index(label: str, row: int, path) -> int:
                       f"but got {label!r}")
 
 
-def read_dlc_csv(path, *, bodypart_map=None, min_likelihood: float = DEFAULT_MIN_LIKELIHOOD) -> pd.DataFrame:  # noqa: C901
+def _read_csv_rows(path: Path) -> list[list[str]]:
+    """The file's CSV rows, with one-line errors for a missing, unreadable or binary file."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise PointsError(f"no such file: '{path}'") from None
+    except (PermissionError, IsADirectoryError):
+        raise PointsError(f"cannot read '{path}': not a readable file") from None
+    except UnicodeDecodeError:
+        raise PointsError(f"'{path}' is not a text CSV file") from None
+    return list(csv.reader(io.StringIO(text)))
+
+
+def _check_header(rows: list[list[str]], path: Path) -> None:
+    """Raise unless the rows start with a single-animal 'scorer', 'bodyparts', 'coords' header."""
+    if len(rows) < 3 or not rows[0] or rows[0][0].strip().lower() != "scorer":
+        raise PointsError(f"'{path}' is not a DeepLabCut CSV: expected header rows 'scorer', 'bodyparts', "
+                          f"'coords'")
+    header_names = [r[0].strip().lower() if r else "" for r in rows[:4]]
+    if "individuals" in header_names:
+        raise PointsError(f"'{path}' is a multi-animal DeepLabCut file (it has an 'individuals' row); "
+                          f"expected a single-animal file")
+    if header_names[1] != "bodyparts" or header_names[2] != "coords":
+        raise PointsError(f"'{path}': expected DeepLabCut header rows 'scorer', 'bodyparts', 'coords', "
+                          f"but got {[r[0] if r else '' for r in rows[:3]]}")
+
+
+def _choose_bodyparts(columns: dict, names: list[str], bodypart_map, path: Path) -> dict:
+    """{keypoint: bodypart}: from `bodypart_map`, else the first of `DEFAULT_NAMES` in the file."""
+    mapping = parse_bodypart_map(bodypart_map)
+    lower = {n.lower(): n for n in names}
+    chosen = {}
+    for k in KEYPOINTS:
+        if k in mapping:
+            if mapping[k] not in columns:
+                raise PointsError(f"'{path}': --map {k}={mapping[k]} names no bodypart; the file has {names}")
+            chosen[k] = mapping[k]
+            continue
+        for candidate in DEFAULT_NAMES[k]:
+            if candidate in lower:
+                chosen[k] = lower[candidate]
+                break
+        else:
+            raise PointsError(f"'{path}': no bodypart for {k} (the file has {names}); "
+                              f"give --map head=NAME,mid=NAME,tail=NAME")
+    for bp in chosen.values():
+        if "x" not in columns[bp] or "y" not in columns[bp]:
+            raise PointsError(f"'{path}': bodypart {bp!r} lacks x or y coords; expected x, y, likelihood")
+    return chosen
+
+
+def _bodypart_values(row: list[str], coord_columns: dict, bodypart: str, line: int, path: Path) -> dict:
+    """{'x': px, 'y': px, 'likelihood': p} of one bodypart in one data row (NaN where empty)."""
+    vals = {}
+    for co in ("x", "y", "likelihood"):
+        if co not in coord_columns:
+            continue
+        cell = row[coord_columns[co]].strip()
+        if cell.lower() in ("", "nan", "na"):
+            vals[co] = math.nan
+            continue
+        try:
+            vals[co] = float(cell)
+        except ValueError:
+            raise PointsError(f"'{path}' row {line} bodypart {bodypart!r} {co}: expected a number, "
+                              f"but got {cell!r}") from None
+    return vals
+
+
+def _parse_data_rows(body: list[list[str]], n_cols: int, columns: dict, chosen: dict, min_likelihood: float,
+                     path: Path):
+    """(frames, {points.csv *_px column: values}, likelihood (N, 3), n_low) of the data rows;
+    points below `min_likelihood` are NaN, `n_low` counts those that had coordinates."""
+    frames = np.empty(len(body), np.int64)
+    data = {c: np.full(len(body), np.nan) for c in POINT_COLUMNS if c.endswith("_px")}
+    likelihood = np.full((len(body), 3), np.nan)
+    n_low = 0
+    for i, r in enumerate(body):
+        line = i + 4
+        if len(r) < n_cols:
+            raise PointsError(f"'{path}' row {line}: expected {n_cols} fields, but got {len(r)}")
+        frames[i] = _frame_index(r[0], line, path)
+        for j, k in enumerate(KEYPOINTS):
+            vals = _bodypart_values(r, columns[chosen[k]], chosen[k], line, path)
+            like = vals.get("likelihood", math.nan)
+            likelihood[i, j] = like
+            if like < min_likelihood:
+                if np.isfinite(vals["x"]):
+                    n_low += 1
+                vals["x"] = vals["y"] = math.nan
+            data[f"{k}_x_px"][i] = vals["x"]
+            data[f"{k}_y_px"][i] = vals["y"]
+    return frames, data, likelihood, n_low
+
+
+def read_dlc_csv(path, *, bodypart_map=None, min_likelihood: float = DEFAULT_MIN_LIKELIHOOD) -> pd.DataFrame:
     """Read a single-animal DeepLabCut CSV as a fishtrack points table.
 
     Parameters
@@ -115,85 +210,18 @@ def read_dlc_csv(path, *, bodypart_map=None, min_likelihood: float = DEFAULT_MIN
         Not a DeepLabCut header, multi-animal files, unknown bodyparts, bad numbers.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise PointsError(f"no such file: '{path}'") from None
-    except (PermissionError, IsADirectoryError):
-        raise PointsError(f"cannot read '{path}': not a readable file") from None
-    except UnicodeDecodeError:
-        raise PointsError(f"'{path}' is not a text CSV file") from None
-    rows = list(csv.reader(io.StringIO(text)))
-    if len(rows) < 3 or not rows[0] or rows[0][0].strip().lower() != "scorer":
-        raise PointsError(f"'{path}' is not a DeepLabCut CSV: expected header rows 'scorer', 'bodyparts', "
-                          f"'coords'")
-    header_names = [r[0].strip().lower() if r else "" for r in rows[:4]]
-    if "individuals" in header_names:
-        raise PointsError(f"'{path}' is a multi-animal DeepLabCut file (it has an 'individuals' row); "
-                          f"expected a single-animal file")
-    if header_names[1] != "bodyparts" or header_names[2] != "coords":
-        raise PointsError(f"'{path}': expected DeepLabCut header rows 'scorer', 'bodyparts', 'coords', "
-                          f"but got {[r[0] if r else '' for r in rows[:3]]}")
+    rows = _read_csv_rows(path)
+    _check_header(rows, path)
     bodyparts = [b.strip() for b in rows[1][1:]]
     coords = [c.strip().lower() for c in rows[2][1:]]
     columns = {}
     for j, (bp, co) in enumerate(zip(bodyparts, coords)):
         columns.setdefault(bp, {})[co] = j + 1
-    names = list(dict.fromkeys(bodyparts))
-    mapping = parse_bodypart_map(bodypart_map)
-    lower = {n.lower(): n for n in names}
-    chosen = {}
-    for k in KEYPOINTS:
-        if k in mapping:
-            if mapping[k] not in columns:
-                raise PointsError(f"'{path}': --map {k}={mapping[k]} names no bodypart; the file has {names}")
-            chosen[k] = mapping[k]
-            continue
-        for candidate in DEFAULT_NAMES[k]:
-            if candidate in lower:
-                chosen[k] = lower[candidate]
-                break
-        else:
-            raise PointsError(f"'{path}': no bodypart for {k} (the file has {names}); "
-                              f"give --map head=NAME,mid=NAME,tail=NAME")
-    for k, bp in chosen.items():
-        if "x" not in columns[bp] or "y" not in columns[bp]:
-            raise PointsError(f"'{path}': bodypart {bp!r} lacks x or y coords; expected x, y, likelihood")
+    chosen = _choose_bodyparts(columns, list(dict.fromkeys(bodyparts)), bodypart_map, path)
     body = [r for r in rows[3:] if r and any(cell.strip() for cell in r)]
     if not body:
         raise PointsError(f"'{path}' has no data rows; expected one row per frame")
-    n_cols = len(rows[1])
-    frames = np.empty(len(body), np.int64)
-    data = {c: np.full(len(body), np.nan) for c in POINT_COLUMNS if c.endswith("_px")}
-    likelihood = np.full((len(body), 3), np.nan)
-    n_low = 0
-    for i, r in enumerate(body):
-        line = i + 4
-        if len(r) < n_cols:
-            raise PointsError(f"'{path}' row {line}: expected {n_cols} fields, but got {len(r)}")
-        frames[i] = _frame_index(r[0], line, path)
-        for j, k in enumerate(KEYPOINTS):
-            vals = {}
-            for co in ("x", "y", "likelihood"):
-                if co not in columns[chosen[k]]:
-                    continue
-                cell = r[columns[chosen[k]][co]].strip()
-                if cell.lower() in ("", "nan", "na"):
-                    vals[co] = math.nan
-                    continue
-                try:
-                    vals[co] = float(cell)
-                except ValueError:
-                    raise PointsError(f"'{path}' row {line} bodypart {chosen[k]!r} {co}: expected a number, "
-                                      f"but got {cell!r}") from None
-            like = vals.get("likelihood", math.nan)
-            likelihood[i, j] = like
-            if like < min_likelihood:
-                if np.isfinite(vals["x"]):
-                    n_low += 1
-                vals["x"] = vals["y"] = math.nan
-            data[f"{k}_x_px"][i] = vals["x"]
-            data[f"{k}_y_px"][i] = vals["y"]
+    frames, data, likelihood, n_low = _parse_data_rows(body, len(rows[1]), columns, chosen, min_likelihood, path)
     if n_low:
         warnings.warn(f"'{path}': {n_low} point(s) with likelihood below {min_likelihood} treated as missing")
     with warnings.catch_warnings():

@@ -79,6 +79,7 @@ class Background:
     registration: dict | None = None  # camera-shift registration state (None: camera still)
 
     def to_dict(self) -> dict:
+        """The model's scalar description (method, polarity, noise, registration), for diagnostics."""
         return {"method": self.method, "polarity": {-1: "dark-on-light", 1: "light-on-dark", 0: "colour"}[self.polarity]
                 if self.polarity in (-1, 0, 1) else str(self.polarity),
                 "noise_levels": float(self.noise), "is_color": bool(self.is_color),
@@ -314,7 +315,185 @@ def shift_image(img: np.ndarray, shift) -> np.ndarray:
     return out.reshape(img.shape)
 
 
-def estimate_background(samples, *, inpaint_static=True, register=True) -> Background:  # noqa: C901
+def _register_to_first_sample(stack: np.ndarray, is_color: bool, positions):
+    """(aligned stack, order statistics at `positions` or None, registration state or None).
+
+    Camera shift: align every sample to the first by phase correlation of gradient
+    images; only when the shifts are real (consistent, strong peaks). The moving fish is
+    masked out (it would otherwise be what gets aligned): compact regions that differ
+    strongly from the unaligned median; thin misalignment edges are removed from that
+    mask by an opening. For grey video the order statistics of the unaligned stack are
+    returned (the median among them); None when the samples were aligned (recompute).
+    """
+    sorted_at = None
+    g_all = _grays(stack)
+    if is_color:
+        g_med = _quantile0(g_all, 0.5)
+    else:  # grey: the median of the stack itself, taken with the other order statistics
+        sorted_at = dict(zip(positions, _order_stats(stack, positions)))
+        g_med = sorted_at[positions[0]][..., 0]
+    g0 = g_all[0]
+    scale = min(1.0, 320.0 / max(g0.shape))
+    n0 = float(max(1.4826 * np.median(np.abs(g0 - cv2.GaussianBlur(g0, (0, 0), 1.5))), 1.0))
+
+    def masked_reg(g):
+        big = (np.abs(g - g_med) > max(8.0 * n0, 12.0)).astype(np.uint8)
+        big = cv2.morphologyEx(big, cv2.MORPH_OPEN, np.ones((7, 7), np.uint8))
+        big = cv2.dilate(big, np.ones((9, 9), np.uint8))
+        r = _reg_image(g, scale)
+        small = cv2.resize(big, (r.shape[1], r.shape[0]), interpolation=cv2.INTER_NEAREST)
+        r[small > 0] = 0.0
+        return r
+
+    ref = masked_reg(g0)
+    # a floor without texture cannot be registered: then the shifts are not estimated
+    texture = float(np.mean(ref > 4.0 * n0))
+    shifts, resp = [], []
+    if texture > 0.02:
+        win = cv2.createHanningWindow(ref.shape[::-1], cv2.CV_32F)
+        for g in g_all:
+            sh, r = estimate_shift(ref, masked_reg(g), win, scale)
+            shifts.append(sh)
+            resp.append(r)
+    shifts = np.array(shifts).reshape(-1, 2)
+    strong = np.array(resp) > 0.3
+    if (texture > 0.02 and strong.mean() > 0.8 and np.abs(shifts[strong]).max() > 0.5
+            and np.abs(shifts).max() < 0.05 * max(g0.shape)):
+        stack = np.stack([shift_image(smp, -sh) for smp, sh in zip(stack, shifts)])
+        reg = {"reference": ref, "window": win, "scale": scale, "max_shift_px": float(np.abs(shifts).max())}
+        return stack, None, reg
+    return stack, sorted_at, None
+
+
+def _camera_noise_levels(gray: np.ndarray) -> float:
+    """Camera noise (intensity levels): the robust sigma of the high-pass of one grey frame."""
+    resid = gray - cv2.GaussianBlur(gray, (0, 0), 1.5)
+    return float(max(1.4826 * np.median(np.abs(resid - np.median(resid))), 0.75))
+
+
+def _uncovered_sample_fill(med: np.ndarray, sorted_at: dict, k: int, polarity: int, noise: float):
+    """(median, whether changed): where the fish covers a pixel in some samples, the
+    background from the samples where it is uncovered.
+
+    The fish only ever darkens a dark-on-light scene: the second brightest (dark fish) /
+    second darkest (bright fish) sample is robust to one noisy sample, and clean wherever
+    the fish uncovered the pixel at least twice.
+    """
+    kth = k - 2 if polarity < 0 else 1
+    q = sorted_at[float(kth)]
+    gap = (_gray(q) - _gray(med)) * (-polarity)
+    ghost = (gap > max(6.0 * noise, 8.0)).astype(np.uint8)
+    if ghost.any():
+        ghost = cv2.morphologyEx(ghost, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+        ghost = cv2.dilate(ghost, np.ones((5, 5), np.uint8))
+        if ghost.any():
+            return np.where(ghost[..., None] > 0, q, med).astype(np.float32), True
+    return med, False
+
+
+def _moving_fish_contact(obj: np.ndarray, grays: np.ndarray, med_gray: np.ndarray, polarity: int,
+                         noise: float):
+    """(strong, touching): the sample pixels far from the background along the polarity,
+    and the fraction of the ring around the static object `obj` that they ever cover."""
+    strong = ((grays - med_gray[None]) * float(polarity)) > max(6.0 * noise, 10.0)
+    ring = cv2.dilate(obj, np.ones((7, 7), np.uint8)) - obj
+    touching = float((ring.astype(bool) & strong.any(axis=0)).sum()) / max(float(ring.sum()), 1.0)
+    return strong, touching
+
+
+def _fainter_than_fish(obj: np.ndarray, grays: np.ndarray, med_gray: np.ndarray, polarity: int,
+                       noise: float) -> bool:
+    """Whether the static object `obj` is less than half as contrasted against its
+    surroundings as the moving fish is against the background (so it is no fish)."""
+    # a fish in the background looks like the fish: as dark (bright) against its
+    # surroundings as the moving parts are against the background; texture does not
+    ring_px = (cv2.dilate(obj, np.ones((9, 9), np.uint8)) - obj).astype(bool)
+    obj_contrast = (abs(float(np.median(med_gray[obj > 0])) - float(np.median(med_gray[ring_px])))
+                    if ring_px.any() else 0.0)
+    dev = (grays - med_gray[None]) * float(polarity)
+    strong_dev = dev[dev > max(6.0 * noise, 10.0)]
+    fish_contrast = float(np.percentile(strong_dev, 90)) if strong_dev.size > 20 else 0.0
+    return fish_contrast > 0 and obj_contrast < 0.5 * fish_contrast
+
+
+def _resting_fish_mask(med: np.ndarray, grays: np.ndarray, polarity: int, noise: float) -> np.ndarray | None:
+    """The mask (uint8) of a fish that stayed in place and so is part of the median, or None."""
+    med_gray = _gray(med)
+    obj, _ = _static_object(med_gray, polarity)
+    if obj is not None:
+        strong, touching = _moving_fish_contact(obj, grays, med_gray, polarity, noise)
+        moving_area = float(np.median(strong.sum(axis=(1, 2))))
+    else:
+        # a compact static object that the moving fish keeps touching: the part of
+        # a fish turning in place that it never uncovers
+        obj, _ = _static_object(med_gray, polarity, min_elong=1.0)
+        if obj is None:
+            return None
+        _, touching = _moving_fish_contact(obj, grays, med_gray, polarity, noise)
+        moving_area = np.inf if touching <= 0.5 else 0.0
+    if _fainter_than_fish(obj, grays, med_gray, polarity, noise):
+        return None
+    if moving_area < 0.5 * float(obj.sum()) or touching > 0.25:
+        return obj
+    return None
+
+
+def _inpaint_resting_fish(med: np.ndarray, obj: np.ndarray):
+    """(median, region): the resting fish's region, grown, filled in from around it (`cv2.inpaint`)."""
+    dist = cv2.distanceTransform(obj, cv2.DIST_L2, 3)
+    half_width = float(dist.max())
+    grow = int(round(3 + 0.6 * half_width))
+    region = cv2.dilate(obj, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * grow + 1, 2 * grow + 1)))
+    med8 = np.clip(np.round(med), 0, 255).astype(np.uint8)
+    filled = cv2.inpaint(med8 if med8.shape[-1] == 3 else med8[..., 0], region, 5, cv2.INPAINT_TELEA)
+    filled = filled.astype(np.float32).reshape(med.shape)
+    return np.where(region[..., None] > 0, filled, med), region
+
+
+def _grey_spread_levels(grays: np.ndarray, med: np.ndarray, polarity: int) -> np.ndarray:
+    """Per-pixel spread (robust sigma, levels) of a grey background, from the deviations
+    away from the fish's polarity only.
+
+    So the fish passing by does not count as a fluctuating background (ripples and
+    flicker deviate both ways); of ``-min((grays - med) * polarity, 0)``, in one pass over
+    the samples.
+    """
+    k = grays.shape[0]
+    (dev_q75,) = _order_stats(grays, [0.75 * (k - 1)], centre=_gray(med), against=int(polarity))
+    return (dev_q75 / 0.674).astype(np.float32)
+
+
+def _colour_spread_levels(stack: np.ndarray, med: np.ndarray, fish_free: np.ndarray | None, noise: float):
+    """(spread (levels), noise (levels), luma_weight) of a colour background: how much of
+    its own fluctuation is brightness (moving light) sets the weight of brightness."""
+    bb = (med * med).sum(axis=-1) + 1.0
+    alpha = (stack * med[None]).sum(axis=-1) / bb[None]
+    chroma = stack - alpha[..., None] * med[None]
+    c_dev = np.sqrt((chroma * chroma).sum(axis=-1))
+    l_dev = np.abs(alpha - 1.0) * np.sqrt(bb)[None]
+    if fish_free is not None:
+        # the fish passing over a pixel is not a fluctuation of the background
+        sc = float(np.median(c_dev[fish_free])) + 0.5
+        sl = float(np.median(l_dev[fish_free])) + 0.5
+    else:
+        sc = float(np.median(c_dev)) + 0.5
+        sl = float(np.median(l_dev)) + 0.5
+    luma_weight = float(np.clip(sc / sl, 0.2, 1.0))
+    d_all = np.sqrt((c_dev ** 2 + luma_weight ** 2 * l_dev ** 2) / 3.0)
+    if fish_free is not None:
+        # per-pixel (lower) median over the fish-free samples only: fish samples are
+        # sorted to the end as +inf (np.nanmedian is ~10x slower)
+        d_sorted = np.sort(np.where(fish_free, d_all, np.inf), axis=0)
+        cnt = fish_free.sum(axis=0)
+        mad_c = np.take_along_axis(d_sorted, np.maximum(cnt - 1, 0)[None] // 2, axis=0)[0]
+        mad = (np.where(cnt > 0, mad_c, 0.0) * 1.4826 / 1.18).astype(np.float32)
+    else:
+        mad = (_quantile0(d_all, 0.5) * 1.4826 / 1.18).astype(np.float32)
+    noise = float(max(noise * min(1.0, luma_weight * 1.5), np.median(mad), 0.75))
+    return mad, noise, luma_weight
+
+
+def estimate_background(samples, *, inpaint_static=True, register=True) -> Background:
     """Background model from frames sampled across a clip.
 
     Parameters
@@ -342,48 +521,7 @@ def estimate_background(samples, *, inpaint_static=True, register=True) -> Backg
     positions = [0.5 * (k - 1), float(max(k - 2, 0)), float(min(1, k - 1))]
     sorted_at = None
     if register and k >= 3:
-        # camera shift: align every sample to the first by phase correlation of
-        # gradient images; only when the shifts are real (consistent, strong peaks)
-        # The moving fish is masked out (it would otherwise be what gets aligned):
-        # compact regions that differ strongly from the unaligned median; thin
-        # misalignment edges are removed from that mask by an opening.
-        g_all = _grays(stack)
-        if is_color:
-            g_med = _quantile0(g_all, 0.5)
-        else:  # grey: the median of the stack itself, taken with the other order statistics
-            sorted_at = dict(zip(positions, _order_stats(stack, positions)))
-            g_med = sorted_at[positions[0]][..., 0]
-        g0 = g_all[0]
-        scale = min(1.0, 320.0 / max(g0.shape))
-        n0 = float(max(1.4826 * np.median(np.abs(g0 - cv2.GaussianBlur(g0, (0, 0), 1.5))), 1.0))
-
-        def masked_reg(g):
-            big = (np.abs(g - g_med) > max(8.0 * n0, 12.0)).astype(np.uint8)
-            big = cv2.morphologyEx(big, cv2.MORPH_OPEN, np.ones((7, 7), np.uint8))
-            big = cv2.dilate(big, np.ones((9, 9), np.uint8))
-            r = _reg_image(g, scale)
-            small = cv2.resize(big, (r.shape[1], r.shape[0]), interpolation=cv2.INTER_NEAREST)
-            r[small > 0] = 0.0
-            return r
-
-        ref = masked_reg(g0)
-        # a floor without texture cannot be registered: then the shifts are not estimated
-        texture = float(np.mean(ref > 4.0 * n0))
-        shifts, resp = [], []
-        if texture > 0.02:
-            win = cv2.createHanningWindow(ref.shape[::-1], cv2.CV_32F)
-            for g in g_all:
-                sh, r = estimate_shift(ref, masked_reg(g), win, scale)
-                shifts.append(sh)
-                resp.append(r)
-        shifts = np.array(shifts).reshape(-1, 2)
-        strong = np.array(resp) > 0.3
-        if (texture > 0.02 and strong.mean() > 0.8 and np.abs(shifts[strong]).max() > 0.5
-                and np.abs(shifts).max() < 0.05 * max(g0.shape)):
-            stack = np.stack([shift_image(smp, -sh) for smp, sh in zip(stack, shifts)])
-            sorted_at = None
-            reg = {"reference": ref, "window": win, "scale": scale,
-                   "max_shift_px": float(np.abs(shifts).max())}
+        stack, sorted_at, reg = _register_to_first_sample(stack, is_color, positions)
     if sorted_at is None:
         sorted_at = dict(zip(positions, _order_stats(stack, positions)))
     med = sorted_at[positions[0]] if k > 1 else stack[0].copy()
@@ -392,110 +530,35 @@ def estimate_background(samples, *, inpaint_static=True, register=True) -> Backg
     else:
         mad = np.zeros(med.shape[:2], np.float32)
     grays = _grays(stack)
-    # camera noise: robust sigma of the high-pass of one frame
-    resid = grays[0] - cv2.GaussianBlur(grays[0], (0, 0), 1.5)
-    noise = float(max(1.4826 * np.median(np.abs(resid - np.median(resid))), 0.75))
+    noise = _camera_noise_levels(grays[0])
     if k >= 3:
         noise = float(max(noise, np.median(mad)))
     polarity, pol_strength = _appearance_polarity(grays, noise)
     method = "median"
     if k >= 5 and (not is_color or pol_strength > 0.5):
-        # a pixel the fish covers in some samples: take the background from the samples
-        # where it is uncovered (the fish only ever darkens a dark-on-light scene).
-        # second brightest (dark fish) / second darkest (bright fish) sample: robust to
-        # one noisy sample, clean wherever the fish uncovered the pixel at least twice
-        kth = k - 2 if polarity < 0 else 1
-        q = sorted_at[float(kth)]
-        gap = (_gray(q) - _gray(med)) * (-polarity)
-        ghost = (gap > max(6.0 * noise, 8.0)).astype(np.uint8)
-        if ghost.any():
-            ghost = cv2.morphologyEx(ghost, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
-            ghost = cv2.dilate(ghost, np.ones((5, 5), np.uint8))
-            if ghost.any():
-                med = np.where(ghost[..., None] > 0, q, med).astype(np.float32)
-                method = "median+percentile"
+        med, ghosted = _uncovered_sample_fill(med, sorted_at, k, polarity, noise)
+        if ghosted:
+            method = "median+percentile"
     fish_free = None  # colour: which samples show the background at each pixel
     if k >= 5 and is_color:
         med, fish_free, ghosted = _colour_ghost_removal(stack, med, noise)
         if ghosted:
             method = "median+percentile"
+    region = None  # where a resting fish was filled in
     if inpaint_static:
-        obj, obj_pol = _static_object(_gray(med), polarity)
+        obj = _resting_fish_mask(med, grays, polarity, noise)
         if obj is not None:
-            sign = float(polarity)
-            strong = ((grays - _gray(med)[None]) * sign) > max(6.0 * noise, 10.0)
-            moving_area = float(np.median(strong.sum(axis=(1, 2))))
-            ring = cv2.dilate(obj, np.ones((7, 7), np.uint8)) - obj
-            touching = float((ring.astype(bool) & strong.any(axis=0)).sum()) / max(float(ring.sum()), 1.0)
-        if obj is None:
-            # a compact static object that the moving fish keeps touching: the part of
-            # a fish turning in place that it never uncovers
-            obj, obj_pol = _static_object(_gray(med), polarity, min_elong=1.0)
-            if obj is not None:
-                sign = float(polarity)
-                strong = ((grays - _gray(med)[None]) * sign) > max(6.0 * noise, 10.0)
-                ring = cv2.dilate(obj, np.ones((7, 7), np.uint8)) - obj
-                touching = float((ring.astype(bool) & strong.any(axis=0)).sum()) / max(float(ring.sum()), 1.0)
-                moving_area = np.inf if touching <= 0.5 else 0.0
-        if obj is not None:
-            # a fish in the background looks like the fish: as dark (bright) against its
-            # surroundings as the moving parts are against the background; texture does not
-            gm = _gray(med)
-            ring_px = (cv2.dilate(obj, np.ones((9, 9), np.uint8)) - obj).astype(bool)
-            obj_contrast = abs(float(np.median(gm[obj > 0])) - float(np.median(gm[ring_px]))) if ring_px.any() else 0.0
-            dev = (grays - gm[None]) * float(polarity)
-            strong_dev = dev[dev > max(6.0 * noise, 10.0)]
-            fish_contrast = float(np.percentile(strong_dev, 90)) if strong_dev.size > 20 else 0.0
-            if fish_contrast > 0 and obj_contrast < 0.5 * fish_contrast:
-                obj = None
-        if obj is not None and (moving_area < 0.5 * float(obj.sum()) or touching > 0.25):
             # the fish stayed put: it is in the background. Fill its region from around it.
-            dist = cv2.distanceTransform(obj, cv2.DIST_L2, 3)
-            half_width = float(dist.max())
-            grow = int(round(3 + 0.6 * half_width))
-            region = cv2.dilate(obj, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * grow + 1, 2 * grow + 1)))
-            med8 = np.clip(np.round(med), 0, 255).astype(np.uint8)
-            filled = cv2.inpaint(med8 if med8.shape[-1] == 3 else med8[..., 0], region, 5, cv2.INPAINT_TELEA)
-            filled = filled.astype(np.float32).reshape(med.shape)
-            med = np.where(region[..., None] > 0, filled, med)
+            med, region = _inpaint_resting_fish(med, obj)
             mad = np.where(region > 0, 0.0, mad).astype(np.float32)
             method = method + "+inpaint"
     if k >= 5 and not is_color:
-        # spread of the background itself: from the deviations away from the fish's
-        # polarity only, so the fish passing by does not count as a fluctuating
-        # background (ripples and flicker deviate both ways)
-        # (of -min((grays - med) * polarity, 0), in one pass over the samples)
-        (dev_q75,) = _order_stats(grays, [0.75 * (k - 1)], centre=_gray(med), against=int(polarity))
-        mad = (dev_q75 / 0.674).astype(np.float32)
-        if method.endswith("inpaint"):
+        mad = _grey_spread_levels(grays, med, polarity)
+        if region is not None:
             mad = np.where(region > 0, 0.0, mad).astype(np.float32)
     luma_weight = 1.0
     if is_color and k >= 5:
-        # how much of the background's own fluctuation is brightness (moving light)
-        bb = (med * med).sum(axis=-1) + 1.0
-        alpha = (stack * med[None]).sum(axis=-1) / bb[None]
-        chroma = stack - alpha[..., None] * med[None]
-        c_dev = np.sqrt((chroma * chroma).sum(axis=-1))
-        l_dev = np.abs(alpha - 1.0) * np.sqrt(bb)[None]
-        if fish_free is not None:
-            # the fish passing over a pixel is not a fluctuation of the background
-            sc = float(np.median(c_dev[fish_free])) + 0.5
-            sl = float(np.median(l_dev[fish_free])) + 0.5
-        else:
-            sc = float(np.median(c_dev)) + 0.5
-            sl = float(np.median(l_dev)) + 0.5
-        luma_weight = float(np.clip(sc / sl, 0.2, 1.0))
-        d_all = np.sqrt((c_dev ** 2 + luma_weight ** 2 * l_dev ** 2) / 3.0)
-        if fish_free is not None:
-            # per-pixel (lower) median over the fish-free samples only: fish samples are
-            # sorted to the end as +inf (np.nanmedian is ~10x slower)
-            d_sorted = np.sort(np.where(fish_free, d_all, np.inf), axis=0)
-            cnt = fish_free.sum(axis=0)
-            mad_c = np.take_along_axis(d_sorted, np.maximum(cnt - 1, 0)[None] // 2, axis=0)[0]
-            mad = (np.where(cnt > 0, mad_c, 0.0) * 1.4826 / 1.18).astype(np.float32)
-        else:
-            mad = (_quantile0(d_all, 0.5) * 1.4826 / 1.18).astype(np.float32)
-        noise = float(max(noise * min(1.0, luma_weight * 1.5), np.median(mad), 0.75))
+        mad, noise, luma_weight = _colour_spread_levels(stack, med, fish_free, noise)
     # smooth the spread map (30 samples give a noisy per-pixel estimate) and only
     # down-weight clearly fluctuating background (ripples, caustics, flicker)
     mad = cv2.GaussianBlur(cv2.medianBlur(np.ascontiguousarray(mad, np.float32), 5), (0, 0), 2.0)

@@ -247,6 +247,11 @@ class FigureEntry:
     def label(self) -> str:
         return f"{self.number}{self.sub}"
 
+    @property
+    def png_name(self) -> str:
+        """The figure's file name, e.g. ``fig11a_model_trajectory.png``."""
+        return f"fig{self.number:02d}{self.sub}_{self.slug}.png"
+
 
 def _try(entry: FigureEntry, build) -> FigureEntry:
     try:
@@ -363,22 +368,8 @@ def _plot_tracks(points, **kwargs):
     return plotting.plot_tracks_px(points, **kwargs)
 
 
-def build_trial_figures(*, points, kinematics, summary, video_info=None, video_path=None, comparison=None,
-                        name="trial", config=None, background: str = "frames") -> list[FigureEntry]:
-    """Every figure of the per-trial report (or a note why it is absent). No file output.
-
-    `background` is what figure 1 draws under the tracks when `video_path` is given:
-    ``'frames'`` (six frames composited), ``'trajectory-map'`` (the 2007 script's LoG
-    trajectory map) or ``'none'``.
-    """
-    if background not in BACKGROUNDS:
-        raise UsageError(f"Invalid background '{background}'. Must be one of: {', '.join(BACKGROUNDS)}")
-    summary = summary or {}
-    config = config or {}
-    body_length_m = _num(summary.get("body_length_m")) or _num(_lookup(config, ["body_length_m"])) or 0.254
-    entries = []
-
-    # 1. tracks over the video
+def _tracks_figure(points, kinematics, *, video_info, video_path, background: str) -> FigureEntry:
+    """Figure 1: the tracked points (and their fitted curves) over the video or blank axes."""
     background_image, bg_label = (None, "no video")
     if video_path is not None and points is not None and "frame" in points.columns and background != "none":
         make = _composite_background if background == "frames" else _trajectory_map_background
@@ -391,20 +382,24 @@ def build_trial_figures(*, points, kinematics, summary, video_info=None, video_p
     if background == "none" and video_path is not None:
         bg_label = "background not requested"
     over = bg_label if background_image is not None else f"blank axes ({bg_label})"
-    entries.append(_try(FigureEntry(
+    return _try(FigureEntry(
         1, "tracks", "Tracks in the image",
         f"Head (blue), mid-body (green) and tail (red) points of every analysed frame over {over}, "
         f"in pixels (y down){', with their fitted curves' if fits_px else ''}."),
         lambda: _plot_tracks(points, background=background_image,
                              background_label=bg_label if background_image is not None else None,
-                             fits_px=fits_px, image_size_px=size)))
+                             fits_px=fits_px, image_size_px=size))
 
+
+def _kinematics_figures(kinematics, summary: dict, *, name, body_length_m: float) -> list[FigureEntry]:
+    """Figures 2-10: lateral deflection, distance, speed, acceleration, heading, turn rate,
+    turning radius, fit versus measurement and the tail-deflection spectrum."""
     title = trial_title(name, summary.get("tail_beat_hz"))
-    entries.append(_try(FigureEntry(
+    entries = [_try(FigureEntry(
         2, "lateral", "Lateral deflection",
         "Lateral deflection of head, tail and mid body from the swimming path versus time "
         "(positive to the fish's left; the 2007 script's figure 5)."),
-        lambda: plotting.plot_lateral(kinematics, title=title)))
+        lambda: plotting.plot_lateral(kinematics, title=title))]
     entries.append(_try(FigureEntry(
         3, "distance", "Distance", "Distance travelled along the trajectory by head, mid body and tail"
         + (f"; the trial's distance is {format_value(summary.get('distance_m'))} m."
@@ -444,7 +439,81 @@ def build_trial_figures(*, points, kinematics, summary, video_info=None, video_p
         + (f"the marker is the trial's tail-beat frequency, {f0:.3g} Hz." if f0 is not None
            else "the tail-beat frequency could not be determined.")),
         lambda: plotting.plot_tail_spectrum(kinematics, tail_beat_hz=summary.get("tail_beat_hz"))))
+    return entries
 
+
+def _model_figures(kinematics, summary: dict, comp_summary: dict, simulated, measured, *,
+                   reference_deg: float | None) -> list[FigureEntry]:
+    """Figure 11 a-d: the model's trajectory, heading, position and position error against
+    the measurement, or a note that no comparison ran."""
+    if simulated is None:
+        return [FigureEntry(11, "model", "Model", "", note="No model comparison ran for this trial "
+                            "(give --bias B or --h1 M --h2 M to 'fishtrack analyze').")]
+    rms_m = comp_summary.get("model_rms_error_m", summary.get("model_rms_error_m"))
+    rms_pct = comp_summary.get("model_rms_error_pct", summary.get("model_rms_error_pct"))
+    bias = _lookup(comp_summary, ["model_bias", "bias"])
+    bias_text = f" (bias B = {format_value(bias)})" if bias is not None else ""
+    entries = [_try(FigureEntry(
+        11, "model_trajectory", "Model: trajectory", sub="a", caption=
+        f"Measured mid-body trajectory and the model's prediction{bias_text} (as the thesis's Figures "
+        "5.7-5.10 and 6.6); the RMS position error is on the figure."),
+        lambda: plotting.plot_model_trajectory(kinematics, simulated, rms_error_m=rms_m, rms_error_pct=rms_pct,
+                                               measured=measured))]
+    entries.append(_try(FigureEntry(
+        11, "model_heading", "Model: orientation", sub="b", caption=
+        f"Measured heading and the model's prediction{bias_text} versus time (as the thesis's Figures 5.6 and "
+        "6.7)."),
+        lambda: plotting.plot_model_heading(kinematics, simulated,
+                                            heading_rms_deg=comp_summary.get("model_heading_rms_deg"),
+                                            reference_deg=reference_deg)))
+    entries.append(_try(FigureEntry(
+        11, "model_position", "Model: position versus time", sub="c", caption=
+        f"Measured and predicted x and y of the centre of mass (mid body) versus time{bias_text} (as the "
+        "thesis's Figure 5.5)."),
+        lambda: plotting.plot_model_position(kinematics, simulated, measured=measured)))
+    if measured is not None and "error_m" in getattr(measured, "columns", ()):
+        entries.append(_try(FigureEntry(
+            11, "model_error", "Model: position error", sub="d", caption=
+            "Distance between the measured and the predicted mid-body position versus time; dashed: its RMS "
+            "(the thesis's Table 5.2)."),
+            lambda: plotting.plot_model_error(measured, rms_error_m=rms_m, rms_error_pct=rms_pct)))
+    return entries
+
+
+def _closed_loop_figures(kinematics, *, reference_deg: float | None, simulated) -> list[FigureEntry]:
+    """Figure 12 (when there is a reference heading): the heading against the closed loop's reference."""
+    ref_rad = None
+    if "heading_ref_rad" in kinematics.columns:
+        ref_rad = pd.to_numeric(kinematics["heading_ref_rad"], errors="coerce").to_numpy(float)
+    elif reference_deg is not None:
+        ref_rad = math.radians(reference_deg)
+    if ref_rad is None or "heading_rad" not in kinematics.columns:
+        return []
+    return [_try(FigureEntry(
+        12, "closed_loop", "Closed-loop heading",
+        "Measured heading versus time against the reference heading of the closed-loop controller "
+        "(as the thesis's Figures 6.2 and 6.4)."),
+        lambda: plotting.plot_heading_reference(kinematics["time_s"].to_numpy(float),
+                                                kinematics["heading_rad"].to_numpy(float),
+                                                reference_rad=ref_rad, simulated=simulated))]
+
+
+def build_trial_figures(*, points, kinematics, summary, video_info=None, video_path=None, comparison=None,
+                        name="trial", config=None, background: str = "frames") -> list[FigureEntry]:
+    """Every figure of the per-trial report (or a note why it is absent). No file output.
+
+    `background` is what figure 1 draws under the tracks when `video_path` is given:
+    ``'frames'`` (six frames composited), ``'trajectory-map'`` (the 2007 script's LoG
+    trajectory map) or ``'none'``.
+    """
+    if background not in BACKGROUNDS:
+        raise UsageError(f"Invalid background '{background}'. Must be one of: {', '.join(BACKGROUNDS)}")
+    summary = summary or {}
+    config = config or {}
+    body_length_m = _num(summary.get("body_length_m")) or _num(_lookup(config, ["body_length_m"])) or 0.254
+    entries = [_tracks_figure(points, kinematics, video_info=video_info, video_path=video_path,
+                              background=background)]
+    entries += _kinematics_figures(kinematics, summary, name=name, body_length_m=body_length_m)
     # 11. model versus measurement
     comp_summary = dict(getattr(comparison, "summary", None) or {}) if comparison is not None else {}
     simulated = getattr(comparison, "simulated", None) if comparison is not None else None
@@ -452,53 +521,9 @@ def build_trial_figures(*, points, kinematics, summary, video_info=None, video_p
     reference_deg = (_num(_lookup(comp_summary, ["heading_ref_deg"])) if comp_summary else None)
     if reference_deg is None:
         reference_deg = _num(_lookup(config, ["heading_ref_deg"]))
-    if simulated is not None:
-        rms_m = comp_summary.get("model_rms_error_m", summary.get("model_rms_error_m"))
-        rms_pct = comp_summary.get("model_rms_error_pct", summary.get("model_rms_error_pct"))
-        bias = _lookup(comp_summary, ["model_bias", "bias"])
-        bias_text = f" (bias B = {format_value(bias)})" if bias is not None else ""
-        entries.append(_try(FigureEntry(
-            11, "model_trajectory", "Model: trajectory", sub="a", caption=
-            f"Measured mid-body trajectory and the model's prediction{bias_text} (as the thesis's Figures "
-            "5.7-5.10 and 6.6); the RMS position error is on the figure."),
-            lambda: plotting.plot_model_trajectory(kinematics, simulated, rms_error_m=rms_m, rms_error_pct=rms_pct,
-                                                   measured=measured)))
-        entries.append(_try(FigureEntry(
-            11, "model_heading", "Model: orientation", sub="b", caption=
-            f"Measured heading and the model's prediction{bias_text} versus time (as the thesis's Figures 5.6 and "
-            "6.7)."),
-            lambda: plotting.plot_model_heading(kinematics, simulated,
-                                                heading_rms_deg=comp_summary.get("model_heading_rms_deg"),
-                                                reference_deg=reference_deg)))
-        entries.append(_try(FigureEntry(
-            11, "model_position", "Model: position versus time", sub="c", caption=
-            f"Measured and predicted x and y of the centre of mass (mid body) versus time{bias_text} (as the "
-            "thesis's Figure 5.5)."),
-            lambda: plotting.plot_model_position(kinematics, simulated, measured=measured)))
-        if measured is not None and "error_m" in getattr(measured, "columns", ()):
-            entries.append(_try(FigureEntry(
-                11, "model_error", "Model: position error", sub="d", caption=
-                "Distance between the measured and the predicted mid-body position versus time; dashed: its RMS "
-                "(the thesis's Table 5.2)."),
-                lambda: plotting.plot_model_error(measured, rms_error_m=rms_m, rms_error_pct=rms_pct)))
-    else:
-        entries.append(FigureEntry(11, "model", "Model", "", note="No model comparison ran for this trial "
-                                   "(give --bias B or --h1 M --h2 M to 'fishtrack analyze')."))
-
+    entries += _model_figures(kinematics, summary, comp_summary, simulated, measured, reference_deg=reference_deg)
     # 12. closed-loop heading against its reference
-    ref_rad = None
-    if "heading_ref_rad" in kinematics.columns:
-        ref_rad = pd.to_numeric(kinematics["heading_ref_rad"], errors="coerce").to_numpy(float)
-    elif reference_deg is not None:
-        ref_rad = math.radians(reference_deg)
-    if ref_rad is not None and "heading_rad" in kinematics.columns:
-        entries.append(_try(FigureEntry(
-            12, "closed_loop", "Closed-loop heading",
-            "Measured heading versus time against the reference heading of the closed-loop controller "
-            "(as the thesis's Figures 6.2 and 6.4)."),
-            lambda: plotting.plot_heading_reference(kinematics["time_s"].to_numpy(float),
-                                                    kinematics["heading_rad"].to_numpy(float),
-                                                    reference_rad=ref_rad, simulated=simulated)))
+    entries += _closed_loop_figures(kinematics, reference_deg=reference_deg, simulated=simulated)
     return entries
 
 
@@ -514,7 +539,8 @@ th { background: #f0f3f6; }
 td.value { font-family: ui-monospace, 'DejaVu Sans Mono', monospace; }
 td.num { text-align: right; white-space: nowrap; }
 td.text { max-width: 22rem; overflow-wrap: anywhere; }
-.cols2 { display: grid; grid-template-columns: repeat(auto-fit, minmax(560px, 1fr)); gap: 0 1.5rem; align-items: start; }
+.cols2 { display: grid; grid-template-columns: repeat(auto-fit, minmax(560px, 1fr)); gap: 0 1.5rem; \
+align-items: start; }
 .top { display: grid; grid-template-columns: minmax(380px, 5fr) minmax(560px, 7fr); gap: 0 2rem; align-items: start; }
 @media (max-width: 1000px) { .top { grid-template-columns: 1fr; } }
 table.results { width: 100%; }
@@ -579,8 +605,8 @@ def _results_tables(summary: dict) -> tuple[str, str]:
                         "the model_* keys</td><td></td><td>The model comparison (same values)</td></tr>")
     if "config" in summary:
         pointers.append("<tr data-key=\"config\"><td><code>config</code></td><td class=\"value text\">"
-                        "<a href=\"#configuration\">see Configuration</a></td><td></td><td>Configuration of the run</td>"
-                        "</tr>")
+                        "<a href=\"#configuration\">see Configuration</a></td><td></td>"
+                        "<td>Configuration of the run</td></tr>")
     rest = [_result_row(k, v) for k, v in flatten_summary(summary, skip=tuple(skip))] + pointers
     half = (len(rest) + 1) // 2
     more = "<div class=\"cols2\">" + _table(rest[:half], "more-results") + (
@@ -691,7 +717,7 @@ def write_trial_report(out_dir, *, points, kinematics, summary, config: dict, vi
     for entry in entries:
         if entry.figure is None:
             continue
-        saved = save_figure(entry.figure, figures_dir / f"fig{entry.number:02d}{entry.sub}_{entry.slug}.png", svg=svg, dpi=dpi)
+        saved = save_figure(entry.figure, figures_dir / entry.png_name, svg=svg, dpi=dpi)
         entry.width_px, entry.height_px = saved.width_px, saved.height_px
         if self_contained:
             entry.src = "data:image/png;base64," + base64.b64encode(saved.png_bytes).decode("ascii")

@@ -327,82 +327,94 @@ def get_preset(name: str) -> SynthScene:
     return PRESETS[name]
 
 
-def validate_scene(scene: SynthScene, *, need_trajectory: bool = True) -> SynthScene:  # noqa: C901
-    """Check a scene's options; raise `UsageError` naming the option and the value.
+def _bad_option(scene: SynthScene, key: str, expected: str):
+    """Raise `UsageError` naming option `key`, what it expected and the scene's value."""
+    raise UsageError(f"synth option '{key}': expected {expected}, but got {getattr(scene, key)!r}")
 
-    ``need_trajectory=False`` accepts ``path='arrays'`` without arrays yet (they come
-    from a trajectory file or the model, see `pipeline.synth_scene`).
-    """
-    def bad(key, expected):
-        raise UsageError(f"synth option '{key}': expected {expected}, but got {getattr(scene, key)!r}")
 
-    types = _field_types()
-    for key, typ in types.items():
+def _check_value_types(scene: SynthScene) -> None:
+    """Every number finite, every str and bool option of its type."""
+    for key, typ in _field_types().items():
         v = getattr(scene, key)
         if isinstance(v, bool) or v is None:
             continue
         if isinstance(v, (int, float)) and not math.isfinite(v):
-            bad(key, "a finite number")
+            _bad_option(scene, key, "a finite number")
         if typ in (str, bool) and not isinstance(v, typ):
-            bad(key, _type_name(typ))
+            _bad_option(scene, key, _type_name(typ))
+
+
+def _check_signs_and_sizes(scene: SynthScene) -> None:
+    """Counts, frame size and scales positive; amounts of noise, clutter and motion >= 0."""
     for key in ("width_px", "height_px", "n_frames"):
         if getattr(scene, key) < 1:
-            bad(key, "a positive integer")
+            _bad_option(scene, key, "a positive integer")
     if not 0 < scene.s_wavelength_m:
-        bad("s_wavelength_m", "a positive number")
+        _bad_option(scene, "s_wavelength_m", "a positive number")
     if scene.width_px < 16 or scene.height_px < 16:
         raise UsageError(f"synth frame size {scene.width_px}x{scene.height_px}: expected at least 16x16 pixels")
     for key in ("fps", "pixel_aspect", "body_length_m", "body_width_m", "tail_beat_hz", "wavelength_bl",
                 "caustics_scale_px", "reflection_radius_px"):
         v = getattr(scene, key)
         if not (np.isfinite(v) and v > 0):
-            bad(key, "a positive number")
+            _bad_option(scene, key, "a positive number")
     for key in ("noise_std", "gradient", "flicker", "blur_sigma_px", "caustics", "ramp_s", "still_s",
                 "margin_px", "fork_depth_bl", "speed_m_per_s", "n_reflections", "n_debris", "debris_radius_px",
                 "wall_px", "camera_shift_px"):
         v = getattr(scene, key)
         if not (np.isfinite(v) and v >= 0):
-            bad(key, "a number >= 0")
+            _bad_option(scene, key, "a number >= 0")
     if scene.px_per_m is not None and not (np.isfinite(scene.px_per_m) and scene.px_per_m > 0):
-        bad("px_per_m", "a positive number or none")
+        _bad_option(scene, "px_per_m", "a positive number or none")
+
+
+def _check_ranges(scene: SynthScene) -> None:
+    """Sampling, body-shape fractions, fin and exposure options within their ranges."""
     if not 1 <= scene.supersample <= 32:
-        bad("supersample", "an integer in [1, 32]")
+        _bad_option(scene, "supersample", "an integer in [1, 32]")
     if not 0.05 <= scene.widest_at <= 0.6:
-        bad("widest_at", "a fraction of body length in [0.05, 0.6]")
+        _bad_option(scene, "widest_at", "a fraction of body length in [0.05, 0.6]")
     if not scene.widest_at + 0.1 <= scene.peduncle_at <= 0.97:
-        bad("peduncle_at", f"a fraction in [widest_at + 0.1, 0.97] = [{scene.widest_at + 0.1:.2f}, 0.97]")
+        _bad_option(scene, "peduncle_at",
+                    f"a fraction in [widest_at + 0.1, 0.97] = [{scene.widest_at + 0.1:.2f}, 0.97]")
     if not 1 <= scene.motion_blur_samples <= 64:
-        bad("motion_blur_samples", "an integer in [1, 64]")
+        _bad_option(scene, "motion_blur_samples", "an integer in [1, 64]")
     if not 0 <= scene.exposure_frac <= 1:
-        bad("exposure_frac", "a fraction of the frame interval in [0, 1]")
+        _bad_option(scene, "exposure_frac", "a fraction of the frame interval in [0, 1]")
     if not 0.25 <= scene.taper_power <= 8:
-        bad("taper_power", "a number in [0.25, 8]")
+        _bad_option(scene, "taper_power", "a number in [0.25, 8]")
     if not 0 < scene.peduncle_width_frac < 1:
-        bad("peduncle_width_frac", "a fraction in (0, 1)")
+        _bad_option(scene, "peduncle_width_frac", "a fraction in (0, 1)")
     if not 0 <= scene.fin_span_frac <= 3:
-        bad("fin_span_frac", "a number in [0, 3]")
+        _bad_option(scene, "fin_span_frac", "a number in [0, 3]")
     if not 0 <= scene.fin_alpha <= 1:
-        bad("fin_alpha", "an opacity in [0, 1]")
+        _bad_option(scene, "fin_alpha", "an opacity in [0, 1]")
     if scene.ref_at is not None and not 0 <= scene.ref_at <= 1:
-        bad("ref_at", "a fraction of body length in [0, 1] or none")
-    if scene.fin not in FINS:
-        raise UsageError(f"Invalid synth fin '{scene.fin}'. Must be one of: {', '.join(FINS)}")
-    if scene.bias_bend not in BIAS_BENDS:
-        raise UsageError(f"Invalid synth bias_bend '{scene.bias_bend}'. Must be one of: {', '.join(BIAS_BENDS)}")
-    if scene.polarity not in POLARITIES:
-        raise UsageError(f"Invalid synth polarity '{scene.polarity}'. Must be one of: {', '.join(POLARITIES)}")
-    if scene.path not in PATHS:
-        raise UsageError(f"Invalid synth path '{scene.path}'. Must be one of: {', '.join(PATHS)}")
-    if scene.interlace not in INTERLACE:
-        raise UsageError(f"Invalid synth interlace '{scene.interlace}'. Must be one of: {', '.join(INTERLACE)}")
+        _bad_option(scene, "ref_at", "a fraction of body length in [0, 1] or none")
+
+
+def _check_choices(scene: SynthScene) -> None:
+    """Fin, bias bend, polarity, path, interlace and codec among their named choices."""
+    for key, choices in (("fin", FINS), ("bias_bend", BIAS_BENDS), ("polarity", POLARITIES), ("path", PATHS),
+                         ("interlace", INTERLACE)):
+        if getattr(scene, key) not in choices:
+            raise UsageError(f"Invalid synth {key} '{getattr(scene, key)}'. Must be one of: {', '.join(choices)}")
     if scene.codec.lower() not in CODECS:
         raise UsageError(f"Invalid codec '{scene.codec}'. Must be one of: {', '.join(CODECS)}")
+
+
+def _check_colours(scene: SynthScene) -> None:
+    """Background, fish and fin colours: three values in [0, 255] when given."""
     for key in ("background_rgb", "fish_rgb", "fin_rgb"):
         v = getattr(scene, key)
         if v is not None and (len(v) != 3 or any(not 0 <= c <= 255 for c in v)):
-            bad(key, "three values in [0, 255] (R,G,B)")
+            _bad_option(scene, key, "three values in [0, 255] (R,G,B)")
+
+
+def _check_turn_and_deflections(scene: SynthScene) -> None:
+    """The arc's turning radius not tiny; tail deflections h1_m, h2_m both or neither, sum > 0."""
     if scene.path == "arc" and (not np.isfinite(scene.turn_radius_m) or abs(scene.turn_radius_m) < 0.05):
-        bad("turn_radius_m", "a radius with |R| >= 0.05 m (positive: counter-clockwise)")
+        _bad_option(scene, "turn_radius_m", "a radius with |R| >= 0.05 m (positive: counter-clockwise)")
     if (scene.h1_m is None) != (scene.h2_m is None):
         raise UsageError("synth options 'h1_m' and 'h2_m': expected both or neither, but got only one")
     if scene.h1_m is not None and not (np.isfinite(scene.h1_m) and np.isfinite(scene.h2_m)
@@ -410,21 +422,41 @@ def validate_scene(scene: SynthScene, *, need_trajectory: bool = True) -> SynthS
         # H1 < 0 is allowed: both extremes left of the path (bias > 1 in the model)
         raise UsageError(f"synth options 'h1_m', 'h2_m': expected finite deflections with h1_m + h2_m > 0, "
                          f"but got {scene.h1_m!r}, {scene.h2_m!r}")
+
+
+def _check_trajectory(scene: SynthScene, need_trajectory: bool) -> None:
+    """path='arrays': all four trajectory arrays, of one length >= 2, finite, time increasing."""
     arrays = (scene.path_time_s, scene.path_x_m, scene.path_y_m, scene.path_heading_rad)
-    if scene.path == "arrays" and (need_trajectory or any(a is not None for a in arrays)):
-        if any(a is None for a in arrays):
-            raise UsageError("synth path 'arrays' needs a trajectory: give --set trajectory=SIM.csv "
-                             "(columns time_s,x_m,y_m,heading_rad) or path_time_s/path_x_m/path_y_m/"
-                             "path_heading_rad")
-        n = len(scene.path_time_s)
-        if n < 2 or any(len(a) != n for a in arrays):
-            raise UsageError(f"synth trajectory: expected >= 2 samples and equal lengths, but got lengths "
-                             f"{[len(a) for a in arrays]}")
-        t = np.asarray(scene.path_time_s, float)
-        if not np.all(np.isfinite(np.r_[t, scene.path_x_m, scene.path_y_m, scene.path_heading_rad])):
-            raise UsageError("synth trajectory: expected finite numbers, but got NaN or inf")
-        if np.any(np.diff(t) <= 0):
-            raise UsageError("synth trajectory: expected strictly increasing time_s")
+    if scene.path != "arrays" or not (need_trajectory or any(a is not None for a in arrays)):
+        return
+    if any(a is None for a in arrays):
+        raise UsageError("synth path 'arrays' needs a trajectory: give --set trajectory=SIM.csv "
+                         "(columns time_s,x_m,y_m,heading_rad) or path_time_s/path_x_m/path_y_m/"
+                         "path_heading_rad")
+    n = len(scene.path_time_s)
+    if n < 2 or any(len(a) != n for a in arrays):
+        raise UsageError(f"synth trajectory: expected >= 2 samples and equal lengths, but got lengths "
+                         f"{[len(a) for a in arrays]}")
+    t = np.asarray(scene.path_time_s, float)
+    if not np.all(np.isfinite(np.r_[t, scene.path_x_m, scene.path_y_m, scene.path_heading_rad])):
+        raise UsageError("synth trajectory: expected finite numbers, but got NaN or inf")
+    if np.any(np.diff(t) <= 0):
+        raise UsageError("synth trajectory: expected strictly increasing time_s")
+
+
+def validate_scene(scene: SynthScene, *, need_trajectory: bool = True) -> SynthScene:
+    """Check a scene's options; raise `UsageError` naming the option and the value.
+
+    ``need_trajectory=False`` accepts ``path='arrays'`` without arrays yet (they come
+    from a trajectory file or the model, see `pipeline.synth_scene`).
+    """
+    _check_value_types(scene)
+    _check_signs_and_sizes(scene)
+    _check_ranges(scene)
+    _check_choices(scene)
+    _check_colours(scene)
+    _check_turn_and_deflections(scene)
+    _check_trajectory(scene, need_trajectory)
     return scene
 
 
@@ -650,7 +682,6 @@ def axis_deflections(scene, geo, n_per_cycle: int = 180):
         ``sin = -1 / +1`` at the tail, as `fishtrack.kinematics.analysis` values each peak), and
         the mean of the two.
     """
-    L = scene.body_length_m
     f = scene.tail_beat_hz
     if scene.path != "s-curve":
         times = scene.still_s + np.arange(n_per_cycle) / (n_per_cycle * f)
@@ -1006,7 +1037,150 @@ def colours(scene: SynthScene):
     return bg, fish, fin
 
 
-def render(scene: SynthScene, *, rng: np.random.Generator | None = None, frames=None):  # noqa: C901
+@dataclass(frozen=True)
+class _StaticScene:
+    """What every frame of a render shares: the fish-free layers, the pixel grids, the
+    caustic waves and the fish's colours."""
+
+    layers: tuple  # (static image, illumination, scene background) with the camera still
+    shifted: tuple  # the same layers after the camera's shift (or `layers` when it never shifts)
+    xx: np.ndarray  # (H, W) pixel x, float32
+    yy: np.ndarray  # (H, W) pixel y, float32
+    caustic_waves: tuple  # (directions rad, phases rad, speeds Hz) of the three caustic waves
+    fish_rgb: np.ndarray
+    fin_rgb: np.ndarray
+
+
+def _illumination_gain(scene: SynthScene, xx: np.ndarray, yy: np.ndarray) -> np.ndarray:
+    """The (H, W) illumination factor: a linear gradient across the frame, 1 at its centre."""
+    H, W = scene.height_px, scene.width_px
+    theta = math.radians(scene.gradient_angle_deg)
+    ramp = ((xx - 0.5 * (W - 1)) * math.cos(theta) + (yy - 0.5 * (H - 1)) * math.sin(theta))
+    ramp /= max(float(np.abs(ramp).max()), 1.0)
+    return (1.0 + 0.5 * scene.gradient * ramp).astype(np.float32)
+
+
+def _reflection_levels(scene: SynthScene, rng: np.random.Generator, xx: np.ndarray, yy: np.ndarray) -> np.ndarray:
+    """The (H, W) light (levels) of the Gaussian spots of surface reflections, at random places."""
+    H, W = scene.height_px, scene.width_px
+    refl = np.zeros((H, W), np.float32)
+    for _ in range(scene.n_reflections):
+        cx, cy = rng.uniform(0, W), rng.uniform(0, H)
+        r = scene.reflection_radius_px * rng.uniform(0.6, 1.4)
+        refl += np.exp(-((xx - cx) ** 2 + (yy - cy) ** 2) / (2 * r * r)).astype(np.float32)
+    refl *= scene.reflection_strength
+    return refl
+
+
+def _clutter_coverage(scene: SynthScene, rng: np.random.Generator) -> np.ndarray:
+    """The (H, W, 1) coverage of fish-coloured debris (random ellipses) and tank walls."""
+    H, W = scene.height_px, scene.width_px
+    clutter = np.zeros((H, W))
+    for _ in range(scene.n_debris):
+        cx, cy = rng.uniform(0, W), rng.uniform(0, H)
+        a, b = scene.debris_radius_px * rng.uniform(0.5, 1.5, 2)
+        rot = rng.uniform(0, np.pi)
+        th = np.linspace(0, 2 * np.pi, 48, endpoint=False)
+        ex, ey = a * np.cos(th), b * np.sin(th)
+        poly = np.c_[cx + ex * math.cos(rot) - ey * math.sin(rot), cy + ex * math.sin(rot) + ey * math.cos(rot)]
+        clutter = np.maximum(clutter, polygon_coverage(poly, x0=0, y0=0, width=W, height=H, supersample=4))
+    if scene.wall_px > 0:
+        w = scene.wall_px
+        for poly in (np.array([[-1, -1], [w - 0.5, -1], [w - 0.5, H], [-1, H]]),
+                     np.array([[-1, H - 0.5 - w], [W, H - 0.5 - w], [W, H], [-1, H]])):
+            clutter = np.maximum(clutter, polygon_coverage(poly, x0=0, y0=0, width=W, height=H, supersample=4))
+    return clutter.astype(np.float32)[..., None]
+
+
+def _static_scene(scene: SynthScene, rng: np.random.Generator) -> _StaticScene:
+    """The parts of the scene that do not change with time, drawn from `rng` in a fixed order
+    (so they do not depend on which frames are rendered)."""
+    import cv2
+
+    H, W = scene.height_px, scene.width_px
+    bg, fish, fin = (c.astype(np.float32) for c in colours(scene))
+    yy, xx = np.mgrid[0:H, 0:W].astype(np.float32)
+    illum = _illumination_gain(scene, xx, yy)
+    refl = _reflection_levels(scene, rng, xx, yy)
+    clutter = _clutter_coverage(scene, rng)
+    # the static scene without the fish, and the factor that turns fish coverage into light
+    scene_bg = bg * (1 - clutter) + fish * clutter
+    static = scene_bg * illum[..., None] + refl[..., None]
+    layers = (static, illum, scene_bg)
+    shifted = layers
+    if scene.camera_shift_px > 0:
+        dx, dy = camera_offset_px(scene, float("inf"))
+        M = np.float32([[1, 0, dx], [0, 1, dy]])
+        shifted = tuple(cv2.warpAffine(np.ascontiguousarray(im), M, (W, H), flags=cv2.INTER_LINEAR,
+                                       borderMode=cv2.BORDER_REPLICATE) for im in layers)
+    caustic_waves = (rng.uniform(0, 2 * np.pi, 3), rng.uniform(0, 2 * np.pi, 3), rng.uniform(0.5, 1.5, 3))
+    return _StaticScene(layers=layers, shifted=shifted, xx=xx, yy=yy, caustic_waves=caustic_waves,
+                        fish_rgb=fish, fin_rgb=fin)
+
+
+def _caustic_pattern(scene: SynthScene, still: _StaticScene, time_s: float) -> np.ndarray:
+    """The (H, W) caustics at `time_s`: three travelling cosine waves, squared into bright ridges in [0, 1]."""
+    H, W = scene.height_px, scene.width_px
+    kk = 2 * np.pi / scene.caustics_scale_px
+    xx, yy = still.xx, still.yy
+    pat = np.zeros((H, W), np.float32)
+    for d, ph, sp in zip(*still.caustic_waves):
+        pat += np.cos(kk * (xx * math.cos(d) + yy * math.sin(d)) - 2 * np.pi * sp * time_s + ph)
+    return (pat / 3.0) ** 2
+
+
+def _exposure(scene: SynthScene, geo: Geometry, still: _StaticScene, time_s: float) -> np.ndarray:
+    """The frame's light (H, W, 3 float32, levels) at one instant: the scene, caustics and the fish."""
+    st, il, sb = still.layers if camera_offset_px(scene, time_s) == (0.0, 0.0) else still.shifted
+    if scene.caustics > 0:
+        pat = _caustic_pattern(scene, still, time_s)
+        light = il * (1 + scene.caustics * (2 * pat - 0.5))
+        img = sb * light[..., None] + (st - sb * il[..., None])  # (the last term: reflections)
+    else:
+        light = il
+        img = st.copy()
+    patch = _fish_patch(scene, geo, time_s)
+    if patch is not None:
+        rows, cols, b, f = patch
+        b = b.astype(np.float32)[..., None]
+        f = (f * scene.fin_alpha).astype(np.float32)[..., None]
+        under = sb[rows, cols]
+        # fin over the background, body over both: linear in the coverages
+        delta = f * (still.fin_rgb - under) * (1 - b) + b * (still.fish_rgb - under)
+        img[rows, cols] += delta * light[rows, cols][..., None]
+    return img
+
+
+def _shutter(scene: SynthScene, geo: Geometry, still: _StaticScene, time_s: float) -> np.ndarray:
+    """The frame's light averaged over the open shutter centred on `time_s` (motion blur)."""
+    if scene.motion_blur_samples <= 1 or scene.exposure_frac <= 0:
+        return _exposure(scene, geo, still, time_s)
+    # the shutter is open exposure_frac of a frame interval, centred on t
+    n = scene.motion_blur_samples
+    offsets = ((np.arange(n) + 0.5) / n - 0.5) * scene.exposure_frac / scene.fps
+    return sum(_exposure(scene, geo, still, time_s + dt) for dt in offsets) / n
+
+
+def _camera_frame(scene: SynthScene, img: np.ndarray, gain: float, noise_seed, frame_idx: int) -> np.ndarray:
+    """The uint8 frame the camera records from the light: flicker gain, blur, noise, time-stamp text."""
+    import cv2
+
+    if gain != 1.0:
+        img *= gain
+    if scene.blur_sigma_px > 0:
+        img = cv2.GaussianBlur(img, (0, 0), scene.blur_sigma_px, borderType=cv2.BORDER_REPLICATE)
+    if scene.noise_std > 0:
+        img += np.random.default_rng(noise_seed).normal(0, scene.noise_std, img.shape).astype(np.float32)
+    out = np.clip(np.rint(img), 0, 255).astype(np.uint8)
+    if scene.text:
+        label = f"{frame_idx / scene.fps:08.3f} s  #{frame_idx:05d}"
+        H = scene.height_px
+        cv2.putText(out, label, (4, H - 6), cv2.FONT_HERSHEY_SIMPLEX, max(0.3, H / 600), (255, 255, 255), 1,
+                    cv2.LINE_AA)
+    return out
+
+
+def render(scene: SynthScene, *, rng: np.random.Generator | None = None, frames=None):
     """Render the scene's frames.
 
     Parameters
@@ -1024,54 +1198,11 @@ def render(scene: SynthScene, *, rng: np.random.Generator | None = None, frames=
     frame_idx : int
     frame : ndarray of shape (height_px, width_px, 3), uint8, RGB
     """
-    import cv2
-
     validate_scene(scene)
     rng = np.random.default_rng(0) if rng is None else rng
     geo = geometry(scene)
-    H, W = scene.height_px, scene.width_px
-    bg, fish, fin = (c.astype(np.float32) for c in colours(scene))
-    yy, xx = np.mgrid[0:H, 0:W].astype(np.float32)
     # static parts first, drawn from rng, so they do not depend on the frame subset
-    theta = math.radians(scene.gradient_angle_deg)
-    ramp = ((xx - 0.5 * (W - 1)) * math.cos(theta) + (yy - 0.5 * (H - 1)) * math.sin(theta))
-    ramp /= max(float(np.abs(ramp).max()), 1.0)
-    illum = (1.0 + 0.5 * scene.gradient * ramp).astype(np.float32)
-    refl = np.zeros((H, W), np.float32)
-    for _ in range(scene.n_reflections):
-        cx, cy = rng.uniform(0, W), rng.uniform(0, H)
-        r = scene.reflection_radius_px * rng.uniform(0.6, 1.4)
-        refl += np.exp(-((xx - cx) ** 2 + (yy - cy) ** 2) / (2 * r * r)).astype(np.float32)
-    refl *= scene.reflection_strength
-    clutter = np.zeros((H, W))  # coverage of fish-coloured debris and walls
-    for _ in range(scene.n_debris):
-        cx, cy = rng.uniform(0, W), rng.uniform(0, H)
-        a, b = scene.debris_radius_px * rng.uniform(0.5, 1.5, 2)
-        rot = rng.uniform(0, np.pi)
-        th = np.linspace(0, 2 * np.pi, 48, endpoint=False)
-        ex, ey = a * np.cos(th), b * np.sin(th)
-        poly = np.c_[cx + ex * math.cos(rot) - ey * math.sin(rot), cy + ex * math.sin(rot) + ey * math.cos(rot)]
-        clutter = np.maximum(clutter, polygon_coverage(poly, x0=0, y0=0, width=W, height=H, supersample=4))
-    if scene.wall_px > 0:
-        w = scene.wall_px
-        for poly in (np.array([[-1, -1], [w - 0.5, -1], [w - 0.5, H], [-1, H]]),
-                     np.array([[-1, H - 0.5 - w], [W, H - 0.5 - w], [W, H], [-1, H]])):
-            clutter = np.maximum(clutter, polygon_coverage(poly, x0=0, y0=0, width=W, height=H, supersample=4))
-    clutter = clutter.astype(np.float32)[..., None]
-    # the static scene without the fish, and the factor that turns fish coverage into light
-    scene_bg = bg * (1 - clutter) + fish * clutter
-    static = scene_bg * illum[..., None] + refl[..., None]
-    layers = (static, illum, scene_bg)
-    shifted = layers
-    if scene.camera_shift_px > 0:
-        dx, dy = camera_offset_px(scene, float("inf"))
-        M = np.float32([[1, 0, dx], [0, 1, dy]])
-        shifted = tuple(cv2.warpAffine(np.ascontiguousarray(im), M, (W, H), flags=cv2.INTER_LINEAR,
-                                       borderMode=cv2.BORDER_REPLICATE) for im in layers)
-    caus_dirs = rng.uniform(0, 2 * np.pi, 3)
-    caus_phase = rng.uniform(0, 2 * np.pi, 3)
-    caus_speed = rng.uniform(0.5, 1.5, 3)
-    kk = 2 * np.pi / scene.caustics_scale_px
+    still = _static_scene(scene, rng)
     wanted = None if frames is None else set(int(f) for f in frames)
     last = scene.n_frames - 1 if wanted is None else min(max(wanted), scene.n_frames - 1)
     for k in range(last + 1):
@@ -1079,55 +1210,11 @@ def render(scene: SynthScene, *, rng: np.random.Generator | None = None, frames=
         noise_seed = rng.integers(2**63)
         if wanted is not None and k not in wanted:
             continue
-        t = k / scene.fps
-
-        def exposure(t):
-            st, il, sb = layers if camera_offset_px(scene, t) == (0.0, 0.0) else shifted
-            if scene.caustics > 0:
-                pat = np.zeros((H, W), np.float32)
-                for d, ph, sp in zip(caus_dirs, caus_phase, caus_speed):
-                    pat += np.cos(kk * (xx * math.cos(d) + yy * math.sin(d)) - 2 * np.pi * sp * t + ph)
-                pat = (pat / 3.0) ** 2  # bright ridges, in [0, 1]
-                light = il * (1 + scene.caustics * (2 * pat - 0.5))
-                img = sb * light[..., None] + (st - sb * il[..., None])  # (the last term: reflections)
-            else:
-                light = il
-                img = st.copy()
-            patch = _fish_patch(scene, geo, t)
-            if patch is not None:
-                rows, cols, b, f = patch
-                b = b.astype(np.float32)[..., None]
-                f = (f * scene.fin_alpha).astype(np.float32)[..., None]
-                under = sb[rows, cols]
-                # fin over the background, body over both: linear in the coverages
-                delta = f * (fin - under) * (1 - b) + b * (fish - under)
-                img[rows, cols] += delta * light[rows, cols][..., None]
-            return img
-
-        def shutter(t):
-            if scene.motion_blur_samples <= 1 or scene.exposure_frac <= 0:
-                return exposure(t)
-            # the shutter is open exposure_frac of a frame interval, centred on t
-            n = scene.motion_blur_samples
-            offsets = ((np.arange(n) + 0.5) / n - 0.5) * scene.exposure_frac / scene.fps
-            return sum(exposure(t + dt) for dt in offsets) / n
-
-        img = shutter(field_time_s(scene, k, "top"))
+        img = _shutter(scene, geo, still, field_time_s(scene, k, "top"))
         if scene.interlace != "none":
             # the bottom field's rows were exposed half a frame apart from the top's
-            img[1::2] = shutter(field_time_s(scene, k, "bottom"))[1::2]
-        if gain != 1.0:
-            img *= gain
-        if scene.blur_sigma_px > 0:
-            img = cv2.GaussianBlur(img, (0, 0), scene.blur_sigma_px, borderType=cv2.BORDER_REPLICATE)
-        if scene.noise_std > 0:
-            img += np.random.default_rng(noise_seed).normal(0, scene.noise_std, img.shape).astype(np.float32)
-        out = np.clip(np.rint(img), 0, 255).astype(np.uint8)
-        if scene.text:
-            label = f"{t:08.3f} s  #{k:05d}"
-            cv2.putText(out, label, (4, H - 6), cv2.FONT_HERSHEY_SIMPLEX, max(0.3, H / 600), (255, 255, 255), 1,
-                        cv2.LINE_AA)
-        yield k, out
+            img[1::2] = _shutter(scene, geo, still, field_time_s(scene, k, "bottom"))[1::2]
+        yield k, _camera_frame(scene, img, gain, noise_seed, k)
 
 
 # == truth ==================================================================================
@@ -1156,10 +1243,11 @@ def truth(scene: SynthScene, *, field: str | None = None) -> pd.DataFrame:
     midline), ``mid`` = midline point at the widest cross-section, ``width_px`` = body
     width there perpendicular to the midline, as the length in image pixels of that
     cross-section (with square pixels ``body_width_m * px_per_m``; with non-square ones
-    it depends on the direction, as `fishtrack.kinematics.calibration` expects). ``source='auto'``, ``quality=1``. Points outside the frame keep their
-    true coordinates. Extra columns: ``heading_rad`` (world, of the body axis at mid),
-    ``head_lateral_m``, ``tail_lateral_m`` (relative to the swimming path, positive
-    left), ``in_view_frac`` (fraction of outline vertices inside the frame).
+    it depends on the direction, as `fishtrack.kinematics.calibration` expects).
+    ``source='auto'``, ``quality=1``. Points outside the frame keep their true coordinates.
+    Extra columns: ``heading_rad`` (world, of the body axis at mid), ``head_lateral_m``,
+    ``tail_lateral_m`` (relative to the swimming path, positive left), ``in_view_frac``
+    (fraction of outline vertices inside the frame).
     """
     if field not in (None, "top", "bottom"):
         raise UsageError(f"Invalid field '{field}'. Must be one of: top, bottom (or none)")
