@@ -7,6 +7,7 @@ keys and values of the wrong type are errors that name the file and the key.
 from __future__ import annotations
 
 import dataclasses
+import json
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -64,25 +65,43 @@ def read_toml(path) -> dict:
         raise ConfigError(f"'{path}' is not valid TOML: {exc}") from None
 
 
-def dataclass_from_dict(cls, values: dict, *, source: str = "config"):
-    """Build dataclass `cls` from `values`; unknown keys and wrong types are errors."""
+def dataclass_from_dict(cls, values: dict, *, source: str = "config", section: str | None = None):
+    """Build dataclass `cls` from `values`; unknown keys and wrong types are one-line errors.
+
+    Types are checked against the fields' annotations (``int``, ``float``, ``str``,
+    ``bool``, ``tuple[float, ...]``, each optionally ``| None``); an int is accepted for
+    a float. Errors name `source` and the key (``section.key`` when `section` is given).
+    """
     names = {f.name: f for f in dataclasses.fields(cls)}
+    prefix = f"{section}." if section else ""
     unknown = sorted(set(values) - set(names))
     if unknown:
-        raise ConfigError(
-            f"'{source}': unknown key(s) {unknown} for {cls.__name__}; expected some of {sorted(names)}"
-        )
-    kwargs = {}
-    for key, value in values.items():
-        default = getattr(cls(), key) if _has_defaults(cls) else None
-        if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):
-            value = float(value)
-        if default is not None and not isinstance(value, type(default)):
-            raise ConfigError(
-                f"'{source}': key '{key}' expected {type(default).__name__}, but got {value!r}"
-            )
-        kwargs[key] = value
+        raise ConfigError(f"'{source}': unknown key {prefix}{unknown[0]}; expected one of "
+                          f"{', '.join(prefix + n for n in names)}")
+    kwargs = {key: _typed(value, str(names[key].type), f"'{source}': {prefix}{key}")
+              for key, value in values.items()}
     return cls(**kwargs)
+
+
+_SCALAR_TYPES = {"int": int, "float": float, "str": str, "bool": bool}
+
+
+def _typed(value, annotation: str, where: str):
+    """`value` as the annotation's type (an int widened to float, a list to a tuple), else ConfigError."""
+    kinds = [k.strip() for k in annotation.split("|")]
+    for kind in kinds:
+        if kind.startswith("tuple") and isinstance(value, (list, tuple)):
+            if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+                return tuple(float(v) for v in value)
+        expected = _SCALAR_TYPES.get(kind)
+        if expected is None or (isinstance(value, bool) and expected is not bool):
+            continue
+        if expected is float and isinstance(value, int):
+            return float(value)
+        if isinstance(value, expected):
+            return value
+    wanted = " or ".join(k for k in kinds if k != "None") + (" (or left out)" if "None" in kinds else "")
+    raise ConfigError(f"{where} expected {wanted}, but got {value!r}")
 
 
 def _has_defaults(cls) -> bool:
@@ -160,3 +179,79 @@ class KinematicsConfig:
     min_beat_r2: float = 0.2  # a sinusoid must explain this share of the tail signal
     min_beat_cycles: float = 1.5  # fewer tail-beat cycles in the clip: no frequency
     min_speed_bl_per_s: float = 0.02  # slower than this: curvature is NaN
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """The model comparison of a trial (see `fishtrack.model.compare`); all None: no model."""
+
+    bias: float | None = None  # the tail bias B of the trial (Eq. 2.9)
+    h1_m: float | None = None  # or the tail's two peak deflections, m (with h2_m)
+    h2_m: float | None = None
+    params_path: str | None = None  # model parameters (TOML from fit-model); None: Appendix A
+    heading_ref_deg: float | None = None  # a closed-loop trial's reference heading, world degrees
+
+
+@dataclass(frozen=True)
+class ReportConfig:
+    """The trial report (see `fishtrack.report.html`)."""
+
+    make_report: bool = True  # write report.html and its figures
+    self_contained: bool = False  # figures inlined in report.html (one file to send)
+
+
+#: The sections of a run file (``--config RUN.toml``) and the options object each holds;
+#: summary.json and track.json record their options in this layout.
+RUN_SECTIONS = {"selection": SelectionConfig, "calibration": CalibrationConfig, "track": TrackConfig,
+                "kinematics": KinematicsConfig, "model": ModelConfig, "report": ReportConfig}
+
+
+def read_run_tables(path) -> dict:
+    """The tables of a run file as written, ``{section: {key: value}}`` (JSON nulls dropped).
+
+    `path` is a TOML file with the `RUN_SECTIONS` tables, or the ``summary.json`` /
+    ``track.json`` of an earlier run (its ``config``), so that a run can be repeated
+    from its own output. Unknown sections are one-line errors naming the file.
+    """
+    path = Path(path)
+    values = _read_json_config(path) if path.suffix.lower() == ".json" else read_toml(path)
+    unknown = [k for k in values if k not in RUN_SECTIONS]
+    if unknown:
+        raise ConfigError(f"'{path}': unknown section [{unknown[0]}]; expected some of "
+                          f"{', '.join(f'[{k}]' for k in RUN_SECTIONS)}")
+    tables = {}
+    for name, table in values.items():
+        if not isinstance(table, dict):
+            raise ConfigError(f"'{path}': {name} must be a table ([{name}]), but got {table!r}")
+        tables[name] = {k: v for k, v in table.items() if v is not None}  # JSON null: the default
+    return tables
+
+
+def read_run_config(path) -> dict:
+    """The options of a run file (see `read_run_tables`), ``{section: options object}``.
+
+    Unknown keys and values of the wrong type are one-line errors naming the file and
+    the key (``calibration.body_width_m``).
+    """
+    return {name: dataclass_from_dict(RUN_SECTIONS[name], table, source=str(path), section=name)
+            for name, table in read_run_tables(path).items()}
+
+
+def _read_json_config(path: Path) -> dict:
+    """The ``config`` recorded in a summary.json or track.json, in the run-file layout."""
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"no such file: '{path}'") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ConfigError(f"'{path}' is not a readable JSON file: {exc}") from None
+    config = data.get("config") if isinstance(data, dict) else None
+    if not isinstance(config, dict):
+        raise ConfigError(f"'{path}' records no options ('config'); expected the summary.json or track.json "
+                          f"of a fishtrack run, or a TOML run file")
+    return config
+
+
+def run_config_to_dict(sections: dict) -> dict:
+    """``{section: options object}`` as plain dicts, in the run-file layout."""
+    return {name: config_to_dict(sections[name]) for name in RUN_SECTIONS if name in sections}

@@ -9,7 +9,15 @@ from pathlib import Path
 import numpy as np
 
 from fishtrack.app.track import track_points
-from fishtrack.config import CalibrationConfig, KinematicsConfig, SelectionConfig, config_to_dict
+from fishtrack.config import (
+    CalibrationConfig,
+    KinematicsConfig,
+    ModelConfig,
+    ReportConfig,
+    SelectionConfig,
+    TrackConfig,
+    run_config_to_dict,
+)
 from fishtrack.errors import PointsError, UsageError
 from fishtrack.io import dlc
 from fishtrack.io.tables import read_points_csv, write_csv, write_json, write_text
@@ -113,7 +121,7 @@ def _check_analyze_options(video, points_path, out_dir: Path, selection: Selecti
 
 
 def _analyze_input(video, points_path, selection: SelectionConfig, calibration: CalibrationConfig,
-                   bodypart_map, progress: bool, workers: int) -> _AnalyzeInput:
+                   track_config: TrackConfig, bodypart_map, progress: bool, workers: int) -> _AnalyzeInput:
     """Read (or track) the points, find the frame rate, and set time_s = frame / fps."""
     video_info = None
     track_diagnostics: dict = {}
@@ -134,8 +142,8 @@ def _analyze_input(video, points_path, selection: SelectionConfig, calibration: 
         source = str(points_path)
         points = _analyze_select(points, selection, source)
     else:
-        points = track_points(video, selection=selection, progress=progress, workers=workers,
-                              diagnostics=track_diagnostics, **field_kw)
+        points = track_points(video, selection=selection, config=track_config, progress=progress,
+                              workers=workers, diagnostics=track_diagnostics, **field_kw)
         points_format = "tracked"
         source = str(video)
     points = points.copy()
@@ -182,18 +190,14 @@ def _analyze_legacy(points, *, fps: float, step: int, calibration: CalibrationCo
     return legacy
 
 
-def _analyze_config(selection, calibration, kin_config, *, bias, h1_m, h2_m, params_path, make_report,
-                    heading_ref_deg) -> dict:
-    """The options of the run, as recorded in summary.json's ``config``."""
-    return {
-        "selection": config_to_dict(selection),
-        "calibration": config_to_dict(calibration),
-        "kinematics": config_to_dict(kin_config),
-        "model": {"bias": bias, "h1_m": h1_m, "h2_m": h2_m,
-                  "params_path": str(params_path) if params_path is not None else None},
-        "make_report": make_report,
-        "heading_ref_deg": heading_ref_deg,
-    }
+def _analyze_config(selection, calibration, track_config, kin_config, *, bias, h1_m, h2_m, params_path,
+                    make_report, self_contained, heading_ref_deg) -> dict:
+    """The options of the run, in the run-file layout (``--config summary.json`` repeats the run)."""
+    model = ModelConfig(bias=bias, h1_m=h1_m, h2_m=h2_m, heading_ref_deg=heading_ref_deg,
+                        params_path=str(params_path) if params_path is not None else None)
+    return run_config_to_dict({"selection": selection, "calibration": calibration, "track": track_config,
+                               "kinematics": kin_config, "model": model,
+                               "report": ReportConfig(make_report=make_report, self_contained=self_contained)})
 
 
 def _analyze_summary(inp: _AnalyzeInput, *, cal, kin_df, kin_summary: dict, legacy: dict, model_summary: dict,
@@ -231,7 +235,7 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
                 params_path=None, make_report: bool = True, self_contained: bool = False,
                 smoothing: str = "auto", lateral_method: str = "path", bodypart_map=None,
                 trial_name=None, progress: bool = False, kinematics_config=None,
-                heading_ref_deg=None, workers: int = 1) -> Path:
+                heading_ref_deg=None, workers: int = 1, track_config: TrackConfig | None = None) -> Path:
     """Points -> calibration -> kinematics (+ legacy numbers, model comparison) -> files + report.
 
     Points come from `points_path` (fishtrack points.csv or a single-animal DeepLabCut
@@ -252,12 +256,13 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
     the heading-vs-reference figure.
     """
     out_dir = Path(out_dir)
-    _check_analyze_options(video, points_path, out_dir, selection, smoothing, lateral_method, bias, h1_m, h2_m,
-                           workers)
     kin_config = kinematics_config or KinematicsConfig(smoothing=smoothing, lateral_method=lateral_method)
+    _check_analyze_options(video, points_path, out_dir, selection, kin_config.smoothing, kin_config.lateral_method,
+                           bias, h1_m, h2_m, workers)
+    track_config = track_config or TrackConfig()
     with_model = bias is not None or h1_m is not None
     params = _analyze_model_params(params_path) if with_model else None
-    inp = _analyze_input(video, points_path, selection, calibration, bodypart_map, progress, workers)
+    inp = _analyze_input(video, points_path, selection, calibration, track_config, bodypart_map, progress, workers)
 
     # -- analysis (nothing is written until all of it has worked) ---------------------------
     cal = calibrate.compute_calibration(inp.points, calibration, source=inp.source)
@@ -271,8 +276,9 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
     if with_model:
         comparison = compare_mod.compare_with_model(kin_df, bias=bias, h1_m=h1_m, h2_m=h2_m, params=params)
         model_summary = dict(comparison.summary)
-    config = _analyze_config(selection, calibration, kin_config, bias=bias, h1_m=h1_m, h2_m=h2_m,
-                             params_path=params_path, make_report=make_report, heading_ref_deg=heading_ref_deg)
+    config = _analyze_config(selection, calibration, track_config, kin_config, bias=bias, h1_m=h1_m, h2_m=h2_m,
+                             params_path=params_path, make_report=make_report, self_contained=self_contained,
+                             heading_ref_deg=heading_ref_deg)
     name = trial_name or Path(video if video is not None else points_path).stem
     summary = _analyze_summary(inp, cal=cal, kin_df=kin_df, kin_summary=kin_summary, legacy=legacy,
                                model_summary=model_summary, comparison=comparison, config=config, name=name,

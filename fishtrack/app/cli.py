@@ -7,6 +7,7 @@ only with ``--debug``. Warnings print as one ``warning:`` line each.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import logging
 import math
@@ -15,8 +16,16 @@ import warnings
 from pathlib import Path
 
 from fishtrack import __version__
-from fishtrack.config import CalibrationConfig, SelectionConfig
-from fishtrack.errors import FishtrackError, OptionError, UsageError
+from fishtrack.config import (
+    CalibrationConfig,
+    KinematicsConfig,
+    ModelConfig,
+    ReportConfig,
+    SelectionConfig,
+    read_run_config,
+    read_run_tables,
+)
+from fishtrack.errors import ConfigError, FishtrackError, OptionError, UsageError
 from fishtrack.schema import DEFAULT_BODY_LENGTH_M, DEFAULT_BODY_WIDTH_M
 
 
@@ -66,8 +75,30 @@ def _add_selection(p):
                    help="frame rate, overriding the container's (required for image sequences)")
 
 
+def _given(args, dest: str) -> bool:
+    """Whether option `dest` was typed on the command line (not a default)."""
+    return dest in getattr(args, "given", ()) or (not hasattr(args, "given") and hasattr(args, dest))
+
+
+def _file_options(args) -> dict:
+    """``{section: options object}`` of ``--config FILE`` (read once), else {}."""
+    if getattr(args, "config", None) is None:
+        return {}
+    if not hasattr(args, "file_options"):
+        args.file_tables = read_run_tables(args.config)
+        args.file_options = read_run_config(args.config)
+    return args.file_options
+
+
+def _overridden(args, base, flags: dict):
+    """`base` with the fields whose flags were given set from them (``{field: dest}``)."""
+    changes = {name: getattr(args, dest) for name, dest in flags.items() if _given(args, dest)}
+    return dataclasses.replace(base, **changes) if changes else base
+
+
 def _selection(args) -> SelectionConfig:
-    return SelectionConfig(start=args.start, end=args.end, step=args.step, fps=args.fps)
+    base = _file_options(args).get("selection", SelectionConfig())
+    return _overridden(args, base, {"start": "start", "end": "end", "step": "step", "fps": "fps"})
 
 
 def _ref_segment(text):
@@ -110,31 +141,69 @@ def _add_calibration(p):
                         "each row two lines tall")
 
 
+_CALIBRATION_FLAGS = {"body_width_m": "body_width_m", "body_length_m": "body_length_m",
+                      "scale_px_per_m": "scale_px_per_m", "ref_segment_px": "ref_segment",
+                      "ref_length_m": "ref_length_m", "method": "calibrate", "pixel_aspect": "pixel_aspect",
+                      "field": "field"}
+
+
 def _calibration(args) -> CalibrationConfig:
-    for name in ("body_width_m", "body_length_m", "scale_px_per_m", "ref_length_m"):
-        value = getattr(args, name)
+    """The calibration: --config's [calibration], then the flags given; the method implied if not named."""
+    from_file = _file_options(args).get("calibration")
+    cal = _overridden(args, from_file or CalibrationConfig(), _CALIBRATION_FLAGS)
+
+    def spell(field):  # as the user gave it: the flag, or the run file's key
+        dest = _CALIBRATION_FLAGS[field]
+        if _given(args, dest) or from_file is None:
+            return f"--{dest.replace('_', '-')}"
+        return f"'{args.config}': calibration.{field}"
+
+    for name in ("body_width_m", "body_length_m", "scale_px_per_m", "ref_length_m", "pixel_aspect"):
+        value = getattr(cal, name)
         if value is not None and not value > 0:
-            raise UsageError(f"--{name.replace('_', '-')} must be positive, but got {value}")
-    if not args.pixel_aspect > 0:
-        raise UsageError(f"--pixel-aspect must be positive, but got {args.pixel_aspect}")
-    method = args.calibrate
-    if method is None:
-        if args.scale_px_per_m is not None:
+            error = UsageError if spell(name).startswith("--") else ConfigError  # a flag, or the file's data
+            raise error(f"{spell(name)} must be positive, but got {value}")
+    method_named = _given(args, "calibrate") or "method" in getattr(args, "file_tables", {}).get("calibration", {})
+    method = cal.method
+    if not method_named:
+        if cal.scale_px_per_m is not None:
             method = "scale"
-        elif args.ref_segment is not None or args.ref_length_m is not None:
+        elif cal.ref_segment_px is not None or cal.ref_length_m is not None:
             method = "ref-segment"
-        else:
-            method = "body-width"
-    if method == "ref-segment" and (args.ref_segment is None or args.ref_length_m is None):
-        raise UsageError("--ref-segment and --ref-length-m go together; give both")
-    if method == "scale" and args.scale_px_per_m is None:
-        raise UsageError("--calibrate scale needs --scale-px-per-m")
-    return CalibrationConfig(
-        body_width_m=args.body_width_m if args.body_width_m is not None else DEFAULT_BODY_WIDTH_M,
-        body_length_m=args.body_length_m if args.body_length_m is not None else DEFAULT_BODY_LENGTH_M,
-        scale_px_per_m=args.scale_px_per_m, ref_segment_px=args.ref_segment, ref_length_m=args.ref_length_m,
-        method=method, pixel_aspect=args.pixel_aspect, field=args.field,
-    )
+    if method == "ref-segment" and (cal.ref_segment_px is None or cal.ref_length_m is None):
+        raise UsageError(f"{spell('ref_segment_px')} and {spell('ref_length_m')} go together; give both")
+    if method == "scale" and cal.scale_px_per_m is None:
+        raise UsageError(f"calibration method 'scale' needs {spell('scale_px_per_m')}")
+    return dataclasses.replace(cal, method=method)
+
+
+def _kinematics(args) -> KinematicsConfig:
+    base = _file_options(args).get("kinematics", KinematicsConfig())
+    return _overridden(args, base, {"smoothing": "smoothing", "lateral_method": "lateral"})
+
+
+def _model(args) -> ModelConfig:
+    """The model comparison: --config's [model], then the flags given (--bias replaces a file's h1/h2)."""
+    base = _file_options(args).get("model", ModelConfig())
+    if _given(args, "bias"):
+        base = dataclasses.replace(base, h1_m=None, h2_m=None)
+    if _given(args, "h1") or _given(args, "h2"):
+        base = dataclasses.replace(base, bias=None)
+    return _overridden(args, base, {"bias": "bias", "h1_m": "h1", "h2_m": "h2", "params_path": "params",
+                                    "heading_ref_deg": "heading_ref"})
+
+
+def _report(args) -> ReportConfig:
+    base = _file_options(args).get("report", ReportConfig())
+    if _given(args, "no_report"):
+        base = dataclasses.replace(base, make_report=not args.no_report)
+    return _overridden(args, base, {"self_contained": "self_contained"})
+
+
+def _add_config(p, sections: str):
+    p.add_argument("--config", default=None, metavar="RUN.toml",
+                   help=f"options from a run file (sections {sections}), or an earlier run's summary.json / "
+                        "track.json to repeat it; flags given override it")
 
 
 def _threshold(text):
@@ -204,7 +273,8 @@ def _cmd_track(args):
     from fishtrack.app import track as track_app  # this command's stages only (start-up time)
 
     points_path = track_app.run_track(args.video, out_dir=args.out, selection=_selection(args),
-                                     calibration=_calibration(args), progress=_progress(args), workers=args.workers)
+                                     calibration=_calibration(args), progress=_progress(args), workers=args.workers,
+                                     config=_file_options(args).get("track"))
     tracker = json.loads((Path(args.out) / "track.json").read_text()).get("tracker", {})
     _say(args, f"fishtrack track: wrote {points_path} ({tracker.get('n_frames', '?')} frames, "
                f"{tracker.get('n_frames_missing', 0)} without a fish) and {Path(args.out) / 'track.json'}")
@@ -218,6 +288,7 @@ def _add_track(sub):
     _add_calibration(p)
     p.add_argument("--workers", type=int, default=1,
                    help="processes: long selections are split into this many chunks (default 1)")
+    _add_config(p, "[selection], [calibration], [track]")
     _add_quiet(p)
     p.set_defaults(func=_cmd_track)
 
@@ -260,16 +331,17 @@ def _add_pick(sub):
 def _cmd_analyze(args):
     from fishtrack.app import analyze as analyze_app  # this command's stages only (start-up time)
 
+    model, report = _model(args), _report(args)
     out_dir = analyze_app.run_analyze(
         args.video, out_dir=args.out, points_path=args.points, selection=_selection(args),
-        calibration=_calibration(args), bias=args.bias, h1_m=args.h1, h2_m=args.h2,
-        params_path=args.params, make_report=not args.no_report, self_contained=args.self_contained,
-        smoothing=args.smoothing, lateral_method=args.lateral, bodypart_map=args.map,
-        trial_name=args.trial_name, progress=_progress(args), heading_ref_deg=args.heading_ref,
-        workers=args.workers,
+        calibration=_calibration(args), bias=model.bias, h1_m=model.h1_m, h2_m=model.h2_m,
+        params_path=model.params_path, make_report=report.make_report, self_contained=report.self_contained,
+        kinematics_config=_kinematics(args), track_config=_file_options(args).get("track"),
+        bodypart_map=args.map, trial_name=args.trial_name, progress=_progress(args),
+        heading_ref_deg=model.heading_ref_deg, workers=args.workers,
     )
     summary = json.loads((out_dir / "summary.json").read_text())
-    main_output = out_dir / "report.html" if not args.no_report else out_dir / "summary.json"
+    main_output = out_dir / "report.html" if report.make_report else out_dir / "summary.json"
     headline = [
         f"distance {_figure(summary.get('distance_m'), '.3f', 'm')}",
         f"mean speed {_figure(summary.get('mean_speed_m_per_s'), '.3f', 'm/s')} "
@@ -311,6 +383,7 @@ def _add_analyze(sub):
     p.add_argument("--self-contained", action="store_true", help="inline the figures into report.html")
     p.add_argument("--workers", type=int, default=1,
                    help="tracking processes: a long selection is split into this many chunks (default 1)")
+    _add_config(p, "[selection], [calibration], [track], [kinematics], [model], [report]")
     _add_quiet(p)
     p.set_defaults(func=_cmd_analyze)
 
@@ -504,6 +577,18 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _given_dests(argv) -> set[str]:
+    """The options typed in `argv`: parsed again with every default suppressed, only they remain."""
+    parser = build_parser()
+    subparsers = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    for p in [parser, *(c for a in subparsers for c in a.choices.values())]:
+        p._defaults.clear()
+        for action in p._actions:
+            if action.dest != "command":
+                action.default = argparse.SUPPRESS
+    return set(vars(parser.parse_args(argv))) - {"command"}
+
+
 def _one_line(message) -> str:
     return " ".join(str(message).split())
 
@@ -523,6 +608,7 @@ def main(argv=None) -> int:
     if debug:
         argv.remove("--debug")
     args = parser.parse_args(argv)
+    args.given = _given_dests(argv)
     if args.command is None:
         parser.print_help()
         return 2

@@ -4,7 +4,7 @@ from __future__ import annotations
 import warnings
 from pathlib import Path
 
-from fishtrack.config import CalibrationConfig, SelectionConfig, TrackConfig, config_to_dict
+from fishtrack.config import CalibrationConfig, SelectionConfig, TrackConfig, config_to_dict, run_config_to_dict
 from fishtrack.errors import FishtrackError, UsageError
 from fishtrack.io.tables import write_json, write_points_csv
 from fishtrack.kinematics.calibration import compute_calibration
@@ -29,7 +29,10 @@ def run_track(video, *, out_dir, selection: SelectionConfig = SelectionConfig(),
     points = track_points(video, selection=selection, progress=progress, config=config,
                           field=calibration.field, diagnostics=diagnostics, workers=workers)
     info = {"video": str(video), "tracker": diagnostics, "track_config": config_to_dict(config),
-            "selection": config_to_dict(selection), **provenance()}
+            "selection": config_to_dict(selection),
+            # the options in the run-file layout: `--config track.json` repeats the run
+            "config": run_config_to_dict({"selection": selection, "calibration": calibration, "track": config}),
+            **provenance()}
     try:
         info["calibration"] = compute_calibration(points, calibration, source=str(video)).to_dict()
     except FishtrackError as exc:  # calibration is a summary here; the points stand on their own
