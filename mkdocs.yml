@@ -41,6 +41,7 @@ nav:
   - Tutorial: tutorial.md
   - Reference:
       - Command line: cli.md
+      - Python API: api.md
       - Conventions: conventions.md
       - Output files: outputs.md
   - Method:
