@@ -23,6 +23,7 @@ from fishtrack.io import dlc
 from fishtrack.io.tables import read_points_csv, write_csv, write_json, write_text
 from fishtrack.kinematics import analysis as kin_mod
 from fishtrack.kinematics import calibration as calibrate
+from fishtrack.kinematics import timed_points
 from fishtrack.legacy import script as legacy_mod
 from fishtrack.model import compare as compare_mod
 from fishtrack.model.params_file import read_model_params
@@ -146,14 +147,7 @@ def _analyze_input(video, points_path, selection: SelectionConfig, calibration: 
                               workers=workers, diagnostics=track_diagnostics, **field_kw)
         points_format = "tracked"
         source = str(video)
-    points = points.copy()
-    time_from_frames = points["frame"].to_numpy(float) / fps
-    given = points["time_s"].to_numpy(float)
-    both = np.isfinite(given)
-    if both.any() and np.max(np.abs(given[both] - time_from_frames[both])) > 0.5 / fps:
-        warnings.warn(f"'{source}': its time_s disagrees with frame / fps at {fps:g} frames/s; "
-                      f"using frame / fps")
-    points["time_s"] = time_from_frames
+    points = timed_points(points, fps, source)
     return _AnalyzeInput(points, points_format, source, float(fps), video_info, track_diagnostics)
 
 

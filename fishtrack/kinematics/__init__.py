@@ -34,7 +34,7 @@ if TYPE_CHECKING:
 
     from fishtrack.kinematics.calibration import Calibration
 
-__all__ = ["Kinematics", "from_points"]
+__all__ = ["Kinematics", "from_points", "timed_points"]
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -92,7 +92,7 @@ def _points_fps(points: pd.DataFrame, fps: float | None, source: str) -> float:
     return rate
 
 
-def _timed_points(points: pd.DataFrame, fps: float, source: str) -> pd.DataFrame:
+def timed_points(points: pd.DataFrame, fps: float, source: str) -> pd.DataFrame:
     """A copy of `points` with ``time_s = frame / fps`` (warning when its own time_s disagrees)."""
     points = points.copy()
     time_from_frames = points["frame"].to_numpy(float) / fps
@@ -129,7 +129,7 @@ def from_points(points: pd.DataFrame, *, fps: float | None = None, calibration: 
         raise PointsError(f"'{source}' lacks column(s) {missing}; expected the points.csv columns "
                           f"(frame, time_s, head/mid/tail x and y in px, width_px, ...)")
     fps = _points_fps(points, fps, source)
-    points = _timed_points(points, fps, source)
+    points = timed_points(points, fps, source)
     cal = calibrate.compute_calibration(points, calibration, source=source)
     world = calibrate.points_to_world(points, cal)
     table, kin_summary = analysis.compute_kinematics(world, fps=fps, body_length_m=calibration.body_length_m,
