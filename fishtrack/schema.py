@@ -45,7 +45,7 @@ LEGACY_KEYS = (
     "totalDist", "turnRad", "phi_vals", "omega_vals",
 )
 
-#: simulate --out SIM.csv (u surge along the body, v sway, r yaw rate).
+#: The columns of a simulation, SIM.csv (u surge along the body, v sway, r yaw rate).
 SIM_COLUMNS = (
     "time_s", "x_m", "y_m", "heading_rad", "u_m_per_s", "v_m_per_s", "r_rad_per_s",
     "thrust_n", "bias",

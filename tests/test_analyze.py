@@ -194,7 +194,7 @@ def test_no_width_needs_another_calibration(tmp_path, capsys):
     path = tmp_path / "nowidth.csv"
     arc_points(60).assign(width_px=np.nan).to_csv(path, index=False)
     code, err = cli(["analyze", "--points", path, "--fps", 30, "--out", tmp_path / "o"], capsys)
-    assert code == 1 and "give --scale-px-per-m" in err[0]
+    assert code == 1 and "give a known scale (scale_px_per_m)" in err[0]
     code, err = cli(["analyze", "--points", path, "--fps", 30, "--out", tmp_path / "o2", "--scale-px-per-m", 400,
                      "--no-report"], capsys)
     assert code == 0, err
@@ -257,7 +257,7 @@ def test_dlc_bodyparts_by_name_and_map(tmp_path, capsys):
     path2 = tmp_path / "dlc2.csv"
     path2.write_text(dlc_text(pts, names=("nose_tip", "spine_3", "fin_end")))
     code, err = cli(["analyze", "--points", path2, "--fps", 30, "--scale-px-per-m", PX_PER_M, "--out", out], capsys)
-    assert code == 1 and "no bodypart for head" in err[0] and "--map" in err[0]
+    assert code == 1 and "no bodypart for head" in err[0] and "bodypart map" in err[0]
     code, err = cli(["analyze", "--points", path2, "--fps", 30, "--scale-px-per-m", PX_PER_M, "--out", out,
                      "--map", "head=nose_tip,mid=spine_3,tail=fin_end", "--no-report"], capsys)
     assert code == 0, err
@@ -283,9 +283,9 @@ def test_dlc_errors(tmp_path):
     path.write_text(dlc_text(arc_points(5)).replace("\n2,", "\n2,abc", 1))
     with pytest.raises(PointsError, match=r"row 6 bodypart 'snout' x: expected a number, but got 'abc"):
         read_dlc_csv(path)
-    with pytest.raises(UsageError, match="--map: invalid keypoint 'fin'"):
+    with pytest.raises(UsageError, match="^bodypart_map: invalid keypoint 'fin'"):
         read_dlc_csv(path, bodypart_map="fin=tailtip")
-    with pytest.raises(UsageError, match="--map expected KEYPOINT=BODYPART pairs"):
+    with pytest.raises(UsageError, match="^bodypart_map expected KEYPOINT=BODYPART pairs"):
         read_dlc_csv(path, bodypart_map="snout")
 
 

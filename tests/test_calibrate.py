@@ -105,19 +105,19 @@ def test_no_width_says_what_to_do():
     df = points(5)
     df["width_px"] = np.nan
     with pytest.raises(PointsError, match=r"cannot calibrate by body-width from 'trial.csv'.*"
-                                          r"give --scale-px-per-m"):
+                                          r"give a known scale \(scale_px_per_m\)"):
         compute_calibration(df, source="trial.csv")
 
 
 @pytest.mark.parametrize("config,match", [
     (CalibrationConfig(method="magic"), "invalid calibration method 'magic'"),
-    (CalibrationConfig(method="scale"), "needs --scale-px-per-m"),
-    (CalibrationConfig(method="scale", scale_px_per_m=-3.0), "--scale-px-per-m must be a positive number"),
+    (CalibrationConfig(method="scale"), "needs scale_px_per_m$"),
+    (CalibrationConfig(method="scale", scale_px_per_m=-3.0), "^scale_px_per_m must be a positive number"),
     (CalibrationConfig(method="ref-segment", ref_segment_px=(1, 1, 1, 1), ref_length_m=0.1), "zero length"),
-    (CalibrationConfig(method="ref-segment", ref_length_m=0.1), "needs --ref-segment"),
-    (CalibrationConfig(body_width_m=0.0), "--body-width-m must be a positive number, but got 0.0"),
-    (CalibrationConfig(pixel_aspect=0.0), "--pixel-aspect must be a positive number"),
-    (CalibrationConfig(field="left"), "invalid --field 'left'"),
+    (CalibrationConfig(method="ref-segment", ref_length_m=0.1), "needs ref_segment_px"),
+    (CalibrationConfig(body_width_m=0.0), "^body_width_m must be a positive number, but got 0.0"),
+    (CalibrationConfig(pixel_aspect=0.0), "^pixel_aspect must be a positive number"),
+    (CalibrationConfig(field="left"), "invalid field 'left'"),
 ])
 def test_bad_options(config, match):
     with pytest.raises(UsageError, match=match):

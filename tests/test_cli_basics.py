@@ -159,7 +159,7 @@ def test_field_option_halves_the_height(files, tmp_path):
 def test_edges_end_clamp_warns(files, tmp_path):
     proc = run("edges", files["good"], "--trajectory-map", "--out", tmp_path / "m.png", "--end", 99)
     assert proc.returncode == 0, proc.stderr
-    assert "fishtrack: warning: --end 99 is past the last frame" in proc.stderr
+    assert "fishtrack: warning: the end frame 99 is past the last frame" in proc.stderr
 
 
 @pytest.mark.parametrize("args,code,fragments", [

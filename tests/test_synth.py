@@ -453,7 +453,7 @@ def test_lossless_video_decodes_to_the_rendered_frames(lossless_video):
     (["path=arc", "turn_radius_m=0"], "'turn_radius_m': expected a radius"),
     (["width_px=8"], "expected at least 16x16"),
     (["text=maybe"], "synth option 'text': expected true or false"),
-    (["fps"], "--set expects KEY=VALUE, but got 'fps'"),
+    (["fps"], "^options expects KEY=VALUE, but got 'fps'"),
     (["bias=nan"], "synth option 'bias': expected a finite number, but got nan"),
     (["heading0_deg=inf"], "synth option 'heading0_deg': expected a finite number"),
     (["interlace=odd"], "Invalid synth interlace 'odd'. Must be one of: none, top-first, bottom-first"),

@@ -137,7 +137,7 @@ def test_fps_override(videos):
     assert v.fps == 100 and info.fps == 100 and info.container_fps == 25
     assert info.duration_s == pytest.approx(N_FRAMES / 100)
     for bad in (0, -5, float("nan")):
-        with pytest.raises(UsageError, match="--fps must be a positive number"):
+        with pytest.raises(UsageError, match="^fps must be a positive number"):
             open_video(videos["mjpg"], fps=bad)
 
 
@@ -343,7 +343,7 @@ def test_png_folder_numeric_order_and_fps(tmp_path):
     folder.mkdir()
     for k in range(12):  # unpadded names: lexical order would put img10 before img2
         cv2.imwrite(str(folder / f"img{k}.png"), barcode(k))
-    with pytest.raises(UsageError, match="--fps must be a positive"):
+    with pytest.raises(UsageError, match="^fps must be a positive"):
         open_video(folder, fps=-1)
     with open_video(folder) as v:
         info = v.info()
@@ -480,28 +480,28 @@ def test_rgb_to_gray_is_exactly_rounded():
 
 def test_select_frames_rules():
     assert list(select_frames(100, start=119 - 100, end=50, step=4)) == list(range(19, 51, 4))
-    with pytest.warns(UserWarning, match="--end 150 is past the last frame of 'clip' \\(99\\); using frames up to 99"):
+    with pytest.warns(UserWarning, match="the end frame 150 is past the last frame of 'clip' \\(99\\); using frames up to 99"):
         assert select_frames(100, start=90, end=150, step=5, source="clip") == range(90, 100, 5)
-    with pytest.raises(UsageError, match="--start 100 is past the last frame of 'clip' \\(it has 100 frames"):
+    with pytest.raises(UsageError, match="^start 100 is past the last frame of 'clip' \\(it has 100 frames"):
         select_frames(100, start=100, source="clip")
-    with pytest.raises(UsageError, match="--step must be a whole number >= 1, but got 0"):
+    with pytest.raises(UsageError, match="^step must be a whole number >= 1, but got 0"):
         select_frames(100, step=0)
-    with pytest.raises(UsageError, match="--step must be a whole number >= 1, but got -2"):
+    with pytest.raises(UsageError, match="^step must be a whole number >= 1, but got -2"):
         select_frames(100, step=-2)
-    with pytest.raises(UsageError, match="--start must be a frame index >= 0, but got -1"):
+    with pytest.raises(UsageError, match="^start must be a frame index >= 0, but got -1"):
         select_frames(100, start=-1)
-    with pytest.raises(UsageError, match="--end 3 is before --start 5"):
+    with pytest.raises(UsageError, match="^end 3 is before start 5"):
         select_frames(100, start=5, end=3)
 
 
 def test_stream_selection_errors_and_clamp(videos):
     with open_video(videos["mjpg"]) as v:
-        with pytest.raises(UsageError, match=rf"--start 40 is past the last frame of .*it has {N_FRAMES} frames"):
+        with pytest.raises(UsageError, match=rf"^start 40 is past the last frame of .*it has {N_FRAMES} frames"):
             list(v.iter_frames(start=40))
-        with pytest.raises(UsageError, match="--step must be a whole number >= 1, but got 0"):
+        with pytest.raises(UsageError, match="^step must be a whole number >= 1, but got 0"):
             list(v.iter_frames(step=0))
     with open_video(videos["mjpg"]) as v:  # fresh: length not known yet, found by decoding
-        with pytest.warns(UserWarning, match="--end 99 is past the last frame of .* \\(39\\)"):
+        with pytest.warns(UserWarning, match="the end frame 99 is past the last frame of .* \\(39\\)"):
             assert [i for i, _ in v.iter_frames(start=30, end=99, step=3)] == [30, 33, 36, 39]
 
 

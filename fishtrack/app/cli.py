@@ -593,10 +593,16 @@ def _one_line(message) -> str:
     return " ".join(str(message).split())
 
 
-#: The command-line flag of each options-object field that stage code may name in an
-#: `OptionError` (fields without a flag are shown by name).
+#: The command-line flag of each options-object field (or stage-function parameter) that
+#: stage code may name in an `OptionError` (fields without a flag are shown by name):
+#: SelectionConfig, CalibrationConfig, the DLC reader's `bodypart_map`, synth's
+#: `parse_options(options)` and SynthScene's `trajectory` (given as ``--set``), and the
+#: summary report's `out`.
 OPTION_FLAGS = {"workers": "--workers", "start": "--start", "end": "--end", "step": "--step", "fps": "--fps",
-                "field": "--field"}
+                "field": "--field", "scale_px_per_m": "--scale-px-per-m", "ref_segment_px": "--ref-segment",
+                "ref_length_m": "--ref-length-m", "method": "--calibrate", "body_width_m": "--body-width-m",
+                "body_length_m": "--body-length-m", "pixel_aspect": "--pixel-aspect", "bodypart_map": "--map",
+                "options": "--set", "trajectory": "--set trajectory", "out": "--out"}
 
 
 def main(argv=None) -> int:

@@ -24,11 +24,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from fishtrack.errors import PointsError, UsageError
+from fishtrack.errors import OptionError, PointsError
 from fishtrack.io.tables import validate_points, write_text
 from fishtrack.schema import KEYPOINTS, POINT_COLUMNS
 
-#: Bodypart names recognised without --map (lower case, in order of preference).
+#: Bodypart names recognised without a `bodypart_map` (lower case, in order of preference).
 DEFAULT_NAMES = {
     "head": ("head", "snout", "nose", "head_tip", "headtip", "rostrum", "mouth"),
     "mid": ("mid", "midbody", "mid_body", "body", "center", "centre", "centroid", "middle", "spine", "spine2",
@@ -62,16 +62,18 @@ def parse_bodypart_map(text) -> dict:
             if not part.strip():
                 continue
             if "=" not in part:
-                raise UsageError(f"--map expected KEYPOINT=BODYPART pairs such as head=snout, but got {part.strip()!r}")
+                raise OptionError(f"{{bodypart_map}} expected KEYPOINT=BODYPART pairs such as head=snout, "
+                                  f"but got {part.strip()!r}", "bodypart_map")
             key, value = part.split("=", 1)
             items.append((key, value))
     mapping = {}
     for key, value in items:
         key, value = str(key).strip().lower(), str(value).strip()
         if key not in KEYPOINTS:
-            raise UsageError(f"--map: invalid keypoint {key!r}; must be one of {list(KEYPOINTS)}")
+            raise OptionError(f"{{bodypart_map}}: invalid keypoint {key!r}; must be one of {list(KEYPOINTS)}",
+                              "bodypart_map")
         if not value:
-            raise UsageError(f"--map: empty bodypart name for {key!r}")
+            raise OptionError(f"{{bodypart_map}}: empty bodypart name for {key!r}", "bodypart_map")
         mapping[key] = value
     return mapping
 
@@ -126,7 +128,8 @@ def _choose_bodyparts(columns: dict, names: list[str], bodypart_map, path: Path)
     for k in KEYPOINTS:
         if k in mapping:
             if mapping[k] not in columns:
-                raise PointsError(f"'{path}': --map {k}={mapping[k]} names no bodypart; the file has {names}")
+                raise PointsError(f"'{path}': the bodypart map's {k}={mapping[k]} names no bodypart; "
+                                  f"the file has {names}")
             chosen[k] = mapping[k]
             continue
         for candidate in DEFAULT_NAMES[k]:
@@ -135,7 +138,7 @@ def _choose_bodyparts(columns: dict, names: list[str], bodypart_map, path: Path)
                 break
         else:
             raise PointsError(f"'{path}': no bodypart for {k} (the file has {names}); "
-                              f"give --map head=NAME,mid=NAME,tail=NAME")
+                              f"give a bodypart map head=NAME,mid=NAME,tail=NAME (bodypart_map)")
     for bp in chosen.values():
         if "x" not in columns[bp] or "y" not in columns[bp]:
             raise PointsError(f"'{path}': bodypart {bp!r} lacks x or y coords; expected x, y, likelihood")

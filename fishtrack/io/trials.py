@@ -49,7 +49,7 @@ def read_trial_dir(path) -> dict:
     """
     path = Path(path)
     if not path.is_dir():
-        raise PointsError(f"no such trial folder: '{path}' (expected the --out folder of 'fishtrack analyze')")
+        raise PointsError(f"no such trial folder: '{path}' (expected the output folder of an analysis)")
     trial = {"name": path.resolve().name, "path": path, "summary": None, "kinematics": None, "error": None,
              "files": present_data_files(path)}
     error_file = path / "error.txt"
@@ -82,7 +82,7 @@ def read_trial_dir(path) -> dict:
 
 def expand_trial_dirs(paths) -> list[Path]:
     """Trial folders from `paths`: a folder that is not itself a trial (no ``summary.json``
-    or ``error.txt``) but holds trial folders (e.g. a ``batch --out`` folder) stands for
+    or ``error.txt``) but holds trial folders (e.g. a batch's output folder) stands for
     them, in name order; hidden folders (``.name.partial``) are skipped."""
     out = []
     for path in map(Path, paths):
@@ -96,7 +96,7 @@ def expand_trial_dirs(paths) -> list[Path]:
 
 
 def read_batch_failures(path) -> list[tuple[str, str]]:
-    """``(trial, error)`` pairs of a ``batch --out`` folder's ``failures.json`` (none if absent).
+    """``(trial, error)`` pairs of a batch output folder's ``failures.json`` (none if absent).
 
     Raises `PointsError` when the file is not a JSON list of ``{"trial", "error"}`` objects.
     """

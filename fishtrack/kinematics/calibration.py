@@ -30,7 +30,7 @@ import numpy as np
 import pandas as pd
 
 from fishtrack.config import CalibrationConfig
-from fishtrack.errors import PointsError, UsageError, require_positive
+from fishtrack.errors import OptionError, PointsError
 from fishtrack.schema import KEYPOINTS
 
 #: Calibration methods (``CalibrationConfig.method``).
@@ -91,8 +91,15 @@ class Calibration:
         return dataclasses.asdict(self)
 
 
-def _check_positive(value, option: str) -> float:
-    return require_positive(value, option)
+def _check_positive(value, field: str) -> float:
+    """`value` as a finite float > 0, else an `OptionError` naming the `CalibrationConfig` field."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise OptionError(f"{{{field}}} must be a positive number, but got {value!r}", field) from None
+    if not (math.isfinite(number) and number > 0):
+        raise OptionError(f"{{{field}}} must be a positive number, but got {number}", field)
+    return number
 
 
 def _square_units(points: pd.DataFrame, pixel_aspect: float, row_scale: float):
@@ -163,17 +170,19 @@ def compute_calibration(points_df: pd.DataFrame, config: CalibrationConfig = Cal
 
     Raises
     ------
-    UsageError
-        Unknown method, non-positive sizes, missing reference segment.
+    OptionError
+        (a `UsageError`, naming the `CalibrationConfig` field) Unknown method,
+        non-positive sizes, missing reference segment.
     PointsError
         No frame with a usable width (or length) for the body methods.
     """
     method = config.method
     if method not in METHODS:
-        raise UsageError(f"invalid calibration method {method!r}; must be one of {list(METHODS)}")
-    pixel_aspect = _check_positive(config.pixel_aspect, "--pixel-aspect")
+        raise OptionError(f"invalid calibration method {method!r} ({{method}}); must be one of {list(METHODS)}",
+                          "method")
+    pixel_aspect = _check_positive(config.pixel_aspect, "pixel_aspect")
     if config.field not in FIELDS:
-        raise UsageError(f"invalid --field {config.field!r}; must be one of ['top', 'bottom'] or none")
+        raise OptionError(f"invalid {{field}} {config.field!r}; must be one of ['top', 'bottom'] or none", "field")
     row_scale = 2.0 if config.field else 1.0
     common = dict(pixel_aspect=pixel_aspect, field=config.field, row_scale=row_scale,
                   row_offset=1.0 if config.field == "bottom" else 0.0)
@@ -186,37 +195,40 @@ def compute_calibration(points_df: pd.DataFrame, config: CalibrationConfig = Cal
 
     if method == "scale":
         if config.scale_px_per_m is None:
-            raise UsageError("calibration method 'scale' needs --scale-px-per-m")
-        scale = _check_positive(config.scale_px_per_m, "--scale-px-per-m")
+            raise OptionError("calibration method 'scale' needs {scale_px_per_m}", "scale_px_per_m")
+        scale = _check_positive(config.scale_px_per_m, "scale_px_per_m")
         return Calibration(px_per_m=scale, method=method, px_per_m_spread=0.0, **common)
 
     if method == "ref-segment":
         if config.ref_segment_px is None or config.ref_length_m is None:
-            raise UsageError("calibration method 'ref-segment' needs --ref-segment X1,Y1,X2,Y2 and --ref-length-m")
-        length_m = _check_positive(config.ref_length_m, "--ref-length-m")
+            raise OptionError("calibration method 'ref-segment' needs {ref_segment_px} (X1,Y1,X2,Y2) and "
+                              "{ref_length_m}", "ref_segment_px", "ref_length_m")
+        length_m = _check_positive(config.ref_length_m, "ref_length_m")
         try:
             x1, y1, x2, y2 = (float(v) for v in config.ref_segment_px)
         except (TypeError, ValueError):
-            raise UsageError("--ref-segment expected 4 numbers X1,Y1,X2,Y2, "
-                             f"but got {config.ref_segment_px!r}") from None
+            raise OptionError("{ref_segment_px} expected 4 numbers X1,Y1,X2,Y2, "
+                              f"but got {config.ref_segment_px!r}", "ref_segment_px") from None
         if not all(math.isfinite(v) for v in (x1, y1, x2, y2)):
-            raise UsageError(f"--ref-segment expected finite numbers, but got {config.ref_segment_px!r}")
+            raise OptionError(f"{{ref_segment_px}} expected finite numbers, but got {config.ref_segment_px!r}",
+                              "ref_segment_px")
         length_px = math.hypot((x2 - x1) * pixel_aspect, (y2 - y1) * row_scale)
         if not length_px > 0:
-            raise UsageError(f"--ref-segment has zero length: {config.ref_segment_px!r}; expected two distinct points")
+            raise OptionError(f"{{ref_segment_px}} has zero length: {config.ref_segment_px!r}; "
+                              "expected two distinct points", "ref_segment_px")
         return Calibration(px_per_m=length_px / length_m, method=method, px_per_m_spread=0.0,
                            reference_px=length_px, reference_m=length_m, **common)
 
     good = _good_frames(points_df)
     if method == "body-width":
-        reference_m = _check_positive(config.body_width_m, "--body-width-m")
+        reference_m = _check_positive(config.body_width_m, "body_width_m")
         if "width_px" not in points_df:
             per_frame = np.full(len(points_df), np.nan)
         else:
             per_frame = _width_in_square_units(points_df, pixel_aspect, row_scale)
         what = "width_px"
     else:
-        reference_m = _check_positive(config.body_length_m, "--body-length-m")
+        reference_m = _check_positive(config.body_length_m, "body_length_m")
         sq = _square_units(points_df, pixel_aspect, row_scale)
         per_frame = (np.hypot(sq["head"][0] - sq["mid"][0], sq["head"][1] - sq["mid"][1])
                      + np.hypot(sq["mid"][0] - sq["tail"][0], sq["mid"][1] - sq["tail"][1]))
@@ -224,8 +236,10 @@ def compute_calibration(points_df: pd.DataFrame, config: CalibrationConfig = Cal
     usable = np.isfinite(per_frame) & (per_frame > 0)
     chosen = usable & good
     if not chosen.any():
-        hint = ("give --scale-px-per-m, --ref-segment with --ref-length-m, or --calibrate body-length"
-                if method == "body-width" else "give --scale-px-per-m or --ref-segment with --ref-length-m")
+        # a PointsError (the data's fault) is not re-spelled by the CLI: name the options plainly
+        hint = ("give a known scale (scale_px_per_m), a reference segment (ref_segment_px with ref_length_m), "
+                "or calibrate by body-length" if method == "body-width"
+                else "give a known scale (scale_px_per_m) or a reference segment (ref_segment_px with ref_length_m)")
         extra = " with quality >= 0.5" if usable.any() else ""
         raise PointsError(
             f"cannot calibrate by {method} from '{source}': expected at least one frame with usable "

@@ -182,7 +182,7 @@ class PickSession:
         frames = list(select_frames(info.n_frames, start=selection.start, end=selection.end,
                                     step=selection.step, source=str(video_path)))
         if not math.isfinite(info.fps):
-            warnings.warn(f"'{video_path}' has no frame rate; time_s will be empty (give --fps)")
+            warnings.warn(f"'{video_path}' has no frame rate; time_s will be empty; give the frame rate (fps)")
         self.state = PickState(frames, width=info.width, height=info.height, fps=info.fps)
         self.identity = session_identity(video_name=self.video_path.name, n_frames=info.n_frames,
                                          width=info.width, height=info.height, frames=frames)

@@ -428,7 +428,7 @@ class PickState:
         frames = tuple(int(f) for f in df["frame"])
         if frames != self.frames:
             raise PointsError(f"'{path}' {describe_mismatch(frames, self.frames)}; refusing to merge: "
-                              "use the same --start/--end/--step, or another --points file")
+                              "use the same frame selection (start, end, step), or another points file")
         records = {}
         has_width = all(c in df.columns for c in WIDTH_COLUMNS)
         if has_width:  # extra columns come through the reader as text
@@ -500,7 +500,7 @@ def check_identity(stored: dict, current: dict, *, points_path) -> None:
             f"'{points_path}' was picked on '{video}' ({stored.get('n_frames')} frames, "
             f"{stored.get('width')}x{stored.get('height')}), but this video is '{current['video_name']}' "
             f"({current['n_frames']} frames, {current['width']}x{current['height']}); refusing to merge: "
-            "give another --points file"
+            "give another points file"
         )
     keys = ("start", "end", "step", "n_selected")
     if any(stored.get(k) != current[k] for k in keys):
@@ -508,5 +508,5 @@ def check_identity(stored: dict, current: dict, *, points_path) -> None:
             return f"frames {d.get('start')} to {d.get('end')} step {d.get('step')} ({d.get('n_selected')} frames)"
         raise PointsError(
             f"'{points_path}' was picked on {fmt(stored)}, but this session selects {fmt(current)}; "
-            "refusing to merge: use the same --start/--end/--step, or another --points file"
+            "refusing to merge: use the same frame selection (start, end, step), or another points file"
         )

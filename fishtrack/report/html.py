@@ -31,7 +31,7 @@ import numpy as np
 import pandas as pd
 
 import fishtrack
-from fishtrack.errors import FishtrackError, PointsError, UsageError
+from fishtrack.errors import FishtrackError, OptionError, PointsError, UsageError
 from fishtrack.io.figures import save_figure
 from fishtrack.io.tables import write_csv, write_text
 from fishtrack.io.trials import expand_trial_dirs, present_data_files, read_batch_failures, read_trial_dir
@@ -448,7 +448,7 @@ def _model_figures(kinematics, summary: dict, comp_summary: dict, simulated, mea
     the measurement, or a note that no comparison ran."""
     if simulated is None:
         return [FigureEntry(11, "model", "Model", "", note="No model comparison ran for this trial "
-                            "(give --bias B or --h1 M --h2 M to 'fishtrack analyze').")]
+                            "(it needs the tail bias B, or the tail's peak deflections h1 and h2).")]
     rms_m = comp_summary.get("model_rms_error_m", summary.get("model_rms_error_m"))
     rms_pct = comp_summary.get("model_rms_error_pct", summary.get("model_rms_error_pct"))
     bias = _lookup(comp_summary, ["model_bias", "bias"])
@@ -669,7 +669,7 @@ def write_trial_report(out_dir, *, points, kinematics, summary, config: dict, vi
     Parameters
     ----------
     out_dir : str or Path
-        The trial folder (``analyze --out``); the data files already in it are linked.
+        The trial folder (the output folder of an analysis); the data files already in it are linked.
     points : DataFrame
         points.csv columns (pixels); used for figure 1 and the points' source.
     kinematics : DataFrame
@@ -822,7 +822,7 @@ def write_summary_report(trial_dirs, out, *, failures=None, dpi: int = 300) -> P
     trial_dirs : sequence of str or Path
         Trial folders written by ``fishtrack analyze`` (or ``batch``). A folder with an
         ``error.txt`` (a failed batch trial) or without ``summary.json`` is listed as
-        failed. A folder holding trial folders (a ``batch --out`` folder) stands for them,
+        failed. A folder holding trial folders (a batch's output folder) stands for them,
         and the failed trials of its ``failures.json`` are listed.
     out : str or Path
         The HTML file, e.g. ``SUMMARY.html``; the CSV is ``SUMMARY.csv``.
@@ -838,7 +838,7 @@ def write_summary_report(trial_dirs, out, *, failures=None, dpi: int = 300) -> P
     if not trial_dirs and not failures:
         raise UsageError("report: expected at least one trial folder, but got none")
     if out.suffix.lower() not in (".html", ".htm"):
-        raise UsageError(f"report --out: expected an .html file, but got '{out}'")
+        raise OptionError(f"{{out}}: expected an .html file, but got '{out}'", "out")
     trials = [read_trial_dir(d) for d in expand_trial_dirs(trial_dirs)]
     ok = [t for t in trials if t["error"] is None and t["summary"] is not None]
     failed = [(t["name"], t["error"]) for t in trials if t not in ok]

@@ -55,7 +55,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from fishtrack.errors import UsageError
+from fishtrack.errors import OptionError, UsageError
 from fishtrack.schema import DEFAULT_BODY_LENGTH_M, DEFAULT_BODY_WIDTH_M, POINT_COLUMNS
 
 PATHS = ("straight", "arc", "s-curve", "arrays")
@@ -246,7 +246,7 @@ def _field_types() -> dict:
 
 
 def _convert(key: str, text: str, typ):
-    """Convert a --set value string to the dataclass field type (one-line errors)."""
+    """Convert a KEY=VALUE option's value string to the dataclass field type (one-line errors)."""
     origin = typing.get_origin(typ)
     args = typing.get_args(typ)
     if origin in (typing.Union, getattr(__import__("types"), "UnionType", None)) and type(None) in args:
@@ -309,7 +309,7 @@ def parse_options(options, base: SynthScene | None = None) -> SynthScene:
     changes = {}
     for item in options or ():
         if "=" not in item:
-            raise UsageError(f"--set expects KEY=VALUE, but got {item!r}")
+            raise OptionError(f"{{options}} expects KEY=VALUE, but got {item!r}", "options")
         key, value = item.split("=", 1)
         key = key.strip().replace("-", "_")
         if key not in types:
@@ -430,9 +430,9 @@ def _check_trajectory(scene: SynthScene, need_trajectory: bool) -> None:
     if scene.path != "arrays" or not (need_trajectory or any(a is not None for a in arrays)):
         return
     if any(a is None for a in arrays):
-        raise UsageError("synth path 'arrays' needs a trajectory: give --set trajectory=SIM.csv "
-                         "(columns time_s,x_m,y_m,heading_rad) or path_time_s/path_x_m/path_y_m/"
-                         "path_heading_rad")
+        raise OptionError("synth path 'arrays' needs a trajectory: give {trajectory}=SIM.csv "
+                          "(columns time_s,x_m,y_m,heading_rad) or path_time_s/path_x_m/path_y_m/"
+                          "path_heading_rad", "trajectory")
     n = len(scene.path_time_s)
     if n < 2 or any(len(a) != n for a in arrays):
         raise UsageError(f"synth trajectory: expected >= 2 samples and equal lengths, but got lengths "

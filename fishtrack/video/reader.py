@@ -55,7 +55,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from fishtrack.errors import UsageError, VideoError
+from fishtrack.errors import OptionError, UsageError, VideoError
 
 # fishtrack reports decoding problems itself, one line each; OpenCV's own ERROR lines
 # ("Could not find decoder ...") would break that on stderr.
@@ -166,35 +166,36 @@ def rgb_to_gray(frame: np.ndarray) -> np.ndarray:
 
 def select_frames(n_frames: int, *, start: int = 0, end: int | None = None, step: int = 1,
                   source: str = "video") -> range:
-    """The 0-based frame indices of ``--start/--end/--step`` (end inclusive).
+    """The 0-based frame indices from `start` to `end` (inclusive) every `step` frames.
 
-    ``--end`` past the last frame is clamped with a warning, as the 2007 script did;
-    ``--start`` past the last frame and ``--step`` < 1 are errors.
+    An `end` past the last frame is clamped with a warning, as the 2007 script did; a
+    `start` past the last frame and a `step` < 1 are errors (`OptionError`).
     """
     if step is None:
         step = 1
     if int(step) != step or step < 1:
-        raise UsageError(f"--step must be a whole number >= 1, but got {step}")
+        raise OptionError(f"{{step}} must be a whole number >= 1, but got {step}", "step")
     if start is None:
         start = 0
     if int(start) != start or start < 0:
-        raise UsageError(f"--start must be a frame index >= 0, but got {start}")
+        raise OptionError(f"{{start}} must be a frame index >= 0, but got {start}", "start")
     if n_frames <= 0:
         raise VideoError(f"'{source}' contains no frames")
     if start > n_frames - 1:
-        raise UsageError(
-            f"--start {start} is past the last frame of '{source}' (it has {n_frames} frames, 0 to {n_frames - 1})"
+        raise OptionError(
+            f"{{start}} {start} is past the last frame of '{source}' (it has {n_frames} frames, 0 to {n_frames - 1})",
+            "start",
         )
     last = n_frames - 1
     if end is None:
         end = last
     if int(end) != end:
-        raise UsageError(f"--end must be a whole frame index, but got {end}")
+        raise OptionError(f"{{end}} must be a whole frame index, but got {end}", "end")
     if end < start:
-        raise UsageError(f"--end {end} is before --start {start}")
+        raise OptionError(f"{{end}} {end} is before {{start}} {start}", "end", "start")
     if end > last:
         warnings.warn(
-            f"--end {end} is past the last frame of '{source}' ({last}); using frames up to {last}"
+            f"the end frame {end} is past the last frame of '{source}' ({last}); using frames up to {last}"
         )
         end = last
     return range(int(start), int(end) + 1, int(step))
@@ -233,7 +234,7 @@ def _check_fps(fps) -> float | None:
         return None
     fps = float(fps)
     if not np.isfinite(fps) or fps <= 0:
-        raise UsageError(f"--fps must be a positive number, but got {fps}")
+        raise OptionError(f"{{fps}} must be a positive number, but got {fps}", "fps")
     return fps
 
 
@@ -271,7 +272,7 @@ class Video:
         self._jpeg_luma = False  # grey MJPG: packets decoded by libjpeg, luma only (set once opened)
         self._fps_override = _check_fps(fps)
         if field is not None and field not in FIELDS:
-            raise UsageError(f"Invalid field '{field}'. Must be one of: {', '.join(FIELDS)} (or none)")
+            raise OptionError(f"Invalid {{field}} '{field}'. Must be one of: {', '.join(FIELDS)} (or none)", "field")
         self.field = field
         self._images = _list_images(self.source)
         self._cap = None
@@ -316,7 +317,7 @@ class Video:
         self._check_avi_header()
         if self._fps_override is None and np.isfinite(self._container_fps) and not 1 <= self._container_fps <= 1e4:
             warnings.warn(f"'{path}': its container reports {self._container_fps:g} frames/s, outside 1 to 10000; "
-                          f"the header may be damaged; give --fps")
+                          f"the header may be damaged; give the frame rate (fps)")
         fourcc = int(cap.get(cv2.CAP_PROP_FOURCC) or 0)
         # FourCC 0 is an uncompressed (BI_RGB) AVI
         self._codec = ("".join(chr((fourcc >> 8 * i) & 0xFF) for i in range(4)).strip("\x00 ")
@@ -368,7 +369,7 @@ class Video:
             if abs(stream_fps - main_fps) > 0.01 * max(stream_fps, main_fps):
                 warnings.warn(f"'{self.source}': its AVI header gives two frame rates, {stream_fps:g} (stream "
                               f"header) and {main_fps:g} (main header); the header may be damaged; using "
-                              f"{self._container_fps:g}; give --fps if that is wrong")
+                              f"{self._container_fps:g}; give the frame rate (fps) if that is wrong")
 
     def _open_capture(self):
         cap = cv2.VideoCapture(self.source, cv2.CAP_FFMPEG)
@@ -663,8 +664,8 @@ class Video:
                 if n == 0:
                     raise VideoError(f"'{self.source}' contains no frames") from None
                 if index == int(start or 0):
-                    raise UsageError(f"--start {index} is past the last frame of '{self.source}' "
-                                     f"(it has {n} frames, 0 to {n - 1})") from None
+                    raise OptionError(f"{{start}} {index} is past the last frame of '{self.source}' "
+                                      f"(it has {n} frames, 0 to {n - 1})", "start") from None
                 self._warn_short_stream(end)
                 return
             except VideoError as exc:
@@ -682,7 +683,7 @@ class Video:
                 f"the file may be truncated or damaged (using frames 0 to {n - 1})"
             )
         if end is not None and end > n - 1:
-            warnings.warn(f"--end {end} is past the last frame of '{self.source}' ({n - 1}); "
+            warnings.warn(f"the end frame {end} is past the last frame of '{self.source}' ({n - 1}); "
                           f"using frames up to {n - 1}")
 
     def close(self):
