@@ -56,6 +56,7 @@ from fishtrack.picker.state import (
     width_points_from,
 )
 from fishtrack.video.reader import open_video, rgb_to_gray, select_frames
+from fishtrack.video.sampling import spread_items
 
 VIEWS = ("raw", "edges", "background")
 _STATIC = {"picker.js": "text/javascript; charset=utf-8", "picker.css": "text/css; charset=utf-8"}
@@ -361,8 +362,7 @@ class PickSession:
         with self._background_lock:
             if self._background is None:
                 frames = self.state.frames
-                picks = sorted({frames[int(i)] for i in np.linspace(0, len(frames) - 1,
-                                                                    min(_N_BACKGROUND_SAMPLES, len(frames)))})
+                picks = spread_items(frames, _N_BACKGROUND_SAMPLES)
                 with open_video(self.video_path, fps=self.selection.fps) as video:
                     samples = [f for _, f in video.iter_frames(picks)]
                 try:

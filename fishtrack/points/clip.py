@@ -19,6 +19,7 @@ from fishtrack.points import parallel
 from fishtrack.points.segment import looks_colour
 from fishtrack.points.tracker import detect_points
 from fishtrack.video.reader import open_video
+from fishtrack.video.sampling import spread_indices
 
 #: Background modes of `TrackConfig.background`.
 BACKGROUND_MODES = ("clip", "warmup")
@@ -39,9 +40,7 @@ def _background_sample_frames(video, selection: SelectionConfig, n_samples: int)
     if n_est <= 0 or end < start:
         return np.arange(0), []
     grid = np.arange(start, end + 1, step)
-    k = max(1, int(n_samples))
-    pick = np.unique(grid[np.linspace(0, len(grid) - 1, min(k, len(grid))).round().astype(int)])
-    return grid, pick.tolist()
+    return grid, [int(grid[i]) for i in spread_indices(len(grid), n_samples)]
 
 
 def track_clip(video_path, *, selection: SelectionConfig = SelectionConfig(), config: TrackConfig | None = None,

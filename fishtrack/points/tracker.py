@@ -40,6 +40,7 @@ from fishtrack.config import TrackConfig
 from fishtrack.points import _kernels as K
 from fishtrack.points.segment import Background, difference_image, estimate_background, frame_shift
 from fishtrack.schema import POINT_COLUMNS
+from fishtrack.video.sampling import spread_indices
 
 __all__ = ["detect_points", "observe_frames", "points_from_observations", "resolve_head_tail", "Observations",
            "TrackDiagnostics"]
@@ -375,12 +376,6 @@ def resolve_head_tail(end_a, end_b, centre, evidence, length, *, flip_cost=40.0,
     return head_is_a
 
 
-def _sample_indices(n, k):
-    if n <= k:
-        return list(range(n))
-    return sorted(set(np.linspace(0, n - 1, k).round().astype(int).tolist()))
-
-
 def _as_uint8(frames):
     """8-bit frames: 16-bit (or float) image sequences are scaled by one factor for the
     whole clip, set from the first frame's 99.9th percentile (12-bit data in 16-bit
@@ -441,7 +436,7 @@ def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = f
         if samples.shape[1:] != shape:
             raise ValueError(f"Expected background frames of shape {shape}, but got {samples.shape[1:]}")
     else:
-        sample_idx = _sample_indices(len(buffer), max(1, int(config.background_samples)))
+        sample_idx = spread_indices(len(buffer), config.background_samples)
         samples = np.stack([buffer[i][1] for i in sample_idx])
     bg = estimate_background(samples, inpaint_static=config.inpaint_static, register=config.register)
     del samples

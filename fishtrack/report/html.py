@@ -37,6 +37,7 @@ from fishtrack.io.tables import write_csv, write_text
 from fishtrack.io.trials import expand_trial_dirs, present_data_files, read_batch_failures, read_trial_dir
 from fishtrack.report import plots as plotting
 from fishtrack.schema import KEYPOINTS, MODEL_SUMMARY_KEYS, SUMMARY_KEYS
+from fishtrack.video.sampling import spread_items
 
 # == units and descriptions of summary keys ==============================================
 #: Units by key suffix, longest first (see the conventions in the README).
@@ -262,14 +263,6 @@ def _try(entry: FigureEntry, build) -> FigureEntry:
 
 
 # == background image of figure 1 =========================================================
-def _spread_picks(frames, n: int) -> list[int]:
-    """Up to `n` of the distinct `frames`, spread evenly from the first to the last."""
-    frames = sorted({int(f) for f in frames})
-    if not frames:
-        return []
-    return sorted({frames[int(round(i))] for i in np.linspace(0, len(frames) - 1, min(n, len(frames)))})
-
-
 def _composite_background(video_path, frames, *, n_frames: int = 6):
     """Up to `n_frames` frames spread over `frames`, composited into one image.
 
@@ -280,7 +273,7 @@ def _composite_background(video_path, frames, *, n_frames: int = 6):
     """
     from fishtrack.video.reader import open_video
 
-    picks = _spread_picks(frames, n_frames)
+    picks = spread_items((int(f) for f in frames), n_frames)
     if not picks:
         return None, "no frames"
     try:
@@ -314,7 +307,7 @@ def _trajectory_map_background(video_path, frames, *, max_frames: int = 60, sigm
     from fishtrack.legacy import edges
     from fishtrack.video.reader import open_video, rgb_to_gray
 
-    picks = _spread_picks(frames, max_frames)
+    picks = spread_items((int(f) for f in frames), max_frames)
     if not picks:
         return None, "no frames"
     try:
