@@ -55,6 +55,8 @@ from fishtrack.picker.state import (
     session_identity,
     width_points_from,
 )
+from fishtrack.points.segment import estimate_background
+from fishtrack.points.tracker import detect_points
 from fishtrack.video.reader import open_video, rgb_to_gray, select_frames
 from fishtrack.video.sampling import spread_items
 
@@ -124,15 +126,6 @@ class FrameSource:
         """Close the video."""
         with self._lock:
             self._video.close()
-
-
-def median_background(frames) -> np.ndarray:
-    """Per-pixel median of sample frames (H, W, 3) uint8: a moving fish drops out.
-
-    The picker's own simple background for its background-subtracted view.
-    """
-    stack = np.stack([np.asarray(f) for f in frames])
-    return np.median(stack, axis=0).astype(np.uint8)
 
 
 def background_view(frame: np.ndarray, background: np.ndarray) -> np.ndarray:
@@ -356,8 +349,8 @@ class PickSession:
     def background(self):
         """Background of the selection from up to 15 frames spread over it (computed once).
 
-        `fishtrack.points.segment.estimate_background` (the tracker's own model, so the view
-        shows what the tracker sees) when available, else a plain per-pixel median.
+        `fishtrack.points.segment.estimate_background`: the tracker's own model, from the
+        frames the tracker would sample (`spread_items`), so the view shows what it sees.
         """
         with self._background_lock:
             if self._background is None:
@@ -365,12 +358,7 @@ class PickSession:
                 picks = spread_items(frames, _N_BACKGROUND_SAMPLES)
                 with open_video(self.video_path, fps=self.selection.fps) as video:
                     samples = [f for _, f in video.iter_frames(picks)]
-                try:
-                    from fishtrack.points.segment import estimate_background
-                except ImportError:
-                    self._background = median_background(samples)
-                else:
-                    self._background = estimate_background(np.stack(samples))
+                self._background = estimate_background(np.stack(samples))
             return self._background
 
     # -- automatic proposals ---------------------------------------------------------------
@@ -390,11 +378,6 @@ class PickSession:
             yield item
 
     def _run_auto(self):
-        try:
-            from fishtrack.points.tracker import detect_points
-        except ImportError as exc:
-            self.auto_status = f"unavailable ({exc})"
-            return
         try:
             # no warnings.catch_warnings here: it is process-wide, not thread-safe
             with open_video(self.video_path, fps=self.selection.fps) as video:
