@@ -139,3 +139,17 @@ def test_read_run_config_names_the_file(tmp_path):
     path.write_text("[track]\nregister = 1\n")
     with pytest.raises(ConfigError, match=r"^'.*r\.toml': track\.register expected bool, but got 1$"):
         read_run_config(path)
+
+
+def test_batch_takes_selection_and_calibration_from_the_file_and_refuses_the_rest(tmp_path):
+    run = tmp_path / "run.toml"
+    run.write_text("[selection]\nstep = 3\nend = 60\n[calibration]\nbody_width_m = 0.05\n")
+    proc = _cli("batch", SAMPLES / "straight.avi", "--out", tmp_path / "b", "--no-report", "-q", "--config", run)
+    assert proc.returncode == 0, proc.stderr
+    config = json.loads((tmp_path / "b" / "straight" / "summary.json").read_text())["config"]
+    assert config["selection"]["step"] == 3 and config["selection"]["end"] == 60
+    assert config["calibration"]["body_width_m"] == 0.05
+    other = tmp_path / "other.toml"
+    other.write_text("[track]\nflip_cost = 3.0\n")
+    proc = _cli("batch", SAMPLES / "straight.avi", "--out", tmp_path / "c", "--config", other)
+    assert proc.returncode == 2 and "not [track]" in proc.stderr and not (tmp_path / "c").exists()

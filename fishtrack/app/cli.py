@@ -512,6 +512,10 @@ def _add_fit_model(sub):
 def _cmd_batch(args):
     from fishtrack.app import batch as batch_app  # this command's stages only (start-up time)
 
+    unused = sorted(set(_file_options(args)) - {"selection", "calibration"})
+    if unused:  # per-trial options come from the manifest; these sections would be ignored
+        raise UsageError(f"batch reads [selection] and [calibration] from --config '{args.config}', "
+                         f"not [{unused[0]}]; run analyze for each trial to use it")
     n_failed = batch_app.run_batch(args.videos, out_dir=args.out, workers=args.workers,
                                   scheduler=args.scheduler, manifest=args.manifest, force=args.force,
                                   selection=_selection(args), calibration=_calibration(args),
@@ -542,6 +546,7 @@ def _add_batch(sub):
     p.add_argument("--no-report", action="store_true", help="skip each trial's report.html (the summary is kept)")
     _add_selection(p)
     _add_calibration(p)
+    _add_config(p, "[selection], [calibration]: the defaults under the manifest's per-trial values")
     _add_quiet(p)
     p.set_defaults(func=_cmd_batch)
 
