@@ -48,6 +48,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
@@ -652,8 +653,459 @@ def _axis_offset(tail, tail_ref, mid_ref, bx, by):
     return offset, ref_offset, float(np.nanmedian(ref_offset))
 
 
+# == stages of compute_kinematics ================================================================
+@dataclass(frozen=True)
+class _Grid:
+    """The points on the regular frame grid: world coordinates (m) per column, short gaps bridged."""
+
+    frames: np.ndarray
+    step: int
+    time_s: np.ndarray
+    values: dict
+    missing: np.ndarray  # a keypoint missing in the input
+    bridged: np.ndarray  # a coordinate filled by `_bridge`
+
+
+def _gridded_points(frames, coords, fps, config, source) -> _Grid:
+    """Put the checked points on a regular frame grid (missing frames NaN) and bridge short gaps."""
+    grid_len = 1 if len(frames) == 1 else (frames[-1] - frames[0]) // int(np.gcd.reduce(np.diff(frames))) + 1
+    if grid_len > 10 * len(frames) + 100_000:
+        raise PointsError(f"'{source}': {len(frames)} frames spread over frames {frames[0]} to {frames[-1]} "
+                          f"({grid_len} at a step of {int(np.gcd.reduce(np.diff(frames)))}); expected frames at "
+                          f"a regular step, with gaps")
+    grid, step = _regular_grid(frames)
+    n_grid = len(grid)
+    pos = np.searchsorted(grid, frames)
+    time_s = grid / fps
+    values = {}
+    for c, v in coords.items():
+        full = np.full(n_grid, np.nan)
+        full[pos] = v
+        values[c] = full
+
+    present = {k: np.isfinite(values[f"{k}_x_m"]) & np.isfinite(values[f"{k}_y_m"]) for k in KEYPOINTS}
+    for k in KEYPOINTS:
+        if not present[k].any():
+            raise PointsError(f"'{source}': the {k} point is missing (NaN) in every one of the {len(frames)} "
+                              f"frames; expected at least {config.min_frames} frames with a {k} point")
+    missing_any = ~np.logical_and.reduce([present[k] for k in KEYPOINTS])
+
+    # bridge short gaps (never zero-fill)
+    bridged_any = np.zeros(n_grid, bool)
+    for k in KEYPOINTS:
+        ok = present[k]
+        for a in ("x", "y"):
+            c = f"{k}_{a}_m"
+            v = np.where(ok, values[c], np.nan)
+            values[c], filled = _bridge(v, time_s, config.max_gap_frames)
+            bridged_any |= filled
+    return _Grid(grid, step, time_s, values, missing_any, bridged_any)
+
+
+def _analysis_window(g: _Grid, config, source) -> slice:
+    """The longest run of grid samples with all three keypoints (warns when gaps leave others out)."""
+    complete = np.logical_and.reduce([np.isfinite(g.values[c]) for c in _world_columns()])
+    runs = _runs(complete)
+    if not runs:
+        raise PointsError(f"'{source}': no frame has all of head, mid and tail; expected at least "
+                          f"{config.min_frames} frames with all three points")
+    a0, b0 = max(runs, key=lambda r: r[1] - r[0])
+    n_used = b0 - a0
+    if n_used < config.min_frames:
+        raise PointsError(
+            f"'{source}': only {n_used} consecutive usable frame(s) (frames {g.frames[a0]}-{g.frames[b0 - 1]}); "
+            f"expected at least {config.min_frames} for the trajectory fits"
+        )
+    if len(runs) > 1:
+        left_out = int(complete.sum()) - n_used
+        warnings.warn(f"'{source}': gaps longer than {config.max_gap_frames} frames split the clip; "
+                      f"analysing frames {g.frames[a0]}-{g.frames[b0 - 1]} and leaving {left_out} other usable "
+                      f"frame(s) out")
+    return slice(a0, b0)
+
+
+def _provisional_beat_hz(t, xy, fs, config) -> float:
+    """Provisional tail-beat frequency (Hz, NaN without a beat) from the tail across the head-mid axis."""
+    hx, hy = xy["head"]
+    mx, my = xy["mid"]
+    tx, ty = xy["tail"]
+    ux, uy = _unit(hx - mx, hy - my)
+    # the tail across the head-mid axis (orientation-free); the short head-mid axis
+    # multiplies its points' noise by the tail's lever arm, so the same with the axis
+    # smoothed too (cut-off fs / 12), and the clearer of the two
+    body_signal = _cross(ux, uy, tx - mx, ty - my)
+    f_prov, r2_prov = estimate_frequency(t, body_signal, min_cycles=config.min_beat_cycles,
+                                         min_r2=config.min_beat_r2)
+    if len(t) >= 12:
+        sm = _butter_smooth(np.vstack([np.nan_to_num(ux), np.nan_to_num(uy)]), fs, fs / 12)
+        sux, suy = _unit(sm[0], sm[1])
+        f_s, r2_s = estimate_frequency(t, _cross(sux, suy, tx - mx, ty - my), min_cycles=config.min_beat_cycles,
+                                       min_r2=config.min_beat_r2)
+        if np.isfinite(f_s) and (not np.isfinite(f_prov) or r2_s > r2_prov):
+            f_prov, r2_prov = f_s, r2_s
+    return f_prov
+
+
+def _swimming_references(xy, fs, beat_hz, window_periods):
+    """Each keypoint's trajectory (m) and velocity (m/s) with the tail beat removed; empty without a beat."""
+    refs, ref_vel = {}, {}
+    if np.isfinite(beat_hz):
+        for k in KEYPOINTS:
+            rx, rvx = _harmonic_trend(xy[k][0], fs, beat_hz, window_periods)
+            ry, rvy = _harmonic_trend(xy[k][1], fs, beat_hz, window_periods)
+            refs[k], ref_vel[k] = (rx, ry), (rvx, rvy)
+    return refs, ref_vel
+
+
+def _references_from_fits(fits, t):
+    """Swimming references (m) and their velocities (m/s) from the trajectory fits (no tail beat)."""
+    refs, ref_vel = {}, {}
+    for k in KEYPOINTS:
+        kx, ky = fits[k]
+        refs[k], ref_vel[k] = (kx.f0(t), ky.f0(t)), (kx.f1(t), ky.f1(t))
+    return refs, ref_vel
+
+
+@dataclass(frozen=True)
+class _Motion:
+    """A keypoint's fitted velocity, acceleration, speed, tangential acceleration and arc length."""
+
+    vx_m_per_s: np.ndarray
+    vy_m_per_s: np.ndarray
+    ax_m_per_s2: np.ndarray
+    ay_m_per_s2: np.ndarray
+    speed_m_per_s: np.ndarray
+    accel_m_per_s2: np.ndarray
+    distance_m: np.ndarray
+
+
+def _motion(fit_xy, t) -> _Motion:
+    """Derivatives, speed, tangential acceleration and cumulative arc length of a fitted path."""
+    kx, ky = fit_xy
+    vx, vy, ax, ay = kx.f1(t), ky.f1(t), kx.f2(t), ky.f2(t)
+    speed = np.hypot(vx, vy)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        accel_t = (vx * ax + vy * ay) / speed
+    return _Motion(vx, vy, ax, ay, speed, accel_t, _arc_length(kx, ky, t))
+
+
+def _curvature_per_m(m: _Motion, min_speed_m_per_s: float):
+    """Signed curvature ``(x'y'' - y'x'') / speed^3`` of a fitted path, NaN where it is slower than the minimum."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        curvature = (m.vx_m_per_s * m.ay_m_per_s2 - m.vy_m_per_s * m.ax_m_per_s2) / m.speed_m_per_s ** 3
+    return np.where(m.speed_m_per_s >= min_speed_m_per_s, curvature, np.nan)
+
+
+def _smoothed_heading(t, heading_raw_rad, fs, beat_hz, method_used, cutoff_hz, window_periods):
+    """Beat-free heading (rad) and turn rate (rad/s): the swimming reference's, else the trajectory smoothing's."""
+    if np.isfinite(beat_hz):
+        return _harmonic_trend(heading_raw_rad, fs, beat_hz, window_periods)
+    h_fit = {"poly4": _fit_poly4, "spline": _fit_spline}.get(method_used)
+    if h_fit is None:
+        h_fit_obj = _fit_butter(t, heading_raw_rad, fs, cutoff_hz if np.isfinite(cutoff_hz) else fs / 4)
+    else:
+        h_fit_obj = h_fit(t, heading_raw_rad)
+    return h_fit_obj.f0(t), h_fit_obj.f1(t)
+
+
+@dataclass(frozen=True)
+class _BodyAxis:
+    """The beat-free body axis (unit vector mid reference -> head reference) and whether the fish follows its path."""
+
+    bx: np.ndarray
+    by: np.ndarray
+    swims_along_path: bool
+    median_speed_m_per_s: float
+
+    def left_normal(self, ref_vel_k):
+        """Left normal of a keypoint's swimming direction, given its reference velocity (m/s)."""
+        # the reference path's tangent, turned to agree with the body axis, when the fish swims
+        # along its path; else, and wherever the path is slower than a quarter of its median
+        # speed (a start from rest), the body axis
+        bx, by = self.bx, self.by
+        if not self.swims_along_path:
+            return -by, bx
+        rvx, rvy = ref_vel_k
+        sx, sy = _unit(rvx, rvy)
+        flip = np.where(sx * bx + sy * by < 0, -1.0, 1.0)
+        moving = np.hypot(rvx, rvy) >= 0.25 * self.median_speed_m_per_s
+        dx = np.where(moving, sx * flip, bx)
+        dy = np.where(moving, sy * flip, by)
+        return -dy, dx
+
+
+def _body_axis(refs, mid_ref_vel, beat_hz, body_length_m) -> _BodyAxis:
+    """The mean body axis (head reference - mid reference) and the test whether the fish swims along its path."""
+    bx, by = _unit(refs["head"][0] - refs["mid"][0], refs["head"][1] - refs["mid"][1])
+    # Does the fish swim along its path? Only then is the path's direction the fish's
+    # (it follows its path round a turn); a fish holding station in a flume, or drifting,
+    # has a path whose direction means nothing, and the body axis is used. The test is
+    # relative (distance per beat, angle to the body axis), so it does not depend on the
+    # time scale: at least 0.1 body length per beat (or 0.05 BL/s without a beat) and
+    # the path within 30 degrees of the body axis, as medians over the clip.
+    mvx, mvy = mid_ref_vel
+    mid_speed = np.hypot(mvx, mvy)
+    med_speed = float(np.nanmedian(mid_speed))
+    per = med_speed / beat_hz if np.isfinite(beat_hz) else med_speed / 0.5  # BL per beat, or per 2 s
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cos_axis = (mvx * bx + mvy * by) / mid_speed
+    along = float(np.nanmedian(cos_axis)) >= math.cos(math.radians(30)) if np.isfinite(cos_axis).any() else False
+    swims_along_path = per >= 0.1 * body_length_m and along
+    return _BodyAxis(bx, by, swims_along_path, med_speed)
+
+
+def _path_deflection_m(xy_k, ref_k, normal):
+    """A keypoint's signed distance (m, positive left) from its swimming reference along `normal`."""
+    nx, ny = normal
+    return (xy_k[0] - ref_k[0]) * nx + (xy_k[1] - ref_k[1]) * ny
+
+
+def _line_deflection_m(xy_k, mean_axis):
+    """A keypoint's signed distance (m, positive left) from its total-least-squares line, oriented by the body."""
+    c, d, sv = _tls_line(*xy_k)
+    if float(np.dot(d, mean_axis)) < 0:
+        d = -d
+    # not line-like, or not along the body (a fish swimming in place spreads its tail
+    # points across the body): the mean body axis instead
+    if not (sv[0] > 2 * sv[1]) or float(np.dot(d, mean_axis)) < math.cos(math.radians(45)):
+        d = mean_axis
+    return _cross(d[0], d[1], xy_k[0] - c[0], xy_k[1] - c[1])
+
+
+def _lateral_deflections_m(xy, refs, ref_vel, axis: _BodyAxis, lateral_method):
+    """Every keypoint's lateral deflection (m, positive left) by `lateral_method` ('path' or 'line')."""
+    if lateral_method == "path":
+        return {k: _path_deflection_m(xy[k], refs[k], axis.left_normal(ref_vel[k])) for k in KEYPOINTS}
+    mean_axis = np.array([np.nanmean(axis.bx), np.nanmean(axis.by)])
+    mean_axis /= np.linalg.norm(mean_axis)
+    return {k: _line_deflection_m(xy[k], mean_axis) for k in KEYPOINTS}
+
+
+def _neutral_axis_direction(axis: _BodyAxis, beat_hz, fs, n_samples):
+    """Unit direction of the neutral axis line for H1 / H2: the body axis, smoothed to a fifth of the beat rate."""
+    # the tail's lever arm (3x the mid-head distance) would multiply the axis's noise; a turn is slower
+    if np.isfinite(beat_hz) and n_samples >= 12:
+        axis_angle = _butter_smooth(np.unwrap(np.arctan2(axis.by, axis.bx)), fs, min(0.2 * beat_hz, 0.45 * fs / 2))
+        return np.cos(axis_angle), np.sin(axis_angle)
+    return axis.bx, axis.by
+
+
+@dataclass(frozen=True)
+class _Beat:
+    """Tail-beat frequency and fit, tail deflections, amplitudes and the head-tail phase (NaN without a beat)."""
+
+    hz: float
+    r2: float
+    h1_m: float = math.nan
+    h2_m: float = math.nan
+    tail_amplitude_m: float = math.nan
+    head_amplitude_m: float = math.nan
+    mid_amplitude_m: float = math.nan
+    head_tail_phase_deg: float = math.nan
+    n_peaks: int = 0
+
+
+def _tail_beat_hz(t, tail_lateral_m, prov_beat_hz, config):
+    """Tail-beat frequency (Hz) and r2, refined on the tail's lateral deflection (the provisional one if unclear)."""
+    f_tb, r2 = (math.nan, 0.0)
+    if np.isfinite(prov_beat_hz):
+        f_tb, r2 = estimate_frequency(t, tail_lateral_m, min_cycles=config.min_beat_cycles,
+                                      min_r2=config.min_beat_r2)
+        if not np.isfinite(f_tb):
+            f_tb, r2 = prov_beat_hz, _sinusoid_fit(t, tail_lateral_m, prov_beat_hz)[2]
+    return f_tb, r2
+
+
+def _half_peak_to_peak_m(s, period_samples):
+    """Half the mean peak-to-peak excursion of an oscillating signal (NaN without both kinds of peak)."""
+    maxima, minima = _peaks(s, period_samples)
+    return (float(np.mean(maxima)) - float(np.mean(minima))) / 2 if len(maxima) and len(minima) else math.nan
+
+
+def _head_tail_phase_deg(t, head_lateral_m, tail_lateral_m, beat_hz):
+    """Phase of the tail's sinusoid behind the head's at the beat frequency, degrees in (-180, 180]."""
+    _, th_head, _ = _sinusoid_fit(t, head_lateral_m, beat_hz)
+    _, th_tail, _ = _sinusoid_fit(t, tail_lateral_m, beat_hz)
+    phase = math.degrees(th_tail - th_head)
+    phase = (phase + 180.0) % 360.0 - 180.0
+    if phase == -180.0:
+        phase = 180.0
+    return phase
+
+
+def _beat_metrics(t, fs, prov_beat_hz, lateral_m, tail_beat_m, tail_offset_m, tail_ref_offset_m,
+                  config, source) -> _Beat:
+    """Tail-beat frequency, H1 / H2 (mean peaks of the tail offset), amplitudes and phase."""
+    f_tb, r2 = _tail_beat_hz(t, lateral_m["tail"], prov_beat_hz, config)
+    if not np.isfinite(f_tb):
+        warnings.warn(f"'{source}': no clear tail beat (fewer than {config.min_beat_cycles} cycles, or the "
+                      f"tail does not oscillate); tail-beat frequency, amplitudes and phase are NaN")
+        return _Beat(f_tb, r2)
+    period = fs / f_tb
+    # peaks found on the beat alone (a body bending along a winding path swings the
+    # offset slowly by more than the beat), valued on the offset itself
+    maxima, minima = _peaks(tail_offset_m, period, detect=tail_offset_m - tail_ref_offset_m)
+    return _Beat(
+        hz=f_tb, r2=r2,
+        h1_m=float(-np.mean(minima)) if len(minima) else math.nan,
+        h2_m=float(np.mean(maxima)) if len(maxima) else math.nan,
+        tail_amplitude_m=_half_peak_to_peak_m(tail_beat_m, period),
+        head_amplitude_m=_half_peak_to_peak_m(lateral_m["head"], period),
+        mid_amplitude_m=_half_peak_to_peak_m(lateral_m["mid"], period),
+        head_tail_phase_deg=_head_tail_phase_deg(t, lateral_m["head"], lateral_m["tail"], f_tb),
+        n_peaks=int(len(maxima) + len(minima)),
+    )
+
+
+def _mean_curvature_per_m(curvature_per_m, speed_m_per_s, beat_hz, fs, window_periods):
+    """Arc-length weighted mean curvature (total turning / distance) away from a start from rest and the ends."""
+    # over the samples faster than a quarter of the median speed and away from the ends: the
+    # start from rest, where the fitted path's direction is ill-defined, does not count
+    ok_curv = np.isfinite(curvature_per_m) & (speed_m_per_s >= 0.25 * np.median(speed_m_per_s))
+    if np.isfinite(beat_hz):  # nor the one-sided ends of the swimming reference, when there is enough
+        n = len(speed_m_per_s)
+        edge = int(round(0.5 * window_periods * fs / beat_hz))
+        if n > 4 * edge:
+            ok_curv[:edge] = ok_curv[n - edge:] = False
+    return float(np.sum(curvature_per_m[ok_curv] * speed_m_per_s[ok_curv]) / np.sum(speed_m_per_s[ok_curv])) \
+        if ok_curv.any() and np.sum(speed_m_per_s[ok_curv]) > 0 else math.nan
+
+
+@dataclass(frozen=True)
+class _Turning:
+    """How the mid path turns: fitted circle, path turn, mean curvature and heading change."""
+
+    turn_centre_x_m: float
+    turn_centre_y_m: float
+    turn_radius_m: float  # signed, + for a left turn
+    path_turn_deg: float
+    mean_curvature_per_m: float
+    turn_radius_curvature_m: float
+    heading_change_rad: float
+    mean_turn_rate_deg_per_s: float
+
+
+def _turning(t, mid_ref, mid_fit, mid: _Motion, curvature_per_m, heading_smooth_rad, beat_hz, fs,
+             window_periods, duration_s) -> _Turning:
+    """Circle fit of the mid reference (signed by the side of the turn), mean curvature and heading change."""
+    fx, fy = mid_fit
+    xc, yc, radius = fit_circle(mid_ref[0], mid_ref[1])
+    turn_deg = _path_turn_deg(fx, fy, t)
+    if np.isfinite(radius):
+        side = np.nanmean(_cross(mid.vx_m_per_s, mid.vy_m_per_s, xc - fx.f0(t), yc - fy.f0(t)))
+        radius = math.copysign(radius, side) if side != 0 else radius
+    mean_curv = _mean_curvature_per_m(curvature_per_m, mid.speed_m_per_s, beat_hz, fs, window_periods)
+    # 1/mean curvature; a path that turns by less than a microradian in all is straight
+    straight = not np.isfinite(mean_curv) or abs(mean_curv) * float(mid.distance_m[-1]) < 1e-6
+    radius_curv = math.inf if straight else 1.0 / mean_curv
+    heading_change = float(heading_smooth_rad[-1] - heading_smooth_rad[0])
+    mean_turn_rate_deg = math.degrees(heading_change / duration_s) if duration_s > 0 else math.nan
+    return _Turning(xc, yc, radius, turn_deg, mean_curv, radius_curv, heading_change, mean_turn_rate_deg)
+
+
+def _kinematics_table(g: _Grid, win: slice, t, body_length_m, *, lateral_m, heading_raw_rad, heading_smooth_rad,
+                      turn_rate_rad_per_s, curvature_per_m, tail_offset_m, motion, fits, refs) -> pd.DataFrame:
+    """The per-frame table on the whole grid (NaN outside the analysed window `win`)."""
+    n_grid = len(g.frames)
+
+    def full(win_values):
+        out = np.full(n_grid, np.nan)
+        out[win] = win_values
+        return out
+
+    mid = motion["mid"]
+    kin = {"frame": g.frames, "time_s": g.time_s}
+    for c in _world_columns():
+        kin[c] = g.values[c]
+    for k in KEYPOINTS:
+        kin[f"{k}_lateral_m"] = full(lateral_m[k])
+    kin["heading_rad"] = full(heading_raw_rad)
+    kin["speed_m_per_s"] = full(mid.speed_m_per_s)
+    kin["curvature_per_m"] = full(curvature_per_m)
+    kin["tail_offset_m"] = full(tail_offset_m)
+    kin["heading_fit_rad"] = full(heading_smooth_rad)
+    kin["heading_smooth_rad"] = kin["heading_fit_rad"]  # the name fishtrack.model.compare looks for
+    kin["turn_rate_rad_per_s"] = full(turn_rate_rad_per_s)
+    kin["turn_rate_deg_per_s"] = full(np.degrees(turn_rate_rad_per_s))
+    kin["distance_m"] = full(mid.distance_m)
+    kin["speed_bl_per_s"] = full(mid.speed_m_per_s / body_length_m)
+    kin["accel_m_per_s2"] = full(mid.accel_m_per_s2)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        kin["turn_radius_m"] = full(1.0 / curvature_per_m)
+        kin["turn_radius_bl"] = full(1.0 / curvature_per_m / body_length_m)
+    kin["mid_vx_m_per_s"] = full(mid.vx_m_per_s)
+    kin["mid_vy_m_per_s"] = full(mid.vy_m_per_s)
+    kin["mid_ax_m_per_s2"] = full(mid.ax_m_per_s2)
+    kin["mid_ay_m_per_s2"] = full(mid.ay_m_per_s2)
+    for k in KEYPOINTS:
+        kin[f"{k}_distance_m"] = full(motion[k].distance_m)
+        kin[f"{k}_speed_m_per_s"] = full(motion[k].speed_m_per_s)
+        kin[f"{k}_accel_m_per_s2"] = full(motion[k].accel_m_per_s2)
+    for k in KEYPOINTS:
+        kx, ky = fits[k]
+        kin[f"{k}_fit_x_m"] = full(kx.f0(t))
+        kin[f"{k}_fit_y_m"] = full(ky.f0(t))
+        kin[f"{k}_ref_x_m"] = full(refs[k][0])
+        kin[f"{k}_ref_y_m"] = full(refs[k][1])
+    kin["missing"] = g.missing
+    kin["bridged"] = g.bridged
+    analysed = np.zeros(n_grid, bool)
+    analysed[win] = True
+    kin["analysed"] = analysed
+    return pd.DataFrame(kin)
+
+
+def _kinematics_summary(g: _Grid, win: slice, *, fps, body_length_m, duration_s, mid: _Motion, beat: _Beat,
+                        turning: _Turning, method_used, cutoff_hz, lateral_method, tail_mean_offset_m,
+                        swims_along_path) -> dict:
+    """The trial's summary dict, keys in the order of summary.json."""
+    distance_m = mid.distance_m[-1]
+    return {
+        "fps": fps,
+        "n_frames": int(len(g.frames)),
+        "n_frames_missing": int(g.missing.sum()),
+        "body_length_m": body_length_m,
+        "tail_beat_hz": beat.hz,
+        "tail_amplitude_m": beat.tail_amplitude_m,
+        "tail_h1_m": beat.h1_m,
+        "tail_h2_m": beat.h2_m,
+        "head_amplitude_m": beat.head_amplitude_m,
+        "head_tail_phase_deg": beat.head_tail_phase_deg,
+        "distance_m": float(distance_m),
+        "mean_speed_m_per_s": float(distance_m / duration_s) if duration_s > 0 else math.nan,
+        "mean_speed_bl_per_s": float(distance_m / duration_s / body_length_m) if duration_s > 0 else math.nan,
+        "turn_radius_m": turning.turn_radius_m,
+        "turn_radius_bl": turning.turn_radius_m / body_length_m,
+        "mean_turn_rate_deg_per_s": turning.mean_turn_rate_deg_per_s,
+        # more
+        "frame_step": int(g.step),
+        "n_frames_bridged": int(g.bridged[g.missing].sum()),
+        "n_frames_analysed": int(win.stop - win.start),
+        "first_frame_analysed": int(g.frames[win.start]),
+        "last_frame_analysed": int(g.frames[win.stop - 1]),
+        "duration_s": duration_s,
+        "smoothing_used": method_used,
+        "butter_cutoff_hz": cutoff_hz,
+        "lateral_method": lateral_method,
+        "tail_beat_r2": beat.r2,
+        "n_tail_peaks": beat.n_peaks,
+        "mid_amplitude_m": beat.mid_amplitude_m,
+        "tail_mean_offset_m": tail_mean_offset_m,
+        "swims_along_path": bool(swims_along_path),
+        "tail_amplitude_bl": beat.tail_amplitude_m / body_length_m,
+        "turn_radius_curvature_m": turning.turn_radius_curvature_m,
+        "turn_radius_curvature_bl": turning.turn_radius_curvature_m / body_length_m,
+        "mean_curvature_per_m": turning.mean_curvature_per_m,
+        "path_turn_deg": turning.path_turn_deg,
+        "heading_change_deg": math.degrees(turning.heading_change_rad),
+        "turn_centre_x_m": turning.turn_centre_x_m,
+        "turn_centre_y_m": turning.turn_centre_y_m,
+        "max_speed_m_per_s": float(np.max(mid.speed_m_per_s)),
+    }
+
+
 # == the analysis =============================================================================
-def compute_kinematics(world_df: pd.DataFrame, *, fps: float, body_length_m: float,  # noqa: C901
+def compute_kinematics(world_df: pd.DataFrame, *, fps: float, body_length_m: float,
                        smoothing: str | None = None, lateral_method: str | None = None,
                        config: KinematicsConfig | None = None, source: str = "points table"):
     """Kinematics of one trial from world-unit points.
@@ -727,330 +1179,48 @@ def compute_kinematics(world_df: pd.DataFrame, *, fps: float, body_length_m: flo
     lateral_method = lateral_method or config.lateral_method
     fps, body_length_m, frames, coords = _check_inputs(world_df, fps, body_length_m, smoothing,
                                                         lateral_method, source)
-    grid_len = 1 if len(frames) == 1 else (frames[-1] - frames[0]) // int(np.gcd.reduce(np.diff(frames))) + 1
-    if grid_len > 10 * len(frames) + 100_000:
-        raise PointsError(f"'{source}': {len(frames)} frames spread over frames {frames[0]} to {frames[-1]} "
-                          f"({grid_len} at a step of {int(np.gcd.reduce(np.diff(frames)))}); expected frames at "
-                          f"a regular step, with gaps")
-    grid, step = _regular_grid(frames)
-    n_grid = len(grid)
-    pos = np.searchsorted(grid, frames)
-    time_s = grid / fps
-    values = {}
-    for c, v in coords.items():
-        full = np.full(n_grid, np.nan)
-        full[pos] = v
-        values[c] = full
+    g = _gridded_points(frames, coords, fps, config, source)
+    win = _analysis_window(g, config, source)
+    t = g.time_s[win]
+    fs = fps / g.step
+    duration_s = float(t[-1] - t[0])
+    xy = {k: (g.values[f"{k}_x_m"][win], g.values[f"{k}_y_m"][win]) for k in KEYPOINTS}
+    (hx, hy), (mx, my) = xy["head"], xy["mid"]
+    heading_raw_rad = np.unwrap(np.arctan2(hy - my, hx - mx))
 
-    present = {k: np.isfinite(values[f"{k}_x_m"]) & np.isfinite(values[f"{k}_y_m"]) for k in KEYPOINTS}
-    for k in KEYPOINTS:
-        if not present[k].any():
-            raise PointsError(f"'{source}': the {k} point is missing (NaN) in every one of the {len(frames)} "
-                              f"frames; expected at least {config.min_frames} frames with a {k} point")
-    missing_any = ~np.logical_and.reduce([present[k] for k in KEYPOINTS])
-    n_missing = int(missing_any.sum())
-
-    # bridge short gaps (never zero-fill)
-    bridged_any = np.zeros(n_grid, bool)
-    for k in KEYPOINTS:
-        ok = present[k]
-        for a in ("x", "y"):
-            c = f"{k}_{a}_m"
-            v = np.where(ok, values[c], np.nan)
-            values[c], filled = _bridge(v, time_s, config.max_gap_frames)
-            bridged_any |= filled
-    complete = np.logical_and.reduce([np.isfinite(values[c]) for c in _world_columns()])
-    runs = _runs(complete)
-    if not runs:
-        raise PointsError(f"'{source}': no frame has all of head, mid and tail; expected at least "
-                          f"{config.min_frames} frames with all three points")
-    a0, b0 = max(runs, key=lambda r: r[1] - r[0])
-    n_used = b0 - a0
-    if n_used < config.min_frames:
-        raise PointsError(
-            f"'{source}': only {n_used} consecutive usable frame(s) (frames {grid[a0]}-{grid[b0 - 1]}); "
-            f"expected at least {config.min_frames} for the trajectory fits"
-        )
-    if len(runs) > 1:
-        left_out = int(complete.sum()) - n_used
-        warnings.warn(f"'{source}': gaps longer than {config.max_gap_frames} frames split the clip; "
-                      f"analysing frames {grid[a0]}-{grid[b0 - 1]} and leaving {left_out} other usable "
-                      f"frame(s) out")
-    win = slice(a0, b0)
-    t = time_s[win]
-    fs = fps / step
-    xy = {k: (values[f"{k}_x_m"][win], values[f"{k}_y_m"][win]) for k in KEYPOINTS}
-
-    # -- provisional tail beat, from the tail's position across the head-mid axis ------------------
-    hx, hy = xy["head"]
-    mx, my = xy["mid"]
-    tx, ty = xy["tail"]
-    heading_raw = np.unwrap(np.arctan2(hy - my, hx - mx))
-    ux, uy = _unit(hx - mx, hy - my)
-    # the tail across the head-mid axis (orientation-free); the short head-mid axis
-    # multiplies its points' noise by the tail's lever arm, so the same with the axis
-    # smoothed too (cut-off fs / 12), and the clearer of the two
-    body_signal = _cross(ux, uy, tx - mx, ty - my)
-    f_prov, r2_prov = estimate_frequency(t, body_signal, min_cycles=config.min_beat_cycles,
-                                         min_r2=config.min_beat_r2)
-    if len(t) >= 12:
-        sm = _butter_smooth(np.vstack([np.nan_to_num(ux), np.nan_to_num(uy)]), fs, fs / 12)
-        sux, suy = _unit(sm[0], sm[1])
-        f_s, r2_s = estimate_frequency(t, _cross(sux, suy, tx - mx, ty - my), min_cycles=config.min_beat_cycles,
-                                       min_r2=config.min_beat_r2)
-        if np.isfinite(f_s) and (not np.isfinite(f_prov) or r2_s > r2_prov):
-            f_prov, r2_prov = f_s, r2_s
-
-    # -- swimming references (tail beat removed) ----------------------------------------------------
-    refs, ref_vel = {}, {}
-    if np.isfinite(f_prov):
-        for k in KEYPOINTS:
-            rx, rvx = _harmonic_trend(xy[k][0], fs, f_prov, config.path_window_periods)
-            ry, rvy = _harmonic_trend(xy[k][1], fs, f_prov, config.path_window_periods)
-            refs[k], ref_vel[k] = (rx, ry), (rvx, rvy)
-
-    # -- trajectory fits (of the swimming references when there is a beat) --------------------------
+    # provisional tail beat; swimming references (beat removed); trajectory fits (of the references
+    # when there is a beat) and their derivatives
+    prov_beat_hz = _provisional_beat_hz(t, xy, fs, config)
+    refs, ref_vel = _swimming_references(xy, fs, prov_beat_hz, config.path_window_periods)
     fits, method_used, cutoff_hz = _fit_keypoints(t, refs if refs else xy, fs, smoothing, config,
-                                                  beat_hz=f_prov)
-    fx, fy = fits["mid"]
-    vx, vy, ax, ay = fx.f1(t), fy.f1(t), fx.f2(t), fy.f2(t)
-    speed = np.hypot(vx, vy)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        accel_t = (vx * ax + vy * ay) / speed
-        curvature = (vx * ay - vy * ax) / speed ** 3
-    curvature = np.where(speed >= config.min_speed_bl_per_s * body_length_m, curvature, np.nan)
-    distance = _arc_length(fx, fy, t)
-    duration = float(t[-1] - t[0])
-    other = {}
-    for k in KEYPOINTS:
-        kx, ky = fits[k]
-        kvx, kvy, kax, kay = kx.f1(t), ky.f1(t), kx.f2(t), ky.f2(t)
-        kspeed = np.hypot(kvx, kvy)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            kacc = (kvx * kax + kvy * kay) / kspeed
-        other[k] = (kspeed, _arc_length(kx, ky, t), kacc)
+                                                  beat_hz=prov_beat_hz)
+    motion = {k: _motion(fits[k], t) for k in KEYPOINTS}
+    curvature_per_m = _curvature_per_m(motion["mid"], config.min_speed_bl_per_s * body_length_m)
+    heading_smooth_rad, turn_rate_rad_per_s = _smoothed_heading(t, heading_raw_rad, fs, prov_beat_hz, method_used,
+                                                                cutoff_hz, config.path_window_periods)
+    if not refs:  # no tail beat: the fits are the references
+        refs, ref_vel = _references_from_fits(fits, t)
 
-    if np.isfinite(f_prov):
-        heading_smooth, turn_rate = _harmonic_trend(heading_raw, fs, f_prov, config.path_window_periods)
-    else:
-        for k in KEYPOINTS:
-            kx, ky = fits[k]
-            refs[k], ref_vel[k] = (kx.f0(t), ky.f0(t)), (kx.f1(t), ky.f1(t))
-        h_fit = {"poly4": _fit_poly4, "spline": _fit_spline}.get(method_used)
-        if h_fit is None:
-            h_fit_obj = _fit_butter(t, heading_raw, fs, cutoff_hz if np.isfinite(cutoff_hz) else fs / 4)
-        else:
-            h_fit_obj = h_fit(t, heading_raw)
-        heading_smooth, turn_rate = h_fit_obj.f0(t), h_fit_obj.f1(t)
-    # mean body axis: head reference - mid reference
-    bx, by = _unit(refs["head"][0] - refs["mid"][0], refs["head"][1] - refs["mid"][1])
-    # Does the fish swim along its path? Only then is the path's direction the fish's
-    # (it follows its path round a turn); a fish holding station in a flume, or drifting,
-    # has a path whose direction means nothing, and the body axis is used. The test is
-    # relative (distance per beat, angle to the body axis), so it does not depend on the
-    # time scale: at least 0.1 body length per beat (or 0.05 BL/s without a beat) and
-    # the path within 30 degrees of the body axis, as medians over the clip.
-    mvx, mvy = ref_vel["mid"]
-    mid_speed = np.hypot(mvx, mvy)
-    med_speed = float(np.nanmedian(mid_speed))
-    per = med_speed / f_prov if np.isfinite(f_prov) else med_speed / 0.5  # BL per beat, or per 2 s
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cos_axis = (mvx * bx + mvy * by) / mid_speed
-    along = float(np.nanmedian(cos_axis)) >= math.cos(math.radians(30)) if np.isfinite(cos_axis).any() else False
-    swims_along_path = per >= 0.1 * body_length_m and along
+    # lateral deflections, the tail's offset from the neutral axis (H1 / H2, see _axis_offset),
+    # and the beat's own amplitude across the tail's swimming path (as the path method)
+    axis = _body_axis(refs, ref_vel["mid"], prov_beat_hz, body_length_m)
+    lateral_m = _lateral_deflections_m(xy, refs, ref_vel, axis, lateral_method)
+    ax_x, ax_y = _neutral_axis_direction(axis, prov_beat_hz, fs, len(t))
+    tail_offset_m, tail_ref_offset_m, tail_mean_offset_m = _axis_offset(xy["tail"], refs["tail"], refs["mid"],
+                                                                         ax_x, ax_y)
+    tail_beat_m = lateral_m["tail"] if lateral_method == "path" \
+        else _path_deflection_m(xy["tail"], refs["tail"], axis.left_normal(ref_vel["tail"]))
+    beat = _beat_metrics(t, fs, prov_beat_hz, lateral_m, tail_beat_m, tail_offset_m, tail_ref_offset_m,
+                         config, source)
+    turning = _turning(t, refs["mid"], fits["mid"], motion["mid"], curvature_per_m, heading_smooth_rad,
+                       prov_beat_hz, fs, config.path_window_periods, duration_s)
 
-    def left_normal(k):
-        """Left normal of keypoint k's swimming direction (its reference path's tangent,
-        turned to agree with the body axis) when the fish swims along its path; else, and
-        wherever the path is slower than a quarter of its median speed (a start from rest),
-        the body axis."""
-        if not swims_along_path:
-            return -by, bx
-        rvx, rvy = ref_vel[k]
-        sx, sy = _unit(rvx, rvy)
-        flip = np.where(sx * bx + sy * by < 0, -1.0, 1.0)
-        moving = np.hypot(rvx, rvy) >= 0.25 * med_speed
-        dx = np.where(moving, sx * flip, bx)
-        dy = np.where(moving, sy * flip, by)
-        return -dy, dx
-
-    lateral = {}
-    if lateral_method == "path":
-        for k in KEYPOINTS:
-            nx, ny = left_normal(k)
-            lateral[k] = (xy[k][0] - refs[k][0]) * nx + (xy[k][1] - refs[k][1]) * ny
-    else:
-        mean_axis = np.array([np.nanmean(bx), np.nanmean(by)])
-        mean_axis /= np.linalg.norm(mean_axis)
-        for k in KEYPOINTS:
-            c, d, sv = _tls_line(*xy[k])
-            if float(np.dot(d, mean_axis)) < 0:
-                d = -d
-            # not line-like, or not along the body (a fish swimming in place spreads its tail
-            # points across the body): the mean body axis instead
-            if not (sv[0] > 2 * sv[1]) or float(np.dot(d, mean_axis)) < math.cos(math.radians(45)):
-                d = mean_axis
-            lateral[k] = _cross(d[0], d[1], xy[k][0] - c[0], xy[k][1] - c[1])
-    # H1 / H2: the tail's signed distance from the body's neutral axis line, the line through
-    # the beat-free mid along the beat-free heading mid -> head (see _axis_offset)
-    # the axis direction smoothed further (to a fifth of the beat rate; a turn is slower):
-    # the tail's lever arm (3x the mid-head distance) would multiply its noise
-    if np.isfinite(f_prov) and len(t) >= 12:
-        axis_angle = _butter_smooth(np.unwrap(np.arctan2(by, bx)), fs, min(0.2 * f_prov, 0.45 * fs / 2))
-        ax_x, ax_y = np.cos(axis_angle), np.sin(axis_angle)
-    else:
-        ax_x, ax_y = bx, by
-    tail_offset, tail_ref_offset, tail_mean_offset = _axis_offset(xy["tail"], refs["tail"], refs["mid"], ax_x, ax_y)
-    # the beat's own amplitude: across the tail's own swimming path (as the path method)
-    if lateral_method == "path":
-        tail_beat = lateral["tail"]
-    else:
-        nx, ny = left_normal("tail")
-        tail_beat = (xy["tail"][0] - refs["tail"][0]) * nx + (xy["tail"][1] - refs["tail"][1]) * ny
-
-    f_tb, r2 = (math.nan, 0.0)
-    if np.isfinite(f_prov):
-        f_tb, r2 = estimate_frequency(t, lateral["tail"], min_cycles=config.min_beat_cycles,
-                                      min_r2=config.min_beat_r2)
-        if not np.isfinite(f_tb):
-            f_tb, r2 = f_prov, _sinusoid_fit(t, lateral["tail"], f_prov)[2]
-    if np.isfinite(f_tb):
-        period = fs / f_tb
-        # peaks found on the beat alone (a body bending along a winding path swings the
-        # offset slowly by more than the beat), valued on the offset itself
-        maxima, minima = _peaks(tail_offset, period, detect=tail_offset - tail_ref_offset)
-        h2 = float(np.mean(maxima)) if len(maxima) else math.nan
-        h1 = float(-np.mean(minima)) if len(minima) else math.nan
-        beat_max, beat_min = _peaks(tail_beat, period)
-        tail_amp = (float(np.mean(beat_max)) - float(np.mean(beat_min))) / 2 if len(beat_max) and len(beat_min) \
-            else math.nan
-        head_max, head_min = _peaks(lateral["head"], period)
-        head_amp = (float(np.mean(head_max)) - float(np.mean(head_min))) / 2 if len(head_max) and len(head_min) \
-            else math.nan
-        mid_max, mid_min = _peaks(lateral["mid"], period)
-        mid_amp = (float(np.mean(mid_max)) - float(np.mean(mid_min))) / 2 if len(mid_max) and len(mid_min) \
-            else math.nan
-        _, th_head, _ = _sinusoid_fit(t, lateral["head"], f_tb)
-        _, th_tail, _ = _sinusoid_fit(t, lateral["tail"], f_tb)
-        phase = math.degrees(th_tail - th_head)
-        phase = (phase + 180.0) % 360.0 - 180.0
-        if phase == -180.0:
-            phase = 180.0
-        n_peaks = int(len(maxima) + len(minima))
-    else:
-        warnings.warn(f"'{source}': no clear tail beat (fewer than {config.min_beat_cycles} cycles, or the "
-                      f"tail does not oscillate); tail-beat frequency, amplitudes and phase are NaN")
-        h1 = h2 = tail_amp = head_amp = mid_amp = phase = math.nan
-        n_peaks = 0
-
-    # -- turning ------------------------------------------------------------------------------------
-    xc, yc, radius = fit_circle(refs["mid"][0], refs["mid"][1])
-    turn_deg = _path_turn_deg(fx, fy, t)
-    if np.isfinite(radius):
-        side = np.nanmean(_cross(vx, vy, xc - fx.f0(t), yc - fy.f0(t)))
-        radius = math.copysign(radius, side) if side != 0 else radius
-    # arc-length weighted mean curvature (total turning / distance) over the samples faster
-    # than a quarter of the median speed and away from the ends: the start from rest, where
-    # the fitted path's direction is ill-defined, does not count
-    ok_curv = np.isfinite(curvature) & (speed >= 0.25 * np.median(speed))  # not the start from rest
-    if np.isfinite(f_prov):  # nor the one-sided ends of the swimming reference, when there is enough
-        edge = int(round(0.5 * config.path_window_periods * fs / f_prov))
-        if len(t) > 4 * edge:
-            ok_curv[:edge] = ok_curv[len(t) - edge:] = False
-    mean_curv = float(np.sum(curvature[ok_curv] * speed[ok_curv]) / np.sum(speed[ok_curv])) \
-        if ok_curv.any() and np.sum(speed[ok_curv]) > 0 else math.nan
-    # 1/mean curvature; a path that turns by less than a microradian in all is straight
-    straight = not np.isfinite(mean_curv) or abs(mean_curv) * float(distance[-1]) < 1e-6
-    radius_curv = math.inf if straight else 1.0 / mean_curv
-    heading_change = float(heading_smooth[-1] - heading_smooth[0])
-    mean_turn_rate_deg = math.degrees(heading_change / duration) if duration > 0 else math.nan
-
-    # -- table ---------------------------------------------------------------------------------------
-    def full(win_values):
-        out = np.full(n_grid, np.nan)
-        out[win] = win_values
-        return out
-
-    kin = {"frame": grid, "time_s": time_s}
-    for c in _world_columns():
-        kin[c] = values[c]
-    for k in KEYPOINTS:
-        kin[f"{k}_lateral_m"] = full(lateral[k])
-    kin["heading_rad"] = full(heading_raw)
-    kin["speed_m_per_s"] = full(speed)
-    kin["curvature_per_m"] = full(curvature)
-    kin["tail_offset_m"] = full(tail_offset)
-    kin["heading_fit_rad"] = full(heading_smooth)
-    kin["heading_smooth_rad"] = kin["heading_fit_rad"]  # the name fishtrack.model.compare looks for
-    kin["turn_rate_rad_per_s"] = full(turn_rate)
-    kin["turn_rate_deg_per_s"] = full(np.degrees(turn_rate))
-    kin["distance_m"] = full(distance)
-    kin["speed_bl_per_s"] = full(speed / body_length_m)
-    kin["accel_m_per_s2"] = full(accel_t)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        kin["turn_radius_m"] = full(1.0 / curvature)
-        kin["turn_radius_bl"] = full(1.0 / curvature / body_length_m)
-    kin["mid_vx_m_per_s"] = full(vx)
-    kin["mid_vy_m_per_s"] = full(vy)
-    kin["mid_ax_m_per_s2"] = full(ax)
-    kin["mid_ay_m_per_s2"] = full(ay)
-    for k in KEYPOINTS:
-        kin[f"{k}_distance_m"] = full(other[k][1])
-        kin[f"{k}_speed_m_per_s"] = full(other[k][0])
-        kin[f"{k}_accel_m_per_s2"] = full(other[k][2])
-    for k in KEYPOINTS:
-        kx, ky = fits[k]
-        kin[f"{k}_fit_x_m"] = full(kx.f0(t))
-        kin[f"{k}_fit_y_m"] = full(ky.f0(t))
-        kin[f"{k}_ref_x_m"] = full(refs[k][0])
-        kin[f"{k}_ref_y_m"] = full(refs[k][1])
-    kin["missing"] = missing_any
-    kin["bridged"] = bridged_any
-    analysed = np.zeros(n_grid, bool)
-    analysed[win] = True
-    kin["analysed"] = analysed
-    kinematics = pd.DataFrame(kin)
-
-    summary = {
-        "fps": fps,
-        "n_frames": int(n_grid),
-        "n_frames_missing": n_missing,
-        "body_length_m": body_length_m,
-        "tail_beat_hz": f_tb,
-        "tail_amplitude_m": tail_amp,
-        "tail_h1_m": h1,
-        "tail_h2_m": h2,
-        "head_amplitude_m": head_amp,
-        "head_tail_phase_deg": phase,
-        "distance_m": float(distance[-1]),
-        "mean_speed_m_per_s": float(distance[-1] / duration) if duration > 0 else math.nan,
-        "mean_speed_bl_per_s": float(distance[-1] / duration / body_length_m) if duration > 0 else math.nan,
-        "turn_radius_m": radius,
-        "turn_radius_bl": radius / body_length_m,
-        "mean_turn_rate_deg_per_s": mean_turn_rate_deg,
-        # more
-        "frame_step": int(step),
-        "n_frames_bridged": int(bridged_any[missing_any].sum()),
-        "n_frames_analysed": int(n_used),
-        "first_frame_analysed": int(grid[a0]),
-        "last_frame_analysed": int(grid[b0 - 1]),
-        "duration_s": duration,
-        "smoothing_used": method_used,
-        "butter_cutoff_hz": cutoff_hz,
-        "lateral_method": lateral_method,
-        "tail_beat_r2": r2,
-        "n_tail_peaks": n_peaks,
-        "mid_amplitude_m": mid_amp,
-        "tail_mean_offset_m": tail_mean_offset,
-        "swims_along_path": bool(swims_along_path),
-        "tail_amplitude_bl": tail_amp / body_length_m,
-        "turn_radius_curvature_m": radius_curv,
-        "turn_radius_curvature_bl": radius_curv / body_length_m,
-        "mean_curvature_per_m": mean_curv,
-        "path_turn_deg": turn_deg,
-        "heading_change_deg": math.degrees(heading_change),
-        "turn_centre_x_m": xc,
-        "turn_centre_y_m": yc,
-        "max_speed_m_per_s": float(np.max(speed)),
-    }
+    kinematics = _kinematics_table(g, win, t, body_length_m, lateral_m=lateral_m, heading_raw_rad=heading_raw_rad,
+                                   heading_smooth_rad=heading_smooth_rad, turn_rate_rad_per_s=turn_rate_rad_per_s,
+                                   curvature_per_m=curvature_per_m, tail_offset_m=tail_offset_m, motion=motion,
+                                   fits=fits, refs=refs)
+    summary = _kinematics_summary(g, win, fps=fps, body_length_m=body_length_m, duration_s=duration_s,
+                                  mid=motion["mid"], beat=beat, turning=turning, method_used=method_used,
+                                  cutoff_hz=cutoff_hz, lateral_method=lateral_method,
+                                  tail_mean_offset_m=tail_mean_offset_m, swims_along_path=axis.swims_along_path)
     return kinematics, summary

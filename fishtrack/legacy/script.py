@@ -125,6 +125,115 @@ def _polyfit(x, y, deg):
         return np.polyfit(x, y, deg)
 
 
+def _complete_rows(points_df: pd.DataFrame, fps, source):
+    """The rows with head, mid and tail (checked: columns, frame rate, at least 5 rows) and their frames."""
+    missing = [c for c in ("frame", *POINT_COORD_COLUMNS) if c not in points_df.columns]
+    if missing:
+        raise PointsError(f"'{source}' lacks column(s) {missing}; expected points.csv columns")
+    if not (fps and math.isfinite(float(fps)) and fps > 0):
+        raise PointsError(f"legacy analysis needs a positive frame rate, but got {fps!r}")
+    coords = points_df[list(POINT_COORD_COLUMNS)].to_numpy(float)
+    keep = np.all(np.isfinite(coords), axis=1)
+    pts = points_df.loc[keep].reset_index(drop=True)
+    n = len(pts)
+    if n < 5:
+        raise PointsError(f"'{source}': legacy analysis needs at least 5 frames with head, mid and tail "
+                          f"(the script's 4th-order polyfit), but got {n}")
+    return pts, pts["frame"].to_numpy(np.int64)
+
+
+def _matlab_positions(pts: pd.DataFrame, keypoint: str) -> np.ndarray:
+    """A keypoint's 2xN ``[x; y]`` in MATLAB image coordinates (px): fishtrack pixel + 1."""
+    return np.vstack([pts[f"{keypoint}_x_px"].to_numpy(float) + 1, pts[f"{keypoint}_y_px"].to_numpy(float) + 1])
+
+
+def _scale_factor(pts: pd.DataFrame, frames, body_width_m, scale_px_per_m, source):
+    """``F_width`` (px), ``scaleFactor`` (px/m) and where the scale came from."""
+    f_width = float(pts["width_px"].iloc[0]) if "width_px" in pts else math.nan
+    if scale_px_per_m is not None:
+        return f_width, float(scale_px_per_m), "given"
+    if not (math.isfinite(f_width) and f_width > 0):
+        raise PointsError(f"'{source}': legacy scaleFactor needs width_px in the first frame "
+                          f"(frame {frames[0]}), but got {f_width}; give a scale instead")
+    # quirk: scale from the first frame's width only; corrected: median width over good frames.
+    return f_width, f_width / body_width_m, "first-frame width"
+
+
+def _line_distances_m(positions: dict, scale_px_per_m: float) -> dict:
+    """``p_M/H/T`` (the x(y) lines) and ``headDist``, ``tailDist``, ``medDist`` (m) from them."""
+    # quirk: lines fitted as x(y) (L1445); corrected: total-least-squares line or the own smoothed path.
+    p = {name: _polyfit(pos[1], pos[0], 1) for name, pos in positions.items()}
+    # quirk: the distances' sign follows image x; corrected: lateral deflection + to the fish's left.
+    head_dist = _line_distances(positions["H"], p["H"], sticky=False)
+    tail_dist = _line_distances(positions["T"], p["T"], sticky=True)
+    med_dist = _line_distances(positions["M"], p["M"], sticky=False)
+    return {"p_M": p["M"], "p_H": p["H"], "p_T": p["T"], "headDist": head_dist / scale_px_per_m,
+            "tailDist": tail_dist / scale_px_per_m, "medDist": med_dist / scale_px_per_m}
+
+
+def _time_fits(time_array, positions: dict) -> dict:
+    """4th-order x(t), y(t) fits per keypoint: coefficients, ``lengthVals``, ``velVals``, ``accelVals``, predictions."""
+    # quirk: 4th-order fits in absolute time (ill-conditioned); corrected: centred, scaled time.
+    fits = {}
+    out = {}
+    for name, pos in positions.items():
+        p_x = _polyfit(time_array, pos[0], 4)
+        p_y = _polyfit(time_array, pos[1], 4)
+        fits[f"p_{name}_x"], fits[f"p_{name}_y"] = p_x, p_y
+        length_vals = _length_vals(time_array, p_x, p_y)
+        # quirk: calcDeriv stamps at the left time (half a sample early); corrected: fit derivatives.
+        vel_vals = calc_deriv(length_vals)
+        accel_vals = calc_deriv(vel_vals)
+        out[f"lengthVals{name}"] = length_vals
+        out[f"velVals{name}"] = vel_vals
+        out[f"accelVals{name}"] = accel_vals
+        suffix = "" if name == "M" else name
+        out[f"x_predict_2{suffix}"] = np.polyval(p_x, time_array)
+        out[f"y_predict_2{suffix}"] = np.polyval(p_y, time_array)
+    return {**fits, **out}
+
+
+def _fit_curvature(p_x, p_y, t) -> dict:
+    """``curvature`` (1/px) and ``turnRadArray`` (px) of the mid's x(t), y(t) fit, with the printed numerator."""
+    x_dot = np.polyval(np.polyder(p_x), t)
+    y_dot = np.polyval(np.polyder(p_y), t)
+    x_ddot = np.polyval(np.polyder(p_x, 2), t)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        # quirk: numerator x'y' - y'x'' (L1668); corrected: (x'y'' - y'x'') / (x'^2 + y'^2)^1.5, y up.
+        curvature = (x_dot * y_dot - y_dot * x_ddot) / ((x_dot ** 2 + y_dot ** 2) ** 1.5)
+        turn_rad_array = 1.0 / curvature
+    return {"curvature": curvature, "turnRadArray": turn_rad_array}
+
+
+def _turn_parabola(positions_m, scale_px_per_m: float) -> dict:
+    """The y(x) parabola of the mid: ``p_turn``, ``curvature_2`` (1/px), ``turnRadArray_2`` (px), ``turnRad`` (BL)."""
+    p_turn = _polyfit(positions_m[0], positions_m[1], 2)
+    a_turn, b_turn, c_turn = p_turn
+    x_predict_t = positions_m[0]
+    y_predict_t = a_turn * x_predict_t ** 2 + b_turn * x_predict_t + c_turn
+    y_t_dot = 2 * a_turn * x_predict_t + b_turn
+    with np.errstate(invalid="ignore", divide="ignore"):
+        # quirk: y' where y'' belongs (L1682); corrected: signed curvature of the fitted path.
+        curvature_2 = y_t_dot / ((1 + y_t_dot ** 2) ** 1.5)
+        turn_rad_array_2 = 1.0 / curvature_2
+        # quirk: y(x) parabola vertex radius in 10-inch BL (L1685); corrected: circle fit, 1/mean curvature.
+        turn_rad = 1 / (2 * a_turn) * 1 / scale_px_per_m / SCRIPT_BODY_LENGTH_M
+    return {"p_turn": p_turn, "y_predict_t": y_predict_t, "curvature_2": curvature_2,
+            "turnRadArray_2": turn_rad_array_2, "turnRad": float(turn_rad)}
+
+
+def _heading_vals(positions_h, positions_m, time_array) -> dict:
+    """``phi_vals`` (rad) mid -> head, its quadratic ``phi_vals2`` and their rates ``omega_vals``, ``omega_vals2``."""
+    del_x = positions_h[0] - positions_m[0]
+    del_y = positions_h[1] - positions_m[1]
+    # quirk: atan2(dX, dY) from image +y, never unwrapped (L1689); corrected: atan2(dy, dx), unwrapped.
+    phi_vals = np.vstack([np.arctan2(del_x, del_y), time_array])
+    p_phi = _polyfit(time_array, phi_vals[0], 2)
+    phi_vals2 = np.vstack([np.polyval(p_phi, time_array), time_array])
+    return {"phi_vals": phi_vals, "p_phi": p_phi, "phi_vals2": phi_vals2, "omega_vals": calc_deriv(phi_vals),
+            "omega_vals2": calc_deriv(phi_vals2)}
+
+
 def compute_legacy(points_df: pd.DataFrame, *, fps: float, step: int | None = None,
                    body_width_m: float = DEFAULT_BODY_WIDTH_M, scale_px_per_m: float | None = None,
                    source: str = "points table") -> dict:
@@ -164,101 +273,14 @@ def compute_legacy(points_df: pd.DataFrame, *, fps: float, step: int | None = No
         Fewer than 5 complete rows (a 4th-order fit needs 5), or no width in the first
         frame and no `scale_px_per_m`.
     """
-    missing = [c for c in ("frame", *POINT_COORD_COLUMNS) if c not in points_df.columns]
-    if missing:
-        raise PointsError(f"'{source}' lacks column(s) {missing}; expected points.csv columns")
-    if not (fps and math.isfinite(float(fps)) and fps > 0):
-        raise PointsError(f"legacy analysis needs a positive frame rate, but got {fps!r}")
-    coords = points_df[list(POINT_COORD_COLUMNS)].to_numpy(float)
-    keep = np.all(np.isfinite(coords), axis=1)
-    pts = points_df.loc[keep].reset_index(drop=True)
+    pts, frames = _complete_rows(points_df, fps, source)
     n = len(pts)
-    if n < 5:
-        raise PointsError(f"'{source}': legacy analysis needs at least 5 frames with head, mid and tail "
-                          f"(the script's 4th-order polyfit), but got {n}")
-    frames = pts["frame"].to_numpy(np.int64)
     # timeArray = [(frameInitial - 1):interval:(frameFinal - 1)] / frameRate: 0-based frame / fps
     time_array = frames / float(fps)
-    # MATLAB image coordinates: fishtrack pixel + 1
-    positions_m = np.vstack([pts["mid_x_px"].to_numpy(float) + 1, pts["mid_y_px"].to_numpy(float) + 1])
-    positions_h = np.vstack([pts["head_x_px"].to_numpy(float) + 1, pts["head_y_px"].to_numpy(float) + 1])
-    positions_t = np.vstack([pts["tail_x_px"].to_numpy(float) + 1, pts["tail_y_px"].to_numpy(float) + 1])
-
-    f_width = float(pts["width_px"].iloc[0]) if "width_px" in pts else math.nan
-    if scale_px_per_m is not None:
-        scale_factor = float(scale_px_per_m)
-        scale_source = "given"
-    else:
-        if not (math.isfinite(f_width) and f_width > 0):
-            raise PointsError(f"'{source}': legacy scaleFactor needs width_px in the first frame "
-                              f"(frame {frames[0]}), but got {f_width}; give a scale instead")
-        # quirk: scale from the first frame's width only; corrected: median width over good frames.
-        scale_factor = f_width / body_width_m
-        scale_source = "first-frame width"
-
-    total_dist = calc_dist(positions_m[0], positions_m[1])
-
-    # quirk: lines fitted as x(y) (L1445); corrected: total-least-squares line or the own smoothed path.
-    p_m = _polyfit(positions_m[1], positions_m[0], 1)
-    p_h = _polyfit(positions_h[1], positions_h[0], 1)
-    p_t = _polyfit(positions_t[1], positions_t[0], 1)
-    # quirk: the distances' sign follows image x; corrected: lateral deflection + to the fish's left.
-    head_dist = _line_distances(positions_h, p_h, sticky=False)
-    tail_dist = _line_distances(positions_t, p_t, sticky=True)
-    med_dist = _line_distances(positions_m, p_m, sticky=False)
-
-    # quirk: 4th-order fits in absolute time (ill-conditioned); corrected: centred, scaled time.
-    fits = {}
-    out = {}
-    for name, pos in (("M", positions_m), ("H", positions_h), ("T", positions_t)):
-        p_x = _polyfit(time_array, pos[0], 4)
-        p_y = _polyfit(time_array, pos[1], 4)
-        fits[name] = (p_x, p_y)
-        length_vals = _length_vals(time_array, p_x, p_y)
-        # quirk: calcDeriv stamps at the left time (half a sample early); corrected: fit derivatives.
-        vel_vals = calc_deriv(length_vals)
-        accel_vals = calc_deriv(vel_vals)
-        out[f"lengthVals{name}"] = length_vals
-        out[f"velVals{name}"] = vel_vals
-        out[f"accelVals{name}"] = accel_vals
-        suffix = "" if name == "M" else name
-        out[f"x_predict_2{suffix}"] = np.polyval(p_x, time_array)
-        out[f"y_predict_2{suffix}"] = np.polyval(p_y, time_array)
-
-    t = time_array
-    p_x, p_y = fits["M"]
-    x_dot = np.polyval(np.polyder(p_x), t)
-    y_dot = np.polyval(np.polyder(p_y), t)
-    x_ddot = np.polyval(np.polyder(p_x, 2), t)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        # quirk: numerator x'y' - y'x'' (L1668); corrected: (x'y'' - y'x'') / (x'^2 + y'^2)^1.5, y up.
-        curvature = (x_dot * y_dot - y_dot * x_ddot) / ((x_dot ** 2 + y_dot ** 2) ** 1.5)
-        turn_rad_array = 1.0 / curvature
-    p_turn = _polyfit(positions_m[0], positions_m[1], 2)
-    a_turn, b_turn, c_turn = p_turn
-    x_predict_t = positions_m[0]
-    y_predict_t = a_turn * x_predict_t ** 2 + b_turn * x_predict_t + c_turn
-    y_t_dot = 2 * a_turn * x_predict_t + b_turn
-    with np.errstate(invalid="ignore", divide="ignore"):
-        # quirk: y' where y'' belongs (L1682); corrected: signed curvature of the fitted path.
-        curvature_2 = y_t_dot / ((1 + y_t_dot ** 2) ** 1.5)
-        turn_rad_array_2 = 1.0 / curvature_2
-        # quirk: y(x) parabola vertex radius in 10-inch BL (L1685); corrected: circle fit, 1/mean curvature.
-        turn_rad = 1 / (2 * a_turn) * 1 / scale_factor / SCRIPT_BODY_LENGTH_M
-
-    del_x = positions_h[0] - positions_m[0]
-    del_y = positions_h[1] - positions_m[1]
-    # quirk: atan2(dX, dY) from image +y, never unwrapped (L1689); corrected: atan2(dy, dx), unwrapped.
-    phi_vals = np.vstack([np.arctan2(del_x, del_y), time_array])
-    p_phi = _polyfit(time_array, phi_vals[0], 2)
-    phi_vals2 = np.vstack([np.polyval(p_phi, t), time_array])
-    omega_vals = calc_deriv(phi_vals)
-    omega_vals2 = calc_deriv(phi_vals2)
-
-    # quirk: the format string had 7 fields for 8 values (L1826); corrected: all 8 written.
-    data_m = np.column_stack([time_array, positions_m[0], positions_m[1], positions_h[0], positions_h[1],
-                              positions_t[0], positions_t[1], np.full(n, scale_factor)])
-    sf = scale_factor
+    positions = {"M": _matlab_positions(pts, "mid"), "H": _matlab_positions(pts, "head"),
+                 "T": _matlab_positions(pts, "tail")}
+    positions_m = positions["M"]
+    f_width, sf, scale_source = _scale_factor(pts, frames, body_width_m, scale_px_per_m, source)
     result = {
         "frameInitial": int(frames[0]) + 1,  # MATLAB's 1-based frame numbers
         "frameFinal": int(frames[-1]) + 1,
@@ -266,40 +288,29 @@ def compute_legacy(points_df: pd.DataFrame, *, fps: float, step: int | None = No
         "frameRate": float(fps),
         "F_width": f_width,
         "F_width_known": float(body_width_m),
-        "scaleFactor": scale_factor,
+        "scaleFactor": sf,
         "scaleFactor_source": scale_source,
         "timeArray": time_array,
-        "positionsM": positions_m, "positionsH": positions_h, "positionsT": positions_t,
-        "totalDist": total_dist / sf,
-        "p_M": p_m, "p_H": p_h, "p_T": p_t,
-        "headDist": head_dist / sf,
-        "tailDist": tail_dist / sf,
-        "medDist": med_dist / sf,
-        "p_M_x": fits["M"][0], "p_M_y": fits["M"][1],
-        "p_H_x": fits["H"][0], "p_H_y": fits["H"][1],
-        "p_T_x": fits["T"][0], "p_T_y": fits["T"][1],
-        **out,
-        "curvature": curvature,
-        "turnRadArray": turn_rad_array,
-        "p_turn": p_turn,
-        "y_predict_t": y_predict_t,
-        "curvature_2": curvature_2,
-        "turnRadArray_2": turn_rad_array_2,
-        "turnRad": float(turn_rad),
-        "phi_vals": phi_vals,
-        "p_phi": p_phi,
-        "phi_vals2": phi_vals2,
-        "omega_vals": omega_vals,
-        "omega_vals2": omega_vals2,
-        "dataM": data_m,
-        # as plotted in the script's figures 6-8 and 11 (divided by scaleFactor)
-        "lengthValsM_m": out["lengthValsM"][0] / sf,
-        "velValsM_m_per_s": out["velValsM"][0] / sf,
-        "accelValsM_m_per_s2": out["accelValsM"][0] / sf,
-        "turnRadArray_bl": turn_rad_array / sf / SCRIPT_BODY_LENGTH_M,
-        "turnRadArray_2_bl": np.abs(turn_rad_array_2) / sf / SCRIPT_BODY_LENGTH_M,
-        "units": LEGACY_UNITS,
+        "positionsM": positions_m, "positionsH": positions["H"], "positionsT": positions["T"],
+        "totalDist": calc_dist(positions_m[0], positions_m[1]) / sf,
+        **_line_distances_m(positions, sf),
+        **_time_fits(time_array, positions),
     }
+    result.update(_fit_curvature(result["p_M_x"], result["p_M_y"], time_array))
+    result.update(_turn_parabola(positions_m, sf))
+    result.update(_heading_vals(positions["H"], positions_m, time_array))
+    # quirk: the format string had 7 fields for 8 values (L1826); corrected: all 8 written.
+    result["dataM"] = np.column_stack([time_array, positions_m[0], positions_m[1], positions["H"][0],
+                                       positions["H"][1], positions["T"][0], positions["T"][1], np.full(n, sf)])
+    result.update({
+        # as plotted in the script's figures 6-8 and 11 (divided by scaleFactor)
+        "lengthValsM_m": result["lengthValsM"][0] / sf,
+        "velValsM_m_per_s": result["velValsM"][0] / sf,
+        "accelValsM_m_per_s2": result["accelValsM"][0] / sf,
+        "turnRadArray_bl": result["turnRadArray"] / sf / SCRIPT_BODY_LENGTH_M,
+        "turnRadArray_2_bl": np.abs(result["turnRadArray_2"]) / sf / SCRIPT_BODY_LENGTH_M,
+        "units": LEGACY_UNITS,
+    })
     return result
 
 

@@ -343,6 +343,7 @@ class FitResult:
     n_effective: float = math.nan
 
     def to_dict(self) -> dict:
+        """The fit as plain dicts and lists (factors, uncertainties, errors; no parameters object)."""
         return {"factors": dict(self.factors), "std": dict(self.std), "fit_trials": list(self.fit_trials),
                 "train_rms_error_pct": dict(self.train), "heldout_rms_error_pct": dict(self.heldout),
                 "cv_factors": {k: dict(v) for k, v in self.cv_factors.items()},
@@ -447,7 +448,76 @@ def _fit_once(trials, prepared, base: ModelParams, names, rtol, fit_pose):
     return sol, make, fields_, groups
 
 
-def fit_corrections(trials, *, params: ModelParams | None = None, factors=DEFAULT_FIT, fit_on=None,  # noqa: C901
+def _check_factor_names(names):
+    """Reject names not in `FIT_FACTORS` and factors that share a parameter field."""
+    for n in names:
+        if n not in FIT_FACTORS:
+            raise ModelError(f"fit_corrections: unknown factor {n!r}; expected some of {list(FIT_FACTORS)}")
+    all_fields = [f for n in names for f in FIT_FACTORS[n]]
+    if len(set(all_fields)) != len(all_fields):
+        raise ModelError(f"fit_corrections: factors {names} overlap ('lateral_drag' is sway_drag and rot_drag "
+                         f"together); give each field once")
+
+
+def _fit_indices(fit_on, trial_names) -> list:
+    """Indices of the trials to fit: all without `fit_on`, else those it gives by index or name."""
+    if fit_on is None:
+        return list(range(len(trial_names)))
+    fit_idx = []
+    for key in fit_on:
+        if isinstance(key, str):
+            if key not in trial_names:
+                raise ModelError(f"fit_corrections: fit_on names unknown trial {key!r}; "
+                                 f"expected one of {trial_names}")
+            fit_idx.append(trial_names.index(key))
+        else:
+            fit_idx.append(int(key))
+    return fit_idx
+
+
+def _factor_std(sol, fit_prep, fitted: ModelParams, groups):
+    """One-sigma uncertainty of each fitted field, inflated by ``n / n_eff``; and ``n_eff``."""
+    r = sol.fun
+    # per-series residuals for the autocorrelation inflation
+    series, k = [], 0
+    for p_ in fit_prep:
+        m = int(p_[3].sum())
+        series.extend([r[k:k + m], r[k + m:k + 2 * m]])
+        k += 2 * m
+    n_eff = _n_effective(series)
+    jac = sol.jac.toarray() if hasattr(sol.jac, "toarray") else np.asarray(sol.jac)
+    dof = max(r.size - jac.shape[1], 1)
+    s2 = float(np.dot(r, r)) / dof
+    try:
+        cov = np.linalg.inv(jac.T @ jac) * s2 * max(r.size / max(n_eff, 1.0), 1.0)
+        std_log = np.sqrt(np.clip(np.diag(cov)[:len(groups)], 0, None))
+    except np.linalg.LinAlgError:
+        std_log = np.full(len(groups), np.inf)
+    return {f: float(getattr(fitted, f) * s) for g, s in zip(groups, std_log) for f in g}, n_eff
+
+
+def _rms_error_pct(trial: Trial, name: str, params: ModelParams, initial_velocity: str, rtol: float) -> float:
+    """`compare_with_model`'s ``model_rms_error_pct`` of one trial under `params`."""
+    return compare_with_model(trial.kinematics, bias=trial.bias, h1_m=trial.h1_m, h2_m=trial.h2_m, params=params,
+                              initial_velocity=initial_velocity, source=name, rtol=rtol,
+                              atol=rtol * 1e-2).summary["model_rms_error_pct"]
+
+
+def _leave_one_out(trials, prepared, trial_names, base: ModelParams, names, fields_, *, rtol, fit_initial_pose,
+                   initial_velocity):
+    """Cross-validation: each trial's error (%) on a fit to the others, and that fit's factors."""
+    heldout, cv_factors = {}, {}
+    for i in range(len(trials)):
+        others = [j for j in range(len(trials)) if j != i]
+        sol_i, make_i, _, _ = _fit_once([trials[j] for j in others], [prepared[j] for j in others], base,
+                                        names, rtol, fit_initial_pose)
+        p_i = make_i(sol_i.x)
+        cv_factors[trial_names[i]] = {f: float(getattr(p_i, f)) for f in fields_}
+        heldout[trial_names[i]] = _rms_error_pct(trials[i], trial_names[i], p_i, initial_velocity, rtol)
+    return heldout, cv_factors
+
+
+def fit_corrections(trials, *, params: ModelParams | None = None, factors=DEFAULT_FIT, fit_on=None,
                     cross_validate: bool = True, initial_velocity: str = "measured",
                     fit_initial_pose: bool = True, rtol: float = 1e-6) -> FitResult:
     """Fit the model's correction factors to trials by least squares on the positions.
@@ -492,26 +562,9 @@ def fit_corrections(trials, *, params: ModelParams | None = None, factors=DEFAUL
     trials = _check_trials(trials)
     base = ModelParams() if params is None else params
     names = list(factors)
-    for n in names:
-        if n not in FIT_FACTORS:
-            raise ModelError(f"fit_corrections: unknown factor {n!r}; expected some of {list(FIT_FACTORS)}")
-    all_fields = [f for n in names for f in FIT_FACTORS[n]]
-    if len(set(all_fields)) != len(all_fields):
-        raise ModelError(f"fit_corrections: factors {names} overlap ('lateral_drag' is sway_drag and rot_drag "
-                         f"together); give each field once")
+    _check_factor_names(names)
     trial_names = [_trial_name(t, i) for i, t in enumerate(trials)]
-    if fit_on is None:
-        fit_idx = list(range(len(trials)))
-    else:
-        fit_idx = []
-        for key in fit_on:
-            if isinstance(key, str):
-                if key not in trial_names:
-                    raise ModelError(f"fit_corrections: fit_on names unknown trial {key!r}; "
-                                     f"expected one of {trial_names}")
-                fit_idx.append(trial_names.index(key))
-            else:
-                fit_idx.append(int(key))
+    fit_idx = _fit_indices(fit_on, trial_names)
     if not fit_idx:
         raise ModelError("fit_corrections: no trial to fit")
     if "deflection" in names and all(trials[i].h1_m is not None for i in fit_idx):
@@ -527,42 +580,18 @@ def fit_corrections(trials, *, params: ModelParams | None = None, factors=DEFAUL
     sol, make, fields_, groups = _fit_once(fit_trials, fit_prep, base, names, rtol, fit_initial_pose)
     fitted = make(sol.x)
     r = sol.fun
-    # per-series residuals for the autocorrelation inflation
-    series, k = [], 0
-    for p_ in fit_prep:
-        m = int(p_[3].sum())
-        series.extend([r[k:k + m], r[k + m:k + 2 * m]])
-        k += 2 * m
-    n_eff = _n_effective(series)
-    jac = sol.jac.toarray() if hasattr(sol.jac, "toarray") else np.asarray(sol.jac)
-    dof = max(r.size - jac.shape[1], 1)
-    s2 = float(np.dot(r, r)) / dof
-    try:
-        cov = np.linalg.inv(jac.T @ jac) * s2 * max(r.size / max(n_eff, 1.0), 1.0)
-        std_log = np.sqrt(np.clip(np.diag(cov)[:len(names)], 0, None))
-    except np.linalg.LinAlgError:
-        std_log = np.full(len(names), np.inf)
+    std_out, n_eff = _factor_std(sol, fit_prep, fitted, groups)
     factors_out = {f: float(getattr(fitted, f)) for f in fields_}
-    std_out = {f: float(getattr(fitted, f) * s) for g, s in zip(groups, std_log) for f in g}
 
-    def rms_pct(params_, i):
-        t = trials[i]
-        return compare_with_model(t.kinematics, bias=t.bias, h1_m=t.h1_m, h2_m=t.h2_m, params=params_,
-                                  initial_velocity=initial_velocity, source=trial_names[i], rtol=rtol,
-                                  atol=rtol * 1e-2).summary["model_rms_error_pct"]
-
-    train = {trial_names[i]: rms_pct(fitted, i) for i in fit_idx}
+    train = {trial_names[i]: _rms_error_pct(trials[i], trial_names[i], fitted, initial_velocity, rtol)
+             for i in fit_idx}
     heldout, cv_factors = {}, {}
     if fit_on is not None:
-        heldout = {trial_names[i]: rms_pct(fitted, i) for i in range(len(trials)) if i not in fit_idx}
+        heldout = {trial_names[i]: _rms_error_pct(trials[i], trial_names[i], fitted, initial_velocity, rtol)
+                   for i in range(len(trials)) if i not in fit_idx}
     elif cross_validate and len(trials) >= 2:
-        for i in range(len(trials)):
-            others = [j for j in range(len(trials)) if j != i]
-            sol_i, make_i, _, _ = _fit_once([trials[j] for j in others], [prepared[j] for j in others], base,
-                                            names, rtol, fit_initial_pose)
-            p_i = make_i(sol_i.x)
-            cv_factors[trial_names[i]] = {f: float(getattr(p_i, f)) for f in fields_}
-            heldout[trial_names[i]] = rms_pct(p_i, i)
+        heldout, cv_factors = _leave_one_out(trials, prepared, trial_names, base, names, fields_, rtol=rtol,
+                                             fit_initial_pose=fit_initial_pose, initial_velocity=initial_velocity)
     return FitResult(factors=factors_out, std=std_out, params=fitted, fit_trials=[trial_names[i] for i in fit_idx],
                      train=train, heldout=heldout, cv_factors=cv_factors,
                      cost=float(np.sqrt(np.mean(r ** 2))), n_samples=int(r.size), n_effective=float(n_eff))

@@ -59,6 +59,88 @@ def _check_number(name, value, *, positive=False, allow_none=False):
         raise ModelError(f"simulate: {name} must be positive, but got {value!r}")
 
 
+def _check_simulate_inputs(*, h1_m, h2_m, bias, closed_loop, heading_ref_deg, sample_hz, initial: dict):
+    """Reject inconsistent tail inputs and non-finite (or non-positive) numbers, as `simulate` documents."""
+    if (h1_m is None) != (h2_m is None):
+        raise ModelError("simulate: h1_m and h2_m go together; give both")
+    if closed_loop and h1_m is not None:
+        raise ModelError("simulate: closed loop sets the bias itself; do not give h1_m/h2_m")
+    if closed_loop and heading_ref_deg is None:
+        raise ModelError("simulate: closed loop needs heading_ref_deg")
+    for name, value in initial.items():
+        _check_number(name, value)
+    _check_number("bias", bias, allow_none=True)
+    _check_number("h1_m", h1_m, allow_none=True)
+    _check_number("h2_m", h2_m, allow_none=True)
+    _check_number("heading_ref_deg", heading_ref_deg, allow_none=True)
+    _check_number("sample_hz", sample_hz, positive=True)
+
+
+def _output_times_s(time_s, duration_s, output_hz, t0_s) -> np.ndarray:
+    """The output times, s: `time_s` checked, else every ``1 / output_hz`` from `t0_s` for `duration_s`."""
+    if time_s is None:
+        _check_number("duration_s", duration_s, positive=True)
+        _check_number("output_hz", output_hz, positive=True)
+        n = int(math.floor(duration_s * output_hz + 1e-9)) + 1
+        return t0_s + np.arange(n) / output_hz
+    times = np.asarray(time_s, dtype=float)
+    if times.ndim != 1 or times.size == 0 or not np.all(np.isfinite(times)):
+        raise ModelError("simulate: time_s must be a non-empty 1-D array of finite times")
+    if np.any(np.diff(times) <= 0):
+        raise ModelError("simulate: time_s must be strictly increasing")
+    if times[0] < t0_s - 1e-12:
+        raise ModelError(f"simulate: time_s starts at {times[0]} s, before t0_s = {t0_s} s")
+    return times
+
+
+def _open_loop_input(p: ModelParams, bias, h1_m, h2_m):
+    """The constant open-loop input ``(h_low_m, h_high_m, bias)``: measured H1 / H2, else the saturated bias."""
+    if h1_m is not None:
+        h_low, h_high = measured_to_deflections(h1_m, h2_m)
+        return h_low, h_high, float("nan") if bias is None else float(bias)
+    b_cmd = 0.0 if bias is None else float(bias)
+    h_low, h_high = bias_to_deflections(b_cmd, p)
+    return h_low, h_high, saturate_bias(b_cmd, p.max_bias)
+
+
+def _closed_loop(dyn, p: ModelParams, y0, times, *, t0_s, t_end, sample_hz, neutral_hold_s, heading_ref_deg,
+                 rtol, atol):
+    """Compass control: a reading every ``1 / sample_hz`` s, each after a neutral hold; ``(states, rows)``."""
+    period = 1.0 / sample_hz
+    hold_s = default_neutral_hold_s(sample_hz) if neutral_hold_s is None else float(neutral_hold_s)
+    if not 0 <= hold_s < period:
+        raise ModelError(f"simulate: neutral_hold_s must be in [0, {period:g}) s for sample_hz = {sample_hz:g}, "
+                         f"but got {hold_s:g}")
+    controller = FirmwareController(heading_ref_deg=float(heading_ref_deg))
+    state = y0
+    t = t0_s
+    all_states, all_rows = [], []
+    k = 0
+    while True:
+        # compass reading at t (end of a hold): Eq. 4.1 round trip through the pulse
+        compass = world_to_compass_deg(math.degrees(state[2]), p.compass_north_deg)
+        measured = compass_to_world_deg(compass_angle_from_pulse(compass_pulse_from_angle(compass)),
+                                        p.compass_north_deg)
+        b = controller.step(measured)
+        h_low, h_high = bias_to_deflections(b, p)
+        k += 1
+        t_next = t0_s + k * period
+        swim_end = min(t_next - hold_s, t_end)
+        segments = [(t, swim_end, h_low, h_high, b)]
+        if swim_end < t_end and hold_s > 0:
+            segments.append((swim_end, min(t_next, t_end), 0.0, 0.0, 0.0))
+        mask = (times >= t - 1e-12) & ((times < t_next - 1e-12) | (t_next >= t_end))
+        state, (seg_times, seg_states, seg_rows) = _integrate_chain(dyn, state, segments, times[mask],
+                                                                      rtol, atol, t_stop=t_end)
+        all_states.append(seg_states)
+        all_rows.extend(seg_rows)
+        if t_next >= t_end - 1e-12:
+            break
+        t = t_next
+    states = np.concatenate(all_states, axis=0) if all_states else np.empty((0, 6))
+    return states, all_rows
+
+
 def simulate(params: ModelParams | None = None, *, duration_s: float = DEFAULT_DURATION_S,
              bias: float | None = None, h1_m: float | None = None, h2_m: float | None = None,
              closed_loop: bool = False, heading_ref_deg: float | None = None,
@@ -106,35 +188,12 @@ def simulate(params: ModelParams | None = None, *, duration_s: float = DEFAULT_D
         open loop driven by measured H1/H2 without a bias).
     """
     p = ModelParams() if params is None else params
-    if (h1_m is None) != (h2_m is None):
-        raise ModelError("simulate: h1_m and h2_m go together; give both")
-    if closed_loop and h1_m is not None:
-        raise ModelError("simulate: closed loop sets the bias itself; do not give h1_m/h2_m")
-    if closed_loop and heading_ref_deg is None:
-        raise ModelError("simulate: closed loop needs heading_ref_deg")
-    for name, value in (("heading0_deg", heading0_deg), ("x0_m", x0_m), ("y0_m", y0_m),
-                        ("u0_m_per_s", u0_m_per_s), ("v0_m_per_s", v0_m_per_s),
-                        ("r0_rad_per_s", r0_rad_per_s), ("t0_s", t0_s)):
-        _check_number(name, value)
-    _check_number("bias", bias, allow_none=True)
-    _check_number("h1_m", h1_m, allow_none=True)
-    _check_number("h2_m", h2_m, allow_none=True)
-    _check_number("heading_ref_deg", heading_ref_deg, allow_none=True)
-    _check_number("sample_hz", sample_hz, positive=True)
-
-    if time_s is None:
-        _check_number("duration_s", duration_s, positive=True)
-        _check_number("output_hz", output_hz, positive=True)
-        n = int(math.floor(duration_s * output_hz + 1e-9)) + 1
-        times = t0_s + np.arange(n) / output_hz
-    else:
-        times = np.asarray(time_s, dtype=float)
-        if times.ndim != 1 or times.size == 0 or not np.all(np.isfinite(times)):
-            raise ModelError("simulate: time_s must be a non-empty 1-D array of finite times")
-        if np.any(np.diff(times) <= 0):
-            raise ModelError("simulate: time_s must be strictly increasing")
-        if times[0] < t0_s - 1e-12:
-            raise ModelError(f"simulate: time_s starts at {times[0]} s, before t0_s = {t0_s} s")
+    _check_simulate_inputs(h1_m=h1_m, h2_m=h2_m, bias=bias, closed_loop=closed_loop, heading_ref_deg=heading_ref_deg,
+                           sample_hz=sample_hz,
+                           initial={"heading0_deg": heading0_deg, "x0_m": x0_m, "y0_m": y0_m,
+                                    "u0_m_per_s": u0_m_per_s, "v0_m_per_s": v0_m_per_s,
+                                    "r0_rad_per_s": r0_rad_per_s, "t0_s": t0_s})
+    times = _output_times_s(time_s, duration_s, output_hz, t0_s)
     t_end = float(times[-1])
 
     dyn = Dynamics(p)
@@ -142,50 +201,13 @@ def simulate(params: ModelParams | None = None, *, duration_s: float = DEFAULT_D
 
     # piecewise-constant inputs: list of (t_start, t_stop, h_low, h_high, bias_value)
     if not closed_loop:
-        if h1_m is not None:
-            h_low, h_high = measured_to_deflections(h1_m, h2_m)
-            b = float("nan") if bias is None else float(bias)
-        else:
-            b_cmd = 0.0 if bias is None else float(bias)
-            h_low, h_high = bias_to_deflections(b_cmd, p)
-            b = saturate_bias(b_cmd, p.max_bias)
-        segments = [(t0_s, t_end, h_low, h_high, b)]
+        segments = [(t0_s, t_end, *_open_loop_input(p, bias, h1_m, h2_m))]
         states, rows = _integrate_segments(dyn, y0, segments, times, rtol, atol)
         return _frame(times, states, rows, dyn)
 
-    period = 1.0 / sample_hz
-    hold = default_neutral_hold_s(sample_hz) if neutral_hold_s is None else float(neutral_hold_s)
-    if not 0 <= hold < period:
-        raise ModelError(f"simulate: neutral_hold_s must be in [0, {period:g}) s for sample_hz = {sample_hz:g}, "
-                         f"but got {hold:g}")
-    controller = FirmwareController(heading_ref_deg=float(heading_ref_deg))
-    state = y0
-    t = t0_s
-    all_states, all_rows = [], []
-    k = 0
-    while True:
-        # compass reading at t (end of a hold): Eq. 4.1 round trip through the pulse
-        compass = world_to_compass_deg(math.degrees(state[2]), p.compass_north_deg)
-        measured = compass_to_world_deg(compass_angle_from_pulse(compass_pulse_from_angle(compass)),
-                                        p.compass_north_deg)
-        b = controller.step(measured)
-        h_low, h_high = bias_to_deflections(b, p)
-        k += 1
-        t_next = t0_s + k * period
-        swim_end = min(t_next - hold, t_end)
-        segments = [(t, swim_end, h_low, h_high, b)]
-        if swim_end < t_end and hold > 0:
-            segments.append((swim_end, min(t_next, t_end), 0.0, 0.0, 0.0))
-        mask = (times >= t - 1e-12) & ((times < t_next - 1e-12) | (t_next >= t_end))
-        state, (seg_times, seg_states, seg_rows) = _integrate_chain(dyn, state, segments, times[mask],
-                                                                      rtol, atol, t_stop=t_end)
-        all_states.append(seg_states)
-        all_rows.extend(seg_rows)
-        if t_next >= t_end - 1e-12:
-            break
-        t = t_next
-    states = np.concatenate(all_states, axis=0) if all_states else np.empty((0, 6))
-    return _frame(times, states, all_rows, dyn)
+    states, rows = _closed_loop(dyn, p, y0, times, t0_s=t0_s, t_end=t_end, sample_hz=sample_hz,
+                                neutral_hold_s=neutral_hold_s, heading_ref_deg=heading_ref_deg, rtol=rtol, atol=atol)
+    return _frame(times, states, rows, dyn)
 
 
 def _switch_event(t_switch: float):
@@ -196,6 +218,14 @@ def _switch_event(t_switch: float):
     event.terminal = True
     event.direction = 1.0
     return event
+
+
+def _segment_rhs(dyn, h_low, h_high):
+    """The ODE right-hand side ``f(t, y)`` for one segment's constant tail deflections (m)."""
+    def rhs(_t, y):
+        return dyn.rhs(y, h_low, h_high)
+
+    return rhs
 
 
 def _integrate_chain(dyn, state, segments, out_times, rtol, atol, t_stop=None):
@@ -217,7 +247,7 @@ def _integrate_chain(dyn, state, segments, out_times, rtol, atol, t_stop=None):
             # the switch at t_b (a reading, a hold) is a terminal event: the solver locates it and
             # stops there, so no step straddles the change of input
             switch = _switch_event(t_b) if t_b < t_stop - eps else None
-            sol = solve_ivp(lambda _t, y: dyn.rhs(y, h_low, h_high), (t_a, t_stop if switch else t_b), state,
+            sol = solve_ivp(_segment_rhs(dyn, h_low, h_high), (t_a, t_stop if switch else t_b), state,
                             method="DOP853", rtol=rtol, atol=atol, dense_output=seg_t.size > 0,
                             events=switch)
             if not sol.success or (switch is not None and sol.status != 1):
