@@ -41,20 +41,20 @@ REFERENCE_COLOR = "tab:purple"
 FIGSIZE_IN = (6.4, 4.0)
 FIGSIZE_SQUARE_IN = (6.4, 5.2)
 
-# Optional kinematics columns, per keypoint ({k} is head / mid / tail). The first name
+# Optional kinematics columns, per keypoint ({k} is head / mid / tail), as
+# `fishtrack.kinematics.analysis` writes them. The first name
 # found is used; the report omits a figure (with a note) when none is present.
 # The mid body's columns may also go without a prefix (``distance_m`` is the mid body's
 # distance in `fishtrack.kinematics.analysis`): see `MID_FALLBACK`.
 DISTANCE_COLUMNS = ("{k}_distance_m",)
 SPEED_COLUMNS = ("{k}_speed_m_per_s",)
-ACCEL_COLUMNS = ("{k}_accel_m_per_s2", "{k}_acceleration_m_per_s2")
+ACCEL_COLUMNS = ("{k}_accel_m_per_s2",)
 MID_FALLBACK = {DISTANCE_COLUMNS: "distance_m", SPEED_COLUMNS: "speed_m_per_s",
                 ACCEL_COLUMNS: "accel_m_per_s2"}
-FIT_X_COLUMNS = ("{k}_fit_x_m", "{k}_x_fit_m")
-FIT_Y_COLUMNS = ("{k}_fit_y_m", "{k}_y_fit_m")
+FIT_X_COLUMNS = ("{k}_fit_x_m",)
+FIT_Y_COLUMNS = ("{k}_fit_y_m",)
 HEADING_FIT_COLUMNS = ("heading_smooth_rad", "heading_fit_rad")
-TURN_RATE_COLUMNS = ("turn_rate_rad_per_s", "yaw_rate_rad_per_s")
-TURN_RATE_FIT_COLUMNS = ("turn_rate_fit_rad_per_s",)
+TURN_RATE_COLUMNS = ("turn_rate_rad_per_s",)
 TURN_RADIUS_BL_COLUMNS = ("turn_radius_bl",)
 TURN_RADIUS_M_COLUMNS = ("turn_radius_m",)
 
@@ -258,9 +258,6 @@ def plot_turn_rate(kinematics: pd.DataFrame, *, mean_turn_rate_deg_per_s=None) -
     ax = fig.add_subplot()
     t = _values(kinematics, "time_s")
     ax.plot(t, np.degrees(_values(kinematics, column)), color="tab:blue", linewidth=1.2, label="Measured")
-    fit = _find_column(kinematics, TURN_RATE_FIT_COLUMNS)
-    if fit:
-        ax.plot(t, np.degrees(_values(kinematics, fit)), color="tab:red", linewidth=1.5, label="Fit")
     mean = _finite_or_none(mean_turn_rate_deg_per_s)
     if mean is not None:
         ax.axhline(mean, color="0.3", linestyle="--", linewidth=1.0, label=f"Mean {mean:.3g} deg/s")
