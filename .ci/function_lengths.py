@@ -60,7 +60,7 @@ def main(argv: list[str]) -> int:
             limit = MAX_LINES if allowed is None else f"{allowed}, its length in {BASELINE.name}"
             print(f"{f}:{lineno}: {name} has {lines} lines of code (at most {limit})")
             failed = True
-    for (file, name), lines in baseline.items():
+    for file, name in baseline:
         if not argv or any(file.startswith(Path(a).as_posix()) for a in argv):
             print(f"{BASELINE.name}: {file} {name} is no longer over {MAX_LINES} lines: drop its entry")
             failed = True

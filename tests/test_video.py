@@ -480,7 +480,8 @@ def test_rgb_to_gray_is_exactly_rounded():
 
 def test_select_frames_rules():
     assert list(select_frames(100, start=119 - 100, end=50, step=4)) == list(range(19, 51, 4))
-    with pytest.warns(UserWarning, match="the end frame 150 is past the last frame of 'clip' \\(99\\); using frames up to 99"):
+    with pytest.warns(UserWarning,
+                      match="the end frame 150 is past the last frame of 'clip' \\(99\\); using frames up to 99"):
         assert select_frames(100, start=90, end=150, step=5, source="clip") == range(90, 100, 5)
     with pytest.raises(UsageError, match="^start 100 is past the last frame of 'clip' \\(it has 100 frames"):
         select_frames(100, start=100, source="clip")
