@@ -30,7 +30,7 @@ COORDS = [f"{k}_{a}_px" for k in ("head", "mid", "tail") for a in ("x", "y")] + 
 
 def _fishtrack(checkout: Path, *args) -> None:
     env = dict(os.environ, PYTHONPATH=str(checkout))
-    proc = subprocess.run([sys.executable, "-m", "fishtrack", *map(str, args), "-q"], env=env,
+    proc = subprocess.run([sys.executable, "-m", "fishtrack", *map(str, args)], env=env,
                           capture_output=True, text=True)
     if proc.returncode != 0:
         raise SystemExit(f"{checkout}: fishtrack {' '.join(map(str, args))} failed: {proc.stderr.strip()}")
