@@ -44,6 +44,7 @@ nav:
       - Python API: api.md
       - Conventions: conventions.md
       - Output files: outputs.md
+      - Points file formats: formats.md
   - Method:
       - Video input: video.md
       - LoG edges: edges.md

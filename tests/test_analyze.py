@@ -277,7 +277,8 @@ def test_dlc_low_likelihood_is_missing(tmp_path):
 def test_dlc_errors(tmp_path):
     path = tmp_path / "multi.csv"
     path.write_text("scorer,s,s,s\nindividuals,a,a,a\nbodyparts,head,head,head\ncoords,x,y,likelihood\n0,1,2,1\n")
-    with pytest.raises(PointsError, match="multi-animal DeepLabCut file"):
+    # multi-animal files are read (tests/test_interop.py); this one lacks bodyparts
+    with pytest.raises(PointsError, match=r"no bodypart for mid \(the file has \['head'\]\)"):
         read_dlc_csv(path)
     path = tmp_path / "bad.csv"
     path.write_text(dlc_text(arc_points(5)).replace("\n2,", "\n2,abc", 1))

@@ -19,8 +19,8 @@ from fishtrack.config import (
     run_config_to_dict,
 )
 from fishtrack.errors import PointsError, UsageError
-from fishtrack.io import dlc
-from fishtrack.io.tables import read_points_csv, write_csv, write_json, write_text
+from fishtrack.io import dlc, formats
+from fishtrack.io.tables import write_csv, write_json, write_text
 from fishtrack.kinematics import analysis as kin_mod
 from fishtrack.kinematics import calibration as calibrate
 from fishtrack.kinematics import timed_points
@@ -37,14 +37,18 @@ ANALYZE_OUTPUTS = ("points.csv", "kinematics.csv", "summary.json", "legacy.json"
                    "points_dlc.csv")
 
 
-def _analyze_read_points(points_path, bodypart_map):
-    """A points file: fishtrack points.csv or a single-animal DeepLabCut CSV."""
-    if dlc.is_dlc_csv(points_path):
-        return dlc.read_dlc_csv(points_path, bodypart_map=bodypart_map), "deeplabcut"
-    if bodypart_map:
-        warnings.warn(f"--map applies to DeepLabCut files only; '{points_path}' is a fishtrack points CSV, "
-                      f"so --map is ignored")
-    return read_points_csv(points_path), "fishtrack"
+def _analyze_read_points(points_path, bodypart_map=None, min_likelihood=None, individual=None):
+    """A points file in any readable format (points.csv, DeepLabCut CSV / H5, movement netCDF)."""
+    fmt = formats.read_format(points_path)
+    if fmt == "points":
+        if bodypart_map:
+            warnings.warn(f"--bodyparts applies to DeepLabCut and movement files only; '{points_path}' is a "
+                          f"fishtrack points CSV, so --bodyparts is ignored")
+        if individual is not None:
+            warnings.warn(f"'{points_path}' is a fishtrack points CSV (one fish); --individual is ignored")
+    points, fmt = formats.read_points_file(points_path, bodypart_map=bodypart_map, min_likelihood=min_likelihood,
+                                           individual=individual)
+    return points, formats.SUMMARY_NAMES[fmt]
 
 
 def _analyze_select(points, selection: SelectionConfig, source):
@@ -122,7 +126,7 @@ def _check_analyze_options(video, points_path, out_dir: Path, selection: Selecti
 
 
 def _analyze_input(video, points_path, selection: SelectionConfig, calibration: CalibrationConfig,
-                   track_config: TrackConfig, bodypart_map, progress: bool, workers: int) -> _AnalyzeInput:
+                   track_config: TrackConfig, read_options: dict, progress: bool, workers: int) -> _AnalyzeInput:
     """Read (or track) the points, find the frame rate, and set time_s = frame / fps."""
     video_info = None
     track_diagnostics: dict = {}
@@ -139,7 +143,7 @@ def _analyze_input(video, points_path, selection: SelectionConfig, calibration: 
                              f"of the points' frames)")
         raise UsageError(f"'{video}' has no frame rate; give --fps")
     if points_path is not None:
-        points, points_format = _analyze_read_points(points_path, bodypart_map)
+        points, points_format = _analyze_read_points(points_path, **read_options)
         source = str(points_path)
         points = _analyze_select(points, selection, source)
     else:
@@ -227,20 +231,23 @@ def _analyze_summary(inp: _AnalyzeInput, *, cal, kin_df, kin_summary: dict, lega
 def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionConfig = SelectionConfig(),
                 calibration: CalibrationConfig = CalibrationConfig(), bias=None, h1_m=None, h2_m=None,
                 params_path=None, make_report: bool = True, self_contained: bool = False,
-                smoothing: str = "auto", lateral_method: str = "path", bodypart_map=None,
-                trial_name=None, progress: bool = False, kinematics_config=None,
+                smoothing: str = "auto", lateral_method: str = "path", bodypart_map=None, min_likelihood=None,
+                individual=None, trial_name=None, progress: bool = False, kinematics_config=None,
                 heading_ref_deg=None, workers: int = 1, track_config: TrackConfig | None = None) -> Path:
     """Points -> calibration -> kinematics (+ legacy numbers, model comparison) -> files + report.
 
-    Points come from `points_path` (fishtrack points.csv or a single-animal DeepLabCut
-    CSV, bodyparts by name or `bodypart_map`) or, without it, from tracking `video`
+    Points come from `points_path` (fishtrack points.csv, a DeepLabCut CSV or ``.h5``
+    or a movement ``.nc``: see `fishtrack.io.formats`; bodyparts by name or
+    `bodypart_map`, points below `min_likelihood` (default 0.6) missing, `individual`
+    picks the animal of a multi-animal file) or, without it, from tracking `video`
     (`track_points`). Without a video, ``selection.fps`` is required. Everything is
     computed and checked before the first file is written, and every file is written
     atomically, so a bad input leaves `out_dir` as it was.
 
     Writes into `out_dir`: ``points.csv``, ``kinematics.csv``, ``summary.json``,
     ``legacy.json``, ``legacy_data.txt`` (the 2007 script's data file, 8 columns),
-    ``points_dlc.csv`` (DeepLabCut layout) and, unless ``make_report=False``,
+    ``points_dlc.csv`` (DeepLabCut layout: a row for every frame from 0 to the last
+    analysed, empty where not analysed) and, unless ``make_report=False``,
     ``report.html`` with ``figures/``. Returns `out_dir`.
 
     ``heading_ref_deg`` (a closed-loop trial's reference heading, world degrees CCW from
@@ -256,7 +263,9 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
     track_config = track_config or TrackConfig()
     with_model = bias is not None or h1_m is not None
     params = _analyze_model_params(params_path) if with_model else None
-    inp = _analyze_input(video, points_path, selection, calibration, track_config, bodypart_map, progress, workers)
+    read_options = {"bodypart_map": bodypart_map, "min_likelihood": dlc.check_min_likelihood(min_likelihood),
+                    "individual": individual}
+    inp = _analyze_input(video, points_path, selection, calibration, track_config, read_options, progress, workers)
 
     # -- analysis (nothing is written until all of it has worked) ---------------------------
     cal = calibrate.compute_calibration(inp.points, calibration, source=inp.source)

@@ -337,7 +337,8 @@ def _cmd_analyze(args):
         calibration=_calibration(args), bias=model.bias, h1_m=model.h1_m, h2_m=model.h2_m,
         params_path=model.params_path, make_report=report.make_report, self_contained=report.self_contained,
         kinematics_config=_kinematics(args), track_config=_file_options(args).get("track"),
-        bodypart_map=args.map, trial_name=args.trial_name, progress=_progress(args),
+        bodypart_map=args.bodyparts, min_likelihood=args.min_likelihood, individual=args.individual,
+        trial_name=args.trial_name, progress=_progress(args),
         heading_ref_deg=model.heading_ref_deg, workers=args.workers,
     )
     summary = json.loads((out_dir / "summary.json").read_text())
@@ -360,9 +361,8 @@ def _add_analyze(sub):
     p.add_argument("video", nargs="?", default=None)
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--points", default=None,
-                   help="points CSV (fishtrack or single-animal DeepLabCut); default: track the video")
-    p.add_argument("--map", default=None, metavar="HEAD=NAME,MID=NAME,TAIL=NAME",
-                   help="DeepLabCut bodypart names for head, mid and tail")
+                   help="points file: points.csv, DeepLabCut .csv / .h5 or movement .nc; default: track the video")
+    _add_points_reading(p)
     _add_selection(p)
     _add_calibration(p)
     g = p.add_argument_group("model comparison")
@@ -386,6 +386,38 @@ def _add_analyze(sub):
     _add_config(p, "[selection], [calibration], [track], [kinematics], [model], [report]")
     _add_quiet(p)
     p.set_defaults(func=_cmd_analyze)
+
+
+def _add_points_reading(p):
+    g = p.add_argument_group("DeepLabCut and movement files")
+    g.add_argument("--bodyparts", "--map", dest="bodyparts", default=None, metavar="head=NAME,mid=NAME,tail=NAME",
+                   help="bodypart (keypoint) names for head, mid and tail (default: found by name)")
+    g.add_argument("--min-likelihood", type=float, default=None, metavar="P",
+                   help="points with a lower likelihood are missing, 0..1 (default 0.6, DeepLabCut's p-cutoff)")
+    g.add_argument("--individual", default=None, metavar="NAME",
+                   help="the animal of a multi-animal file (needed when it has more than one)")
+
+
+def _cmd_convert(args):
+    from fishtrack.app import convert as convert_app  # this command's stages only (start-up time)
+
+    out, n_frames = convert_app.run_convert(args.input, out=args.out, to=args.to, fps=args.fps,
+                                            bodypart_map=args.bodyparts, min_likelihood=args.min_likelihood,
+                                            individual=args.individual)
+    _say(args, f"fishtrack convert: wrote {out} ({n_frames} frames)")
+
+
+def _add_convert(sub):
+    p = sub.add_parser("convert", help="convert points files: points.csv, DeepLabCut .csv / .h5, movement .nc")
+    p.add_argument("input", metavar="IN", help="points.csv, DeepLabCut .csv / .h5 or movement .nc")
+    p.add_argument("--out", required=True, help="output file (.csv: points.csv, .h5: DeepLabCut, .nc: movement)")
+    p.add_argument("--to", default=None, metavar="FORMAT",
+                   help="output format: points, dlc-csv, dlc-h5 or movement-nc (default: from the --out name)")
+    p.add_argument("--fps", type=float, default=None,
+                   help="frame rate, for times (time_s, movement's time) when the input has none")
+    _add_points_reading(p)
+    _add_quiet(p)
+    p.set_defaults(func=_cmd_convert)
 
 
 def _cmd_simulate(args):
@@ -571,8 +603,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--debug", action="store_true", help="show tracebacks and debug logging")
     parser.add_argument("-q", "--quiet", action="store_true", help="print nothing on success (same as COMMAND --quiet)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    for add in (_add_info, _add_edges, _add_track, _add_pick, _add_analyze, _add_simulate, _add_synth,
-                _add_fit_model, _add_batch, _add_report):
+    for add in (_add_info, _add_edges, _add_track, _add_pick, _add_analyze, _add_convert, _add_simulate,
+                _add_synth, _add_fit_model, _add_batch, _add_report):
         add(sub)
     return parser
 
@@ -595,14 +627,16 @@ def _one_line(message) -> str:
 
 #: The command-line flag of each options-object field (or stage-function parameter) that
 #: stage code may name in an `OptionError` (fields without a flag are shown by name):
-#: SelectionConfig, CalibrationConfig, the DLC reader's `bodypart_map`, synth's
+#: SelectionConfig, CalibrationConfig, the points readers' `bodypart_map`, `min_likelihood`
+#: and `individual`, the format (`to`) of `fishtrack.io.formats`, synth's
 #: `parse_options(options)` and SynthScene's `trajectory` (given as ``--set``), and the
 #: summary report's `out`.
 OPTION_FLAGS = {"workers": "--workers", "start": "--start", "end": "--end", "step": "--step", "fps": "--fps",
                 "field": "--field", "scale_px_per_m": "--scale-px-per-m", "ref_segment_px": "--ref-segment",
                 "ref_length_m": "--ref-length-m", "method": "--calibrate", "body_width_m": "--body-width-m",
-                "body_length_m": "--body-length-m", "pixel_aspect": "--pixel-aspect", "bodypart_map": "--map",
-                "options": "--set", "trajectory": "--set trajectory", "out": "--out"}
+                "body_length_m": "--body-length-m", "pixel_aspect": "--pixel-aspect", "bodypart_map": "--bodyparts",
+                "options": "--set", "trajectory": "--set trajectory", "out": "--out",
+                "min_likelihood": "--min-likelihood", "individual": "--individual", "to": "--to"}
 
 
 def main(argv=None) -> int:

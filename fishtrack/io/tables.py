@@ -62,6 +62,32 @@ def atomic_write(path, mode="w", **open_kwargs):
         raise
 
 
+@contextlib.contextmanager
+def atomic_path(path):
+    """A temporary path beside `path` for a library that writes files by name (PyTables,
+    netCDF); on success it is renamed over `path`, on any error removed, `path` left as it was.
+    """
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        os.close(fd)
+        os.chmod(tmp, 0o666 & ~_UMASK)
+    except OSError as exc:
+        raise OutputError(f"cannot write '{path}': {exc.strerror or exc}") from exc
+    try:
+        yield Path(tmp)
+        os.replace(tmp, path)
+    except OSError as exc:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise OutputError(f"cannot write '{path}': {exc.strerror or exc}") from exc
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
 def write_text(text: str, path) -> Path:
     """Write `text` to `path` atomically as UTF-8, newlines untranslated; return the path."""
     with atomic_write(path, "w", encoding="utf-8", newline="") as f:

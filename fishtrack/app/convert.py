@@ -1,0 +1,56 @@
+"""``fishtrack convert``: a points file from one format to another (points.csv, DeepLabCut, movement)."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from fishtrack.errors import OptionError, UsageError
+from fishtrack.io import dlc
+from fishtrack.io.formats import read_points_file, write_format, write_points_file
+
+
+def frame_rate(points, fps=None):
+    """`fps` if given, else the file's (a movement file's ``fps``), else one that fits every
+    finite ``time_s`` as frame / fps (to 10 microseconds), else None."""
+    if fps is not None:
+        return float(fps)
+    if points.attrs.get("fps"):
+        return float(points.attrs["fps"])
+    times = points["time_s"].to_numpy(float)
+    frames = points["frame"].to_numpy(float)
+    ok = np.isfinite(times)
+    if ok.sum() < 2 or times[ok][-1] <= times[ok][0]:
+        return None
+    rate = round(float((frames[ok][-1] - frames[ok][0]) / (times[ok][-1] - times[ok][0])), 4)
+    if rate > 0 and np.allclose(frames[ok] / rate, times[ok], rtol=0, atol=1e-5):
+        return rate
+    return None
+
+
+def run_convert(in_path, *, out, to=None, fps=None, bodypart_map=None, min_likelihood=None,
+                individual=None) -> tuple[Path, int]:
+    """Read `in_path` (any readable format) and write it to `out` in format `to` (or by its name).
+
+    ``time_s`` (and a movement file's ``time``) is frame / fps, with `fps` given, else the
+    input's own rate when it has one (a movement file's ``fps``, or a points.csv's
+    ``time_s``); without either, movement files count time in frames and points.csv has
+    no times. The output format is checked before the input is read, and the output is
+    written atomically. Returns (the output path, the number of frames written).
+    """
+    out = Path(out)
+    fmt = write_format(out, to)
+    if fps is not None and not (math.isfinite(fps) and fps > 0):
+        raise OptionError(f"{{fps}} must be a positive number, but got {fps}", "fps")
+    min_likelihood = dlc.check_min_likelihood(min_likelihood)
+    if out.exists() and Path(in_path).exists() and out.resolve() == Path(in_path).resolve():
+        raise UsageError(f"--out '{out}' is the input file; write the conversion to another file")
+    points, _ = read_points_file(in_path, bodypart_map=bodypart_map, min_likelihood=min_likelihood,
+                                 individual=individual, fps=fps)
+    rate = frame_rate(points, fps)
+    if rate is not None:
+        points = points.copy()
+        points["time_s"] = points["frame"].to_numpy(float) / rate
+    write_points_file(points, out, fmt, fps=rate)
+    return out, len(points)

@@ -1,0 +1,97 @@
+"""Points files in every format fishtrack reads and writes: detection and dispatch.
+
+* ``points``: fishtrack's ``points.csv`` (`fishtrack.io.tables`, the contract's columns);
+* ``dlc-csv``: DeepLabCut ``.csv`` (`fishtrack.io.dlc`);
+* ``dlc-h5``: DeepLabCut ``.h5`` / ``.hdf5`` (`fishtrack.io.dlc`, needs PyTables);
+* ``movement-nc``: movement's poses dataset as ``.nc`` (`fishtrack.io.movement`, needs xarray).
+
+A ``.csv`` is DeepLabCut's when its first field is ``scorer``, else a points.csv; when
+writing, ``.csv`` means points.csv unless the format is given.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+
+from fishtrack.errors import OptionError, PointsError
+from fishtrack.io import dlc, movement
+from fishtrack.io.tables import read_points_csv, write_points_csv
+
+#: The formats, by name.
+FORMATS = ("points", "dlc-csv", "dlc-h5", "movement-nc")
+#: Formats named but not supported yet, with what they would need.
+NOT_YET = {
+    "slp": "SLEAP .slp files are not supported yet (they would need the sleap-io package, a future "
+           "fishtrack[sleap] extra); export DeepLabCut CSV or movement netCDF from SLEAP instead",
+    "nwb": "NWB files are not supported yet (they would need pynwb and ndx-pose, a future fishtrack[nwb] "
+           "extra); convert them to movement netCDF with movement instead",
+}
+#: The format of each file name ending (``.csv`` is decided by the file's content or the format given).
+SUFFIX_FORMATS = {".h5": "dlc-h5", ".hdf5": "dlc-h5", ".nc": "movement-nc", ".slp": "slp", ".nwb": "nwb"}
+#: What each format is called in summary.json's ``inputs.points_format``.
+SUMMARY_NAMES = {"points": "fishtrack", "dlc-csv": "deeplabcut", "dlc-h5": "deeplabcut", "movement-nc": "movement"}
+
+
+def check_format(name) -> str:
+    """`name` if it is a known format, else a one-line `OptionError` (field ``to``)."""
+    if name in NOT_YET:
+        raise OptionError(f"{{to}} {name}: {NOT_YET[name]}", "to")
+    if name not in FORMATS:
+        raise OptionError(f"{{to}}: unknown format {name!r}; expected one of {list(FORMATS)}", "to")
+    return name
+
+
+def read_format(path) -> str:
+    """The format of an existing file: by its name ending, and for a CSV by its first field."""
+    path = Path(path)
+    fmt = SUFFIX_FORMATS.get(path.suffix.lower())
+    if fmt in NOT_YET:
+        raise PointsError(f"'{path}': {NOT_YET[fmt]}")
+    if fmt is not None:
+        return fmt
+    return "dlc-csv" if dlc.is_dlc_csv(path) else "points"
+
+
+def write_format(path, to=None) -> str:
+    """The format to write `path` in: `to` if given, else by its name ending (``.csv``: points)."""
+    path = Path(path)
+    if to is not None:
+        return check_format(to)
+    suffix = path.suffix.lower()
+    if suffix == ".csv":
+        return "points"
+    fmt = SUFFIX_FORMATS.get(suffix)
+    if fmt is None:
+        raise OptionError(f"'{path}': cannot tell the format from the name ending {suffix or '(none)'!r}; "
+                          f"expected .csv, .h5, .hdf5 or .nc, or give {{to}} with one of {list(FORMATS)}", "to")
+    return check_format(fmt)
+
+
+def read_points_file(path, *, bodypart_map=None, min_likelihood: float = dlc.DEFAULT_MIN_LIKELIHOOD,
+                     individual: str | None = None, fps: float | None = None) -> tuple[pd.DataFrame, str]:
+    """(points table, format) of a file in any readable format (see `read_format`).
+
+    `bodypart_map`, `min_likelihood` and `individual` apply to DeepLabCut and movement
+    files; `fps` to a movement file whose time is in seconds without an fps attribute.
+    """
+    fmt = read_format(path)
+    if fmt == "points":
+        return read_points_csv(path), fmt
+    if fmt == "movement-nc":
+        return movement.read_movement_nc(path, bodypart_map=bodypart_map, min_likelihood=min_likelihood,
+                                         individual=individual, fps=fps), fmt
+    return dlc.read_dlc(path, bodypart_map=bodypart_map, min_likelihood=min_likelihood,
+                        individual=individual), fmt
+
+
+def write_points_file(points: pd.DataFrame, path, fmt: str, *, fps: float | None = None) -> Path:
+    """Write `points` to `path` in format `fmt` (``time`` of movement files from `fps` when given)."""
+    fmt = check_format(fmt)
+    if fmt == "points":
+        return write_points_csv(points, path)
+    if fmt == "dlc-csv":
+        return dlc.write_dlc_csv(points, path)
+    if fmt == "dlc-h5":
+        return dlc.write_dlc_h5(points, path)
+    return movement.write_movement_nc(points, path, fps=fps)
