@@ -119,9 +119,13 @@ def _length_vals(time_array, p_x, p_y):
     return np.vstack([np.cumsum(pieces), time_array[:-1]])
 
 
+# numpy 2 has RankWarning in numpy.exceptions only; 1.26 (the oldest supported) at the top
+_RANK_WARNING = getattr(np.exceptions, "RankWarning", None) or np.RankWarning
+
+
 def _polyfit(x, y, deg):
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", np.exceptions.RankWarning)
+        warnings.simplefilter("ignore", _RANK_WARNING)
         return np.polyfit(x, y, deg)
 
 
