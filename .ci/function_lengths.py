@@ -1,8 +1,8 @@
 """Fail when a function outside the compiled kernels is longer than MAX_LINES.
 
 Counts a function's body without its docstring (nested functions count in their parent
-too). The compiled kernels (`fishtrack/points/_kernels*`) are exempt: a kernel is one loop
-nest, written out for speed.
+too). The compiled kernels (`fishtrack/points/_kernels*`, `fishtrack/video/_jpeg_kernels.py`)
+are exempt: a kernel is one loop nest, written out for speed.
 
 A ratchet for the functions that were already longer when the limit came in: each is listed
 in `.ci/long_functions.txt` with its length then, and may shrink but not grow; once it is
@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 MAX_LINES = 80
-EXEMPT = ("fishtrack/points/_kernels",)
+EXEMPT = ("fishtrack/points/_kernels", "fishtrack/video/_jpeg_kernels")
 BASELINE = Path(__file__).with_name("long_functions.txt")
 
 

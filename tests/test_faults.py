@@ -96,7 +96,8 @@ def decode_only_analyze(video, *, out_dir, selection, calibration, bias, make_re
     with open_video(video, fps=selection.fps) as v:
         info = v.info(exact=False)
         frames = [(int(i), hashlib.md5(f.tobytes()).hexdigest(), list(f.shape)) for i, f in v.iter_frames()]
-    write_json({"frames": frames, "fps": info.fps}, Path(out_dir) / "decoded.json")
+        damaged = sorted(v.damaged_frames)
+    write_json({"frames": frames, "fps": info.fps, "damaged": damaged}, Path(out_dir) / "decoded.json")
 
 
 @pytest.fixture(scope="module")
@@ -245,6 +246,7 @@ def test_random_byte_corruption_never_crashes_or_lies(small_video, tmp_path, reg
     trials = batch.plan_trials([p for p, _ in variants.values()])
     results = batch.run_trials(trials, tmp_path / "out", workers=2, timeout_s=60, analyze=decode_only_analyze)
     outcomes = {"error": 0, "complete": 0, "partial": 0}
+    silent = 0  # files with a frame decoded differently from the intact one and not flagged damaged
     for result in results:
         path, first_hit = variants[result.name]
         if result.status == "failed":
@@ -266,12 +268,22 @@ def test_random_byte_corruption_never_crashes_or_lies(small_video, tmp_path, reg
         if region == "header" and len(indices) == 16:
             assert hashes == original                               # frame data untouched: frames exact
         assert hashes[:intact_until] == original[:intact_until]
+        # a frame decoded differently from the intact file's is flagged damaged, never silent
+        # (the frame-data corruptions here all desynchronise the JPEG's code stream)
+        wrong = [i for i, h in enumerate(hashes) if h != original[i]]
+        silent += bool(set(wrong) - set(record["damaged"]))
         if len(indices) < 16:
             outcomes["partial"] += 1
             assert any(f"'{path}'" in w and "stopped" in w for w in result.warnings), result.warnings
         else:
             outcomes["complete"] += 1
     assert sum(outcomes.values()) == 30
+    # Damage to a frame's JPEG is flagged when it breaks the marker structure or puts the
+    # Huffman stream out of step (tests/test_damaged_frames.py). Bytes changed in a frame's
+    # tables (DQT, DHT values) or in step with the code stream decode to other pixels that
+    # no check of the stream can tell: in these tiny 64x48 frames the tables are most of each
+    # JPEG, and 14 of the 30 files have such a frame (a ratchet: it may only shrink).
+    assert region == "header" or silent <= 14, silent
 
 
 def test_one_line_errors_for_unreadable_videos_on_the_command_line(tmp_path):

@@ -21,7 +21,9 @@ def run_track(video, *, out_dir, selection: SelectionConfig = SelectionConfig(),
     """`fishtrack track`: write OUT/points.csv (and OUT/track.json with diagnostics).
 
     Returns the path of points.csv. Frames without a fish are rows of NaN points with
-    quality 0; their count is in track.json (``n_frames_missing``).
+    quality 0; their count is in track.json (``n_frames_missing``). Frames whose compressed
+    data is damaged (MJPG AVI) get NaN points too, are listed in ``damaged_frames`` and
+    named in one warning.
     """
     out_dir = Path(out_dir)
     config = config if config is not None else TrackConfig()
@@ -39,8 +41,10 @@ def run_track(video, *, out_dir, selection: SelectionConfig = SelectionConfig(),
         warnings.warn(f"'{video}': calibration could not be computed from the tracked points: {exc}")
     path = write_points_csv(points, out_dir / "points.csv")
     write_json(info, out_dir / "track.json")
-    if diagnostics.get("n_frames_missing"):
-        warnings.warn(f"'{video}': no fish found in {diagnostics['n_frames_missing']} of "
+    # damaged frames have NaN points too, but were named in a warning of their own
+    n_no_fish = diagnostics.get("n_frames_missing", 0) - len(diagnostics.get("damaged_frames", ()))
+    if n_no_fish > 0:
+        warnings.warn(f"'{video}': no fish found in {n_no_fish} of "
                       f"{diagnostics['n_frames']} frames (NaN points, quality 0)")
     return path
 

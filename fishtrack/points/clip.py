@@ -63,7 +63,8 @@ def track_clip(video_path, *, selection: SelectionConfig = SelectionConfig(), co
     field : {None, 'top', 'bottom'}
         Track one field of interlaced video (y in field rows).
     diagnostics : dict, optional
-        Filled with what the tracker did (background method, polarity, frames missing),
+        Filled with what the tracker did (background method, polarity, frames missing,
+        ``damaged_frames``: the frames whose compressed data is damaged, NaN points),
         and ``decoded``: 'grey, JPEG luma' or 'grey' when grey footage stored as RGB was
         decoded to one channel (`fishtrack.video.reader.Video` with ``grey``), else 'as stored'.
     workers : int
@@ -112,6 +113,7 @@ def track_clip(video_path, *, selection: SelectionConfig = SelectionConfig(), co
             background_frames = np.stack([np.ascontiguousarray(f[..., 1]) for f in probe] if grey else probe)
     if grey:
         open_kwargs["grey"] = True
+    diag = diagnostics if diagnostics is not None else {}
     with open_video(video_path, fps=selection.fps, **open_kwargs) as v:
         if diagnostics is not None:
             diagnostics["decoded"] = "grey, JPEG luma" if v.jpeg_luma else "grey" if grey else "as stored"
@@ -125,10 +127,24 @@ def track_clip(video_path, *, selection: SelectionConfig = SelectionConfig(), co
             points = parallel.track_chunked(video_path, frames_grid=grid, end=selection.end, fps=selection.fps,
                                             config=config, open_kwargs=open_kwargs,
                                             background_frames=background_frames, workers=workers,
-                                            diagnostics=diagnostics)
+                                            diagnostics=diag)
             if points is not None:
-                return points
+                return _report_damaged(points, video_path, diag)
         frames = v.iter_frames(start=selection.start, end=selection.end, step=selection.step)
         frames = tqdm(frames, desc="track", unit="frame", leave=False, disable=not progress)
-        return detect_points(frames, config=config, fps=v.fps, diagnostics=diagnostics,
-                             background_frames=background_frames)
+        points = detect_points(frames, config=config, fps=v.fps, diagnostics=diag,
+                               background_frames=background_frames, damaged=v.damaged_frames)
+        kept = set(points["frame"].tolist())
+        diag["damaged_frames"] = sorted(k for k in v.damaged_frames if k in kept)
+        return _report_damaged(points, video_path, diag)
+
+
+def _report_damaged(points, video_path, diagnostics: dict | None):
+    """Warn once, naming the frames whose data was damaged (they have NaN points)."""
+    damaged = (diagnostics or {}).get("damaged_frames") or []
+    if damaged:
+        shown = ", ".join(map(str, damaged[:20])) + (", ..." if len(damaged) > 20 else "")
+        warnings.warn(f"'{video_path}': {len(damaged)} damaged frame{'s' if len(damaged) != 1 else ''} "
+                      f"({shown}) got NaN points (their compressed data is corrupt; the decoder would have "
+                      f"concealed it)")
+    return points

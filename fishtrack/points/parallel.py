@@ -40,8 +40,10 @@ def _track_chunk(video_path, open_kwargs, fps, warm_start, first, end, step, bac
         warnings.simplefilter("always")
         with open_video(video_path, fps=fps, **open_kwargs) as v:
             frames = _as_uint8(v.iter_frames(start=warm_start, end=end, step=step))
-            obs, n_border = observe_frames(frames, background, config, frame_shape, keep_from=first)
-    return obs.trimmed(), n_border, [str(w.message) for w in caught]
+            obs, n_border = observe_frames(frames, background, config, frame_shape, keep_from=first,
+                                           damaged=v.damaged_frames)
+            damaged = sorted(k for k in v.damaged_frames if k >= first)
+    return obs.trimmed(), n_border, [str(w.message) for w in caught], damaged
 
 
 def track_chunked(video_path, *, frames_grid, end, fps, config: TrackConfig, open_kwargs: dict,
@@ -72,13 +74,14 @@ def track_chunked(video_path, *, frames_grid, end, fps, config: TrackConfig, ope
             results = list(pool.map(_track_chunk, *zip(*jobs)))
     except Exception:  # noqa: BLE001 - any failure of the parallel path: the one-process path decides
         return None
-    parts, n_border, messages = [], 0, []
-    for k, (obs, chunk_border, chunk_messages) in enumerate(results):
+    parts, n_border, messages, damaged = [], 0, [], set()
+    for k, (obs, chunk_border, chunk_messages, chunk_damaged) in enumerate(results):
         if k < len(chunks) - 1 and not np.array_equal(obs.frames, chunks[k]):
             return None
         parts.append(obs)
         n_border += chunk_border
         messages += chunk_messages
+        damaged.update(chunk_damaged)
     obs = Observations.concatenate(parts)
     if not len(obs) or not np.array_equal(obs.frames, int(frames_grid[0]) + step * np.arange(len(obs))):
         return None
@@ -88,5 +91,6 @@ def track_chunked(video_path, *, frames_grid, end, fps, config: TrackConfig, ope
         video_fps = v.fps
     diag = diagnostics if diagnostics is not None else {}
     diag["workers"] = len(jobs)
+    diag["damaged_frames"] = sorted(set(obs.frames[:len(obs)].tolist()) & damaged)
     return points_from_observations(obs, background=bg, config=config, fps=video_fps, n_border=n_border,
                                     diagnostics=diag)

@@ -396,7 +396,7 @@ def _as_uint8(frames):
 
 
 def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = float("nan"),
-                  diagnostics: dict | None = None, background_frames=None) -> pd.DataFrame:
+                  diagnostics: dict | None = None, background_frames=None, damaged=None) -> pd.DataFrame:
     """Head, mid and tail points of one fish in every frame.
 
     Parameters
@@ -415,6 +415,9 @@ def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = f
         Filled with what the tracker did: background method, polarity, noise,
         ``n_frames``, ``n_frames_missing``, ``n_frames_border`` (refused because the
         fish touched the border).
+    damaged : container of int, optional
+        Frame indices whose data is damaged (e.g. `fishtrack.video.reader.Video.damaged_frames`,
+        filled as the frames are read): NaN points and quality 0, never tracked.
 
     Returns
     -------
@@ -441,8 +444,9 @@ def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = f
         if samples.shape[1:] != shape:
             raise ValueError(f"Expected background frames of shape {shape}, but got {samples.shape[1:]}")
     else:
-        sample_idx = _sample_indices(len(buffer), max(1, int(config.background_samples)))
-        samples = np.stack([buffer[i][1] for i in sample_idx])
+        usable = [item for item in buffer if not (damaged and item[0] in damaged)] or buffer
+        sample_idx = _sample_indices(len(usable), max(1, int(config.background_samples)))
+        samples = np.stack([usable[i][1] for i in sample_idx])
     bg = estimate_background(samples, inpaint_static=config.inpaint_static, register=config.register)
     del samples
 
@@ -451,12 +455,12 @@ def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = f
             yield buffer.pop(0)
         yield from it
 
-    obs, n_border = observe_frames(drain(), bg, config, shape)
+    obs, n_border = observe_frames(drain(), bg, config, shape, damaged=damaged)
     return points_from_observations(obs, background=bg, config=config, fps=fps, n_border=n_border,
                                     diagnostics=diag)
 
 
-def observe_frames(frames, background, config: TrackConfig, frame_shape, *, keep_from=None):
+def observe_frames(frames, background, config: TrackConfig, frame_shape, *, keep_from=None, damaged=None):
     """Track frames in order and keep the per-frame measurements (no identity yet).
 
     The streaming half of `detect_points`, exposed so that chunks of a clip can be
@@ -474,6 +478,8 @@ def observe_frames(frames, background, config: TrackConfig, frame_shape, *, keep
     keep_from : int, optional
         Frames before this index are tracked (they warm the tracker's state up) but
         not returned.
+    damaged : container of int, optional
+        Frames not to track (damaged data): kept as rows without a fish.
 
     Returns
     -------
@@ -486,6 +492,10 @@ def observe_frames(frames, background, config: TrackConfig, frame_shape, *, keep
     refuse = bool(config.refuse_at_border)
     for idx, frame in frames:
         values, line = obs.slot()
+        if damaged and idx in damaged:  # a damaged frame neither counts nor moves the tracker's state
+            if keep_from is None or idx >= keep_from:
+                obs.commit(idx, False)
+            continue
         found = tracker.observe(frame, values, line)
         border = found and refuse and values[_TOUCHES] > 0
         if keep_from is not None and idx < keep_from:

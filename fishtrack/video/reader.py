@@ -40,6 +40,13 @@ file cut short (or damaged mid-stream) yields the frames before the damage, with
 warning naming the frame where decoding stopped and the count the container claimed.
 A file with no decodable frame, an empty file, a non-video and a directory without
 images are `VideoError` s with one-line messages.
+
+FFmpeg conceals damage inside a JPEG frame and decodes it without an error, so an MJPG
+AVI's frames are checked as they are read: the frame's JPEG is taken from the file
+(`fishtrack.video.jpeg_check`, chunk ``k`` of the ``movi`` list is decoded frame ``k``)
+and its marker structure and Huffman code stream are walked. A damaged frame is still
+yielded (frame indices never shift) and recorded in `Video.damaged_frames` (index ->
+why); the tracker gives it NaN points. Other codecs are not checked.
 """
 from __future__ import annotations
 
@@ -281,6 +288,11 @@ class Video:
         self._timestamp_warned = False
         self._exact_n_frames: int | None = None
         self._cut_short = False  # an AVI shorter than its RIFF header says (see _avi_cut_short)
+        #: frames whose compressed data is damaged (MJPG AVI), index -> why; see "Damaged input"
+        self.damaged_frames: dict[int, str] = {}
+        self._check_jpeg = False  # MJPG AVI: each decoded frame's JPEG is checked (_check_frame)
+        self._chunks = None  # (offset, size) of each frame's JPEG in the file, read when first needed
+        self._chunk_file = None
         if self._images is not None:
             self._init_images()
         else:
@@ -322,6 +334,7 @@ class Video:
         # FourCC 0 is an uncompressed (BI_RGB) AVI
         self._codec = ("".join(chr((fourcc >> 8 * i) & 0xFF) for i in range(4)).strip("\x00 ")
                        if fourcc else "raw")
+        self._check_jpeg = self._codec.upper() == "MJPG"
         if self.grey and self._codec.upper() == "MJPG":
             first = self._first_jpeg_luma(cap)
         else:
@@ -528,6 +541,7 @@ class Video:
             if self._pos - 1 == index:
                 frame, self._pending = self._pending, None
                 self._check_not_torn(index)
+                self._check_frame(index)
                 return self._checked(frame, index)
             self._pending = None
         while self._pos < index:
@@ -540,7 +554,31 @@ class Video:
             self._end_of_stream()
             raise _EndOfStream(self._eof_message(index))
         self._check_not_torn(index)
+        self._check_frame(index)
         return self._checked(frame, index)
+
+    def _check_frame(self, index: int) -> bool:
+        """Whether frame `index`'s compressed data is intact; a damaged one is recorded
+        in `damaged_frames` (MJPG AVI: `fishtrack.video.jpeg_check`; other sources are
+        not checked and pass)."""
+        if not self._check_jpeg:
+            return True
+        from fishtrack.video.jpeg_check import avi_frame_chunks, jpeg_problem  # numba: only when needed
+
+        if self._chunks is None:
+            self._chunks = avi_frame_chunks(self.source) or []
+            if not self._chunks:
+                self._check_jpeg = False
+                return True
+            self._chunk_file = open(self.source, "rb")
+        if index >= len(self._chunks):
+            return True
+        offset, size = self._chunks[index]
+        self._chunk_file.seek(offset)
+        problem = jpeg_problem(self._chunk_file.read(size))
+        if problem:
+            self.damaged_frames[index] = problem
+        return problem is None
 
     def _last_frame_torn(self, n_decoded: int) -> bool:
         """Whether the last of `n_decoded` frames is cut through: a cut-short AVI that ended early.
@@ -640,7 +678,7 @@ class Video:
                         break
                     ok, frame = cap.read()
                     frame = self._converted(frame) if ok and frame is not None else None
-                    if frame is None:
+                    if frame is None or not self._check_frame(index):
                         continue
                     if frame.shape == self._first_shape:
                         out.append(self._apply_field(frame))
@@ -691,6 +729,9 @@ class Video:
         if self._cap is not None:
             self._cap.release()
             self._cap = None
+        if self._chunk_file is not None:
+            self._chunk_file.close()
+            self._chunk_file = None
 
     def __enter__(self):
         return self

@@ -1,0 +1,175 @@
+"""Damaged JPEG frames of an MJPG AVI are found, not concealed: FFmpeg decodes a frame whose
+entropy-coded data is corrupt without any error (its damage concealed), so the reader
+checks each frame's JPEG itself (`fishtrack.video.jpeg_check`) and the tracker gives a
+damaged frame NaN points, names it in one warning and lists it in track.json."""
+from __future__ import annotations
+
+import hashlib
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fishtrack.app.track import run_track
+from fishtrack.errors import VideoError
+from fishtrack.io.tables import read_json, read_points_csv
+from fishtrack.video.jpeg_check import avi_frame_chunks, jpeg_problem
+from fishtrack.video.reader import open_video
+
+TRACKABLE = ("width_px=160", "height_px=120", "n_frames=24")
+SAMPLES = sorted((Path(__file__).resolve().parents[1] / "sample_videos").glob("*.avi"))
+
+
+def _entropy_range(data: bytes, offset: int, size: int) -> tuple[int, int]:
+    """File positions of the entropy-coded data of the JPEG at `offset`: after SOS, before EOI."""
+    jpeg = data[offset:offset + size]
+    sos = jpeg.index(b"\xff\xda")
+    start = sos + 2 + int.from_bytes(jpeg[sos + 2:sos + 4], "big")
+    return offset + start, offset + jpeg.rindex(b"\xff\xd9")
+
+
+def _decode(path):
+    """(md5 of each decoded frame, damaged_frames, warnings) or a VideoError's message."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            with open_video(path) as v:
+                hashes = [hashlib.md5(f.tobytes()).hexdigest() for _, f in v.iter_frames()]
+                damaged = dict(v.damaged_frames)
+        except VideoError as exc:
+            return str(exc)
+    return hashes, damaged, [str(w.message) for w in caught]
+
+
+@pytest.fixture(scope="module")
+def seeded(synth_video, tmp_path_factory):
+    """The intact video and 30 copies, each with one frame's entropy-coded data damaged:
+    1-8 bytes changed (seeds 0-14) or a run of 4-32 bytes zeroed (seeds 15-29)."""
+    video = synth_video("straight", seed=4, options=TRACKABLE).path
+    data = video.read_bytes()
+    chunks = avi_frame_chunks(video)
+    assert len(chunks) == 24
+    tmp = tmp_path_factory.mktemp("damaged")
+    variants = []
+    for seed in range(30):
+        rng = np.random.default_rng(7000 + seed)
+        frame = int(rng.integers(0, 24))
+        lo, hi = _entropy_range(data, *chunks[frame])
+        damaged = bytearray(data)
+        if seed < 15:
+            for pos in rng.integers(lo, hi, size=int(rng.integers(1, 9))):
+                damaged[pos] = (damaged[pos] + int(rng.integers(1, 256))) % 256  # always a change
+        else:
+            while damaged == data:  # a run that was zeros already is no corruption
+                length = int(rng.integers(4, 33))
+                start = int(rng.integers(lo, hi - length))
+                damaged[start:start + length] = bytes(length)
+        path = tmp / f"seed{seed:02d}.avi"
+        path.write_bytes(bytes(damaged))
+        variants.append((path, frame))
+    return video, variants
+
+
+def test_intact_frames_pass_the_check(seeded):
+    video, _ = seeded
+    hashes, damaged, caught = _decode(video)
+    assert len(hashes) == 24 and damaged == {} and caught == []
+
+
+@pytest.mark.parametrize("sample", SAMPLES, ids=lambda p: p.name)
+def test_no_false_alarms_on_the_sample_videos(sample):
+    with open_video(sample) as v:
+        n = sum(1 for _ in v.iter_frames())
+        assert n > 0 and v.damaged_frames == {}
+
+
+def _changed_blocks(a: np.ndarray, b: np.ndarray) -> int:
+    """How many 16x16 blocks (the MCUs of 4:2:0 MJPG) of two frames differ."""
+    d = np.abs(a.astype(int) - b.astype(int)).max(axis=2) > 0
+    h, w = d.shape
+    return int(d[:h - h % 16, :w - w % 16].reshape(h // 16, 16, w // 16, 16).any(axis=(1, 3)).sum())
+
+
+def test_every_seeded_corruption_is_flagged_or_stays_in_one_block(seeded):
+    """30 seeded corruptions: each damaged copy is refused with one line, or the damaged
+    frame is flagged, or -- the one case no check of the code stream can see -- the
+    change left the Huffman stream in step and altered one block's coefficients (seed 7
+    here: one 8x8 block, up to 24 grey levels). No other frame ever differs."""
+    video, variants = seeded
+    original, _, _ = _decode(video)
+    outcomes = {"refused": 0, "flagged": 0, "stopped": 0, "in step": 0}
+    for path, frame in variants:
+        result = _decode(path)
+        if isinstance(result, str):
+            outcomes["refused"] += 1
+            assert f"'{path}'" in result and "\n" not in result
+            continue
+        hashes, damaged, caught = result
+        differs = {i for i, h in enumerate(hashes) if h != original[i]}
+        assert differs <= {frame} and set(damaged) <= {frame}, (path.name, differs, damaged)
+        if len(hashes) < 24:
+            assert any("stopped" in w for w in caught), caught
+        if damaged:
+            outcomes["flagged"] += 1
+            assert all(reason and "\n" not in reason for reason in damaged.values())
+        elif differs:
+            with open_video(video) as a, open_video(path) as b:
+                assert _changed_blocks(a.read_frame(frame), b.read_frame(frame)) == 1, path.name
+            outcomes["in step"] += 1
+        else:
+            assert len(hashes) <= frame, (path.name, "damage neither flagged nor stopped at")
+            outcomes["stopped"] += 1
+    assert outcomes == {"refused": 0, "flagged": 29, "stopped": 0, "in step": 1}, outcomes
+
+
+def test_damaged_frames_get_nan_points_one_warning_and_a_track_json_entry(seeded, tmp_path):
+    video, variants = seeded
+    reference = tmp_path / "intact"
+    run_track(video, out_dir=reference)
+    intact = read_points_csv(reference / "points.csv")
+    assert read_json(reference / "track.json")["tracker"]["damaged_frames"] == []
+    # two damaged frames in one file: the bytes of both seeded copies
+    (path_a, frame_a), (path_b, frame_b) = next(
+        (a, b) for a in variants for b in variants if a[1] < b[1] and _decode(a[0])[1] and _decode(b[0])[1])
+    data = bytearray(video.read_bytes())
+    chunks = avi_frame_chunks(video)
+    for path, frame in ((path_a, frame_a), (path_b, frame_b)):
+        offset, size = chunks[frame]
+        data[offset:offset + size] = path.read_bytes()[offset:offset + size]
+    both = tmp_path / "both.avi"
+    both.write_bytes(bytes(data))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        run_track(both, out_dir=tmp_path / "out")
+    messages = [str(w.message) for w in caught]
+    named = [m for m in messages if "damaged frame" in m]
+    assert named == [f"'{both}': 2 damaged frames ({frame_a}, {frame_b}) got NaN points (their compressed "
+                     f"data is corrupt; the decoder would have concealed it)"], messages
+    assert not any("no fish found" in m for m in messages), messages
+    points = read_points_csv(tmp_path / "out" / "points.csv")
+    assert read_json(tmp_path / "out" / "track.json")["tracker"]["damaged_frames"] == [frame_a, frame_b]
+    assert list(points["frame"]) == list(range(24))
+    bad = points["frame"].isin([frame_a, frame_b])
+    assert points.loc[bad, ["head_x_px", "mid_x_px", "tail_x_px"]].isna().all().all()
+    assert (points.loc[bad, "quality"] == 0).all()
+    assert points.loc[~bad, "head_x_px"].notna().all() and intact["head_x_px"].notna().all()
+
+
+def test_jpeg_structure_checks():
+    import cv2
+
+    ok, buf = cv2.imencode(".jpg", np.random.default_rng(0).integers(0, 255, (40, 56, 3), np.uint8))
+    raw = buf.tobytes()
+    assert jpeg_problem(raw) is None
+    assert jpeg_problem(raw + b"\0\0\0") is None                      # chunk padding after EOI
+    assert jpeg_problem(raw[:-2]) is not None                         # no EOI
+    assert jpeg_problem(raw[:len(raw) // 2]) is not None              # cut inside the scan
+    assert jpeg_problem(b"\xff\xd9" + raw[2:]) == "no SOI marker at its start"
+    assert jpeg_problem(raw[:-2] + b"\x12\x34\xff\xd9") is not None   # bytes left before EOI
+    ok, rst = cv2.imencode(".jpg", np.zeros((64, 64, 3), np.uint8), [cv2.IMWRITE_JPEG_RST_INTERVAL, 1])
+    rst = bytearray(rst.tobytes())
+    assert jpeg_problem(bytes(rst)) is None
+    i = rst.index(b"\xff\xd1")
+    rst[i + 1] = 0xD3                                                 # RST1 -> RST3: out of sequence
+    assert "restart markers out of sequence" in jpeg_problem(bytes(rst))
