@@ -279,10 +279,13 @@ def test_random_byte_corruption_never_crashes_or_lies(small_video, tmp_path, reg
             outcomes["complete"] += 1
     assert sum(outcomes.values()) == 30
     # Damage to a frame's JPEG is flagged when it breaks the marker structure or puts the
-    # Huffman stream out of step (tests/test_damaged_frames.py). Bytes changed in a frame's
-    # tables (DQT, DHT values) or in step with the code stream decode to other pixels that
-    # no check of the stream can tell: in these tiny 64x48 frames the tables are most of each
-    # JPEG, and 14 of the 30 files have such a frame (a ratchet: it may only shrink).
+    # Huffman stream out of step (tests/test_damaged_frames.py). 14 of the 30 files still have
+    # an unflagged frame that differs from the intact one (a ratchet: it may only shrink): in
+    # these tiny 64x48 frames the tables are most of each JPEG, and a changed quantisation
+    # value decodes in step to other pixels (8 files); a few bytes changed in step with the
+    # code stream (3); and in 3 files (seeds 4, 24, 26) every frame after a damaged one
+    # differs though its own data is intact: the decoder's frame sequence shifts (a packet
+    # not decoded, or a damaged chunk header), which neither this check nor the reader sees.
     assert region == "header" or silent <= 14, silent
 
 
