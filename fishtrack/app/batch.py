@@ -300,12 +300,17 @@ _DEVNULL = None
 
 
 def _init_pool_worker(memory_limit_mb):
-    """Pool-worker start-up: one OpenCV thread, the address-space limit, the hard watchdog's sink."""
+    """Pool-worker start-up: one OpenCV thread, the JPEG check loaded, the address-space limit, the
+    hard watchdog's sink."""
     global _IN_POOL_WORKER, _DEVNULL
     _IN_POOL_WORKER = True
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
     with contextlib.suppress(Exception):
         cv2.setNumThreads(1)
+    with contextlib.suppress(Exception):  # the MJPG frame check's compiled code, outside any trial's deadline
+        from fishtrack.video.jpeg_check import warm_up
+
+        warm_up()
     if memory_limit_mb:
         limit = int(memory_limit_mb * 2**20)
         _soft, hard = resource.getrlimit(resource.RLIMIT_AS)

@@ -270,6 +270,16 @@ def jpeg_problem(raw: bytes) -> str | None:
         return str(exc)
 
 
+def warm_up():
+    """Load the compiled scan walker now (about 0.5 s from numba's disk cache, more when it
+    compiles), e.g. when a batch worker starts, rather than inside the first frame's read."""
+    import cv2
+
+    ok, buf = cv2.imencode(".jpg", np.zeros((16, 16, 3), np.uint8))
+    if ok:
+        jpeg_problem(buf.tobytes())
+
+
 def avi_frame_chunks(path) -> list[tuple[int, int]] | None:
     """(offset, size) of the data of every non-empty video chunk of an AVI, in file order.
 
