@@ -8,7 +8,7 @@ overhead than in arithmetic -- a few milliseconds per frame, several times the d
 of the frame itself. Compiled, they take microseconds. The tracker makes two calls per
 frame (`select_fish`, `midline_into`) besides the difference; `order_statistics` runs
 once per clip, over the background samples. Compilation happens on first use and is
-cached on disk (in `kernel_cache_dir`, outside the installed package), so only the first run
+cached on disk (in `fishtrack.compiled.kernel_cache_dir`, outside the installed package), so only the first run
 after installing pays it.
 
 Windows of a larger image are read through contiguous row views of the whole array
@@ -21,58 +21,12 @@ indexed ``[y, x]``. Bilinear sampling treats pixels outside the image as 0, as
 """
 from __future__ import annotations
 
-import os
-import tempfile
-from pathlib import Path
-
 import numpy as np
 from numba import njit
-from numba.core import config as numba_config
 
+from fishtrack.compiled import cached_njit
 
-def kernel_cache_dir() -> Path:
-    """Where the compiled kernels are cached: ``$NUMBA_CACHE_DIR`` when the user set it,
-    else ``$XDG_CACHE_HOME/fishtrack`` (``~/.cache/fishtrack``).
-
-    numba's default is a ``__pycache__`` beside the source, inside the installed
-    package: pip does not know those files, so an upgrade or a switch to an editable
-    install leaves the directory behind (and Python then imports it as a namespace
-    package), and a read-only shared install cannot cache at all.
-    """
-    if numba_config.CACHE_DIR:
-        return Path(numba_config.CACHE_DIR)
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "fishtrack"
-
-
-def _writable_cache_dir() -> str:
-    wanted = kernel_cache_dir()
-    try:
-        wanted.mkdir(parents=True, exist_ok=True)
-        if os.access(wanted, os.W_OK):
-            return str(wanted)
-    except OSError:
-        pass
-    # A read-only home (some cluster nodes): cache per user in the temporary directory.
-    return os.path.join(tempfile.gettempdir(), f"fishtrack-kernels-{os.getuid()}")
-
-
-def _cached_njit(func):
-    """`njit` with numba's on-disk cache in `kernel_cache_dir`, not beside the source.
-
-    numba picks a function's cache location when it is decorated, from
-    ``numba.config.CACHE_DIR``; it is set for that moment only, so other numba code in
-    the same process keeps its own choice.
-    """
-    saved = numba_config.CACHE_DIR
-    numba_config.CACHE_DIR = _writable_cache_dir()
-    try:
-        return njit(cache=True, nogil=True)(func)
-    finally:
-        numba_config.CACHE_DIR = saved
-
-
-# Kernels called from Python are cached on disk (`_cached_njit`). The ones called only
+# Kernels called from Python are cached on disk (`cached_njit`). The ones called only
 # from other kernels are not: they are compiled into their callers' cached code anyway,
 # and numba's cache mishandles a function loaded both ways (a direct call after its
 # caller was loaded from the cache fails with "NRT_adapt_ndarray_to_python: descr is NULL").
@@ -809,7 +763,7 @@ def _two_sided_vertex(ss, ws, a_, b_):
     return best_s, np.sqrt(best_r / m) / max(wmax, 1e-9)
 
 
-@_cached_njit
+@cached_njit
 def midline(cnt, memb, cm, rdiff, r_contrast, r_window, r_origin, use_ridge_memb, n_points, n_iter, tip_floor,
             ridge_floor, solid, ox, oy):
     """`_midline` (see there), callable from Python."""
@@ -998,7 +952,7 @@ def _midline(cnt, memb, cm, rdiff, r_contrast, r_window, r_origin, use_ridge_mem
 
 
 # == foreground ============================================================================
-@_cached_njit
+@cached_njit
 def difference_grey(frame, fx, fy, bg, bx, by, weight, h, w, polarity):
     """Foreground strength of an `h` x `w` window of a grey frame (see
     `fishtrack.points.segment.difference_image`): the signed difference along the fish's
@@ -1021,7 +975,7 @@ def difference_grey(frame, fx, fy, bg, bx, by, weight, h, w, polarity):
     return out
 
 
-@_cached_njit
+@cached_njit
 def difference_colour(frame, fx, fy, bg, bx, by, weight, h, w, luma_weight):
     """Foreground strength of an `h` x `w` window of a colour frame (see
     `fishtrack.points.segment.difference_image`): the brightness-discounted colour distance,
@@ -1043,7 +997,7 @@ def difference_colour(frame, fx, fy, bg, bx, by, weight, h, w, luma_weight):
     return out
 
 
-@_cached_njit
+@cached_njit
 def label_components(diff, low, high, min_area):
     """`_label_components` (see there), callable from Python."""
     return _label_components(diff, low, high, min_area)
@@ -1142,7 +1096,7 @@ def _label_components(diff, low, high, min_area):
     return lab, stats[:n + 1], chosen
 
 
-@_cached_njit
+@cached_njit
 def masked_order_statistic(values, mask, q):
     """The value at sorted position ``int(q * (n - 1))`` of the n `values` where `mask`
     > 0 (``np.partition`` of ``values[mask > 0]``); NaN when the mask is empty."""
@@ -1227,7 +1181,7 @@ def _membership(diff, diffb, x0, y0, blob_mask, near, contrast, outline_level):
     return memb, body
 
 
-@_cached_njit
+@cached_njit
 def order_statistic(flat, position, centre, use_centre):
     """Per column of `flat` (K, N): the value at fractional `position` (0..K-1) of the
     sorted column, interpolated linearly between neighbours (``np.quantile``'s default
@@ -1237,7 +1191,7 @@ def order_statistic(flat, position, centre, use_centre):
     return _order_statistics(flat, np.array([position], np.float64), centre, 1 if use_centre else 0, 1.0)[0]
 
 
-@_cached_njit
+@cached_njit
 def order_statistics(flat, positions, centre, transform, polarity):
     """`order_statistic` at several `positions` from one sort: (len(positions), N), of
     the values (`transform` 0), of ``|flat - centre|`` (1), or of the deviations from
@@ -1473,7 +1427,7 @@ def _fill_outline(body, memb, faint_level):
     return largest, solid, chord
 
 
-@_cached_njit
+@cached_njit
 def fill_outline(body, memb, faint_level):
     """The fish's outline region and the membership for its chords, in one pass.
 
@@ -1532,7 +1486,7 @@ def _dilate5(img):
     return out
 
 
-@_cached_njit
+@cached_njit
 def fish_images(diff, diffb, blob_mask, bx0, by0, box, q, outline_fraction, faint_level):
     """`_fish_images` (see there), callable from Python."""
     return _fish_images(diff, diffb, blob_mask, bx0, by0, box, q, outline_fraction, faint_level)
@@ -1593,7 +1547,7 @@ def _candidates(stats, chosen, max_blobs, ox, oy, frame_h, frame_w):
     return labels, elong, touches
 
 
-@_cached_njit
+@cached_njit
 def blob_candidates(diff, low, high, min_area, ox, oy, frame_h, frame_w, max_blobs):
     """`_label_components` of the window, then its `_candidates`: (lab, stats, labels,
     elongation, touches_border) for `fishtrack.points.segment.find_blobs`."""
@@ -1603,7 +1557,7 @@ def blob_candidates(diff, low, high, min_area, ox, oy, frame_h, frame_w, max_blo
 
 
 # == one frame of the tracker ================================================================
-@_cached_njit
+@cached_njit
 def select_fish(diff, diffb, low, high, min_area, ox, oy, frame_h, frame_w, area0, length0, pred_x, pred_y,
                 has_pred, misses, max_blobs, q, outline_fraction, faint_level):
     """The fish in one window of the tracker, and its images for the midline, in one call.
@@ -1673,7 +1627,7 @@ def select_fish(diff, diffb, low, high, min_area, ox, oy, frame_h, frame_w, area
     return True, blob, boxes, memb, body, solid, chord
 
 
-@_cached_njit
+@cached_njit
 def midline_into(values, line, outline, memb, cm, rdiff, r_contrast, r_window, r_origin, n_points, n_iter,
                  tip_floor, ridge_floor, solid, ox, oy):
     """`_midline` of an OpenCV outline (N, 1, 2) int32, with a ridge image, written into
@@ -1704,7 +1658,7 @@ def midline_into(values, line, outline, memb, cm, rdiff, r_contrast, r_window, r
 
 
 # == clip-wide identity and places along the body ==========================================
-@_cached_njit
+@cached_njit
 def match_ends(end_a, end_b, evidence, idx, body_len, flip_cost, hard_margin):
     """Step 1 of `fishtrack.points.tracker.resolve_head_tail`: pair the ends of consecutive
     found frames `idx` by distance, swapping A and B (and the sign of `evidence`) in
@@ -1734,7 +1688,7 @@ def match_ends(end_a, end_b, evidence, idx, body_len, flip_cost, hard_margin):
     return swapped, trans
 
 
-@_cached_njit
+@cached_njit
 def motion_log_odds(centre, end_a, end_b, idx, body_len):
     """Step 2 of `resolve_head_tail`, from motion: the centre's velocity over two found
     frames either side, along A - B, in 1 % of a body length per frame, clipped to
@@ -1758,7 +1712,7 @@ def motion_log_odds(centre, end_a, end_b, idx, body_len):
     return out
 
 
-@_cached_njit
+@cached_njit
 def viterbi_two_state(cost0, cost1, trans):
     """Step 3 of `resolve_head_tail`: the cheapest state sequence (0: A is the head,
     1: B is) for per-frame costs `cost0`, `cost1` and a cost `trans[k]` of changing
@@ -1779,7 +1733,7 @@ def viterbi_two_state(cost0, cost1, trans):
     return state
 
 
-@_cached_njit
+@cached_njit
 def arc_lengths(lines):
     """Cumulative arc length (k, M) along each of k polylines (k, M, 2), 0 at the first point."""
     s = np.zeros((lines.shape[0], lines.shape[1]))
@@ -1788,7 +1742,7 @@ def arc_lengths(lines):
     return s
 
 
-@_cached_njit
+@cached_njit
 def nearest_arc(lines, s, points):
     """Arc length along each polyline (k, M, 2), with cumulative lengths `s` (k, M), of
     its point nearest to ``points[r]`` (the first segment's on a tie)."""
@@ -1808,7 +1762,7 @@ def nearest_arc(lines, s, points):
     return out
 
 
-@_cached_njit
+@cached_njit
 def point_at_arc(lines, s, arc):
     """The point at arc length ``arc[r]`` along each polyline (k, M, 2) (``np.interp`` of
     its x and y over `s`, clamped at the ends)."""

@@ -4,18 +4,15 @@
 computes no pixels: no dequantisation, no IDCT, no colour conversion. It follows the
 bit stream (byte stuffing, restart markers) and stops at the first thing a correct
 encoder never writes. Compiled and cached on disk like the tracker's kernels
-(`fishtrack.points._kernels.kernel_cache_dir`: ``$NUMBA_CACHE_DIR`` or
+(`fishtrack.compiled.kernel_cache_dir`: ``$NUMBA_CACHE_DIR`` or
 ``$XDG_CACHE_HOME/fishtrack``).
 """
 from __future__ import annotations
 
-import os
-import tempfile
-from pathlib import Path
-
 import numpy as np
 from numba import njit
-from numba.core import config as numba_config
+
+from fishtrack.compiled import cached_njit
 
 #: Result codes of `check_scan` (0: the scan is well formed).
 PROBLEMS = {
@@ -29,29 +26,6 @@ PROBLEMS = {
     8: "a coefficient too large for 8-bit samples",
     9: "a zero run ended by an end of block (an encoder writes the end of block alone)",
 }
-
-
-def _cache_dir() -> str:
-    if numba_config.CACHE_DIR:
-        return str(numba_config.CACHE_DIR)
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    wanted = Path(base) / "fishtrack"
-    try:
-        wanted.mkdir(parents=True, exist_ok=True)
-        if os.access(wanted, os.W_OK):
-            return str(wanted)
-    except OSError:
-        pass
-    return os.path.join(tempfile.gettempdir(), f"fishtrack-kernels-{os.getuid()}")
-
-
-def _cached_njit(func):
-    saved = numba_config.CACHE_DIR
-    numba_config.CACHE_DIR = _cache_dir()
-    try:
-        return njit(cache=True, nogil=True)(func)
-    finally:
-        numba_config.CACHE_DIR = saved
 
 
 @njit(cache=False, nogil=True)
@@ -72,7 +46,7 @@ def _fill(data, pos, buf, nbits):
     return pos, buf, nbits, False
 
 
-@_cached_njit
+@cached_njit
 def check_scan(data, pos, lut, maxcode, valptr, mincode, huffval, mcu_comp, dc_tbl, ac_tbl, n_mcus, restart):
     """Walk one baseline scan of `data` from byte `pos` (just after the SOS segment).
 
