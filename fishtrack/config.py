@@ -157,7 +157,15 @@ class TrackConfig:
     outline_fraction: float = 0.25  # outline level, x fish contrast (fainter fins are found by the tip rays)
     min_area_px: int = 12  # smallest component considered
     roi_margin_bl: float = 0.3  # search window around the predicted fish, body lengths
-    refuse_at_border: bool = True  # a mask touching the frame border gives NaN points
+    # a fish cut by the frame's edge (its mask on the outermost rows or columns). False
+    # (default): the points in view are kept -- the head (tail) when neither its tips nor
+    # the body within half the visible length of them reach the edge, mid when the widest
+    # section is clear of the edge and the body is narrower at the cut -- and the cut ones
+    # are NaN; such frames' quality is scaled by the visible fraction of the body length
+    # and at most 0.5, their shape gives no head-tail evidence (motion and continuity do).
+    # True: every point of such a frame is NaN (fishtrack 0.2 and earlier, whose recorded
+    # track.json / summary.json say so and therefore repeat the old points)
+    refuse_at_border: bool = False
     flip_cost: float = 40.0  # Viterbi cost of changing head-tail identity between frames
     motion_weight: float = 1.0  # weight of head-first motion evidence vs shape evidence
     n_midline_points: int = 41

@@ -814,12 +814,12 @@ def midline(cnt, memb, cm, rdiff, r_contrast, r_window, r_origin, use_ridge_memb
             ridge_floor, solid, ox, oy):
     """`_midline` (see there), callable from Python."""
     return _midline(cnt, memb, cm, rdiff, r_contrast, r_window, r_origin, use_ridge_memb, n_points, n_iter,
-                    tip_floor, ridge_floor, solid, ox, oy)
+                    tip_floor, ridge_floor, solid, ox, oy, 0.0)
 
 
 @njit(**_INNER)
 def _midline(cnt, memb, cm, rdiff, r_contrast, r_window, r_origin, use_ridge_memb, n_points, n_iter, tip_floor,
-             ridge_floor, solid, ox, oy):
+             ridge_floor, solid, ox, oy, length_hint):
     """The whole midline measurement of `fishtrack.points.segment.measure_midline` on a raw
     outline `cnt` (N, 2); see there. Returns (ok, points, widths, end_a, end_b, axis_a,
     axis_b, mid, width_px, s_mid, length_px, shape_evidence, strict_ends), the last the
@@ -829,7 +829,12 @@ def _midline(cnt, memb, cm, rdiff, r_contrast, r_window, r_origin, use_ridge_mem
     The ridge membership, ``rdiff / r_contrast`` clipped to [0, 1.5] over `r_window`
     (x0, y0, x1, y1) of `rdiff`, where `memb`'s window has its origin at `r_origin`
     (x, y), is built only when an end is thin enough to follow a faint tail from: a
-    fish's is not, and that window is several times the fish's own."""
+    fish's is not, and that window is several times the fish's own.
+
+    The tips' reach along the outline scales with the body length: the measured one, or
+    `length_hint` when longer (the whole fish's, for a fish cut by the frame's edge,
+    whose visible part would otherwise shrink the trailing edge searched for to one fin
+    lobe); 0 for none."""
     cnt = smooth_closed(cnt, max(1.0, cnt.shape[0] / 150.0))
     i, j = find_ends(cnt)
     n = cnt.shape[0]
@@ -882,7 +887,7 @@ def _midline(cnt, memb, cm, rdiff, r_contrast, r_window, r_origin, use_ridge_mem
         max_half = max(0.5 * w.max(), 2.0)
     # tips: the local (fin) tip and the body-axis (snout) tip of each end
     reach = 4.0 * max_half + 10.0
-    approx_len = arc_length(pts)[-1]
+    approx_len = max(arc_length(pts)[-1], length_hint)
     # a faint tail is followed only where the body ends thin (a larva's fin fold), never
     # from a broad caudal fin, whose lobes would lead the ridge astray
     thin = max(4.0, 0.3 * widths[1:-1].max())
@@ -1675,7 +1680,7 @@ def select_fish(diff, diffb, low, high, min_area, ox, oy, frame_h, frame_w, area
 
 @_cached_njit
 def midline_into(values, line, outline, memb, cm, rdiff, r_contrast, r_window, r_origin, n_points, n_iter,
-                 tip_floor, ridge_floor, solid, ox, oy):
+                 tip_floor, ridge_floor, solid, ox, oy, length_hint=0.0):
     """`_midline` of an OpenCV outline (N, 1, 2) int32, with a ridge image, written into
     the tracker's per-frame store instead of returned (a dozen results boxed for Python
     cost more than they are worth, once a frame): ``values[:18]`` = end A, end B, A and
@@ -1683,7 +1688,7 @@ def midline_into(values, line, outline, memb, cm, rdiff, r_contrast, r_window, r
     s_mid, length_px, shape_evidence; `line` (n_points, 2) float32 the midline from A to
     B. Returns whether the midline was measured (False for an outline of fewer than
     `MIN_OUTLINE_POINTS` points, as `fishtrack.points.segment.measure_midline`, or a body under
-    3 px long)."""
+    3 px long). `length_hint`: see `_midline`."""
     n = outline.shape[0]
     if n < MIN_OUTLINE_POINTS:
         return False
@@ -1692,7 +1697,7 @@ def midline_into(values, line, outline, memb, cm, rdiff, r_contrast, r_window, r
         cnt[k, 0], cnt[k, 1] = outline[k, 0, 0], outline[k, 0, 1]
     (ok, pts, widths, end_a, end_b, axis_a, axis_b, mid, width_px, s_mid, length,
      evidence, strict) = _midline(cnt, memb, cm, rdiff, r_contrast, r_window, r_origin, True, n_points, n_iter,
-                                  tip_floor, ridge_floor, solid, ox, oy)
+                                  tip_floor, ridge_floor, solid, ox, oy, length_hint)
     if not ok:
         return False
     for k, p in enumerate((end_a, end_b, axis_a, axis_b, mid, strict[0], strict[1])):

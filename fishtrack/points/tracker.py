@@ -84,12 +84,15 @@ class Observations:
     ``midlines`` (n, M, 2) float32, each frame's midline from end A to end B. A few
     hundred bytes a frame: per-frame dicts of small arrays had cost ten times that,
     most of the memory a long clip grew by. The first 18 fields are written by the
-    midline kernel (`fishtrack.points._kernels.midline_into`), in its order.
+    midline kernel (`fishtrack.points._kernels.midline_into`), in its order. ``touches``
+    is 1 when the fish's mask reaches the frame's edge; then ``cut_a``, ``cut_b`` and
+    ``cut_mid`` are 1 for end A, end B and the widest section when they are not wholly
+    in view (`_cut_by_edge`), else 0.
     """
 
     FIELDS = (("end_a", 2), ("end_b", 2), ("axis_a", 2), ("axis_b", 2), ("mid", 2), ("strict_a", 2),
               ("strict_b", 2), ("width", 1), ("s_mid", 1), ("length", 1), ("evidence", 1), ("centre", 2),
-              ("touches", 1), ("quality", 1), ("area", 1))
+              ("touches", 1), ("quality", 1), ("area", 1), ("cut_a", 1), ("cut_b", 1), ("cut_mid", 1))
     COLUMNS = {}  # name -> column (a number) or columns (a slice, for x and y) of `values`
     N_VALUES = 0
     for _name, _width in FIELDS:
@@ -156,6 +159,8 @@ class _Tracker:
         self.cfg = config
         self.H, self.W = frame_shape[:2]
         self.areas, self.lengths, self.contrasts = _RunningMedian(25), _RunningMedian(25), _RunningMedian(25)
+        self.whole_lengths = _RunningMedian(25)  # of the fish clear of the frame's edge
+        self.whole_length0 = 0.0
         self.last_centre = None  # (x, y) px
         self.last_bbox = None
         self.velocity = (0.0, 0.0)  # px a frame
@@ -231,8 +236,9 @@ class _Tracker:
         for attempt in (roi, None):
             window = attempt if attempt is not None else (0, 0, self.W, self.H)
             diff = difference_image(frame, self.bg, window, shift=shift)
+            diffb = _blur(diff)
             found, blob, boxes, memb, body, solid, chord_memb = K.select_fish(
-                diff, _blur(diff), float(low), float(high), self._min_area, window[0], window[1], self.H, self.W,
+                diff, diffb, float(low), float(high), self._min_area, window[0], window[1], self.H, self.W,
                 area0, length0, float(pred_x), float(pred_y), has_pred, self.misses, _MAX_BLOBS,
                 _CONTRAST_QUANTILE, self._outline_fraction, _FAINT_HOLE_LEVEL)
             if found or attempt is None:
@@ -250,10 +256,11 @@ class _Tracker:
             return False
         # a tip ray has left the fish when the profile falls into the noise
         noise = self.bg.noise
-        ok = K.midline_into(values, line, cs[0] if len(cs) == 1 else max(cs, key=cv2.contourArea), memb,
-                            chord_memb, diff, float(contrast), (wx0, wy0, wx1, wy1), (cx0, cy0), self._n_points, 2,
-                            float(max(0.1, 2.0 * noise / contrast)), float(max(0.1, 1.6 * noise / contrast)),
-                            solid, float(window[0] + cx0), float(window[1] + cy0))
+        outline = cs[0] if len(cs) == 1 else max(cs, key=cv2.contourArea)
+        ox, oy = float(window[0] + cx0), float(window[1] + cy0)
+        images = (memb, chord_memb, diff, float(contrast), (wx0, wy0, wx1, wy1), (cx0, cy0), self._n_points, 2,
+                  float(max(0.1, 2.0 * noise / contrast)), float(max(0.1, 1.6 * noise / contrast)), solid, ox, oy)
+        ok = K.midline_into(values, line, outline, *images)
         if not ok:
             self.misses += 1
             return False
@@ -261,9 +268,25 @@ class _Tracker:
         # faint fin leaving first counts) has pixels on the frame's outermost rows or
         # columns. Within a pixel of them is not enough: a snout 2 px inside is whole
         touches = bx0 <= 0 or by0 <= 0 or bx0 + bw >= self.W or by0 + bh >= self.H
-        # history
+        length_seen = float(values[_LENGTH])
+        if touches and not self.cfg.refuse_at_border:
+            # the outline's straight run along the edge belongs to one side or the other
+            # depending on where the end lands on it, and the sides, paired by arc length,
+            # then skew the midline (a fin lobe taken for the tail tip): measured again
+            # with that run replaced by a symmetric wedge beyond the edge
+            # with the tips' reach scaled by the whole fish's length
+            wedged = _wedge_cut(outline, ox, oy, self.H, self.W)
+            if wedged is not None:
+                kept, kept_line = values[:_KERNEL_VALUES].copy(), line.copy()
+                if K.midline_into(values, line, wedged, *images, float(self.whole_length0)):
+                    values[_LENGTH] = length_seen  # the visible length, not the wedge's
+                else:
+                    values[:_KERNEL_VALUES], line[:] = kept, kept_line
+        # history (the same as when the frame is refused at the border)
         plausible_first = self.area0 is None
-        self._remember(area, float(values[_LENGTH]), blob_contrast)
+        self._remember(area, length_seen, blob_contrast)
+        if not touches:
+            self.whole_length0 = self.whole_lengths.add(length_seen)
         if self.last_centre is not None and self.misses == 0:
             self.velocity = (0.5 * self.velocity[0] + 0.5 * (cx - self.last_centre[0]),
                              0.5 * self.velocity[1] + 0.5 * (cy - self.last_centre[1]))
@@ -277,6 +300,10 @@ class _Tracker:
         q_contrast = float(min(1.0, blob_contrast / (10 * noise)))
         values[_CENTRE_X], values[_CENTRE_Y] = cx, cy
         values[_TOUCHES] = 1.0 if touches else 0.0
+        values[_CUT_A] = values[_CUT_B] = values[_CUT_MID] = 0.0
+        if touches:
+            contact = _edge_contact(diffb, float(low), window, (bx0, by0, bw, bh), self.H, self.W)
+            values[_CUT_A], values[_CUT_B], values[_CUT_MID] = _cut_by_edge(values, contact)
         values[_QUALITY] = q_area * q_contrast * (0.7 if plausible_first else 1.0)
         values[_AREA] = area
         return True
@@ -307,8 +334,101 @@ class _Tracker:
 
 
 _LENGTH = Observations.COLUMNS["length"]
+_KERNEL_VALUES = Observations.COLUMNS["evidence"] + 1  # the fields `K.midline_into` writes
 _CENTRE_X, _CENTRE_Y = range(Observations.COLUMNS["centre"].start, Observations.COLUMNS["centre"].stop)
 _TOUCHES, _QUALITY, _AREA = (Observations.COLUMNS[k] for k in ("touches", "quality", "area"))
+_CUT_A, _CUT_B, _CUT_MID = (Observations.COLUMNS[k] for k in ("cut_a", "cut_b", "cut_mid"))
+_EDGE_MIN_PX = 6.0  # an end or the widest section this close to the fish's pixels on the edge is cut
+_EDGE_END_FRACTION = 0.5  # ...and an end within this fraction of the visible length of them
+_EDGE_CUT_WIDTH = 0.9  # the widest section is cut when the fish is this wide (x width) at the edge
+_EDGE_MAX_QUALITY = 0.5  # the quality of a frame with the fish cut by the edge is at most this
+
+
+def _edge_contact(diffb, low, window, box, frame_h, frame_w) -> np.ndarray:
+    """(k, 2) frame x, y of the fish's pixels on the frame's outermost rows and columns.
+
+    The fish's blob is the hysteresis component of `diffb` (the window's blurred
+    difference, at `window` in the frame) above `low`; its pixels on the edge lines are
+    taken as those lines' pixels above `low` within the blob's box `box` (x0, y0, w, h in
+    the frame). Another object in that box on the edge can only add points, which makes
+    more of the fish count as cut, never less."""
+    wx, wy = int(window[0]), int(window[1])
+    bx0, by0, bw, bh = box
+    x0, x1 = max(bx0, 0), min(bx0 + bw, frame_w)
+    y0, y1 = max(by0, 0), min(by0 + bh, frame_h)
+    pts = []
+    for x_edge in {0, frame_w - 1}:
+        if x0 <= x_edge < x1 and wx <= x_edge < wx + diffb.shape[1]:
+            ys = np.flatnonzero(diffb[y0 - wy:y1 - wy, x_edge - wx] >= low) + y0
+            pts.append(np.column_stack([np.full(len(ys), x_edge), ys]))
+    for y_edge in {0, frame_h - 1}:
+        if y0 <= y_edge < y1 and wy <= y_edge < wy + diffb.shape[0]:
+            xs = np.flatnonzero(diffb[y_edge - wy, x0 - wx:x1 - wx] >= low) + x0
+            pts.append(np.column_stack([xs, np.full(len(xs), y_edge)]))
+    return np.concatenate(pts).astype(float) if pts else np.zeros((0, 2))
+
+
+def _wedge_cut(outline, ox, oy, frame_h, frame_w):
+    """`outline` (N, 1, 2) int32, at (ox, oy) in the frame, with each run of two or more
+    points on the frame's outermost rows or columns replaced by a wedge beyond the edge:
+    from the run's first point to an apex half the run's length out, perpendicular to
+    the run, and back to its last point, at 1 px steps. Both sides of the body then gain
+    the same length there. None when no point (or every point) is on the edge."""
+    p = outline[:, 0, :].astype(float)
+    fx, fy = p[:, 0] + ox, p[:, 1] + oy
+    on = (fx <= 0) | (fy <= 0) | (fx >= frame_w - 1) | (fy >= frame_h - 1)
+    if not on.any() or on.all():
+        return None
+    first = int(np.flatnonzero(~on)[0])
+    p, on = np.roll(p, -first, axis=0), np.roll(on, -first)
+    step = np.diff(np.concatenate([on, [False]]).astype(np.int8))
+    starts, stops = np.flatnonzero(step == 1) + 1, np.flatnonzero(step == -1) + 1
+    centre = p.mean(axis=0)
+    parts, last = [], 0
+    for a, b in zip(starts, stops):
+        p0, p1 = p[a], p[b - 1]
+        span = float(np.hypot(*(p1 - p0)))
+        if b - a < 2 or span < 2:
+            continue
+        normal = np.array([-(p1 - p0)[1], (p1 - p0)[0]]) / span
+        mid = 0.5 * (p0 + p1)
+        if np.dot(normal, mid - centre) < 0:
+            normal = -normal
+        apex = mid + 0.5 * span * normal
+        n_leg = max(2, int(math.ceil(0.75 * span)))
+        leg = np.linspace(0.0, 1.0, n_leg, endpoint=False)[:, None]
+        parts += [p[last:a], p0 + leg * (apex - p0), apex + leg * (p1 - apex)]
+        last = b - 1
+    if last == 0:
+        return None
+    parts.append(p[last:])
+    return np.round(np.concatenate(parts)).astype(np.int32)[:, None, :]
+
+
+def _cut_by_edge(values, contact) -> tuple[float, float, float]:
+    """(end A cut, end B cut, widest section cut), each 1.0 or 0.0, for a fish whose
+    mask reaches the frame's edge at the points `contact` (`_edge_contact`).
+
+    An end is cut when its tip or its body-axis tip is within max(6 px, half the visible
+    length) of a contact point: the cut end itself lies on the edge, and a faint caudal
+    fin crossing the edge ahead of the body still puts the contact in the tail's half.
+    The widest section is cut when `mid` is within max(6 px, the width there) of a
+    contact point, or when the fish is at least 0.9 of that width wide at the edge (the
+    body's widest part may then be out of view, and the widest chord measured in view is
+    not it). Without contact points (none found above the threshold) all three are cut."""
+    if not len(contact):
+        return 1.0, 1.0, 1.0
+    def dist(*cols):
+        return min(float(np.min(np.hypot(contact[:, 0] - values[c.start], contact[:, 1] - values[c.start + 1])))
+                   for c in cols)
+    C = Observations.COLUMNS
+    length, width = float(values[_LENGTH]), float(values[C["width"]])
+    r_end = max(_EDGE_MIN_PX, _EDGE_END_FRACTION * length)
+    cut_a = dist(C["end_a"], C["axis_a"]) < r_end
+    cut_b = dist(C["end_b"], C["axis_b"]) < r_end
+    extent = math.hypot(*(contact.max(axis=0) - contact.min(axis=0))) + 1.0
+    cut_mid = (not width > 0) or dist(C["mid"]) < max(_EDGE_MIN_PX, width) or extent >= _EDGE_CUT_WIDTH * width
+    return float(cut_a), float(cut_b), float(cut_mid)
 
 
 def resolve_head_tail(end_a, end_b, centre, evidence, length, *, flip_cost=40.0, motion_weight=1.0,
@@ -478,7 +598,8 @@ def observe_frames(frames, background, config: TrackConfig, frame_shape, *, keep
     Returns
     -------
     (Observations of the kept frames, number of them refused because the fish touched
-    the border)
+    the border: with ``config.refuse_at_border`` only; otherwise such frames are kept,
+    with ``touches`` and the ``cut_*`` flags set)
     """
     tracker = _Tracker(background, config, frame_shape)
     obs = Observations(int(config.n_midline_points))
@@ -490,7 +611,8 @@ def observe_frames(frames, background, config: TrackConfig, frame_shape, *, keep
         border = found and refuse and values[_TOUCHES] > 0
         if keep_from is not None and idx < keep_from:
             continue
-        # part of the fish may be outside the frame: refuse rather than guess
+        # part of the fish may be outside the frame: refused (refuse_at_border), or kept
+        # and decided point by point by `points_from_observations`
         n_border += int(border)
         obs.commit(idx, found and not border)
     return obs, n_border
@@ -529,15 +651,18 @@ def _running_median(values, idx, n, window):
     return pd.Series(series).rolling(int(window), center=True, min_periods=1).median().to_numpy()[idx]
 
 
-def _measured(obs, *arrays):
-    """Indices of the frames with an observation and finite values in every array."""
+def _measured(obs, *arrays, rows=None):
+    """Indices of the frames with an observation and finite values in every array
+    (among `rows`, a boolean mask, when given)."""
     ok = obs.found[:len(obs)].copy()
+    if rows is not None:
+        ok &= rows
     for a in arrays:
         ok &= np.isfinite(np.asarray(a, float).reshape(len(obs), -1)).all(axis=1)
     return np.flatnonzero(ok)
 
 
-def _steady_mid(obs, mid, head, head_is_a, window: int) -> np.ndarray:
+def _steady_mid(obs, mid, head, head_is_a, window: int, rows=None) -> np.ndarray:
     """`mid` moved to the running median of its distance from the snout along the body.
 
     The widest cross-section is an anatomical place, a fixed distance behind the snout;
@@ -549,9 +674,10 @@ def _steady_mid(obs, mid, head, head_is_a, window: int) -> np.ndarray:
     The distance is measured from the reported snout, not from the midline's own end,
     which moving light at the snout can stretch. Frames whose `mid` is NaN stay NaN. The
     width stays the one measured at the frame's own widest chord (the best estimate of
-    the widest width, for the scale).
+    the widest width, for the scale). With `rows` (a boolean mask), only those frames
+    are measured and moved.
     """
-    idx = _measured(obs, mid, head)
+    idx = _measured(obs, mid, head, rows=rows)
     if window <= 1 or not idx.size:
         return mid
     s_head, dist = np.empty(len(idx)), np.empty(len(idx))
@@ -565,7 +691,7 @@ def _steady_mid(obs, mid, head, head_is_a, window: int) -> np.ndarray:
     return out
 
 
-def _steady_tail(obs, tail, strict_tail, head, head_is_a, window: int) -> np.ndarray:
+def _steady_tail(obs, tail, strict_tail, head, head_is_a, window: int, rows=None) -> np.ndarray:
     """`tail` where the body is suddenly longer than in the frames around it: the tip
     found at the stricter floor (`strict_tail`, a fifth of the body's contrast).
 
@@ -576,8 +702,9 @@ def _steady_tail(obs, tail, strict_tail, head, head_is_a, window: int) -> np.nda
     max(3 px, 4 %) takes the strict tip, when that brings the length closer to the
     median. A thin end whose faint fin fold is followed (a larva's) has no strict tip:
     its length changes because the fold is found in some frames and missed in others.
+    With `rows` (a boolean mask), only those frames are measured and moved.
     """
-    idx = _measured(obs, tail, strict_tail, head)
+    idx = _measured(obs, tail, strict_tail, head, rows=rows)
     if window <= 1 or not idx.size:
         return tail
     length = np.empty(len(idx))
@@ -589,6 +716,17 @@ def _steady_tail(obs, tail, strict_tail, head, head_is_a, window: int) -> np.nda
     out = tail.copy()
     out[idx[use]] = strict_tail[idx[use]]
     return out
+
+
+def _runs(frames) -> list:
+    """Sorted frame indices as [first, last] runs of consecutive frames."""
+    frames = np.asarray(frames, np.int64)
+    if not frames.size:
+        return []
+    breaks = np.flatnonzero(np.diff(frames) != 1)
+    starts = np.concatenate([[0], breaks + 1])
+    ends = np.concatenate([breaks, [frames.size - 1]])
+    return [[int(frames[a]), int(frames[b])] for a, b in zip(starts, ends)]
 
 
 def points_from_observations(obs: Observations, *, background, config: TrackConfig = TrackConfig(),
@@ -604,23 +742,41 @@ def points_from_observations(obs: Observations, *, background, config: TrackConf
     bg = background
     n = len(obs)
     found = obs.found[:n]
+    frames_arr = obs.frames[:n].copy()
     end_a, end_b, mid, centre = (obs.get(k) for k in ("end_a", "end_b", "mid", "centre"))
     width, length = obs.get("width"), obs.get("length")
-    evidence = np.where(found, obs.get("evidence"), 0.0)
+    # the fish cut by the frame's edge (kept unless refuse_at_border): its shape says
+    # nothing about which end is the head (a cut end is as blunt as a snout), and its
+    # length is the visible part's, so neither enters the clip's typical length
+    cut = found & (np.nan_to_num(obs.get("touches")) > 0)
+    cut_a, cut_b, cut_mid = (cut & (np.nan_to_num(obs.get(k), nan=1.0) > 0) for k in ("cut_a", "cut_b", "cut_mid"))
+    evidence = np.where(found & ~cut, obs.get("evidence"), 0.0)
     quality = np.where(found, obs.get("quality"), 0.0)
-    # implausible length (a merged or broken mask) -> missing
+    # implausible length (a merged or broken mask) -> missing; so is a fish cut by the
+    # edge with less than 0.6 of its length in view (its tips are measured on too short
+    # a body: a fin lobe taken for the tail tip)
     if np.isfinite(length).any():
-        lmed = np.nanmedian(length)
+        whole = np.isfinite(length) & ~cut
+        lmed = np.nanmedian(length[whole]) if whole.any() else np.nanmedian(length)
         bad = np.isfinite(length) & ((length < 0.6 * lmed) | (length > 1.5 * lmed))
         for arr in (end_a, end_b, mid, centre):
             arr[bad] = np.nan
         width[bad] = np.nan
         quality[bad] = 0.0
         length[bad] = np.nan
-        quality = quality * np.where(np.isfinite(length), np.exp(-np.abs(np.log(np.where(
-            np.isfinite(length), length, lmed) / lmed)) * 2), 0.0)
-    head_is_a = resolve_head_tail(end_a, end_b, centre, evidence, length, flip_cost=config.flip_cost,
-                                  motion_weight=config.motion_weight)
+        ratio = np.where(np.isfinite(length), length, lmed) / lmed
+        quality = quality * np.where(np.isfinite(length), np.exp(-np.abs(np.log(ratio)) * 2), 0.0)
+        # a cut fish: scaled by the fraction of the body length in view, at most 0.5
+        quality[cut] = np.minimum(np.where(np.isfinite(length), obs.get("quality") * np.minimum(ratio, 1.0), 0.0),
+                                  _EDGE_MAX_QUALITY)[cut]
+        # the widest chord of a cut fish that is not the whole fish's width is not its
+        # widest section (a caudal fin wider than the peduncle cut in front of it)
+        whole_w = whole & np.isfinite(width)
+        if whole_w.any():
+            wmed = np.median(width[whole_w])
+            cut_mid |= cut & ~(np.abs(np.log(np.where(width > 0, width, np.nan) / wmed)) <= 0.15)
+    head_is_a = resolve_head_tail(end_a, end_b, centre, evidence, np.where(cut, np.nan, length),
+                                  flip_cost=config.flip_cost, motion_weight=config.motion_weight)
     axis_a, axis_b = obs.get("axis_a"), obs.get("axis_b")
     axis_a[~np.isfinite(end_a).all(axis=1)] = np.nan
     axis_b[~np.isfinite(end_b).all(axis=1)] = np.nan
@@ -628,10 +784,26 @@ def points_from_observations(obs: Observations, *, background, config: TrackConf
     head = np.where(head_is_a[:, None], axis_a, axis_b)
     tail = np.where(head_is_a[:, None], end_b, end_a)
     strict_a, strict_b = obs.get("strict_a"), obs.get("strict_b")
-    tail = _steady_tail(obs, tail, np.where(head_is_a[:, None], strict_b, strict_a), head, head_is_a,
-                        config.mid_window_frames)
-    mid = _steady_mid(obs, mid, head, head_is_a, config.mid_window_frames)
-    frames_arr = obs.frames[:n].copy()
+    strict_tail = np.where(head_is_a[:, None], strict_b, strict_a)
+    # the cut points of a fish cut by the edge are NaN, never a guess
+    head_cut = np.where(head_is_a, cut_a, cut_b) & np.isfinite(head).all(axis=1)
+    tail_cut = np.where(head_is_a, cut_b, cut_a) & np.isfinite(tail).all(axis=1)
+    mid_cut = cut_mid & np.isfinite(mid).all(axis=1)
+    head[head_cut] = np.nan
+    tail[tail_cut] = np.nan
+    mid[mid_cut] = np.nan
+    width[cut_mid] = np.nan
+    # the running medians along the body: the whole fish's frames among themselves, as
+    # without cut frames; then each cut frame among all (its neighbours' typical places)
+    window = config.mid_window_frames
+    steady_tail = _steady_tail(obs, tail, strict_tail, head, head_is_a, window, rows=~cut)
+    steady_mid = _steady_mid(obs, mid, head, head_is_a, window, rows=~cut)
+    if cut.any():
+        steady_tail[cut] = _steady_tail(obs, tail, strict_tail, head, head_is_a, window)[cut]
+        steady_mid[cut] = _steady_mid(obs, mid, head, head_is_a, window)[cut]
+    tail, mid = steady_tail, steady_mid
+    quality[cut & ~np.isfinite(head).all(axis=1) & ~np.isfinite(mid).all(axis=1)
+            & ~np.isfinite(tail).all(axis=1)] = 0.0
     df = pd.DataFrame({
         "frame": frames_arr,
         "time_s": frames_arr / float(fps) if fps and np.isfinite(fps) else np.full(n, np.nan),
@@ -646,5 +818,9 @@ def points_from_observations(obs: Observations, *, background, config: TrackConf
     diag.update(bg.to_dict())
     diag.update(background_method=bg.method, polarity=bg.to_dict()["polarity"], n_frames=n,
                 n_frames_missing=n_missing, n_frames_border=n_border,
+                n_frames_cut_by_edge=n_border + int(cut.sum()),
+                n_points_cut_by_edge={"head": int(head_cut.sum()), "mid": int(mid_cut.sum()),
+                                      "tail": int(tail_cut.sum())},
+                frames_cut_by_edge=_runs(frames_arr[cut]),
                 body_length_px=float(np.nanmedian(length)) if np.isfinite(length).any() else float("nan"))
     return df[list(POINT_COLUMNS)]
