@@ -104,12 +104,14 @@ def test_fish_leaving_frame_is_nan_or_correct(leaving_video):
     pts = _track(leaving_video)
     m, inview, err, swap = _errors(pts, leaving_video.truth)
     found = np.isfinite(m.head_x_px.to_numpy())
-    worst = np.maximum.reduce([err[k] for k in err])
-    # a frame with the fish partly out of view: NaN, or right to within 3 px
-    partly = ~inview & found
-    assert np.all(worst[partly] <= 3.0)
-    assert (~inview).sum() > 0 and (~found).sum() > 0  # it did leave, and was refused
-    assert (pts.quality[~np.isfinite(pts.head_x_px)] == 0).all()
+    worst = np.fmax.reduce([err[k] for k in err])  # NaN where no point is reported
+    # a frame with the fish partly out of view: each point NaN (cut by the edge, see
+    # test_edge_cut.py), or right to within 3 px
+    partly = ~inview
+    assert not (worst[partly] > 3.0).any()
+    assert (~inview).sum() > 0 and (~found).sum() > 0  # it did leave, and its head was cut
+    none = pts[["head_x_px", "mid_x_px", "tail_x_px"]].isna().all(axis=1)
+    assert none.any() and (pts.quality[none] == 0).all()
     # whole until the snout is 2.6 px from the edge (frame 48): still found
     assert found[inview].mean() >= 0.99
 
@@ -123,10 +125,10 @@ def test_fish_entering_tail_first_with_a_faint_fin_is_nan_or_correct(synth_video
     pts = _track(sv)
     m, inview, err, swap = _errors(pts, sv.truth)
     found = np.isfinite(m.head_x_px.to_numpy())
-    worst = np.maximum.reduce([err[k] for k in err])
+    worst = np.fmax.reduce([err[k] for k in err])  # each point NaN (cut) or right
     partly = ~inview & found
     assert (~inview).sum() >= 10
-    assert np.all(worst[partly] <= 3.0)
+    assert not (worst[partly] > 3.0).any()
     assert found[inview].mean() >= 0.99
 
 

@@ -775,7 +775,10 @@ def points_from_observations(obs: Observations, *, background, config: TrackConf
         if whole_w.any():
             wmed = np.median(width[whole_w])
             cut_mid |= cut & ~(np.abs(np.log(np.where(width > 0, width, np.nan) / wmed)) <= 0.15)
-    head_is_a = resolve_head_tail(end_a, end_b, centre, evidence, np.where(cut, np.nan, length),
+    # the body length that scales the identity's evidence: the whole fish's where known
+    uncut_length = np.isfinite(length) & ~cut
+    head_is_a = resolve_head_tail(end_a, end_b, centre, evidence,
+                                  np.where(cut, np.nan, length) if uncut_length.any() else length,
                                   flip_cost=config.flip_cost, motion_weight=config.motion_weight)
     axis_a, axis_b = obs.get("axis_a"), obs.get("axis_b")
     axis_a[~np.isfinite(end_a).all(axis=1)] = np.nan
@@ -814,7 +817,8 @@ def points_from_observations(obs: Observations, *, background, config: TrackConf
         "source": "auto",
         "quality": np.clip(quality, 0.0, 1.0),
     })
-    n_missing = int((~np.isfinite(head).all(axis=1)).sum())
+    # without any point (a fish cut by the edge may keep its tail with its head NaN)
+    n_missing = int((~np.isfinite(np.hstack([head, mid, tail])).any(axis=1)).sum())
     diag.update(bg.to_dict())
     diag.update(background_method=bg.method, polarity=bg.to_dict()["polarity"], n_frames=n,
                 n_frames_missing=n_missing, n_frames_border=n_border,
