@@ -239,7 +239,9 @@ def test_random_byte_corruption_never_crashes_or_lies(small_video, tmp_path, reg
             damaged[pos] = (damaged[pos] + int(rng.integers(1, 256))) % 256  # always a change
         path = tmp_path / f"{region}{seed:02d}.avi"
         path.write_bytes(bytes(damaged))
-        first_hit = min(k for k, (a, b) in enumerate(chunks) if a <= positions.min() < b) \
+        # the first frame whose chunk ends after the first changed byte (a byte between two
+        # chunks, in a chunk's header, hits the next frame)
+        first_hit = next((k for k, (_, b) in enumerate(chunks) if positions.min() < b), None) \
             if region == "frames" else None
         variants[path.stem] = (path, first_hit)
 
@@ -286,7 +288,9 @@ def test_random_byte_corruption_never_crashes_or_lies(small_video, tmp_path, reg
     # code stream (3); and in 3 files (seeds 4, 24, 26) every frame after a damaged one
     # differs though its own data is intact: the decoder's frame sequence shifts (a packet
     # not decoded, or a damaged chunk header), which neither this check nor the reader sees.
-    assert region == "header" or silent <= 14, silent
+    # 14 with opencv 5.1's encoder and decoder, 16 with 4.11's (the oldest the suite runs on):
+    # a guard that the known gap does not grow, not a target.
+    assert region == "header" or silent <= 16, silent
 
 
 def test_one_line_errors_for_unreadable_videos_on_the_command_line(tmp_path):

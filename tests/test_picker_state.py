@@ -158,7 +158,7 @@ def test_points_table_has_one_row_per_selected_frame_nan_for_missing():
     row = df.set_index("frame").loc[4]
     assert (row.mid_x_px, row.mid_y_px, row.width_px) == (13.0, 24.0, 10.0)
     assert (row.source, row.quality) == ("manual", 1.0)
-    assert df.set_index("frame").loc[0, POINT_COLUMNS[2:9]].isna().all()
+    assert df.set_index("frame").loc[0, list(POINT_COLUMNS[2:9])].isna().all()
     assert np.isnan(df.set_index("frame").loc[8, "mid_x_px"])  # one width point: no mid yet
     assert df.set_index("frame").loc[8, "width1_x_px"] == 5.0
 

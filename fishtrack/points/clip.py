@@ -119,8 +119,10 @@ def track_clip(video_path, *, selection: SelectionConfig = SelectionConfig(), co
         if pick and jpeg:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                background_frames = v.sample_frames(pick)
-            background_frames = np.stack(background_frames) if background_frames else None
+                samples = v.sample_frames(pick)
+            # a damaged frame (concealed garbage) must not enter the background model
+            samples = [f for k, f in zip(pick, samples) if k not in v.damaged_frames] or samples
+            background_frames = np.stack(samples) if samples else None
         if (workers > 1 and background_frames is not None and background_frames.dtype == np.uint8
                 and len(grid) >= workers * parallel.MIN_CHUNK_FRAMES):
             points = parallel.track_chunked(video_path, frames_grid=grid, end=selection.end, fps=selection.fps,
