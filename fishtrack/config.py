@@ -169,7 +169,7 @@ class KinematicsConfig:
     """How points become kinematics (see `fishtrack.kinematics.analysis`)."""
 
     smoothing: str = "auto"  # 'auto' | 'poly4' | 'butter' | 'spline'
-    lateral_method: str = "path"  # 'path' | 'line'
+    lateral_method: str = "auto"  # 'auto' (path, or line for a fish that does not travel) | 'path' | 'line'
     max_gap_frames: int = 10  # interior NaN runs up to this many samples are bridged
     min_frames: int = 8  # fewer usable samples than this is an error
     auto_poly4_max_frames: int = 300  # 'auto' uses poly4 up to this many samples...
@@ -179,6 +179,10 @@ class KinematicsConfig:
     min_beat_r2: float = 0.2  # a sinusoid must explain this share of the tail signal
     min_beat_cycles: float = 1.5  # fewer tail-beat cycles in the clip: no frequency
     min_speed_bl_per_s: float = 0.02  # slower than this: curvature is NaN
+    # a fish holding station in a flow tank (see fishtrack.kinematics.flume)
+    flow_speed_m_per_s: float | None = None  # speed of the water, m/s (None: still water)
+    flow_direction_deg: float | None = None  # where the water goes, world deg CCW from +x (None: against the fish)
+    path_min_distance_bl: float = 1.0  # the mid travels less (body lengths): no path figures
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,7 @@ from fishtrack.io import dlc
 from fishtrack.io.tables import read_points_csv, write_csv, write_json, write_text
 from fishtrack.kinematics import analysis as kin_mod
 from fishtrack.kinematics import calibration as calibrate
-from fishtrack.kinematics import timed_points
+from fishtrack.kinematics import flume, timed_points
 from fishtrack.legacy import script as legacy_mod
 from fishtrack.model import compare as compare_mod
 from fishtrack.model.params_file import read_model_params
@@ -88,6 +88,15 @@ def _heading_error_summary(kinematics, heading_ref_deg: float) -> dict:
             "heading_error_final_deg": float(np.degrees(np.mean(last_quarter)))}
 
 
+def _flow_vector(kin_summary: dict):
+    """The water's velocity ``(ux, uy)``, m/s, from the kinematics summary; None in still water."""
+    speed = kin_summary.get("flow_speed_m_per_s") or 0.0
+    direction = kin_summary.get("flow_direction_deg", math.nan)
+    if not speed > 0 or not math.isfinite(direction):
+        return None
+    return speed * math.cos(math.radians(direction)), speed * math.sin(math.radians(direction))
+
+
 @dataclasses.dataclass(frozen=True)
 class _AnalyzeInput:
     """The points to analyse and where they came from."""
@@ -100,15 +109,17 @@ class _AnalyzeInput:
     track_diagnostics: dict
 
 
-def _check_analyze_options(video, points_path, out_dir: Path, selection: SelectionConfig, smoothing: str,
-                           lateral_method: str, bias, h1_m, h2_m, workers: int) -> None:
+def _check_analyze_options(video, points_path, out_dir: Path, selection: SelectionConfig,
+                           kin_config: KinematicsConfig, bias, h1_m, h2_m, workers: int) -> None:
     """Refuse contradictory or invalid options before anything is read."""
     if video is None and points_path is None:
         raise UsageError("analyze needs a VIDEO, or --points FILE (with --fps and a calibration)")
+    smoothing, lateral_method = kin_config.smoothing, kin_config.lateral_method
     if smoothing not in kin_mod.SMOOTHING_METHODS:
         raise UsageError(f"invalid --smoothing {smoothing!r}; must be one of {list(kin_mod.SMOOTHING_METHODS)}")
     if lateral_method not in kin_mod.LATERAL_METHODS:
         raise UsageError(f"invalid --lateral {lateral_method!r}; must be one of {list(kin_mod.LATERAL_METHODS)}")
+    flume.check_flow(kin_config)
     if (h1_m is None) != (h2_m is None):
         raise UsageError("--h1 and --h2 go together; give both")
     if bias is not None and h1_m is not None:
@@ -227,7 +238,7 @@ def _analyze_summary(inp: _AnalyzeInput, *, cal, kin_df, kin_summary: dict, lega
 def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionConfig = SelectionConfig(),
                 calibration: CalibrationConfig = CalibrationConfig(), bias=None, h1_m=None, h2_m=None,
                 params_path=None, make_report: bool = True, self_contained: bool = False,
-                smoothing: str = "auto", lateral_method: str = "path", bodypart_map=None,
+                smoothing: str = "auto", lateral_method: str = "auto", bodypart_map=None,
                 trial_name=None, progress: bool = False, kinematics_config=None,
                 heading_ref_deg=None, workers: int = 1, track_config: TrackConfig | None = None) -> Path:
     """Points -> calibration -> kinematics (+ legacy numbers, model comparison) -> files + report.
@@ -251,8 +262,7 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
     """
     out_dir = Path(out_dir)
     kin_config = kinematics_config or KinematicsConfig(smoothing=smoothing, lateral_method=lateral_method)
-    _check_analyze_options(video, points_path, out_dir, selection, kin_config.smoothing, kin_config.lateral_method,
-                           bias, h1_m, h2_m, workers)
+    _check_analyze_options(video, points_path, out_dir, selection, kin_config, bias, h1_m, h2_m, workers)
     track_config = track_config or TrackConfig()
     with_model = bias is not None or h1_m is not None
     params = _analyze_model_params(params_path) if with_model else None
@@ -268,7 +278,8 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
                              source=inp.source)
     comparison, model_summary = None, {}
     if with_model:
-        comparison = compare_mod.compare_with_model(kin_df, bias=bias, h1_m=h1_m, h2_m=h2_m, params=params)
+        comparison = compare_mod.compare_with_model(kin_df, bias=bias, h1_m=h1_m, h2_m=h2_m, params=params,
+                                                    flow_velocity_m_per_s=_flow_vector(kin_summary))
         model_summary = dict(comparison.summary)
     config = _analyze_config(selection, calibration, track_config, kin_config, bias=bias, h1_m=h1_m, h2_m=h2_m,
                              params_path=params_path, make_report=make_report, self_contained=self_contained,

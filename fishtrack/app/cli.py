@@ -179,7 +179,9 @@ def _calibration(args) -> CalibrationConfig:
 
 def _kinematics(args) -> KinematicsConfig:
     base = _file_options(args).get("kinematics", KinematicsConfig())
-    return _overridden(args, base, {"smoothing": "smoothing", "lateral_method": "lateral"})
+    return _overridden(args, base, {"smoothing": "smoothing", "lateral_method": "lateral",
+                                    "flow_speed_m_per_s": "flow_speed_m_per_s",
+                                    "flow_direction_deg": "flow_direction_deg"})
 
 
 def _model(args) -> ModelConfig:
@@ -349,6 +351,8 @@ def _cmd_analyze(args):
         f"tail beat {_figure(summary.get('tail_beat_hz'), '.2f', 'Hz')}",
         f"tail amplitude {_figure(summary.get('tail_amplitude_m'), '.4f', 'm')}",
     ]
+    if summary.get("flow_speed_m_per_s"):
+        headline.append(f"speed through the water {_figure(summary.get('swimming_speed_m_per_s'), '.3f', 'm/s')}")
     if "model_rms_error_pct" in summary:
         headline.append(f"model rms error {_figure(summary['model_rms_error_pct'], '.1f', '% of distance')}")
     _say(args, f"fishtrack analyze: wrote {main_output} (points, kinematics and summary beside it in {out_dir})",
@@ -376,8 +380,15 @@ def _add_analyze(sub):
     g = p.add_argument_group("analysis")
     g.add_argument("--smoothing", default="auto", choices=("auto", "poly4", "butter", "spline"),
                    help="trajectory smoothing (default auto: poly4 for short clips, butter for long)")
-    g.add_argument("--lateral", default="path", choices=("path", "line"),
-                   help="lateral deflection reference (default path)")
+    g.add_argument("--lateral", default="auto", choices=("auto", "path", "line"),
+                   help="lateral deflection reference (default auto: path, or line from the body's mean axis "
+                        "for a fish that does not travel)")
+    g.add_argument("--flow-speed-m-per-s", type=float, default=None, metavar="U",
+                   help="speed of the water in a flow tank, m/s: adds the speed through the water "
+                        "(swimming_speed_m_per_s) and the Strouhal number; the model compares in the water's frame")
+    g.add_argument("--flow-direction-deg", type=float, default=None, metavar="D",
+                   help="where the water goes, world deg CCW from +x (default: against the fish's mean heading, "
+                        "i.e. the water comes from ahead of the fish)")
     g.add_argument("--trial-name", default=None, help="title for figures (default: the video's name)")
     p.add_argument("--no-report", action="store_true", help="skip report.html and figures")
     p.add_argument("--self-contained", action="store_true", help="inline the figures into report.html")
@@ -600,14 +611,15 @@ def _one_line(message) -> str:
 
 #: The command-line flag of each options-object field (or stage-function parameter) that
 #: stage code may name in an `OptionError` (fields without a flag are shown by name):
-#: SelectionConfig, CalibrationConfig, the DLC reader's `bodypart_map`, synth's
+#: SelectionConfig, CalibrationConfig, KinematicsConfig's flow, the DLC reader's `bodypart_map`, synth's
 #: `parse_options(options)` and SynthScene's `trajectory` (given as ``--set``), and the
 #: summary report's `out`.
 OPTION_FLAGS = {"workers": "--workers", "start": "--start", "end": "--end", "step": "--step", "fps": "--fps",
                 "field": "--field", "scale_px_per_m": "--scale-px-per-m", "ref_segment_px": "--ref-segment",
                 "ref_length_m": "--ref-length-m", "method": "--calibrate", "body_width_m": "--body-width-m",
                 "body_length_m": "--body-length-m", "pixel_aspect": "--pixel-aspect", "bodypart_map": "--map",
-                "options": "--set", "trajectory": "--set trajectory", "out": "--out"}
+                "options": "--set", "trajectory": "--set trajectory", "out": "--out",
+                "flow_speed_m_per_s": "--flow-speed-m-per-s", "flow_direction_deg": "--flow-direction-deg"}
 
 
 def main(argv=None) -> int:

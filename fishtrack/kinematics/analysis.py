@@ -34,13 +34,21 @@ Pipeline of `compute_kinematics`
    tail deflection.)
 5. Lateral deflection (``lateral_method``):
 
-   - ``path`` (default): the keypoint's signed distance from its own swimming reference,
+   - ``auto`` (default): ``path`` when the path figures are meaningful (step 6), else
+     ``line`` (a fish that does not travel: from the body's mean axis).
+   - ``path``: the keypoint's signed distance from its own swimming reference,
      across the reference's direction of travel (across the body axis where the
-     reference is too slow to have one). A turning fish does not read as deflection, and
-     it works for a fish swimming in place in a flume. This is why it is the default.
+     reference is too slow to have one). A turning fish does not read as deflection
+     (it works for a fish swimming in place too, across its local body axis).
    - ``line``: the signed distance from a straight line fitted to the keypoint's points
      by total least squares, oriented by the body axis (orientation-free; the body axis
-     itself when the points spread across the body). Right only for a straight swim.
+     itself when the points spread across the body). Right only for a straight swim,
+     and for a fish that stays in place.
+6. Path figures (turn radius, curvature, path turn, heading change, turn rate) are NaN
+   when the mid travels less than ``path_min_distance_bl`` body lengths or less than ten
+   times its scatter (a fish holding station in a flume); ``path_figures`` in the summary
+   says so. With ``flow_speed_m_per_s``, the speed through the water is the ground
+   velocity less the flow's (`fishtrack.kinematics.flume`).
 
 The 2007 script's own numbers are in `fishtrack.legacy.script`.
 """
@@ -57,10 +65,11 @@ from scipy import interpolate, optimize, signal
 
 from fishtrack.config import KinematicsConfig
 from fishtrack.errors import PointsError, UsageError, require_positive
+from fishtrack.kinematics import flume
 from fishtrack.schema import KEYPOINTS
 
 SMOOTHING_METHODS = ("auto", "poly4", "butter", "spline")
-LATERAL_METHODS = ("path", "line")
+LATERAL_METHODS = ("auto", "path", "line")
 _GAUSS_X, _GAUSS_W = np.polynomial.legendre.leggauss(5)
 PEAK_EDGE_PERIODS = 0.5
 MODULATED = True  # beat terms times tau in the swimming reference (see _harmonic_trend)
@@ -1003,6 +1012,28 @@ def _turning(t, mid_ref, mid_fit, mid: _Motion, curvature_per_m, heading_smooth_
     return _Turning(xc, yc, radius, turn_deg, mean_curv, radius_curv, heading_change, mean_turn_rate_deg)
 
 
+def _without_path_figures(turning: _Turning) -> _Turning:
+    """`turning` with every figure of the path's turning NaN (a path too short to turn)."""
+    nan = math.nan
+    return _Turning(nan, nan, nan, nan, nan, nan, nan, nan)
+
+
+def _lateral_method_used(lateral_method: str, verdict: str) -> str:
+    """'auto' resolved: 'path' for a fish that travels, 'line' (the body's mean axis) for one that does not."""
+    if lateral_method != "auto":
+        return lateral_method
+    return "path" if verdict == "meaningful" else "line"
+
+
+def _flume_keys(config, *, verdict, mid_fit, t, heading_smooth_rad, body_length_m, beat: _Beat) -> dict:
+    """Path verdict, flow and speed through the water, Strouhal number (see `fishtrack.kinematics.flume`)."""
+    fx, fy = mid_fit
+    flow = flume.flow_velocity(config, heading_smooth_rad)
+    swimming = flume.swimming_speed_m_per_s(lambda nodes: (fx.f1(nodes), fy.f1(nodes)), t, flow[0], flow[1])
+    return flume.flume_summary(config, verdict=verdict, swimming_speed=swimming, body_length_m=body_length_m,
+                               flow=flow, beat_hz=beat.hz, tail_amplitude_m=beat.tail_amplitude_m)
+
+
 def _kinematics_table(g: _Grid, win: slice, t, body_length_m, *, lateral_m, heading_raw_rad, heading_smooth_rad,
                       turn_rate_rad_per_s, curvature_per_m, tail_offset_m, motion, fits, refs) -> pd.DataFrame:
     """The per-frame table on the whole grid (NaN outside the analysed window `win`)."""
@@ -1122,8 +1153,10 @@ def compute_kinematics(world_df: pd.DataFrame, *, fps: float, body_length_m: flo
         For the ``_bl`` quantities.
     smoothing : {'auto', 'poly4', 'butter', 'spline'}, optional
         Trajectory smoothing (default: ``config.smoothing``, 'auto').
-    lateral_method : {'path', 'line'}, optional
-        Reference of the lateral deflection (default: ``config.lateral_method``, 'path').
+    lateral_method : {'auto', 'path', 'line'}, optional
+        Reference of the lateral deflection (default: ``config.lateral_method``, 'auto':
+        'path', or 'line' for a fish that does not travel; the summary's
+        ``lateral_method`` is the one used).
     config : KinematicsConfig, optional
     source : str
         Name of the input for messages.
@@ -1175,6 +1208,7 @@ def compute_kinematics(world_df: pd.DataFrame, *, fps: float, body_length_m: flo
     degrees of a cycle, wrapped to (-180, 180], positive when the tail lags.
     """
     config = config or KinematicsConfig()
+    flume.check_flow(config)
     smoothing = smoothing or config.smoothing
     lateral_method = lateral_method or config.lateral_method
     fps, body_length_m, frames, coords = _check_inputs(world_df, fps, body_length_m, smoothing,
@@ -1200,6 +1234,10 @@ def compute_kinematics(world_df: pd.DataFrame, *, fps: float, body_length_m: flo
                                                                 cutoff_hz, config.path_window_periods)
     if not refs:  # no tail beat: the fits are the references
         refs, ref_vel = _references_from_fits(fits, t)
+    # does the mid travel far enough for path figures (and the path method of 'auto')?
+    verdict = flume.path_verdict(float(motion["mid"].distance_m[-1]), body_length_m,
+                                 flume.mid_scatter_m(xy["mid"], refs["mid"]), config.path_min_distance_bl)
+    lateral_method = _lateral_method_used(lateral_method, verdict)
 
     # lateral deflections, the tail's offset from the neutral axis (H1 / H2, see _axis_offset),
     # and the beat's own amplitude across the tail's swimming path (as the path method)
@@ -1214,6 +1252,8 @@ def compute_kinematics(world_df: pd.DataFrame, *, fps: float, body_length_m: flo
                          config, source)
     turning = _turning(t, refs["mid"], fits["mid"], motion["mid"], curvature_per_m, heading_smooth_rad,
                        prov_beat_hz, fs, config.path_window_periods, duration_s)
+    if verdict != "meaningful":  # the path's turning is noise's
+        turning, curvature_per_m = _without_path_figures(turning), np.full_like(curvature_per_m, np.nan)
 
     kinematics = _kinematics_table(g, win, t, body_length_m, lateral_m=lateral_m, heading_raw_rad=heading_raw_rad,
                                    heading_smooth_rad=heading_smooth_rad, turn_rate_rad_per_s=turn_rate_rad_per_s,
@@ -1223,4 +1263,6 @@ def compute_kinematics(world_df: pd.DataFrame, *, fps: float, body_length_m: flo
                                   mid=motion["mid"], beat=beat, turning=turning, method_used=method_used,
                                   cutoff_hz=cutoff_hz, lateral_method=lateral_method,
                                   tail_mean_offset_m=tail_mean_offset_m, swims_along_path=axis.swims_along_path)
+    summary.update(_flume_keys(config, verdict=verdict, mid_fit=fits["mid"], t=t, heading_smooth_rad=heading_smooth_rad,
+                               body_length_m=body_length_m, beat=beat))
     return kinematics, summary

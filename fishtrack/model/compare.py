@@ -104,6 +104,22 @@ def measured_track(kinematics_df: pd.DataFrame, *, source: str = "kinematics") -
     return out
 
 
+def in_water_frame(track: pd.DataFrame, flow_velocity_m_per_s) -> pd.DataFrame:
+    """`track` as seen from the water moving at ``(ux, uy)`` m/s: each position less the flow's drift since the start.
+
+    The swimmer model knows no current: in a flow tank the fish swims through water that
+    carries it back, so the model is compared with the path through the water, ``p(t) -
+    u_flow (t - t0)`` (t0 the first time), whose velocity is the swimming velocity.
+    """
+    ux, uy = (float(v) for v in flow_velocity_m_per_s)
+    t = track["time_s"].to_numpy(float)
+    elapsed = t - t[np.isfinite(t)][0] if np.isfinite(t).any() else t
+    out = track.copy()
+    out["x_m"] = track["x_m"].to_numpy(float) - ux * elapsed
+    out["y_m"] = track["y_m"].to_numpy(float) - uy * elapsed
+    return out
+
+
 def _start_fit(t, v):
     """Value and slope at ``t = 0`` of a robust quadratic (linear below 5 samples) through (t, v)."""
     deg = 2 if t.size >= 5 else 1
@@ -201,7 +217,8 @@ def _mean_speed(track: pd.DataFrame) -> float:
 def compare_with_model(kinematics_df: pd.DataFrame, *, bias: float | None = None, h1_m: float | None = None,
                        h2_m: float | None = None, params: ModelParams | None = None,
                        initial_velocity: str = "measured", distance_m: float | None = None,
-                       source: str = "kinematics", rtol: float = 1e-8, atol: float = 1e-10) -> ComparisonResult:
+                       source: str = "kinematics", rtol: float = 1e-8, atol: float = 1e-10,
+                       flow_velocity_m_per_s=None) -> ComparisonResult:
     """Simulate a trial's inputs from its measured initial pose and compare.
 
     Parameters
@@ -222,6 +239,11 @@ def compare_with_model(kinematics_df: pd.DataFrame, *, bias: float | None = None
         at rest (the thesis's trials start at rest, so both agree for them).
     distance_m : float, optional
         Distance travelled for the percentage; default `distance_travelled_m`.
+    flow_velocity_m_per_s : (float, float), optional
+        The water's velocity in a flow tank, m/s (world x, y). The comparison is then
+        made in the water's frame (`in_water_frame`): the measured initial velocity is
+        the swimming velocity, and the distance of the percentage and the Reynolds number
+        are those through the water (the beat-sampled polyline of the water-frame path).
 
     Returns
     -------
@@ -239,6 +261,8 @@ def compare_with_model(kinematics_df: pd.DataFrame, *, bias: float | None = None
         raise ModelError("compare_with_model: h1_m and h2_m go together; give both")
     p = ModelParams() if params is None else params
     track = measured_track(kinematics_df, source=source)
+    if flow_velocity_m_per_s is not None:  # through the water; the ground distance no longer applies
+        track = in_water_frame(track, flow_velocity_m_per_s)
     i0, x0, y0, heading0, vel0 = _initial_state(kinematics_df, track, initial_velocity, source, p.tail_beat_hz)
     times = track["time_s"].to_numpy(float)[i0:]
     if not np.all(np.isfinite(times)) or np.any(np.diff(times) <= 0):
@@ -264,8 +288,8 @@ def compare_with_model(kinematics_df: pd.DataFrame, *, bias: float | None = None
     dh = (dh + math.pi) % (2 * math.pi) - math.pi
     okh = np.isfinite(dh)
     heading_rms = float(np.degrees(np.sqrt(np.mean(dh[okh] ** 2)))) if okh.any() else math.nan
-    dist = distance_travelled_m(track, kinematics_df=kinematics_df, beat_hz=p.tail_beat_hz) \
-        if distance_m is None else float(distance_m)
+    dist = distance_travelled_m(track, kinematics_df=kinematics_df if flow_velocity_m_per_s is None else None,
+                                beat_hz=p.tail_beat_hz) if distance_m is None else float(distance_m)
     pct = 100.0 * rms / dist if dist and math.isfinite(dist) and dist > 0 else math.nan
     if use_h:
         h_low, h_high = measured_to_deflections(h1_m, h2_m)
@@ -290,6 +314,7 @@ def compare_with_model(kinematics_df: pd.DataFrame, *, bias: float | None = None
         "model_reynolds_number": reynolds_number(_mean_speed(track), p.length_m, density_kg_m3=p.water_density_kg_m3,
                                                  viscosity_pa_s=p.water_viscosity_pa_s) if dist == dist else math.nan,
         "model_initial_velocity": initial_velocity,
+        "model_frame": "ground" if flow_velocity_m_per_s is None else "water",
     }
     return ComparisonResult(summary=summary, simulated=sim, measured=measured, params=p)
 

@@ -99,6 +99,13 @@ DESCRIPTIONS = {
     "turn_centre_x_m": "Centre of the fitted turning circle, x",
     "turn_centre_y_m": "Centre of the fitted turning circle, y",
     "max_speed_m_per_s": "Maximum speed",
+    "path_figures": "Whether the path's turning figures mean anything",
+    "flow_speed_m_per_s": "Speed of the water (flow tank; 0: still water)",
+    "flow_direction_deg": "Where the water goes (CCW from +x)",
+    "swimming_speed_m_per_s": "Mean speed through the water",
+    "swimming_speed_bl_per_s": "Mean speed through the water in body lengths",
+    "strouhal_number": "Strouhal number f A / U (A peak to peak)",
+    "model_frame": "Frame of the model comparison (water: in a flow)",
     "model_final_error_m": "Model position error at the last frame",
     "model_distance_m": "Distance the RMS percentage refers to",
     "model_input": "Model input: bias or H1/H2",
@@ -384,6 +391,27 @@ def _tracks_figure(points, kinematics, *, video_info, video_path, background: st
                              fits_px=fits_px, image_size_px=size))
 
 
+#: Summary keys of the path's turning, left out of the report when ``path_figures`` is not "meaningful".
+PATH_FIGURE_KEYS = ("turn_radius_m", "turn_radius_bl", "mean_turn_rate_deg_per_s", "turn_radius_curvature_m",
+                    "turn_radius_curvature_bl", "mean_curvature_per_m", "path_turn_deg", "heading_change_deg",
+                    "turn_centre_x_m", "turn_centre_y_m")
+
+
+def path_figures_meaningful(summary: dict) -> bool:
+    """Whether the trial's path figures mean anything (an older summary without the key: yes)."""
+    verdict = summary.get("path_figures", "meaningful")
+    return not isinstance(verdict, str) or verdict == "meaningful"
+
+
+def _path_figures_note(summary: dict) -> str:
+    """One line saying that the path figures are left out, and why; '' when they are shown."""
+    if path_figures_meaningful(summary):
+        return ""
+    why = str(summary["path_figures"]).removeprefix("not meaningful").lstrip(": ")
+    return (f"<p class=\"meta\" id=\"path-figures\">Path figures not meaningful ({_esc(why)}): turning radius, "
+            "curvature, heading change and turn rate are left out.</p>\n")
+
+
 def _kinematics_figures(kinematics, summary: dict, *, name, body_length_m: float) -> list[FigureEntry]:
     """Figures 2-10: lateral deflection, distance, speed, acceleration, heading, turn rate,
     turning radius, fit versus measurement and the tail-deflection spectrum."""
@@ -414,12 +442,13 @@ def _kinematics_figures(kinematics, summary: dict, *, name, body_length_m: float
         7, "turn_rate", "Turn rate", "Turn rate versus time (positive = left turn); dashed: the trial's mean."),
         lambda: plotting.plot_turn_rate(kinematics,
                                         mean_turn_rate_deg_per_s=summary.get("mean_turn_rate_deg_per_s"))))
-    entries.append(_try(FigureEntry(
-        8, "turn_radius", "Turning radius",
-        f"Turning radius in body lengths (1 BL = {body_length_m:g} m) versus time, log scale; "
-        "dashed: the trial's turning radius."),
-        lambda: plotting.plot_turn_radius(kinematics, body_length_m=body_length_m,
-                                          turn_radius_bl=summary.get("turn_radius_bl"))))
+    if path_figures_meaningful(summary):  # else its curvature is all NaN
+        entries.append(_try(FigureEntry(
+            8, "turn_radius", "Turning radius",
+            f"Turning radius in body lengths (1 BL = {body_length_m:g} m) versus time, log scale; "
+            "dashed: the trial's turning radius."),
+            lambda: plotting.plot_turn_radius(kinematics, body_length_m=body_length_m,
+                                              turn_radius_bl=summary.get("turn_radius_bl"))))
     entries.append(_try(FigureEntry(
         9, "fit", "Fitted versus measured positions",
         "Measured positions (circles) and fitted positions (lines) of head, mid body and tail, in metres "
@@ -584,9 +613,15 @@ def _table(rows, table_id=None) -> str:
 def _results_tables(summary: dict) -> tuple[str, str]:
     """(main results table, further results) with every key of `summary` and its unit.
 
+    A trial whose path figures mean nothing (``path_figures``) gets one line saying so
+    above the main table, and its `PATH_FIGURE_KEYS` are left out.
+
     ``config`` and a ``model`` dict that repeats the ``model_*`` keys get one row
     pointing to where their contents are shown.
     """
+    note = _path_figures_note(summary)  # and the path figures left out
+    if note:
+        summary = {k: v for k, v in summary.items() if k not in PATH_FIGURE_KEYS}
     main = [_result_row(k, summary[k]) for k in MAIN_RESULT_KEYS if k in summary]
     model = summary.get("model")
     skip = {"config", *MAIN_RESULT_KEYS}
@@ -604,7 +639,7 @@ def _results_tables(summary: dict) -> tuple[str, str]:
     half = (len(rest) + 1) // 2
     more = "<div class=\"cols2\">" + _table(rest[:half], "more-results") + (
         _table(rest[half:], "more-results-2") if rest[half:] else "") + "</div>"
-    return _table(main, "results"), (more if rest else "")
+    return note + _table(main, "results"), (more if rest else "")
 
 
 #: 2007 script variables and the fishtrack summary key that measures the same thing.

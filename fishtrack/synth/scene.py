@@ -108,6 +108,10 @@ class SynthScene:
         counter-clockwise), ``s_amplitude_deg`` / ``s_wavelength_m`` (s-curve heading
         oscillation), ``heading0_deg``, ``start_x_px`` / ``start_y_px`` (reference point
         at t = 0; None: centre the path), ``body_follows_path``, ``ref_at``.
+        ``flow_speed_m_per_s``: the water of a flow tank, moving against the fish's
+        heading (recorded in the truth only: the video shows no water; preset 'flume' is a
+        fish holding station against it, its speed through the water is the flow's plus
+        its own small drift forward).
         ``path_time_s, path_x_m, path_y_m, path_heading_rad``: an explicit trajectory
         (world frame, y up) of the reference point for ``path='arrays'``;
         ``trajectory`` a CSV path (SIM columns) that `pipeline.run_synth` loads into them;
@@ -187,6 +191,7 @@ class SynthScene:
     path_heading_rad: tuple[float, ...] | None = None
     trajectory: str | None = None
     model_params: str | None = None  # 'from-model': a model TOML (default: Appendix A)
+    flow_speed_m_per_s: float = 0.0  # water moving against the heading (truth only)
     # nuisances
     noise_std: float = 0.0
     gradient: float = 0.0
@@ -237,6 +242,10 @@ PRESETS: dict[str, SynthScene] = {
     "dv": SynthScene(width_px=720, height_px=480, fps=29.97, pixel_aspect=10 / 11, n_frames=90,
                      heading0_deg=40.0, noise_std=2.0, interlace="bottom-first"),
     "from-model": SynthScene(path="arrays", width_px=400, height_px=300, n_frames=300, heading0_deg=0.0),
+    # a fish holding station in a flow tank: beats in place against 0.25 m/s of water, drifting
+    # forward at 2 mm/s (8 s: 16 beats, 0.016 m, 0.06 body lengths)
+    "flume": SynthScene(n_frames=240, speed_m_per_s=0.002, ramp_s=0.0, flow_speed_m_per_s=0.25,
+                        heading0_deg=-20.0, noise_std=2.0),
 }
 
 
@@ -360,7 +369,7 @@ def _check_signs_and_sizes(scene: SynthScene) -> None:
             _bad_option(scene, key, "a positive number")
     for key in ("noise_std", "gradient", "flicker", "blur_sigma_px", "caustics", "ramp_s", "still_s",
                 "margin_px", "fork_depth_bl", "speed_m_per_s", "n_reflections", "n_debris", "debris_radius_px",
-                "wall_px", "camera_shift_px"):
+                "wall_px", "camera_shift_px", "flow_speed_m_per_s"):
         v = getattr(scene, key)
         if not (np.isfinite(v) and v >= 0):
             _bad_option(scene, key, "a number >= 0")
@@ -1293,6 +1302,8 @@ def truth_summary(scene: SynthScene) -> dict:
     half the snout's peak-to-peak excursion, and
     ``head_tail_phase_deg`` the phase of the fundamental by which the tail lags the head,
     wrapped to (-180, 180] (nominally k L = 360 / wavelength_bl degrees).
+    ``swimming_speed_m_per_s``: the speed through the water, which moves against the
+    heading at ``flow_speed_m_per_s``: the steady ground speed plus the flow's.
     ``px`` versions are in pixel-height units (times ``px_per_m``).
     """
     geo = geometry(scene)
@@ -1362,6 +1373,9 @@ def truth_summary(scene: SynthScene) -> dict:
         "turn_direction": ("ccw" if scene.turn_radius_m > 0 else "cw") if scene.path == "arc" else None,
         "steady_speed_m_per_s": steady,
         "steady_speed_bl_per_s": steady / L,
+        "flow_speed_m_per_s": scene.flow_speed_m_per_s,
+        "swimming_speed_m_per_s": steady + scene.flow_speed_m_per_s,
+        "swimming_speed_bl_per_s": (steady + scene.flow_speed_m_per_s) / L,
         "ramp_s": scene.ramp_s,
         "still_s": scene.still_s,
         "distance_m": dist,
