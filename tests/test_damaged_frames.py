@@ -14,7 +14,8 @@ import pytest
 from fishtrack.app.track import run_track
 from fishtrack.errors import VideoError
 from fishtrack.io.tables import read_json, read_points_csv
-from fishtrack.video.jpeg_check import avi_frame_chunks, jpeg_problem
+from fishtrack.video.avi import avi_frame_chunks
+from fishtrack.video.jpeg_check import jpeg_problem
 from fishtrack.video.reader import open_video
 
 TRACKABLE = ("width_px=160", "height_px=120", "n_frames=24")

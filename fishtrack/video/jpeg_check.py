@@ -2,7 +2,7 @@
 
 FFmpeg decodes a damaged JPEG without an error: it conceals what it cannot decode, and
 OpenCV hands the frame on as if it were intact. fishtrack therefore checks each MJPG
-frame's compressed bytes itself, read from the AVI (`avi_frame_chunks`: the non-empty
+frame's compressed bytes itself, read from the AVI (`fishtrack.video.avi.avi_frame_chunks`: the non-empty
 ``##dc``/``##db`` chunks of the ``movi`` lists, the packets FFmpeg decodes, in order):
 
 - the marker structure: SOI first; every segment's length inside the data; DHT tables
@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import functools
 import math
-import os
 
 import numpy as np
 
@@ -278,38 +277,3 @@ def warm_up():
     ok, buf = cv2.imencode(".jpg", np.zeros((16, 16, 3), np.uint8))
     if ok:
         jpeg_problem(buf.tobytes())
-
-
-def avi_frame_chunks(path) -> list[tuple[int, int]] | None:
-    """(offset, size) of the data of every non-empty video chunk of an AVI, in file order.
-
-    These are the packets FFmpeg's demuxer hands the decoder (it skips empty chunks), so
-    entry k is the k-th decoded frame. Walks the ``movi`` lists of every RIFF segment
-    (OpenDML ``AVIX`` included); None when `path` is not a RIFF AVI. A chunk cut through
-    by the end of the file is left out.
-    """
-    chunks: list[tuple[int, int]] = []
-    try:
-        size = os.path.getsize(path)
-        with open(path, "rb") as f:
-            head = f.read(12)
-            if len(head) < 12 or head[:4] != b"RIFF" or head[8:12] != b"AVI ":
-                return None
-            stack = [(0, size)]
-            while stack:
-                pos, end = stack.pop()
-                while pos + 8 <= end:
-                    f.seek(pos)
-                    head = f.read(12)
-                    if len(head) < 8:
-                        break
-                    fourcc, length = head[:4], int.from_bytes(head[4:8], "little")
-                    if fourcc in (b"LIST", b"RIFF") and len(head) == 12 \
-                            and head[8:12] in (b"movi", b"rec ", b"AVI ", b"AVIX"):
-                        stack.append((pos + 12, min(pos + 8 + length, size)))
-                    elif fourcc[2:4] in (b"dc", b"db") and length > 0 and pos + 8 + length <= size:
-                        chunks.append((pos + 8, length))
-                    pos += 8 + length + (length & 1)
-    except (OSError, ValueError):
-        return None
-    return sorted(chunks)

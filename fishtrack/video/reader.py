@@ -63,6 +63,7 @@ import cv2
 import numpy as np
 
 from fishtrack.errors import OptionError, UsageError, VideoError
+from fishtrack.video.avi import avi_frame_chunks
 
 # fishtrack reports decoding problems itself, one line each; OpenCV's own ERROR lines
 # ("Could not find decoder ...") would break that on stderr.
@@ -319,7 +320,8 @@ class Video:
             raise VideoError(f"'{path}' is empty (0 bytes); expected a video file")
         self._cut_short = _avi_cut_short(path)
         # how many video frames lie wholly inside a cut-short AVI (None: unknown)
-        self._complete_frames = _avi_complete_video_chunks(path) if self._cut_short else None
+        chunks = avi_frame_chunks(path) if self._cut_short else None
+        self._complete_frames = len(chunks) if chunks is not None else None
         cap = self._open_capture()
         claimed = float(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0.0)
         # FFmpeg returns 0 or garbage (even negative) when the container has no count
@@ -563,7 +565,7 @@ class Video:
         not checked and pass)."""
         if not self._check_jpeg:
             return True
-        from fishtrack.video.jpeg_check import avi_frame_chunks, jpeg_problem  # numba: only when needed
+        from fishtrack.video.jpeg_check import jpeg_problem  # numba: only when needed
 
         if self._chunks is None:
             self._chunks = avi_frame_chunks(self.source) or []
@@ -791,44 +793,6 @@ def _avi_cut_short(path) -> bool:
         return False
     return (len(head) == 12 and head[:4] == b"RIFF" and head[8:12] == b"AVI "
             and int.from_bytes(head[4:8], "little") + 8 > size)
-
-
-def _avi_complete_video_chunks(path) -> int | None:
-    """The number of non-empty video chunks (``##dc`` / ``##db``) lying wholly inside the file.
-
-    Walks the RIFF chunks of every ``movi`` list (OpenDML ``AVIX`` segments included);
-    the demuxer may or may not hand FFmpeg the chunk cut through by a truncation, so
-    this count tells whether the last decoded frame is whole. None when the walk fails.
-    """
-    try:
-        size = os.path.getsize(path)
-        count = 0
-        with open(path, "rb") as f:
-
-            def walk(start, end):
-                nonlocal count
-                pos = start
-                while pos + 8 <= end:
-                    f.seek(pos)
-                    head = f.read(12)
-                    if len(head) < 8:
-                        return
-                    fourcc, length = head[:4], int.from_bytes(head[4:8], "little")
-                    if fourcc in (b"LIST", b"RIFF"):
-                        if len(head) < 12:
-                            return
-                        if head[8:12] in (b"movi", b"rec ", b"AVI ", b"AVIX"):
-                            walk(pos + 12, min(pos + 8 + length, size))
-                    elif fourcc[2:4] in (b"dc", b"db") and length > 0:
-                        if pos + 8 + length > size:
-                            return  # the chunk the file was cut through
-                        count += 1
-                    pos += 8 + length + (length & 1)
-
-            walk(0, size)
-        return count
-    except (OSError, ValueError):
-        return None
 
 
 def _is_color(frame: np.ndarray) -> bool:
