@@ -245,8 +245,13 @@ def read_run_config(path) -> dict:
     Unknown keys and values of the wrong type are one-line errors naming the file and
     the key (``calibration.body_width_m``).
     """
-    return {name: dataclass_from_dict(RUN_SECTIONS[name], table, source=str(path), section=name)
-            for name, table in read_run_tables(path).items()}
+    return run_config_from_tables(read_run_tables(path), source=str(path))
+
+
+def run_config_from_tables(tables: dict, *, source: str) -> dict:
+    """``{section: options object}`` from a run file's tables (`read_run_tables`), checked."""
+    return {name: dataclass_from_dict(RUN_SECTIONS[name], table, source=source, section=name)
+            for name, table in tables.items()}
 
 
 def _read_json_config(path: Path) -> dict:

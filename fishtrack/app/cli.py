@@ -22,8 +22,8 @@ from fishtrack.config import (
     ModelConfig,
     ReportConfig,
     SelectionConfig,
-    read_run_config,
     read_run_tables,
+    run_config_from_tables,
 )
 from fishtrack.errors import ConfigError, FishtrackError, OptionError, UsageError
 from fishtrack.schema import DEFAULT_BODY_LENGTH_M, DEFAULT_BODY_WIDTH_M
@@ -86,7 +86,7 @@ def _file_options(args) -> dict:
         return {}
     if not hasattr(args, "file_options"):
         args.file_tables = read_run_tables(args.config)
-        args.file_options = read_run_config(args.config)
+        args.file_options = run_config_from_tables(args.file_tables, source=str(args.config))
     return args.file_options
 
 
