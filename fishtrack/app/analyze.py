@@ -74,7 +74,6 @@ def _analyze_model_params(params_path):
     """Model parameters from a TOML file (MODEL's reader), or None for Appendix A's."""
     if params_path is None:
         return None
-
     return read_model_params(params_path)
 
 

@@ -61,7 +61,6 @@ def synth_scene(preset: str = "straight", *, options=(), bias=None):
             scene = _model_tail(scene)
     if scene.path == "arrays" and scene.path_time_s is None:
         if preset != "from-model":
-
             raise UsageError(f"synth preset '{preset}' with path=arrays needs a trajectory: give "
                              "--set trajectory=SIM.csv (from `fishtrack simulate`)")
         scene = _synth_from_model(scene)
@@ -128,7 +127,6 @@ def run_synth(out, *, preset: str = "straight", seed: int = 0, options=(), bias=
     try:  # before rendering, so a bad folder fails fast
         video_path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-
         raise OutputError(f"cannot create the output folder '{video_path.parent}': "
                           f"{exc.strerror or type(exc).__name__}") from None
     codec = scene.codec.lower()
@@ -139,7 +137,6 @@ def run_synth(out, *, preset: str = "straight", seed: int = 0, options=(), bias=
     rng = np.random.default_rng(seed)
     frames = (frame for _, frame in synth.render(scene, rng=rng))
     if progress:
-
         frames = tqdm(frames, desc="synth", unit="frame", total=scene.n_frames, leave=False)
     write_video(video_path, frames, fps=scene.fps, codec=codec)
     write_csv(truth_df, truth_csv)
