@@ -55,7 +55,7 @@ __all__ = ["track", "kinematics", "simulate", "compare", "write_report", "Kinema
 
 def track(video: str | os.PathLike, *, selection: SelectionConfig | None = None, config: TrackConfig | None = None,
           field: str | None = None, workers: int = 1, progress: bool = False,
-          diagnostics: dict | None = None) -> pd.DataFrame:
+          diagnostics: dict | None = None, midlines: list | None = None) -> pd.DataFrame:
     """Track the head, mid-body and tail of the fish in every selected frame of a video.
 
     What ``fishtrack track`` runs (`fishtrack.points.clip.track_clip`), without writing
@@ -78,6 +78,9 @@ def track(video: str | os.PathLike, *, selection: SelectionConfig | None = None,
         Show a progress bar on stderr.
     diagnostics : dict, optional
         Filled with what the tracker did (background method, polarity, frames missing, ...).
+    midlines : list, optional
+        Appended with the frames' `fishtrack.points.tracker.Midlines` (each frame's
+        tracked midline, snout first), for the body wave: pass it on to `kinematics`.
 
     Returns
     -------
@@ -122,11 +125,12 @@ def track(video: str | os.PathLike, *, selection: SelectionConfig | None = None,
     True
     """
     return track_clip(video, selection=selection if selection is not None else SelectionConfig(), config=config,
-                      field=field, diagnostics=diagnostics, workers=workers, progress=progress)
+                      field=field, diagnostics=diagnostics, workers=workers, progress=progress,
+                      midlines=midlines)
 
 
 def kinematics(points: pd.DataFrame, *, fps: float | None = None, calibration: CalibrationConfig | None = None,
-               config: KinematicsConfig | None = None, source: str = "points") -> Kinematics:
+               config: KinematicsConfig | None = None, source: str = "points", midlines=None) -> Kinematics:
     """Calibrate head / mid / tail points to metres and compute the trial's kinematics.
 
     The analysis of ``fishtrack analyze``: ``time_s = frame / fps``, the scale
@@ -152,6 +156,10 @@ def kinematics(points: pd.DataFrame, *, fps: float | None = None, calibration: C
         Smoothing, lateral-deflection reference and thresholds (default ``KinematicsConfig()``).
     source : str
         The name used for the points in messages.
+    midlines : optional
+        The tracked midlines (what `track` appends to its ``midlines`` list, or
+        ``fishtrack.io.midlines.read_midlines_csv(path)``), for the body wave: wave speed
+        and wavelength (``body_wave_*`` keys of the summary; NaN without them).
 
     Returns
     -------
@@ -191,7 +199,7 @@ def kinematics(points: pd.DataFrame, *, fps: float | None = None, calibration: C
     >>> kin.calibration.method
     'body-width'
     """
-    return from_points(points, fps=fps, calibration=calibration, config=config, source=source)
+    return from_points(points, fps=fps, calibration=calibration, config=config, source=source, midlines=midlines)
 
 
 def _model_params(params: ModelParams | str | os.PathLike | None) -> ModelParams | None:

@@ -20,10 +20,11 @@ from fishtrack.config import (
 )
 from fishtrack.errors import PointsError, UsageError
 from fishtrack.io import dlc, formats
+from fishtrack.io.midlines import MIDLINES_FILE, read_midlines_csv, write_midlines_csv
 from fishtrack.io.tables import write_csv, write_json, write_text
 from fishtrack.kinematics import analysis as kin_mod
+from fishtrack.kinematics import body_wave_summary, flume, timed_points
 from fishtrack.kinematics import calibration as calibrate
-from fishtrack.kinematics import flume, timed_points
 from fishtrack.legacy import script as legacy_mod
 from fishtrack.model import compare as compare_mod
 from fishtrack.model.params_file import read_model_params
@@ -110,6 +111,8 @@ class _AnalyzeInput:
     fps: float  # frames/s
     video_info: object  # VideoInfo, or None without a video
     track_diagnostics: dict
+    midlines: tuple | None = None  # (frame (n,), xy_px (n, S, 2)) of the analysed frames, snout first
+    midlines_source: str | None = None  # the midlines.csv read, 'tracked', or None
 
 
 def _check_analyze_options(video, points_path, out_dir: Path, selection: SelectionConfig,
@@ -152,17 +155,33 @@ def _analyze_input(video, points_path, selection: SelectionConfig, calibration: 
             raise UsageError(f"analyze --points '{points_path}' without a VIDEO needs --fps (the frame rate "
                              f"of the points' frames)")
         raise UsageError(f"'{video}' has no frame rate; give --fps")
+    midlines, midlines_source = None, None
     if points_path is not None:
         points, points_format = _analyze_read_points(points_path, **read_options)
         source = str(points_path)
         points = _analyze_select(points, selection, source)
+        midlines, midlines_source = _midlines_beside(points_path, points)
     else:
+        tracked: list = []
         points = track_points(video, selection=selection, config=track_config, progress=progress,
-                              workers=workers, diagnostics=track_diagnostics, **field_kw)
+                              workers=workers, diagnostics=track_diagnostics, midlines=tracked, **field_kw)
         points_format = "tracked"
         source = str(video)
+        if tracked:
+            midlines, midlines_source = (tracked[0].frame, tracked[0].xy_px), "tracked"
     points = timed_points(points, fps, source)
-    return _AnalyzeInput(points, points_format, source, float(fps), video_info, track_diagnostics)
+    return _AnalyzeInput(points, points_format, source, float(fps), video_info, track_diagnostics, midlines,
+                         midlines_source)
+
+
+def _midlines_beside(points_path, points):
+    """The midlines.csv in the points file's folder (``fishtrack track``'s), on the points' frames, or (None, None)."""
+    path = Path(points_path).parent / MIDLINES_FILE
+    if not path.is_file():
+        return None, None
+    frame, xy_px = read_midlines_csv(path)
+    keep = np.isin(frame, points["frame"].to_numpy())
+    return (frame[keep], xy_px[keep]), str(path)
 
 
 def _first_frame_width_known(points) -> bool:
@@ -227,11 +246,11 @@ def _analyze_summary(inp: _AnalyzeInput, *, cal, kin_df, kin_summary: dict, lega
         "legacy_totalDist_m": legacy.get("totalDist", math.nan),
         "inputs": {"video": str(video) if video is not None else None,
                    "points": str(points_path) if points_path is not None else None,
-                   "points_format": inp.points_format},
+                   "points_format": inp.points_format, "midlines": inp.midlines_source},
         "video_info": inp.video_info.to_dict() if inp.video_info is not None else None,
         "config": config,
         **provenance(),
-        "outputs": list(ANALYZE_OUTPUTS),
+        "outputs": list(ANALYZE_OUTPUTS) + ([MIDLINES_FILE] if inp.midlines is not None else []),
     })
     if comparison is not None:
         summary["model"] = model_summary
@@ -281,6 +300,8 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
     world = calibrate.points_to_world(inp.points, cal)
     kin_df, kin_summary = kin_mod.compute_kinematics(world, fps=inp.fps, body_length_m=calibration.body_length_m,
                                                      config=kin_config, source=inp.source)
+    kin_summary.update(body_wave_summary(inp.midlines, cal, fps=inp.fps, body_length_m=calibration.body_length_m,
+                                         summary=kin_summary))
     step = int(kin_summary.get("frame_step", selection.step or 1))
     legacy = _analyze_legacy(inp.points, fps=inp.fps, step=step, calibration=calibration, cal=cal,
                              source=inp.source)
@@ -307,6 +328,10 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
     write_json(legacy_json, out_dir / "legacy.json")
     write_text(legacy_mod.format_legacy_data(legacy) if "dataM" in legacy else "", out_dir / "legacy_data.txt")
     write_text(dlc.format_dlc_csv(points_out), out_dir / "points_dlc.csv")
+    if inp.midlines is not None:
+        times = dict(zip(points_out["frame"].to_numpy(), points_out["time_s"].to_numpy(float)))
+        write_midlines_csv(*inp.midlines, out_dir / MIDLINES_FILE,
+                           time_s=[times.get(f, math.nan) for f in inp.midlines[0]])
     write_json(summary, out_dir / "summary.json")
     if make_report:
         report.write_trial_report(out_dir, points=points_out, kinematics=kin_df[ordered], summary=summary,

@@ -354,6 +354,9 @@ def _cmd_analyze(args):
     ]
     if summary.get("flow_speed_m_per_s"):
         headline.append(f"speed through the water {_figure(summary.get('swimming_speed_m_per_s'), '.3f', 'm/s')}")
+    if summary.get("body_wave") == "measured":
+        headline.append(f"body wave {_figure(summary.get('body_wave_speed_m_per_s'), '.3f', 'm/s')}, "
+                        f"wavelength {_figure(summary.get('body_wavelength_bl'), '.2f', 'body lengths')}")
     if "model_rms_error_pct" in summary:
         headline.append(f"model rms error {_figure(summary['model_rms_error_pct'], '.1f', '% of distance')}")
     _say(args, f"fishtrack analyze: wrote {main_output} (points, kinematics and summary beside it in {out_dir})",

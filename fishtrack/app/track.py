@@ -6,6 +6,7 @@ from pathlib import Path
 
 from fishtrack.config import CalibrationConfig, SelectionConfig, TrackConfig, config_to_dict, run_config_to_dict
 from fishtrack.errors import FishtrackError, UsageError
+from fishtrack.io.midlines import MIDLINES_FILE, write_midlines_csv
 from fishtrack.io.tables import write_json, write_points_csv
 from fishtrack.kinematics.calibration import compute_calibration
 from fishtrack.picker.server import start_picker
@@ -18,7 +19,7 @@ track_points = track_clip  # the app's name for it since 0.1.0
 def run_track(video, *, out_dir, selection: SelectionConfig = SelectionConfig(),
               calibration: CalibrationConfig = CalibrationConfig(), progress: bool = False, config=None,
               workers: int = 1):
-    """`fishtrack track`: write OUT/points.csv (and OUT/track.json with diagnostics).
+    """`fishtrack track`: write OUT/points.csv, OUT/midlines.csv and OUT/track.json (diagnostics).
 
     Returns the path of points.csv. Frames without a fish are rows of NaN points with
     quality 0; their count is in track.json (``n_frames_missing``). Frames whose compressed
@@ -28,8 +29,9 @@ def run_track(video, *, out_dir, selection: SelectionConfig = SelectionConfig(),
     out_dir = Path(out_dir)
     config = config if config is not None else TrackConfig()
     diagnostics: dict = {}
+    midlines: list = []
     points = track_points(video, selection=selection, progress=progress, config=config,
-                          field=calibration.field, diagnostics=diagnostics, workers=workers)
+                          field=calibration.field, diagnostics=diagnostics, workers=workers, midlines=midlines)
     info = {"video": str(video), "tracker": diagnostics, "track_config": config_to_dict(config),
             "selection": config_to_dict(selection),
             # the options in the run-file layout: `--config track.json` repeats the run
@@ -40,6 +42,9 @@ def run_track(video, *, out_dir, selection: SelectionConfig = SelectionConfig(),
     except FishtrackError as exc:  # calibration is a summary here; the points stand on their own
         warnings.warn(f"'{video}': calibration could not be computed from the tracked points: {exc}")
     path = write_points_csv(points, out_dir / "points.csv")
+    if midlines:
+        write_midlines_csv(midlines[0].frame, midlines[0].xy_px, out_dir / MIDLINES_FILE,
+                           time_s=points["time_s"].to_numpy(float))
     write_json(info, out_dir / "track.json")
     # damaged frames have NaN points too, but were named in a warning of their own
     n_no_fish = diagnostics.get("n_frames_missing", 0) - len(diagnostics.get("damaged_frames", ()))

@@ -34,7 +34,7 @@ if TYPE_CHECKING:
 
     from fishtrack.kinematics.calibration import Calibration
 
-__all__ = ["Kinematics", "from_points", "timed_points"]
+__all__ = ["Kinematics", "body_wave_summary", "from_points", "timed_points"]
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -106,8 +106,29 @@ def timed_points(points: pd.DataFrame, fps: float, source: str) -> pd.DataFrame:
     return points
 
 
+def body_wave_summary(midlines, cal: Calibration, *, fps: float, body_length_m: float, summary: dict) -> dict:
+    """The body-wave keys (`fishtrack.kinematics.body_wave`) of tracked midlines in pixels.
+
+    `midlines` is ``(frame, xy_px)``: frames (n,) and each frame's midline (n, S, 2),
+    snout first (a `fishtrack.points.tracker.Midlines` or what
+    `fishtrack.io.midlines.read_midlines_csv` returns), or None: the keys are then NaN,
+    "not measured: no midlines". `summary` gives the tail beat and the swimming speed.
+    """
+    from fishtrack.kinematics import body_wave
+    from fishtrack.kinematics.calibration import pixels_to_world
+
+    if midlines is None:
+        return body_wave.nan_summary("no midlines (points only)")
+    frame, xy_px = (midlines.frame, midlines.xy_px) if hasattr(midlines, "xy_px") else midlines
+    xy_px = np.asarray(xy_px, float)
+    x_m, y_m = pixels_to_world(xy_px[..., 0], xy_px[..., 1], cal)
+    return body_wave.body_wave(frame, np.stack([x_m, y_m], axis=-1), fps=fps,
+                               beat_hz=float(summary.get("tail_beat_hz", math.nan)), body_length_m=body_length_m,
+                               swimming_speed_m_per_s=float(summary.get("swimming_speed_m_per_s", math.nan)))
+
+
 def from_points(points: pd.DataFrame, *, fps: float | None = None, calibration: CalibrationConfig | None = None,
-                config: KinematicsConfig | None = None, source: str = "points") -> Kinematics:
+                config: KinematicsConfig | None = None, source: str = "points", midlines=None) -> Kinematics:
     """Calibrate head / mid / tail points and compute their kinematics; writes nothing.
 
     What calling the package, ``fishtrack.kinematics(points, ...)``, runs; see
@@ -137,6 +158,8 @@ def from_points(points: pd.DataFrame, *, fps: float | None = None, calibration: 
     summary: dict[str, Any] = {key: kin_summary.get(key, math.nan) for key in SUMMARY_KEYS}
     summary["px_per_m"] = cal.px_per_m
     summary.update({k: v for k, v in kin_summary.items() if k not in summary})
+    summary.update(body_wave_summary(midlines, cal, fps=fps, body_length_m=calibration.body_length_m,
+                                     summary=summary))
     ordered = list(KINEMATICS_COLUMNS) + [c for c in table.columns if c not in KINEMATICS_COLUMNS]
     options = {"fps": fps, "calibration": config_to_dict(calibration), "kinematics": config_to_dict(config)}
     return Kinematics(table=table[ordered], summary=summary, calibration=cal, points=points, config=options)
@@ -156,9 +179,10 @@ class _CallableModule(types.ModuleType):
 
     def __call__(self, points: pd.DataFrame, *, fps: float | None = None,
                  calibration: CalibrationConfig | None = None, config: KinematicsConfig | None = None,
-                 source: str = "points") -> Kinematics:
+                 source: str = "points", midlines=None) -> Kinematics:
         """``fishtrack.kinematics(points, ...)``: `from_points` (see `fishtrack.api.kinematics`)."""
-        return from_points(points, fps=fps, calibration=calibration, config=config, source=source)
+        return from_points(points, fps=fps, calibration=calibration, config=config, source=source,
+                           midlines=midlines)
 
 
 sys.modules[__name__].__class__ = _CallableModule

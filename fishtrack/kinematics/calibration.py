@@ -252,6 +252,14 @@ def compute_calibration(points_df: pd.DataFrame, config: CalibrationConfig = Cal
                        **common)
 
 
+def pixels_to_world(x_px, y_px, calibration: Calibration):
+    """World metres ``(x_m, y_m)`` (x right, y up) of pixel coordinates (x right, y down)."""
+    scale = float(calibration.px_per_m)
+    x_m = np.asarray(x_px, float) * calibration.pixel_aspect / scale
+    y_m = -(np.asarray(y_px, float) * calibration.row_scale + calibration.row_offset) / scale
+    return x_m, y_m
+
+
 def points_to_world(points_df: pd.DataFrame, calibration: Calibration) -> pd.DataFrame:
     """Add world coordinates ``{head,mid,tail}_{x,y}_m`` (x right, y up) to a points table.
 
@@ -271,9 +279,7 @@ def points_to_world(points_df: pd.DataFrame, calibration: Calibration) -> pd.Dat
     out = points_df.copy()
     scale = float(calibration.px_per_m)
     for k in KEYPOINTS:
-        out[f"{k}_x_m"] = out[f"{k}_x_px"].to_numpy(float) * calibration.pixel_aspect / scale
-        out[f"{k}_y_m"] = -(out[f"{k}_y_px"].to_numpy(float) * calibration.row_scale
-                            + calibration.row_offset) / scale
+        out[f"{k}_x_m"], out[f"{k}_y_m"] = pixels_to_world(out[f"{k}_x_px"], out[f"{k}_y_px"], calibration)
     if "width_px" in out:
         out["width_m"] = _width_in_square_units(points_df, calibration.pixel_aspect, calibration.row_scale) / scale
     return out

@@ -45,7 +45,7 @@ def _background_sample_frames(video, selection: SelectionConfig, n_samples: int)
 
 def track_clip(video_path, *, selection: SelectionConfig = SelectionConfig(), config: TrackConfig | None = None,
                field: str | None = None, diagnostics: dict | None = None, workers: int = 1,
-               progress: bool = False):
+               progress: bool = False, midlines: list | None = None):
     """Automatic head / mid / tail points of the selected frames of a video.
 
     Streams the video once (`fishtrack.points.tracker.detect_points`); memory does not grow
@@ -75,6 +75,10 @@ def track_clip(video_path, *, selection: SelectionConfig = SelectionConfig(), co
         (`fishtrack.points.parallel.track_chunked`). 1 (default) is one process.
     progress : bool
         Show a tqdm bar on stderr.
+    midlines : list, optional
+        Appended with the frames' `fishtrack.points.tracker.Midlines`: the tracked
+        midline, snout first, at `fishtrack.points.tracker.N_MIDLINE_STATIONS` stations
+        (for the body wave; ``fishtrack track`` writes them to midlines.csv).
 
     Returns
     -------
@@ -128,13 +132,14 @@ def track_clip(video_path, *, selection: SelectionConfig = SelectionConfig(), co
             points = parallel.track_chunked(video_path, frames_grid=grid, end=selection.end, fps=selection.fps,
                                             config=config, open_kwargs=open_kwargs,
                                             background_frames=background_frames, workers=workers,
-                                            diagnostics=diag)
+                                            diagnostics=diag, midlines=midlines)
             if points is not None:
                 return _report_damaged(points, video_path, diag)
         frames = v.iter_frames(start=selection.start, end=selection.end, step=selection.step)
         frames = tqdm(frames, desc="track", unit="frame", leave=False, disable=not progress)
         points = detect_points(frames, config=config, fps=v.fps, diagnostics=diag,
-                               background_frames=background_frames, damaged=v.damaged_frames)
+                               background_frames=background_frames, damaged=v.damaged_frames,
+                               midlines=midlines)
         kept = set(points["frame"].tolist())
         diag["damaged_frames"] = sorted(k for k in v.damaged_frames if k in kept)
         return _report_damaged(points, video_path, diag)

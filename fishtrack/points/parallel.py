@@ -47,14 +47,16 @@ def _track_chunk(video_path, open_kwargs, fps, warm_start, first, end, step, bac
 
 
 def track_chunked(video_path, *, frames_grid, end, fps, config: TrackConfig, open_kwargs: dict,
-                  background_frames: np.ndarray, workers: int, diagnostics: dict | None = None):
+                  background_frames: np.ndarray, workers: int, diagnostics: dict | None = None,
+                  midlines: list | None = None):
     """Points of the frames `frames_grid` (evenly stepped), tracked in `workers` processes.
 
     `end` is the selection's last frame (None: to the end of the stream), `fps` the
     frame-rate override, `open_kwargs` what `open_video` needs to decode as the caller
-    does (field, grey). Returns None (the caller then runs one process) when the chunks
-    do not join up into the expected frames, e.g. a truncated file whose container
-    claims more frames, or when the process pool fails.
+    does (field, grey); `midlines` as `fishtrack.points.tracker.detect_points`'. Returns
+    None (the caller then runs one process) when the chunks do not join up into the
+    expected frames, e.g. a truncated file whose container claims more frames, or when the
+    process pool fails.
     """
     frames_grid = np.asarray(frames_grid)
     bg = estimate_background(np.asarray(background_frames), inpaint_static=config.inpaint_static,
@@ -93,4 +95,4 @@ def track_chunked(video_path, *, frames_grid, end, fps, config: TrackConfig, ope
     diag["workers"] = len(jobs)
     diag["damaged_frames"] = sorted(set(obs.frames[:len(obs)].tolist()) & damaged)
     return points_from_observations(obs, background=bg, config=config, fps=video_fps, n_border=n_border,
-                                    diagnostics=diag)
+                                    diagnostics=diag, midlines=midlines)

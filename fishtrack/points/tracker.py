@@ -31,6 +31,7 @@ from __future__ import annotations
 import bisect
 import math
 from collections import deque
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -43,11 +44,29 @@ from fishtrack.schema import POINT_COLUMNS
 from fishtrack.video.sampling import spread_indices
 
 __all__ = ["detect_points", "observe_frames", "points_from_observations", "resolve_head_tail", "Observations",
-           "TrackDiagnostics"]
+           "TrackDiagnostics", "Midlines", "N_MIDLINE_STATIONS"]
+
+#: stations of the midlines handed out (`Midlines`): every 5 % of the tracked length
+N_MIDLINE_STATIONS = 21
 
 
 class TrackDiagnostics(dict):
     """What the tracker did (background method, polarity, frames missing, ...)."""
+
+
+@dataclass(frozen=True)
+class Midlines:
+    """Each frame's tracked midline, snout first, for the body wave (midlines.csv).
+
+    ``frame`` (n,) int64, the frames of points.csv; ``xy_px`` (n, S, 2) float32, the
+    midline at S stations evenly spaced in arc length from the snout end (station 0) to
+    the tail tip (station S - 1), pixels. NaN rows for frames without a fish and for a
+    fish cut by the frame's edge (its visible part's stations would sit at other places
+    along the body).
+    """
+
+    frame: np.ndarray
+    xy_px: np.ndarray
 
 
 _MAX_BLOBS = 8  # candidates considered a frame (`fishtrack.points.segment.find_blobs`' default)
@@ -529,7 +548,8 @@ def _as_uint8(frames):
 
 
 def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = float("nan"),
-                  diagnostics: dict | None = None, background_frames=None, damaged=None) -> pd.DataFrame:
+                  diagnostics: dict | None = None, background_frames=None, damaged=None,
+                  midlines: list | None = None) -> pd.DataFrame:
     """Head, mid and tail points of one fish in every frame.
 
     Parameters
@@ -551,6 +571,8 @@ def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = f
     damaged : container of int, optional
         Frame indices whose data is damaged (e.g. `fishtrack.video.reader.Video.damaged_frames`,
         filled as the frames are read): NaN points and quality 0, never tracked.
+    midlines : list, optional
+        Appended with the frames' `Midlines` (the tracked midline, snout first).
 
     Returns
     -------
@@ -590,7 +612,7 @@ def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = f
 
     obs, n_border = observe_frames(drain(), bg, config, shape, damaged=damaged)
     return points_from_observations(obs, background=bg, config=config, fps=fps, n_border=n_border,
-                                    diagnostics=diag)
+                                    diagnostics=diag, midlines=midlines)
 
 
 def observe_frames(frames, background, config: TrackConfig, frame_shape, *, keep_from=None, damaged=None):
@@ -782,14 +804,28 @@ def _judge_lengths(obs: Observations, cut, cut_mid, points, width, length, quali
     return quality, cut_mid
 
 
+def snout_first_midlines(obs: Observations, head_is_a, keep, n_stations: int = N_MIDLINE_STATIONS) -> Midlines:
+    """The kept midlines resampled at `n_stations` stations evenly spaced in arc length,
+    snout first; NaN outside `keep` (a boolean mask: frames with a whole fish)."""
+    n = len(obs)
+    out = np.full((n, n_stations, 2), np.nan, np.float32)
+    idx = np.flatnonzero(keep[:n] & np.isfinite(obs.midlines[:n]).all(axis=(1, 2)))
+    fractions = np.linspace(0.0, 1.0, n_stations)
+    for rows, body in _blocks(obs, idx, head_is_a):
+        for j, frac in enumerate(fractions):
+            out[idx[rows], j] = body.point_at(frac * body.s[:, -1])
+    return Midlines(frame=obs.frames[:n].copy(), xy_px=out)
+
+
 def points_from_observations(obs: Observations, *, background, config: TrackConfig = TrackConfig(),
                              fps: float = float("nan"), n_border: int = 0,
-                             diagnostics: dict | None = None) -> pd.DataFrame:
+                             diagnostics: dict | None = None, midlines: list | None = None) -> pd.DataFrame:
     """The clip-wide half of `detect_points`: points.csv rows from `observe_frames` output.
 
     Implausible lengths are judged against the clip's median and head-tail identity is
     decided by one Viterbi pass over all frames (`resolve_head_tail`), so measurements
-    joined from several chunks give the same decision as one pass.
+    joined from several chunks give the same decision as one pass. `midlines`, when
+    given, is appended with the frames' `Midlines` (snout first, as the points decide).
     """
     diag = diagnostics if diagnostics is not None else {}
     bg = background
@@ -837,6 +873,8 @@ def points_from_observations(obs: Observations, *, background, config: TrackConf
         steady_tail[cut] = _steady_tail(obs, tail, strict_tail, head, head_is_a, window)[cut]
         steady_mid[cut] = _steady_mid(obs, mid, head, head_is_a, window)[cut]
     tail, mid = steady_tail, steady_mid
+    if midlines is not None:
+        midlines.append(snout_first_midlines(obs, head_is_a, found & ~cut))
     quality[cut & ~np.isfinite(head).all(axis=1) & ~np.isfinite(mid).all(axis=1)
             & ~np.isfinite(tail).all(axis=1)] = 0.0
     df = pd.DataFrame({

@@ -1287,6 +1287,14 @@ def truth(scene: SynthScene, *, field: str | None = None) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=columns)
 
 
+def _body_wave_truth(scene: SynthScene) -> dict:
+    """The wave h = A(s) sin(k s - 2 pi f t): it runs backwards along the body at f * wavelength."""
+    wavelength_m = scene.wavelength_bl * scene.body_length_m
+    return {"wavelength_m": wavelength_m, "body_wavelength_m": wavelength_m, "body_wavelength_bl": scene.wavelength_bl,
+            "body_wave_speed_m_per_s": scene.tail_beat_hz * wavelength_m,
+            "body_wave_speed_bl_per_s": scene.tail_beat_hz * scene.wavelength_bl}
+
+
 def truth_summary(scene: SynthScene) -> dict:
     """The true kinematics of a scene (contract-style keys, SI units, plus px).
 
@@ -1364,7 +1372,7 @@ def truth_summary(scene: SynthScene) -> dict:
         "head_amplitude_px": head_amp * ppm,
         "head_tail_phase_deg": lag_wrapped,
         "head_tail_phase_nominal_deg": 360.0 / scene.wavelength_bl,  # k L of the wave
-        "wavelength_m": scene.wavelength_bl * L,
+        **_body_wave_truth(scene),
         "bias": scene.bias,
         "path": scene.path,
         "path_radius_m": radius,
