@@ -146,11 +146,15 @@ def test_short_wave_from_a_video_within_2_percent(tmp_path):
     truth = synth.truth_summary(scene)
     out = tmp_path / "analysis"
     assert main(["analyze", str(video), "--out", str(out), "--body-length-m", str(scene.body_length_m),
-                 "--body-width-m", str(scene.body_width_m), "--no-report", "-q"]) == 0
+                 "--body-width-m", str(scene.body_width_m), "-q"]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["inputs"]["midlines"] == "tracked"
     assert rel(summary["body_wavelength_bl"], 1.0) < 0.02
     assert rel(summary["body_wave_speed_m_per_s"], truth["body_wave_speed_m_per_s"]) < 0.02
+    assert abs(summary["midline_length_bl"] - 1.0) < 0.05  # the body length given is the fish's
+    # the report draws the profile along the body
+    assert (out / "figures" / "fig10b_body_wave.png").is_file()
+    assert "figures/fig10b_body_wave.png" in (out / "report.html").read_text()
 
 
 def test_points_without_midlines_say_so(tmp_path):

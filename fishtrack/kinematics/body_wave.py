@@ -22,8 +22,9 @@ phase grows along the body at the wave number k (rad per metre), so the waveleng
 
 Summary keys: ``body_wave_speed_m_per_s``, ``body_wave_speed_bl_per_s``,
 ``body_wavelength_m``, ``body_wavelength_bl``, ``body_wave_phase_r2`` (of the phase line),
-``slip_ratio`` (swimming speed / wave speed), ``body_wave`` ("measured" or the reason it
-is NaN), and the per-station profile ``body_wave_station_bl``,
+``slip_ratio`` (swimming speed / wave speed), ``midline_length_bl`` (the tracked
+midline's length in the given body lengths: far from 1, the body length given is not the
+fish's), ``body_wave`` ("measured" or the reason it is NaN), and the per-station profile ``body_wave_station_bl``,
 ``body_wave_amplitude_bl``, ``body_wave_phase_deg``.
 """
 from __future__ import annotations
@@ -79,7 +80,8 @@ def nan_summary(reason: str) -> dict:
     """The summary keys, NaN, with the reason ("not measured: <reason>")."""
     return {"body_wave": f"not measured: {reason}", "body_wave_speed_m_per_s": math.nan,
             "body_wave_speed_bl_per_s": math.nan, "body_wavelength_m": math.nan, "body_wavelength_bl": math.nan,
-            "body_wave_phase_r2": math.nan, "slip_ratio": math.nan, "body_wave_station_bl": [],
+            "body_wave_phase_r2": math.nan, "slip_ratio": math.nan, "midline_length_bl": math.nan,
+            "body_wave_station_bl": [],
             "body_wave_amplitude_bl": [], "body_wave_phase_deg": []}
 
 
@@ -162,6 +164,7 @@ def body_wave(frames, xy_m, *, fps: float, beat_hz: float, body_length_m: float,
             "body_wave_speed_bl_per_s": speed / body_length_m, "body_wavelength_m": wavelength_m,
             "body_wavelength_bl": wavelength_m / body_length_m, "body_wave_phase_r2": r2,
             "slip_ratio": swimming_speed_m_per_s / speed if math.isfinite(swimming_speed_m_per_s) else math.nan,
+            "midline_length_bl": float(places[-1] / body_length_m),
             "body_wave_station_bl": [round(float(p / body_length_m), 4) for p in places],
             "body_wave_amplitude_bl": [round(float(a / body_length_m), 5) for a in amplitude],
             "body_wave_phase_deg": [round(math.degrees(p), 2) for p in phase]}

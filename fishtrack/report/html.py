@@ -112,6 +112,7 @@ DESCRIPTIONS = {
     "body_wavelength_bl": "Wavelength of the body wave in body lengths",
     "body_wave_phase_r2": "R² of the straight line through the phases along the body",
     "slip_ratio": "Slip ratio: swimming speed / body-wave speed",
+    "midline_length_bl": "Tracked midline's length (far from 1: the body length given is not the fish's)",
     "body_wave_station_bl": "Midline stations: arc length behind the snout",
     "body_wave_amplitude_bl": "Lateral amplitude at each station (envelope)",
     "body_wave_phase_deg": "Phase of the beat at each station",
@@ -471,6 +472,15 @@ def _kinematics_figures(kinematics, summary: dict, *, name, body_length_m: float
         + (f"the marker is the trial's tail-beat frequency, {f0:.3g} Hz." if f0 is not None
            else "the tail-beat frequency could not be determined.")),
         lambda: plotting.plot_tail_spectrum(kinematics, tail_beat_hz=summary.get("tail_beat_hz"))))
+    if summary.get("body_wave") == "measured":
+        entries.append(_try(FigureEntry(
+            10, "body_wave", "Body wave",
+            "Lateral amplitude (top) and phase of the beat (bottom) at each station of the tracked midline; "
+            f"the wave runs backwards at {format_value(summary.get('body_wave_speed_m_per_s'))} m/s with a "
+            f"wavelength of {format_value(summary.get('body_wavelength_bl'))} BL.", sub="b"),
+            lambda: plotting.plot_body_wave(summary["body_wave_station_bl"], summary["body_wave_amplitude_bl"],
+                                            summary["body_wave_phase_deg"],
+                                            wavelength_bl=summary.get("body_wavelength_bl"))))
     return entries
 
 

@@ -418,6 +418,39 @@ def plot_tail_spectrum(kinematics: pd.DataFrame, *, tail_beat_hz=None) -> Figure
     return fig
 
 
+def plot_body_wave(station_bl, amplitude_bl, phase_deg, *, wavelength_bl=None) -> Figure:
+    """The body wave along the body: amplitude envelope and the phase of the beat per station.
+
+    The phases are unwrapped from the tail forwards (as `fishtrack.kinematics.body_wave`
+    fits them); the dashed line has the slope of the measured wavelength,
+    360 degrees per wavelength, through the phases' weighted mean.
+    """
+    station_bl = np.asarray(station_bl, float)
+    amplitude_bl = np.asarray(amplitude_bl, float)
+    phase = np.degrees(np.unwrap(np.radians(np.asarray(phase_deg, float))[::-1]))[::-1]
+    fig = _new_figure()
+    ax_amp = fig.add_subplot(2, 1, 1)
+    ax_amp.plot(station_bl, amplitude_bl, marker="o", markersize=3, color=KEYPOINT_COLORS["tail"])
+    ax_amp.set_ylabel("Amplitude [BL]")
+    ax_amp.set_title("Body wave along the body")
+    ax_amp.grid(True, alpha=0.4)
+    ax_phase = fig.add_subplot(2, 1, 2, sharex=ax_amp)
+    ax_phase.plot(station_bl, phase, marker="o", markersize=3, color="0.2", linestyle="none",
+                  label="Phase of the beat")
+    wl = _finite_or_none(wavelength_bl)
+    if wl is not None:
+        weights = amplitude_bl ** 2
+        x0 = float(np.average(station_bl, weights=weights))
+        y0 = float(np.average(phase, weights=weights))
+        ax_phase.plot(station_bl, y0 + (station_bl - x0) * 360.0 / wl, linestyle="--", color="0.5",
+                      label=f"Wavelength {wl:.3g} BL")
+    ax_phase.set_xlabel("Place along the body, behind the snout [BL]")
+    ax_phase.set_ylabel("Phase [deg]")
+    ax_phase.grid(True, alpha=0.4)
+    ax_phase.legend(loc="upper left", fontsize="small")
+    return fig
+
+
 # == figure 11: model versus measurement ========================================================
 def _rms_text(rms_error_m, rms_error_pct) -> str | None:
     rms_m, rms_pct = _finite_or_none(rms_error_m), _finite_or_none(rms_error_pct)
