@@ -30,6 +30,7 @@ import os
 import secrets
 import socket
 import threading
+import time
 import warnings
 from collections import OrderedDict
 from http import HTTPStatus
@@ -64,6 +65,41 @@ VIEWS = ("raw", "edges", "background")
 _STATIC = {"picker.js": "text/javascript; charset=utf-8", "picker.css": "text/css; charset=utf-8"}
 _MAX_BODY_BYTES = 64 * 1024
 _N_BACKGROUND_SAMPLES = 15
+#: a page that has sent nothing (not even its heartbeat, every 3 s) for this long has been
+#: closed: another tab may then take the session over
+TAB_TIMEOUT_S = 10.0
+
+
+class OtherTabError(FishtrackError):
+    """The session is being edited in another tab of the picker (HTTP 409)."""
+
+
+class _TabOwner:
+    """Which tab (page) may edit: the first to ask, until it falls silent for `TAB_TIMEOUT_S`.
+
+    Pages name themselves with ``X-Fishtrack-Client`` (an id kept for the tab's life, reloads
+    included). Two tabs editing one points file would each show a different file and
+    overwrite each other's frames; so a second tab is refused, read-only, while the first
+    is open, and takes over once it has been closed. Requests without the header (scripts)
+    are not pages and are not refused.
+    """
+
+    def __init__(self, timeout_s: float = TAB_TIMEOUT_S):
+        self.timeout_s = timeout_s
+        self.client: str | None = None
+        self.seen = -math.inf
+        self._lock = threading.Lock()
+
+    def claim(self, client: str | None) -> None:
+        if not client:
+            return
+        with self._lock:
+            now = time.monotonic()
+            if self.client not in (None, client) and now - self.seen < self.timeout_s:
+                raise OtherTabError("this points file is open in another picker tab; this tab is read-only. "
+                                    "Close the other tab (this one can take over "
+                                    f"{self.timeout_s:g} s later: reload it) or work there")
+            self.client, self.seen = client, now
 
 
 def lock_path(points_path) -> Path:
@@ -191,6 +227,7 @@ class PickSession:
         self._background: np.ndarray | None = None
         self._background_lock = threading.Lock()
         self._png_cache: OrderedDict[tuple, bytes] = OrderedDict()
+        self.tab = _TabOwner()
         self.points_id = hashlib.sha256(str(self.points_path.resolve()).encode()).hexdigest()[:16]
 
     # -- files --------------------------------------------------------------------
@@ -470,10 +507,15 @@ class _Handler(BaseHTTPRequestHandler):
                        "text/plain; charset=utf-8")
             return
         try:
+            if url.path.startswith("/api/") and not url.path.startswith("/api/frame/"):
+                self.app.session.tab.claim(self.headers.get("X-Fishtrack-Client"))
             if method == "GET":
                 self._get(url.path, query)
             else:
                 self._post(url.path)
+        except OtherTabError as exc:
+            self._drain_body()
+            self._error(HTTPStatus.CONFLICT, str(exc))
         except OutputError as exc:  # e.g. disk full: not the request's fault, the page keeps it and retries
             self._error(HTTPStatus.SERVICE_UNAVAILABLE, " ".join(str(exc).split()))
         except FishtrackError as exc:
@@ -498,6 +540,8 @@ class _Handler(BaseHTTPRequestHandler):
             self._json(session.session_json())
         elif path == "/api/state":
             self._json(session.state_json())
+        elif path == "/api/ping":  # the page's heartbeat: it is still open
+            self._json({"ok": True})
         elif path.startswith("/api/frame/"):
             frame = _frame_from(path, "/api/frame/")
             view = (query.get("view") or ["raw"])[0]
@@ -506,6 +550,17 @@ class _Handler(BaseHTTPRequestHandler):
             self._json(session.assist_json(_frame_from(path, "/api/assist/")))
         else:
             self._error(HTTPStatus.NOT_FOUND, f"no such page: {path}")
+
+    def _drain_body(self):
+        """Read a refused POST's body (when small), so the connection stays well-formed."""
+        try:
+            length = int(self.headers.get("Content-Length") or 0)
+        except ValueError:
+            length = -1
+        if 0 < length <= _MAX_BODY_BYTES:
+            self.rfile.read(length)
+        elif length:
+            self.close_connection = True
 
     def _post(self, path):
         try:

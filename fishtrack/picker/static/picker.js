@@ -13,6 +13,17 @@
 
 (function () {
   const TOKEN = new URLSearchParams(location.search).get("token") || "";
+  // this tab's name for the server: one tab edits a points file at a time (a second is
+  // read-only until the first is closed); sessionStorage keeps it over reloads of the tab
+  const CLIENT = (() => {
+    const fresh = () => `${Date.now().toString(36)}-${Math.random().toString(36).slice(2)}`;
+    try {
+      let id = sessionStorage.getItem("fishtrack:client");
+      if (!id) { id = fresh(); sessionStorage.setItem("fishtrack:client", id); }
+      return id;
+    } catch (e) { return fresh(); }
+  })();
+  const HEARTBEAT_MS = 3000;
   const SLOTS = ["width1", "width2", "head", "tail"];
   const NAMES = { width1: "width point 1", width2: "width point 2", head: "head", tail: "tail" };
   const COLORS = { width1: "#37d6e6", width2: "#37d6e6", head: "#ff5a5a", tail: "#ffb02e" };
@@ -24,7 +35,7 @@
   const S = {
     session: null, frames: [], idx: 0, records: new Map(), autoQuality: {},
     autoStatus: "", viewIdx: 0, selected: null, undo: [], redo: [], queue: [], seq: 0,
-    sending: false, offline: false, fatal: null, retryMs: 300, view: { s: 1, ox: 0, oy: 0 },
+    sending: false, offline: false, fatal: null, fatalShort: "", retryMs: 300, view: { s: 1, ox: 0, oy: 0 },
     images: new Map(), magOn: true, overlays: true, mouse: null, drag: null, live: null, message: "",
     auto: new Map(), nSaved: 0, retryTimer: null,
   };
@@ -51,6 +62,7 @@
   // -- storage ---------------------------------------------------------------------
   const key = (what) => `fishtrack:${what}:${S.session.points_id}`;
   function persistQueue() {
+    if (S.fatalShort === "open in another tab") return;  // that tab's queue is the stored one now
     try { localStorage.setItem(key("queue"), JSON.stringify(S.queue)); } catch (e) { /* full: keep in memory */ }
   }
   function persistHistory() {
@@ -62,7 +74,8 @@
 
   // -- server -------------------------------------------------------------------------
   async function api(path, options = {}) {
-    options.headers = Object.assign({ "X-Fishtrack-Token": TOKEN }, options.headers || {});
+    options.headers = Object.assign({ "X-Fishtrack-Token": TOKEN, "X-Fishtrack-Client": CLIENT },
+      options.headers || {});
     options.cache = "no-store";
     return fetch(path, options);
   }
@@ -105,6 +118,12 @@
           S.fatal = "The picker server stopped or restarted, so this page's token is no longer valid. " +
             "Your unsent changes are kept in this browser: open the new URL that `fishtrack pick` prints " +
             "(same --port) and they will be sent.";
+          S.fatalShort = "server restarted";
+          return;
+        }
+        if (resp.status === 409) {  // another tab took the session over (this one fell silent)
+          const body = await resp.json().catch(() => ({}));
+          otherTab(body.error);
           return;
         }
         if (resp.status >= 500) {  // the server could not write (disk full, ...): keep the change, retry
@@ -179,7 +198,20 @@
   function applyRec(f, rec) {
     if (isEmpty(rec)) S.records.delete(f); else S.records.set(f, rec);
   }
+  function otherTab(message) {
+    S.fatal = message || "this points file is open in another picker tab; this tab is read-only";
+    S.fatalShort = "open in another tab";
+    document.body.dataset.readonly = "1";
+    showSaveStatus();
+  }
+  function heartbeat() {  // tells the server this tab is still open
+    if (S.fatal) return;
+    api("/api/ping").then(async (resp) => {
+      if (resp.status === 409) otherTab((await resp.json().catch(() => ({}))).error);
+    }).catch(() => { /* unreachable: flush() says so */ });
+  }
   function commit(f, after) {
+    if (S.fatal) { say("not changed: " + S.fatalShort); return false; }
     const before = getRec(f);
     if (recEqual(before, after)) return false;
     S.undo.push({ frame: f, before, after });
@@ -191,6 +223,7 @@
     return true;
   }
   function undo() {
+    if (S.fatal) { say("not changed: " + S.fatalShort); return; }
     const c = S.undo.pop();
     if (!c) { say("nothing to undo"); return; }
     applyRec(c.frame, c.before);
@@ -201,6 +234,7 @@
     say(`undone (frame ${c.frame})`);
   }
   function redo() {
+    if (S.fatal) { say("not changed: " + S.fatalShort); return; }
     const c = S.redo.pop();
     if (!c) { say("nothing to redo"); return; }
     applyRec(c.frame, c.after);
@@ -521,7 +555,7 @@
   function showSaveStatus() {
     const el = $("save-status");
     const n = S.queue.length;
-    if (S.fatal) { el.className = "unsaved"; el.textContent = `${n} unsaved · server restarted`; showBanner(S.fatal); return; }
+    if (S.fatal) { el.className = "unsaved"; el.textContent = `${n} unsaved · ${S.fatalShort}`; showBanner(S.fatal); return; }
     if (n && S.offline) { el.className = "unsaved"; el.textContent = `${n} unsaved · retrying`; el.title = "the server is unreachable; changes wait in this browser and are sent when it is back"; return; }
     if (n || S.sending) { el.className = "saving"; el.textContent = "saving…"; return; }
     el.className = "saved"; el.textContent = "saved";
@@ -681,6 +715,12 @@
       try {
         const resp = await api("/api/session");
         if (resp.status === 403) { showBanner("This address lacks the picker's token: open the full URL that `fishtrack pick` printed."); return; }
+        if (resp.status === 409) {  // open in another tab: wait, read-only, until that one is closed
+          document.body.dataset.readonly = "1";
+          showBanner((await resp.json().catch(() => ({}))).error || "open in another picker tab");
+          await new Promise((r) => setTimeout(r, HEARTBEAT_MS));
+          continue;
+        }
         session = await resp.json();
       } catch (e) {
         showBanner("cannot reach the picker server; retrying…");
@@ -688,6 +728,7 @@
       }
     }
     showBanner("");
+    delete document.body.dataset.readonly;
     S.session = session;
     S.frames = session.frames;
     $("video-name").textContent = session.video_name;
@@ -713,6 +754,7 @@
     goto(idx);
     canvas.focus();
     pollState();
+    setInterval(heartbeat, HEARTBEAT_MS);
     document.body.dataset.ready = "1";
   }
 
