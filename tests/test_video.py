@@ -262,13 +262,16 @@ def test_cut_through_a_frame_gives_exactly_the_whole_frames_before_it(videos, tm
 @GREY
 @pytest.mark.filterwarnings("ignore:.*decoding stopped at frame 39")
 def test_dropped_frame_in_avi_is_named_in_a_warning(videos, tmp_path, grey):
-    # a capture that dropped frame 10 writes a zero-size chunk there (here: size 0 plus a
-    # JUNK chunk over the old data, offsets unchanged); FFmpeg skips it, so decoded frame
-    # 10 shows the code 11 and is stamped 440 ms, not 400 ms
+    # a capture that dropped frame 10 writes a zero-size chunk there, and says so in its
+    # index (here: size 0 plus a JUNK chunk over the old data, offsets unchanged); it is
+    # skipped, so decoded frame 10 shows the code 11 and is stamped 440 ms, not 400 ms
     d = bytearray(videos["mjpg"].read_bytes())
     start, size = _video_chunks(bytes(d))[10]
     d[start + 4:start + 8] = struct.pack("<I", 0)
     d[start + 8:start + 16] = b"JUNK" + struct.pack("<I", size - 8)
+    idx1 = d.rfind(b"idx1")
+    video_entries = [p for p in range(idx1 + 8, len(d) - 15, 16) if d[p + 2:p + 4] == b"dc"]
+    d[video_entries[10] + 12:video_entries[10] + 16] = struct.pack("<I", 0)
     path = tmp_path / "dropped.avi"
     path.write_bytes(bytes(d))
     with open_video(path, grey=grey) as v:
@@ -279,7 +282,7 @@ def test_dropped_frame_in_avi_is_named_in_a_warning(videos, tmp_path, grey):
 
 
 @GREY
-def test_damaged_frame_mid_file_stops_there(videos, tmp_path, grey):
+def test_damaged_frame_mid_file_is_flagged_and_the_frames_after_it_keep_their_numbers(videos, tmp_path, grey):
     d = bytearray(videos["mjpg"].read_bytes())
     chunks, i = [], d.find(b"movi")
     while (i := d.find(b"00dc", i + 1)) >= 0 and len(chunks) < N_FRAMES:
@@ -289,10 +292,70 @@ def test_damaged_frame_mid_file_stops_there(videos, tmp_path, grey):
     d[j + 8 + 20:j + 8 + size - 2] = b"\x55" * (size - 22)  # keep the JPEG's start marker, trash the rest
     path = tmp_path / "damaged.avi"
     path.write_bytes(bytes(d))
+    # FFmpeg's decoder stops at such a frame (or drops it and hands on the next, shifting
+    # every later frame by one); read by chunk, frame 20 is damaged and 21.. are themselves
     with open_video(path, grey=grey) as v:
-        with pytest.warns(UserWarning, match="decoding stopped at frame 20, but the container reports 40"):
-            seen = [read_code(f) for _, f in v.iter_frames()]
-    assert seen == list(range(20))
+        seen = {k: read_code(f) for k, f in v.iter_frames()}
+        assert list(v.damaged_frames) == [20]
+    assert len(seen) == N_FRAMES
+    assert all(seen[k] == k for k in range(N_FRAMES) if k != 20)
+
+
+@GREY
+@pytest.mark.parametrize("field", ["tag", "size"])
+def test_a_damaged_chunk_header_shifts_no_frame(videos, tmp_path, field, grey):
+    # FFmpeg's demuxer loses its step at a damaged chunk header and its decoder drops what
+    # it cannot decode, so every later frame came one early under its own number; the
+    # AVI's index still says where each frame is
+    d = bytearray(videos["mjpg"].read_bytes())
+    start, size = _video_chunks(bytes(d))[10]
+    if field == "tag":
+        d[start:start + 4] = b"x1dc"
+    else:
+        d[start + 4:start + 8] = struct.pack("<I", size + 999)
+    path = tmp_path / f"header_{field}.avi"
+    path.write_bytes(bytes(d))
+    with open_video(path, grey=grey) as v:
+        seen = [(k, read_code(f)) for k, f in v.iter_frames()]
+        assert not v.damaged_frames  # the frame's own data is intact
+    assert seen == [(k, k) for k in range(N_FRAMES)]
+
+
+def _dqt_offset(jpeg: bytes) -> int:
+    """Position of the first quantisation value of a JPEG's first DQT segment."""
+    return jpeg.index(b"\xff\xdb") + 5
+
+
+@GREY
+def test_a_frame_whose_quantisation_table_alone_changed_is_flagged(videos, tmp_path, grey):
+    # a changed quantisation value decodes in step, to other pixels; the clip keeps its
+    # tables, so the one frame that does not is damaged
+    d = bytearray(videos["mjpg"].read_bytes())
+    start, _ = _video_chunks(bytes(d))[10]
+    data = start + 8
+    pos = data + _dqt_offset(bytes(d[data:data + 600]))
+    d[pos] = (d[pos] + 40) % 256
+    path = tmp_path / "dqt.avi"
+    path.write_bytes(bytes(d))
+    with open_video(path, grey=grey) as v:
+        codes = {k: read_code(f) for k, f in v.iter_frames()}
+        assert list(v.damaged_frames) == [10] and "quantisation tables" in v.damaged_frames[10]
+    assert all(codes[k] == k for k in codes if k != 10)
+    with open_video(videos["mjpg"], grey=grey) as v:  # the intact clip: nothing flagged
+        list(v.iter_frames())
+        assert not v.damaged_frames
+
+
+@pytest.mark.skipif(not HAS_FFMPEG, reason="needs the ffmpeg program")
+def test_an_encoder_that_changes_its_tables_raises_no_false_alarm(tmp_path):
+    # FFmpeg's MJPEG encoder under a bit-rate target changes its quantisation frame by frame
+    rng = np.random.default_rng(3)
+    frames = [np.clip(barcode(k).astype(int) + rng.normal(0, 20 * (k % 3), (H, W, 3)), 0, 255).astype(np.uint8)
+              for k in range(N_FRAMES)]
+    path = _ffmpeg_encode(frames, tmp_path / "ratecontrol.avi", ["-c:v", "mjpeg", "-b:v", "300k"], (H, W))
+    with open_video(path) as v:
+        assert [(k, read_code(f)) for k, f in v.iter_frames()] == [(k, k) for k in range(N_FRAMES)]
+        assert not v.damaged_frames
 
 
 def test_truncated_mp4_is_a_clear_error(videos, tmp_path):

@@ -12,6 +12,12 @@ def avi_frame_chunks(path) -> list[tuple[int, int]] | None:
     (OpenDML ``AVIX`` included); None when `path` is not a RIFF AVI. A chunk cut through
     by the end of the file is left out.
     """
+    chunks = avi_video_chunks(path)
+    return None if chunks is None else [c for c in chunks if c[1] > 0]
+
+
+def avi_video_chunks(path) -> list[tuple[int, int]] | None:
+    """`avi_frame_chunks` with the empty chunks too (size 0: frames the capture dropped)."""
     chunks: list[tuple[int, int]] = []
     try:
         size = os.path.getsize(path)
@@ -31,9 +37,52 @@ def avi_frame_chunks(path) -> list[tuple[int, int]] | None:
                     if fourcc in (b"LIST", b"RIFF") and len(head) == 12 \
                             and head[8:12] in (b"movi", b"rec ", b"AVI ", b"AVIX"):
                         stack.append((pos + 12, min(pos + 8 + length, size)))
-                    elif fourcc[2:4] in (b"dc", b"db") and length > 0 and pos + 8 + length <= size:
+                    elif fourcc[2:4] in (b"dc", b"db") and pos + 8 + length <= size:
                         chunks.append((pos + 8, length))
                     pos += 8 + length + (length & 1)
     except (OSError, ValueError):
         return None
     return sorted(chunks)
+
+
+def avi_index_chunks(path) -> list[tuple[int, int]] | None:
+    """(offset, size) of every video chunk's data from the AVI's ``idx1`` index, empty ones too.
+
+    The index is written at the end, apart from the chunks, so a chunk whose own header is
+    damaged (its tag or size) is still found where it is, and the frames after it keep
+    their numbers; a walk of the ``movi`` list would lose its step there. The entries'
+    offsets count from the ``movi`` tag (or, from some writers, from the file's start:
+    whichever points at the first entry's own tag). None without a usable index (none at
+    all, e.g. a file cut short or an OpenDML file; or one that disagrees with most chunk
+    headers).
+    """
+    try:
+        size = os.path.getsize(path)
+        with open(path, "rb") as f:
+            data = f.read()
+    except OSError:
+        return None
+    movi = data.find(b"LIST", 12)
+    while movi >= 0 and data[movi + 8:movi + 12] != b"movi":
+        movi = data.find(b"LIST", movi + 4)
+    idx = data.rfind(b"idx1")
+    if movi < 0 or idx < 0 or idx + 8 > size:
+        return None
+    n = min(int.from_bytes(data[idx + 4:idx + 8], "little"), size - idx - 8) // 16
+    entries = [data[idx + 8 + 16 * i: idx + 24 + 16 * i] for i in range(n)]
+    video_entries = [e for e in entries if e[2:4] in (b"dc", b"db")]
+    if not video_entries:
+        return None
+    tag = video_entries[0][:4]
+    video = [(int.from_bytes(e[8:12], "little"), int.from_bytes(e[12:16], "little")) for e in video_entries
+             if e[:2] == tag[:2]]
+    # where the offsets count from: the base that puts the first entries on their own tags
+    base = max((movi + 8, 0), key=lambda b: sum(data[b + off:b + off + 4] == tag for off, _ in video[:8]))
+    # an index that disagrees with most chunk headers is itself damaged (a damaged chunk
+    # header disagrees with a sound index: that is what the index is for)
+    agree = sum(data[base + off:base + off + 4] == tag and int.from_bytes(data[base + off + 4:base + off + 8],
+                                                                            "little") == length
+                for off, length in video)
+    if agree <= len(video) // 2:
+        return None
+    return [(base + off + 8, length) for off, length in video if base + off + 8 + length <= size]

@@ -269,6 +269,28 @@ def jpeg_problem(raw: bytes) -> str | None:
         return str(exc)
 
 
+def jpeg_tables(raw: bytes) -> tuple[bytes, bytes]:
+    """The quantisation and the Huffman table segments of a JPEG's header (DQT, DHT), as they stand.
+
+    An encoder writes the same quantisation tables into every frame of a clip (or changes
+    them now and then, e.g. with its quality; FFmpeg's encoder optimises its Huffman tables
+    for each frame); a frame whose tables alone differ from its neighbours' has had a byte
+    changed there, which decodes in step to other pixels and which no marker or
+    code-stream check sees (`fishtrack.video.reader.Video` compares them). Empty for data
+    that is not a JPEG header.
+    """
+    tables: dict[int, list[bytes]] = {0xDB: [], 0xC4: []}
+    p = 2
+    while p + 4 <= len(raw) and raw[p] == 0xFF:
+        marker, length = raw[p + 1], int.from_bytes(raw[p + 2:p + 4], "big")
+        if marker == 0xDA or length < 2:  # the scan: the header ends here
+            break
+        if marker in tables:
+            tables[marker].append(raw[p:p + 2 + length])
+        p += 2 + length
+    return b"".join(tables[0xDB]), b"".join(tables[0xC4])
+
+
 def warm_up():
     """Load the compiled scan walker now (about 0.5 s from numba's disk cache, more when it
     compiles), e.g. when a batch worker starts, rather than inside the first frame's read."""

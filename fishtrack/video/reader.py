@@ -63,7 +63,8 @@ import cv2
 import numpy as np
 
 from fishtrack.errors import OptionError, UsageError, VideoError
-from fishtrack.video.avi import avi_frame_chunks
+from fishtrack.video.avi import avi_frame_chunks, avi_index_chunks, avi_video_chunks
+from fishtrack.video.sampling import spread_indices
 
 # fishtrack reports decoding problems itself, one line each; OpenCV's own ERROR lines
 # ("Could not find decoder ...") would break that on stderr.
@@ -294,6 +295,12 @@ class Video:
         self._check_jpeg = False  # MJPG AVI: each decoded frame's JPEG is checked (_check_frame)
         self._chunks = None  # (offset, size) of each frame's JPEG in the file, read when first needed
         self._chunk_file = None
+        # MJPG AVI: frame k is chunk k of the file, decoded by libjpeg (`_first_by_chunk`)
+        self._by_chunk = False
+        self._first_dropped: tuple[int, int] | None = None  # (frame, its chunk position) after a dropped one
+        # MJPG read by chunk: a frame whose quantisation or Huffman tables alone changed
+        self._tables = (_TableWatch("quantisation"), _TableWatch("Huffman"))
+        self._tables_cache: dict[int, tuple[bytes, bytes]] = {}
         if self._images is not None:
             self._init_images()
         else:
@@ -337,6 +344,13 @@ class Video:
         self._codec = ("".join(chr((fourcc >> 8 * i) & 0xFF) for i in range(4)).strip("\x00 ")
                        if fourcc else "raw")
         self._check_jpeg = self._codec.upper() == "MJPG"
+        first = self._first_by_chunk(cap) if self._check_jpeg else None
+        if first is not None:  # read by chunk: nothing decoded ahead to keep
+            self._first_shape = first.shape
+            self._is_color = _is_color(first)
+            self._pending = None
+            self.kind = "video"
+            return
         if self.grey and self._codec.upper() == "MJPG":
             first = self._first_jpeg_luma(cap)
         else:
@@ -350,6 +364,117 @@ class Video:
         self._is_color = _is_color(first)
         self._pending = first  # keep the decoded first frame for the first read
         self.kind = "video"
+
+    def _first_by_chunk(self, cap) -> np.ndarray | None:
+        """Frame 0 of an MJPG AVI read by chunk: frame k is then always chunk k of the file.
+
+        FFmpeg's decoder drops a packet it cannot decode and hands on the next one, so that
+        every later frame would be its successor's picture under its own number, silently.
+        Reading each frame's JPEG from the file's own chunk table (its ``idx1`` index,
+        `avi_index_chunks`, else the ``movi`` list, `avi_video_chunks`) and
+        decoding it with libjpeg keeps every frame at its place: one that does not decode is
+        damaged (`damaged_frames`), the next is still the next. Only when libjpeg decodes
+        frame 0 to the container's frame size (not an MJPG without Huffman tables, or with two
+        fields in one packet: those go through FFmpeg's decoder); None otherwise. (The first
+        of the first ten frames that libjpeg decodes sets the frame size.)
+        """
+        # the index first: a damaged chunk header does not shift the frames after it
+        all_chunks = avi_index_chunks(self.source) or avi_video_chunks(self.source)
+        chunks = [c for c in all_chunks or () if c[1] > 0]
+        if not chunks:
+            return None
+        size = (int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)), int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)))
+        self._chunks, self._chunk_file = chunks, open(self.source, "rb")
+        # the frame size from the first frame libjpeg decodes (frame 0 itself may be damaged)
+        first = next((f for f in map(self._imdecode, map(self._chunk_bytes, range(min(10, len(chunks)))))
+                      if f is not None), None)
+        if first is None or first.shape[:2] != size:
+            self._chunks = None
+            self._chunk_file.close()
+            self._chunk_file = None
+            return None
+        self._by_chunk = True
+        self._jpeg_luma = self.grey  # "grey, JPEG luma"
+        self._prime_table_watch()
+        self._exact_n_frames = len(chunks)
+        # an empty chunk is a frame the capture dropped: the frames after it are late
+        positions = [i for i, c in enumerate(all_chunks) if c[1] > 0]
+        self._first_dropped = next(((k, pos) for k, pos in enumerate(positions) if pos != k), None)
+        cap.release()
+        self._cap = None
+        return first
+
+    def _prime_table_watch(self):
+        """Whether the clip keeps its JPEG tables, from 50 frames spread over it."""
+        sampled = [self._header_tables(k) for k in spread_indices(len(self._chunks), 50)]
+        for kind, watch in enumerate(self._tables):
+            watch.prime([t[kind] for t in sampled])
+
+    def _header_tables(self, index: int) -> tuple[bytes, bytes]:
+        """(quantisation, Huffman) table segments of frame `index`'s JPEG (its first 4 KB; empty out of range)."""
+        from fishtrack.video.jpeg_check import jpeg_tables
+
+        if not 0 <= index < len(self._chunks):
+            return b"", b""
+        cached = self._tables_cache.get(index)
+        if cached is None:
+            offset, size = self._chunks[index]
+            self._chunk_file.seek(offset)
+            cached = jpeg_tables(self._chunk_file.read(min(size, 4096)))
+            if len(self._tables_cache) > 8:  # reading in order needs the last few only
+                self._tables_cache.pop(next(iter(self._tables_cache)))
+            self._tables_cache[index] = cached
+        return cached
+
+    def _chunk_bytes(self, index: int) -> bytes:
+        offset, size = self._chunks[index]
+        self._chunk_file.seek(offset)
+        return self._chunk_file.read(size)
+
+    def _imdecode(self, raw: bytes) -> np.ndarray | None:
+        """A JPEG decoded by libjpeg as this video's frames are (RGB, or grey luma); None if it does not decode."""
+        flags = (cv2.IMREAD_GRAYSCALE if self.grey else cv2.IMREAD_COLOR) | cv2.IMREAD_IGNORE_ORIENTATION
+        image = cv2.imdecode(np.frombuffer(raw, np.uint8), flags) if raw else None
+        if image is None:
+            return None
+        return image if image.ndim == 2 else _to_rgb(image)
+
+    def _read_chunk(self, index: int) -> np.ndarray:
+        """Frame `index` of an MJPG AVI read by chunk (see `_first_by_chunk`)."""
+        if index >= len(self._chunks):
+            raise _EndOfStream(self._eof_message(index))
+        raw = self._chunk_bytes(index)
+        frame = self._imdecode(raw)
+        self._warn_dropped(index)
+        from fishtrack.video.jpeg_check import jpeg_problem  # numba: only when needed
+
+        problem = jpeg_problem(raw)
+        if problem is None and any(w.constant is not None for w in self._tables):
+            before, after = self._header_tables(index - 1), self._header_tables(index + 1)
+            tables = self._header_tables(index)
+            problems = [w.check(t, b, a) for w, t, b, a in zip(self._tables, tables, before, after)]
+            problem = next((p for p in problems if p), None)
+        if frame is None or (problem and frame.shape != self._first_shape):
+            problem = problem or "libjpeg cannot decode it"
+            frame = np.zeros(self._first_shape, np.uint8)  # a placeholder; the frame is damaged
+        if problem:
+            self.damaged_frames[index] = problem
+        return self._checked(frame, index)
+
+    def _warn_dropped(self, index: int) -> None:
+        """Warn once, from the first frame after a dropped (empty) chunk, that the frames come late."""
+        if self._first_dropped is None or index < self._first_dropped[0] or self._timestamp_warned \
+                or not math.isfinite(self._container_fps):
+            return
+        self._timestamp_warned = True
+        k, position = self._first_dropped
+        period_ms = 1000.0 / self._container_fps
+        warnings.warn(
+            f"'{self.source}': decoded frame {k} is stamped {position * period_ms:.1f} ms, but at "
+            f"{self._container_fps:g} frames/s it should be {k * period_ms:.1f} ms; the file skips "
+            f"(dropped) frames or has a variable rate, so time_s = frame / fps drifts from the "
+            f"capture time from about frame {k} on"
+        )
 
     def _first_jpeg_luma(self, cap):
         """Frame 0 of a grey MJPG from its JPEG's luma; if libjpeg cannot decode it to the
@@ -537,6 +662,8 @@ class Video:
                     f"frame index {index} out of range for '{self.source}' (it has {len(self._images)} frames)"
                 )
             return self._checked(self._read_image(index), index)
+        if self._by_chunk:
+            return self._read_chunk(index)
         if self._cap is None or index < self._pos - (1 if self._pending is not None else 0):
             self._open_capture()
         if self._pending is not None:
@@ -667,6 +794,9 @@ class Video:
         seeking gives fewer than half the frames asked for, the in-order read decides.
         """
         indices = sorted({int(i) for i in indices})
+        if self._by_chunk:  # exact random access, a decode per frame
+            frames = [(k, self._read_chunk(k)) for k in indices if k < len(self._chunks)]
+            return [self._apply_field(f) for k, f in frames if k not in self.damaged_frames]
         # grey MJPG reads its packets in order instead: skipping a packet costs no decode
         # there, and OpenCV's seek on packets lands on frame 2 when asked for frame 1
         seekable = (self._images is None and not self._cut_short and len(indices) > 1
@@ -746,6 +876,34 @@ class Video:
             self.close()
         except Exception:
             pass
+
+
+class _TableWatch:
+    """Flags a frame whose JPEG tables of one kind differ from those the clip keeps.
+
+    Only for a clip that keeps them (`constant`: the tables of all but 5 % (or one) of 50
+    frames spread over it, the usual case for a camera's MJPG; an encoder that changes its
+    quantisation with its rate control, or FFmpeg's optimised Huffman tables, keep none),
+    and only for a frame whose two neighbours have the clip's tables: one frame's tables
+    alone changed is a changed byte, which decodes in step to other pixels.
+    """
+
+    def __init__(self, kind: str):
+        self.kind = kind
+        self.constant: bytes | None = None
+
+    def prime(self, sampled_tables: list[bytes]) -> None:
+        if len(sampled_tables) >= 5:
+            common = max(set(sampled_tables), key=sampled_tables.count)
+            n = len(sampled_tables)
+            if sampled_tables.count(common) >= n - max(1, n // 20):  # a damaged one may be among them
+                self.constant = common
+
+    def check(self, tables: bytes, before: bytes | None, after: bytes | None) -> str | None:
+        if self.constant is None or tables == self.constant or before != self.constant or after != self.constant:
+            return None
+        return (f"its {self.kind} tables differ from those of the frames before and after it, which the "
+                f"clip keeps (changed bytes that decode to other pixels)")
 
 
 def _avi_header_check(path) -> tuple[str | None, tuple[float, float] | None]:
