@@ -8,6 +8,7 @@ import hashlib
 import warnings
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -41,6 +42,14 @@ def _decode(path):
         except VideoError as exc:
             return str(exc)
     return hashes, damaged, [str(w.message) for w in caught]
+
+
+def _libjpeg_hashes(path):
+    """md5 of each frame's chunk decoded by libjpeg (cv2.imdecode, as RGB): how a colour MJPG's
+    frames after a damaged one are read (the reader goes on by chunk there)."""
+    data = Path(path).read_bytes()
+    frames = [cv2.imdecode(np.frombuffer(data[o:o + n], np.uint8), cv2.IMREAD_COLOR) for o, n in avi_frame_chunks(path)]
+    return [hashlib.md5(np.ascontiguousarray(f[..., ::-1]).tobytes()).hexdigest() for f in frames]
 
 
 @pytest.fixture(scope="module")
@@ -99,6 +108,7 @@ def test_every_seeded_corruption_is_flagged_or_stays_in_one_block(seeded):
     here: one 8x8 block, up to 24 grey levels). No other frame ever differs."""
     video, variants = seeded
     original, _, _ = _decode(video)
+    by_chunk = _libjpeg_hashes(video)  # the intact frames as read after a damaged one
     outcomes = {"refused": 0, "flagged": 0, "stopped": 0, "in step": 0}
     for path, frame in variants:
         result = _decode(path)
@@ -107,7 +117,7 @@ def test_every_seeded_corruption_is_flagged_or_stays_in_one_block(seeded):
             assert f"'{path}'" in result and "\n" not in result
             continue
         hashes, damaged, caught = result
-        differs = {i for i, h in enumerate(hashes) if h != original[i]}
+        differs = {i for i, h in enumerate(hashes) if h not in (original[i], by_chunk[i])}
         assert differs <= {frame} and set(damaged) <= {frame}, (path.name, differs, damaged)
         if len(hashes) < 24:
             assert any("stopped" in w for w in caught), caught

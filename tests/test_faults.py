@@ -23,6 +23,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pandas as pd
 import pytest
@@ -88,6 +89,14 @@ def _frame_chunks(data: bytes):
 def _hashes(video):
     with open_video(video) as v:
         return [hashlib.md5(f.tobytes()).hexdigest() for _, f in v.iter_frames()]
+
+
+def _libjpeg_hashes(video):
+    """Each frame's chunk decoded by libjpeg (cv2.imdecode, as RGB): how a colour MJPG's frames
+    read after a damaged one are decoded (the reader goes on by chunk there)."""
+    data = Path(video).read_bytes()
+    frames = [cv2.imdecode(np.frombuffer(data[a + 8:b], np.uint8), cv2.IMREAD_COLOR) for a, b in _frame_chunks(data)]
+    return [hashlib.md5(np.ascontiguousarray(f[..., ::-1]).tobytes()).hexdigest() for f in frames]
 
 
 # Module-level (the batch's pool workers import it by name): decode a video as `analyze`
@@ -226,6 +235,7 @@ def test_random_byte_corruption_never_crashes_or_lies(small_video, tmp_path, reg
     a warning whenever frames are missing."""
     data = small_video.read_bytes()
     original = _hashes(small_video)
+    by_chunk = _libjpeg_hashes(small_video)  # the same intact frames, as the reader decodes them by chunk
     chunks = _frame_chunks(data)
     assert len(chunks) == len(original) == 16
     header_end = data.index(b"JUNK") if b"JUNK" in data else chunks[0][0]
@@ -264,15 +274,17 @@ def test_random_byte_corruption_never_crashes_or_lies(small_video, tmp_path, reg
                 (record["fps"], result.warnings)
         indices = [i for i, _, _ in decoded]
         assert indices == list(range(len(indices))) and 1 <= len(indices) <= 16
+        # a frame is right when it is the intact frame, decoded by FFmpeg or (after a damaged
+        # frame, where the reader goes on by chunk) by libjpeg
+        right = [{original[i], by_chunk[i]} for i in indices]
         assert {tuple(shape) for _, _, shape in decoded} == {(48, 64, 3)}
         hashes = [h for _, h, _ in decoded]
         intact_until = len(indices) if first_hit is None else min(first_hit, len(indices))
         if region == "header" and len(indices) == 16:
-            assert hashes == original                               # frame data untouched: frames exact
-        assert hashes[:intact_until] == original[:intact_until]
+            assert all(h in r for h, r in zip(hashes, right))       # frame data untouched: frames exact
+        assert all(h in r for h, r in zip(hashes[:intact_until], right[:intact_until]))
         # a frame decoded differently from the intact file's is flagged damaged, never silent
-        # (the frame-data corruptions here all desynchronise the JPEG's code stream)
-        wrong = [i for i, h in enumerate(hashes) if h != original[i]]
+        wrong = [i for i, h in enumerate(hashes) if h not in right[i]]
         silent += bool(set(wrong) - set(record["damaged"]))
         if len(indices) < 16:
             outcomes["partial"] += 1
@@ -281,16 +293,15 @@ def test_random_byte_corruption_never_crashes_or_lies(small_video, tmp_path, reg
             outcomes["complete"] += 1
     assert sum(outcomes.values()) == 30
     # Damage to a frame's JPEG is flagged when it breaks the marker structure or puts the
-    # Huffman stream out of step (tests/test_damaged_frames.py). 14 of the 30 files still have
-    # an unflagged frame that differs from the intact one (a ratchet: it may only shrink): in
-    # these tiny 64x48 frames the tables are most of each JPEG, and a changed quantisation
-    # value decodes in step to other pixels (8 files); a few bytes changed in step with the
-    # code stream (3); and in 3 files (seeds 4, 24, 26) every frame after a damaged one
-    # differs though its own data is intact: the decoder's frame sequence shifts (a packet
-    # not decoded, or a damaged chunk header), which neither this check nor the reader sees.
-    # 14 with opencv 5.1's encoder and decoder, 16 with 4.11's (the oldest the suite runs on):
-    # a guard that the known gap does not grow, not a target.
-    assert region == "header" or silent <= 16, silent
+    # Huffman stream out of step (tests/test_damaged_frames.py), or when the frame's
+    # quantisation or Huffman tables alone differ from those its neighbours and the clip
+    # keep. After a damaged frame the reader goes on by chunk, so no frame is shifted and
+    # every file is read to its end (FFmpeg stopped at some, and in 3 files every frame
+    # after a damaged one came one early). 9 of the 30 files still have an unflagged frame
+    # that differs from the intact one (a ratchet: it may only shrink): bytes changed in
+    # step with the code stream, and in these tiny 64x48 frames FFmpeg's per-frame Huffman
+    # tables, which no clip keeps. Before 0.4.0: 14-16, of files read only up to the damage.
+    assert region == "header" or silent <= 9, silent
 
 
 def test_one_line_errors_for_unreadable_videos_on_the_command_line(tmp_path):

@@ -25,7 +25,7 @@ def avi_video_chunks(path) -> list[tuple[int, int]] | None:
             head = f.read(12)
             if len(head) < 12 or head[:4] != b"RIFF" or head[8:12] != b"AVI ":
                 return None
-            stack = [(0, size)]
+            stack, stream = [(0, size)], None
             while stack:
                 pos, end = stack.pop()
                 while pos + 8 <= end:
@@ -37,7 +37,8 @@ def avi_video_chunks(path) -> list[tuple[int, int]] | None:
                     if fourcc in (b"LIST", b"RIFF") and len(head) == 12 \
                             and head[8:12] in (b"movi", b"rec ", b"AVI ", b"AVIX"):
                         stack.append((pos + 12, min(pos + 8 + length, size)))
-                    elif fourcc[2:4] in (b"dc", b"db") and pos + 8 + length <= size:
+                    elif fourcc[2:4] in (b"dc", b"db") and pos + 8 + length <= size \
+                            and fourcc[:2] == (stream := stream or fourcc[:2]):  # the first video stream's
                         chunks.append((pos + 8, length))
                     pos += 8 + length + (length & 1)
     except (OSError, ValueError):

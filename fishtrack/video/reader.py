@@ -379,7 +379,10 @@ class Video:
         of the first ten frames that libjpeg decodes sets the frame size.)
         """
         # the index first: a damaged chunk header does not shift the frames after it
-        all_chunks = avi_index_chunks(self.source) or avi_video_chunks(self.source)
+        indexed, walked = avi_index_chunks(self.source), avi_video_chunks(self.source)
+        if not (self.grey or (indexed is not None and walked is not None and indexed != walked)):
+            return None  # colour: FFmpeg decodes until a frame is damaged (`_switch_to_chunks`)
+        all_chunks = indexed or walked
         chunks = [c for c in all_chunks or () if c[1] > 0]
         if not chunks:
             return None
@@ -393,16 +396,44 @@ class Video:
             self._chunk_file.close()
             self._chunk_file = None
             return None
-        self._by_chunk = True
         self._jpeg_luma = self.grey  # "grey, JPEG luma"
+        self._read_by_chunk(all_chunks)
+        return first
+
+    def _read_by_chunk(self, all_chunks) -> None:
+        """From now on, frame k is the k-th non-empty chunk of `all_chunks`, decoded by libjpeg."""
+        self._chunks = [c for c in all_chunks if c[1] > 0]
+        if self._chunk_file is None:
+            self._chunk_file = open(self.source, "rb")
+        self._by_chunk = True
         self._prime_table_watch()
-        self._exact_n_frames = len(chunks)
+        self._exact_n_frames = len(self._chunks)
         # an empty chunk is a frame the capture dropped: the frames after it are late
         positions = [i for i, c in enumerate(all_chunks) if c[1] > 0]
         self._first_dropped = next(((k, pos) for k, pos in enumerate(positions) if pos != k), None)
-        cap.release()
-        self._cap = None
-        return first
+        if self._cap is not None:
+            self._cap.release()
+            self._cap = None
+
+    def _switch_to_chunks(self) -> bool:
+        """A colour MJPG whose frame FFmpeg found damaged, or that FFmpeg stopped decoding:
+        read by chunk from here on (FFmpeg would drop the frames it cannot decode, and every
+        later frame would come one early). False when the file has no chunk table."""
+        if not self._check_jpeg or self._by_chunk:
+            return False
+        all_chunks = avi_index_chunks(self.source) or avi_video_chunks(self.source)
+        if not all_chunks or not any(c[1] for c in all_chunks):
+            return False
+        self._read_by_chunk(all_chunks)
+        return True
+
+    def _tables_problem(self, index: int) -> str | None:
+        """Why frame `index`'s tables alone are damaged (`_TableWatch`), or None."""
+        if not any(w.constant is not None for w in self._tables):
+            return None
+        before, tables, after = (self._header_tables(k) for k in (index - 1, index, index + 1))
+        problems = [w.check(t, b, a) for w, t, b, a in zip(self._tables, tables, before, after)]
+        return next((p for p in problems if p), None)
 
     def _prime_table_watch(self):
         """Whether the clip keeps its JPEG tables, from 50 frames spread over it."""
@@ -448,12 +479,7 @@ class Video:
         self._warn_dropped(index)
         from fishtrack.video.jpeg_check import jpeg_problem  # numba: only when needed
 
-        problem = jpeg_problem(raw)
-        if problem is None and any(w.constant is not None for w in self._tables):
-            before, after = self._header_tables(index - 1), self._header_tables(index + 1)
-            tables = self._header_tables(index)
-            problems = [w.check(t, b, a) for w, t, b, a in zip(self._tables, tables, before, after)]
-            problem = next((p for p in problems if p), None)
+        problem = jpeg_problem(raw) or self._tables_problem(index)
         if frame is None or (problem and frame.shape != self._first_shape):
             problem = problem or "libjpeg cannot decode it"
             frame = np.zeros(self._first_shape, np.uint8)  # a placeholder; the frame is damaged
@@ -669,22 +695,30 @@ class Video:
         if self._pending is not None:
             if self._pos - 1 == index:
                 frame, self._pending = self._pending, None
-                self._check_not_torn(index)
-                self._check_frame(index)
-                return self._checked(frame, index)
+                return self._checked_decoded(frame, index)
             self._pending = None
         while self._pos < index:
             if not self._cap.grab():
-                self._end_of_stream()
-                raise _EndOfStream(self._eof_message(index))
+                return self._decoding_stopped(index)
             self._pos += 1
         frame = self._decode_next()
         if frame is None:
-            self._end_of_stream()
-            raise _EndOfStream(self._eof_message(index))
+            return self._decoding_stopped(index)
+        return self._checked_decoded(frame, index)
+
+    def _checked_decoded(self, frame: np.ndarray, index: int) -> np.ndarray:
+        """FFmpeg's frame `index`, checked; a damaged one switches the reading to chunks."""
         self._check_not_torn(index)
-        self._check_frame(index)
+        if not self._check_frame(index) and not self._cut_short and self._switch_to_chunks():
+            return self._read_chunk(index)
         return self._checked(frame, index)
+
+    def _decoding_stopped(self, index: int) -> np.ndarray:
+        """FFmpeg decodes no frame `index`: an MJPG AVI with more chunks goes on by chunk."""
+        if not self._cut_short and self._switch_to_chunks() and index < len(self._chunks):
+            return self._read_chunk(index)
+        self._end_of_stream()
+        raise _EndOfStream(self._eof_message(index))
 
     def _check_frame(self, index: int) -> bool:
         """Whether frame `index`'s compressed data is intact; a damaged one is recorded
@@ -700,11 +734,10 @@ class Video:
                 self._check_jpeg = False
                 return True
             self._chunk_file = open(self.source, "rb")
+            self._prime_table_watch()
         if index >= len(self._chunks):
             return True
-        offset, size = self._chunks[index]
-        self._chunk_file.seek(offset)
-        problem = jpeg_problem(self._chunk_file.read(size))
+        problem = jpeg_problem(self._chunk_bytes(index)) or self._tables_problem(index)
         if problem:
             self.damaged_frames[index] = problem
         return problem is None
