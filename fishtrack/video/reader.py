@@ -415,6 +415,15 @@ class Video:
             self._cap.release()
             self._cap = None
 
+    def _chunk_table(self) -> list:
+        """The file's non-empty video chunks (the walk of `_check_frame`), read once; [] if none."""
+        if self._chunks is None and self._check_jpeg:
+            self._chunks = avi_frame_chunks(self.source) or []
+            if self._chunks:
+                self._chunk_file = open(self.source, "rb")
+                self._prime_table_watch()
+        return self._chunks or []
+
     def _switch_to_chunks(self) -> bool:
         """A colour MJPG whose frame FFmpeg found damaged, or that FFmpeg stopped decoding:
         read by chunk from here on (FFmpeg would drop the frames it cannot decode, and every
@@ -715,7 +724,7 @@ class Video:
 
     def _decoding_stopped(self, index: int) -> np.ndarray:
         """FFmpeg decodes no frame `index`: an MJPG AVI with more chunks goes on by chunk."""
-        if not self._cut_short and self._switch_to_chunks() and index < len(self._chunks):
+        if not self._cut_short and index < len(self._chunk_table()) and self._switch_to_chunks():
             return self._read_chunk(index)
         self._end_of_stream()
         raise _EndOfStream(self._eof_message(index))
@@ -728,13 +737,9 @@ class Video:
             return True
         from fishtrack.video.jpeg_check import jpeg_problem  # numba: only when needed
 
-        if self._chunks is None:
-            self._chunks = avi_frame_chunks(self.source) or []
-            if not self._chunks:
-                self._check_jpeg = False
-                return True
-            self._chunk_file = open(self.source, "rb")
-            self._prime_table_watch()
+        if not self._chunk_table():
+            self._check_jpeg = False
+            return True
         if index >= len(self._chunks):
             return True
         problem = jpeg_problem(self._chunk_bytes(index)) or self._tables_problem(index)
