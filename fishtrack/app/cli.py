@@ -431,6 +431,65 @@ def _add_convert(sub):
     p.set_defaults(func=_cmd_convert)
 
 
+def _cmd_overlay(args):
+    from fishtrack.app import overlay as overlay_app  # this command's stages only (start-up time)
+
+    path, n_frames = overlay_app.run_overlay(args.video, points_path=args.points, out=args.out,
+                                             selection=_selection(args), bodypart_map=args.bodyparts,
+                                             min_likelihood=args.min_likelihood, individual=args.individual,
+                                             progress=_progress(args))
+    _say(args, f"fishtrack overlay: wrote {path} ({n_frames} frames)")
+
+
+def _add_overlay(sub):
+    p = sub.add_parser("overlay", help="the video with head, mid, tail and the body axis drawn -> OVERLAY.mp4")
+    p.add_argument("video")
+    p.add_argument("--points", required=True,
+                   help="points file: points.csv, DeepLabCut .csv / .h5 or movement .nc")
+    p.add_argument("--out", required=True,
+                   help="output video: .mp4 (MPEG-4; MJPG .avi instead when OpenCV lacks it) or .avi (MJPG)")
+    _add_points_reading(p)
+    _add_selection(p)
+    _add_quiet(p)
+    p.set_defaults(func=_cmd_overlay)
+
+
+def _cmd_export_training(args):
+    from fishtrack.app import training  # this command's stages only (start-up time)
+
+    out, n_frames = training.run_export_training(
+        args.video, points_path=args.points, out=args.out, fmt=args.format, n=args.n, select=args.select,
+        min_quality=args.min_quality, scorer=args.scorer, selection=_selection(args), bodypart_map=args.bodyparts,
+        min_likelihood=args.min_likelihood, individual=args.individual, seed=args.seed)
+    what = "DeepLabCut project (config.yaml, labeled-data/)" if args.format == "dlc" else "SLEAP labels.slp"
+    _say(args, f"fishtrack export-training: wrote {out} ({what}, {n_frames} labelled frames)")
+
+
+def _add_export_training(sub):
+    from fishtrack.app.training import DEFAULT_MIN_QUALITY
+
+    p = sub.add_parser("export-training", help="a labelled training set for DeepLabCut or SLEAP from the points")
+    p.add_argument("video")
+    p.add_argument("--points", required=True,
+                   help="points file: points.csv, DeepLabCut .csv / .h5 or movement .nc")
+    p.add_argument("--out", required=True, help="a new (or empty) folder for the training set")
+    p.add_argument("--format", required=True, choices=("dlc", "sleap"),
+                   help="dlc: a DeepLabCut project with labeled-data; sleap: labels.slp (needs fishtrack[sleap])")
+    p.add_argument("--n", type=int, default=200, help="frames to label (default 200)")
+    p.add_argument("--select", choices=("uniform", "quality", "kmeans"), default="uniform",
+                   help="how frames are chosen: spread evenly (default), lowest quality first, or varied "
+                        "appearance by k-means (as DeepLabCut's extract_frames)")
+    p.add_argument("--min-quality", type=float, default=DEFAULT_MIN_QUALITY,
+                   help=f"automatic points need at least this quality to be labels, 0..1 (default "
+                        f"{DEFAULT_MIN_QUALITY}); hand-picked points always count")
+    p.add_argument("--scorer", default="fishtrack", help="DeepLabCut scorer name (default fishtrack)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the k-means selection (default 0)")
+    _add_points_reading(p)
+    _add_selection(p)
+    _add_quiet(p)
+    p.set_defaults(func=_cmd_export_training)
+
+
 def _cmd_simulate(args):
     from fishtrack.app import modelling  # this command's stages only (start-up time)
 
@@ -619,7 +678,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--debug", action="store_true", help="show tracebacks and debug logging")
     parser.add_argument("-q", "--quiet", action="store_true", help="print nothing on success (same as COMMAND --quiet)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    for add in (_add_info, _add_edges, _add_track, _add_pick, _add_analyze, _add_convert, _add_simulate,
+    for add in (_add_info, _add_edges, _add_track, _add_pick, _add_analyze, _add_convert, _add_overlay,
+                _add_export_training, _add_simulate,
                 _add_synth, _add_fit_model, _add_batch, _add_report):
         add(sub)
     return parser

@@ -62,7 +62,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from fishtrack.errors import OptionError, UsageError, VideoError
+from fishtrack.errors import OptionError, OutputError, UsageError, VideoError
 from fishtrack.video.avi import avi_frame_chunks
 
 # fishtrack reports decoding problems itself, one line each; OpenCV's own ERROR lines
@@ -868,7 +868,10 @@ def write_video(path, frames, *, fps: float, codec: str = "mjpg", is_color: bool
     key = codec.lower()
     if key not in CODECS:
         raise UsageError(f"Invalid codec '{codec}'. Must be one of: {', '.join(CODECS)}")
-    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"cannot write '{path}': {exc.strerror or exc}") from exc
     tmp = path.with_name(f".{path.stem}.partial{path.suffix}")
     writer = None
     n = 0
@@ -895,3 +898,27 @@ def write_video(path, frames, *, fps: float, codec: str = "mjpg", is_color: bool
         if tmp.exists():
             tmp.unlink()
     return path
+
+
+def can_write_video(codec: str, suffix: str) -> bool:
+    """Whether this OpenCV build writes `codec` (a `CODECS` name) into a file named ``*suffix``.
+
+    Tried on a tiny file in the temporary folder (OpenCV's FFmpeg may lack an encoder,
+    e.g. mp4v in some builds); the file is removed.
+    """
+    import tempfile
+
+    fd, probe = tempfile.mkstemp(prefix=".fishtrack-probe.", suffix=suffix)
+    os.close(fd)
+    try:
+        writer = cv2.VideoWriter(probe, cv2.CAP_FFMPEG, cv2.VideoWriter_fourcc(*CODECS[codec.lower()]), 25.0,
+                                 (16, 16), True)
+        ok = writer.isOpened()
+        if ok:
+            writer.write(np.zeros((16, 16, 3), np.uint8))
+        writer.release()
+        return bool(ok)
+    except cv2.error:
+        return False
+    finally:
+        os.unlink(probe)

@@ -1,0 +1,122 @@
+"""``fishtrack overlay``: a video with the points drawn on every frame (`fishtrack.report.overlay`).
+
+The frames are the video's own, decoded in order (frame ``k`` is the ``k``-th decoded
+frame, as everywhere in fishtrack), so each point sits on the frame it was measured in.
+"""
+from __future__ import annotations
+
+import math
+import os
+import warnings
+from pathlib import Path
+
+from tqdm import tqdm
+
+from fishtrack.config import SelectionConfig
+from fishtrack.errors import OutputError, PointsError, UsageError
+from fishtrack.io import dlc
+from fishtrack.io.formats import read_points_file
+from fishtrack.report.overlay import overlay_frames
+from fishtrack.video.reader import can_write_video, open_video, write_video
+
+#: The codec written for each output name ending.
+OVERLAY_CODECS = {".mp4": "mp4v", ".m4v": "mp4v", ".mov": "mp4v", ".avi": "mjpg"}
+
+
+def overlay_codec(out: Path) -> tuple[Path, str]:
+    """(path, codec) to write `out` with: mp4v for .mp4 / .m4v / .mov, MJPG for .avi.
+
+    When this OpenCV cannot write mp4v, the video goes to ``out`` with the ending .avi
+    in MJPG instead, with a warning saying so.
+    """
+    suffix = out.suffix.lower()
+    if suffix not in OVERLAY_CODECS:
+        raise UsageError(f"--out '{out}': expected a video name ending in {', '.join(OVERLAY_CODECS)}, "
+                         f"but got {suffix or '(none)'!r}")
+    codec = OVERLAY_CODECS[suffix]
+    if codec == "mp4v" and not can_write_video("mp4v", suffix):
+        fallback = out.with_suffix(".avi")
+        warnings.warn(f"this OpenCV cannot write MPEG-4 (mp4v) video; writing '{fallback}' (MJPG AVI) "
+                      f"instead of '{out}'")
+        return fallback, "mjpg"
+    return out, codec
+
+
+def check_writable(out: Path) -> None:
+    """A one-line error before any decoding when `out` cannot be written."""
+    if out.is_dir():
+        raise UsageError(f"--out '{out}' is a folder; expected a video file name such as overlay.mp4")
+    parent = out.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+        raise OutputError(f"cannot write '{out}': the folder '{parent}' is not writable")
+
+
+def selected_points(points, selection: SelectionConfig, source):
+    """The rows of `points` on the frames of `selection` (start, end inclusive, step)."""
+    start, step = selection.start or 0, selection.step or 1
+    if step < 1:
+        raise UsageError(f"--step must be at least 1, but got {step}")
+    if start < 0:
+        raise UsageError(f"--start must be >= 0, but got {start}")
+    frames = points["frame"].to_numpy()
+    keep = (frames >= start) & ((frames - start) % step == 0)
+    if selection.end is not None:
+        keep &= frames <= selection.end
+    if not keep.any():
+        raise PointsError(f"'{source}': no frame in the selection --start {start} --end {selection.end} "
+                          f"--step {step} (the file has frames {int(frames.min())} to {int(frames.max())})")
+    return points.loc[keep].reset_index(drop=True)
+
+
+def _checked_frames(frames, last_points_frame: int, points_source, video_source):
+    """`frames` as they come; at their end, an error if the points go past the video's last frame."""
+    last = -1
+    for frame_idx, frame in frames:
+        last = frame_idx
+        yield frame_idx, frame
+    if last_points_frame > last:
+        raise PointsError(f"'{points_source}' has points on frame {last_points_frame}, but the selection of "
+                          f"'{video_source}' ends at frame {last}; expected the points of this video")
+
+
+def run_overlay(video, *, points_path, out, selection: SelectionConfig = SelectionConfig(), bodypart_map=None,
+                min_likelihood=None, individual=None, points=None, progress: bool = False) -> tuple[Path, int]:
+    """Write `out`: the selected frames of `video` with the points of `points_path` drawn.
+
+    Points may be any readable points file (`fishtrack.io.formats`), or a points table
+    given as `points` (then `points_path` only names it in messages). The video has the
+    source's frame rate divided by ``selection.step``, so it plays in real time. It is
+    written atomically (nothing at `out` until the last frame is in). Returns (the path
+    written, which ends in .avi when mp4v could not be written: see `overlay_codec`;
+    the number of frames).
+    """
+    out = Path(out)
+    check_writable(out)
+    if points is None:
+        points, _ = read_points_file(points_path, bodypart_map=bodypart_map,
+                                     min_likelihood=dlc.check_min_likelihood(min_likelihood), individual=individual)
+    points = selected_points(points, selection, points_path)
+    path, codec = overlay_codec(out)
+    with open_video(video, fps=selection.fps) as v:
+        fps = v.fps
+        if not (math.isfinite(fps) and fps > 0):
+            raise UsageError(f"'{video}' has no frame rate; give --fps")
+        step = selection.step or 1
+        frames = v.iter_frames(start=selection.start or 0, end=selection.end, step=step)
+        frames = _checked_frames(frames, int(points["frame"].max()), points_path, video)
+        if progress:
+            end = v.info(exact=False).n_frames - 1 if selection.end is None else selection.end
+            frames = tqdm(frames, desc="overlay", unit="frame", leave=False,
+                          total=max(0, (end - (selection.start or 0)) // step + 1))
+        n_written = 0
+
+        def counted(images):
+            nonlocal n_written
+            for image in images:
+                n_written += 1
+                yield image
+
+        write_video(path, counted(overlay_frames(frames, points, fps=fps)), fps=fps / step, codec=codec)
+    return path, n_written
