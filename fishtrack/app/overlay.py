@@ -118,5 +118,6 @@ def run_overlay(video, *, points_path, out, selection: SelectionConfig = Selecti
                 n_written += 1
                 yield image
 
-        write_video(path, counted(overlay_frames(frames, points, fps=fps)), fps=fps / step, codec=codec)
+        write_video(path, counted(overlay_frames(frames, points, fps=fps)), fps=fps / step, codec=codec,
+                    prefetch=8)
     return path, n_written

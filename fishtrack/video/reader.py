@@ -851,7 +851,8 @@ def write_image(path, image: np.ndarray) -> Path:
     return write_bytes(buf.tobytes(), path)
 
 
-def write_video(path, frames, *, fps: float, codec: str = "mjpg", is_color: bool = True) -> Path:
+def write_video(path, frames, *, fps: float, codec: str = "mjpg", is_color: bool = True,
+                prefetch: int = 0) -> Path:
     """Write frames (RGB uint8, or gray when ``is_color=False``) to a video file.
 
     The file is written beside the target under a temporary name and renamed when
@@ -863,6 +864,10 @@ def write_video(path, frames, *, fps: float, codec: str = "mjpg", is_color: bool
     frames : iterable of ndarray of shape (H, W, 3) or (H, W)
     fps : float
     codec : {'mjpg', 'ffv1', 'png', 'raw', 'mp4v', 'xvid'}
+    prefetch : int
+        With ``prefetch > 0``, `frames` is run in a thread of its own, up to `prefetch`
+        frames ahead of the encoder (OpenCV releases the GIL while decoding and encoding,
+        so a decode-draw-encode chain runs on two cores); an error in either is raised here.
     """
     path = Path(path)
     key = codec.lower()
@@ -875,8 +880,9 @@ def write_video(path, frames, *, fps: float, codec: str = "mjpg", is_color: bool
     tmp = path.with_name(f".{path.stem}.partial{path.suffix}")
     writer = None
     n = 0
+    source = _prefetched(frames, prefetch) if prefetch > 0 else iter(frames)
     try:
-        for frame in frames:
+        for frame in source:
             if writer is None:
                 height, width = frame.shape[:2]
                 writer = cv2.VideoWriter(str(tmp), cv2.CAP_FFMPEG, cv2.VideoWriter_fourcc(*CODECS[key]),
@@ -893,11 +899,55 @@ def write_video(path, frames, *, fps: float, codec: str = "mjpg", is_color: bool
         writer = None
         os.replace(tmp, path)
     finally:
+        if hasattr(source, "close"):
+            source.close()  # stops a prefetching thread
         if writer is not None:
             writer.release()
         if tmp.exists():
             tmp.unlink()
     return path
+
+
+def _prefetched(frames, depth: int):
+    """The items of `frames`, produced by a thread of their own up to `depth` ahead; its error re-raised here."""
+    import queue
+    import threading
+
+    items: queue.Queue = queue.Queue(maxsize=depth)
+    stop = threading.Event()
+    done = object()
+
+    def put(item) -> bool:
+        while not stop.is_set():
+            try:
+                items.put(item, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def produce():
+        try:
+            for item in frames:
+                if not put((None, item)):
+                    return
+            put((None, done))
+        except BaseException as exc:  # handed to the consumer, raised there
+            put((exc, None))
+
+    thread = threading.Thread(target=produce, name="fishtrack-frames", daemon=True)
+    thread.start()
+    try:
+        while True:
+            error, item = items.get()
+            if error is not None:
+                raise error
+            if item is done:
+                return
+            yield item
+    finally:
+        stop.set()
+        thread.join()
 
 
 def can_write_video(codec: str, suffix: str) -> bool:
