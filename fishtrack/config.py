@@ -210,6 +210,7 @@ class ReportConfig:
 
     make_report: bool = True  # write report.html and its figures
     self_contained: bool = False  # figures inlined in report.html (one file to send)
+    overlay: bool = False  # write overlay.mp4 (the points drawn on the video) and its preview in the report
 
 
 #: The sections of a run file (``--config RUN.toml``) and the options object each holds;

@@ -187,3 +187,37 @@ def test_unwritable_out(straight_video, truth_points, tmp_path, capsys):
     code, _, err = cli(["overlay", straight_video.path, "--points", points_csv, "--out", tmp_path / "o.png"],
                        capsys)
     assert code == 2 and "'.png'" in err and ".mp4" in err
+
+
+def test_analyze_overlay_writes_the_video_and_a_preview(straight_video, truth_points, tmp_path, capsys):
+    import json
+
+    points_csv = write_points_csv(truth_points, tmp_path / "points.csv")
+    out = tmp_path / "trial"
+    code, stdout, _ = cli(["analyze", straight_video.path, "--points", points_csv, "--out", out, "--overlay",
+                           "--step", "2"], capsys)
+    assert code == 0 and str(out / "overlay.mp4") in stdout
+    assert len(decode_all(out / "overlay.mp4")) == len(range(0, straight_video.scene.n_frames, 2))
+    summary = json.loads((out / "summary.json").read_text())
+    assert "overlay.mp4" in summary["outputs"] and summary["config"]["report"]["overlay"] is True
+    html = (out / "report.html").read_text()
+    assert 'href="overlay.mp4"' in html
+    stills = sorted((out / "figures").glob("overlay_frame_*.png"))
+    assert len(stills) == 4
+    rows = truth_points.set_index("frame")
+    for png in stills:
+        frame_idx = int(png.stem.rsplit("_", 1)[1])
+        assert frame_idx % 2 == 0 and f"figures/{png.name}" in html
+        image = cv2.cvtColor(cv2.imread(str(png)), cv2.COLOR_BGR2RGB)
+        for k in KEYPOINTS:
+            x, y = rows.loc[frame_idx, f"{k}_x_px"], rows.loc[frame_idx, f"{k}_y_px"]
+            found = disc_centroid(image, x, y, KEYPOINT_COLOURS[k])
+            assert np.hypot(found[0] - x, found[1] - y) < 0.2, (png.name, k)
+
+
+def test_analyze_overlay_needs_the_video(truth_points, tmp_path, capsys):
+    points_csv = write_points_csv(truth_points, tmp_path / "points.csv")
+    code, _, err = cli(["analyze", "--points", points_csv, "--fps", "30", "--out", tmp_path / "t", "--overlay"],
+                       capsys)
+    assert code == 2 and "--overlay" in err and "VIDEO" in err
+    assert not (tmp_path / "t").exists()

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fishtrack.app.overlay import overlay_codec, run_overlay
 from fishtrack.app.track import track_points
 from fishtrack.config import (
     CalibrationConfig,
@@ -198,18 +199,31 @@ def _analyze_legacy(points, *, fps: float, step: int, calibration: CalibrationCo
     return legacy
 
 
+def _overlay_path(out_dir: Path, overlay: bool, video, calibration: CalibrationConfig) -> Path | None:
+    """Where ``--overlay`` writes (``overlay.mp4``, or ``overlay.avi`` without mp4v), None without it."""
+    if not overlay:
+        return None
+    if video is None:
+        raise UsageError("--overlay draws the points on the video; give the VIDEO")
+    if calibration.field:
+        raise UsageError("--overlay cannot draw one field's points on the full frames; drop --overlay or --field")
+    return overlay_codec(out_dir / "overlay.mp4")[0]
+
+
 def _analyze_config(selection, calibration, track_config, kin_config, *, bias, h1_m, h2_m, params_path,
-                    make_report, self_contained, heading_ref_deg) -> dict:
+                    make_report, self_contained, heading_ref_deg, overlay: bool = False) -> dict:
     """The options of the run, in the run-file layout (``--config summary.json`` repeats the run)."""
     model = ModelConfig(bias=bias, h1_m=h1_m, h2_m=h2_m, heading_ref_deg=heading_ref_deg,
                         params_path=str(params_path) if params_path is not None else None)
     return run_config_to_dict({"selection": selection, "calibration": calibration, "track": track_config,
                                "kinematics": kin_config, "model": model,
-                               "report": ReportConfig(make_report=make_report, self_contained=self_contained)})
+                               "report": ReportConfig(make_report=make_report, self_contained=self_contained,
+                                                         overlay=overlay)})
 
 
 def _analyze_summary(inp: _AnalyzeInput, *, cal, kin_df, kin_summary: dict, legacy: dict, model_summary: dict,
-                     comparison, config: dict, name: str, video, points_path, heading_ref_deg) -> dict:
+                     comparison, config: dict, name: str, video, points_path, heading_ref_deg,
+                     overlay_name: str | None = None) -> dict:
     """summary.json: the contract's keys first, then the rest of the kinematics, model, inputs and provenance."""
     summary = {key: kin_summary.get(key, math.nan) for key in SUMMARY_KEYS}
     if heading_ref_deg is not None:
@@ -231,7 +245,7 @@ def _analyze_summary(inp: _AnalyzeInput, *, cal, kin_df, kin_summary: dict, lega
         "video_info": inp.video_info.to_dict() if inp.video_info is not None else None,
         "config": config,
         **provenance(),
-        "outputs": list(ANALYZE_OUTPUTS),
+        "outputs": list(ANALYZE_OUTPUTS) + ([overlay_name] if overlay_name else []),
     })
     if comparison is not None:
         summary["model"] = model_summary
@@ -243,7 +257,8 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
                 params_path=None, make_report: bool = True, self_contained: bool = False,
                 smoothing: str = "auto", lateral_method: str = "auto", bodypart_map=None, min_likelihood=None,
                 individual=None, trial_name=None, progress: bool = False, kinematics_config=None,
-                heading_ref_deg=None, workers: int = 1, track_config: TrackConfig | None = None) -> Path:
+                heading_ref_deg=None, workers: int = 1, track_config: TrackConfig | None = None,
+                overlay: bool = False) -> Path:
     """Points -> calibration -> kinematics (+ legacy numbers, model comparison) -> files + report.
 
     Points come from `points_path` (fishtrack points.csv, a DeepLabCut CSV or ``.h5``
@@ -265,10 +280,15 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
     ``heading_error_final_deg`` (the wrapped error, Eq. 3.1, RMS over the trial and mean
     over its last quarter; heading minus reference, + = left of it) to the summary, and
     the heading-vs-reference figure.
+
+    ``overlay=True`` (needs `video`) also writes ``overlay.mp4`` (`fishtrack.app.overlay`:
+    the analysed frames with their points drawn; ``overlay.avi``, MJPG, when OpenCV
+    cannot write mp4v) and shows a few of its frames in the report.
     """
     out_dir = Path(out_dir)
     kin_config = kinematics_config or KinematicsConfig(smoothing=smoothing, lateral_method=lateral_method)
     _check_analyze_options(video, points_path, out_dir, selection, kin_config, bias, h1_m, h2_m, workers)
+    overlay_path = _overlay_path(out_dir, overlay, video, calibration)
     track_config = track_config or TrackConfig()
     with_model = bias is not None or h1_m is not None
     params = _analyze_model_params(params_path) if with_model else None
@@ -291,11 +311,13 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
         model_summary = dict(comparison.summary)
     config = _analyze_config(selection, calibration, track_config, kin_config, bias=bias, h1_m=h1_m, h2_m=h2_m,
                              params_path=params_path, make_report=make_report, self_contained=self_contained,
+                             overlay=overlay,
                              heading_ref_deg=heading_ref_deg)
     name = trial_name or Path(video if video is not None else points_path).stem
     summary = _analyze_summary(inp, cal=cal, kin_df=kin_df, kin_summary=kin_summary, legacy=legacy,
                                model_summary=model_summary, comparison=comparison, config=config, name=name,
-                               video=video, points_path=points_path, heading_ref_deg=heading_ref_deg)
+                               video=video, points_path=points_path, heading_ref_deg=heading_ref_deg,
+                               overlay_name=overlay_path.name if overlay_path else None)
     points_out = inp.points[list(POINT_COLUMNS)]
     ordered = list(KINEMATICS_COLUMNS) + [c for c in kin_df.columns if c not in KINEMATICS_COLUMNS]
     legacy_json = dict(legacy)
@@ -308,8 +330,12 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
     write_text(legacy_mod.format_legacy_data(legacy) if "dataM" in legacy else "", out_dir / "legacy_data.txt")
     write_text(dlc.format_dlc_csv(points_out), out_dir / "points_dlc.csv")
     write_json(summary, out_dir / "summary.json")
+    if overlay_path is not None:
+        run_overlay(video, points=points_out, points_path=inp.source, out=overlay_path,
+                    selection=dataclasses.replace(selection, fps=inp.fps), progress=progress)
     if make_report:
         report.write_trial_report(out_dir, points=points_out, kinematics=kin_df[ordered], summary=summary,
                                   config=config, video_info=inp.video_info, video_path=video,
-                                  comparison=comparison, legacy=legacy, self_contained=self_contained)
+                                  comparison=comparison, legacy=legacy, self_contained=self_contained,
+                                  overlay_name=overlay_path.name if overlay_path else None)
     return out_dir

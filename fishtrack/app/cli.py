@@ -199,7 +199,7 @@ def _report(args) -> ReportConfig:
     base = _file_options(args).get("report", ReportConfig())
     if _given(args, "no_report"):
         base = dataclasses.replace(base, make_report=not args.no_report)
-    return _overridden(args, base, {"self_contained": "self_contained"})
+    return _overridden(args, base, {"self_contained": "self_contained", "overlay": "overlay"})
 
 
 def _add_config(p, sections: str):
@@ -341,7 +341,7 @@ def _cmd_analyze(args):
         kinematics_config=_kinematics(args), track_config=_file_options(args).get("track"),
         bodypart_map=args.bodyparts, min_likelihood=args.min_likelihood, individual=args.individual,
         trial_name=args.trial_name, progress=_progress(args),
-        heading_ref_deg=model.heading_ref_deg, workers=args.workers,
+        heading_ref_deg=model.heading_ref_deg, workers=args.workers, overlay=report.overlay,
     )
     summary = json.loads((out_dir / "summary.json").read_text())
     main_output = out_dir / "report.html" if report.make_report else out_dir / "summary.json"
@@ -356,7 +356,9 @@ def _cmd_analyze(args):
         headline.append(f"speed through the water {_figure(summary.get('swimming_speed_m_per_s'), '.3f', 'm/s')}")
     if "model_rms_error_pct" in summary:
         headline.append(f"model rms error {_figure(summary['model_rms_error_pct'], '.1f', '% of distance')}")
-    _say(args, f"fishtrack analyze: wrote {main_output} (points, kinematics and summary beside it in {out_dir})",
+    overlay_files = [f for f in summary.get("outputs", []) if f.startswith("overlay.")]
+    _say(args, f"fishtrack analyze: wrote {main_output} (points, kinematics and summary beside it in {out_dir}"
+               + (f"; the overlay video {out_dir / overlay_files[0]}" if overlay_files else "") + ")",
          "  " + "; ".join(headline))
 
 
@@ -392,6 +394,9 @@ def _add_analyze(sub):
     g.add_argument("--trial-name", default=None, help="title for figures (default: the video's name)")
     p.add_argument("--no-report", action="store_true", help="skip report.html and figures")
     p.add_argument("--self-contained", action="store_true", help="inline the figures into report.html")
+    p.add_argument("--overlay", action="store_true",
+                   help="also write OUT/overlay.mp4, the points drawn on the video (needs VIDEO), with a preview "
+                        "in the report")
     p.add_argument("--workers", type=int, default=1,
                    help="tracking processes: a long selection is split into this many chunks (default 1)")
     _add_config(p, "[selection], [calibration], [track], [kinematics], [model], [report]")

@@ -9,7 +9,8 @@ from fishtrack.errors import PointsError
 from fishtrack.io.tables import read_csv_file, read_json
 
 #: Files of a trial folder that a report links to, when present.
-TRIAL_DATA_FILES = ("points.csv", "kinematics.csv", "summary.json", "legacy.json", "points_dlc.csv")
+TRIAL_DATA_FILES = ("points.csv", "kinematics.csv", "summary.json", "legacy.json", "points_dlc.csv", "overlay.mp4",
+                    "overlay.avi")
 
 
 def read_kinematics_csv(path) -> pd.DataFrame:

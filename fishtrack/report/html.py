@@ -35,6 +35,7 @@ from fishtrack.errors import FishtrackError, OptionError, PointsError, UsageErro
 from fishtrack.io.figures import save_figure
 from fishtrack.io.tables import write_csv, write_text
 from fishtrack.io.trials import expand_trial_dirs, present_data_files, read_batch_failures, read_trial_dir
+from fishtrack.report import overlay as overlay_mod
 from fishtrack.report import plots as plotting
 from fishtrack.schema import KEYPOINTS, MODEL_SUMMARY_KEYS, SUMMARY_KEYS
 from fishtrack.video.sampling import spread_items
@@ -689,9 +690,41 @@ def _source_text(points) -> str:
     return ", ".join(f"{name}: {int(n)} frames" for name, n in counts.items()) or "n/a"
 
 
+_SELF_CONTAINED_NOTE = ("<p class=\"meta\">This page is self-contained (figures inlined); the data links work "
+                        "next to the trial folder.</p>\n")
+
+
+def _overlay_preview(out_dir: Path, overlay_name: str, video_path, points, *, self_contained: bool) -> str:
+    """The report's overlay section: a few stills with their points (PNG in figures/) and a link to the video."""
+    from fishtrack.video.reader import write_image
+
+    if not overlay_name or video_path is None or points is None:
+        return ""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            stills = overlay_mod.preview_frames(video_path, points)
+    except (FishtrackError, OSError) as exc:
+        stills, note = [], f" (no preview: the video could not be read: {exc})"
+    else:
+        note = ""
+    images = []
+    for frame_idx, image in stills:
+        png = write_image(out_dir / "figures" / f"overlay_frame_{frame_idx:06d}.png", image)
+        src = ("data:image/png;base64," + base64.b64encode(png.read_bytes()).decode("ascii") if self_contained
+               else _esc(f"figures/{png.name}"))
+        images.append(f"<figure><img src=\"{src}\" alt=\"frame {frame_idx} with its points\" "
+                      f"width=\"{image.shape[1]}\" height=\"{image.shape[0]}\" style=\"max-width:100%;height:auto\">"
+                      f"<figcaption>Frame {frame_idx}</figcaption></figure>")
+    return (f"<h2 id=\"overlay\">Overlay</h2>\n<p class=\"meta\">The points drawn on the video (head red, mid green, "
+            f"tail blue; the body axis from magenta at quality 0 to yellow at quality 1): "
+            f"<a href=\"{_esc(overlay_name)}\">{_esc(overlay_name)}</a>{_esc(note)}.</p>\n"
+            f"<div class=\"figures\">{''.join(images)}</div>\n")
+
+
 def write_trial_report(out_dir, *, points, kinematics, summary, config: dict, video_info=None, video_path=None,
                        comparison=None, legacy=None, self_contained: bool = False, svg: bool = False,
-                       dpi: int = 300, background: str = "frames") -> Path:
+                       dpi: int = 300, background: str = "frames", overlay_name: str | None = None) -> Path:
     """Write ``out_dir/report.html`` and its figures under ``out_dir/figures/``.
 
     Parameters
@@ -724,6 +757,9 @@ def write_trial_report(out_dir, *, points, kinematics, summary, config: dict, vi
         PNG resolution.
     background : {'frames', 'trajectory-map', 'none'}
         What figure 1 draws under the tracks (see `build_trial_figures`).
+    overlay_name : str, optional
+        The overlay video in `out_dir` (``overlay.mp4``): the report links it and shows a
+        few frames of `video_path` with `points` drawn as it draws them.
 
     Returns
     -------
@@ -796,14 +832,14 @@ def write_trial_report(out_dir, *, points, kinematics, summary, config: dict, vi
     links = "".join(f"<li><a href=\"{_esc(f)}\">{_esc(f)}</a></li>" for f in files) or "<li>none found</li>"
     figures_html = "\n".join(_figure_html(e) for e in entries)
     main_table, more_tables = _results_tables(summary)
-    self_note = ("<p class=\"meta\">This page is self-contained (figures inlined); the data links work next to "
-                 "the trial folder.</p>\n" if self_contained else "")
+    self_note = _SELF_CONTAINED_NOTE if self_contained else ""
     body = (
         f"<h1>{_esc(name)}</h1>\n<p class=\"meta\">fishtrack trial report</p>\n"
         f"<div class=\"top\">\n<section>\n<h2>Trial</h2>\n{header}\n"
         f"<h2 id=\"data\">Data</h2>\n<ul class=\"data\">{links}</ul>\n{self_note}</section>\n"
         f"<section>\n<h2 id=\"results-heading\">Results</h2>\n{main_table}\n</section>\n</div>\n"
         f"<h2>Figures</h2>\n<div class=\"figures\">\n{figures_html}\n</div>\n"
+        + _overlay_preview(out_dir, overlay_name, video_path, points, self_contained=self_contained)
         + (f"<h2 id=\"more\">All other results (summary.json)</h2>\n{more_tables}\n" if more_tables else "")
         + _legacy_table(legacy, summary)
         + f"<h2 id=\"configuration\">Configuration</h2>\n<pre>{_esc(json.dumps(config, indent=2, default=str))}</pre>\n"

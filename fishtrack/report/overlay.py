@@ -108,3 +108,20 @@ def overlay_frames(frames: Iterable[tuple[int, np.ndarray]], points: pd.DataFram
     rows = points_by_frame(points)
     for frame_idx, frame in frames:
         yield draw_points(frame, rows.get(int(frame_idx)), frame_idx=int(frame_idx), fps=fps)
+
+
+def preview_frames(video_path, points: pd.DataFrame, *, n_frames: int = 4) -> list[tuple[int, np.ndarray]]:
+    """Up to `n_frames` ``(frame_idx, image)`` stills with their points drawn, spread over the points' frames.
+
+    For the report's overlay preview; frames that cannot be read are left out.
+    """
+    from fishtrack.video.reader import open_video
+    from fishtrack.video.sampling import spread_items
+
+    with_points = points.loc[np.isfinite(points[[f"{k}_x_px" for k in KEYPOINTS]].to_numpy(float)).any(axis=1)]
+    picks = spread_items(with_points["frame"].astype(int), n_frames)
+    if not picks:
+        return []
+    with open_video(video_path) as video:
+        fps = video.fps if math.isfinite(video.fps) else None
+        return list(zip(picks, overlay_frames(video.iter_frames(frames=picks), points, fps=fps)))
