@@ -22,13 +22,19 @@ from fishtrack.schema import POINT_COLUMNS, POINT_COORD_COLUMNS
 TRUTH = Path(__file__).resolve().parents[1] / "sample_videos" / "straight.truth.csv"
 HAVE_TABLES = importlib.util.find_spec("tables") is not None
 HAVE_XARRAY = importlib.util.find_spec("xarray") is not None
+HAVE_H5PY = importlib.util.find_spec("h5py") is not None
+HAVE_SLEAP_IO = importlib.util.find_spec("sleap_io") is not None
+needs_h5py = pytest.mark.skipif(not HAVE_H5PY, reason="needs h5py (fishtrack[sleap])")
+needs_sleap_io = pytest.mark.skipif(not HAVE_SLEAP_IO, reason="needs sleap-io (fishtrack[sleap])")
 needs_tables = pytest.mark.skipif(not HAVE_TABLES, reason="needs PyTables (fishtrack[dlc])")
 needs_xarray = pytest.mark.skipif(not HAVE_XARRAY, reason="needs xarray and h5netcdf (fishtrack[movement])")
-SUFFIX = {"points": ".csv", "dlc-csv": ".csv", "dlc-h5": ".h5", "movement-nc": ".nc"}
+SUFFIX = {"points": ".csv", "dlc-csv": ".csv", "dlc-h5": ".h5", "movement-nc": ".nc", "slp": ".slp",
+          "sleap-h5": ".analysis.h5"}
 
 
 def fmt_param(fmt):
-    marks = {"dlc-h5": [needs_tables], "movement-nc": [needs_xarray]}.get(fmt, [])
+    marks = {"dlc-h5": [needs_tables], "movement-nc": [needs_xarray], "slp": [needs_sleap_io],
+             "sleap-h5": [needs_h5py]}.get(fmt, [])
     return pytest.param(fmt, marks=marks, id=fmt)
 
 
@@ -80,6 +86,10 @@ def test_convert_every_pair(tmp_path, fmt_in, fmt_out):
         pytest.skip("needs PyTables")
     if "movement-nc" in (fmt_in, fmt_out) and not HAVE_XARRAY:
         pytest.skip("needs xarray")
+    if "slp" in (fmt_in, fmt_out) and not HAVE_SLEAP_IO:
+        pytest.skip("needs sleap-io")
+    if "sleap-h5" in (fmt_in, fmt_out) and not HAVE_H5PY:
+        pytest.skip("needs h5py")
     pts = truth_points(step=3)
     src = write(pts, tmp_path / f"in{SUFFIX[fmt_in]}", fmt_in, fps=30.0)
     out, n = run_convert(src, out=tmp_path / f"out{SUFFIX[fmt_out]}", to=fmt_out, fps=30.0)
@@ -155,7 +165,7 @@ def test_movement_reads_the_dlc_h5(tmp_path):
 
 
 # == analyze reads them directly =================================================================
-@pytest.mark.parametrize("fmt", [fmt_param(f) for f in ("dlc-csv", "dlc-h5", "movement-nc")])
+@pytest.mark.parametrize("fmt", [fmt_param(f) for f in ("dlc-csv", "dlc-h5", "movement-nc", "slp", "sleap-h5")])
 def test_analyze_reads_other_formats_like_points_csv(tmp_path, capsys, fmt):
     pts = read_points_csv(TRUTH)[list(POINT_COLUMNS)]
     pts["width_px"] = np.nan  # DeepLabCut files have none: calibrate by a known scale
@@ -342,11 +352,10 @@ def test_unknown_format(tmp_path, capsys):
     src = write_points_csv(truth_points(), tmp_path / "p.csv")
     err = bad(tmp_path, capsys, ["convert", src, "--out", tmp_path / "o.json"], code=2)
     assert "'" + str(tmp_path / "o.json") + "': cannot tell the format from the name ending '.json'" in err
-    assert "give --to with one of ['points', 'dlc-csv', 'dlc-h5', 'movement-nc']" in err
+    assert "give --to with one of ['points', 'dlc-csv', 'dlc-h5', 'movement-nc', 'slp', 'sleap-h5']" in err
     err = bad(tmp_path, capsys, ["convert", src, "--to", "xlsx", "--out", tmp_path / "o.x"], code=2)
-    assert "--to: unknown format 'xlsx'; expected one of ['points', 'dlc-csv', 'dlc-h5', 'movement-nc']" in err
-    err = bad(tmp_path, capsys, ["convert", src, "--to", "slp", "--out", tmp_path / "o.slp"], code=2)
-    assert "SLEAP .slp files are not supported yet" in err and "sleap-io" in err
+    assert ("--to: unknown format 'xlsx'; expected one of ['points', 'dlc-csv', 'dlc-h5', 'movement-nc', 'slp', "
+            "'sleap-h5']") in err
     slp = tmp_path / "in.nwb"
     slp.write_bytes(b"\x89HDF")
     err = bad(tmp_path, capsys, ["analyze", "--points", slp, "--fps", 30, "--out", tmp_path / "o"])

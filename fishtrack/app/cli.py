@@ -367,7 +367,8 @@ def _add_analyze(sub):
     p.add_argument("video", nargs="?", default=None)
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--points", default=None,
-                   help="points file: points.csv, DeepLabCut .csv / .h5 or movement .nc; default: track the video")
+                   help="points file: points.csv, DeepLabCut .csv / .h5, movement .nc or SLEAP .slp / .h5; "
+                        "default: track the video")
     _add_points_reading(p)
     _add_selection(p)
     _add_calibration(p)
@@ -405,13 +406,13 @@ def _add_analyze(sub):
 
 
 def _add_points_reading(p):
-    g = p.add_argument_group("DeepLabCut and movement files")
+    g = p.add_argument_group("DeepLabCut, SLEAP and movement files")
     g.add_argument("--bodyparts", "--map", dest="bodyparts", default=None, metavar="head=NAME,mid=NAME,tail=NAME",
                    help="bodypart (keypoint) names for head, mid and tail (default: found by name)")
     g.add_argument("--min-likelihood", type=float, default=None, metavar="P",
                    help="points with a lower likelihood are missing, 0..1 (default 0.6, DeepLabCut's p-cutoff)")
     g.add_argument("--individual", default=None, metavar="NAME",
-                   help="the animal of a multi-animal file (needed when it has more than one)")
+                   help="the animal (SLEAP: track) of a multi-animal file (needed when it has more than one)")
 
 
 def _cmd_convert(args):
@@ -419,16 +420,21 @@ def _cmd_convert(args):
 
     out, n_frames = convert_app.run_convert(args.input, out=args.out, to=args.to, fps=args.fps,
                                             bodypart_map=args.bodyparts, min_likelihood=args.min_likelihood,
-                                            individual=args.individual)
+                                            individual=args.individual, video=args.video)
     _say(args, f"fishtrack convert: wrote {out} ({n_frames} frames)")
 
 
 def _add_convert(sub):
-    p = sub.add_parser("convert", help="convert points files: points.csv, DeepLabCut .csv / .h5, movement .nc")
-    p.add_argument("input", metavar="IN", help="points.csv, DeepLabCut .csv / .h5 or movement .nc")
-    p.add_argument("--out", required=True, help="output file (.csv: points.csv, .h5: DeepLabCut, .nc: movement)")
+    p = sub.add_parser("convert", help="convert points files: points.csv, DeepLabCut .csv / .h5, movement .nc, "
+                                       "SLEAP .slp / .h5")
+    p.add_argument("input", metavar="IN", help="points.csv, DeepLabCut .csv / .h5, movement .nc, SLEAP .slp / "
+                                               "analysis .h5")
+    p.add_argument("--out", required=True, help="output file (.csv: points.csv, .h5: DeepLabCut, .analysis.h5: "
+                                                "SLEAP analysis, .slp: SLEAP labels, .nc: movement)")
     p.add_argument("--to", default=None, metavar="FORMAT",
-                   help="output format: points, dlc-csv, dlc-h5 or movement-nc (default: from the --out name)")
+                   help="output format: points, dlc-csv, dlc-h5, movement-nc, slp or sleap-h5 (default: from the "
+                        "--out name)")
+    p.add_argument("--video", default=None, help="the video of the points, referred to by SLEAP outputs")
     p.add_argument("--fps", type=float, default=None,
                    help="frame rate, for times (time_s, movement's time) when the input has none")
     _add_points_reading(p)

@@ -1,4 +1,4 @@
-"""``fishtrack convert``: a points file from one format to another (points.csv, DeepLabCut, movement)."""
+"""``fishtrack convert``: a points file from one format to another (points.csv, DeepLabCut, movement, SLEAP)."""
 from __future__ import annotations
 
 import math
@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from fishtrack.errors import OptionError, UsageError
-from fishtrack.io import dlc
+from fishtrack.io import dlc, sleap
 from fishtrack.io.formats import read_points_file, write_format, write_points_file
 
 
@@ -30,17 +30,20 @@ def frame_rate(points, fps=None):
 
 
 def run_convert(in_path, *, out, to=None, fps=None, bodypart_map=None, min_likelihood=None,
-                individual=None) -> tuple[Path, int]:
+                individual=None, video=None) -> tuple[Path, int]:
     """Read `in_path` (any readable format) and write it to `out` in format `to` (or by its name).
 
     ``time_s`` (and a movement file's ``time``) is frame / fps, with `fps` given, else the
     input's own rate when it has one (a movement file's ``fps``, or a points.csv's
     ``time_s``); without either, movement files count time in frames and points.csv has
     no times. The output format is checked before the input is read, and the output is
-    written atomically. Returns (the output path, the number of frames written).
+    written atomically. SLEAP outputs refer to `video` (their frames' video). Returns
+    (the output path, the number of frames written).
     """
     out = Path(out)
     fmt = write_format(out, to)
+    if fmt == "slp":
+        sleap.sleap_io_module(out)  # the extra is there, before the input is read
     if fps is not None and not (math.isfinite(fps) and fps > 0):
         raise OptionError(f"{{fps}} must be a positive number, but got {fps}", "fps")
     min_likelihood = dlc.check_min_likelihood(min_likelihood)
@@ -52,5 +55,5 @@ def run_convert(in_path, *, out, to=None, fps=None, bodypart_map=None, min_likel
     if rate is not None:
         points = points.copy()
         points["time_s"] = points["frame"].to_numpy(float) / rate
-    write_points_file(points, out, fmt, fps=rate)
+    write_points_file(points, out, fmt, fps=rate, video_path=video)
     return out, len(points)

@@ -25,7 +25,7 @@ from scipy.cluster.vq import kmeans2
 
 from fishtrack.config import SelectionConfig
 from fishtrack.errors import OutputError, PointsError, UsageError
-from fishtrack.io import dlc, training
+from fishtrack.io import dlc, sleap, training
 from fishtrack.io.formats import read_points_file
 from fishtrack.io.tables import write_text
 from fishtrack.schema import POINT_COORD_COLUMNS
@@ -106,7 +106,7 @@ def _check_export_options(out: Path, fmt: str, n: int, select: str, min_quality:
         raise UsageError(f"--out '{out}' exists and is not an empty folder; expected a new folder for the "
                          f"training set")
     if fmt == "sleap":
-        training.sleap_io_module(out / "labels.slp")  # the extra is there, before any work
+        sleap.sleap_io_module(out / "labels.slp")  # the extra is there, before any work
 
 
 def _dlc_project(tmp: Path, out: Path, video_path: Path, video, points, frames: list[int], scorer: str) -> None:

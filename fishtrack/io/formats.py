@@ -3,10 +3,14 @@
 * ``points``: fishtrack's ``points.csv`` (`fishtrack.io.tables`, the contract's columns);
 * ``dlc-csv``: DeepLabCut ``.csv`` (`fishtrack.io.dlc`);
 * ``dlc-h5``: DeepLabCut ``.h5`` / ``.hdf5`` (`fishtrack.io.dlc`, needs PyTables);
-* ``movement-nc``: movement's poses dataset as ``.nc`` (`fishtrack.io.movement`, needs xarray).
+* ``movement-nc``: movement's poses dataset as ``.nc`` (`fishtrack.io.movement`, needs xarray);
+* ``slp``: SLEAP labels ``.slp`` (`fishtrack.io.sleap`, needs sleap-io);
+* ``sleap-h5``: SLEAP analysis HDF5 ``.h5`` (`fishtrack.io.sleap`, needs h5py).
 
 A ``.csv`` is DeepLabCut's when its first field is ``scorer``, else a points.csv; when
-writing, ``.csv`` means points.csv unless the format is given.
+writing, ``.csv`` means points.csv unless the format is given. An ``.h5`` is SLEAP's when
+it has a ``track_occupancy`` dataset, else DeepLabCut's; when writing, ``.h5`` means
+DeepLabCut unless the name ends in ``.analysis.h5`` (SLEAP's naming) or the format is given.
 """
 from __future__ import annotations
 
@@ -15,22 +19,21 @@ from pathlib import Path
 import pandas as pd
 
 from fishtrack.errors import OptionError, PointsError
-from fishtrack.io import dlc, movement
+from fishtrack.io import dlc, movement, sleap
 from fishtrack.io.tables import read_points_csv, write_points_csv
 
 #: The formats, by name.
-FORMATS = ("points", "dlc-csv", "dlc-h5", "movement-nc")
+FORMATS = ("points", "dlc-csv", "dlc-h5", "movement-nc", "slp", "sleap-h5")
 #: Formats named but not supported yet, with what they would need.
 NOT_YET = {
-    "slp": "SLEAP .slp files are not supported yet (they would need the sleap-io package, a future "
-           "fishtrack[sleap] extra); export DeepLabCut CSV or movement netCDF from SLEAP instead",
     "nwb": "NWB files are not supported yet (they would need pynwb and ndx-pose, a future fishtrack[nwb] "
            "extra); convert them to movement netCDF with movement instead",
 }
 #: The format of each file name ending (``.csv`` is decided by the file's content or the format given).
 SUFFIX_FORMATS = {".h5": "dlc-h5", ".hdf5": "dlc-h5", ".nc": "movement-nc", ".slp": "slp", ".nwb": "nwb"}
 #: What each format is called in summary.json's ``inputs.points_format``.
-SUMMARY_NAMES = {"points": "fishtrack", "dlc-csv": "deeplabcut", "dlc-h5": "deeplabcut", "movement-nc": "movement"}
+SUMMARY_NAMES = {"points": "fishtrack", "dlc-csv": "deeplabcut", "dlc-h5": "deeplabcut", "movement-nc": "movement",
+                 "slp": "sleap", "sleap-h5": "sleap"}
 
 
 def check_format(name) -> str:
@@ -48,6 +51,8 @@ def read_format(path) -> str:
     fmt = SUFFIX_FORMATS.get(path.suffix.lower())
     if fmt in NOT_YET:
         raise PointsError(f"'{path}': {NOT_YET[fmt]}")
+    if fmt == "dlc-h5" and sleap.is_sleap_analysis_h5(path):
+        return "sleap-h5"
     if fmt is not None:
         return fmt
     return "dlc-csv" if dlc.is_dlc_csv(path) else "points"
@@ -61,10 +66,12 @@ def write_format(path, to=None) -> str:
     suffix = path.suffix.lower()
     if suffix == ".csv":
         return "points"
+    if path.name.lower().endswith(".analysis.h5"):
+        return "sleap-h5"
     fmt = SUFFIX_FORMATS.get(suffix)
     if fmt is None:
         raise OptionError(f"'{path}': cannot tell the format from the name ending {suffix or '(none)'!r}; "
-                          f"expected .csv, .h5, .hdf5 or .nc, or give {{to}} with one of {list(FORMATS)}", "to")
+                          f"expected .csv, .h5, .hdf5, .nc or .slp, or give {{to}} with one of {list(FORMATS)}", "to")
     return check_format(fmt)
 
 
@@ -81,13 +88,21 @@ def read_points_file(path, *, bodypart_map=None, min_likelihood: float = dlc.DEF
     if fmt == "movement-nc":
         return movement.read_movement_nc(path, bodypart_map=bodypart_map, min_likelihood=min_likelihood,
                                          individual=individual, fps=fps), fmt
+    if fmt in ("slp", "sleap-h5"):
+        read = sleap.read_slp if fmt == "slp" else sleap.read_sleap_analysis_h5
+        return read(path, bodypart_map=bodypart_map, min_likelihood=min_likelihood, individual=individual), fmt
     return dlc.read_dlc(path, bodypart_map=bodypart_map, min_likelihood=min_likelihood,
                         individual=individual), fmt
 
 
-def write_points_file(points: pd.DataFrame, path, fmt: str, *, fps: float | None = None) -> Path:
-    """Write `points` to `path` in format `fmt` (``time`` of movement files from `fps` when given)."""
+def write_points_file(points: pd.DataFrame, path, fmt: str, *, fps: float | None = None, video_path=None) -> Path:
+    """Write `points` to `path` in format `fmt` (``time`` of movement files from `fps` when given;
+    SLEAP files refer to `video_path`)."""
     fmt = check_format(fmt)
+    if fmt == "slp":
+        return sleap.write_slp(points, path, video_path=video_path)
+    if fmt == "sleap-h5":
+        return sleap.write_sleap_analysis_h5(points, path, video_path=video_path)
     if fmt == "points":
         return write_points_csv(points, path)
     if fmt == "dlc-csv":

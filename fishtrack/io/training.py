@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from fishtrack.errors import PointsError
+from fishtrack.io.sleap import sleap_io_module
 from fishtrack.io.tables import atomic_path, write_text
 from fishtrack.schema import KEYPOINTS
 
@@ -132,16 +132,6 @@ def write_collected_data(table: pd.DataFrame, folder, *, scorer: str = "fishtrac
         warnings.simplefilter("ignore")  # PyTables' NaturalNameWarning and the like
         table.to_hdf(tmp, key="df_with_missing", mode="w")
     return csv_path, h5_path
-
-
-def sleap_io_module(path):
-    """The sleap-io module, or a `PointsError` for `path` naming the extra that installs it."""
-    try:
-        import sleap_io
-    except ImportError:
-        raise PointsError(f"'{path}': SLEAP files need the sleap-io package: pip install 'fishtrack[sleap]'") \
-            from None
-    return sleap_io
 
 
 def write_sleap_training(points: pd.DataFrame, path, *, video_path) -> Path:
