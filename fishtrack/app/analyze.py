@@ -39,11 +39,11 @@ ANALYZE_OUTPUTS = ("points.csv", "kinematics.csv", "summary.json", "legacy.json"
 
 
 def _analyze_read_points(points_path, bodypart_map=None, min_likelihood=None, individual=None):
-    """A points file in any readable format (points.csv, DeepLabCut CSV / H5, movement netCDF)."""
+    """A points file in any readable format (points.csv, DeepLabCut CSV / H5, SLEAP, movement netCDF)."""
     fmt = formats.read_format(points_path)
     if fmt == "points":
         if bodypart_map:
-            warnings.warn(f"--bodyparts applies to DeepLabCut and movement files only; '{points_path}' is a "
+            warnings.warn(f"--bodyparts applies to DeepLabCut, SLEAP and movement files only; '{points_path}' is a "
                           f"fishtrack points CSV, so --bodyparts is ignored")
         if individual is not None:
             warnings.warn(f"'{points_path}' is a fishtrack points CSV (one fish); --individual is ignored")

@@ -14,7 +14,8 @@ The ``.h5`` files hold the same table (pandas, PyTables ``format="table"``, key
 ``df_with_missing``) with a column MultiIndex named ``scorer`` / [``individuals`` /]
 ``bodyparts`` / ``coords``; reading and writing them needs PyTables (``fishtrack[dlc]``).
 Pixel coordinates use the same convention as fishtrack's (x right, y down, origin at the
-centre of the top-left pixel), so no offset is applied. SLEAP and movement export and import this layout too.
+centre of the top-left pixel), so no offset is applied. movement and sleap-io read this layout too;
+SLEAP itself writes its own files (`fishtrack.io.sleap`).
 """
 from __future__ import annotations
 
