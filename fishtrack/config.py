@@ -213,10 +213,19 @@ class ReportConfig:
     overlay: bool = False  # write overlay.mp4 (the points drawn on the video) and its preview in the report
 
 
+@dataclass(frozen=True)
+class PointsConfig:
+    """How a points file from another tool is read (DeepLabCut, SLEAP, movement: `fishtrack.io.formats`)."""
+
+    bodyparts: str | None = None  # 'head=NAME,mid=NAME,tail=NAME' (default: found by name)
+    min_likelihood: float | None = None  # points below it are missing (default 0.6, DeepLabCut's p-cutoff)
+    individual: str | None = None  # the animal (SLEAP: track) of a multi-animal file
+
+
 #: The sections of a run file (``--config RUN.toml``) and the options object each holds;
 #: summary.json and track.json record their options in this layout.
-RUN_SECTIONS = {"selection": SelectionConfig, "calibration": CalibrationConfig, "track": TrackConfig,
-                "kinematics": KinematicsConfig, "model": ModelConfig, "report": ReportConfig}
+RUN_SECTIONS = {"selection": SelectionConfig, "calibration": CalibrationConfig, "points": PointsConfig,
+                "track": TrackConfig, "kinematics": KinematicsConfig, "model": ModelConfig, "report": ReportConfig}
 
 
 def read_run_tables(path) -> dict:

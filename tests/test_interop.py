@@ -378,3 +378,35 @@ def test_convert_to_dlc_csv_and_fps(tmp_path, capsys):
     assert err == "fishtrack convert: error: --fps must be a positive number, but got 0.0"
     err = bad(tmp_path, capsys, ["convert", src, "--out", src], code=2)
     assert "is the input file" in err
+
+
+def test_points_section_of_a_run_file(tmp_path, capsys):
+    """[points] bodyparts / min_likelihood / individual in a run file act as the flags do, and are recorded."""
+    import json
+
+    pts = truth_points()
+    lines = dlc.format_dlc_csv(pts).split("\n")
+    names = {"head": "a", "mid": "b", "tail": "c"}
+    lines[1] = ",".join(names.get(cell, cell) for cell in lines[1].split(","))  # the bodyparts row
+    text = "\n".join(lines)
+    src = tmp_path / "odd.csv"
+    src.write_text(text)
+    common = ["analyze", "--points", src, "--fps", 30, "--scale-px-per-m", 500, "--no-report", "-q"]
+    err = bad(tmp_path, capsys, [*common, "--out", tmp_path / "x"])
+    assert "no bodypart for head" in err
+    run = tmp_path / "run.toml"
+    run.write_text('[points]\nbodyparts = "head=a,mid=b,tail=c"\nmin_likelihood = 0.0\n')
+    code, _, err = cli([*common, "--out", tmp_path / "a", "--config", run], capsys)
+    assert code == 0, err
+    summary = json.loads((tmp_path / "a" / "summary.json").read_text())
+    assert summary["config"]["points"] == {"bodyparts": "head=a,mid=b,tail=c", "min_likelihood": 0.0,
+                                           "individual": None}
+    back = read_points_csv(tmp_path / "a" / "points.csv")
+    assert_same_points(back, pts)  # min_likelihood 0: every point kept
+    code, _, err = cli([*common, "--out", tmp_path / "b", "--config", tmp_path / "a" / "summary.json",
+                        "--min-likelihood", "0.9"], capsys)  # the flag overrides the file
+    assert code == 0, err
+    assert json.loads((tmp_path / "b" / "summary.json").read_text())["config"]["points"]["min_likelihood"] == 0.9
+    run.write_text('[points]\nmin_likelihood = "high"\n')
+    err = bad(tmp_path, capsys, [*common, "--out", tmp_path / "c", "--config", run], code=1)
+    assert "points.min_likelihood expected float" in err and "'high'" in err

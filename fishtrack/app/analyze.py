@@ -14,6 +14,7 @@ from fishtrack.config import (
     CalibrationConfig,
     KinematicsConfig,
     ModelConfig,
+    PointsConfig,
     ReportConfig,
     SelectionConfig,
     TrackConfig,
@@ -199,6 +200,15 @@ def _analyze_legacy(points, *, fps: float, step: int, calibration: CalibrationCo
     return legacy
 
 
+def _bodyparts_text(bodypart_map) -> str | None:
+    """`bodypart_map` (text or dict) as run-file text ``head=NAME,...``, None when not given."""
+    if not bodypart_map:
+        return None
+    if isinstance(bodypart_map, dict):
+        return ",".join(f"{k}={v}" for k, v in bodypart_map.items())
+    return str(bodypart_map)
+
+
 def _overlay_path(out_dir: Path, overlay: bool, video, calibration: CalibrationConfig) -> Path | None:
     """Where ``--overlay`` writes (``overlay.mp4``, or ``overlay.avi`` without mp4v), None without it."""
     if not overlay:
@@ -211,11 +221,13 @@ def _overlay_path(out_dir: Path, overlay: bool, video, calibration: CalibrationC
 
 
 def _analyze_config(selection, calibration, track_config, kin_config, *, bias, h1_m, h2_m, params_path,
-                    make_report, self_contained, heading_ref_deg, overlay: bool = False) -> dict:
+                    make_report, self_contained, heading_ref_deg, overlay: bool = False,
+                    reading: PointsConfig = PointsConfig()) -> dict:
     """The options of the run, in the run-file layout (``--config summary.json`` repeats the run)."""
     model = ModelConfig(bias=bias, h1_m=h1_m, h2_m=h2_m, heading_ref_deg=heading_ref_deg,
                         params_path=str(params_path) if params_path is not None else None)
-    return run_config_to_dict({"selection": selection, "calibration": calibration, "track": track_config,
+    return run_config_to_dict({"selection": selection, "calibration": calibration, "points": reading,
+                               "track": track_config,
                                "kinematics": kin_config, "model": model,
                                "report": ReportConfig(make_report=make_report, self_contained=self_contained,
                                                          overlay=overlay)})
@@ -311,8 +323,10 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
         model_summary = dict(comparison.summary)
     config = _analyze_config(selection, calibration, track_config, kin_config, bias=bias, h1_m=h1_m, h2_m=h2_m,
                              params_path=params_path, make_report=make_report, self_contained=self_contained,
-                             overlay=overlay,
-                             heading_ref_deg=heading_ref_deg)
+                             overlay=overlay, heading_ref_deg=heading_ref_deg,
+                             reading=PointsConfig(bodyparts=_bodyparts_text(bodypart_map),
+                                                  min_likelihood=read_options["min_likelihood"],
+                                                  individual=individual))
     name = trial_name or Path(video if video is not None else points_path).stem
     summary = _analyze_summary(inp, cal=cal, kin_df=kin_df, kin_summary=kin_summary, legacy=legacy,
                                model_summary=model_summary, comparison=comparison, config=config, name=name,

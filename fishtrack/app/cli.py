@@ -20,6 +20,7 @@ from fishtrack.config import (
     CalibrationConfig,
     KinematicsConfig,
     ModelConfig,
+    PointsConfig,
     ReportConfig,
     SelectionConfig,
     read_run_tables,
@@ -202,6 +203,13 @@ def _report(args) -> ReportConfig:
     return _overridden(args, base, {"self_contained": "self_contained", "overlay": "overlay"})
 
 
+def _points_reading(args) -> PointsConfig:
+    """How points files of other tools are read: --config's [points], then the flags given."""
+    base = _file_options(args).get("points", PointsConfig())
+    return _overridden(args, base, {"bodyparts": "bodyparts", "min_likelihood": "min_likelihood",
+                                    "individual": "individual"})
+
+
 def _add_config(p, sections: str):
     p.add_argument("--config", default=None, metavar="RUN.toml",
                    help=f"options from a run file (sections {sections}), or an earlier run's summary.json / "
@@ -333,13 +341,13 @@ def _add_pick(sub):
 def _cmd_analyze(args):
     from fishtrack.app import analyze as analyze_app  # this command's stages only (start-up time)
 
-    model, report = _model(args), _report(args)
+    model, report, reading = _model(args), _report(args), _points_reading(args)
     out_dir = analyze_app.run_analyze(
         args.video, out_dir=args.out, points_path=args.points, selection=_selection(args),
         calibration=_calibration(args), bias=model.bias, h1_m=model.h1_m, h2_m=model.h2_m,
         params_path=model.params_path, make_report=report.make_report, self_contained=report.self_contained,
         kinematics_config=_kinematics(args), track_config=_file_options(args).get("track"),
-        bodypart_map=args.bodyparts, min_likelihood=args.min_likelihood, individual=args.individual,
+        bodypart_map=reading.bodyparts, min_likelihood=reading.min_likelihood, individual=reading.individual,
         trial_name=args.trial_name, progress=_progress(args),
         heading_ref_deg=model.heading_ref_deg, workers=args.workers, overlay=report.overlay,
     )
@@ -400,7 +408,7 @@ def _add_analyze(sub):
                         "in the report")
     p.add_argument("--workers", type=int, default=1,
                    help="tracking processes: a long selection is split into this many chunks (default 1)")
-    _add_config(p, "[selection], [calibration], [track], [kinematics], [model], [report]")
+    _add_config(p, "[selection], [calibration], [points], [track], [kinematics], [model], [report]")
     _add_quiet(p)
     p.set_defaults(func=_cmd_analyze)
 
