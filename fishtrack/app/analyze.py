@@ -8,11 +8,13 @@ from pathlib import Path
 
 import numpy as np
 
+from fishtrack.app.overlay import overlay_codec, run_overlay
 from fishtrack.app.track import track_points
 from fishtrack.config import (
     CalibrationConfig,
     KinematicsConfig,
     ModelConfig,
+    PointsConfig,
     ReportConfig,
     SelectionConfig,
     TrackConfig,
@@ -39,11 +41,11 @@ ANALYZE_OUTPUTS = ("points.csv", "kinematics.csv", "summary.json", "legacy.json"
 
 
 def _analyze_read_points(points_path, bodypart_map=None, min_likelihood=None, individual=None):
-    """A points file in any readable format (points.csv, DeepLabCut CSV / H5, movement netCDF)."""
+    """A points file in any readable format (points.csv, DeepLabCut CSV / H5, SLEAP, movement netCDF)."""
     fmt = formats.read_format(points_path)
     if fmt == "points":
         if bodypart_map:
-            warnings.warn(f"--bodyparts applies to DeepLabCut and movement files only; '{points_path}' is a "
+            warnings.warn(f"--bodyparts applies to DeepLabCut, SLEAP and movement files only; '{points_path}' is a "
                           f"fishtrack points CSV, so --bodyparts is ignored")
         if individual is not None:
             warnings.warn(f"'{points_path}' is a fishtrack points CSV (one fish); --individual is ignored")
@@ -217,18 +219,42 @@ def _analyze_legacy(points, *, fps: float, step: int, calibration: CalibrationCo
     return legacy
 
 
+def _bodyparts_text(bodypart_map) -> str | None:
+    """`bodypart_map` (text or dict) as run-file text ``head=NAME,...``, None when not given."""
+    if not bodypart_map:
+        return None
+    if isinstance(bodypart_map, dict):
+        return ",".join(f"{k}={v}" for k, v in bodypart_map.items())
+    return str(bodypart_map)
+
+
+def _overlay_path(out_dir: Path, overlay: bool, video, calibration: CalibrationConfig) -> Path | None:
+    """Where ``--overlay`` writes (``overlay.mp4``, or ``overlay.avi`` without mp4v), None without it."""
+    if not overlay:
+        return None
+    if video is None:
+        raise UsageError("--overlay draws the points on the video; give the VIDEO")
+    if calibration.field:
+        raise UsageError("--overlay cannot draw one field's points on the full frames; drop --overlay or --field")
+    return overlay_codec(out_dir / "overlay.mp4")[0]
+
+
 def _analyze_config(selection, calibration, track_config, kin_config, *, bias, h1_m, h2_m, params_path,
-                    make_report, self_contained, heading_ref_deg) -> dict:
+                    make_report, self_contained, heading_ref_deg, overlay: bool = False,
+                    reading: PointsConfig = PointsConfig()) -> dict:
     """The options of the run, in the run-file layout (``--config summary.json`` repeats the run)."""
     model = ModelConfig(bias=bias, h1_m=h1_m, h2_m=h2_m, heading_ref_deg=heading_ref_deg,
                         params_path=str(params_path) if params_path is not None else None)
-    return run_config_to_dict({"selection": selection, "calibration": calibration, "track": track_config,
+    return run_config_to_dict({"selection": selection, "calibration": calibration, "points": reading,
+                               "track": track_config,
                                "kinematics": kin_config, "model": model,
-                               "report": ReportConfig(make_report=make_report, self_contained=self_contained)})
+                               "report": ReportConfig(make_report=make_report, self_contained=self_contained,
+                                                         overlay=overlay)})
 
 
 def _analyze_summary(inp: _AnalyzeInput, *, cal, kin_df, kin_summary: dict, legacy: dict, model_summary: dict,
-                     comparison, config: dict, name: str, video, points_path, heading_ref_deg) -> dict:
+                     comparison, config: dict, name: str, video, points_path, heading_ref_deg,
+                     overlay_name: str | None = None) -> dict:
     """summary.json: the contract's keys first, then the rest of the kinematics, model, inputs and provenance."""
     summary = {key: kin_summary.get(key, math.nan) for key in SUMMARY_KEYS}
     if heading_ref_deg is not None:
@@ -250,7 +276,8 @@ def _analyze_summary(inp: _AnalyzeInput, *, cal, kin_df, kin_summary: dict, lega
         "video_info": inp.video_info.to_dict() if inp.video_info is not None else None,
         "config": config,
         **provenance(),
-        "outputs": list(ANALYZE_OUTPUTS) + ([MIDLINES_FILE] if inp.midlines is not None else []),
+        "outputs": list(ANALYZE_OUTPUTS) + ([MIDLINES_FILE] if inp.midlines is not None else [])
+                   + ([overlay_name] if overlay_name else []),
     })
     if comparison is not None:
         summary["model"] = model_summary
@@ -262,7 +289,8 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
                 params_path=None, make_report: bool = True, self_contained: bool = False,
                 smoothing: str = "auto", lateral_method: str = "auto", bodypart_map=None, min_likelihood=None,
                 individual=None, trial_name=None, progress: bool = False, kinematics_config=None,
-                heading_ref_deg=None, workers: int = 1, track_config: TrackConfig | None = None) -> Path:
+                heading_ref_deg=None, workers: int = 1, track_config: TrackConfig | None = None,
+                overlay: bool = False) -> Path:
     """Points -> calibration -> kinematics (+ legacy numbers, model comparison) -> files + report.
 
     Points come from `points_path` (fishtrack points.csv, a DeepLabCut CSV or ``.h5``
@@ -284,10 +312,15 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
     ``heading_error_final_deg`` (the wrapped error, Eq. 3.1, RMS over the trial and mean
     over its last quarter; heading minus reference, + = left of it) to the summary, and
     the heading-vs-reference figure.
+
+    ``overlay=True`` (needs `video`) also writes ``overlay.mp4`` (`fishtrack.app.overlay`:
+    the analysed frames with their points drawn; ``overlay.avi``, MJPG, when OpenCV
+    cannot write mp4v) and shows a few of its frames in the report.
     """
     out_dir = Path(out_dir)
     kin_config = kinematics_config or KinematicsConfig(smoothing=smoothing, lateral_method=lateral_method)
     _check_analyze_options(video, points_path, out_dir, selection, kin_config, bias, h1_m, h2_m, workers)
+    overlay_path = _overlay_path(out_dir, overlay, video, calibration)
     track_config = track_config or TrackConfig()
     with_model = bias is not None or h1_m is not None
     params = _analyze_model_params(params_path) if with_model else None
@@ -312,11 +345,15 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
         model_summary = dict(comparison.summary)
     config = _analyze_config(selection, calibration, track_config, kin_config, bias=bias, h1_m=h1_m, h2_m=h2_m,
                              params_path=params_path, make_report=make_report, self_contained=self_contained,
-                             heading_ref_deg=heading_ref_deg)
+                             overlay=overlay, heading_ref_deg=heading_ref_deg,
+                             reading=PointsConfig(bodyparts=_bodyparts_text(bodypart_map),
+                                                  min_likelihood=read_options["min_likelihood"],
+                                                  individual=individual))
     name = trial_name or Path(video if video is not None else points_path).stem
     summary = _analyze_summary(inp, cal=cal, kin_df=kin_df, kin_summary=kin_summary, legacy=legacy,
                                model_summary=model_summary, comparison=comparison, config=config, name=name,
-                               video=video, points_path=points_path, heading_ref_deg=heading_ref_deg)
+                               video=video, points_path=points_path, heading_ref_deg=heading_ref_deg,
+                               overlay_name=overlay_path.name if overlay_path else None)
     points_out = inp.points[list(POINT_COLUMNS)]
     ordered = list(KINEMATICS_COLUMNS) + [c for c in kin_df.columns if c not in KINEMATICS_COLUMNS]
     legacy_json = dict(legacy)
@@ -333,8 +370,12 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
         write_midlines_csv(*inp.midlines, out_dir / MIDLINES_FILE,
                            time_s=[times.get(f, math.nan) for f in inp.midlines[0]])
     write_json(summary, out_dir / "summary.json")
+    if overlay_path is not None:
+        run_overlay(video, points=points_out, points_path=inp.source, out=overlay_path,
+                    selection=dataclasses.replace(selection, fps=inp.fps), progress=progress)
     if make_report:
         report.write_trial_report(out_dir, points=points_out, kinematics=kin_df[ordered], summary=summary,
                                   config=config, video_info=inp.video_info, video_path=video,
-                                  comparison=comparison, legacy=legacy, self_contained=self_contained)
+                                  comparison=comparison, legacy=legacy, self_contained=self_contained,
+                                  overlay_name=overlay_path.name if overlay_path else None)
     return out_dir

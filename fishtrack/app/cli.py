@@ -20,6 +20,7 @@ from fishtrack.config import (
     CalibrationConfig,
     KinematicsConfig,
     ModelConfig,
+    PointsConfig,
     ReportConfig,
     SelectionConfig,
     read_run_tables,
@@ -199,7 +200,14 @@ def _report(args) -> ReportConfig:
     base = _file_options(args).get("report", ReportConfig())
     if _given(args, "no_report"):
         base = dataclasses.replace(base, make_report=not args.no_report)
-    return _overridden(args, base, {"self_contained": "self_contained"})
+    return _overridden(args, base, {"self_contained": "self_contained", "overlay": "overlay"})
+
+
+def _points_reading(args) -> PointsConfig:
+    """How points files of other tools are read: --config's [points], then the flags given."""
+    base = _file_options(args).get("points", PointsConfig())
+    return _overridden(args, base, {"bodyparts": "bodyparts", "min_likelihood": "min_likelihood",
+                                    "individual": "individual"})
 
 
 def _add_config(p, sections: str):
@@ -333,15 +341,15 @@ def _add_pick(sub):
 def _cmd_analyze(args):
     from fishtrack.app import analyze as analyze_app  # this command's stages only (start-up time)
 
-    model, report = _model(args), _report(args)
+    model, report, reading = _model(args), _report(args), _points_reading(args)
     out_dir = analyze_app.run_analyze(
         args.video, out_dir=args.out, points_path=args.points, selection=_selection(args),
         calibration=_calibration(args), bias=model.bias, h1_m=model.h1_m, h2_m=model.h2_m,
         params_path=model.params_path, make_report=report.make_report, self_contained=report.self_contained,
         kinematics_config=_kinematics(args), track_config=_file_options(args).get("track"),
-        bodypart_map=args.bodyparts, min_likelihood=args.min_likelihood, individual=args.individual,
+        bodypart_map=reading.bodyparts, min_likelihood=reading.min_likelihood, individual=reading.individual,
         trial_name=args.trial_name, progress=_progress(args),
-        heading_ref_deg=model.heading_ref_deg, workers=args.workers,
+        heading_ref_deg=model.heading_ref_deg, workers=args.workers, overlay=report.overlay,
     )
     summary = json.loads((out_dir / "summary.json").read_text())
     main_output = out_dir / "report.html" if report.make_report else out_dir / "summary.json"
@@ -359,7 +367,9 @@ def _cmd_analyze(args):
                         f"wavelength {_figure(summary.get('body_wavelength_bl'), '.2f', 'body lengths')}")
     if "model_rms_error_pct" in summary:
         headline.append(f"model rms error {_figure(summary['model_rms_error_pct'], '.1f', '% of distance')}")
-    _say(args, f"fishtrack analyze: wrote {main_output} (points, kinematics and summary beside it in {out_dir})",
+    overlay_files = [f for f in summary.get("outputs", []) if f.startswith("overlay.")]
+    _say(args, f"fishtrack analyze: wrote {main_output} (points, kinematics and summary beside it in {out_dir}"
+               + (f"; the overlay video {out_dir / overlay_files[0]}" if overlay_files else "") + ")",
          "  " + "; ".join(headline))
 
 
@@ -368,7 +378,8 @@ def _add_analyze(sub):
     p.add_argument("video", nargs="?", default=None)
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--points", default=None,
-                   help="points file: points.csv, DeepLabCut .csv / .h5 or movement .nc; default: track the video")
+                   help="points file: points.csv, DeepLabCut .csv / .h5, movement .nc or SLEAP .slp / .h5; "
+                        "default: track the video")
     _add_points_reading(p)
     _add_selection(p)
     _add_calibration(p)
@@ -395,21 +406,24 @@ def _add_analyze(sub):
     g.add_argument("--trial-name", default=None, help="title for figures (default: the video's name)")
     p.add_argument("--no-report", action="store_true", help="skip report.html and figures")
     p.add_argument("--self-contained", action="store_true", help="inline the figures into report.html")
+    p.add_argument("--overlay", action="store_true",
+                   help="also write OUT/overlay.mp4, the points drawn on the video (needs VIDEO), with a preview "
+                        "in the report")
     p.add_argument("--workers", type=int, default=1,
                    help="tracking processes: a long selection is split into this many chunks (default 1)")
-    _add_config(p, "[selection], [calibration], [track], [kinematics], [model], [report]")
+    _add_config(p, "[selection], [calibration], [points], [track], [kinematics], [model], [report]")
     _add_quiet(p)
     p.set_defaults(func=_cmd_analyze)
 
 
 def _add_points_reading(p):
-    g = p.add_argument_group("DeepLabCut and movement files")
+    g = p.add_argument_group("DeepLabCut, SLEAP and movement files")
     g.add_argument("--bodyparts", "--map", dest="bodyparts", default=None, metavar="head=NAME,mid=NAME,tail=NAME",
                    help="bodypart (keypoint) names for head, mid and tail (default: found by name)")
     g.add_argument("--min-likelihood", type=float, default=None, metavar="P",
                    help="points with a lower likelihood are missing, 0..1 (default 0.6, DeepLabCut's p-cutoff)")
     g.add_argument("--individual", default=None, metavar="NAME",
-                   help="the animal of a multi-animal file (needed when it has more than one)")
+                   help="the animal (SLEAP: track) of a multi-animal file (needed when it has more than one)")
 
 
 def _cmd_convert(args):
@@ -417,21 +431,85 @@ def _cmd_convert(args):
 
     out, n_frames = convert_app.run_convert(args.input, out=args.out, to=args.to, fps=args.fps,
                                             bodypart_map=args.bodyparts, min_likelihood=args.min_likelihood,
-                                            individual=args.individual)
+                                            individual=args.individual, video=args.video)
     _say(args, f"fishtrack convert: wrote {out} ({n_frames} frames)")
 
 
 def _add_convert(sub):
-    p = sub.add_parser("convert", help="convert points files: points.csv, DeepLabCut .csv / .h5, movement .nc")
-    p.add_argument("input", metavar="IN", help="points.csv, DeepLabCut .csv / .h5 or movement .nc")
-    p.add_argument("--out", required=True, help="output file (.csv: points.csv, .h5: DeepLabCut, .nc: movement)")
+    p = sub.add_parser("convert", help="convert points files: points.csv, DeepLabCut .csv / .h5, movement .nc, "
+                                       "SLEAP .slp / .h5")
+    p.add_argument("input", metavar="IN", help="points.csv, DeepLabCut .csv / .h5, movement .nc, SLEAP .slp / "
+                                               "analysis .h5")
+    p.add_argument("--out", required=True, help="output file (.csv: points.csv, .h5: DeepLabCut, .analysis.h5: "
+                                                "SLEAP analysis, .slp: SLEAP labels, .nc: movement)")
     p.add_argument("--to", default=None, metavar="FORMAT",
-                   help="output format: points, dlc-csv, dlc-h5 or movement-nc (default: from the --out name)")
+                   help="output format: points, dlc-csv, dlc-h5, movement-nc, slp or sleap-h5 (default: from the "
+                        "--out name)")
+    p.add_argument("--video", default=None, help="the video of the points, referred to by SLEAP outputs")
     p.add_argument("--fps", type=float, default=None,
                    help="frame rate, for times (time_s, movement's time) when the input has none")
     _add_points_reading(p)
     _add_quiet(p)
     p.set_defaults(func=_cmd_convert)
+
+
+def _cmd_overlay(args):
+    from fishtrack.app import overlay as overlay_app  # this command's stages only (start-up time)
+
+    path, n_frames = overlay_app.run_overlay(args.video, points_path=args.points, out=args.out,
+                                             selection=_selection(args), bodypart_map=args.bodyparts,
+                                             min_likelihood=args.min_likelihood, individual=args.individual,
+                                             progress=_progress(args))
+    _say(args, f"fishtrack overlay: wrote {path} ({n_frames} frames)")
+
+
+def _add_overlay(sub):
+    p = sub.add_parser("overlay", help="the video with head, mid, tail and the body axis drawn -> OVERLAY.mp4")
+    p.add_argument("video")
+    p.add_argument("--points", required=True,
+                   help="points file: points.csv, DeepLabCut .csv / .h5 or movement .nc")
+    p.add_argument("--out", required=True,
+                   help="output video: .mp4 (MPEG-4; MJPG .avi instead when OpenCV lacks it) or .avi (MJPG)")
+    _add_points_reading(p)
+    _add_selection(p)
+    _add_quiet(p)
+    p.set_defaults(func=_cmd_overlay)
+
+
+def _cmd_export_training(args):
+    from fishtrack.app import training  # this command's stages only (start-up time)
+
+    out, n_frames = training.run_export_training(
+        args.video, points_path=args.points, out=args.out, fmt=args.format, n=args.n, select=args.select,
+        min_quality=args.min_quality, scorer=args.scorer, selection=_selection(args), bodypart_map=args.bodyparts,
+        min_likelihood=args.min_likelihood, individual=args.individual, seed=args.seed)
+    what = "DeepLabCut project (config.yaml, labeled-data/)" if args.format == "dlc" else "SLEAP labels.slp"
+    _say(args, f"fishtrack export-training: wrote {out} ({what}, {n_frames} labelled frames)")
+
+
+def _add_export_training(sub):
+    from fishtrack.app.training import DEFAULT_MIN_QUALITY
+
+    p = sub.add_parser("export-training", help="a labelled training set for DeepLabCut or SLEAP from the points")
+    p.add_argument("video")
+    p.add_argument("--points", required=True,
+                   help="points file: points.csv, DeepLabCut .csv / .h5 or movement .nc")
+    p.add_argument("--out", required=True, help="a new (or empty) folder for the training set")
+    p.add_argument("--format", required=True, choices=("dlc", "sleap"),
+                   help="dlc: a DeepLabCut project with labeled-data; sleap: labels.slp (needs fishtrack[sleap])")
+    p.add_argument("--n", type=int, default=200, help="frames to label (default 200)")
+    p.add_argument("--select", choices=("uniform", "quality", "kmeans"), default="uniform",
+                   help="how frames are chosen: spread evenly (default), lowest quality first, or varied "
+                        "appearance by k-means (as DeepLabCut's extract_frames)")
+    p.add_argument("--min-quality", type=float, default=DEFAULT_MIN_QUALITY,
+                   help=f"automatic points need at least this quality to be labels, 0..1 (default "
+                        f"{DEFAULT_MIN_QUALITY}); hand-picked points always count")
+    p.add_argument("--scorer", default="fishtrack", help="DeepLabCut scorer name (default fishtrack)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the k-means selection (default 0)")
+    _add_points_reading(p)
+    _add_selection(p)
+    _add_quiet(p)
+    p.set_defaults(func=_cmd_export_training)
 
 
 def _cmd_simulate(args):
@@ -622,7 +700,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--debug", action="store_true", help="show tracebacks and debug logging")
     parser.add_argument("-q", "--quiet", action="store_true", help="print nothing on success (same as COMMAND --quiet)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    for add in (_add_info, _add_edges, _add_track, _add_pick, _add_analyze, _add_convert, _add_simulate,
+    for add in (_add_info, _add_edges, _add_track, _add_pick, _add_analyze, _add_convert, _add_overlay,
+                _add_export_training, _add_simulate,
                 _add_synth, _add_fit_model, _add_batch, _add_report):
         add(sub)
     return parser

@@ -62,7 +62,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from fishtrack.errors import OptionError, UsageError, VideoError
+from fishtrack.errors import OptionError, OutputError, UsageError, VideoError
 from fishtrack.video.avi import avi_frame_chunks, avi_index_chunks, avi_video_chunks
 from fishtrack.video.sampling import spread_indices
 
@@ -1047,7 +1047,8 @@ def write_image(path, image: np.ndarray) -> Path:
     return write_bytes(buf.tobytes(), path)
 
 
-def write_video(path, frames, *, fps: float, codec: str = "mjpg", is_color: bool = True) -> Path:
+def write_video(path, frames, *, fps: float, codec: str = "mjpg", is_color: bool = True,
+                prefetch: int = 0) -> Path:
     """Write frames (RGB uint8, or gray when ``is_color=False``) to a video file.
 
     The file is written beside the target under a temporary name and renamed when
@@ -1059,17 +1060,25 @@ def write_video(path, frames, *, fps: float, codec: str = "mjpg", is_color: bool
     frames : iterable of ndarray of shape (H, W, 3) or (H, W)
     fps : float
     codec : {'mjpg', 'ffv1', 'png', 'raw', 'mp4v', 'xvid'}
+    prefetch : int
+        With ``prefetch > 0``, `frames` is run in a thread of its own, up to `prefetch`
+        frames ahead of the encoder (OpenCV releases the GIL while decoding and encoding,
+        so a decode-draw-encode chain runs on two cores); an error in either is raised here.
     """
     path = Path(path)
     key = codec.lower()
     if key not in CODECS:
         raise UsageError(f"Invalid codec '{codec}'. Must be one of: {', '.join(CODECS)}")
-    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"cannot write '{path}': {exc.strerror or exc}") from exc
     tmp = path.with_name(f".{path.stem}.partial{path.suffix}")
     writer = None
     n = 0
+    source = _prefetched(frames, prefetch) if prefetch > 0 else iter(frames)
     try:
-        for frame in frames:
+        for frame in source:
             if writer is None:
                 height, width = frame.shape[:2]
                 writer = cv2.VideoWriter(str(tmp), cv2.CAP_FFMPEG, cv2.VideoWriter_fourcc(*CODECS[key]),
@@ -1086,8 +1095,76 @@ def write_video(path, frames, *, fps: float, codec: str = "mjpg", is_color: bool
         writer = None
         os.replace(tmp, path)
     finally:
+        if hasattr(source, "close"):
+            source.close()  # stops a prefetching thread
         if writer is not None:
             writer.release()
         if tmp.exists():
             tmp.unlink()
     return path
+
+
+def _prefetched(frames, depth: int):
+    """The items of `frames`, produced by a thread of their own up to `depth` ahead; its error re-raised here."""
+    import queue
+    import threading
+
+    items: queue.Queue = queue.Queue(maxsize=depth)
+    stop = threading.Event()
+    done = object()
+
+    def put(item) -> bool:
+        while not stop.is_set():
+            try:
+                items.put(item, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def produce():
+        try:
+            for item in frames:
+                if not put((None, item)):
+                    return
+            put((None, done))
+        except BaseException as exc:  # handed to the consumer, raised there
+            put((exc, None))
+
+    thread = threading.Thread(target=produce, name="fishtrack-frames", daemon=True)
+    thread.start()
+    try:
+        while True:
+            error, item = items.get()
+            if error is not None:
+                raise error
+            if item is done:
+                return
+            yield item
+    finally:
+        stop.set()
+        thread.join()
+
+
+def can_write_video(codec: str, suffix: str) -> bool:
+    """Whether this OpenCV build writes `codec` (a `CODECS` name) into a file named ``*suffix``.
+
+    Tried on a tiny file in the temporary folder (OpenCV's FFmpeg may lack an encoder,
+    e.g. mp4v in some builds); the file is removed.
+    """
+    import tempfile
+
+    fd, probe = tempfile.mkstemp(prefix=".fishtrack-probe.", suffix=suffix)
+    os.close(fd)
+    try:
+        writer = cv2.VideoWriter(probe, cv2.CAP_FFMPEG, cv2.VideoWriter_fourcc(*CODECS[codec.lower()]), 25.0,
+                                 (16, 16), True)
+        ok = writer.isOpened()
+        if ok:
+            writer.write(np.zeros((16, 16, 3), np.uint8))
+        writer.release()
+        return bool(ok)
+    except cv2.error:
+        return False
+    finally:
+        os.unlink(probe)
