@@ -276,7 +276,8 @@ def _cmd_track(args):
 
     points_path = track_app.run_track(args.video, out_dir=args.out, selection=_selection(args),
                                      calibration=_calibration(args), progress=_progress(args), workers=args.workers,
-                                     config=_file_options(args).get("track"))
+                                     config=_file_options(args).get("track"), resume=args.resume,
+                                     checkpoint_every=args.checkpoint_every)
     tracker = json.loads((Path(args.out) / "track.json").read_text()).get("tracker", {})
     _say(args, f"fishtrack track: wrote {points_path} ({tracker.get('n_frames', '?')} frames, "
                f"{tracker.get('n_frames_missing', 0)} without a fish) and {Path(args.out) / 'track.json'}")
@@ -290,6 +291,11 @@ def _add_track(sub):
     _add_calibration(p)
     p.add_argument("--workers", type=int, default=1,
                    help="processes: long selections are split into this many chunks (default 1)")
+    p.add_argument("--checkpoint-every", type=int, default=1000, metavar="N",
+                   help="save progress in OUT/track.checkpoint every N frames (default 1000; 0: never); "
+                        "the same command run again goes on from it")
+    p.add_argument("--no-resume", dest="resume", action="store_false",
+                   help="start from the first frame, deleting a checkpoint left in OUT")
     _add_config(p, "[selection], [calibration], [track]")
     _add_quiet(p)
     p.set_defaults(func=_cmd_track)

@@ -6,30 +6,77 @@ from pathlib import Path
 
 from fishtrack.config import CalibrationConfig, SelectionConfig, TrackConfig, config_to_dict, run_config_to_dict
 from fishtrack.errors import FishtrackError, UsageError
+from fishtrack.io.checkpoint import Checkpoint, file_fingerprint, key_differences
 from fishtrack.io.tables import write_json, write_points_csv
 from fishtrack.kinematics.calibration import compute_calibration
 from fishtrack.picker.server import start_picker
 from fishtrack.points.clip import track_clip
-from fishtrack.version import provenance
+from fishtrack.version import __version__, git_commit, provenance
 
 track_points = track_clip  # the app's name for it since 0.1.0
 
 
+#: The checkpoint folder of `run_track`, inside its output folder.
+CHECKPOINT_DIR = "track.checkpoint"
+
+
+def track_checkpoint(video, out_dir, *, selection: SelectionConfig, config: TrackConfig, field,
+                     resume: bool = True) -> Checkpoint:
+    """The checkpoint of ``track VIDEO --out OUT_DIR`` with these options.
+
+    Its key is what the points depend on: the video's content (`file_fingerprint`), the
+    selection, the tracker's options, the field, and fishtrack's version and commit. A
+    checkpoint on disk with another key is refused (`UsageError`, naming what differs);
+    with `resume` False any checkpoint there is deleted first.
+    """
+    key = {"video": file_fingerprint(video), "selection": config_to_dict(selection),
+           "track": config_to_dict(config), "field": field, "fishtrack_version": __version__,
+           "git_commit": git_commit()}
+    checkpoint = Checkpoint(Path(out_dir) / CHECKPOINT_DIR, key)
+    if not resume:
+        checkpoint.remove()
+        return checkpoint
+    saved = checkpoint.saved_key()
+    if saved is not None and saved != checkpoint.key:
+        differ = ", ".join(key_differences(saved, checkpoint.key)[:4])
+        raise UsageError(f"'{checkpoint.directory}' holds the checkpoint of a track of another video or with "
+                         f"other options ({differ} differ); give the same video and options to go on from it, "
+                         f"or --no-resume to start again (deleting it)")
+    return checkpoint
+
+
 def run_track(video, *, out_dir, selection: SelectionConfig = SelectionConfig(),
               calibration: CalibrationConfig = CalibrationConfig(), progress: bool = False, config=None,
-              workers: int = 1):
+              workers: int = 1, resume: bool = True, checkpoint_every: int = 1000):
     """`fishtrack track`: write OUT/points.csv (and OUT/track.json with diagnostics).
 
     Returns the path of points.csv. Frames without a fish are rows of NaN points with
     quality 0; their count is in track.json (``n_frames_missing``). Frames whose compressed
     data is damaged (MJPG AVI) get NaN points too, are listed in ``damaged_frames`` and
     named in one warning.
+
+    With one worker, progress is saved every `checkpoint_every` frames (0: never) in
+    OUT/track.checkpoint (`track_checkpoint`); a run killed at any point and started again
+    with the same video and options goes on from the last checkpoint (in one process,
+    whatever `workers`) and writes the points an uninterrupted run would have. The folder
+    is deleted once points.csv and track.json are written.
     """
     out_dir = Path(out_dir)
     config = config if config is not None else TrackConfig()
+    if int(checkpoint_every) < 0:
+        raise UsageError(f"--checkpoint-every must be a number of frames >= 0 (0: no checkpoints), "
+                         f"but got {checkpoint_every}")
+    checkpoint = None
+    if checkpoint_every:
+        checkpoint = track_checkpoint(video, out_dir, selection=selection, config=config, field=calibration.field,
+                                      resume=resume)
+        if checkpoint.saved_key() is not None:
+            workers = 1  # the checkpoint is of a one-process run
     diagnostics: dict = {}
     points = track_points(video, selection=selection, progress=progress, config=config,
-                          field=calibration.field, diagnostics=diagnostics, workers=workers)
+                          field=calibration.field, diagnostics=diagnostics, workers=workers,
+                          checkpoint=checkpoint if workers == 1 else None,
+                          checkpoint_every=int(checkpoint_every) or 1)
     info = {"video": str(video), "tracker": diagnostics, "track_config": config_to_dict(config),
             "selection": config_to_dict(selection),
             # the options in the run-file layout: `--config track.json` repeats the run
@@ -41,6 +88,8 @@ def run_track(video, *, out_dir, selection: SelectionConfig = SelectionConfig(),
         warnings.warn(f"'{video}': calibration could not be computed from the tracked points: {exc}")
     path = write_points_csv(points, out_dir / "points.csv")
     write_json(info, out_dir / "track.json")
+    if checkpoint is not None:
+        checkpoint.remove()
     # damaged frames have NaN points too, but were named in a warning of their own
     n_no_fish = diagnostics.get("n_frames_missing", 0) - len(diagnostics.get("damaged_frames", ()))
     if n_no_fish > 0:

@@ -16,6 +16,7 @@ from tqdm import tqdm
 from fishtrack.config import SelectionConfig, TrackConfig
 from fishtrack.errors import OptionError, VideoError
 from fishtrack.points import parallel
+from fishtrack.points.resume import Checkpointer
 from fishtrack.points.segment import looks_colour
 from fishtrack.points.tracker import detect_points
 from fishtrack.video.reader import open_video
@@ -45,7 +46,7 @@ def _background_sample_frames(video, selection: SelectionConfig, n_samples: int)
 
 def track_clip(video_path, *, selection: SelectionConfig = SelectionConfig(), config: TrackConfig | None = None,
                field: str | None = None, diagnostics: dict | None = None, workers: int = 1,
-               progress: bool = False):
+               progress: bool = False, checkpoint=None, checkpoint_every: int = 1000):
     """Automatic head / mid / tail points of the selected frames of a video.
 
     Streams the video once (`fishtrack.points.tracker.detect_points`); memory does not grow
@@ -75,6 +76,14 @@ def track_clip(video_path, *, selection: SelectionConfig = SelectionConfig(), co
         (`fishtrack.points.parallel.track_chunked`). 1 (default) is one process.
     progress : bool
         Show a tqdm bar on stderr.
+    checkpoint : fishtrack.io.checkpoint.Checkpoint, optional
+        Where the one-process run saves its progress every `checkpoint_every` frames
+        and, when it holds a checkpoint, goes on from it (`fishtrack.points.resume`): the
+        points are those of an uninterrupted run, exactly. The caller checks that the
+        checkpoint is this run's (``Checkpoint.saved_key``). Not used with ``workers`` > 1
+        nor for more than 8-bit frames (their scale is set from the first frame read).
+    checkpoint_every : int
+        Frames between checkpoints.
 
     Returns
     -------
@@ -131,13 +140,36 @@ def track_clip(video_path, *, selection: SelectionConfig = SelectionConfig(), co
                                             diagnostics=diag)
             if points is not None:
                 return _report_damaged(points, video_path, diag)
-        frames = v.iter_frames(start=selection.start, end=selection.end, step=selection.step)
+        eight_bit = bool(probe) and probe[0].dtype == np.uint8
+        checkpointer = (Checkpointer(checkpoint, every_frames=checkpoint_every, step=int(selection.step or 1),
+                                     damaged=v.damaged_frames) if checkpoint is not None and eight_bit else None)
+        resume = checkpointer.resume() if checkpointer is not None else None
+        if resume is not None:
+            v.damaged_frames.update(resume.damaged)
+            diag["resumed_from_frame"] = resume.next_frame
+        frames = _frames_from(v, selection, resume)
         frames = tqdm(frames, desc="track", unit="frame", leave=False, disable=not progress)
         points = detect_points(frames, config=config, fps=v.fps, diagnostics=diag,
-                               background_frames=background_frames, damaged=v.damaged_frames)
+                               background_frames=background_frames, damaged=v.damaged_frames, resume=resume,
+                               on_checkpoint=checkpointer)
         kept = set(points["frame"].tolist())
         diag["damaged_frames"] = sorted(k for k in v.damaged_frames if k in kept)
         return _report_damaged(points, video_path, diag)
+
+
+def _frames_from(v, selection: SelectionConfig, resume):
+    """The selected frames, from the checkpoint's next frame when resuming (none when the
+    checkpoint was taken after the selection's last frame)."""
+    if resume is None:
+        yield from v.iter_frames(start=selection.start, end=selection.end, step=selection.step)
+        return
+    if selection.end is not None and resume.next_frame > int(selection.end):
+        return
+    try:
+        yield from v.iter_frames(start=resume.next_frame, end=selection.end, step=selection.step)
+    except OptionError as exc:
+        if "start" not in exc.options:  # the checkpoint came after the last frame: nothing left
+            raise
 
 
 def _report_damaged(points, video_path, diagnostics: dict | None):

@@ -529,7 +529,8 @@ def _as_uint8(frames):
 
 
 def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = float("nan"),
-                  diagnostics: dict | None = None, background_frames=None, damaged=None) -> pd.DataFrame:
+                  diagnostics: dict | None = None, background_frames=None, damaged=None, resume=None,
+                  on_checkpoint=None) -> pd.DataFrame:
     """Head, mid and tail points of one fish in every frame.
 
     Parameters
@@ -551,6 +552,11 @@ def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = f
     damaged : container of int, optional
         Frame indices whose data is damaged (e.g. `fishtrack.video.reader.Video.damaged_frames`,
         filled as the frames are read): NaN points and quality 0, never tracked.
+    resume : fishtrack.points.resume.ResumeState, optional
+        Go on from a checkpoint: `frames` start at its ``next_frame``; the background and
+        the tracker's state are the checkpoint's (`background_frames` is not used).
+    on_checkpoint : callable, optional
+        Called after every frame (`observe_frames`), e.g. a `fishtrack.points.resume.Checkpointer`.
 
     Returns
     -------
@@ -558,6 +564,12 @@ def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = f
     per frame; ``source`` = 'auto', NaN points and quality 0 where no fish was found.
     """
     it = _as_uint8(iter(frames))
+    diag = diagnostics if diagnostics is not None else {}
+    if resume is not None:
+        obs, n_border = observe_frames(it, None, config, None, damaged=damaged, resume=resume,
+                                       on_checkpoint=on_checkpoint)
+        return points_from_observations(obs, background=resume.tracker.bg, config=config, fps=fps,
+                                        n_border=n_border, diagnostics=diag)
     buffer = []
     buf_bytes = 0
     cap = max(1, int(config.warmup_frames)) if background_frames is None else 1
@@ -566,7 +578,6 @@ def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = f
         buf_bytes += item[1].nbytes
         if len(buffer) >= cap or buf_bytes > 300e6:
             break
-    diag = diagnostics if diagnostics is not None else {}
     if not buffer:
         diag.update(n_frames=0, n_frames_missing=0)
         return pd.DataFrame({c: pd.Series(dtype=float) for c in POINT_COLUMNS}).astype(
@@ -588,12 +599,13 @@ def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = f
             yield buffer.pop(0)
         yield from it
 
-    obs, n_border = observe_frames(drain(), bg, config, shape, damaged=damaged)
+    obs, n_border = observe_frames(drain(), bg, config, shape, damaged=damaged, on_checkpoint=on_checkpoint)
     return points_from_observations(obs, background=bg, config=config, fps=fps, n_border=n_border,
                                     diagnostics=diag)
 
 
-def observe_frames(frames, background, config: TrackConfig, frame_shape, *, keep_from=None, damaged=None):
+def observe_frames(frames, background, config: TrackConfig, frame_shape, *, keep_from=None, damaged=None,
+                   resume=None, on_checkpoint=None):
     """Track frames in order and keep the per-frame measurements (no identity yet).
 
     The streaming half of `detect_points`, exposed so that chunks of a clip can be
@@ -613,6 +625,11 @@ def observe_frames(frames, background, config: TrackConfig, frame_shape, *, keep
         not returned.
     damaged : container of int, optional
         Frames not to track (damaged data): kept as rows without a fish.
+    resume : fishtrack.points.resume.ResumeState, optional
+        The tracker, observations and border count to go on from (`background` and
+        `frame_shape` are then the checkpoint's).
+    on_checkpoint : callable, optional
+        ``on_checkpoint(frame_idx, tracker, observations, n_border)`` after every frame.
 
     Returns
     -------
@@ -620,25 +637,35 @@ def observe_frames(frames, background, config: TrackConfig, frame_shape, *, keep
     the border: with ``config.refuse_at_border`` only; otherwise such frames are kept,
     with ``touches`` and the ``cut_*`` flags set)
     """
-    tracker = _Tracker(background, config, frame_shape)
-    obs = Observations(int(config.n_midline_points))
-    n_border = 0
+    if resume is not None:
+        tracker, obs, n_border = resume.tracker, resume.observations, resume.n_border
+    else:
+        tracker = _Tracker(background, config, frame_shape)
+        obs = Observations(int(config.n_midline_points))
+        n_border = 0
     refuse = bool(config.refuse_at_border)
     for idx, frame in frames:
-        values, line = obs.slot()
-        if damaged and idx in damaged:  # a damaged frame neither counts nor moves the tracker's state
-            if keep_from is None or idx >= keep_from:
-                obs.commit(idx, False)
-            continue
-        found = tracker.observe(frame, values, line)
-        border = found and refuse and values[_TOUCHES] > 0
-        if keep_from is not None and idx < keep_from:
-            continue
-        # part of the fish may be outside the frame: refused (refuse_at_border), or kept
-        # and decided point by point by `points_from_observations`
-        n_border += int(border)
-        obs.commit(idx, found and not border)
+        n_border += _observe_one(tracker, obs, idx, frame, refuse, keep_from, damaged)
+        if on_checkpoint is not None:
+            on_checkpoint(idx, tracker, obs, n_border)
     return obs, n_border
+
+
+def _observe_one(tracker, obs, idx, frame, refuse, keep_from, damaged) -> int:
+    """Track frame `idx` into `obs` (kept unless before `keep_from`): 1 if refused at the border."""
+    values, line = obs.slot()
+    if damaged and idx in damaged:  # a damaged frame neither counts nor moves the tracker's state
+        if keep_from is None or idx >= keep_from:
+            obs.commit(idx, False)
+        return 0
+    found = tracker.observe(frame, values, line)
+    border = found and refuse and values[_TOUCHES] > 0
+    if keep_from is not None and idx < keep_from:
+        return 0
+    # part of the fish may be outside the frame: refused (refuse_at_border), or kept
+    # and decided point by point by `points_from_observations`
+    obs.commit(idx, found and not border)
+    return int(border)
 
 
 class _SnoutFirst:

@@ -1,0 +1,140 @@
+"""`fishtrack track` checkpoints: killed (SIGKILL) and started again, it gives the points of an
+uninterrupted run, byte for byte; a checkpoint of another video or other options is refused.
+
+Real subprocesses on a real MJPG AVI from `fishtrack.synth`; a run is killed once its
+checkpoint (polled on disk) has passed a given share of the frames.
+"""
+from __future__ import annotations
+
+import os
+import pickle
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fishtrack.config import SelectionConfig, TrackConfig
+from fishtrack.io.checkpoint import Checkpoint
+
+N_FRAMES = 2000
+EVERY = 50  # frames between checkpoints in these runs
+# a fish circling in a small frame, in view throughout, on a noisy background
+SCENE = [f"n_frames={N_FRAMES}", "width_px=160", "height_px=120", "px_per_m=200", "path=arc",
+         "turn_radius_m=0.12", "speed_m_per_s=0.05", "noise_std=2", "start_x_px=80", "start_y_px=90",
+         "heading0_deg=0"]
+ENV = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+
+
+@pytest.fixture(scope="module")
+def long_clip(synth_video):
+    return synth_video("straight", options=SCENE).path
+
+
+def _track_cmd(video, out, *extra):
+    return [sys.executable, "-m", "fishtrack", "track", str(video), "--out", str(out), "-q", *extra]
+
+
+def _done_frames(out: Path) -> int:
+    """Frames the checkpoint on disk counts as done (0: none yet)."""
+    try:
+        with open(out / "track.checkpoint" / "state.pkl", "rb") as f:
+            return pickle.load(f)["n_parts"] * EVERY
+    except (FileNotFoundError, EOFError):
+        return 0
+
+
+def _kill_when_done(cmd, out: Path, n_done: int, limit_s: float = 120.0) -> None:
+    """Run `cmd`; SIGKILL it as soon as its checkpoint counts `n_done` frames."""
+    proc = subprocess.Popen(cmd, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    t0 = time.monotonic()
+    try:
+        while _done_frames(out) < n_done:
+            assert proc.poll() is None, f"the run ended before it could be killed: {proc.stderr.read()!r}"
+            assert time.monotonic() - t0 < limit_s, "no checkpoint came"
+            time.sleep(0.005)
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait()
+        proc.stderr.close()
+    assert proc.returncode == -signal.SIGKILL
+    assert not (out / "points.csv").exists()
+
+
+def _config_file(tmp_path, background: str) -> list[str]:
+    path = tmp_path / f"{background}.toml"
+    path.write_text(f'[track]\nbackground = "{background}"\n')
+    return ["--config", str(path)]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("background", ["clip", "warmup"])
+def test_a_run_killed_at_30_and_70_percent_resumes_to_the_uninterrupted_points(long_clip, tmp_path, background):
+    options = _config_file(tmp_path, background)
+    whole = tmp_path / "whole"
+    subprocess.run(_track_cmd(long_clip, whole, "--checkpoint-every", "0", *options), env=ENV, check=True)
+    out = tmp_path / "killed"
+    cmd = _track_cmd(long_clip, out, "--checkpoint-every", str(EVERY), *options)
+    _kill_when_done(cmd, out, int(0.3 * N_FRAMES))
+    _kill_when_done(cmd, out, int(0.7 * N_FRAMES))
+    # the parts on disk join up: every frame once, in order, from the first
+    parts, _ = Checkpoint(out / "track.checkpoint", {}).load()
+    frames = np.concatenate([p["frames"] for p in parts])
+    assert np.array_equal(frames, np.arange(len(frames))) and len(frames) >= 0.7 * N_FRAMES
+    subprocess.run(cmd, env=ENV, check=True)
+    assert (out / "points.csv").read_bytes() == (whole / "points.csv").read_bytes()
+    tracker = __import__("json").loads((out / "track.json").read_text())["tracker"]
+    assert tracker["resumed_from_frame"] >= 0.7 * N_FRAMES
+    assert tracker["n_frames"] == N_FRAMES and tracker["n_frames_missing"] < 0.05 * N_FRAMES
+    assert not (out / "track.checkpoint").exists()
+
+
+def _foreign_checkpoint(video, out, *, selection=SelectionConfig(), config=TrackConfig()) -> bytes:
+    """A checkpoint in `out` saved by a run with these options; its state file's bytes."""
+    from fishtrack.app.track import track_checkpoint
+
+    checkpoint = track_checkpoint(video, out, selection=selection, config=config, field=None)
+    checkpoint.save({"frames": np.arange(3)}, {"next_frame": 3})
+    return (out / "track.checkpoint" / "state.pkl").read_bytes()
+
+
+@pytest.mark.parametrize("made_with, differs", [
+    ({"selection": SelectionConfig(step=2)}, "selection.step"),
+    ({"config": TrackConfig(flip_cost=20.0)}, "track.flip_cost"),
+])
+def test_a_checkpoint_of_other_options_is_refused_and_kept(straight_video, tmp_path, made_with, differs):
+    out = tmp_path / "out"
+    saved = _foreign_checkpoint(straight_video.path, out, **made_with)
+    run = subprocess.run(_track_cmd(straight_video.path, out), env=ENV, capture_output=True, text=True)
+    assert run.returncode == 2
+    lines = run.stderr.strip().splitlines()
+    assert len(lines) == 1 and differs in lines[0] and "--no-resume" in lines[0], run.stderr
+    assert (out / "track.checkpoint" / "state.pkl").read_bytes() == saved
+    assert not (out / "points.csv").exists()
+
+
+def test_a_checkpoint_of_another_video_is_refused(straight_video, arc_video, tmp_path):
+    out = tmp_path / "out"
+    _foreign_checkpoint(arc_video.path, out)
+    run = subprocess.run(_track_cmd(straight_video.path, out), env=ENV, capture_output=True, text=True)
+    assert run.returncode == 2 and "video." in run.stderr and len(run.stderr.strip().splitlines()) == 1
+
+
+def test_no_resume_deletes_the_checkpoint_and_starts_again(straight_video, tmp_path):
+    out = tmp_path / "out"
+    _foreign_checkpoint(straight_video.path, out, selection=SelectionConfig(step=2))
+    subprocess.run(_track_cmd(straight_video.path, out, "--no-resume"), env=ENV, check=True)
+    points = __import__("pandas").read_csv(out / "points.csv")
+    assert points["frame"].tolist() == list(range(straight_video.scene.n_frames))
+    assert not (out / "track.checkpoint").exists()
+
+
+def test_a_negative_checkpoint_interval_is_a_usage_error(straight_video, tmp_path):
+    run = subprocess.run(_track_cmd(straight_video.path, tmp_path / "out", "--checkpoint-every", "-5"),
+                         env=ENV, capture_output=True, text=True)
+    assert run.returncode == 2 and "--checkpoint-every" in run.stderr and "-5" in run.stderr
