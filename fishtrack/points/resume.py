@@ -39,10 +39,14 @@ class ResumeState:
 
 
 def _observations(parts) -> Observations:
-    obs = Observations.__new__(Observations)
-    for name in Observations.ARRAYS:
-        setattr(obs, name, np.concatenate([part[name] for part in parts]))
-    obs.n = len(obs.frames)
+    """The rows of the checkpoint's parts, their midlines on disk as in the run that saved them."""
+    n = sum(len(part["frames"]) for part in parts)
+    obs = Observations(parts[0]["midlines"].shape[1], capacity=max(1024, n), spill=True)
+    for name in Observations.ARRAYS[:3]:
+        getattr(obs, name)[:n] = np.concatenate([part[name] for part in parts])
+    for part in parts:
+        obs.midlines.extend(part["midlines"])
+    obs.n = n
     return obs
 
 

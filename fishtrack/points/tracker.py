@@ -39,6 +39,7 @@ import pandas as pd
 from fishtrack.config import TrackConfig
 from fishtrack.points import _kernels as K
 from fishtrack.points.segment import Background, difference_image, estimate_background, frame_shift
+from fishtrack.points.spill import SpilledMidlines
 from fishtrack.schema import POINT_COLUMNS
 from fishtrack.video.sampling import spread_indices
 
@@ -102,12 +103,14 @@ class Observations:
     del _name, _width
     ARRAYS = ("frames", "found", "values", "midlines")
 
-    def __init__(self, n_midline_points: int, capacity: int = 1024):
+    def __init__(self, n_midline_points: int, capacity: int = 1024, *, spill: bool = False):
         self.n = 0
         self.frames = np.empty(capacity, np.int64)
         self.found = np.zeros(capacity, bool)
         self.values = np.empty((capacity, self.N_VALUES))
-        self.midlines = np.empty((capacity, n_midline_points, 2), np.float32)
+        # spill: the midlines, most of the bytes a frame, wait on disk (a long clip's memory)
+        self.midlines = (SpilledMidlines(n_midline_points) if spill
+                         else np.empty((capacity, n_midline_points, 2), np.float32))
 
     def __len__(self):
         return self.n
@@ -115,14 +118,15 @@ class Observations:
     def slot(self):
         """(values row, midline) of the next frame, to be written in place, then kept
         by `commit` (or overwritten by the next frame's)."""
+        spilled = isinstance(self.midlines, SpilledMidlines)
         if self.n == len(self.frames):
             grown = len(self.frames) * 2
-            for name in self.ARRAYS:
+            for name in self.ARRAYS[:3] if spilled else self.ARRAYS:
                 old = getattr(self, name)
                 new = np.zeros((grown,) + old.shape[1:], old.dtype)
                 new[:self.n] = old[:self.n]
                 setattr(self, name, new)
-        return self.values[self.n], self.midlines[self.n]
+        return self.values[self.n], self.midlines.next_row() if spilled else self.midlines[self.n]
 
     def commit(self, frame_idx: int, found: bool):
         """Keep the slot's row as frame `frame_idx`'s (NaN values when not `found`)."""
@@ -130,6 +134,8 @@ class Observations:
         self.found[self.n] = found
         if not found:
             self.values[self.n] = np.nan
+        if isinstance(self.midlines, SpilledMidlines):
+            self.midlines.commit()
         self.n += 1
 
     def trimmed(self) -> Observations:
@@ -641,7 +647,8 @@ def observe_frames(frames, background, config: TrackConfig, frame_shape, *, keep
         tracker, obs, n_border = resume.tracker, resume.observations, resume.n_border
     else:
         tracker = _Tracker(background, config, frame_shape)
-        obs = Observations(int(config.n_midline_points))
+        # one process (no `keep_from`): the midlines wait on disk; a chunk's go back to the parent
+        obs = Observations(int(config.n_midline_points), spill=keep_from is None)
         n_border = 0
     refuse = bool(config.refuse_at_border)
     for idx, frame in frames:

@@ -1,18 +1,23 @@
 """The video chunks of an AVI file, read from its RIFF structure (no decoding)."""
 from __future__ import annotations
 
+import array
 import os
 
+import numpy as np
 
-def avi_frame_chunks(path) -> list[tuple[int, int]] | None:
-    """(offset, size) of the data of every non-empty video chunk of an AVI, in file order.
+
+def avi_frame_chunks(path) -> np.ndarray | None:
+    """(offset, size) of the data of every non-empty video chunk of an AVI, in file order:
+    an int64 array of shape (n_chunks, 2).
 
     These are the packets FFmpeg's demuxer hands the decoder (it skips empty chunks), so
-    entry k is the k-th decoded frame. Walks the ``movi`` lists of every RIFF segment
+    row k is the k-th decoded frame. Walks the ``movi`` lists of every RIFF segment
     (OpenDML ``AVIX`` included); None when `path` is not a RIFF AVI. A chunk cut through
-    by the end of the file is left out.
+    by the end of the file is left out. 16 bytes a frame (a list of tuples took 120: 120 MB
+    for an hour at 300 fps).
     """
-    chunks: list[tuple[int, int]] = []
+    chunks = array.array("q")  # offset, size, offset, size, ...
     try:
         size = os.path.getsize(path)
         with open(path, "rb") as f:
@@ -32,8 +37,9 @@ def avi_frame_chunks(path) -> list[tuple[int, int]] | None:
                             and head[8:12] in (b"movi", b"rec ", b"AVI ", b"AVIX"):
                         stack.append((pos + 12, min(pos + 8 + length, size)))
                     elif fourcc[2:4] in (b"dc", b"db") and length > 0 and pos + 8 + length <= size:
-                        chunks.append((pos + 8, length))
+                        chunks.extend((pos + 8, length))
                     pos += 8 + length + (length & 1)
     except (OSError, ValueError):
         return None
-    return sorted(chunks)
+    rows = np.frombuffer(chunks, np.int64).reshape(-1, 2) if chunks else np.zeros((0, 2), np.int64)
+    return rows[np.argsort(rows[:, 0], kind="stable")]

@@ -568,14 +568,15 @@ class Video:
         from fishtrack.video.jpeg_check import jpeg_problem  # numba: only when needed
 
         if self._chunks is None:
-            self._chunks = avi_frame_chunks(self.source) or []
-            if not self._chunks:
+            chunks = avi_frame_chunks(self.source)
+            self._chunks = chunks if chunks is not None else np.zeros((0, 2), np.int64)
+            if not len(self._chunks):
                 self._check_jpeg = False
                 return True
             self._chunk_file = open(self.source, "rb")
         if index >= len(self._chunks):
             return True
-        offset, size = self._chunks[index]
+        offset, size = (int(v) for v in self._chunks[index])
         self._chunk_file.seek(offset)
         problem = jpeg_problem(self._chunk_file.read(size))
         if problem:

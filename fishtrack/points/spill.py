@@ -1,0 +1,100 @@
+"""Per-frame midlines kept on disk while a long clip is tracked, read back by rows.
+
+Each frame's midline is ``n_midline_points`` x 2 float32 (328 bytes at the default 41
+points): of the few hundred bytes `fishtrack.points.tracker.Observations` keeps a frame,
+the largest part, and needed only at the end, a few thousand frames at a time (the steady
+mid and tail along the body). `SpilledMidlines` holds one block of rows in memory and
+appends each full block to an unlinked temporary file (the operating system's temporary
+folder; it disappears with the process, killed or not), so memory does not grow with
+the clip's length.
+"""
+from __future__ import annotations
+
+import tempfile
+
+import numpy as np
+
+__all__ = ["SpilledMidlines"]
+
+
+class SpilledMidlines:
+    """An append-only (n, M, 2) float32 array whose full blocks live in a temporary file.
+
+    ``next_row()`` is the row the next frame writes in place; ``commit()`` keeps it (or
+    the next ``next_row()`` overwrites it). Indexing with a slice or an increasing array
+    of row indices reads the rows back as an ndarray.
+    """
+
+    def __init__(self, n_points: int, block_rows: int = 4096):
+        self.row_shape = (int(n_points), 2)
+        self.buffer = np.empty((int(block_rows), *self.row_shape), np.float32)
+        self.n_buffered = 0
+        self.n_on_disk = 0
+        self._file = None
+        self._row_bytes = self.buffer[0].nbytes
+
+    def __len__(self) -> int:
+        return self.n_on_disk + self.n_buffered
+
+    @property
+    def shape(self) -> tuple:
+        return (len(self), *self.row_shape)
+
+    def next_row(self) -> np.ndarray:
+        return self.buffer[self.n_buffered]
+
+    def commit(self) -> None:
+        self.n_buffered += 1
+        if self.n_buffered == len(self.buffer):
+            self._flush()
+
+    def extend(self, rows: np.ndarray) -> None:
+        """Append rows (k, M, 2) at once (e.g. from a checkpoint)."""
+        rows = np.asarray(rows, np.float32)
+        while len(rows):
+            k = min(len(rows), len(self.buffer) - self.n_buffered)
+            self.buffer[self.n_buffered:self.n_buffered + k] = rows[:k]
+            self.n_buffered += k
+            rows = rows[k:]
+            if self.n_buffered == len(self.buffer):
+                self._flush()
+
+    def _flush(self) -> None:
+        if self._file is None:
+            self._file = tempfile.TemporaryFile(prefix="fishtrack-midlines-")
+        self._file.seek(self.n_on_disk * self._row_bytes)
+        self._file.write(self.buffer[:self.n_buffered].tobytes())
+        self.n_on_disk += self.n_buffered
+        self.n_buffered = 0
+
+    def _read(self, first: int, stop: int) -> np.ndarray:
+        """Rows first..stop-1 from the file and the buffer."""
+        out = np.empty((stop - first, *self.row_shape), np.float32)
+        disk_stop = min(stop, self.n_on_disk)
+        if first < disk_stop:
+            self._file.seek(first * self._row_bytes)
+            self._file.readinto(memoryview(out[:disk_stop - first]).cast("B"))
+        if stop > self.n_on_disk:
+            lo = max(first, self.n_on_disk)
+            out[lo - first:] = self.buffer[lo - self.n_on_disk:stop - self.n_on_disk]
+        return out
+
+    def __getitem__(self, key) -> np.ndarray:
+        if isinstance(key, slice):
+            first, stop, step = key.indices(len(self))
+            return self._read(first, max(first, stop))[::step]
+        idx = np.asarray(key, np.int64)
+        if idx.ndim == 0:
+            return self._read(int(idx), int(idx) + 1)[0]
+        if not idx.size:
+            return np.empty((0, *self.row_shape), np.float32)
+        idx = np.where(idx < 0, idx + len(self), idx)
+        first = int(idx.min())
+        return self._read(first, int(idx.max()) + 1)[idx - first]
+
+    def __getstate__(self):  # sent to another process or pickled: the rows themselves
+        return {"row_shape": self.row_shape, "rows": self[:]}
+
+    def __setstate__(self, state):
+        self.__init__(state["row_shape"][0])
+        self.extend(state["rows"])
