@@ -38,12 +38,15 @@ class SpilledMidlines:
 
     @property
     def shape(self) -> tuple:
+        """(rows, M, 2), as an array's."""
         return (len(self), *self.row_shape)
 
     def next_row(self) -> np.ndarray:
+        """The (M, 2) row the next frame's midline is written into."""
         return self.buffer[self.n_buffered]
 
     def commit(self) -> None:
+        """Keep the row last given by `next_row` (a full block goes to the file)."""
         self.n_buffered += 1
         if self.n_buffered == len(self.buffer):
             self._flush()
