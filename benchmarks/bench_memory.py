@@ -1,7 +1,7 @@
 """Peak memory and throughput of ``fishtrack track`` against the clip's length.
 
 Run by hand: ``python benchmarks/bench_memory.py [--frames 20000 200000 1000000]
-[--checkpoint-every 1000] [--keep DIR]``.
+[--checkpoint-every 1000] [--no-frame-check] [--keep DIR]``.
 
 Each length is a 160x120 MJPG AVI made here: one lap of a fish circling the frame, rendered
 by `fishtrack.synth` (1,000 frames, exact truth not needed), written again and again by
@@ -11,7 +11,9 @@ resident memory (``ru_maxrss``), its resident memory at the first and the last c
 (the streaming part of the run: the per-frame measurements kept until the end), and the
 frames per second over the first and the last 10 % of the frames (timed at the checkpoints).
 The figures, one JSON line per length, then the growth per frame between the first and the
-last length.
+last length (of the peak, and of the peak less the resident memory after a 200-frame run in
+the same process: imports, compiled kernels and OpenCV's buffers, which are the same at any
+length). ``--no-frame-check`` tracks without the MJPG damaged-frame check, for its cost.
 """
 from __future__ import annotations
 
@@ -55,7 +57,7 @@ def _rss_mb() -> float:
     return float("nan")
 
 
-def _child(path: str, out: str, every: int, n_frames: int) -> None:
+def _child(path: str, out: str, every: int, n_frames: int, check_frames: bool) -> None:
     from fishtrack.app.track import run_track
     from fishtrack.config import SelectionConfig
     from fishtrack.io import checkpoint
@@ -71,7 +73,7 @@ def _child(path: str, out: str, every: int, n_frames: int) -> None:
     run_track(path, out_dir=out, selection=SelectionConfig(end=min(200, n_frames) - 1), checkpoint_every=0)
     rss_start = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # imports and kernels loaded
     t0 = time.perf_counter()
-    run_track(path, out_dir=out, checkpoint_every=every)
+    run_track(path, out_dir=out, checkpoint_every=every, check_frames=check_frames)
     total_s = time.perf_counter() - t0
 
     def fps_between(lo, hi):
@@ -85,18 +87,20 @@ def _child(path: str, out: str, every: int, n_frames: int) -> None:
                       "rss_last_checkpoint_mb": round(marks[-1][2], 1) if marks else None,
                       "fps_first_10pct": round(fps_between(0, 0.1 * n_frames), 1),
                       "fps_last_10pct": round(fps_between(0.9 * n_frames, n_frames), 1),
-                      "fps_whole_run": round(n_frames / total_s, 1), "total_s": round(total_s, 1)}), flush=True)
+                      "fps_whole_run": round(n_frames / total_s, 1), "total_s": round(total_s, 1),
+                      "frame_check": check_frames}), flush=True)
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, nargs="+", default=[20000, 200000])
     parser.add_argument("--checkpoint-every", type=int, default=1000)
+    parser.add_argument("--no-frame-check", dest="check_frames", action="store_false")
     parser.add_argument("--keep", help="folder for the videos (default: a temporary one)")
-    parser.add_argument("--child", nargs=4, help=argparse.SUPPRESS)
+    parser.add_argument("--child", nargs=5, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.child:
-        _child(args.child[0], args.child[1], int(args.child[2]), int(args.child[3]))
+        _child(args.child[0], args.child[1], int(args.child[2]), int(args.child[3]), args.child[4] == "1")
         return 0
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(args.keep or tmp)
@@ -109,15 +113,19 @@ def main(argv=None) -> int:
                 _make(video, n)
                 print(f"# made {video.name} in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
             run = subprocess.run([sys.executable, __file__, "--child", str(video), str(folder / f"out_{n}"),
-                                  str(args.checkpoint_every), str(n)], capture_output=True, text=True, check=True)
+                                  str(args.checkpoint_every), str(n), str(int(args.check_frames))],
+                                 capture_output=True, text=True, check=True)
             rows.append(json.loads(run.stdout.strip().splitlines()[-1]))
             print(json.dumps(rows[-1]), flush=True)
         if len(rows) > 1:
             first, last = rows[0], rows[-1]
             extra = last["n_frames"] - first["n_frames"]
+            run_mb = [row["peak_rss_mb"] - row["rss_after_warmup_run_mb"] for row in (first, last)]
             print(json.dumps({"peak_rss_growth_mb": round(last["peak_rss_mb"] - first["peak_rss_mb"], 1),
                               "peak_rss_bytes_per_frame": round((last["peak_rss_mb"] - first["peak_rss_mb"])
-                                                                * 2**20 / extra, 1)}))
+                                                                * 2**20 / extra, 1),
+                              "run_rss_growth_mb": round(run_mb[1] - run_mb[0], 1),
+                              "run_rss_bytes_per_frame": round((run_mb[1] - run_mb[0]) * 2**20 / extra, 1)}))
     return 0
 
 

@@ -277,7 +277,7 @@ def _cmd_track(args):
     points_path = track_app.run_track(args.video, out_dir=args.out, selection=_selection(args),
                                      calibration=_calibration(args), progress=_progress(args), workers=args.workers,
                                      config=_file_options(args).get("track"), resume=args.resume,
-                                     checkpoint_every=args.checkpoint_every)
+                                     checkpoint_every=args.checkpoint_every, check_frames=args.check_frames)
     tracker = json.loads((Path(args.out) / "track.json").read_text()).get("tracker", {})
     _say(args, f"fishtrack track: wrote {points_path} ({tracker.get('n_frames', '?')} frames, "
                f"{tracker.get('n_frames_missing', 0)} without a fish) and {Path(args.out) / 'track.json'}")
@@ -296,6 +296,9 @@ def _add_track(sub):
                         "the same command run again goes on from it")
     p.add_argument("--no-resume", dest="resume", action="store_false",
                    help="start from the first frame, deleting a checkpoint left in OUT")
+    p.add_argument("--no-frame-check", dest="check_frames", action="store_false",
+                   help="do not check MJPG frames for damaged data (faster on small frames; a damaged "
+                        "frame then gets points from FFmpeg's concealed picture)")
     _add_config(p, "[selection], [calibration], [track]")
     _add_quiet(p)
     p.set_defaults(func=_cmd_track)

@@ -21,16 +21,17 @@ CHECKPOINT_DIR = "track.checkpoint"
 
 
 def track_checkpoint(video, out_dir, *, selection: SelectionConfig, config: TrackConfig, field,
-                     resume: bool = True) -> Checkpoint:
+                     resume: bool = True, check_frames: bool = True) -> Checkpoint:
     """The checkpoint of ``track VIDEO --out OUT_DIR`` with these options.
 
     Its key is what the points depend on: the video's content (`file_fingerprint`), the
-    selection, the tracker's options, the field, and fishtrack's version and commit. A
+    selection, the tracker's options, the field, the frame check, and fishtrack's version and commit. A
     checkpoint on disk with another key is refused (`UsageError`, naming what differs);
     with `resume` False any checkpoint there is deleted first.
     """
     key = {"video": file_fingerprint(video), "selection": config_to_dict(selection),
-           "track": config_to_dict(config), "field": field, "fishtrack_version": __version__,
+           "track": config_to_dict(config), "field": field, "check_frames": bool(check_frames),
+           "fishtrack_version": __version__,
            "git_commit": git_commit()}
     checkpoint = Checkpoint(Path(out_dir) / CHECKPOINT_DIR, key)
     if not resume:
@@ -47,7 +48,7 @@ def track_checkpoint(video, out_dir, *, selection: SelectionConfig, config: Trac
 
 def run_track(video, *, out_dir, selection: SelectionConfig = SelectionConfig(),
               calibration: CalibrationConfig = CalibrationConfig(), progress: bool = False, config=None,
-              workers: int = 1, resume: bool = True, checkpoint_every: int = 1000):
+              workers: int = 1, resume: bool = True, checkpoint_every: int = 1000, check_frames: bool = True):
     """`fishtrack track`: write OUT/points.csv (and OUT/track.json with diagnostics).
 
     Returns the path of points.csv. Frames without a fish are rows of NaN points with
@@ -60,6 +61,10 @@ def run_track(video, *, out_dir, selection: SelectionConfig = SelectionConfig(),
     with the same video and options goes on from the last checkpoint (in one process,
     whatever `workers`) and writes the points an uninterrupted run would have. The folder
     is deleted once points.csv and track.json are written.
+
+    `check_frames` False skips the damaged-frame check of MJPG frames (track.json's
+    ``tracker.frame_check`` says so): faster on small frames, but a damaged frame then
+    enters the points as FFmpeg concealed it.
     """
     out_dir = Path(out_dir)
     config = config if config is not None else TrackConfig()
@@ -69,14 +74,15 @@ def run_track(video, *, out_dir, selection: SelectionConfig = SelectionConfig(),
     checkpoint = None
     if checkpoint_every:
         checkpoint = track_checkpoint(video, out_dir, selection=selection, config=config, field=calibration.field,
-                                      resume=resume)
+                                      resume=resume, check_frames=check_frames)
         if checkpoint.saved_key() is not None:
             workers = 1  # the checkpoint is of a one-process run
     diagnostics: dict = {}
     points = track_points(video, selection=selection, progress=progress, config=config,
                           field=calibration.field, diagnostics=diagnostics, workers=workers,
                           checkpoint=checkpoint if workers == 1 else None,
-                          checkpoint_every=int(checkpoint_every) or 1)
+                          checkpoint_every=int(checkpoint_every) or 1, check_frames=check_frames)
+    diagnostics["frame_check"] = bool(check_frames)
     info = {"video": str(video), "tracker": diagnostics, "track_config": config_to_dict(config),
             "selection": config_to_dict(selection),
             # the options in the run-file layout: `--config track.json` repeats the run

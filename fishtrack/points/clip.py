@@ -46,7 +46,7 @@ def _background_sample_frames(video, selection: SelectionConfig, n_samples: int)
 
 def track_clip(video_path, *, selection: SelectionConfig = SelectionConfig(), config: TrackConfig | None = None,
                field: str | None = None, diagnostics: dict | None = None, workers: int = 1,
-               progress: bool = False, checkpoint=None, checkpoint_every: int = 1000):
+               progress: bool = False, checkpoint=None, checkpoint_every: int = 1000, check_frames: bool = True):
     """Automatic head / mid / tail points of the selected frames of a video.
 
     Streams the video once (`fishtrack.points.tracker.detect_points`); memory does not grow
@@ -84,6 +84,9 @@ def track_clip(video_path, *, selection: SelectionConfig = SelectionConfig(), co
         nor for more than 8-bit frames (their scale is set from the first frame read).
     checkpoint_every : int
         Frames between checkpoints.
+    check_frames : bool
+        Check each MJPG frame's compressed data (default); False: damaged frames are not
+        flagged (`fishtrack.video.reader.Video` ``check_frames``).
 
     Returns
     -------
@@ -97,6 +100,8 @@ def track_clip(video_path, *, selection: SelectionConfig = SelectionConfig(), co
         raise OptionError(f"{{background}} must be one of {', '.join(BACKGROUND_MODES)}, "
                           f"but got '{config.background}'", "background")
     open_kwargs = {"field": field} if field is not None else {}
+    if not check_frames:
+        open_kwargs["check_frames"] = False
     background_frames = None
     grid, pick = np.arange(0), []
     with open_video(video_path, fps=selection.fps, **open_kwargs) as v:

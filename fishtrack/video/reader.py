@@ -272,11 +272,17 @@ class Video:
     grey : bool
         Frames as one grey channel ``(H, W)`` (module docstring, "Grey footage"); for
         grey content only: a colour video's hue is lost.
+    check_frames : bool
+        Check each MJPG frame's compressed data (`fishtrack.video.jpeg_check`; default).
+        False: damaged frames decode as FFmpeg conceals them, unflagged (faster, for
+        small frames whose check costs a fair part of tracking them).
     """
 
-    def __init__(self, source, *, fps: float | None = None, field: str | None = None, grey: bool = False):
+    def __init__(self, source, *, fps: float | None = None, field: str | None = None, grey: bool = False,
+                 check_frames: bool = True):
         self.source = str(source)
         self.grey = bool(grey)
+        self.check_frames = bool(check_frames)
         self._jpeg_luma = False  # grey MJPG: packets decoded by libjpeg, luma only (set once opened)
         self._fps_override = _check_fps(fps)
         if field is not None and field not in FIELDS:
@@ -336,7 +342,7 @@ class Video:
         # FourCC 0 is an uncompressed (BI_RGB) AVI
         self._codec = ("".join(chr((fourcc >> 8 * i) & 0xFF) for i in range(4)).strip("\x00 ")
                        if fourcc else "raw")
-        self._check_jpeg = self._codec.upper() == "MJPG"
+        self._check_jpeg = self.check_frames and self._codec.upper() == "MJPG"
         if self.grey and self._codec.upper() == "MJPG":
             first = self._first_jpeg_luma(cap)
         else:
@@ -803,9 +809,10 @@ def _is_color(frame: np.ndarray) -> bool:
     return bool(np.abs(sample[..., 0] - sample[..., 1]).max() > 2 or np.abs(sample[..., 1] - sample[..., 2]).max() > 2)
 
 
-def open_video(source, *, fps: float | None = None, field: str | None = None, grey: bool = False) -> Video:
+def open_video(source, *, fps: float | None = None, field: str | None = None, grey: bool = False,
+               check_frames: bool = True) -> Video:
     """Open a video file, a folder of numbered images or a glob (see `Video`)."""
-    return Video(source, fps=fps, field=field, grey=grey)
+    return Video(source, fps=fps, field=field, grey=grey, check_frames=check_frames)
 
 
 def read_video_info(source, *, fps: float | None = None, exact: bool = True,
