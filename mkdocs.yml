@@ -58,6 +58,7 @@ nav:
   - Figures:
       - Accuracy: accuracy.md
       - Speed: speed.md
+      - Reliability: reliability.md
   - Departures from 2007: departures.md
 
 markdown_extensions:
