@@ -138,3 +138,36 @@ def test_a_negative_checkpoint_interval_is_a_usage_error(straight_video, tmp_pat
     run = subprocess.run(_track_cmd(straight_video.path, tmp_path / "out", "--checkpoint-every", "-5"),
                          env=ENV, capture_output=True, text=True)
     assert run.returncode == 2 and "--checkpoint-every" in run.stderr and "-5" in run.stderr
+
+
+class _CrashAfter(Checkpoint):
+    """A checkpoint store whose run dies (KeyboardInterrupt) right after its `n`-th save."""
+
+    def __init__(self, directory, key, n):
+        super().__init__(directory, key)
+        self.crash_after = n
+
+    def save(self, part, state):
+        super().save(part, state)
+        if self.n_parts == self.crash_after:
+            raise KeyboardInterrupt
+
+
+@pytest.mark.parametrize("selection, every, crash_after", [
+    (SelectionConfig(), 30, 2),  # 90 frames: dies after frame 59, goes on from 60
+    (SelectionConfig(), 30, 3),  # dies after the last frame's checkpoint: nothing left to track
+    (SelectionConfig(start=3, end=80, step=2), 13, 3),  # on the selection's grid; 3 saves reach its end
+])
+def test_track_clip_goes_on_from_a_checkpoint_exactly(straight_video, tmp_path, selection, every, crash_after):
+    from fishtrack.points.clip import track_clip
+
+    whole = track_clip(straight_video.path, selection=selection)
+    with pytest.raises(KeyboardInterrupt):
+        track_clip(straight_video.path, selection=selection, checkpoint_every=every,
+                   checkpoint=_CrashAfter(tmp_path / "cp", {}, crash_after))
+    diag: dict = {}
+    resumed = track_clip(straight_video.path, selection=selection, checkpoint=Checkpoint(tmp_path / "cp", {}),
+                         checkpoint_every=every, diagnostics=diag)
+    grid = list(range(int(selection.start or 0), int(selection.end or 89) + 1, int(selection.step or 1)))
+    assert diag["resumed_from_frame"] == grid[every * crash_after - 1] + int(selection.step or 1)
+    assert resumed.equals(whole) and resumed["frame"].tolist() == grid
