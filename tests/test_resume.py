@@ -171,3 +171,18 @@ def test_track_clip_goes_on_from_a_checkpoint_exactly(straight_video, tmp_path, 
     grid = list(range(int(selection.start or 0), int(selection.end or 89) + 1, int(selection.step or 1)))
     assert diag["resumed_from_frame"] == grid[every * crash_after - 1] + int(selection.step or 1)
     assert resumed.equals(whole) and resumed["frame"].tolist() == grid
+
+
+@pytest.mark.slow
+def test_analyze_killed_half_way_resumes_to_the_uninterrupted_outputs(long_clip, tmp_path):
+    def analyze(out, *extra):
+        return [sys.executable, "-m", "fishtrack", "analyze", str(long_clip), "--out", str(out), "--no-report",
+                "-q", *extra]
+
+    subprocess.run(analyze(tmp_path / "whole", "--checkpoint-every", "0"), env=ENV, check=True)
+    out = tmp_path / "killed"
+    _kill_when_done(analyze(out, "--checkpoint-every", str(EVERY)), out, N_FRAMES // 2)
+    subprocess.run(analyze(out, "--checkpoint-every", str(EVERY)), env=ENV, check=True)
+    for name in ("points.csv", "kinematics.csv"):
+        assert (out / name).read_bytes() == (tmp_path / "whole" / name).read_bytes(), name
+    assert not (out / "track.checkpoint").exists()

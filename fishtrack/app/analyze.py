@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fishtrack.app.track import track_points
+from fishtrack.app.track import checkpoint_for, track_points
 from fishtrack.config import (
     CalibrationConfig,
     KinematicsConfig,
@@ -136,7 +136,8 @@ def _check_analyze_options(video, points_path, out_dir: Path, selection: Selecti
 
 
 def _analyze_input(video, points_path, selection: SelectionConfig, calibration: CalibrationConfig,
-                   track_config: TrackConfig, read_options: dict, progress: bool, workers: int) -> _AnalyzeInput:
+                   track_config: TrackConfig, read_options: dict, progress: bool, workers: int,
+                   checkpoint=None, checkpoint_every: int = 1000) -> _AnalyzeInput:
     """Read (or track) the points, find the frame rate, and set time_s = frame / fps."""
     video_info = None
     track_diagnostics: dict = {}
@@ -158,7 +159,8 @@ def _analyze_input(video, points_path, selection: SelectionConfig, calibration: 
         points = _analyze_select(points, selection, source)
     else:
         points = track_points(video, selection=selection, config=track_config, progress=progress,
-                              workers=workers, diagnostics=track_diagnostics, **field_kw)
+                              workers=workers, diagnostics=track_diagnostics, checkpoint=checkpoint,
+                              checkpoint_every=checkpoint_every, **field_kw)
         points_format = "tracked"
         source = str(video)
     points = timed_points(points, fps, source)
@@ -243,7 +245,8 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
                 params_path=None, make_report: bool = True, self_contained: bool = False,
                 smoothing: str = "auto", lateral_method: str = "auto", bodypart_map=None, min_likelihood=None,
                 individual=None, trial_name=None, progress: bool = False, kinematics_config=None,
-                heading_ref_deg=None, workers: int = 1, track_config: TrackConfig | None = None) -> Path:
+                heading_ref_deg=None, workers: int = 1, track_config: TrackConfig | None = None,
+                resume: bool = True, checkpoint_every: int = 1000) -> Path:
     """Points -> calibration -> kinematics (+ legacy numbers, model comparison) -> files + report.
 
     Points come from `points_path` (fishtrack points.csv, a DeepLabCut CSV or ``.h5``
@@ -265,6 +268,11 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
     ``heading_error_final_deg`` (the wrapped error, Eq. 3.1, RMS over the trial and mean
     over its last quarter; heading minus reference, + = left of it) to the summary, and
     the heading-vs-reference figure.
+
+    Tracking a video with one worker saves checkpoints in ``out_dir/track.checkpoint``
+    every `checkpoint_every` frames (0: never) and goes on from them when run again, as
+    `fishtrack.app.track.run_track` does (`resume` False: start again); the folder is
+    deleted once every output is written.
     """
     out_dir = Path(out_dir)
     kin_config = kinematics_config or KinematicsConfig(smoothing=smoothing, lateral_method=lateral_method)
@@ -274,7 +282,13 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
     params = _analyze_model_params(params_path) if with_model else None
     read_options = {"bodypart_map": bodypart_map, "min_likelihood": dlc.check_min_likelihood(min_likelihood),
                     "individual": individual}
-    inp = _analyze_input(video, points_path, selection, calibration, track_config, read_options, progress, workers)
+    checkpoint = None
+    if video is not None and points_path is None:
+        checkpoint, workers = checkpoint_for(video, out_dir, selection=selection, config=track_config,
+                                             field=calibration.field, resume=resume,
+                                             checkpoint_every=checkpoint_every, workers=workers)
+    inp = _analyze_input(video, points_path, selection, calibration, track_config, read_options, progress, workers,
+                         checkpoint=checkpoint, checkpoint_every=int(checkpoint_every) or 1)
 
     # -- analysis (nothing is written until all of it has worked) ---------------------------
     cal = calibrate.compute_calibration(inp.points, calibration, source=inp.source)
@@ -312,4 +326,6 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
         report.write_trial_report(out_dir, points=points_out, kinematics=kin_df[ordered], summary=summary,
                                   config=config, video_info=inp.video_info, video_path=video,
                                   comparison=comparison, legacy=legacy, self_contained=self_contained)
+    if checkpoint is not None:
+        checkpoint.remove()
     return out_dir

@@ -271,6 +271,14 @@ def _add_edges(sub):
     p.set_defaults(func=_cmd_edges)
 
 
+def _add_resume(p):
+    p.add_argument("--checkpoint-every", type=int, default=1000, metavar="N",
+                   help="save the tracking's progress in OUT/track.checkpoint every N frames (default 1000; "
+                        "0: never); the same command run again goes on from it")
+    p.add_argument("--no-resume", dest="resume", action="store_false",
+                   help="track from the first frame, deleting a checkpoint left in OUT")
+
+
 def _cmd_track(args):
     from fishtrack.app import track as track_app  # this command's stages only (start-up time)
 
@@ -291,11 +299,7 @@ def _add_track(sub):
     _add_calibration(p)
     p.add_argument("--workers", type=int, default=1,
                    help="processes: long selections are split into this many chunks (default 1)")
-    p.add_argument("--checkpoint-every", type=int, default=1000, metavar="N",
-                   help="save progress in OUT/track.checkpoint every N frames (default 1000; 0: never); "
-                        "the same command run again goes on from it")
-    p.add_argument("--no-resume", dest="resume", action="store_false",
-                   help="start from the first frame, deleting a checkpoint left in OUT")
+    _add_resume(p)
     p.add_argument("--no-frame-check", dest="check_frames", action="store_false",
                    help="do not check MJPG frames for damaged data (faster on small frames; a damaged "
                         "frame then gets points from FFmpeg's concealed picture)")
@@ -350,7 +354,8 @@ def _cmd_analyze(args):
         kinematics_config=_kinematics(args), track_config=_file_options(args).get("track"),
         bodypart_map=args.bodyparts, min_likelihood=args.min_likelihood, individual=args.individual,
         trial_name=args.trial_name, progress=_progress(args),
-        heading_ref_deg=model.heading_ref_deg, workers=args.workers,
+        heading_ref_deg=model.heading_ref_deg, workers=args.workers, resume=args.resume,
+        checkpoint_every=args.checkpoint_every,
     )
     summary = json.loads((out_dir / "summary.json").read_text())
     main_output = out_dir / "report.html" if report.make_report else out_dir / "summary.json"
@@ -403,6 +408,7 @@ def _add_analyze(sub):
     p.add_argument("--self-contained", action="store_true", help="inline the figures into report.html")
     p.add_argument("--workers", type=int, default=1,
                    help="tracking processes: a long selection is split into this many chunks (default 1)")
+    _add_resume(p)
     _add_config(p, "[selection], [calibration], [track], [kinematics], [model], [report]")
     _add_quiet(p)
     p.set_defaults(func=_cmd_analyze)

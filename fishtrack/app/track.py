@@ -46,6 +46,20 @@ def track_checkpoint(video, out_dir, *, selection: SelectionConfig, config: Trac
     return checkpoint
 
 
+def checkpoint_for(video, out_dir, *, selection: SelectionConfig, config: TrackConfig, field, resume: bool,
+                   checkpoint_every: int, workers: int, check_frames: bool = True):
+    """(the run's `Checkpoint`, or None with `checkpoint_every` 0; the workers to track with:
+    1 when a checkpoint is there to go on from, which a one-process run saved)."""
+    if int(checkpoint_every) < 0:
+        raise UsageError(f"--checkpoint-every must be a number of frames >= 0 (0: no checkpoints), "
+                         f"but got {checkpoint_every}")
+    if not checkpoint_every:
+        return None, workers
+    checkpoint = track_checkpoint(video, out_dir, selection=selection, config=config, field=field,
+                                  resume=resume, check_frames=check_frames)
+    return checkpoint, 1 if checkpoint.saved_key() is not None else workers
+
+
 def run_track(video, *, out_dir, selection: SelectionConfig = SelectionConfig(),
               calibration: CalibrationConfig = CalibrationConfig(), progress: bool = False, config=None,
               workers: int = 1, resume: bool = True, checkpoint_every: int = 1000, check_frames: bool = True):
@@ -68,15 +82,9 @@ def run_track(video, *, out_dir, selection: SelectionConfig = SelectionConfig(),
     """
     out_dir = Path(out_dir)
     config = config if config is not None else TrackConfig()
-    if int(checkpoint_every) < 0:
-        raise UsageError(f"--checkpoint-every must be a number of frames >= 0 (0: no checkpoints), "
-                         f"but got {checkpoint_every}")
-    checkpoint = None
-    if checkpoint_every:
-        checkpoint = track_checkpoint(video, out_dir, selection=selection, config=config, field=calibration.field,
-                                      resume=resume, check_frames=check_frames)
-        if checkpoint.saved_key() is not None:
-            workers = 1  # the checkpoint is of a one-process run
+    checkpoint, workers = checkpoint_for(video, out_dir, selection=selection, config=config, field=calibration.field,
+                                         resume=resume, checkpoint_every=checkpoint_every, workers=workers,
+                                         check_frames=check_frames)
     diagnostics: dict = {}
     points = track_points(video, selection=selection, progress=progress, config=config,
                           field=calibration.field, diagnostics=diagnostics, workers=workers,
