@@ -186,3 +186,16 @@ def test_analyze_killed_half_way_resumes_to_the_uninterrupted_outputs(long_clip,
     for name in ("points.csv", "kinematics.csv"):
         assert (out / name).read_bytes() == (tmp_path / "whole" / name).read_bytes(), name
     assert not (out / "track.checkpoint").exists()
+
+
+def test_a_checkpoint_with_a_part_missing_is_a_one_line_error(straight_video, tmp_path):
+    out = tmp_path / "out"
+    from fishtrack.app.track import track_checkpoint
+
+    checkpoint = track_checkpoint(straight_video.path, out, selection=SelectionConfig(), config=TrackConfig(),
+                                  field=None)
+    checkpoint.save({"frames": np.arange(3)}, {"next_frame": 3})
+    (out / "track.checkpoint" / "part-00000.npz").unlink()
+    run = subprocess.run(_track_cmd(straight_video.path, out), env=ENV, capture_output=True, text=True)
+    assert run.returncode == 1 and "part-00000.npz" in run.stderr and "--no-resume" in run.stderr
+    assert len(run.stderr.strip().splitlines()) == 1, run.stderr

@@ -80,7 +80,7 @@ class Checkpoint:
                 return pickle.load(f)
         except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError) as exc:
             raise OutputError(f"cannot read the checkpoint '{path}': {exc}; delete the folder "
-                              f"'{self.directory}' to start again") from exc
+                              f"'{self.directory}' (or run with --no-resume) to start again") from exc
 
     def load(self) -> tuple[list[dict], object] | None:
         """(the done parts, each a dict of arrays, in order; the state saved with the last),
@@ -90,8 +90,12 @@ class Checkpoint:
             return None
         parts = []
         for k in range(saved["n_parts"]):
-            with np.load(self._part_path(k), allow_pickle=False) as part:
-                parts.append({name: part[name] for name in part.files})
+            try:
+                with np.load(self._part_path(k), allow_pickle=False) as part:
+                    parts.append({name: part[name] for name in part.files})
+            except (OSError, ValueError) as exc:
+                raise OutputError(f"cannot read the checkpoint part '{self._part_path(k)}': {exc}; delete the "
+                                  f"folder '{self.directory}' (or run with --no-resume) to start again") from exc
         self.n_parts = saved["n_parts"]
         return parts, pickle.loads(saved["state"])
 

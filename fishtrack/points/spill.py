@@ -14,6 +14,8 @@ import tempfile
 
 import numpy as np
 
+from fishtrack.errors import OutputError
+
 __all__ = ["SpilledMidlines"]
 
 
@@ -63,10 +65,15 @@ class SpilledMidlines:
                 self._flush()
 
     def _flush(self) -> None:
-        if self._file is None:
-            self._file = tempfile.TemporaryFile(prefix="fishtrack-midlines-")
-        self._file.seek(self.n_on_disk * self._row_bytes)
-        self._file.write(self.buffer[:self.n_buffered].tobytes())
+        try:
+            if self._file is None:
+                self._file = tempfile.TemporaryFile(prefix="fishtrack-midlines-")
+            self._file.seek(self.n_on_disk * self._row_bytes)
+            self._file.write(self.buffer[:self.n_buffered].tobytes())
+        except OSError as exc:
+            raise OutputError(f"cannot write the midlines' temporary file in '{tempfile.gettempdir()}': "
+                              f"{exc.strerror or exc} (set TMPDIR to a folder with room: "
+                              f"{self._row_bytes} bytes a frame)") from exc
         self.n_on_disk += self.n_buffered
         self.n_buffered = 0
 
