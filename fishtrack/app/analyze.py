@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from fishtrack.app.overlay import overlay_codec, run_overlay
-from fishtrack.app.track import track_points
+from fishtrack.app.track import checkpoint_for, track_points
 from fishtrack.config import (
     CalibrationConfig,
     KinematicsConfig,
@@ -141,7 +141,8 @@ def _check_analyze_options(video, points_path, out_dir: Path, selection: Selecti
 
 
 def _analyze_input(video, points_path, selection: SelectionConfig, calibration: CalibrationConfig,
-                   track_config: TrackConfig, read_options: dict, progress: bool, workers: int) -> _AnalyzeInput:
+                   track_config: TrackConfig, read_options: dict, progress: bool, workers: int,
+                   checkpoint=None, checkpoint_every: int = 1000) -> _AnalyzeInput:
     """Read (or track) the points, find the frame rate, and set time_s = frame / fps."""
     video_info = None
     track_diagnostics: dict = {}
@@ -166,7 +167,8 @@ def _analyze_input(video, points_path, selection: SelectionConfig, calibration: 
     else:
         tracked: list = []
         points = track_points(video, selection=selection, config=track_config, progress=progress,
-                              workers=workers, diagnostics=track_diagnostics, midlines=tracked, **field_kw)
+                              workers=workers, diagnostics=track_diagnostics, midlines=tracked,
+                              checkpoint=checkpoint, checkpoint_every=checkpoint_every, **field_kw)
         points_format = "tracked"
         source = str(video)
         if tracked:
@@ -290,7 +292,7 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
                 smoothing: str = "auto", lateral_method: str = "auto", bodypart_map=None, min_likelihood=None,
                 individual=None, trial_name=None, progress: bool = False, kinematics_config=None,
                 heading_ref_deg=None, workers: int = 1, track_config: TrackConfig | None = None,
-                overlay: bool = False) -> Path:
+                overlay: bool = False, resume: bool = True, checkpoint_every: int = 1000) -> Path:
     """Points -> calibration -> kinematics (+ legacy numbers, model comparison) -> files + report.
 
     Points come from `points_path` (fishtrack points.csv, a DeepLabCut CSV or ``.h5``
@@ -316,6 +318,11 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
     ``overlay=True`` (needs `video`) also writes ``overlay.mp4`` (`fishtrack.app.overlay`:
     the analysed frames with their points drawn; ``overlay.avi``, MJPG, when OpenCV
     cannot write mp4v) and shows a few of its frames in the report.
+
+    Tracking a video with one worker saves checkpoints in ``out_dir/track.checkpoint``
+    every `checkpoint_every` frames (0: never) and goes on from them when run again, as
+    `fishtrack.app.track.run_track` does (`resume` False: start again); the folder is
+    deleted once every output is written.
     """
     out_dir = Path(out_dir)
     kin_config = kinematics_config or KinematicsConfig(smoothing=smoothing, lateral_method=lateral_method)
@@ -326,7 +333,13 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
     params = _analyze_model_params(params_path) if with_model else None
     read_options = {"bodypart_map": bodypart_map, "min_likelihood": dlc.check_min_likelihood(min_likelihood),
                     "individual": individual}
-    inp = _analyze_input(video, points_path, selection, calibration, track_config, read_options, progress, workers)
+    checkpoint = None
+    if video is not None and points_path is None:
+        checkpoint, workers = checkpoint_for(video, out_dir, selection=selection, config=track_config,
+                                             field=calibration.field, resume=resume,
+                                             checkpoint_every=checkpoint_every, workers=workers)
+    inp = _analyze_input(video, points_path, selection, calibration, track_config, read_options, progress, workers,
+                         checkpoint=checkpoint, checkpoint_every=int(checkpoint_every) or 1)
 
     # -- analysis (nothing is written until all of it has worked) ---------------------------
     cal = calibrate.compute_calibration(inp.points, calibration, source=inp.source)
@@ -378,4 +391,6 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
                                   config=config, video_info=inp.video_info, video_path=video,
                                   comparison=comparison, legacy=legacy, self_contained=self_contained,
                                   overlay_name=overlay_path.name if overlay_path else None)
+    if checkpoint is not None:
+        checkpoint.remove()
     return out_dir

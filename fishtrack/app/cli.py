@@ -279,12 +279,21 @@ def _add_edges(sub):
     p.set_defaults(func=_cmd_edges)
 
 
+def _add_resume(p):
+    p.add_argument("--checkpoint-every", type=int, default=1000, metavar="N",
+                   help="save the tracking's progress in OUT/track.checkpoint every N frames (default 1000; "
+                        "0: never); the same command run again goes on from it")
+    p.add_argument("--no-resume", dest="resume", action="store_false",
+                   help="track from the first frame, deleting a checkpoint left in OUT")
+
+
 def _cmd_track(args):
     from fishtrack.app import track as track_app  # this command's stages only (start-up time)
 
     points_path = track_app.run_track(args.video, out_dir=args.out, selection=_selection(args),
                                      calibration=_calibration(args), progress=_progress(args), workers=args.workers,
-                                     config=_file_options(args).get("track"))
+                                     config=_file_options(args).get("track"), resume=args.resume,
+                                     checkpoint_every=args.checkpoint_every, check_frames=args.check_frames)
     tracker = json.loads((Path(args.out) / "track.json").read_text()).get("tracker", {})
     _say(args, f"fishtrack track: wrote {points_path} ({tracker.get('n_frames', '?')} frames, "
                f"{tracker.get('n_frames_missing', 0)} without a fish) and {Path(args.out) / 'track.json'}")
@@ -298,6 +307,10 @@ def _add_track(sub):
     _add_calibration(p)
     p.add_argument("--workers", type=int, default=1,
                    help="processes: long selections are split into this many chunks (default 1)")
+    _add_resume(p)
+    p.add_argument("--no-frame-check", dest="check_frames", action="store_false",
+                   help="do not check MJPG frames for damaged data (faster on small frames; a damaged "
+                        "frame then gets points from FFmpeg's concealed picture)")
     _add_config(p, "[selection], [calibration], [track]")
     _add_quiet(p)
     p.set_defaults(func=_cmd_track)
@@ -349,7 +362,8 @@ def _cmd_analyze(args):
         kinematics_config=_kinematics(args), track_config=_file_options(args).get("track"),
         bodypart_map=reading.bodyparts, min_likelihood=reading.min_likelihood, individual=reading.individual,
         trial_name=args.trial_name, progress=_progress(args),
-        heading_ref_deg=model.heading_ref_deg, workers=args.workers, overlay=report.overlay,
+        heading_ref_deg=model.heading_ref_deg, workers=args.workers, overlay=report.overlay, resume=args.resume,
+        checkpoint_every=args.checkpoint_every,
     )
     summary = json.loads((out_dir / "summary.json").read_text())
     main_output = out_dir / "report.html" if report.make_report else out_dir / "summary.json"
@@ -411,6 +425,7 @@ def _add_analyze(sub):
                         "in the report")
     p.add_argument("--workers", type=int, default=1,
                    help="tracking processes: a long selection is split into this many chunks (default 1)")
+    _add_resume(p)
     _add_config(p, "[selection], [calibration], [points], [track], [kinematics], [model], [report]")
     _add_quiet(p)
     p.set_defaults(func=_cmd_analyze)

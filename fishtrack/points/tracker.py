@@ -40,6 +40,7 @@ import pandas as pd
 from fishtrack.config import TrackConfig
 from fishtrack.points import _kernels as K
 from fishtrack.points.segment import Background, difference_image, estimate_background, frame_shift
+from fishtrack.points.spill import SpilledMidlines
 from fishtrack.schema import POINT_COLUMNS
 from fishtrack.video.sampling import spread_indices
 
@@ -121,12 +122,14 @@ class Observations:
     del _name, _width
     ARRAYS = ("frames", "found", "values", "midlines")
 
-    def __init__(self, n_midline_points: int, capacity: int = 1024):
+    def __init__(self, n_midline_points: int, capacity: int = 1024, *, spill: bool = False):
         self.n = 0
         self.frames = np.empty(capacity, np.int64)
         self.found = np.zeros(capacity, bool)
         self.values = np.empty((capacity, self.N_VALUES))
-        self.midlines = np.empty((capacity, n_midline_points, 2), np.float32)
+        # spill: the midlines, most of the bytes a frame, wait on disk (a long clip's memory)
+        self.midlines = (SpilledMidlines(n_midline_points) if spill
+                         else np.empty((capacity, n_midline_points, 2), np.float32))
 
     def __len__(self):
         return self.n
@@ -134,14 +137,15 @@ class Observations:
     def slot(self):
         """(values row, midline) of the next frame, to be written in place, then kept
         by `commit` (or overwritten by the next frame's)."""
+        spilled = isinstance(self.midlines, SpilledMidlines)
         if self.n == len(self.frames):
             grown = len(self.frames) * 2
-            for name in self.ARRAYS:
+            for name in self.ARRAYS[:3] if spilled else self.ARRAYS:
                 old = getattr(self, name)
                 new = np.zeros((grown,) + old.shape[1:], old.dtype)
                 new[:self.n] = old[:self.n]
                 setattr(self, name, new)
-        return self.values[self.n], self.midlines[self.n]
+        return self.values[self.n], self.midlines.next_row() if spilled else self.midlines[self.n]
 
     def commit(self, frame_idx: int, found: bool):
         """Keep the slot's row as frame `frame_idx`'s (NaN values when not `found`)."""
@@ -149,6 +153,8 @@ class Observations:
         self.found[self.n] = found
         if not found:
             self.values[self.n] = np.nan
+        if isinstance(self.midlines, SpilledMidlines):
+            self.midlines.commit()
         self.n += 1
 
     def trimmed(self) -> Observations:
@@ -548,8 +554,8 @@ def _as_uint8(frames):
 
 
 def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = float("nan"),
-                  diagnostics: dict | None = None, background_frames=None, damaged=None,
-                  midlines: list | None = None) -> pd.DataFrame:
+                  diagnostics: dict | None = None, background_frames=None, damaged=None, resume=None,
+                  on_checkpoint=None, midlines: list | None = None) -> pd.DataFrame:
     """Head, mid and tail points of one fish in every frame.
 
     Parameters
@@ -573,6 +579,11 @@ def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = f
         filled as the frames are read): NaN points and quality 0, never tracked.
     midlines : list, optional
         Appended with the frames' `Midlines` (the tracked midline, snout first).
+    resume : fishtrack.points.resume.ResumeState, optional
+        Go on from a checkpoint: `frames` start at its ``next_frame``; the background and
+        the tracker's state are the checkpoint's (`background_frames` is not used).
+    on_checkpoint : callable, optional
+        Called after every frame (`observe_frames`), e.g. a `fishtrack.points.resume.Checkpointer`.
 
     Returns
     -------
@@ -580,6 +591,12 @@ def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = f
     per frame; ``source`` = 'auto', NaN points and quality 0 where no fish was found.
     """
     it = _as_uint8(iter(frames))
+    diag = diagnostics if diagnostics is not None else {}
+    if resume is not None:
+        obs, n_border = observe_frames(it, None, config, None, damaged=damaged, resume=resume,
+                                       on_checkpoint=on_checkpoint)
+        return points_from_observations(obs, background=resume.tracker.bg, config=config, fps=fps,
+                                        n_border=n_border, diagnostics=diag)
     buffer = []
     buf_bytes = 0
     cap = max(1, int(config.warmup_frames)) if background_frames is None else 1
@@ -588,7 +605,6 @@ def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = f
         buf_bytes += item[1].nbytes
         if len(buffer) >= cap or buf_bytes > 300e6:
             break
-    diag = diagnostics if diagnostics is not None else {}
     if not buffer:
         diag.update(n_frames=0, n_frames_missing=0)
         return pd.DataFrame({c: pd.Series(dtype=float) for c in POINT_COLUMNS}).astype(
@@ -610,12 +626,13 @@ def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = f
             yield buffer.pop(0)
         yield from it
 
-    obs, n_border = observe_frames(drain(), bg, config, shape, damaged=damaged)
+    obs, n_border = observe_frames(drain(), bg, config, shape, damaged=damaged, on_checkpoint=on_checkpoint)
     return points_from_observations(obs, background=bg, config=config, fps=fps, n_border=n_border,
                                     diagnostics=diag, midlines=midlines)
 
 
-def observe_frames(frames, background, config: TrackConfig, frame_shape, *, keep_from=None, damaged=None):
+def observe_frames(frames, background, config: TrackConfig, frame_shape, *, keep_from=None, damaged=None,
+                   resume=None, on_checkpoint=None):
     """Track frames in order and keep the per-frame measurements (no identity yet).
 
     The streaming half of `detect_points`, exposed so that chunks of a clip can be
@@ -635,6 +652,11 @@ def observe_frames(frames, background, config: TrackConfig, frame_shape, *, keep
         not returned.
     damaged : container of int, optional
         Frames not to track (damaged data): kept as rows without a fish.
+    resume : fishtrack.points.resume.ResumeState, optional
+        The tracker, observations and border count to go on from (`background` and
+        `frame_shape` are then the checkpoint's).
+    on_checkpoint : callable, optional
+        ``on_checkpoint(frame_idx, tracker, observations, n_border)`` after every frame.
 
     Returns
     -------
@@ -642,25 +664,36 @@ def observe_frames(frames, background, config: TrackConfig, frame_shape, *, keep
     the border: with ``config.refuse_at_border`` only; otherwise such frames are kept,
     with ``touches`` and the ``cut_*`` flags set)
     """
-    tracker = _Tracker(background, config, frame_shape)
-    obs = Observations(int(config.n_midline_points))
-    n_border = 0
+    if resume is not None:
+        tracker, obs, n_border = resume.tracker, resume.observations, resume.n_border
+    else:
+        tracker = _Tracker(background, config, frame_shape)
+        # one process (no `keep_from`): the midlines wait on disk; a chunk's go back to the parent
+        obs = Observations(int(config.n_midline_points), spill=keep_from is None)
+        n_border = 0
     refuse = bool(config.refuse_at_border)
     for idx, frame in frames:
-        values, line = obs.slot()
-        if damaged and idx in damaged:  # a damaged frame neither counts nor moves the tracker's state
-            if keep_from is None or idx >= keep_from:
-                obs.commit(idx, False)
-            continue
-        found = tracker.observe(frame, values, line)
-        border = found and refuse and values[_TOUCHES] > 0
-        if keep_from is not None and idx < keep_from:
-            continue
-        # part of the fish may be outside the frame: refused (refuse_at_border), or kept
-        # and decided point by point by `points_from_observations`
-        n_border += int(border)
-        obs.commit(idx, found and not border)
+        n_border += _observe_one(tracker, obs, idx, frame, refuse, keep_from, damaged)
+        if on_checkpoint is not None:
+            on_checkpoint(idx, tracker, obs, n_border)
     return obs, n_border
+
+
+def _observe_one(tracker, obs, idx, frame, refuse, keep_from, damaged) -> int:
+    """Track frame `idx` into `obs` (kept unless before `keep_from`): 1 if refused at the border."""
+    values, line = obs.slot()
+    if damaged and idx in damaged:  # a damaged frame neither counts nor moves the tracker's state
+        if keep_from is None or idx >= keep_from:
+            obs.commit(idx, False)
+        return 0
+    found = tracker.observe(frame, values, line)
+    border = found and refuse and values[_TOUCHES] > 0
+    if keep_from is not None and idx < keep_from:
+        return 0
+    # part of the fish may be outside the frame: refused (refuse_at_border), or kept
+    # and decided point by point by `points_from_observations`
+    obs.commit(idx, found and not border)
+    return int(border)
 
 
 class _SnoutFirst:

@@ -273,11 +273,17 @@ class Video:
     grey : bool
         Frames as one grey channel ``(H, W)`` (module docstring, "Grey footage"); for
         grey content only: a colour video's hue is lost.
+    check_frames : bool
+        Check each MJPG frame's compressed data (`fishtrack.video.jpeg_check`; default).
+        False: damaged frames decode as FFmpeg conceals them, unflagged (faster, for
+        small frames whose check costs a fair part of tracking them).
     """
 
-    def __init__(self, source, *, fps: float | None = None, field: str | None = None, grey: bool = False):
+    def __init__(self, source, *, fps: float | None = None, field: str | None = None, grey: bool = False,
+                 check_frames: bool = True):
         self.source = str(source)
         self.grey = bool(grey)
+        self.check_frames = bool(check_frames)
         self._jpeg_luma = False  # grey MJPG: packets decoded by libjpeg, luma only (set once opened)
         self._fps_override = _check_fps(fps)
         if field is not None and field not in FIELDS:
@@ -343,7 +349,7 @@ class Video:
         # FourCC 0 is an uncompressed (BI_RGB) AVI
         self._codec = ("".join(chr((fourcc >> 8 * i) & 0xFF) for i in range(4)).strip("\x00 ")
                        if fourcc else "raw")
-        self._check_jpeg = self._codec.upper() == "MJPG"
+        self._check_jpeg = self.check_frames and self._codec.upper() == "MJPG"
         first = self._first_by_chunk(cap) if self._check_jpeg else None
         if first is not None:  # read by chunk: nothing decoded ahead to keep
             self._first_shape = first.shape
@@ -380,12 +386,12 @@ class Video:
         """
         # the index first: a damaged chunk header does not shift the frames after it
         indexed, walked = avi_index_chunks(self.source), avi_video_chunks(self.source)
-        if not (self.grey or (indexed is not None and walked is not None and indexed != walked)):
+        if not (self.grey or (indexed is not None and walked is not None and not np.array_equal(indexed, walked))):
             return None  # colour: FFmpeg decodes until a frame is damaged (`_switch_to_chunks`)
-        all_chunks = indexed or walked
-        chunks = [c for c in all_chunks or () if c[1] > 0]
-        if not chunks:
+        all_chunks = indexed if indexed is not None else walked
+        if all_chunks is None or not (all_chunks[:, 1] > 0).any():
             return None
+        chunks = all_chunks[all_chunks[:, 1] > 0]
         size = (int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)), int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)))
         self._chunks, self._chunk_file = chunks, open(self.source, "rb")
         # the frame size from the first frame libjpeg decodes (frame 0 itself may be damaged)
@@ -402,15 +408,16 @@ class Video:
 
     def _read_by_chunk(self, all_chunks) -> None:
         """From now on, frame k is the k-th non-empty chunk of `all_chunks`, decoded by libjpeg."""
-        self._chunks = [c for c in all_chunks if c[1] > 0]
+        self._chunks = all_chunks[all_chunks[:, 1] > 0]
         if self._chunk_file is None:
             self._chunk_file = open(self.source, "rb")
         self._by_chunk = True
         self._prime_table_watch()
         self._exact_n_frames = len(self._chunks)
         # an empty chunk is a frame the capture dropped: the frames after it are late
-        positions = [i for i, c in enumerate(all_chunks) if c[1] > 0]
-        self._first_dropped = next(((k, pos) for k, pos in enumerate(positions) if pos != k), None)
+        positions = np.flatnonzero(all_chunks[:, 1] > 0)
+        late = np.flatnonzero(positions != np.arange(len(positions)))
+        self._first_dropped = (int(late[0]), int(positions[late[0]])) if len(late) else None
         if self._cap is not None:
             self._cap.release()
             self._cap = None
@@ -418,11 +425,12 @@ class Video:
     def _chunk_table(self) -> list:
         """The file's non-empty video chunks (the walk of `_check_frame`), read once; [] if none."""
         if self._chunks is None and self._check_jpeg:
-            self._chunks = avi_frame_chunks(self.source) or []
-            if self._chunks:
+            chunks = avi_frame_chunks(self.source)
+            self._chunks = chunks if chunks is not None else np.zeros((0, 2), np.int64)
+            if len(self._chunks):
                 self._chunk_file = open(self.source, "rb")
                 self._prime_table_watch()
-        return self._chunks or []
+        return self._chunks if self._chunks is not None else np.zeros((0, 2), np.int64)
 
     def _switch_to_chunks(self) -> bool:
         """A colour MJPG whose frame FFmpeg found damaged, or that FFmpeg stopped decoding:
@@ -430,8 +438,10 @@ class Video:
         later frame would come one early). False when the file has no chunk table."""
         if not self._check_jpeg or self._by_chunk:
             return False
-        all_chunks = avi_index_chunks(self.source) or avi_video_chunks(self.source)
-        if not all_chunks or not any(c[1] for c in all_chunks):
+        all_chunks = avi_index_chunks(self.source)
+        if all_chunks is None:
+            all_chunks = avi_video_chunks(self.source)
+        if all_chunks is None or not (all_chunks[:, 1] > 0).any():
             return False
         self._read_by_chunk(all_chunks)
         return True
@@ -458,7 +468,7 @@ class Video:
             return b"", b""
         cached = self._tables_cache.get(index)
         if cached is None:
-            offset, size = self._chunks[index]
+            offset, size = (int(v) for v in self._chunks[index])
             self._chunk_file.seek(offset)
             cached = jpeg_tables(self._chunk_file.read(min(size, 4096)))
             if len(self._tables_cache) > 8:  # reading in order needs the last few only
@@ -467,7 +477,7 @@ class Video:
         return cached
 
     def _chunk_bytes(self, index: int) -> bytes:
-        offset, size = self._chunks[index]
+        offset, size = (int(v) for v in self._chunks[index])
         self._chunk_file.seek(offset)
         return self._chunk_file.read(size)
 
@@ -737,7 +747,7 @@ class Video:
             return True
         from fishtrack.video.jpeg_check import jpeg_problem  # numba: only when needed
 
-        if not self._chunk_table():
+        if not len(self._chunk_table()):
             self._check_jpeg = False
             return True
         if index >= len(self._chunks):
@@ -998,9 +1008,10 @@ def _is_color(frame: np.ndarray) -> bool:
     return bool(np.abs(sample[..., 0] - sample[..., 1]).max() > 2 or np.abs(sample[..., 1] - sample[..., 2]).max() > 2)
 
 
-def open_video(source, *, fps: float | None = None, field: str | None = None, grey: bool = False) -> Video:
+def open_video(source, *, fps: float | None = None, field: str | None = None, grey: bool = False,
+               check_frames: bool = True) -> Video:
     """Open a video file, a folder of numbered images or a glob (see `Video`)."""
-    return Video(source, fps=fps, field=field, grey=grey)
+    return Video(source, fps=fps, field=field, grey=grey, check_frames=check_frames)
 
 
 def read_video_info(source, *, fps: float | None = None, exact: bool = True,
