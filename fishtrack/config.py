@@ -157,6 +157,9 @@ class TrackConfig:
     outline_fraction: float = 0.25  # outline level, x fish contrast (fainter fins are found by the tip rays)
     min_area_px: int = 12  # smallest component considered
     roi_margin_bl: float = 0.3  # search window around the predicted fish, body lengths
+    # the motion prior's reach: a fish up to max(1, this x the time since the last frame) body
+    # lengths from where it was predicted (stills seconds apart move a body length or more)
+    max_speed_bl_per_s: float = 4.0
     # a fish cut by the frame's edge (its mask on the outermost rows or columns). False
     # (default): the points in view are kept -- the head (tail) when neither its tips nor
     # the body within half the visible length of them reach the edge, mid when the widest

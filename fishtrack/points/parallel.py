@@ -41,7 +41,7 @@ def _track_chunk(video_path, open_kwargs, fps, warm_start, first, end, step, bac
         with open_video(video_path, fps=fps, **open_kwargs) as v:
             frames = _as_uint8(v.iter_frames(start=warm_start, end=end, step=step))
             obs, n_border = observe_frames(frames, background, config, frame_shape, keep_from=first,
-                                           damaged=v.damaged_frames)
+                                           damaged=v.damaged_frames, fps=v.fps)
             damaged = sorted(k for k in v.damaged_frames if k >= first)
     return obs.trimmed(), n_border, [str(w.message) for w in caught], damaged
 

@@ -166,6 +166,10 @@ class _Tracker:
         self.last_bbox = None
         self.velocity = (0.0, 0.0)  # px a frame
         self.misses = 0
+        self.reach_bl = 1.0  # the motion prior's reach to this frame, body lengths (`set_gap`)
+        self.steps_bl = _RunningMedian(9)  # the fish's recent moves between frames, body lengths
+        self.step_bl0 = 0.0
+        self._last_idx = None
         self.n_since_update = 0
         c = self.cfg
         self._outline_fraction = float(c.outline_fraction)
@@ -191,12 +195,22 @@ class _Tracker:
             low = max(low, c.low_fraction * contrast)
         return high, min(low, high)
 
+    def set_gap(self, frame_idx: int, fps: float) -> None:
+        """The motion prior's reach to frame `frame_idx` (`reach_bl`): one body length, or
+        as far as the fish can swim since the last frame at `TrackConfig.max_speed_bl_per_s`
+        (with a known `fps`), or twice its recent moves between frames (stills seconds
+        apart, whatever the rate); video at tens of frames a second keeps 1."""
+        gap = 1 if self._last_idx is None else max(1, int(frame_idx) - self._last_idx)
+        self._last_idx = int(frame_idx)
+        by_time = float(self.cfg.max_speed_bl_per_s) * gap / fps if fps and math.isfinite(fps) else 0.0
+        self.reach_bl = max(1.0, by_time, 2.0 * self.step_bl0)
+
     def _roi(self):
         if self.last_bbox is None or self.misses > 0 or self.length0 is None:
             return None
         x0, y0, x1, y1 = self.last_bbox
         cx, cy = self.velocity
-        m = self.cfg.roi_margin_bl * self.length0 + 8 + 2.0 * math.hypot(cx, cy)
+        m = (self.cfg.roi_margin_bl + self.reach_bl - 1.0) * self.length0 + 8 + 2.0 * math.hypot(cx, cy)
         return (max(0, math.floor(x0 - m + min(cx, 0))), max(0, math.floor(y0 - m + min(cy, 0))),
                 min(self.W, math.ceil(x1 + m + max(cx, 0))), min(self.H, math.ceil(y1 + m + max(cy, 0))))
 
@@ -253,6 +267,9 @@ class _Tracker:
         self._remember(area, length_seen, blob_contrast)
         if not touches:
             self.whole_length0 = self.whole_lengths.add(length_seen)
+        if self.last_centre is not None and self.misses == 0 and self.length0:
+            self.step_bl0 = self.steps_bl.add(math.hypot(cx - self.last_centre[0], cy - self.last_centre[1])
+                                              / self.length0)
         if self.last_centre is not None and self.misses == 0:
             self.velocity = (0.5 * self.velocity[0] + 0.5 * (cx - self.last_centre[0]),
                              0.5 * self.velocity[1] + 0.5 * (cy - self.last_centre[1]))
@@ -292,7 +309,8 @@ class _Tracker:
         if self.area0 is None:
             area0 = length0 = -1.0
         else:
-            area0, length0 = float(self.area0), float(self.length0)
+            # distances from the prediction are judged in units of the reach
+            area0, length0 = float(self.area0), float(self.length0) * self.reach_bl
         has_pred = self.last_centre is not None
         pred_x, pred_y = ((self.last_centre[0] + self.velocity[0], self.last_centre[1] + self.velocity[1])
                           if has_pred else (0.0, 0.0))
@@ -499,10 +517,20 @@ def resolve_head_tail(end_a, end_b, centre, evidence, length, *, flip_cost=40.0,
     # whatever the per-frame evidence says. A finite cost would let a stretch of
     # consistently misleading frames (per-frame evidence is strongly correlated in time,
     # not independent) buy a flip in the middle of the clip.
+    centre = np.ascontiguousarray(centre, dtype=float)
+    sparse = _sparse_moves(centre, idx, L)
+    if sparse:
+        # stills far apart (the fish moves about a body length or more between them): the
+        # ends are matched on the body's orientation (its centre's move taken out), and
+        # no match is certain (a fast turn between two stills can reverse it)
+        A, B = A - centre, B - centre
+        hard_margin = np.inf
     swapped, trans = K.match_ends(A, B, ev, idx, float(L), float(flip_cost), float(hard_margin))
+    if sparse:
+        A, B = A + centre, B + centre
     # 2. per-frame log-odds that A is the head: shape, and motion (fish swim head-first)
     lo_shape = np.clip(ev / 0.15, -3.0, 3.0)
-    lo_motion = K.motion_log_odds(np.ascontiguousarray(centre, dtype=float), A, B, idx, float(L))
+    lo_motion = K.motion_log_odds(centre, A, B, idx, float(L))
     lo = lo_shape + motion_weight * lo_motion
     lo = lo[idx]
     # 3. Viterbi, states 0: A is head, 1: B is head
@@ -512,6 +540,20 @@ def resolve_head_tail(end_a, end_b, centre, evidence, length, *, flip_cost=40.0,
     # back to the caller's A/B labels
     head_is_a[idx] = np.where(swapped[idx], ~a_head, a_head)
     return head_is_a
+
+
+#: the median move between consecutive found frames, in body lengths, above which the
+#: frames are stills far apart (video at tens of frames a second: a few hundredths)
+_SPARSE_MOVE_BL = 0.25
+
+
+def _sparse_moves(centre, idx, body_len: float) -> bool:
+    """Whether the fish's centre moves more than `_SPARSE_MOVE_BL` body lengths between
+    consecutive found frames `idx` (median over the clip)."""
+    if idx.size < 2 or not np.isfinite(centre[idx]).all():
+        return False
+    moves = np.hypot(*np.diff(centre[idx], axis=0).T) / np.diff(idx)
+    return bool(np.median(moves) > _SPARSE_MOVE_BL * body_len)
 
 
 def _as_uint8(frames):
@@ -588,12 +630,13 @@ def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = f
             yield buffer.pop(0)
         yield from it
 
-    obs, n_border = observe_frames(drain(), bg, config, shape, damaged=damaged)
+    obs, n_border = observe_frames(drain(), bg, config, shape, damaged=damaged, fps=fps)
     return points_from_observations(obs, background=bg, config=config, fps=fps, n_border=n_border,
                                     diagnostics=diag)
 
 
-def observe_frames(frames, background, config: TrackConfig, frame_shape, *, keep_from=None, damaged=None):
+def observe_frames(frames, background, config: TrackConfig, frame_shape, *, keep_from=None, damaged=None,
+                   fps: float = float("nan")):
     """Track frames in order and keep the per-frame measurements (no identity yet).
 
     The streaming half of `detect_points`, exposed so that chunks of a clip can be
@@ -613,6 +656,8 @@ def observe_frames(frames, background, config: TrackConfig, frame_shape, *, keep
         not returned.
     damaged : container of int, optional
         Frames not to track (damaged data): kept as rows without a fish.
+    fps : float
+        Frame rate, for the motion prior's reach between frames (NaN: unknown).
 
     Returns
     -------
@@ -630,6 +675,7 @@ def observe_frames(frames, background, config: TrackConfig, frame_shape, *, keep
             if keep_from is None or idx >= keep_from:
                 obs.commit(idx, False)
             continue
+        tracker.set_gap(idx, fps)
         found = tracker.observe(frame, values, line)
         border = found and refuse and values[_TOUCHES] > 0
         if keep_from is not None and idx < keep_from:
