@@ -509,7 +509,8 @@ def _cmd_synth(args):
 def _add_synth(sub):
     p = sub.add_parser("synth", help="render a synthetic swimming-fish video with exact ground truth")
     p.add_argument("out", nargs="?", default=None,
-                   help="output video (.avi or .mp4); writes OUT.truth.csv and OUT.truth.json beside it")
+                   help="output video (.avi or .mp4), or a new folder (no suffix) of numbered stills; writes "
+                        "OUT.truth.csv and OUT.truth.json beside it")
     p.add_argument("--list", action="store_true", help="list the presets and every scene option, then exit")
     p.add_argument("--preset", default="straight", help="scene preset (see `fishtrack synth --list`)")
     p.add_argument("--seed", type=int, default=0)

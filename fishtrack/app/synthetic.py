@@ -7,6 +7,8 @@ model's trajectory and tail deflections (`fishtrack.model`) drive the renderer
 from __future__ import annotations
 
 import dataclasses
+import os
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +19,7 @@ from fishtrack.errors import OutputError, UsageError
 from fishtrack.io.tables import read_csv_file, write_csv, write_json
 from fishtrack.model.params_file import read_model_params
 from fishtrack.synth import scene as synth
-from fishtrack.video.reader import write_video
+from fishtrack.video.reader import write_image, write_video
 
 
 def synth_outputs(out) -> tuple[Path, Path, Path]:
@@ -97,6 +99,22 @@ def _model_tail(scene, params=None):
                                                     tail_beat_hz=float(params.tail_beat_hz)))
 
 
+def _write_image_folder(folder: Path, frames, ext: str) -> None:
+    """Frames as ``frame_00000.jpg`` ... in `folder`, written in a hidden folder beside it
+    and renamed when complete (an interrupted run leaves no half-written folder)."""
+    tmp = folder.with_name(f".{folder.name}.partial")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    try:
+        for k, frame in enumerate(frames):
+            write_image(tmp / f"frame_{k:05d}{ext}", frame)
+        if folder.exists():
+            folder.rmdir()  # empty (checked)
+        os.replace(tmp, folder)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
 def run_synth(out, *, preset: str = "straight", seed: int = 0, options=(), bias=None,
               progress: bool = False) -> Path:
     """Render a synthetic video and its exact truth: OUT, OUT.truth.csv, OUT.truth.json.
@@ -104,7 +122,10 @@ def run_synth(out, *, preset: str = "straight", seed: int = 0, options=(), bias=
     Parameters
     ----------
     out : str or Path
-        The video, ``.avi`` (codec from the scene, MJPG by default) or ``.mp4`` (mp4v).
+        The video, ``.avi`` (codec from the scene, MJPG by default) or ``.mp4`` (mp4v);
+        or a name without a suffix: a new folder of numbered stills (``frame_00000.jpg``,
+        ...; JPEG for the MJPG codec, else PNG), for preset 'sparse-stills' and the like
+        (track them with ``--fps`` the scene's rate).
     preset : str
         A key of `fishtrack.synth.scene.PRESETS`.
     seed : int
@@ -117,12 +138,14 @@ def run_synth(out, *, preset: str = "straight", seed: int = 0, options=(), bias=
         Show a tqdm bar (the CLI sets it on a terminal).
     """
     video_path, truth_csv, truth_json = synth_outputs(out)
-    if video_path.is_dir():
-        raise UsageError(f"synth output '{video_path}' is a directory; expected a video file name (OUT.avi)")
     suffix = video_path.suffix.lower()
-    if suffix not in (".avi", ".mp4", ".mkv", ".mov"):
-        raise UsageError(f"synth output '{video_path}': expected a .avi, .mp4, .mkv or .mov file name, "
-                         f"but got '{suffix}'")
+    if suffix and video_path.is_dir():
+        raise UsageError(f"synth output '{video_path}' is a directory; expected a video file name (OUT.avi)")
+    if not suffix and video_path.exists() and (not video_path.is_dir() or any(video_path.iterdir())):
+        raise UsageError(f"synth output '{video_path}' exists; expected a new (or empty) folder for the images")
+    if suffix not in (".avi", ".mp4", ".mkv", ".mov", ""):
+        raise UsageError(f"synth output '{video_path}': expected a .avi, .mp4, .mkv or .mov file name, or a "
+                         f"folder name without a suffix (numbered images), but got '{suffix}'")
     scene = synth_scene(preset, options=options, bias=bias)
     try:  # before rendering, so a bad folder fails fast
         video_path.parent.mkdir(parents=True, exist_ok=True)
@@ -138,7 +161,11 @@ def run_synth(out, *, preset: str = "straight", seed: int = 0, options=(), bias=
     frames = (frame for _, frame in synth.render(scene, rng=rng))
     if progress:
         frames = tqdm(frames, desc="synth", unit="frame", total=scene.n_frames, leave=False)
-    write_video(video_path, frames, fps=scene.fps, codec=codec)
+    if suffix:
+        write_video(video_path, frames, fps=scene.fps, codec=codec)
+    else:
+        codec = "jpeg" if codec == "mjpg" else "png"
+        _write_image_folder(video_path, frames, ".jpg" if codec == "jpeg" else ".png")
     write_csv(truth_df, truth_csv)
     extra = {}
     if scene.interlace != "none":

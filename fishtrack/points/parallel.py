@@ -21,7 +21,7 @@ import warnings
 import numpy as np
 
 from fishtrack.config import TrackConfig
-from fishtrack.points.segment import estimate_background
+from fishtrack.points.segment import choose_background
 from fishtrack.points.tracker import Observations, _as_uint8, observe_frames, points_from_observations
 from fishtrack.video.reader import open_video
 
@@ -57,8 +57,8 @@ def track_chunked(video_path, *, frames_grid, end, fps, config: TrackConfig, ope
     claims more frames, or when the process pool fails.
     """
     frames_grid = np.asarray(frames_grid)
-    bg = estimate_background(np.asarray(background_frames), inpaint_static=config.inpaint_static,
-                             register=config.register)
+    bg = choose_background(np.asarray(background_frames), inpaint_static=config.inpaint_static,
+                           register=config.register)
     frame_shape = background_frames.shape[1:]
     step = int(frames_grid[1] - frames_grid[0]) if len(frames_grid) > 1 else 1
     chunks = [c for c in np.array_split(frames_grid, workers) if len(c)]

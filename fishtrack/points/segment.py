@@ -32,6 +32,7 @@ semi-transparent caudal fin is kept. ``mid`` is the midline point of the widest 
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -42,7 +43,8 @@ from fishtrack.points import _kernels as K
 
 __all__ = [
     "Background", "estimate_background", "difference_image", "Blob", "find_blobs", "blob_contrast",
-    "Midline", "measure_midline",
+    "Midline", "measure_midline", "choose_background", "per_frame_background", "frame_background",
+    "water_estimate",
 ]
 
 
@@ -77,6 +79,8 @@ class Background:
     weight: np.ndarray | None = None  # noise / max(spread, noise): 1 on a still background
     luma_weight: float = 1.0  # colour video: weight of brightness vs chromatic difference
     registration: dict | None = None  # camera-shift registration state (None: camera still)
+    water_window_px: float = 0.0  # method 'per-frame': the window of each frame's water estimate
+    reason: str = ""  # why this model was chosen (`choose_background`)
 
     def to_dict(self) -> dict:
         """The model's scalar description (method, polarity, noise, registration), for diagnostics."""
@@ -85,7 +89,8 @@ class Background:
                 "noise_levels": float(self.noise), "is_color": bool(self.is_color),
                 "luma_weight": float(self.luma_weight),
                 "registered": self.registration is not None,
-                "max_camera_shift_px": float(self.registration["max_shift_px"]) if self.registration else 0.0}
+                "max_camera_shift_px": float(self.registration["max_shift_px"]) if self.registration else 0.0,
+                "background_reason": self.reason}
 
 
 def looks_colour(frames) -> bool:
@@ -567,6 +572,150 @@ def estimate_background(samples, *, inpaint_static=True, register=True) -> Backg
     return Background(image=med.astype(np.float32), spread=spread, noise=noise,
                       polarity=0 if is_color else polarity, method=method, is_color=is_color,
                       weight=weight, luma_weight=luma_weight, registration=reg)
+
+
+# == a background per frame (no background can be learned from the samples) ================
+#: fewer samples than this are judged for whether they can give a background at all
+#: (more: the median, with a resting fish filled in, as ever)
+FEW_SAMPLES = 20
+#: the window of the per-frame water estimate: this many fish widths, within these
+#: fractions of the frame's smaller side
+_WATER_WINDOW_WIDTHS = 5.0
+_WATER_WINDOW_FRACTIONS = (0.06, 0.4)
+_WATER_SMALL_KERNEL = 15  # px of the median at the reduced resolution
+
+
+def water_estimate(frame: np.ndarray, window_px: float) -> np.ndarray:
+    """The water under and around the fish in one frame, without any other frame:
+    the per-pixel median over a `window_px` square (more than twice the fish's width,
+    so the fish is the minority of every window), in colour where the frame is colour.
+
+    Computed at a resolution where the window is `_WATER_SMALL_KERNEL` px and brought
+    back up bilinearly. Returns (H, W, C) float32.
+    """
+    h, w = frame.shape[:2]
+    f8 = np.ascontiguousarray(frame if frame.dtype == np.uint8 else np.clip(frame, 0, 255).astype(np.uint8))
+    scale = min(1.0, _WATER_SMALL_KERNEL / max(float(window_px), 1.0))
+    small = cv2.resize(f8, (max(1, round(w * scale)), max(1, round(h * scale))), interpolation=cv2.INTER_AREA)
+    kernel = max(3, min(_WATER_SMALL_KERNEL, (min(small.shape[:2]) // 2) * 2 - 1))
+    med = cv2.medianBlur(small, kernel) if kernel >= 3 and min(small.shape[:2]) > kernel else small
+    up = cv2.resize(med, (w, h), interpolation=cv2.INTER_LINEAR).astype(np.float32)
+    return up.reshape(h, w, -1)
+
+
+def _spatial_spread(resid: np.ndarray, window_px: float) -> np.ndarray:
+    """Robust sigma (levels) of the residual `resid` (H, W) >= 0 around each pixel: the
+    median over a `window_px` square (the fish is the minority there), x 1.4826."""
+    h, w = resid.shape
+    scale = min(1.0, _WATER_SMALL_KERNEL / max(float(window_px), 1.0))
+    small = cv2.resize(np.clip(resid, 0, 255).astype(np.uint8), (max(1, round(w * scale)), max(1, round(h * scale))),
+                       interpolation=cv2.INTER_AREA)
+    kernel = max(3, min(_WATER_SMALL_KERNEL, (min(small.shape[:2]) // 2) * 2 - 1))
+    med = cv2.medianBlur(small, kernel) if min(small.shape[:2]) > kernel else small
+    return cv2.resize(med, (w, h), interpolation=cv2.INTER_LINEAR).astype(np.float32) * 1.4826
+
+
+def frame_background(frame: np.ndarray, template: Background) -> Background:
+    """`template` (a per-frame background, `per_frame_background`) with its image and
+    spread those of `frame`'s own water (`water_estimate`)."""
+    window = float(template.water_window_px)
+    f = frame[..., None] if frame.ndim == 2 else frame
+    if not template.is_color and f.shape[-1] == 3:
+        f = f[..., 1:2]
+    water = water_estimate(f, window)
+    if template.is_color:
+        resid = np.sqrt(((f.astype(np.float32) - water) ** 2).sum(axis=-1) / 3.0)
+    else:
+        resid = np.abs(f[..., 0].astype(np.float32) - water[..., 0])
+    spread = np.maximum(_spatial_spread(resid, window), template.noise)
+    weight = np.minimum(1.0, 2.5 * template.noise / spread).astype(np.float32)
+    return dataclasses.replace(template, image=water, spread=spread, weight=weight)
+
+
+def _largest_object(frame: np.ndarray, is_color: bool, window_px: float):
+    """(mask (H, W) uint8 of the most massive compact object against `frame`'s own
+    water, or None; its width estimate px, 2 x area / length)."""
+    f = frame[..., None] if frame.ndim == 2 else frame
+    f = f if is_color or f.shape[-1] == 1 else f[..., 1:2]
+    water = water_estimate(f, window_px)
+    d = np.sqrt(((f.astype(np.float32) - water) ** 2).sum(axis=-1) / f.shape[-1])
+    noise = _camera_noise_levels(_gray(f.astype(np.float32)))
+    high = max(6.0 * noise, 0.4 * float(np.percentile(d, 99.9)))
+    blobs = find_blobs(cv2.GaussianBlur(d, (0, 0), 0.8), high=high, low=0.5 * high, frame_shape=d.shape, max_blobs=4)
+    if not blobs:
+        return None, 0.0
+    b = max(blobs, key=lambda bl: bl.mass)
+    mask = np.zeros(d.shape, np.uint8)
+    mask[b.y0:b.y0 + b.mask.shape[0], b.x0:b.x0 + b.mask.shape[1]] = b.mask
+    return mask, 2.0 * b.area / max(b.length_px, 1.0)
+
+
+def _water_window(frames, is_color: bool) -> float:
+    """The per-frame water window, px: `_WATER_WINDOW_WIDTHS` fish widths (the widest of
+    the most massive object in a few samples against a coarse water estimate), within
+    `_WATER_WINDOW_FRACTIONS` of the frame's smaller side."""
+    side = float(min(frames[0].shape[:2]))
+    lo, hi = (f * side for f in _WATER_WINDOW_FRACTIONS)
+    widths = [_largest_object(f, is_color, hi)[1] for f in frames[:: max(1, len(frames) // 3)]]
+    widths = [w for w in widths if w > 0]
+    return float(np.clip(_WATER_WINDOW_WIDTHS * max(widths), lo, hi)) if widths else hi
+
+
+def per_frame_background(samples, *, reason: str) -> Background:
+    """A background that each frame estimates from itself (`frame_background`): for
+    frames from which no background can be learned (a single still, a few frames, a
+    fish that overlaps itself in most samples). Its polarity, camera noise and colour
+    weighting come from the samples; `reason` is recorded."""
+    samples = np.asarray(samples)  # (K, H, W[, C])
+    floats, is_color = _as_float_stack(samples)
+    grays = _grays(floats)
+    noise = _camera_noise_levels(grays[0])
+    polarity, _ = _appearance_polarity(grays, noise)
+    window = _water_window(list(samples), is_color)
+    template = Background(image=floats[0], spread=np.full(floats.shape[1:3], noise, np.float32), noise=noise,
+                          polarity=0 if is_color else polarity, method="per-frame", is_color=is_color,
+                          weight=None, luma_weight=0.3 if is_color else 1.0, registration=None,
+                          water_window_px=window, reason=reason)
+    return frame_background(samples[0], template)
+
+
+def _self_overlap(samples, is_color: bool, window_px: float) -> float:
+    """The area where the fish covers a pixel in at least half the samples (so their
+    median holds it), as a fraction of its typical area; 0 without a fish."""
+    masks, areas = [], []
+    for f in samples:
+        m, _ = _largest_object(f, is_color, window_px)
+        if m is not None:
+            masks.append(m)
+            areas.append(float(m.sum()))
+    if not masks:
+        return 0.0
+    count = np.sum(masks, axis=0)
+    return float((2 * count >= len(samples)).sum()) / max(float(np.median(areas)), 1.0)
+
+
+def choose_background(samples, *, inpaint_static=True, register=True) -> Background:
+    """The background model for a clip's samples, decided automatically.
+
+    With `FEW_SAMPLES` or more, `estimate_background` (the median; a fish resting in it
+    filled in). With fewer: a per-frame water estimate (`per_frame_background`) when
+    there are fewer than 3, or when the fish covers the same place in at least half of
+    them (it never moved far enough, and their median would hold it); else the median.
+    ``Background.reason`` says why.
+    """
+    samples = np.asarray(samples)
+    k = len(samples)
+    if k < 3:
+        return per_frame_background(samples, reason=f"{k} frame{'s' if k != 1 else ''}: too few for a background")
+    if k < FEW_SAMPLES:
+        is_color = samples.ndim == 4 and samples.shape[-1] == 3 and looks_colour(samples)
+        side = float(min(samples.shape[1:3]))
+        overlap = _self_overlap(samples, is_color, _WATER_WINDOW_FRACTIONS[1] * side)
+        if overlap > 0.25:
+            return per_frame_background(samples, reason=f"the fish covers the same place in half of the {k} samples "
+                                                        f"({overlap:.0%} of its area): it did not move off it")
+    bg = estimate_background(samples, inpaint_static=inpaint_static, register=register)
+    return dataclasses.replace(bg, reason=f"{k} samples")
 
 
 def frame_shift(frame: np.ndarray, background: Background, exclude=None) -> np.ndarray | None:

@@ -38,7 +38,7 @@ import pandas as pd
 
 from fishtrack.config import TrackConfig
 from fishtrack.points import _kernels as K
-from fishtrack.points.segment import Background, difference_image, estimate_background, frame_shift
+from fishtrack.points.segment import Background, choose_background, difference_image, frame_background, frame_shift
 from fishtrack.schema import POINT_COLUMNS
 from fishtrack.video.sampling import spread_indices
 
@@ -198,11 +198,12 @@ class _Tracker:
     def set_gap(self, frame_idx: int, fps: float) -> None:
         """The motion prior's reach to frame `frame_idx` (`reach_bl`): one body length, or
         as far as the fish can swim since the last frame at `TrackConfig.max_speed_bl_per_s`
-        (with a known `fps`), or twice its recent moves between frames (stills seconds
-        apart, whatever the rate); video at tens of frames a second keeps 1."""
+        (frames of unknown rate, e.g. stills without ``fps``: up to a second apart), or
+        twice its recent moves between frames; video at tens of frames a second keeps 1."""
         gap = 1 if self._last_idx is None else max(1, int(frame_idx) - self._last_idx)
         self._last_idx = int(frame_idx)
-        by_time = float(self.cfg.max_speed_bl_per_s) * gap / fps if fps and math.isfinite(fps) else 0.0
+        gap_s = gap / fps if fps and math.isfinite(fps) and fps > 0 else 1.0
+        by_time = float(self.cfg.max_speed_bl_per_s) * gap_s
         self.reach_bl = max(1.0, by_time, 2.0 * self.step_bl0)
 
     def _roi(self):
@@ -231,6 +232,8 @@ class _Tracker:
         chords. The midline kernel then follows a faint tail beyond the mask in the
         unmasked difference, over the box grown for it.
         """
+        if self.bg.method == "per-frame":  # no background could be learned: the frame's own water
+            self.bg = frame_background(frame, self.bg)
         _, low = self.thresholds()
         selected = self._select(frame)
         if selected is None:
@@ -347,7 +350,7 @@ class _Tracker:
 
     def _maybe_update_background(self, frame, bx0, by0, bw, bh):
         c = self.cfg
-        if c.background_update_every <= 0 or self.bg.registration is not None:
+        if c.background_update_every <= 0 or self.bg.registration is not None or self.bg.method == "per-frame":
             return
         self.n_since_update += 1
         if self.n_since_update < c.background_update_every:
@@ -622,7 +625,7 @@ def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = f
         usable = [item for item in buffer if not (damaged and item[0] in damaged)] or buffer
         sample_idx = spread_indices(len(usable), config.background_samples)
         samples = np.stack([usable[i][1] for i in sample_idx])
-    bg = estimate_background(samples, inpaint_static=config.inpaint_static, register=config.register)
+    bg = choose_background(samples, inpaint_static=config.inpaint_static, register=config.register)
     del samples
 
     def drain():

@@ -215,6 +215,34 @@ class SynthScene:
     camera_shift_at_s: float | None = None
 
 
+def every_kth(scene: SynthScene, k: int) -> SynthScene:
+    """The scene as every `k`-th frame of it: the same instants (frame j of the result is
+    frame ``j * k`` of `scene`, its truth exactly) at ``fps / k``, as stills from one
+    camera seconds apart."""
+    k = int(k)
+    if k < 1:
+        raise UsageError(f"every_kth: k must be >= 1, but got {k}")
+    keep = dict(fps=scene.fps / k, n_frames=(scene.n_frames - 1) // k + 1)
+    if scene.px_per_m is not None and scene.start_x_px is not None and scene.start_y_px is not None:
+        return dataclasses.replace(scene, **keep)  # placed independently of the duration
+    # the scale and placement fitted to the whole clip, pinned (a shorter clip would fit
+    # other ones)
+    geo = geometry(scene)
+    x_ref, y_ref = _ref_world(scene, geo, np.array([0.0]))  # placed, world metres
+    start_x = x_ref[0] * geo.px_per_m / scene.pixel_aspect
+    start_y = -y_ref[0] * geo.px_per_m
+    return dataclasses.replace(scene, **keep, px_per_m=float(geo.px_per_m), start_x_px=float(start_x),
+                               start_y_px=float(start_y))
+
+
+#: A red robot (~60 px long) in a blue tank of 752 x 480 px with strong moving caustics,
+#: filmed at 30 frames/s, swimming about a body length a second on a wide arc (25 s): what
+#: the sparse presets keep a few frames of.
+_COLOUR_TANK = SynthScene(width_px=752, height_px=480, px_per_m=236.0, n_frames=750, path="arc",
+                          start_x_px=424.0, start_y_px=374.0,
+                          turn_radius_m=-0.6, heading0_deg=200.0, speed_m_per_s=0.3, background_rgb=(40, 80, 170),
+                          fish_rgb=(205, 45, 40), fin="truncated", fin_span_frac=1.1, caustics=0.35, noise_std=2.0)
+
 #: Named scenes. 'straight' (the default) renders in well under a second.
 PRESETS: dict[str, SynthScene] = {
     "straight": SynthScene(),
@@ -246,6 +274,12 @@ PRESETS: dict[str, SynthScene] = {
     # forward at 2 mm/s (8 s: 16 beats, 0.016 m, 0.06 body lengths)
     "flume": SynthScene(n_frames=240, speed_m_per_s=0.002, ramp_s=0.0, flow_speed_m_per_s=0.25,
                         heading0_deg=-20.0, noise_std=2.0),
+    # stills seconds apart, a short clip and a single still of the colour tank: every 25th
+    # frame (30 stills 0.83 s apart, the robot moving about a body length between them),
+    # its first 10 frames, its first frame
+    "sparse-stills": dataclasses.replace(_COLOUR_TANK, fps=1.2, n_frames=30),  # every_kth(_COLOUR_TANK, 25)
+    "short-clip": dataclasses.replace(_COLOUR_TANK, n_frames=10),
+    "single-still": dataclasses.replace(_COLOUR_TANK, n_frames=1),
 }
 
 
