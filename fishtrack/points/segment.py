@@ -578,29 +578,61 @@ def estimate_background(samples, *, inpaint_static=True, register=True) -> Backg
 #: fewer samples than this are judged for whether they can give a background at all
 #: (more: the median, with a resting fish filled in, as ever)
 FEW_SAMPLES = 20
-#: the window of the per-frame water estimate: this many fish widths, within these
-#: fractions of the frame's smaller side
-_WATER_WINDOW_WIDTHS = 5.0
-_WATER_WINDOW_FRACTIONS = (0.06, 0.4)
+#: the window of the per-frame water estimate: this many fish widths (a median: the fish
+#: a minority of every window; a grey closing or opening: wider than the fish), within
+#: these fractions of the frame's smaller side
+_WATER_WINDOW_WIDTHS = {"median": 5.0, "morphological": 2.5}
+_WATER_WINDOW_FRACTIONS = (0.06, 1.0)
 _WATER_SMALL_KERNEL = 15  # px of the median at the reduced resolution
 
 
-def water_estimate(frame: np.ndarray, window_px: float) -> np.ndarray:
-    """The water under and around the fish in one frame, without any other frame:
-    the per-pixel median over a `window_px` square (more than twice the fish's width,
-    so the fish is the minority of every window), in colour where the frame is colour.
+def water_estimate(frame: np.ndarray, window_px: float, polarity: int = 0) -> np.ndarray:
+    """The water under and around the fish in one frame, without any other frame.
 
-    Computed at a resolution where the window is `_WATER_SMALL_KERNEL` px and brought
-    back up bilinearly. Returns (H, W, C) float32.
+    Grey footage of known `polarity` (-1: a fish darker than the water, +1 brighter): a
+    morphological closing (opening) with a disc of `window_px`, wider than the fish, which
+    removes it whatever part of the window it fills and keeps the water's larger
+    structure. Otherwise (colour, or no polarity): the per-pixel median over a
+    `window_px` square (more than twice the fish's width, so the fish is the minority
+    of every window), in colour where the frame is colour. Computed at a resolution
+    where the window is `_WATER_SMALL_KERNEL` px, smoothed there, and brought back up
+    bilinearly. Returns (H, W, C) float32.
     """
     h, w = frame.shape[:2]
     f8 = np.ascontiguousarray(frame if frame.dtype == np.uint8 else np.clip(frame, 0, 255).astype(np.uint8))
     scale = min(1.0, _WATER_SMALL_KERNEL / max(float(window_px), 1.0))
     small = cv2.resize(f8, (max(1, round(w * scale)), max(1, round(h * scale))), interpolation=cv2.INTER_AREA)
     kernel = max(3, min(_WATER_SMALL_KERNEL, (min(small.shape[:2]) // 2) * 2 - 1))
-    med = cv2.medianBlur(small, kernel) if kernel >= 3 and min(small.shape[:2]) > kernel else small
-    up = cv2.resize(med, (w, h), interpolation=cv2.INTER_LINEAR).astype(np.float32)
+    if polarity and (small.ndim == 2 or small.shape[-1] == 1):
+        disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (kernel, kernel))
+        op = cv2.MORPH_CLOSE if polarity < 0 else cv2.MORPH_OPEN
+        water = cv2.GaussianBlur(cv2.morphologyEx(small, op, disc, borderType=cv2.BORDER_REPLICATE)
+                                 .astype(np.float32), (0, 0), 1.0)
+    elif min(small.shape[:2]) > kernel:
+        water = cv2.medianBlur(small, kernel).astype(np.float32)
+    else:
+        water = small.astype(np.float32)
+    water = _refine_water(small.astype(np.float32).reshape(water.shape), water, kernel)
+    up = cv2.resize(water, (w, h), interpolation=cv2.INTER_LINEAR)
     return up.reshape(h, w, -1)
+
+
+def _refine_water(small: np.ndarray, coarse: np.ndarray, kernel: int) -> np.ndarray:
+    """The water where it is in view, smoothly filled in where it is not: the frame's own
+    (reduced) pixels, less those far from the coarse estimate (the fish), averaged with a
+    Gaussian of a quarter of the window (normalized convolution). Follows what the
+    coarse estimate cannot: the water darkening towards an edge, a band narrower than
+    the window."""
+    resid = np.abs(small - coarse)
+    resid = resid.max(axis=-1) if resid.ndim == 3 else resid
+    strong = max(8.0, 0.3 * float(np.percentile(resid, 99.9)))
+    keep = cv2.erode((resid <= strong).astype(np.uint8), np.ones((3, 3), np.uint8)).astype(np.float32)
+    sigma = max(1.0, kernel / 4.0)
+    weight = cv2.GaussianBlur(keep, (0, 0), sigma)
+    wk = keep[..., None] if small.ndim == 3 else keep
+    num = cv2.GaussianBlur(small * wk, (0, 0), sigma).reshape(small.shape)
+    wb = weight[..., None] if small.ndim == 3 else weight
+    return np.where(wb > 0.05, num / np.maximum(wb, 1e-6), coarse).astype(np.float32)
 
 
 def _spatial_spread(resid: np.ndarray, window_px: float) -> np.ndarray:
@@ -622,19 +654,22 @@ def frame_background(frame: np.ndarray, template: Background) -> Background:
     f = frame[..., None] if frame.ndim == 2 else frame
     if not template.is_color and f.shape[-1] == 3:
         f = f[..., 1:2]
-    water = water_estimate(f, window)
+    water = water_estimate(f, window, template.polarity)
     if template.is_color:
         resid = np.sqrt(((f.astype(np.float32) - water) ** 2).sum(axis=-1) / 3.0)
     else:
         resid = np.abs(f[..., 0].astype(np.float32) - water[..., 0])
-    spread = np.maximum(_spatial_spread(resid, window), template.noise)
+    # the fish (and anything as strong) is no fluctuation of the water: left out, or a
+    # fish filling much of the windows around it would lower its own weight
+    strong = max(6.0 * template.noise, 0.25 * float(np.percentile(resid, 99.9)))
+    spread = np.maximum(_spatial_spread(np.where(resid > strong, 0.0, resid), window), template.noise)
     weight = np.minimum(1.0, 2.5 * template.noise / spread).astype(np.float32)
     return dataclasses.replace(template, image=water, spread=spread, weight=weight)
 
 
 def _largest_object(frame: np.ndarray, is_color: bool, window_px: float):
     """(mask (H, W) uint8 of the most massive compact object against `frame`'s own
-    water, or None; its width estimate px, 2 x area / length)."""
+    water, or None; its widest width estimate px)."""
     f = frame[..., None] if frame.ndim == 2 else frame
     f = f if is_color or f.shape[-1] == 1 else f[..., 1:2]
     water = water_estimate(f, window_px)
@@ -647,18 +682,18 @@ def _largest_object(frame: np.ndarray, is_color: bool, window_px: float):
     b = max(blobs, key=lambda bl: bl.mass)
     mask = np.zeros(d.shape, np.uint8)
     mask[b.y0:b.y0 + b.mask.shape[0], b.x0:b.x0 + b.mask.shape[1]] = b.mask
-    return mask, 2.0 * b.area / max(b.length_px, 1.0)
+    return mask, 1.3 * b.area / max(b.length_px, 1.0)  # an ellipse's: 4 / pi x area / length
 
 
-def _water_window(frames, is_color: bool) -> float:
-    """The per-frame water window, px: `_WATER_WINDOW_WIDTHS` fish widths (the widest of
-    the most massive object in a few samples against a coarse water estimate), within
-    `_WATER_WINDOW_FRACTIONS` of the frame's smaller side."""
+def _water_window(frames, is_color: bool, how: str = "median") -> float:
+    """The per-frame water window, px: `_WATER_WINDOW_WIDTHS` [`how`] fish widths (the
+    widest of the most massive object in a few samples against a coarse water estimate),
+    within `_WATER_WINDOW_FRACTIONS` of the frame's smaller side."""
     side = float(min(frames[0].shape[:2]))
     lo, hi = (f * side for f in _WATER_WINDOW_FRACTIONS)
     widths = [_largest_object(f, is_color, hi)[1] for f in frames[:: max(1, len(frames) // 3)]]
     widths = [w for w in widths if w > 0]
-    return float(np.clip(_WATER_WINDOW_WIDTHS * max(widths), lo, hi)) if widths else hi
+    return float(np.clip(_WATER_WINDOW_WIDTHS[how] * max(widths), lo, hi)) if widths else hi
 
 
 def per_frame_background(samples, *, reason: str) -> Background:
@@ -671,12 +706,15 @@ def per_frame_background(samples, *, reason: str) -> Background:
     grays = _grays(floats)
     noise = _camera_noise_levels(grays[0])
     polarity, _ = _appearance_polarity(grays, noise)
-    window = _water_window(list(samples), is_color)
+    window = _water_window(list(samples), is_color, "median" if is_color else "morphological")
     template = Background(image=floats[0], spread=np.full(floats.shape[1:3], noise, np.float32), noise=noise,
                           polarity=0 if is_color else polarity, method="per-frame", is_color=is_color,
                           weight=None, luma_weight=0.3 if is_color else 1.0, registration=None,
                           water_window_px=window, reason=reason)
-    return frame_background(samples[0], template)
+    # the noise: at least the water's typical departure from its estimate (texture and
+    # light finer than the window), so that only what fluctuates more is down-weighted
+    first = frame_background(samples[0], template)
+    return frame_background(samples[0], dataclasses.replace(template, noise=float(np.median(first.spread))))
 
 
 def _self_overlap(samples, is_color: bool, window_px: float) -> float:
