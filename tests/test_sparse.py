@@ -15,6 +15,7 @@ import pandas as pd
 import pytest
 from truth_checks import n_swaps
 
+from fishtrack.app.synthetic import run_synth
 from fishtrack.config import SelectionConfig
 from fishtrack.errors import UsageError
 from fishtrack.points.clip import track_clip
@@ -121,5 +122,9 @@ def test_synth_image_folder_refuses_a_folder_in_use(tmp_path):
     (used / "keep.txt").write_text("x")
     r = subprocess.run([sys.executable, "-m", "fishtrack", "synth", str(used), "--preset", "single-still"],
                        capture_output=True, text=True)
-    assert r.returncode == 2 and "exists" in r.stderr and (used / "keep.txt").read_text() == "x"
+    assert r.returncode == 2 and "is a directory" in r.stderr and (used / "keep.txt").read_text() == "x"
     assert not (tmp_path / "used.truth.csv").exists()
+    (tmp_path / "plain").write_text("y")
+    with pytest.raises(UsageError, match="exists and is a file"):
+        run_synth(tmp_path / "plain", preset="single-still")
+    assert (tmp_path / "plain").read_text() == "y"

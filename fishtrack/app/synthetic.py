@@ -139,10 +139,12 @@ def run_synth(out, *, preset: str = "straight", seed: int = 0, options=(), bias=
     """
     video_path, truth_csv, truth_json = synth_outputs(out)
     suffix = video_path.suffix.lower()
-    if suffix and video_path.is_dir():
-        raise UsageError(f"synth output '{video_path}' is a directory; expected a video file name (OUT.avi)")
-    if not suffix and video_path.exists() and (not video_path.is_dir() or any(video_path.iterdir())):
-        raise UsageError(f"synth output '{video_path}' exists; expected a new (or empty) folder for the images")
+    if video_path.is_dir() and (suffix or any(video_path.iterdir())):
+        raise UsageError(f"synth output '{video_path}' is a directory; expected a video file name (OUT.avi), "
+                         f"or a new (or empty) folder for numbered stills")
+    if not suffix and video_path.exists() and not video_path.is_dir():
+        raise UsageError(f"synth output '{video_path}' exists and is a file; expected a video file name (OUT.avi), "
+                         f"or a new folder for numbered stills")
     if suffix not in (".avi", ".mp4", ".mkv", ".mov", ""):
         raise UsageError(f"synth output '{video_path}': expected a .avi, .mp4, .mkv or .mov file name, or a "
                          f"folder name without a suffix (numbered images), but got '{suffix}'")
