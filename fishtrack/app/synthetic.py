@@ -146,8 +146,8 @@ def run_synth(out, *, preset: str = "straight", seed: int = 0, options=(), bias=
         raise UsageError(f"synth output '{video_path}' exists and is a file; expected a video file name (OUT.avi), "
                          f"or a new folder for numbered stills")
     if suffix not in (".avi", ".mp4", ".mkv", ".mov", ""):
-        raise UsageError(f"synth output '{video_path}': expected a .avi, .mp4, .mkv or .mov file name, or a "
-                         f"folder name without a suffix (numbered images), but got '{suffix}'")
+        raise UsageError(f"synth output '{video_path}': expected a .avi, .mp4, .mkv or .mov file name, but got "
+                         f"'{suffix}' (or a name without a suffix: a new folder of numbered stills)")
     scene = synth_scene(preset, options=options, bias=bias)
     try:  # before rendering, so a bad folder fails fast
         video_path.parent.mkdir(parents=True, exist_ok=True)
