@@ -12,7 +12,9 @@ per-pixel temporal spread (MAD) so that moving light (ripples, caustics) counts 
 When the fish rests or swims in place (a flume), the median contains the fish; this is
 detected (a large, elongated static object in the median that the moving foreground
 does not explain) and that region is filled in from its surroundings (`cv2.inpaint`),
-a background that needs no motion.
+a background that needs no motion. Where no background can be learned (fewer than 3
+samples, or a fish covering the same place in half of a few), each frame is compared
+with its own water estimate instead (`choose_background`, `frame_background`).
 
 *Camera shift.* Phase correlation of gradient images (the moving fish masked out)
 aligns the samples before the median and registers every frame to the background.
