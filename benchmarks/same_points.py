@@ -30,7 +30,9 @@ COORDS = [f"{k}_{a}_px" for k in ("head", "mid", "tail") for a in ("x", "y")] + 
 
 def _fishtrack(checkout: Path, *args) -> None:
     env = dict(os.environ, PYTHONPATH=str(checkout))
-    proc = subprocess.run([sys.executable, "-m", "fishtrack", *map(str, args)], env=env,
+    # run from the checkout: `python -m` puts the working folder first on sys.path, ahead
+    # of PYTHONPATH, so run from another checkout both runs would be that one's
+    proc = subprocess.run([sys.executable, "-m", "fishtrack", *map(str, args)], env=env, cwd=str(checkout),
                           capture_output=True, text=True)
     if proc.returncode != 0:
         raise SystemExit(f"{checkout}: fishtrack {' '.join(map(str, args))} failed: {proc.stderr.strip()}")
@@ -57,6 +59,8 @@ def main(argv=None) -> int:
     ap.add_argument("--real", type=Path, default=None, help="a folder of real clips to track as well")
     ap.add_argument("--real-end", type=int, default=300)
     args = ap.parse_args(argv)
+    args.ref = args.ref.resolve()  # the runs work in their checkouts' folders
+    args.real = args.real.resolve() if args.real else None
     work = Path(tempfile.mkdtemp(prefix="same_points_"))
     jobs = []
     for preset in args.presets:
