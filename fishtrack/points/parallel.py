@@ -21,7 +21,7 @@ import warnings
 import numpy as np
 
 from fishtrack.config import TrackConfig
-from fishtrack.points.segment import estimate_background
+from fishtrack.points.segment import choose_background
 from fishtrack.points.tracker import Observations, _as_uint8, observe_frames, points_from_observations
 from fishtrack.video.reader import open_video
 
@@ -41,7 +41,7 @@ def _track_chunk(video_path, open_kwargs, fps, warm_start, first, end, step, bac
         with open_video(video_path, fps=fps, **open_kwargs) as v:
             frames = _as_uint8(v.iter_frames(start=warm_start, end=end, step=step))
             obs, n_border = observe_frames(frames, background, config, frame_shape, keep_from=first,
-                                           damaged=v.damaged_frames)
+                                           damaged=v.damaged_frames, fps=v.fps)
             damaged = sorted(k for k in v.damaged_frames if k >= first)
     return obs.trimmed(), n_border, [str(w.message) for w in caught], damaged
 
@@ -59,8 +59,8 @@ def track_chunked(video_path, *, frames_grid, end, fps, config: TrackConfig, ope
     process pool fails.
     """
     frames_grid = np.asarray(frames_grid)
-    bg = estimate_background(np.asarray(background_frames), inpaint_static=config.inpaint_static,
-                             register=config.register)
+    bg = choose_background(np.asarray(background_frames), inpaint_static=config.inpaint_static,
+                           register=config.register)
     frame_shape = background_frames.shape[1:]
     step = int(frames_grid[1] - frames_grid[0]) if len(frames_grid) > 1 else 1
     chunks = [c for c in np.array_split(frames_grid, workers) if len(c)]

@@ -39,7 +39,7 @@ import pandas as pd
 
 from fishtrack.config import TrackConfig
 from fishtrack.points import _kernels as K
-from fishtrack.points.segment import Background, difference_image, estimate_background, frame_shift
+from fishtrack.points.segment import Background, choose_background, difference_image, frame_background, frame_shift
 from fishtrack.points.spill import SpilledMidlines
 from fishtrack.schema import POINT_COLUMNS
 from fishtrack.video.sampling import spread_indices
@@ -191,6 +191,10 @@ class _Tracker:
         self.last_bbox = None
         self.velocity = (0.0, 0.0)  # px a frame
         self.misses = 0
+        self.reach_bl = 1.0  # the motion prior's reach to this frame, body lengths (`set_gap`)
+        self.steps_bl = _RunningMedian(9)  # the fish's recent moves between frames, body lengths
+        self.step_bl0 = 0.0
+        self._last_idx = None
         self.n_since_update = 0
         c = self.cfg
         self._outline_fraction = float(c.outline_fraction)
@@ -216,12 +220,23 @@ class _Tracker:
             low = max(low, c.low_fraction * contrast)
         return high, min(low, high)
 
+    def set_gap(self, frame_idx: int, fps: float) -> None:
+        """The motion prior's reach to frame `frame_idx` (`reach_bl`): one body length, or
+        as far as the fish can swim since the last frame at `TrackConfig.max_speed_bl_per_s`
+        (frames of unknown rate, e.g. stills without ``fps``: up to a second apart), or
+        twice its recent moves between frames; video at tens of frames a second keeps 1."""
+        gap = 1 if self._last_idx is None else max(1, int(frame_idx) - self._last_idx)
+        self._last_idx = int(frame_idx)
+        gap_s = gap / fps if fps and math.isfinite(fps) and fps > 0 else 1.0
+        by_time = float(self.cfg.max_speed_bl_per_s) * gap_s
+        self.reach_bl = max(1.0, by_time, 2.0 * self.step_bl0)
+
     def _roi(self):
         if self.last_bbox is None or self.misses > 0 or self.length0 is None:
             return None
         x0, y0, x1, y1 = self.last_bbox
         cx, cy = self.velocity
-        m = self.cfg.roi_margin_bl * self.length0 + 8 + 2.0 * math.hypot(cx, cy)
+        m = (self.cfg.roi_margin_bl + self.reach_bl - 1.0) * self.length0 + 8 + 2.0 * math.hypot(cx, cy)
         return (max(0, math.floor(x0 - m + min(cx, 0))), max(0, math.floor(y0 - m + min(cy, 0))),
                 min(self.W, math.ceil(x1 + m + max(cx, 0))), min(self.H, math.ceil(y1 + m + max(cy, 0))))
 
@@ -242,6 +257,8 @@ class _Tracker:
         chords. The midline kernel then follows a faint tail beyond the mask in the
         unmasked difference, over the box grown for it.
         """
+        if self.bg.method == "per-frame":  # no background could be learned: the frame's own water
+            self.bg = frame_background(frame, self.bg)
         _, low = self.thresholds()
         selected = self._select(frame)
         if selected is None:
@@ -278,6 +295,9 @@ class _Tracker:
         self._remember(area, length_seen, blob_contrast)
         if not touches:
             self.whole_length0 = self.whole_lengths.add(length_seen)
+        if self.last_centre is not None and self.misses == 0 and self.length0:
+            self.step_bl0 = self.steps_bl.add(math.hypot(cx - self.last_centre[0], cy - self.last_centre[1])
+                                              / self.length0)
         if self.last_centre is not None and self.misses == 0:
             self.velocity = (0.5 * self.velocity[0] + 0.5 * (cx - self.last_centre[0]),
                              0.5 * self.velocity[1] + 0.5 * (cy - self.last_centre[1]))
@@ -317,7 +337,8 @@ class _Tracker:
         if self.area0 is None:
             area0 = length0 = -1.0
         else:
-            area0, length0 = float(self.area0), float(self.length0)
+            # distances from the prediction are judged in units of the reach
+            area0, length0 = float(self.area0), float(self.length0) * self.reach_bl
         has_pred = self.last_centre is not None
         pred_x, pred_y = ((self.last_centre[0] + self.velocity[0], self.last_centre[1] + self.velocity[1])
                           if has_pred else (0.0, 0.0))
@@ -354,7 +375,7 @@ class _Tracker:
 
     def _maybe_update_background(self, frame, bx0, by0, bw, bh):
         c = self.cfg
-        if c.background_update_every <= 0 or self.bg.registration is not None:
+        if c.background_update_every <= 0 or self.bg.registration is not None or self.bg.method == "per-frame":
             return
         self.n_since_update += 1
         if self.n_since_update < c.background_update_every:
@@ -524,10 +545,20 @@ def resolve_head_tail(end_a, end_b, centre, evidence, length, *, flip_cost=40.0,
     # whatever the per-frame evidence says. A finite cost would let a stretch of
     # consistently misleading frames (per-frame evidence is strongly correlated in time,
     # not independent) buy a flip in the middle of the clip.
+    centre = np.ascontiguousarray(centre, dtype=float)
+    sparse = _sparse_moves(centre, idx, L)
+    if sparse:
+        # stills far apart (the fish moves about a body length or more between them): the
+        # ends are matched on the body's orientation (its centre's move taken out), and
+        # no match is certain (a fast turn between two stills can reverse it)
+        A, B = A - centre, B - centre
+        hard_margin = np.inf
     swapped, trans = K.match_ends(A, B, ev, idx, float(L), float(flip_cost), float(hard_margin))
+    if sparse:
+        A, B = A + centre, B + centre
     # 2. per-frame log-odds that A is the head: shape, and motion (fish swim head-first)
     lo_shape = np.clip(ev / 0.15, -3.0, 3.0)
-    lo_motion = K.motion_log_odds(np.ascontiguousarray(centre, dtype=float), A, B, idx, float(L))
+    lo_motion = K.motion_log_odds(centre, A, B, idx, float(L))
     lo = lo_shape + motion_weight * lo_motion
     lo = lo[idx]
     # 3. Viterbi, states 0: A is head, 1: B is head
@@ -537,6 +568,20 @@ def resolve_head_tail(end_a, end_b, centre, evidence, length, *, flip_cost=40.0,
     # back to the caller's A/B labels
     head_is_a[idx] = np.where(swapped[idx], ~a_head, a_head)
     return head_is_a
+
+
+#: the median move between consecutive found frames, in body lengths, above which the
+#: frames are stills far apart (video at tens of frames a second: a few hundredths)
+_SPARSE_MOVE_BL = 0.25
+
+
+def _sparse_moves(centre, idx, body_len: float) -> bool:
+    """Whether the fish's centre moves more than `_SPARSE_MOVE_BL` body lengths between
+    consecutive found frames `idx` (median over the clip)."""
+    if idx.size < 2 or not np.isfinite(centre[idx]).all():
+        return False
+    moves = np.hypot(*np.diff(centre[idx], axis=0).T) / np.diff(idx)
+    return bool(np.median(moves) > _SPARSE_MOVE_BL * body_len)
 
 
 def _as_uint8(frames):
@@ -594,9 +639,9 @@ def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = f
     diag = diagnostics if diagnostics is not None else {}
     if resume is not None:
         obs, n_border = observe_frames(it, None, config, None, damaged=damaged, resume=resume,
-                                       on_checkpoint=on_checkpoint)
+                                       on_checkpoint=on_checkpoint, fps=fps)
         return points_from_observations(obs, background=resume.tracker.bg, config=config, fps=fps,
-                                        n_border=n_border, diagnostics=diag)
+                                        n_border=n_border, diagnostics=diag, midlines=midlines)
     buffer = []
     buf_bytes = 0
     cap = max(1, int(config.warmup_frames)) if background_frames is None else 1
@@ -618,7 +663,7 @@ def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = f
         usable = [item for item in buffer if not (damaged and item[0] in damaged)] or buffer
         sample_idx = spread_indices(len(usable), config.background_samples)
         samples = np.stack([usable[i][1] for i in sample_idx])
-    bg = estimate_background(samples, inpaint_static=config.inpaint_static, register=config.register)
+    bg = choose_background(samples, inpaint_static=config.inpaint_static, register=config.register)
     del samples
 
     def drain():
@@ -626,13 +671,14 @@ def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = f
             yield buffer.pop(0)
         yield from it
 
-    obs, n_border = observe_frames(drain(), bg, config, shape, damaged=damaged, on_checkpoint=on_checkpoint)
+    obs, n_border = observe_frames(drain(), bg, config, shape, damaged=damaged, on_checkpoint=on_checkpoint,
+                                   fps=fps)
     return points_from_observations(obs, background=bg, config=config, fps=fps, n_border=n_border,
                                     diagnostics=diag, midlines=midlines)
 
 
 def observe_frames(frames, background, config: TrackConfig, frame_shape, *, keep_from=None, damaged=None,
-                   resume=None, on_checkpoint=None):
+                   resume=None, on_checkpoint=None, fps: float = float("nan")):
     """Track frames in order and keep the per-frame measurements (no identity yet).
 
     The streaming half of `detect_points`, exposed so that chunks of a clip can be
@@ -657,6 +703,8 @@ def observe_frames(frames, background, config: TrackConfig, frame_shape, *, keep
         `frame_shape` are then the checkpoint's).
     on_checkpoint : callable, optional
         ``on_checkpoint(frame_idx, tracker, observations, n_border)`` after every frame.
+    fps : float
+        Frame rate, for the motion prior's reach between frames (NaN: unknown).
 
     Returns
     -------
@@ -673,19 +721,20 @@ def observe_frames(frames, background, config: TrackConfig, frame_shape, *, keep
         n_border = 0
     refuse = bool(config.refuse_at_border)
     for idx, frame in frames:
-        n_border += _observe_one(tracker, obs, idx, frame, refuse, keep_from, damaged)
+        n_border += _observe_one(tracker, obs, idx, frame, refuse, keep_from, damaged, fps)
         if on_checkpoint is not None:
             on_checkpoint(idx, tracker, obs, n_border)
     return obs, n_border
 
 
-def _observe_one(tracker, obs, idx, frame, refuse, keep_from, damaged) -> int:
+def _observe_one(tracker, obs, idx, frame, refuse, keep_from, damaged, fps) -> int:
     """Track frame `idx` into `obs` (kept unless before `keep_from`): 1 if refused at the border."""
     values, line = obs.slot()
     if damaged and idx in damaged:  # a damaged frame neither counts nor moves the tracker's state
         if keep_from is None or idx >= keep_from:
             obs.commit(idx, False)
         return 0
+    tracker.set_gap(idx, fps)
     found = tracker.observe(frame, values, line)
     border = found and refuse and values[_TOUCHES] > 0
     if keep_from is not None and idx < keep_from:
