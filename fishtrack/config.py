@@ -184,6 +184,10 @@ class KinematicsConfig:
     auto_poly4_max_turn_deg: float = 60.0  # ...and this much change of the path's direction
     butter_cutoff_hz: float | None = None  # None: chosen by the residual-autocorrelation rule
     path_window_periods: float = 2.5  # window of the swimming reference, in tail-beat periods
+    amplitude_window_periods: float = 2.5  # window of the fitted beat (amplitudes, H1 / H2), in periods
+    intervals: bool = True  # 95 % intervals (<key>_ci95) of the summary figures, by a bootstrap
+    ci_resamples: int = 200  # bootstrap resamples of the intervals
+    ci_seed: int = 0  # seed of the bootstrap (fixed: the same points give the same intervals)
     min_beat_r2: float = 0.2  # a sinusoid must explain this share of the tail signal
     min_beat_cycles: float = 1.5  # fewer tail-beat cycles in the clip: no frequency
     min_speed_bl_per_s: float = 0.02  # slower than this: curvature is NaN

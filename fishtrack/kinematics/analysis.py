@@ -54,6 +54,7 @@ The 2007 script's own numbers are in `fishtrack.legacy.script`.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 from dataclasses import dataclass
@@ -65,13 +66,15 @@ from scipy import interpolate, optimize, signal
 
 from fishtrack.config import KinematicsConfig
 from fishtrack.errors import PointsError, UsageError, require_positive
-from fishtrack.kinematics import flume
+from fishtrack.kinematics import beatfit, flume
 from fishtrack.schema import KEYPOINTS
 
 SMOOTHING_METHODS = ("auto", "poly4", "butter", "spline")
 LATERAL_METHODS = ("auto", "path", "line")
 _GAUSS_X, _GAUSS_W = np.polynomial.legendre.leggauss(5)
 PEAK_EDGE_PERIODS = 0.5
+SAMPLED_KEYS = ("tail_amplitude_sampled_m", "tail_h1_sampled_m", "tail_h2_sampled_m", "head_amplitude_sampled_m",
+                "mid_amplitude_sampled_m")  # the means of the sampled peaks (diagnostics)
 MODULATED = True  # beat terms times tau in the swimming reference (see _harmonic_trend)
 
 
@@ -520,7 +523,7 @@ def _peaks(s, period_samples, edge_periods=PEAK_EDGE_PERIODS, *, detect=None):
 
 
 # == swimming reference (tail beat removed) ==================================================
-def _harmonic_trend(s, fs, f_hz, window_periods, *, degree=3, n_harmonics=2, modulated=MODULATED):
+def _harmonic_trend(s, fs, f_hz, window_periods, *, degree=3, n_harmonics=2, modulated=MODULATED, full=False):
     """Trend of `s` (and its slope) with a periodic beat at `f_hz` removed.
 
     At each sample, fit ``poly(tau) + sum_k (a_k + c_k tau) cos(k w tau) + (b_k + d_k tau)
@@ -530,13 +533,14 @@ def _harmonic_trend(s, fs, f_hz, window_periods, *, degree=3, n_harmonics=2, mod
     polynomial's value, the slope its derivative at tau = 0. Harmonics above 0.45 fs are
     dropped (they would alias onto the trend). On uniform
     samples the interior estimate is a fixed linear filter; near the ends the window stops
-    at the record's edge and is fitted one sided.
+    at the record's edge and is fitted one sided. `s` may hold many signals, shape
+    (..., N); with `full`, ``trend`` is the whole fit (beat included) at tau = 0.
 
     Returns
     -------
     trend, slope : ndarray of shape (N,)
     """
-    n = len(s)
+    n = np.shape(s)[-1]
     w = 2 * math.pi * f_hz / fs  # rad per sample
     # harmonics above 0.45 of the sampling rate alias onto the trend: leave them out
     n_harmonics = max(1, min(n_harmonics, int(0.45 * fs / f_hz)))
@@ -558,27 +562,33 @@ def _harmonic_trend(s, fs, f_hz, window_periods, *, degree=3, n_harmonics=2, mod
                 cols += [tau / scale * c, tau / scale * s_]
         return np.column_stack(cols)
 
-    trend = np.empty(n)
-    slope = np.empty(n)
+    s = np.asarray(s, float)
+    rows = (0, 1)
+    at0 = design(np.zeros(1))[0]  # the fit's value at tau = 0: the trend's and the beat's terms
+    trend = np.empty(s.shape)
+    slope = np.empty(s.shape)
     if m >= n:  # short record: one window, every sample its own centre
         idx = np.arange(n, dtype=float)
         for i in range(n):
             pinv = np.linalg.pinv(design(idx - i))
-            trend[i] = pinv[0] @ s
-            slope[i] = pinv[1] @ s * fs
+            first = at0 @ pinv if full else pinv[rows[0]]
+            trend[..., i] = s @ first
+            slope[..., i] = s @ pinv[rows[1]] * fs
         return trend, slope
     tau = np.arange(-half, half + 1, dtype=float)
     pinv = np.linalg.pinv(design(tau))
-    # correlate with the first two rows of the pseudo-inverse (a fixed FIR filter)
-    trend[half:n - half] = np.correlate(s, pinv[0], mode="valid")
-    slope[half:n - half] = np.correlate(s, pinv[1], mode="valid") * fs
+    first = at0 @ pinv if full else pinv[0]
+    # the first two rows of the pseudo-inverse as a fixed FIR filter (windows x rows)
+    views = np.lib.stride_tricks.sliding_window_view(s, m, axis=-1)
+    trend[..., half:n - half] = views @ first
+    slope[..., half:n - half] = views @ pinv[1] * fs
     base = np.arange(m, dtype=float)
     for i in list(range(half)) + list(range(n - half, n)):
         start = 0 if i < half else n - m
         p = np.linalg.pinv(design(base - (i - start)))
-        seg = s[start:start + m]
-        trend[i] = p[0] @ seg
-        slope[i] = p[1] @ seg * fs
+        seg = s[..., start:start + m]
+        trend[..., i] = seg @ (at0 @ p if full else p[0])
+        slope[..., i] = seg @ p[1] * fs
     return trend, slope
 
 
@@ -901,7 +911,11 @@ def _neutral_axis_direction(axis: _BodyAxis, beat_hz, fs, n_samples):
 
 @dataclass(frozen=True)
 class _Beat:
-    """Tail-beat frequency and fit, tail deflections, amplitudes and the head-tail phase (NaN without a beat)."""
+    """Tail-beat frequency and fit, tail deflections, amplitudes and the head-tail phase (NaN without a beat).
+
+    The amplitudes and H1 / H2 are those of the fitted beat (`fishtrack.kinematics.beatfit`);
+    the ``*_sampled_m`` ones, the means of the sampled peaks, are kept as diagnostics.
+    """
 
     hz: float
     r2: float
@@ -912,6 +926,7 @@ class _Beat:
     mid_amplitude_m: float = math.nan
     head_tail_phase_deg: float = math.nan
     n_peaks: int = 0
+    sampled: dict = dataclasses.field(default_factory=dict)
 
 
 def _tail_beat_hz(t, tail_lateral_m, prov_beat_hz, config):
@@ -952,18 +967,45 @@ def _beat_metrics(t, fs, prov_beat_hz, lateral_m, tail_beat_m, tail_offset_m, ta
         return _Beat(f_tb, r2)
     period = fs / f_tb
     # peaks found on the beat alone (a body bending along a winding path swings the
-    # offset slowly by more than the beat), valued on the offset itself
+    # offset slowly by more than the beat), valued on the offset itself: the diagnostics
     maxima, minima = _peaks(tail_offset_m, period, detect=tail_offset_m - tail_ref_offset_m)
+    sampled = {
+        "tail_amplitude_sampled_m": _half_peak_to_peak_m(tail_beat_m, period),
+        "tail_h1_sampled_m": float(-np.mean(minima)) if len(minima) else math.nan,
+        "tail_h2_sampled_m": float(np.mean(maxima)) if len(maxima) else math.nan,
+        "head_amplitude_sampled_m": _half_peak_to_peak_m(lateral_m["head"], period),
+        "mid_amplitude_sampled_m": _half_peak_to_peak_m(lateral_m["mid"], period),
+    }
+    fitted = _fitted_beat(fs, f_tb, lateral_m, tail_beat_m, tail_offset_m, tail_ref_offset_m,
+                          config.amplitude_window_periods)
+    # the fitted beat's; the sampled peaks' only on a record too short for one window
+    pick = {k: fitted[k] if np.isfinite(fitted[k]) else sampled[_sampled_key(k)] for k in fitted}
     return _Beat(
         hz=f_tb, r2=r2,
-        h1_m=float(-np.mean(minima)) if len(minima) else math.nan,
-        h2_m=float(np.mean(maxima)) if len(maxima) else math.nan,
-        tail_amplitude_m=_half_peak_to_peak_m(tail_beat_m, period),
-        head_amplitude_m=_half_peak_to_peak_m(lateral_m["head"], period),
-        mid_amplitude_m=_half_peak_to_peak_m(lateral_m["mid"], period),
+        h1_m=pick["tail_h1_m"], h2_m=pick["tail_h2_m"],
+        tail_amplitude_m=pick["tail_amplitude_m"], head_amplitude_m=pick["head_amplitude_m"],
+        mid_amplitude_m=pick["mid_amplitude_m"],
         head_tail_phase_deg=_head_tail_phase_deg(t, lateral_m["head"], lateral_m["tail"], f_tb),
-        n_peaks=int(len(maxima) + len(minima)),
+        n_peaks=int(len(maxima) + len(minima)), sampled=sampled,
     )
+
+
+def _sampled_key(key: str) -> str:
+    """The summary key of a beat figure's sampled-peak diagnostic: tail_h1_m -> tail_h1_sampled_m."""
+    return key[:-2] + "_sampled_m"
+
+
+def _fitted_beat(fs, beat_hz, lateral_m, tail_beat_m, tail_offset_m, tail_ref_offset_m, window_periods) -> dict:
+    """Amplitudes and H1 / H2 of the beat fitted by sliding harmonic regression (NaN on too short a record)."""
+    keys = ("tail_amplitude_m", "tail_h1_m", "tail_h2_m", "head_amplitude_m", "mid_amplitude_m")
+    win = beatfit.beat_window(len(tail_beat_m), fs, beat_hz, window_periods)
+    if win is None:
+        return dict.fromkeys(keys, math.nan)
+    h1, h2, _ = beatfit.beat_h1_h2(tail_offset_m - tail_ref_offset_m, tail_ref_offset_m, win)
+    return {"tail_amplitude_m": float(beatfit.beat_amplitude(tail_beat_m, win)[0]),
+            "tail_h1_m": float(h1), "tail_h2_m": float(h2),
+            "head_amplitude_m": float(beatfit.beat_amplitude(lateral_m["head"], win)[0]),
+            "mid_amplitude_m": float(beatfit.beat_amplitude(lateral_m["mid"], win)[0])}
 
 
 def _mean_curvature_per_m(curvature_per_m, speed_m_per_s, beat_hz, fs, window_periods):
@@ -1132,6 +1174,7 @@ def _kinematics_summary(g: _Grid, win: slice, *, fps, body_length_m, duration_s,
         "turn_centre_x_m": turning.turn_centre_x_m,
         "turn_centre_y_m": turning.turn_centre_y_m,
         "max_speed_m_per_s": float(np.max(mid.speed_m_per_s)),
+        **{k: beat.sampled.get(k, math.nan) for k in SAMPLED_KEYS},
     }
 
 
