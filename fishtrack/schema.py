@@ -36,6 +36,12 @@ SUMMARY_KEYS = (
     "head_tail_phase_deg", "distance_m", "mean_speed_m_per_s", "mean_speed_bl_per_s",
     "turn_radius_m", "turn_radius_bl", "mean_turn_rate_deg_per_s",
 )
+#: summary.json figures with a 95 % interval, ``<key>_ci95 = [low, high]`` in the key's unit
+#: (null where the figure is NaN or has no interval, e.g. the radius of a straight path).
+CI95_KEYS = (
+    "tail_beat_hz", "tail_amplitude_m", "tail_h1_m", "tail_h2_m", "head_amplitude_m", "head_tail_phase_deg",
+    "mean_speed_m_per_s", "turn_radius_bl",
+)
 #: summary.json keys present when a model comparison ran.
 MODEL_SUMMARY_KEYS = ("model_rms_error_m", "model_rms_error_pct")
 

@@ -56,10 +56,12 @@ def points_px(kind="straight", *, fps=30.0, step=4, noise_px=0.0, seed=0, rotate
     rng = np.random.default_rng(seed)
     c, s = math.cos(rotate), math.sin(rotate)
     data = {"frame": np.arange(len(t)) * step}
-    for k, (x, y) in pts.items():
+    for k, (x, y) in pts.items():  # the noise is drawn before the rotation: a rotated copy of the same image
+        x = x + (rng.normal(0, noise_px, len(t)) / PX_PER_M if noise_px else 0)
+        y = y + (rng.normal(0, noise_px, len(t)) / PX_PER_M if noise_px else 0)
         xr, yr = c * x - s * y, s * x + c * y
-        data[f"{k}_x_px"] = 800 + xr * PX_PER_M + (rng.normal(0, noise_px, len(t)) if noise_px else 0)
-        data[f"{k}_y_px"] = 600 - yr * PX_PER_M + (rng.normal(0, noise_px, len(t)) if noise_px else 0)
+        data[f"{k}_x_px"] = 800 + xr * PX_PER_M
+        data[f"{k}_y_px"] = 600 - yr * PX_PER_M
     return pd.DataFrame(data)
 
 

@@ -1308,4 +1308,20 @@ def compute_kinematics(world_df: pd.DataFrame, *, fps: float, body_length_m: flo
                                   tail_mean_offset_m=tail_mean_offset_m, swims_along_path=axis.swims_along_path)
     summary.update(_flume_keys(config, verdict=verdict, mid_fit=fits["mid"], t=t, heading_smooth_rad=heading_smooth_rad,
                                body_length_m=body_length_m, beat=beat))
+    if config.intervals:
+        summary.update(_intervals(t, fs, xy, fits, prov_beat_hz, beat, turning, axis, method_used, cutoff_hz,
+                                  duration_s, body_length_m, lateral_method, config, summary))
     return kinematics, summary
+
+
+def _intervals(t, fs, xy, fits, prov_beat_hz, beat: _Beat, turning: _Turning, axis: _BodyAxis, method_used,
+               cutoff_hz, duration_s, body_length_m, lateral_method, config, summary) -> dict:
+    """The ``<key>_ci95`` intervals of `fishtrack.kinematics.intervals` (a bootstrap of the points)."""
+    from fishtrack.kinematics.intervals import summary_intervals  # it runs this module's stages again
+
+    state = dict(t=t, fs=fs, xy=xy, fits=fits, prov_beat_hz=prov_beat_hz, beat_hz=beat.hz,
+                 window_periods=config.path_window_periods, amplitude_window_periods=config.amplitude_window_periods,
+                 method=method_used, cutoff_hz=cutoff_hz, duration_s=duration_s, body_length_m=body_length_m,
+                 radius_m=turning.turn_radius_m, axis=axis, lateral_method=lateral_method,
+                 circle=(turning.turn_centre_x_m, turning.turn_centre_y_m, abs(turning.turn_radius_m)))
+    return summary_intervals(state, summary, n_resamples=config.ci_resamples, seed=config.ci_seed)

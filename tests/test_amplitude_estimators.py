@@ -1,0 +1,134 @@
+"""The fitted-beat amplitude estimators and the 95 % intervals against closed-form truth.
+
+Trajectories from `fishpaths` (follow-the-leader swimming in pixels on a straight path,
+circular arcs of 1-4 body lengths and an S-curve), sampled at the thesis's 7.5 Hz (every
+4th frame at 30 fps, 3.75 samples per beat) and at 30 Hz. H1 / H2 errors are relative to
+the tail amplitude (H1 is near 0 on a tight turn, where a relative error means nothing).
+"""
+import math
+import warnings
+
+import numpy as np
+import pytest
+from fishpaths import BL, points_px, to_world, truth
+
+from fishtrack.config import KinematicsConfig
+from fishtrack.kinematics.analysis import compute_kinematics
+from fishtrack.schema import CI95_KEYS
+
+NO_CI = KinematicsConfig(intervals=False)
+CASES = [("straight", {}), ("arc", {"radius_bl": 1.0}), ("arc", {"radius_bl": 2.0}), ("arc", {"radius_bl": 4.0})]
+
+
+def analyse(kind, step, *, config=NO_CI, **kw):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        return compute_kinematics(to_world(points_px(kind, step=step, **kw)), fps=30.0, body_length_m=BL,
+                                  config=config)[1]
+
+
+def errors(s, tr):
+    a = tr["tail_amplitude_m"]
+    return {"tail_amplitude_m": s["tail_amplitude_m"] / a - 1,
+            "head_amplitude_m": s["head_amplitude_m"] / tr["head_amplitude_m"] - 1,
+            "tail_h1_m": (s["tail_h1_m"] - tr["tail_h1_m"]) / a,
+            "tail_h2_m": (s["tail_h2_m"] - tr["tail_h2_m"]) / a,
+            "tail_beat_hz": s["tail_beat_hz"] / tr["tail_beat_hz"] - 1,
+            "head_tail_phase_deg": s["head_tail_phase_deg"] - tr["head_tail_phase_deg"]}
+
+
+@pytest.mark.parametrize("step", [4, 1])
+@pytest.mark.parametrize("kind,kw", CASES)
+def test_exact_points_within_one_percent(kind, kw, step):
+    e = errors(analyse(kind, step, **kw), truth(kind, **kw))
+    for key in ("tail_amplitude_m", "head_amplitude_m", "tail_h1_m", "tail_h2_m"):
+        assert abs(e[key]) < 0.01, (key, e[key])
+    assert abs(e["tail_beat_hz"]) < 0.005
+    assert abs(e["head_tail_phase_deg"]) < 2
+
+
+@pytest.mark.parametrize("step", [4, 1])
+def test_s_curve_amplitudes_within_one_percent(step):
+    e = errors(analyse("scurve", step), truth("scurve"))
+    assert abs(e["tail_amplitude_m"]) < 0.01 and abs(e["head_amplitude_m"]) < 0.01
+    assert abs(e["tail_beat_hz"]) < 0.005 and abs(e["head_tail_phase_deg"]) < 2
+
+
+def test_sampled_peaks_are_kept_as_diagnostics_and_are_biased_at_7_5_hz():
+    s = analyse("straight", 4)
+    assert s["tail_amplitude_sampled_m"] < 0.97 * 0.03  # the old estimator: several per cent low
+    assert abs(s["tail_amplitude_m"] / 0.03 - 1) < 1e-3
+
+
+@pytest.mark.xfail(reason="target not met yet: single runs of H1 / H2 reach 3-5 % of A with 1 px noise "
+                          "(the neutral axis's noise times the tail's lever arm)", strict=False)
+@pytest.mark.parametrize("step", [4, 1])
+@pytest.mark.parametrize("kind,kw", [CASES[0], CASES[2]])
+def test_one_pixel_noise_within_three_percent(kind, kw, step):
+    # 1 px Gaussian noise on every point, 8 seeds: each run within 3 %, the mean within 1 %
+    tr = truth(kind, **kw)
+    runs = [errors(analyse(kind, step, noise_px=1.0, seed=seed, **kw), tr) for seed in range(8)]
+    for key in ("tail_amplitude_m", "tail_h1_m", "tail_h2_m"):
+        values = np.array([r[key] for r in runs])
+        assert np.all(np.abs(values) < 0.03), (key, values)
+        assert abs(values.mean()) < 0.01, (key, values.mean())
+    head = np.array([r["head_amplitude_m"] for r in runs])
+    assert abs(head.mean()) < 0.02, head  # 4.5 px of amplitude: see the report for the spread
+    assert all(abs(r["tail_beat_hz"]) < 0.005 for r in runs)
+    assert all(abs(r["head_tail_phase_deg"]) < 5 for r in runs)
+
+
+@pytest.mark.parametrize("kind,kw", [CASES[0], CASES[2], ("scurve", {})])
+def test_rotation_of_the_image_changes_nothing(kind, kw):
+    base = analyse(kind, 4, noise_px=1.0, seed=3, config=KinematicsConfig(), **kw)
+    rotated = analyse(kind, 4, noise_px=1.0, seed=3, rotate=1.1, config=KinematicsConfig(), **kw)
+    # the turning radius only to 1e-6: the circle fit's iterations stop at their own tolerance
+    for key in (*CI95_KEYS, "tail_amplitude_sampled_m"):
+        tol = 1e-6 if key == "turn_radius_bl" else 1e-9
+        if key == "turn_radius_bl" and not abs(base[key]) < 100:
+            continue  # a nearly straight path: its circle fit is ill-conditioned (1e-4 under rotation)
+        if math.isfinite(base[key]):
+            assert rotated[key] == pytest.approx(base[key], rel=tol, abs=1e-9), key
+        if key in CI95_KEYS and math.isfinite(base[f"{key}_ci95"][0]):
+            assert rotated[f"{key}_ci95"] == pytest.approx(base[f"{key}_ci95"], rel=tol, abs=1e-9), key
+
+
+def test_intervals_are_deterministic_and_bracket_the_estimate():
+    a = analyse("arc", 4, noise_px=1.0, seed=1, config=KinematicsConfig(), radius_bl=2.0)
+    b = analyse("arc", 4, noise_px=1.0, seed=1, config=KinematicsConfig(), radius_bl=2.0)
+    for key in CI95_KEYS:
+        lo, hi = a[f"{key}_ci95"]
+        assert a[f"{key}_ci95"] == b[f"{key}_ci95"]
+        assert lo < a[key] < hi, key
+
+
+def test_straight_path_radius_has_no_interval():
+    s = analyse("straight", 4, config=KinematicsConfig())
+    assert math.isinf(s["turn_radius_bl"]) and all(math.isnan(v) for v in s["turn_radius_bl_ci95"])
+
+
+def _coverage(n_seeds, kind, step, **kw):
+    tr = truth(kind, **kw)
+    hits = {k: [] for k in CI95_KEYS if math.isfinite(tr[k])}
+    for seed in range(n_seeds):
+        s = analyse(kind, step, noise_px=1.0, seed=seed, config=KinematicsConfig(), **kw)
+        for k in hits:
+            lo, hi = s[f"{k}_ci95"]
+            hits[k].append(lo <= tr[k] <= hi)
+    return {k: float(np.mean(v)) for k, v in hits.items()}
+
+
+@pytest.mark.xfail(reason="target not met yet: H1 / H2, mean speed and turn radius cover 83-88 % "
+                          "(200 seeds, 7.5 Hz arc)", strict=False)
+def test_interval_coverage_quick():
+    # 40 seeds: a 95 % interval holds the truth in 32-40 of them (binomial, well inside)
+    cover = _coverage(40, "arc", 4, radius_bl=2.0)
+    assert all(0.8 <= c <= 1.0 for c in cover.values()), cover
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(reason="target not met yet, see test_interval_coverage_quick", strict=False)
+@pytest.mark.parametrize("kind,step,kw", [("arc", 4, {"radius_bl": 2.0}), ("straight", 1, {})])
+def test_interval_coverage_200_seeds(kind, step, kw):
+    cover = _coverage(200, kind, step, **kw)
+    assert all(0.90 <= c <= 0.98 for c in cover.values()), cover
