@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy import signal
 
 from fishtrack.kinematics import analysis as an
 from fishtrack.kinematics import beatfit
@@ -26,28 +27,78 @@ from fishtrack.schema import CI95_KEYS, KEYPOINTS
 MAX_BATCH_SAMPLES = 400_000  # resamples x samples per batch (memory)
 
 
-def _residual_model(t, xy, fs, beat_hz, window_periods, fits):
-    """Each coordinate's fit and its inflated residuals, arrays (6, N)."""
-    rows = [c for k in KEYPOINTS for c in xy[k]]
-    data = np.vstack(rows)
+RHO_GRID = np.linspace(0.0, 0.9, 91)  # lag-1 correlations of the point noise tried (tracker errors drift)
+
+
+def _residual_model(t, xy, fs, beat_hz, window_periods, fits, method, cutoff_hz):
+    """Each coordinate's fit (6, N), and the fit's response to a unit impulse at the record's centre (N,)."""
+    data = np.vstack([c for k in KEYPOINTS for c in xy[k]])
+    n = data.shape[-1]
+    probe = np.zeros(n)
+    probe[n // 2] = 1.0
     if np.isfinite(beat_hz):
         fit, _ = an._harmonic_trend(data, fs, beat_hz, window_periods, full=True)
-        n = data.shape[-1]
-        probe = np.zeros(n)
-        probe[n // 2] = 1.0
-        h = float(an._harmonic_trend(probe, fs, beat_hz, window_periods, full=True)[0][n // 2])
+        return fit, an._harmonic_trend(probe, fs, beat_hz, window_periods, full=True)[0]
+    fit = np.vstack([f(t) for k in KEYPOINTS for f in (fits[k][0].f0, fits[k][1].f0)])
+    if method == "poly4":
+        column = an._fit_poly4(t, probe).f0(t)
+    elif method == "spline":
+        column = an._fit_spline(t, probe, 1.0 / ((1.0 / fs) * (2 * math.pi * cutoff_hz) ** 4)).f0(t)
     else:
-        fit = np.vstack([f(t) for k in KEYPOINTS for f in (fits[k][0].f0, fits[k][1].f0)])
-        h = 0.0
-    return fit, (data - fit) / math.sqrt(max(1.0 - h, 1e-3))
+        column = an._butter_smooth(probe, fs, cutoff_hz)
+    return fit, column
 
 
-def _block_indices(rng, n, block, n_resamples):
-    """Moving-block bootstrap indices, shape (n_resamples, n)."""
-    block = int(min(max(block, 1), n))
-    n_blocks = -(-n // block)
-    starts = rng.integers(0, n - block + 1, size=(n_resamples, n_blocks))
-    return (starts[:, :, None] + np.arange(block)[None, None, :]).reshape(n_resamples, -1)[:, :n]
+def _residual_acf(column):
+    """Autocorrelation (lags 0, 1, ...) of the residual filter ``delta - column``, and its half-length."""
+    h = -np.asarray(column, float)
+    h[len(h) // 2] += 1.0
+    support = np.flatnonzero(np.abs(h) > 1e-12 * np.max(np.abs(h)))
+    h = h[support[0]:support[-1] + 1]
+    return np.correlate(h, h, mode="full")[len(h) - 1:], len(h) // 2
+
+
+def _residual_lag_covariance(acf, rho, k):
+    """E[r_i r_(i+k)] of the residuals of AR(1) noise (unit variance, lag-1 correlation `rho`, array)."""
+    lags = np.arange(-(len(acf) - 1), len(acf))
+    weights = acf[np.abs(lags)]
+    return (weights[None, :] * rho[:, None] ** np.abs(k + lags)[None, :]).sum(axis=1)
+
+
+def noise_model(data, fit, column):
+    """The point noise: covariance (3, 3) across keypoints, m^2 per coordinate, and its lag-1 correlation.
+
+    The residuals ``r = (I - L) e`` of a linear fit ``L`` are a filtered copy of the noise
+    ``e``: their variance and lag-1 covariance are ``sum_ab h_a h_b gamma(k + a - b)``
+    (``h`` the residual filter, ``gamma`` the noise's autocovariance). For AR(1) noise,
+    ``gamma(k) = sigma^2 rho^|k|``; the ``rho`` whose ratio of the two matches the residuals'
+    is taken, and ``sigma^2`` from their variance. x and y are pooled (isotropic noise, so
+    the model does not depend on the image's orientation); edges (one-sided fits) are left out.
+    """
+    acf, half = _residual_acf(column)
+    resid = (data - fit).reshape(len(KEYPOINTS), 2, -1)
+    n = resid.shape[-1]
+    inner = slice(half, n - half) if n > 2 * half + 3 else slice(0, n)
+    r = resid[..., inner]
+    lag0 = np.einsum("kan,lan->kl", r, r) / (2 * r.shape[-1])
+    lag1 = float(np.sum(r[..., 1:] * r[..., :-1]) / np.sum(r * r)) if np.sum(r * r) > 0 else 0.0
+    ratio = _residual_lag_covariance(acf, RHO_GRID, 1) / _residual_lag_covariance(acf, RHO_GRID, 0)
+    rho = float(RHO_GRID[np.argmin(np.abs(ratio - lag1))])
+    return lag0 / float(_residual_lag_covariance(acf, np.array([rho]), 0)[0]), rho
+
+
+def _draw_noise(rng, cov, rho, n_resamples, n, axis_angle):
+    """AR(1) Gaussian point noise, (6, B, N): drawn across and along the mean body axis, then turned into x, y."""
+    z = rng.standard_normal((2, len(KEYPOINTS), n_resamples, n))
+    if rho > 0:  # stationary AR(1): e_0 = z_0, e_i = rho e_(i-1) + sqrt(1 - rho^2) z_i
+        z = signal.lfilter([math.sqrt(1 - rho ** 2)], [1.0, -rho], z, axis=-1,
+                           zi=z[..., :1] * (1 - math.sqrt(1 - rho ** 2)))[0]
+    w, v = np.linalg.eigh(cov)
+    root = v * np.sqrt(np.maximum(w, 0.0))  # root @ root.T == cov (positive semi-definite)
+    e = np.einsum("kl,albn->akbn", root, z)
+    c, s = math.cos(axis_angle), math.sin(axis_angle)
+    x, y = c * e[0] - s * e[1], s * e[0] + c * e[1]
+    return np.stack([x, y], axis=1).reshape(2 * len(KEYPOINTS), n_resamples, n)
 
 
 def _frequency_step(t, s, f_hz):
@@ -164,31 +215,84 @@ def _replicate(st, xs):
     return out
 
 
-def summary_intervals(st: dict, summary: dict, *, n_resamples: int, seed: int) -> dict:
-    """``{key_ci95: [low, high]}`` for the keys of `CI95_KEYS` (NaN where there is no figure or no interval)."""
-    t, fs = st["t"], st["fs"]
-    n = len(t)
-    fit, resid = _residual_model(t, st["xy"], fs, st["prov_beat_hz"], st["window_periods"], st["fits"])
-    period = fs / st["beat_hz"] if np.isfinite(st["beat_hz"]) else 1.0
-    idx = _block_indices(np.random.default_rng(seed), n, int(round(period)), n_resamples)
+def _mean_axis_angle(xy):
+    """Direction of the mean mid -> head vector (rad): the frame the noise is drawn in."""
+    return math.atan2(float(np.nanmean(xy["head"][1] - xy["mid"][1])), float(np.nanmean(xy["head"][0] - xy["mid"][0])))
+
+
+def _draws(st, fit, cov, rho, *, n_resamples, seed):
+    """The figures of `_replicate` on `n_resamples` noisy copies of `fit` ({key: (B,)}) and on `fit` itself."""
+    n = fit.shape[-1]
+    rng = np.random.default_rng(seed)
+    angle = _mean_axis_angle(st["xy"])
     batch = max(1, MAX_BATCH_SAMPLES // n)
     draws = {}
     for lo in range(0, n_resamples, batch):
-        rs = resid[:, idx[lo:lo + batch]]  # (6, B, N)
-        xs = {k: (fit[2 * i][None, :] + rs[2 * i], fit[2 * i + 1][None, :] + rs[2 * i + 1])
-              for i, k in enumerate(KEYPOINTS)}
-        for key, values in _replicate(st, xs).items():
+        noise = _draw_noise(rng, cov, rho, min(batch, n_resamples - lo), n, angle)
+        for key, values in _replicate(st, _as_points(fit[:, None, :] + noise)).items():
             draws.setdefault(key, []).append(np.asarray(values, float))
-    out = {}
+    noise_free = _replicate(st, _as_points(fit[:, None, :]))
+    at_fit = {k: float(np.asarray(v, float).reshape(-1)[0]) for k, v in noise_free.items()}
+    return {k: np.concatenate(v) for k, v in draws.items()}, at_fit
+
+
+def _as_points(rows):
+    """{keypoint: (x, y)} from rows (6, B, N) in the order of KEYPOINTS."""
+    return {k: (rows[2 * i], rows[2 * i + 1]) for i, k in enumerate(KEYPOINTS)}
+
+
+def _basic_interval(est, values, at_fit, *, angle=False):
+    """The basic bootstrap interval: the estimate less the 97.5 / 2.5 % deviations of the resamples from the fit's.
+
+    The resamples stand to the fit (their noise-free truth) as the clip's estimate stands to
+    the unknown truth, so their deviations carry the estimator's bias as well as its spread.
+    """
+    dev = values - at_fit
+    if angle:
+        dev = (dev + 180.0) % 360.0 - 180.0
+    lo_q, hi_q = np.percentile(dev, [2.5, 97.5])
+    return [float(est - hi_q), float(est - lo_q)]
+
+
+def summary_intervals(st: dict, summary: dict, *, n_resamples: int, seed: int) -> dict:
+    """``{key_ci95: [low, high]}`` for the keys of `CI95_KEYS` (NaN where there is no figure or no interval).
+
+    Also the point-noise model the intervals assumed: ``{head,mid,tail}_noise_m`` (the
+    standard deviation per coordinate) and ``noise_lag1_corr``, and ``ci95_missing``,
+    ``{key: reason}`` for each key without an interval.
+    """
+    data = np.vstack([c for k in KEYPOINTS for c in st["xy"][k]])
+    fit, column = _residual_model(st["t"], st["xy"], st["fs"], st["prov_beat_hz"], st["window_periods"], st["fits"],
+                                  st["method"], st["cutoff_hz"])
+    cov, rho = noise_model(data, fit, column)
+    draws, at_fit = _draws(st, fit, cov, rho, n_resamples=n_resamples, seed=seed)
+    out, missing = {}, {}
     for key in CI95_KEYS:
+        if key == "model_rms_error_pct":
+            continue  # the model comparison's (fishtrack.model.compare.rms_error_interval)
         est = summary.get(key, math.nan)
-        values = np.concatenate(draws[key]) if key in draws else np.array([])
-        if not (isinstance(est, float) and math.isfinite(est)) or not np.isfinite(values).all() or not len(values):
-            out[f"{key}_ci95"] = [math.nan, math.nan]
+        values = draws.get(key, np.array([]))
+        reason = _no_interval_reason(key, est, values, at_fit.get(key, math.nan), summary)
+        if reason:
+            out[f"{key}_ci95"], missing[key] = [math.nan, math.nan], reason
             continue
-        centre = np.median(values)
-        if key == "head_tail_phase_deg":  # angles: about the median, wrapped
-            values = (values - centre + 180.0) % 360.0 - 180.0 + centre
-        lo_q, hi_q = np.percentile(values, [2.5, 97.5])
-        out[f"{key}_ci95"] = [float(est + lo_q - centre), float(est + hi_q - centre)]
+        out[f"{key}_ci95"] = _basic_interval(est, values, at_fit[key], angle=key == "head_tail_phase_deg")
+    out.update({f"{k}_noise_m": float(math.sqrt(max(cov[i, i], 0.0))) for i, k in enumerate(KEYPOINTS)})
+    out["noise_lag1_corr"] = rho
+    out["ci95_missing"] = missing
     return out
+
+
+def _no_interval_reason(key, est, values, at_fit, summary):
+    """Why `key` gets no interval ('' when it does)."""
+    if not (isinstance(est, float) and math.isfinite(est)):
+        if key == "turn_radius_bl" and summary.get("path_figures", "meaningful") != "meaningful":
+            return f"no path figures ({summary.get('path_figures')})"
+        if key == "turn_radius_bl" and isinstance(est, float) and math.isinf(est):
+            return "a straight path (infinite radius)"
+        return "the figure is not defined for this clip"
+    if not len(values) or not math.isfinite(at_fit):
+        return "the figure is not defined for the fitted trajectory"
+    if not np.isfinite(values).all():
+        return "the figure is undefined for some resampled trajectories (too close to its limit)"
+    return ""
