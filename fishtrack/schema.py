@@ -40,7 +40,7 @@ SUMMARY_KEYS = (
 #: (null where the figure is NaN or has no interval, e.g. the radius of a straight path).
 CI95_KEYS = (
     "tail_beat_hz", "tail_amplitude_m", "tail_h1_m", "tail_h2_m", "head_amplitude_m", "head_tail_phase_deg",
-    "mean_speed_m_per_s", "turn_radius_bl",
+    "mean_speed_m_per_s", "turn_radius_bl", "model_rms_error_pct",
 )
 #: summary.json keys present when a model comparison ran.
 MODEL_SUMMARY_KEYS = ("model_rms_error_m", "model_rms_error_pct")

@@ -50,15 +50,28 @@ def fish(kind="straight", *, radius_bl=2.0, fs=7.5, duration_s=12.0, beat_hz=2.0
     return t, pts
 
 
-def points_px(kind="straight", *, fps=30.0, step=4, noise_px=0.0, seed=0, rotate=0.0, **kw):
-    """A points table in pixels (x right, y down), every `step`-th frame at `fps`, optional noise and rotation."""
+def _noise_m(rng, noise_px, n, corr):
+    """Gaussian noise (m) of `noise_px` px per coordinate; lag-1 correlated (stationary AR(1)) when `corr` > 0."""
+    if not noise_px:
+        return 0.0
+    z = rng.normal(0, noise_px, n)
+    for i in range(1, n):
+        z[i] = corr * z[i - 1] + math.sqrt(1 - corr ** 2) * z[i]
+    return z / PX_PER_M
+
+
+def points_px(kind="straight", *, fps=30.0, step=4, noise_px=0.0, seed=0, rotate=0.0, noise_corr=0.0, **kw):
+    """A points table in pixels (x right, y down), every `step`-th frame at `fps`, optional noise and rotation.
+
+    The noise is white (click noise) or, with `noise_corr`, AR(1) with that lag-1 correlation (a tracker's).
+    """
     t, pts = fish(kind, fs=fps / step, **kw)
     rng = np.random.default_rng(seed)
     c, s = math.cos(rotate), math.sin(rotate)
     data = {"frame": np.arange(len(t)) * step}
     for k, (x, y) in pts.items():  # the noise is drawn before the rotation: a rotated copy of the same image
-        x = x + (rng.normal(0, noise_px, len(t)) / PX_PER_M if noise_px else 0)
-        y = y + (rng.normal(0, noise_px, len(t)) / PX_PER_M if noise_px else 0)
+        x = x + _noise_m(rng, noise_px, len(t), noise_corr)
+        y = y + _noise_m(rng, noise_px, len(t), noise_corr)
         xr, yr = c * x - s * y, s * x + c * y
         data[f"{k}_x_px"] = 800 + xr * PX_PER_M
         data[f"{k}_y_px"] = 600 - yr * PX_PER_M
@@ -76,7 +89,7 @@ def to_world(df):
 
 def truth(kind="straight", **kw):
     """The figures of `fish` from its closed form: amplitudes, H1 / H2 (dense peaks of the axis offset), phase."""
-    kw = {k: v for k, v in kw.items() if k not in ("fps", "step", "noise_px", "seed", "rotate")}
+    kw = {k: v for k, v in kw.items() if k not in ("fps", "step", "noise_px", "seed", "rotate", "noise_corr")}
     t, pts = fish(kind, dense=True, **kw)
     beat_hz = kw.get("beat_hz", 2.0)
     # the neutral axis: through the mid, towards the beat-free head (the path point D_HEAD ahead)

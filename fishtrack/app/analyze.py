@@ -26,6 +26,7 @@ from fishtrack.kinematics import calibration as calibrate
 from fishtrack.kinematics import flume, timed_points
 from fishtrack.legacy import script as legacy_mod
 from fishtrack.model import compare as compare_mod
+from fishtrack.model import error_interval
 from fishtrack.model.params_file import read_model_params
 from fishtrack.report import html as report
 from fishtrack.schema import KINEMATICS_COLUMNS, POINT_COLUMNS, POINT_COORD_COLUMNS, SUMMARY_KEYS
@@ -217,6 +218,8 @@ def _analyze_summary(inp: _AnalyzeInput, *, cal, kin_df, kin_summary: dict, lega
     summary["px_per_m"] = cal.px_per_m
     summary.update({k: v for k, v in kin_summary.items() if k not in summary})
     summary.update(model_summary)
+    if "ci95_missing" in model_summary:  # the reasons of the kinematics' and the model's missing intervals
+        summary["ci95_missing"] = {**kin_summary.get("ci95_missing", {}), **model_summary["ci95_missing"]}
     if inp.points_format == "tracked":  # processes that tracked the points (chunks of --workers)
         summary["track_workers"] = int(inp.track_diagnostics.get("workers", 1))
     summary.update({
@@ -286,9 +289,13 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
                              source=inp.source)
     comparison, model_summary = None, {}
     if with_model:
-        comparison = compare_mod.compare_with_model(kin_df, bias=bias, h1_m=h1_m, h2_m=h2_m, params=params,
-                                                    flow_velocity_m_per_s=_flow_vector(kin_summary))
+        model_inputs = dict(bias=bias, h1_m=h1_m, h2_m=h2_m, params=params,
+                            flow_velocity_m_per_s=_flow_vector(kin_summary))
+        comparison = compare_mod.compare_with_model(kin_df, **model_inputs)
         model_summary = dict(comparison.summary)
+        if kin_config.intervals:
+            model_summary.update(error_interval.rms_error_interval(
+                kin_df, kin_summary, model_summary["model_rms_error_pct"], seed=kin_config.ci_seed, **model_inputs))
     config = _analyze_config(selection, calibration, track_config, kin_config, bias=bias, h1_m=h1_m, h2_m=h2_m,
                              params_path=params_path, make_report=make_report, self_contained=self_contained,
                              heading_ref_deg=heading_ref_deg)

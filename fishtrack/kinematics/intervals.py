@@ -87,7 +87,7 @@ def noise_model(data, fit, column):
     return lag0 / float(_residual_lag_covariance(acf, np.array([rho]), 0)[0]), rho
 
 
-def _draw_noise(rng, cov, rho, n_resamples, n, axis_angle):
+def draw_point_noise(rng, cov, rho, n_resamples, n, axis_angle):
     """AR(1) Gaussian point noise, (6, B, N): drawn across and along the mean body axis, then turned into x, y."""
     z = rng.standard_normal((2, len(KEYPOINTS), n_resamples, n))
     if rho > 0:  # stationary AR(1): e_0 = z_0, e_i = rho e_(i-1) + sqrt(1 - rho^2) z_i
@@ -228,7 +228,7 @@ def _draws(st, fit, cov, rho, *, n_resamples, seed):
     batch = max(1, MAX_BATCH_SAMPLES // n)
     draws = {}
     for lo in range(0, n_resamples, batch):
-        noise = _draw_noise(rng, cov, rho, min(batch, n_resamples - lo), n, angle)
+        noise = draw_point_noise(rng, cov, rho, min(batch, n_resamples - lo), n, angle)
         for key, values in _replicate(st, _as_points(fit[:, None, :] + noise)).items():
             draws.setdefault(key, []).append(np.asarray(values, float))
     noise_free = _replicate(st, _as_points(fit[:, None, :]))
