@@ -10,21 +10,27 @@ import warnings
 
 import numpy as np
 import pytest
-from fishpaths import BL, points_px, to_world, truth
+from fishpaths import BL, PX_PER_M, points_px, to_world, truth
 
 from fishtrack.config import KinematicsConfig
+from fishtrack.errors import UsageError
 from fishtrack.kinematics.analysis import compute_kinematics
+from fishtrack.model.compare import compare_with_model
+from fishtrack.model.error_interval import rms_error_interval
 from fishtrack.schema import CI95_KEYS
+
+KIN_CI95_KEYS = tuple(k for k in CI95_KEYS if not k.startswith("model_"))
 
 NO_CI = KinematicsConfig(intervals=False)
 CASES = [("straight", {}), ("arc", {"radius_bl": 1.0}), ("arc", {"radius_bl": 2.0}), ("arc", {"radius_bl": 4.0})]
 
 
-def analyse(kind, step, *, config=NO_CI, **kw):
+def analyse(kind, step, *, config=NO_CI, table=False, **kw):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        return compute_kinematics(to_world(points_px(kind, step=step, **kw)), fps=30.0, body_length_m=BL,
-                                  config=config)[1]
+        kin, summary = compute_kinematics(to_world(points_px(kind, step=step, **kw)), fps=30.0, body_length_m=BL,
+                                          config=config)
+    return (kin, summary) if table else summary
 
 
 def errors(s, tr):
@@ -83,20 +89,20 @@ def test_rotation_of_the_image_changes_nothing(kind, kw):
     base = analyse(kind, 4, noise_px=1.0, seed=3, config=KinematicsConfig(), **kw)
     rotated = analyse(kind, 4, noise_px=1.0, seed=3, rotate=1.1, config=KinematicsConfig(), **kw)
     # the turning radius only to 1e-6: the circle fit's iterations stop at their own tolerance
-    for key in (*CI95_KEYS, "tail_amplitude_sampled_m"):
+    for key in (*KIN_CI95_KEYS, "tail_amplitude_sampled_m", "tail_noise_m", "noise_lag1_corr"):
         tol = 1e-6 if key == "turn_radius_bl" else 1e-9
         if key == "turn_radius_bl" and not abs(base[key]) < 100:
             continue  # a nearly straight path: its circle fit is ill-conditioned (1e-4 under rotation)
         if math.isfinite(base[key]):
             assert rotated[key] == pytest.approx(base[key], rel=tol, abs=1e-9), key
-        if key in CI95_KEYS and math.isfinite(base[f"{key}_ci95"][0]):
+        if key in KIN_CI95_KEYS and math.isfinite(base[f"{key}_ci95"][0]):
             assert rotated[f"{key}_ci95"] == pytest.approx(base[f"{key}_ci95"], rel=tol, abs=1e-9), key
 
 
 def test_intervals_are_deterministic_and_bracket_the_estimate():
     a = analyse("arc", 4, noise_px=1.0, seed=1, config=KinematicsConfig(), radius_bl=2.0)
     b = analyse("arc", 4, noise_px=1.0, seed=1, config=KinematicsConfig(), radius_bl=2.0)
-    for key in CI95_KEYS:
+    for key in KIN_CI95_KEYS:
         lo, hi = a[f"{key}_ci95"]
         assert a[f"{key}_ci95"] == b[f"{key}_ci95"]
         assert lo < a[key] < hi, key
@@ -107,28 +113,71 @@ def test_straight_path_radius_has_no_interval():
     assert math.isinf(s["turn_radius_bl"]) and all(math.isnan(v) for v in s["turn_radius_bl_ci95"])
 
 
-def _coverage(n_seeds, kind, step, **kw):
+def test_straight_path_radius_reason():
+    s = analyse("straight", 4, config=KinematicsConfig())
+    assert s["ci95_missing"] == {"turn_radius_bl": "a straight path (infinite radius)"}
+
+
+@pytest.mark.parametrize("corr", [0.0, 0.6])
+def test_noise_model_recovers_the_click_noise(corr):
+    # 1 px per coordinate (white, or AR(1) as a tracker's drifting error), 4 seeds pooled
+    runs = [analyse("arc", 1, noise_px=1.0, noise_corr=corr, seed=seed, config=KinematicsConfig(), radius_bl=2.0)
+            for seed in range(4)]
+    for k in ("head", "mid", "tail"):
+        sigma_px = np.mean([r[f"{k}_noise_m"] for r in runs]) * PX_PER_M
+        assert sigma_px == pytest.approx(1.0, rel=0.12), k
+    assert np.mean([r["noise_lag1_corr"] for r in runs]) == pytest.approx(corr, abs=0.1)
+
+
+def _coverage(seeds, kind, step, **kw):
+    """Share of seeds whose interval holds the truth, and the mean half-width over 1.96 x the estimates' spread."""
     tr = truth(kind, **kw)
-    hits = {k: [] for k in CI95_KEYS if math.isfinite(tr[k])}
-    for seed in range(n_seeds):
-        s = analyse(kind, step, noise_px=1.0, seed=seed, config=KinematicsConfig(), **kw)
-        for k in hits:
-            lo, hi = s[f"{k}_ci95"]
-            hits[k].append(lo <= tr[k] <= hi)
-    return {k: float(np.mean(v)) for k, v in hits.items()}
+    keys = [k for k in KIN_CI95_KEYS if math.isfinite(tr[k])]
+    runs = [analyse(kind, step, noise_px=1.0, seed=seed, config=KinematicsConfig(), **kw) for seed in seeds]
+    cover = {k: float(np.mean([r[f"{k}_ci95"][0] <= tr[k] <= r[f"{k}_ci95"][1] for r in runs])) for k in keys}
+    width = {k: float(np.mean([np.diff(r[f"{k}_ci95"])[0] / 2 for r in runs]) / (1.96 * np.std([r[k] for r in runs])))
+             for k in keys}
+    return cover, width
 
 
-@pytest.mark.xfail(reason="target not met yet: H1 / H2, mean speed and turn radius cover 83-88 % "
-                          "(200 seeds, 7.5 Hz arc)", strict=False)
-def test_interval_coverage_quick():
-    # 40 seeds: a 95 % interval holds the truth in 32-40 of them (binomial, well inside)
-    cover = _coverage(40, "arc", 4, radius_bl=2.0)
-    assert all(0.8 <= c <= 1.0 for c in cover.values()), cover
+@pytest.mark.parametrize("kind,step,kw", [("arc", 4, {"radius_bl": 2.0}), ("arc", 1, {"radius_bl": 2.0})])
+def test_interval_coverage_quick(kind, step, kw):
+    # 30 seeds: a 95 % interval holds the truth in 27-30 of them; 24 or fewer has a 0.2 %
+    # chance. The widths must match the estimates' own spread (neither too narrow nor wide).
+    cover, width = _coverage(range(30), kind, step, **kw)
+    assert all(c >= 0.8 for c in cover.values()), cover
+    assert all(0.7 <= w <= 1.45 for w in width.values()), width
+
+
+def test_model_error_interval_covers_the_noise_free_error():
+    # the truth: the model's RMS error against the noise-free trajectory (the same comparison)
+    kin0, _ = analyse("arc", 4, table=True, radius_bl=2.0)
+    truth_pct = compare_with_model(kin0, bias=1.0).summary["model_rms_error_pct"]
+    hits = []
+    for seed in range(16):
+        kin, s = analyse("arc", 4, table=True, noise_px=1.0, seed=seed, config=KinematicsConfig(), radius_bl=2.0)
+        est = compare_with_model(kin, bias=1.0).summary["model_rms_error_pct"]
+        lo, hi = rms_error_interval(kin, s, est, bias=1.0)["model_rms_error_pct_ci95"]
+        assert lo < est < hi
+        hits.append(lo <= truth_pct <= hi)
+    assert np.mean(hits) >= 0.75, hits
+
+
+def test_model_error_interval_needs_the_noise_model():
+    kin, s = analyse("arc", 4, table=True, radius_bl=2.0)  # intervals off: no noise model
+    out = rms_error_interval(kin, s, 30.0, bias=1.0)
+    assert all(math.isnan(v) for v in out["model_rms_error_pct_ci95"])
+    assert "noise model" in out["ci95_missing"]["model_rms_error_pct"]
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="target not met yet, see test_interval_coverage_quick", strict=False)
 @pytest.mark.parametrize("kind,step,kw", [("arc", 4, {"radius_bl": 2.0}), ("straight", 1, {})])
 def test_interval_coverage_200_seeds(kind, step, kw):
-    cover = _coverage(200, kind, step, **kw)
+    cover, _ = _coverage(range(200), kind, step, **kw)
     assert all(0.90 <= c <= 0.98 for c in cover.values()), cover
+
+
+@pytest.mark.parametrize("bad", [0, 10, 39, 2.5])
+def test_too_few_resamples_is_a_usage_error(bad):
+    with pytest.raises(UsageError, match=r"ci_resamples must be a whole number of at least 40.*but got"):
+        analyse("straight", 4, config=KinematicsConfig(ci_resamples=bad))

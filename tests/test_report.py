@@ -506,3 +506,43 @@ def test_legacy_scalars_beside_fishtrack_values():
     assert 'data-legacy="totalDist"><td><code>totalDist</code></td><td class="value num">0.3051</td><td>m</td>' in text
     assert "<code>turn_radius_bl</code> = 1.9685 BL" in text  # 0.5 m / 0.254 m
     assert 'data-legacy="headDist"' not in text and 'data-legacy="notes"' not in text
+
+
+class _Intervals(HTMLParser):
+    """The 95 % interval cell of each results row (data-key -> text)."""
+
+    def __init__(self):
+        super().__init__()
+        self.cells, self._key, self._in = {}, None, False
+
+    def handle_starttag(self, tag, attrs):
+        attrs = dict(attrs)
+        if tag == "tr" and "data-key" in attrs:
+            self._key = attrs["data-key"]
+        if tag == "td" and self._key and "ci95" in attrs.get("class", "").split():
+            self._in, self.cells[self._key] = True, ""
+
+    def handle_endtag(self, tag):
+        self._in = False if tag == "td" else self._in
+
+    def handle_data(self, data):
+        if self._in:
+            self.cells[self._key] += data
+
+
+def test_intervals_are_shown_beside_their_values(tmp_path):
+    kin, pts = circle_trial(90)
+    summary = circle_summary(90, tail_beat_hz_ci95=[1.875, 2.125], turn_radius_bl_ci95=[None, None],
+                             mean_speed_m_per_s_ci95=[0.1, 0.2],
+                             ci95_missing={"turn_radius_bl": "no path figures (too_short)"})
+    path = report.write_trial_report(tmp_path / "t", points=pts, kinematics=kin, summary=summary, config={},
+                                     dpi=FAST_DPI)
+    text = path.read_text(encoding="utf-8")
+    cells = _Intervals()
+    cells.feed(text)
+    assert cells.cells["tail_beat_hz"] == "1.875 to 2.125"
+    assert cells.cells["mean_speed_m_per_s"] == "0.1 to 0.2"
+    assert cells.cells["turn_radius_bl"] == "n/a (no path figures (too_short))"
+    assert cells.cells["tail_amplitude_m"] == ""  # no interval given: an empty cell
+    # the pairs are not repeated as rows of their own
+    assert "tail_beat_hz_ci95" not in parse(path).rows and "ci95_missing.turn_radius_bl" not in parse(path).rows

@@ -218,8 +218,6 @@ def _analyze_summary(inp: _AnalyzeInput, *, cal, kin_df, kin_summary: dict, lega
     summary["px_per_m"] = cal.px_per_m
     summary.update({k: v for k, v in kin_summary.items() if k not in summary})
     summary.update(model_summary)
-    if "ci95_missing" in model_summary:  # the reasons of the kinematics' and the model's missing intervals
-        summary["ci95_missing"] = {**kin_summary.get("ci95_missing", {}), **model_summary["ci95_missing"]}
     if inp.points_format == "tracked":  # processes that tracked the points (chunks of --workers)
         summary["track_workers"] = int(inp.track_diagnostics.get("workers", 1))
     summary.update({
@@ -294,8 +292,10 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
         comparison = compare_mod.compare_with_model(kin_df, **model_inputs)
         model_summary = dict(comparison.summary)
         if kin_config.intervals:
-            model_summary.update(error_interval.rms_error_interval(
-                kin_df, kin_summary, model_summary["model_rms_error_pct"], seed=kin_config.ci_seed, **model_inputs))
+            interval = error_interval.rms_error_interval(kin_df, kin_summary, model_summary["model_rms_error_pct"],
+                                                         seed=kin_config.ci_seed, **model_inputs)
+            kin_summary.setdefault("ci95_missing", {}).update(interval.pop("ci95_missing", {}))
+            model_summary.update(interval)
     config = _analyze_config(selection, calibration, track_config, kin_config, bias=bias, h1_m=h1_m, h2_m=h2_m,
                              params_path=params_path, make_report=make_report, self_contained=self_contained,
                              heading_ref_deg=heading_ref_deg)

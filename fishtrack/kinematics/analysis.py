@@ -75,6 +75,7 @@ _GAUSS_X, _GAUSS_W = np.polynomial.legendre.leggauss(5)
 PEAK_EDGE_PERIODS = 0.5
 SAMPLED_KEYS = ("tail_amplitude_sampled_m", "tail_h1_sampled_m", "tail_h2_sampled_m", "head_amplitude_sampled_m",
                 "mid_amplitude_sampled_m")  # the means of the sampled peaks (diagnostics)
+MIN_CI_RESAMPLES = 40  # fewer resamples cannot place a 2.5 % point
 MODULATED = True  # beat terms times tau in the swimming reference (see _harmonic_trend)
 
 
@@ -1319,6 +1320,9 @@ def _intervals(t, fs, xy, fits, prov_beat_hz, beat: _Beat, turning: _Turning, ax
     """The ``<key>_ci95`` intervals of `fishtrack.kinematics.intervals` (a bootstrap of the points)."""
     from fishtrack.kinematics.intervals import summary_intervals  # it runs this module's stages again
 
+    if not (isinstance(config.ci_resamples, int) and config.ci_resamples >= MIN_CI_RESAMPLES):
+        raise UsageError(f"[kinematics] ci_resamples must be a whole number of at least {MIN_CI_RESAMPLES} "
+                         f"(the 2.5 and 97.5 % points of the resamples), but got {config.ci_resamples!r}")
     state = dict(t=t, fs=fs, xy=xy, fits=fits, prov_beat_hz=prov_beat_hz, beat_hz=beat.hz,
                  window_periods=config.path_window_periods, amplitude_window_periods=config.amplitude_window_periods,
                  method=method_used, cutoff_hz=cutoff_hz, duration_s=duration_s, body_length_m=body_length_m,

@@ -594,20 +594,36 @@ MAIN_RESULT_KEYS = (*SUMMARY_KEYS, *MODEL_SUMMARY_KEYS, "model_heading_rms_deg",
                     "model_h2_m", "model_thrust_n")
 
 
-def _result_row(key: str, value) -> str:
+def format_interval(interval, reason: str = "") -> str:
+    """A ``<key>_ci95`` pair as shown beside its value ('' for none; 'n/a' with the reason when NaN)."""
+    if not isinstance(interval, (list, tuple)) or len(interval) != 2:
+        return ""
+    lo, hi = (_num(v) for v in interval)
+    if lo is None or hi is None:
+        return f"n/a ({reason})" if reason else "n/a"
+    return f"{lo:.6g} to {hi:.6g}"
+
+
+def _result_row(key: str, value, interval: str = "") -> str:
     unit = unit_of(key)
     desc = DESCRIPTIONS.get(key, DESCRIPTIONS.get(key.rsplit(".", 1)[-1], ""))
     numeric = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
     kind = "num" if numeric or value is None else "text"
     return (f"<tr data-key=\"{_esc(key)}\"><td><code>{_esc(key)}</code></td>"
-            f"<td class=\"value {kind}\">{_esc(format_value(value))}</td><td>{_esc(unit)}</td>"
+            f"<td class=\"value {kind}\">{_esc(format_value(value))}</td>"
+            f"<td class=\"ci95 num\">{_esc(interval)}</td><td>{_esc(unit)}</td>"
             f"<td>{_esc(desc)}</td></tr>")
 
 
 def _table(rows, table_id=None) -> str:
     ident = f" id=\"{table_id}\"" if table_id else ""
-    return (f"<table class=\"results\"{ident}>\n<thead><tr><th>Key</th><th>Value</th><th>Unit</th>"
-            "<th>Meaning</th></tr></thead>\n<tbody>\n" + "\n".join(rows) + "\n</tbody>\n</table>")
+    return (f"<table class=\"results\"{ident}>\n<thead><tr><th>Key</th><th>Value</th><th>95 % interval</th>"
+            "<th>Unit</th><th>Meaning</th></tr></thead>\n<tbody>\n" + "\n".join(rows) + "\n</tbody>\n</table>")
+
+
+def _interval_of(summary: dict, key: str) -> str:
+    reasons = summary.get("ci95_missing") if isinstance(summary.get("ci95_missing"), dict) else {}
+    return format_interval(summary.get(f"{key}_ci95"), reasons.get(key, ""))
 
 
 def _results_tables(summary: dict) -> tuple[str, str]:
@@ -622,9 +638,10 @@ def _results_tables(summary: dict) -> tuple[str, str]:
     note = _path_figures_note(summary)  # and the path figures left out
     if note:
         summary = {k: v for k, v in summary.items() if k not in PATH_FIGURE_KEYS}
-    main = [_result_row(k, summary[k]) for k in MAIN_RESULT_KEYS if k in summary]
+    main = [_result_row(k, summary[k], _interval_of(summary, k)) for k in MAIN_RESULT_KEYS if k in summary]
     model = summary.get("model")
-    skip = {"config", *MAIN_RESULT_KEYS}
+    # the intervals are shown beside their values
+    skip = {"config", "ci95_missing", *MAIN_RESULT_KEYS, *(k for k in summary if k.endswith("_ci95"))}
     pointers = []
     if isinstance(model, dict) and all(summary.get(k) == v or (_num(v) is None and _num(summary.get(k)) is None)
                                        for k, v in model.items()):
@@ -635,7 +652,8 @@ def _results_tables(summary: dict) -> tuple[str, str]:
         pointers.append("<tr data-key=\"config\"><td><code>config</code></td><td class=\"value text\">"
                         "<a href=\"#configuration\">see Configuration</a></td><td></td>"
                         "<td>Configuration of the run</td></tr>")
-    rest = [_result_row(k, v) for k, v in flatten_summary(summary, skip=tuple(skip))] + pointers
+    rest = [_result_row(k, v, _interval_of(summary, k)) for k, v in flatten_summary(summary, skip=tuple(skip))] \
+        + pointers
     half = (len(rest) + 1) // 2
     more = "<div class=\"cols2\">" + _table(rest[:half], "more-results") + (
         _table(rest[half:], "more-results-2") if rest[half:] else "") + "</div>"
