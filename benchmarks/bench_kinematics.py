@@ -3,6 +3,9 @@
 Accuracy: relative errors against the exact truth of `fishtrack.synth.scene` scenes (their
 keypoints, no video: this isolates the kinematics from the tracker), for each
 smoothing. Speed: seconds per clip of 1,000 and 20,000 frames, and frames per second.
+Intervals: on one core, the analysis with and without its 95 % intervals at 1,000 to
+20,000 frames, against tracking the same number of frames (the tracker's per-frame cost
+measured in the same run on a 640x480 synthetic clip). ``--intervals`` runs only that.
 """
 import dataclasses
 import sys
@@ -74,6 +77,52 @@ def speed():
             print(f"| {n} | {smoothing} | {dt:.2f} | {n / dt:,.0f} |")
 
 
+def _tracking_s_per_frame(n_frames=300):
+    """Seconds per frame of `track_points` on a 640x480 synthetic clip (one core, background built once)."""
+    import tempfile
+    from pathlib import Path
+
+    from fishtrack.app import pipeline
+    from fishtrack.config import SelectionConfig
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "clip.avi"
+        pipeline.run_synth(path, preset="straight", seed=0,
+                           options=[f"n_frames={n_frames}", "width_px=640", "height_px=480", "noise_std=2"])
+        pipeline.track_points(path, selection=SelectionConfig(end=19))  # one-off costs (kernels) first
+        t0 = time.perf_counter()
+        pipeline.track_points(path, selection=SelectionConfig())
+        return (time.perf_counter() - t0) / n_frames
+
+
+def interval_cost():
+    """The intervals' cost against the analysis without them and against tracking, as ratios in one run."""
+    import os
+
+    from fishtrack.config import KinematicsConfig
+
+    os.sched_setaffinity(0, set(sorted(os.sched_getaffinity(0))[:1]))
+    sys.path.insert(0, "tests")
+    from test_kinematics import swim
+
+    track_s = _tracking_s_per_frame()
+    print(f"\ntracking: {track_s * 1e3:.1f} ms per frame (one core)\n")
+    print("| frames | analysis s | with intervals s | intervals' share | tracking s (same frames) "
+          "| analysis / tracking |")
+    print("|---|---|---|---|---|---|")
+    for n in (1000, 5000, 20000):
+        df = swim(n=n, radius=2.0)
+        times = []
+        for on in (False, True):
+            t0 = time.perf_counter()
+            compute_kinematics(df, fps=30.0, body_length_m=0.254, config=KinematicsConfig(intervals=on))
+            times.append(time.perf_counter() - t0)
+        print(f"| {n} | {times[0]:.2f} | {times[1]:.2f} | {1 - times[0] / times[1]:.0%} | {track_s * n:.0f} | "
+              f"{times[1] / (track_s * n):.3f} |")
+
+
 if __name__ == "__main__":
-    accuracy()
-    speed()
+    if "--intervals" not in sys.argv:
+        accuracy()
+        speed()
+    interval_cost()
