@@ -1325,7 +1325,8 @@ def _intervals(t, fs, xy, fits, prov_beat_hz, beat: _Beat, turning: _Turning, ax
                          f"(the 2.5 and 97.5 % points of the resamples), but got {config.ci_resamples!r}")
     state = dict(t=t, fs=fs, xy=xy, fits=fits, prov_beat_hz=prov_beat_hz, beat_hz=beat.hz,
                  window_periods=config.path_window_periods, amplitude_window_periods=config.amplitude_window_periods,
-                 method=method_used, cutoff_hz=cutoff_hz, duration_s=duration_s, body_length_m=body_length_m,
+                 method=method_used, cutoff_hz=cutoff_hz, cutoff_fixed=config.butter_cutoff_hz is not None,
+                 duration_s=duration_s, body_length_m=body_length_m,
                  radius_m=turning.turn_radius_m, axis=axis, lateral_method=lateral_method,
                  circle=(turning.turn_centre_x_m, turning.turn_centre_y_m, abs(turning.turn_radius_m)))
     return summary_intervals(state, summary, n_resamples=config.ci_resamples, seed=config.ci_seed)

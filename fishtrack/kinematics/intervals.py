@@ -19,6 +19,7 @@ import math
 
 import numpy as np
 from scipy import signal
+from scipy.interpolate import CubicSpline
 
 from fishtrack.kinematics import analysis as an
 from fishtrack.kinematics import beatfit
@@ -147,7 +148,6 @@ def _path_length(t, x, y, method, cutoff_hz, fs):
             def speed(nodes):
                 return np.hypot(np.stack([f(nodes) for f in fx]), np.stack([f(nodes) for f in fy]))
         else:
-            from scipy.interpolate import CubicSpline
             sx = CubicSpline(t, an._butter_smooth(x, fs, cutoff_hz), axis=-1).derivative(1)
             sy = CubicSpline(t, an._butter_smooth(y, fs, cutoff_hz), axis=-1).derivative(1)
 
@@ -157,6 +157,45 @@ def _path_length(t, x, y, method, cutoff_hz, fs):
     half = (b - a) / 2
     nodes = (a + b)[:, None] / 2 + half[:, None] * an._GAUSS_X[None, :]
     return ((speed(nodes) * an._GAUSS_W).sum(-1) * half).sum(-1)
+
+
+def _auto_cutoffs(x, y, fs, f_max):
+    """`analysis._residual_autocorrelation_cutoff` of each row's mid path (rows of `x`, `y`): one cut-off per row."""
+    signals = np.stack([x, y], axis=1)  # (B, 2, N)
+    n = signals.shape[-1]
+    f_lo = max(0.5 / ((n - 1) / fs), 0.01 * fs)
+    f_hi = 0.45 * fs if f_max is None else min(0.45 * fs, f_max)
+    if not f_hi > f_lo:
+        return np.full(len(x), f_hi)
+    n_lags = max(1, min(10, n // 4))
+    candidates = np.geomspace(f_lo, f_hi, 24)
+    scores = np.empty((len(candidates), len(x)))
+    for j, fc in enumerate(candidates):
+        r = signals - an._butter_smooth(signals, fs, fc)
+        r = r - r.mean(axis=-1, keepdims=True)
+        denom = np.einsum("...n,...n->...", r, r)
+        acf = np.stack([np.einsum("...n,...n->...", r[..., :-k], r[..., k:]) for k in range(1, n_lags + 1)], -1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            terms = np.where((denom > 1e-30)[..., None], (acf / denom[..., None]) ** 2, 0.0)
+        scores[j] = terms.sum(axis=(-1, -2))
+    return candidates[np.argmin(scores, axis=0)]  # the first of equal scores, as the rule's strict '<'
+
+
+def _mid_path_length(st, x, y):
+    """The mid path's length for rows of `x`, `y`, each with its own automatic cut-off when the clip's was automatic."""
+    t, fs, method = st["t"], st["fs"], st["method"]
+    if method not in ("butter", "spline") or st["cutoff_fixed"]:
+        return _path_length(t, x, y, method, st["cutoff_hz"], fs)
+    prov = st["prov_beat_hz"]
+    # the rule scores x and y apart: scored along and across the mean body axis, so that a
+    # rotated image gives the same cut-offs
+    c, s = math.cos(_mean_axis_angle(st["xy"])), math.sin(_mean_axis_angle(st["xy"]))
+    cutoffs = _auto_cutoffs(c * x + s * y, c * y - s * x, fs, 0.5 * prov if np.isfinite(prov) else None)
+    length = np.empty(len(x))
+    for fc in np.unique(cutoffs):
+        rows = cutoffs == fc
+        length[rows] = _path_length(t, x[rows], y[rows], method, fc, fs)
+    return length
 
 
 def _radius_step(x, y, circle):
@@ -182,7 +221,7 @@ def _replicate(st, xs):
             refs[k], ref_vel[k] = (rx, ry), (rvx, rvy)
     else:
         refs = {k: xs[k] for k in KEYPOINTS}
-    length = _path_length(t, *refs["mid"], st["method"], st["cutoff_hz"], fs)
+    length = _mid_path_length(st, *refs["mid"])
     out["mean_speed_m_per_s"] = length / st["duration_s"]
     if np.isfinite(st["radius_m"]):
         out["turn_radius_bl"] = math.copysign(1.0, st["radius_m"]) * np.abs(
