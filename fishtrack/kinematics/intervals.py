@@ -1,17 +1,22 @@
-"""95 % intervals of the summary figures by a moving-block residual bootstrap of the points.
+"""95 % intervals of the summary figures by a parametric bootstrap of the points.
 
 The points are split into a fit and residuals: with a tail beat, each coordinate's local
-cubic + two-harmonic (amplitude-modulated) regression over the swimming reference's
-window (`analysis._harmonic_trend` with the beat kept); without one, the trajectory fit.
-The residuals (inflated by ``1 / sqrt(1 - h)``, ``h`` the fit's centre hat diagonal) are
-resampled in moving blocks of one beat period (all six coordinates of a frame together,
-so correlated tracker errors keep their correlation), added to the fit, and the stages of
-`compute_kinematics` that the figures come from are run again on all resamples at once
-(references, body axis, deflections, neutral axis, the fitted beat, the phase, the mid
-path's length, the turning circle). The frequency and the circle are updated by one
-Gauss-Newton step from the clip's estimate (the linearised estimator); the references
-and the fitted beat use the clip's beat frequency. The interval is the 2.5-97.5 %
-spread of the resamples about their median, placed about the clip's estimate.
+cubic + harmonic (amplitude-modulated) regression over the swimming reference's window
+(`analysis._harmonic_trend` with the beat kept); without one, the trajectory fit. The
+fit is a linear filter, so the residuals are a filtered copy of the point noise, and
+`noise_model` reads the noise off them through that filter: AR(1) Gaussian noise,
+isotropic, correlated across keypoints at equal times. (Resampling the residuals
+themselves under-covers: the fit absorbs the noise near the beat frequency and the
+trend, the part that moves the figures most.) Fresh noise of that model, drawn in the
+frame of the mean body axis (so a rotated image gives the same intervals), is added to
+the fit, and the stages of `compute_kinematics` that the figures come from run again
+on all resamples at once (references, body axis, deflections, neutral axis, the fitted
+beat, the phase, the mid path's length at each resample's own automatic cut-off, the
+turning circle). The frequency and the circle are updated by one Gauss-Newton step from
+the clip's estimate; the references and the fitted beat use the clip's beat frequency.
+The interval is the basic bootstrap's: the clip's estimate less the 97.5 / 2.5 %
+deviations of the resamples from the noise-free fit's figure, so that the estimator's
+bias under noise is taken out as well.
 """
 from __future__ import annotations
 
