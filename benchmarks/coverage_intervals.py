@@ -6,9 +6,9 @@ Analytic fish trajectories (`tests/fishpaths.py`: follow-the-leader swimming on 
 path, circular arcs and an S-curve, with closed-form truth) sampled at the thesis's 7.5 Hz
 (every 4th frame at 30 fps) and at 30 Hz, with 1 px of Gaussian noise on every click
 (white) or AR(1) noise (lag-1 correlation 0.6, a tracker's drifting error), over N seeds
-(default 200). For each case and key: the share of seeds whose interval holds the truth.
+(default 200; half as many at 30 Hz). For each case and key: the share of seeds whose interval holds the truth.
 The model's RMS error is compared with its value on the noise-free points (bias 1.0,
-Appendix A parameters) on two cases and 100 seeds. Prints a Markdown table (docs/accuracy.md
+Appendix A parameters) on two cases and 60 seeds. Prints a Markdown table (docs/accuracy.md
 carries one).
 """
 import math
@@ -43,7 +43,7 @@ CASES = {  # name: (path, step, noise correlation, keyword arguments of fishpath
 MODEL = {"bias": 1.0}
 #: the cases whose model error is checked too (each resample is a simulation), on the first N_MODEL_SEEDS seeds
 MODEL_CASES = ("arc R = 2 BL, 7.5 Hz", "arc R = 2 BL, 30 Hz")
-N_MODEL_SEEDS = 100
+N_MODEL_SEEDS = 60
 
 
 def analyse(kind, step, seed, noise_px, corr, kw):
@@ -76,11 +76,12 @@ def main(n_seeds=200):
             tr = {k: v for k, v in truth(kind, **kw).items() if k in CI95_KEYS}
             if name in MODEL_CASES:
                 tr["model_rms_error_pct"] = model_truth(kind, step, kw)
-            hits = pool.map(one_seed, [(name, seed, tr) for seed in range(n_seeds)])
+            seeds = range(n_seeds if step > 1 else n_seeds // 2)  # 30 Hz costs 4x: half the seeds
+            hits = pool.map(one_seed, [(name, seed, tr) for seed in seeds])
             rows[name] = {k: float(np.mean([h[k] for h in hits if k in h])) for k in hits[0]}
             print(name, rows[name], file=sys.stderr, flush=True)
     keys = [k for k in CI95_KEYS if any(k in r for r in rows.values())]
-    print(f"| case ({n_seeds} seeds) | " + " | ".join(f"`{k}`" for k in keys) + " |")
+    print(f"| case ({n_seeds} seeds, {n_seeds // 2} at 30 Hz) | " + " | ".join(f"`{k}`" for k in keys) + " |")
     print("|---|" + "---|" * len(keys))
     for name, r in rows.items():
         print(f"| {name} | " + " | ".join(f"{100 * r[k]:.0f}" if k in r else "-" for k in keys) + " |")

@@ -219,8 +219,10 @@ def _butter_smooth(v, fs, cutoff_hz, order=2):
     deg = min(2, fit_n - 1)
     idx = np.arange(fit_n, dtype=float)
     flat = v.reshape(-1, n)
-    head = np.polynomial.polynomial.polyfit(idx, flat[:, :fit_n].T, deg)
-    tail = np.polynomial.polynomial.polyfit(idx, flat[:, n - fit_n:].T, deg)
+    # least squares by one pseudo-inverse for all rows (polyfit's solver is slow on many rows)
+    fit_rows = np.linalg.pinv(np.polynomial.polynomial.polyvander(idx, deg))
+    head = fit_rows @ flat[:, :fit_n].T
+    tail = fit_rows @ flat[:, n - fit_n:].T
     before = np.polynomial.polynomial.polyval(np.arange(-pad, 0, dtype=float), head)
     after = np.polynomial.polynomial.polyval(np.arange(fit_n, fit_n + pad, dtype=float), tail)
     extended = np.concatenate([before, flat, after], axis=-1)

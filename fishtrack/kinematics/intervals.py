@@ -30,6 +30,9 @@ from fishtrack.kinematics import analysis as an
 from fishtrack.kinematics import beatfit
 from fishtrack.schema import CI95_KEYS, KEYPOINTS
 
+# longer records keep the clip's cut-off in every resample: the rule costs 24 filterings of
+# each, and over many beats its choice varies less
+AUTO_CUTOFF_MAX_SAMPLES = 2500
 MAX_BATCH_SAMPLES = 400_000  # resamples x samples per batch (memory)
 
 
@@ -189,7 +192,7 @@ def _auto_cutoffs(x, y, fs, f_max):
 def _mid_path_length(st, x, y):
     """The mid path's length for rows of `x`, `y`, each with its own automatic cut-off when the clip's was automatic."""
     t, fs, method = st["t"], st["fs"], st["method"]
-    if method not in ("butter", "spline") or st["cutoff_fixed"]:
+    if method not in ("butter", "spline") or st["cutoff_fixed"] or len(t) > AUTO_CUTOFF_MAX_SAMPLES:
         return _path_length(t, x, y, method, st["cutoff_hz"], fs)
     prov = st["prov_beat_hz"]
     # the rule scores x and y apart: scored along and across the mean body axis, so that a
