@@ -29,6 +29,7 @@ from fishtrack.kinematics import body_wave_summary, flume, timed_points
 from fishtrack.kinematics import calibration as calibrate
 from fishtrack.legacy import script as legacy_mod
 from fishtrack.model import compare as compare_mod
+from fishtrack.model import error_interval
 from fishtrack.model.params_file import read_model_params
 from fishtrack.report import html as report
 from fishtrack.schema import KINEMATICS_COLUMNS, POINT_COLUMNS, POINT_COORD_COLUMNS, SUMMARY_KEYS
@@ -353,9 +354,15 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
                              source=inp.source)
     comparison, model_summary = None, {}
     if with_model:
-        comparison = compare_mod.compare_with_model(kin_df, bias=bias, h1_m=h1_m, h2_m=h2_m, params=params,
-                                                    flow_velocity_m_per_s=_flow_vector(kin_summary))
+        model_inputs = dict(bias=bias, h1_m=h1_m, h2_m=h2_m, params=params,
+                            flow_velocity_m_per_s=_flow_vector(kin_summary))
+        comparison = compare_mod.compare_with_model(kin_df, **model_inputs)
         model_summary = dict(comparison.summary)
+        if kin_config.intervals:
+            interval = error_interval.rms_error_interval(kin_df, kin_summary, model_summary["model_rms_error_pct"],
+                                                         seed=kin_config.ci_seed, **model_inputs)
+            kin_summary.setdefault("ci95_missing", {}).update(interval.pop("ci95_missing", {}))
+            model_summary.update(interval)
     config = _analyze_config(selection, calibration, track_config, kin_config, bias=bias, h1_m=h1_m, h2_m=h2_m,
                              params_path=params_path, make_report=make_report, self_contained=self_contained,
                              overlay=overlay, heading_ref_deg=heading_ref_deg,

@@ -54,6 +54,7 @@ The 2007 script's own numbers are in `fishtrack.legacy.script`.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 from dataclasses import dataclass
@@ -65,13 +66,16 @@ from scipy import interpolate, optimize, signal
 
 from fishtrack.config import KinematicsConfig
 from fishtrack.errors import PointsError, UsageError, require_positive
-from fishtrack.kinematics import flume
+from fishtrack.kinematics import beatfit, flume
 from fishtrack.schema import KEYPOINTS
 
 SMOOTHING_METHODS = ("auto", "poly4", "butter", "spline")
 LATERAL_METHODS = ("auto", "path", "line")
 _GAUSS_X, _GAUSS_W = np.polynomial.legendre.leggauss(5)
 PEAK_EDGE_PERIODS = 0.5
+SAMPLED_KEYS = ("tail_amplitude_sampled_m", "tail_h1_sampled_m", "tail_h2_sampled_m", "head_amplitude_sampled_m",
+                "mid_amplitude_sampled_m")  # the means of the sampled peaks (diagnostics)
+MIN_CI_RESAMPLES = 40  # fewer resamples cannot place a 2.5 % point
 MODULATED = True  # beat terms times tau in the swimming reference (see _harmonic_trend)
 
 
@@ -215,8 +219,10 @@ def _butter_smooth(v, fs, cutoff_hz, order=2):
     deg = min(2, fit_n - 1)
     idx = np.arange(fit_n, dtype=float)
     flat = v.reshape(-1, n)
-    head = np.polynomial.polynomial.polyfit(idx, flat[:, :fit_n].T, deg)
-    tail = np.polynomial.polynomial.polyfit(idx, flat[:, n - fit_n:].T, deg)
+    # least squares by one pseudo-inverse for all rows (polyfit's solver is slow on many rows)
+    fit_rows = np.linalg.pinv(np.polynomial.polynomial.polyvander(idx, deg))
+    head = fit_rows @ flat[:, :fit_n].T
+    tail = fit_rows @ flat[:, n - fit_n:].T
     before = np.polynomial.polynomial.polyval(np.arange(-pad, 0, dtype=float), head)
     after = np.polynomial.polynomial.polyval(np.arange(fit_n, fit_n + pad, dtype=float), tail)
     extended = np.concatenate([before, flat, after], axis=-1)
@@ -520,7 +526,7 @@ def _peaks(s, period_samples, edge_periods=PEAK_EDGE_PERIODS, *, detect=None):
 
 
 # == swimming reference (tail beat removed) ==================================================
-def _harmonic_trend(s, fs, f_hz, window_periods, *, degree=3, n_harmonics=2, modulated=MODULATED):
+def _harmonic_trend(s, fs, f_hz, window_periods, *, degree=3, n_harmonics=2, modulated=MODULATED, full=False):
     """Trend of `s` (and its slope) with a periodic beat at `f_hz` removed.
 
     At each sample, fit ``poly(tau) + sum_k (a_k + c_k tau) cos(k w tau) + (b_k + d_k tau)
@@ -530,13 +536,14 @@ def _harmonic_trend(s, fs, f_hz, window_periods, *, degree=3, n_harmonics=2, mod
     polynomial's value, the slope its derivative at tau = 0. Harmonics above 0.45 fs are
     dropped (they would alias onto the trend). On uniform
     samples the interior estimate is a fixed linear filter; near the ends the window stops
-    at the record's edge and is fitted one sided.
+    at the record's edge and is fitted one sided. `s` may hold many signals, shape
+    (..., N); with `full`, ``trend`` is the whole fit (beat included) at tau = 0.
 
     Returns
     -------
     trend, slope : ndarray of shape (N,)
     """
-    n = len(s)
+    n = np.shape(s)[-1]
     w = 2 * math.pi * f_hz / fs  # rad per sample
     # harmonics above 0.45 of the sampling rate alias onto the trend: leave them out
     n_harmonics = max(1, min(n_harmonics, int(0.45 * fs / f_hz)))
@@ -558,27 +565,33 @@ def _harmonic_trend(s, fs, f_hz, window_periods, *, degree=3, n_harmonics=2, mod
                 cols += [tau / scale * c, tau / scale * s_]
         return np.column_stack(cols)
 
-    trend = np.empty(n)
-    slope = np.empty(n)
+    s = np.asarray(s, float)
+    rows = (0, 1)
+    at0 = design(np.zeros(1))[0]  # the fit's value at tau = 0: the trend's and the beat's terms
+    trend = np.empty(s.shape)
+    slope = np.empty(s.shape)
     if m >= n:  # short record: one window, every sample its own centre
         idx = np.arange(n, dtype=float)
         for i in range(n):
             pinv = np.linalg.pinv(design(idx - i))
-            trend[i] = pinv[0] @ s
-            slope[i] = pinv[1] @ s * fs
+            first = at0 @ pinv if full else pinv[rows[0]]
+            trend[..., i] = s @ first
+            slope[..., i] = s @ pinv[rows[1]] * fs
         return trend, slope
     tau = np.arange(-half, half + 1, dtype=float)
     pinv = np.linalg.pinv(design(tau))
-    # correlate with the first two rows of the pseudo-inverse (a fixed FIR filter)
-    trend[half:n - half] = np.correlate(s, pinv[0], mode="valid")
-    slope[half:n - half] = np.correlate(s, pinv[1], mode="valid") * fs
+    first = at0 @ pinv if full else pinv[0]
+    # the first two rows of the pseudo-inverse as a fixed FIR filter (windows x rows)
+    views = np.lib.stride_tricks.sliding_window_view(s, m, axis=-1)
+    trend[..., half:n - half] = views @ first
+    slope[..., half:n - half] = views @ pinv[1] * fs
     base = np.arange(m, dtype=float)
     for i in list(range(half)) + list(range(n - half, n)):
         start = 0 if i < half else n - m
         p = np.linalg.pinv(design(base - (i - start)))
-        seg = s[start:start + m]
-        trend[i] = p[0] @ seg
-        slope[i] = p[1] @ seg * fs
+        seg = s[..., start:start + m]
+        trend[..., i] = seg @ (at0 @ p if full else p[0])
+        slope[..., i] = seg @ p[1] * fs
     return trend, slope
 
 
@@ -901,7 +914,11 @@ def _neutral_axis_direction(axis: _BodyAxis, beat_hz, fs, n_samples):
 
 @dataclass(frozen=True)
 class _Beat:
-    """Tail-beat frequency and fit, tail deflections, amplitudes and the head-tail phase (NaN without a beat)."""
+    """Tail-beat frequency and fit, tail deflections, amplitudes and the head-tail phase (NaN without a beat).
+
+    The amplitudes and H1 / H2 are those of the fitted beat (`fishtrack.kinematics.beatfit`);
+    the ``*_sampled_m`` ones, the means of the sampled peaks, are kept as diagnostics.
+    """
 
     hz: float
     r2: float
@@ -912,6 +929,7 @@ class _Beat:
     mid_amplitude_m: float = math.nan
     head_tail_phase_deg: float = math.nan
     n_peaks: int = 0
+    sampled: dict = dataclasses.field(default_factory=dict)
 
 
 def _tail_beat_hz(t, tail_lateral_m, prov_beat_hz, config):
@@ -952,18 +970,45 @@ def _beat_metrics(t, fs, prov_beat_hz, lateral_m, tail_beat_m, tail_offset_m, ta
         return _Beat(f_tb, r2)
     period = fs / f_tb
     # peaks found on the beat alone (a body bending along a winding path swings the
-    # offset slowly by more than the beat), valued on the offset itself
+    # offset slowly by more than the beat), valued on the offset itself: the diagnostics
     maxima, minima = _peaks(tail_offset_m, period, detect=tail_offset_m - tail_ref_offset_m)
+    sampled = {
+        "tail_amplitude_sampled_m": _half_peak_to_peak_m(tail_beat_m, period),
+        "tail_h1_sampled_m": float(-np.mean(minima)) if len(minima) else math.nan,
+        "tail_h2_sampled_m": float(np.mean(maxima)) if len(maxima) else math.nan,
+        "head_amplitude_sampled_m": _half_peak_to_peak_m(lateral_m["head"], period),
+        "mid_amplitude_sampled_m": _half_peak_to_peak_m(lateral_m["mid"], period),
+    }
+    fitted = _fitted_beat(fs, f_tb, lateral_m, tail_beat_m, tail_offset_m, tail_ref_offset_m,
+                          config.amplitude_window_periods)
+    # the fitted beat's; the sampled peaks' only on a record too short for one window
+    pick = {k: fitted[k] if np.isfinite(fitted[k]) else sampled[_sampled_key(k)] for k in fitted}
     return _Beat(
         hz=f_tb, r2=r2,
-        h1_m=float(-np.mean(minima)) if len(minima) else math.nan,
-        h2_m=float(np.mean(maxima)) if len(maxima) else math.nan,
-        tail_amplitude_m=_half_peak_to_peak_m(tail_beat_m, period),
-        head_amplitude_m=_half_peak_to_peak_m(lateral_m["head"], period),
-        mid_amplitude_m=_half_peak_to_peak_m(lateral_m["mid"], period),
+        h1_m=pick["tail_h1_m"], h2_m=pick["tail_h2_m"],
+        tail_amplitude_m=pick["tail_amplitude_m"], head_amplitude_m=pick["head_amplitude_m"],
+        mid_amplitude_m=pick["mid_amplitude_m"],
         head_tail_phase_deg=_head_tail_phase_deg(t, lateral_m["head"], lateral_m["tail"], f_tb),
-        n_peaks=int(len(maxima) + len(minima)),
+        n_peaks=int(len(maxima) + len(minima)), sampled=sampled,
     )
+
+
+def _sampled_key(key: str) -> str:
+    """The summary key of a beat figure's sampled-peak diagnostic: tail_h1_m -> tail_h1_sampled_m."""
+    return key[:-2] + "_sampled_m"
+
+
+def _fitted_beat(fs, beat_hz, lateral_m, tail_beat_m, tail_offset_m, tail_ref_offset_m, window_periods) -> dict:
+    """Amplitudes and H1 / H2 of the beat fitted by sliding harmonic regression (NaN on too short a record)."""
+    keys = ("tail_amplitude_m", "tail_h1_m", "tail_h2_m", "head_amplitude_m", "mid_amplitude_m")
+    win = beatfit.beat_window(len(tail_beat_m), fs, beat_hz, window_periods)
+    if win is None:
+        return dict.fromkeys(keys, math.nan)
+    h1, h2, _ = beatfit.beat_h1_h2(tail_offset_m - tail_ref_offset_m, tail_ref_offset_m, win)
+    return {"tail_amplitude_m": float(beatfit.beat_amplitude(tail_beat_m, win)[0]),
+            "tail_h1_m": float(h1), "tail_h2_m": float(h2),
+            "head_amplitude_m": float(beatfit.beat_amplitude(lateral_m["head"], win)[0]),
+            "mid_amplitude_m": float(beatfit.beat_amplitude(lateral_m["mid"], win)[0])}
 
 
 def _mean_curvature_per_m(curvature_per_m, speed_m_per_s, beat_hz, fs, window_periods):
@@ -1132,6 +1177,7 @@ def _kinematics_summary(g: _Grid, win: slice, *, fps, body_length_m, duration_s,
         "turn_centre_x_m": turning.turn_centre_x_m,
         "turn_centre_y_m": turning.turn_centre_y_m,
         "max_speed_m_per_s": float(np.max(mid.speed_m_per_s)),
+        **{k: beat.sampled.get(k, math.nan) for k in SAMPLED_KEYS},
     }
 
 
@@ -1265,4 +1311,24 @@ def compute_kinematics(world_df: pd.DataFrame, *, fps: float, body_length_m: flo
                                   tail_mean_offset_m=tail_mean_offset_m, swims_along_path=axis.swims_along_path)
     summary.update(_flume_keys(config, verdict=verdict, mid_fit=fits["mid"], t=t, heading_smooth_rad=heading_smooth_rad,
                                body_length_m=body_length_m, beat=beat))
+    if config.intervals:
+        summary.update(_intervals(t, fs, xy, fits, prov_beat_hz, beat, turning, axis, method_used, cutoff_hz,
+                                  duration_s, body_length_m, lateral_method, config, summary))
     return kinematics, summary
+
+
+def _intervals(t, fs, xy, fits, prov_beat_hz, beat: _Beat, turning: _Turning, axis: _BodyAxis, method_used,
+               cutoff_hz, duration_s, body_length_m, lateral_method, config, summary) -> dict:
+    """The ``<key>_ci95`` intervals of `fishtrack.kinematics.intervals` (a bootstrap of the points)."""
+    from fishtrack.kinematics.intervals import summary_intervals  # it runs this module's stages again
+
+    if not (isinstance(config.ci_resamples, int) and config.ci_resamples >= MIN_CI_RESAMPLES):
+        raise UsageError(f"[kinematics] ci_resamples must be a whole number of at least {MIN_CI_RESAMPLES} "
+                         f"(the 2.5 and 97.5 % points of the resamples), but got {config.ci_resamples!r}")
+    state = dict(t=t, fs=fs, xy=xy, fits=fits, prov_beat_hz=prov_beat_hz, beat_hz=beat.hz,
+                 window_periods=config.path_window_periods, amplitude_window_periods=config.amplitude_window_periods,
+                 method=method_used, cutoff_hz=cutoff_hz, cutoff_fixed=config.butter_cutoff_hz is not None,
+                 duration_s=duration_s, body_length_m=body_length_m,
+                 radius_m=turning.turn_radius_m, axis=axis, lateral_method=lateral_method,
+                 circle=(turning.turn_centre_x_m, turning.turn_centre_y_m, abs(turning.turn_radius_m)))
+    return summary_intervals(state, summary, n_resamples=config.ci_resamples, seed=config.ci_seed)
