@@ -166,6 +166,12 @@ class TrackConfig:
     # True: every point of such a frame is NaN (fishtrack 0.2 and earlier, whose recorded
     # track.json / summary.json say so and therefore repeat the old points)
     refuse_at_border: bool = False
+    # choose the fish once over the background's samples, spread across the clip (the most
+    # fish-like object of constant size and contrast, never a region along the frame's edge
+    # or larger than a fish could be), and start the tracker from it
+    # (`fishtrack.points.acquire`). False: the first frame's most massive component
+    # (fishtrack 0.2 and earlier)
+    acquire: bool = True
     flip_cost: float = 40.0  # Viterbi cost of changing head-tail identity between frames
     motion_weight: float = 1.0  # weight of head-first motion evidence vs shape evidence
     n_midline_points: int = 41

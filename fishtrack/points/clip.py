@@ -88,7 +88,7 @@ def track_clip(video_path, *, selection: SelectionConfig = SelectionConfig(), co
         raise OptionError(f"{{background}} must be one of {', '.join(BACKGROUND_MODES)}, "
                           f"but got '{config.background}'", "background")
     open_kwargs = {"field": field} if field is not None else {}
-    background_frames = None
+    background_frames = background_indices = None
     grid, pick = np.arange(0), []
     with open_video(video_path, fps=selection.fps, **open_kwargs) as v:
         if config.background == "clip":
@@ -110,6 +110,7 @@ def track_clip(video_path, *, selection: SelectionConfig = SelectionConfig(), co
                 and not looks_colour(np.stack(probe)))
         if pick and not jpeg and probe:
             background_frames = np.stack([np.ascontiguousarray(f[..., 1]) for f in probe] if grey else probe)
+            background_indices = list(pick)
     if grey:
         open_kwargs["grey"] = True
     diag = diagnostics if diagnostics is not None else {}
@@ -121,20 +122,22 @@ def track_clip(video_path, *, selection: SelectionConfig = SelectionConfig(), co
                 warnings.simplefilter("ignore")
                 samples = v.sample_frames(pick)
             # a damaged frame (concealed garbage) must not enter the background model
-            samples = [f for k, f in zip(pick, samples) if k not in v.damaged_frames] or samples
-            background_frames = np.stack(samples) if samples else None
+            kept = [(k, f) for k, f in zip(pick, samples) if k not in v.damaged_frames] or list(zip(pick, samples))
+            background_frames = np.stack([f for _, f in kept]) if kept else None
+            background_indices = [k for k, _ in kept]
         if (workers > 1 and background_frames is not None and background_frames.dtype == np.uint8
                 and len(grid) >= workers * parallel.MIN_CHUNK_FRAMES):
             points = parallel.track_chunked(video_path, frames_grid=grid, end=selection.end, fps=selection.fps,
                                             config=config, open_kwargs=open_kwargs,
                                             background_frames=background_frames, workers=workers,
-                                            diagnostics=diag)
+                                            diagnostics=diag, background_indices=background_indices)
             if points is not None:
                 return _report_damaged(points, video_path, diag)
         frames = v.iter_frames(start=selection.start, end=selection.end, step=selection.step)
         frames = tqdm(frames, desc="track", unit="frame", leave=False, disable=not progress)
         points = detect_points(frames, config=config, fps=v.fps, diagnostics=diag,
-                               background_frames=background_frames, damaged=v.damaged_frames)
+                               background_frames=background_frames, damaged=v.damaged_frames,
+                               background_indices=background_indices)
         kept = set(points["frame"].tolist())
         diag["damaged_frames"] = sorted(k for k in v.damaged_frames if k in kept)
         return _report_damaged(points, video_path, diag)

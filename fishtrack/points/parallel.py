@@ -22,14 +22,15 @@ import numpy as np
 
 from fishtrack.config import TrackConfig
 from fishtrack.points.segment import estimate_background
-from fishtrack.points.tracker import Observations, _as_uint8, observe_frames, points_from_observations
+from fishtrack.points.tracker import Observations, _as_uint8, acquire, observe_frames, points_from_observations
 from fishtrack.video.reader import open_video
 
 MIN_CHUNK_FRAMES = 200  # shorter chunks do not pay for the extra processes and warm-up
 CHUNK_WARMUP_FRAMES = 50  # frames tracked before a chunk's first frame and dropped
 
 
-def _track_chunk(video_path, open_kwargs, fps, warm_start, first, end, step, background, config, frame_shape):
+def _track_chunk(video_path, open_kwargs, fps, warm_start, first, end, step, background, config, frame_shape,
+                 acquisition=None):
     """One chunk in a worker process: per-frame measurements of frames ``first..end``.
 
     Decoding starts at `warm_start` (frame-exact: `Video.iter_frames` decodes in order
@@ -41,13 +42,14 @@ def _track_chunk(video_path, open_kwargs, fps, warm_start, first, end, step, bac
         with open_video(video_path, fps=fps, **open_kwargs) as v:
             frames = _as_uint8(v.iter_frames(start=warm_start, end=end, step=step))
             obs, n_border = observe_frames(frames, background, config, frame_shape, keep_from=first,
-                                           damaged=v.damaged_frames)
+                                           damaged=v.damaged_frames, acquisition=acquisition)
             damaged = sorted(k for k in v.damaged_frames if k >= first)
     return obs.trimmed(), n_border, [str(w.message) for w in caught], damaged
 
 
 def track_chunked(video_path, *, frames_grid, end, fps, config: TrackConfig, open_kwargs: dict,
-                  background_frames: np.ndarray, workers: int, diagnostics: dict | None = None):
+                  background_frames: np.ndarray, workers: int, diagnostics: dict | None = None,
+                  background_indices=None):
     """Points of the frames `frames_grid` (evenly stepped), tracked in `workers` processes.
 
     `end` is the selection's last frame (None: to the end of the stream), `fps` the
@@ -60,6 +62,7 @@ def track_chunked(video_path, *, frames_grid, end, fps, config: TrackConfig, ope
     bg = estimate_background(np.asarray(background_frames), inpaint_static=config.inpaint_static,
                              register=config.register)
     frame_shape = background_frames.shape[1:]
+    acquisition = acquire(np.asarray(background_frames), bg, config, background_indices)
     step = int(frames_grid[1] - frames_grid[0]) if len(frames_grid) > 1 else 1
     chunks = [c for c in np.array_split(frames_grid, workers) if len(c)]
     jobs = []
@@ -67,7 +70,8 @@ def track_chunked(video_path, *, frames_grid, end, fps, config: TrackConfig, ope
         first = int(chunk[0])
         warm_start = max(int(frames_grid[0]), first - CHUNK_WARMUP_FRAMES * step)
         chunk_end = int(chunk[-1]) if k < len(chunks) - 1 else end
-        jobs.append((video_path, open_kwargs, fps, warm_start, first, chunk_end, step, bg, config, frame_shape))
+        jobs.append((video_path, open_kwargs, fps, warm_start, first, chunk_end, step, bg, config, frame_shape,
+                     acquisition))
     try:
         ctx = multiprocessing.get_context("fork")
         with concurrent.futures.ProcessPoolExecutor(max_workers=len(jobs), mp_context=ctx) as pool:
@@ -91,6 +95,8 @@ def track_chunked(video_path, *, frames_grid, end, fps, config: TrackConfig, ope
         video_fps = v.fps
     diag = diagnostics if diagnostics is not None else {}
     diag["workers"] = len(jobs)
+    if acquisition is not None:
+        diag["acquisition"] = acquisition.report
     diag["damaged_frames"] = sorted(set(obs.frames[:len(obs)].tolist()) & damaged)
     return points_from_observations(obs, background=bg, config=config, fps=video_fps, n_border=n_border,
                                     diagnostics=diag)

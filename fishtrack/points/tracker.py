@@ -38,12 +38,19 @@ import pandas as pd
 
 from fishtrack.config import TrackConfig
 from fishtrack.points import _kernels as K
+from fishtrack.points.acquire import Acquisition, acquire_fish
 from fishtrack.points.segment import Background, difference_image, estimate_background, frame_shift
 from fishtrack.schema import POINT_COLUMNS
 from fishtrack.video.sampling import spread_indices
 
 __all__ = ["detect_points", "observe_frames", "points_from_observations", "resolve_head_tail", "Observations",
-           "TrackDiagnostics"]
+           "TrackDiagnostics", "MISSING_REASONS"]
+
+#: Why a frame has no point (the code kept per frame in `Observations.reasons`; 0: it has one).
+MISSING_REASONS = ("found", "no candidate", "implausible", "no midline", "cut by the edge", "implausible length",
+                   "damaged")
+_NO_CANDIDATE, _IMPLAUSIBLE, _NO_MIDLINE, _EDGE, _BAD_LENGTH, _DAMAGED = range(1, 7)
+_PRIOR_AREA_RANGE = (0.35, 2.8)  # a detection this far from the acquired area is not the fish
 
 
 class TrackDiagnostics(dict):
@@ -83,7 +90,8 @@ class Observations:
     ``frames`` (n,) int64 frame indices; ``found`` (n,) bool, whether a fish was
     measured; ``values`` (n, len(FIELDS)) float64, NaN in rows without a fish;
     ``midlines`` (n, M, 2) float32, each frame's midline from end A to end B. A few
-    hundred bytes a frame: per-frame dicts of small arrays had cost ten times that,
+    hundred bytes a frame; ``reasons`` (n,) int8 why a frame has no fish
+    (`MISSING_REASONS`). Per-frame dicts of small arrays had cost ten times that,
     most of the memory a long clip grew by. The first 18 fields are written by the
     midline kernel (`fishtrack.points._kernels.midline_into`), in its order. ``touches``
     is 1 when the fish's mask reaches the frame's edge; then ``cut_a``, ``cut_b`` and
@@ -100,7 +108,7 @@ class Observations:
         COLUMNS[_name] = slice(N_VALUES, N_VALUES + _width) if _width > 1 else N_VALUES
         N_VALUES += _width
     del _name, _width
-    ARRAYS = ("frames", "found", "values", "midlines")
+    ARRAYS = ("frames", "found", "values", "midlines", "reasons")
 
     def __init__(self, n_midline_points: int, capacity: int = 1024):
         self.n = 0
@@ -108,6 +116,7 @@ class Observations:
         self.found = np.zeros(capacity, bool)
         self.values = np.empty((capacity, self.N_VALUES))
         self.midlines = np.empty((capacity, n_midline_points, 2), np.float32)
+        self.reasons = np.zeros(capacity, np.int8)  # `MISSING_REASONS` code of each frame
 
     def __len__(self):
         return self.n
@@ -124,10 +133,12 @@ class Observations:
                 setattr(self, name, new)
         return self.values[self.n], self.midlines[self.n]
 
-    def commit(self, frame_idx: int, found: bool):
-        """Keep the slot's row as frame `frame_idx`'s (NaN values when not `found`)."""
+    def commit(self, frame_idx: int, found: bool, reason: int = 0):
+        """Keep the slot's row as frame `frame_idx`'s (NaN values when not `found`, for
+        the `MISSING_REASONS` code `reason`)."""
         self.frames[self.n] = frame_idx
         self.found[self.n] = found
+        self.reasons[self.n] = 0 if found else reason
         if not found:
             self.values[self.n] = np.nan
         self.n += 1
@@ -155,7 +166,7 @@ class Observations:
 
 
 class _Tracker:
-    def __init__(self, background: Background, config: TrackConfig, frame_shape):
+    def __init__(self, background: Background, config: TrackConfig, frame_shape, acquisition=None):
         self.bg = background
         self.cfg = config
         self.H, self.W = frame_shape[:2]
@@ -171,6 +182,11 @@ class _Tracker:
         self._outline_fraction = float(c.outline_fraction)
         self._n_points = int(c.n_midline_points)
         self._min_area = float(c.min_area_px)
+        self.reason = 0  # why the last frame observed has no fish (`MISSING_REASONS`)
+        self.last_contrast = float("nan")
+        self.prior = acquisition if acquisition is not None and acquisition.found else None
+        if self.prior is not None:  # the fish chosen over the whole clip sets the first expectations
+            self._remember(self.prior.area_px, self.prior.length_px, self.prior.contrast)
 
     # expected fish: running medians, refreshed when a detection is added
     area0 = length0 = contrast0 = None
@@ -220,17 +236,18 @@ class _Tracker:
         _, low = self.thresholds()
         selected = self._select(frame)
         if selected is None:
-            self.misses += 1
-            return False
+            return self._miss(self.reason)
         window, diff, diffb, blob, boxes, memb, body, solid, chord_memb = selected
         bx0, by0, bw, bh, area, cx, cy, _, blob_contrast = blob.tolist()
         bx0, by0, bw, bh = int(bx0), int(by0), int(bw), int(bh)
+        touches = bx0 <= 0 or by0 <= 0 or bx0 + bw >= self.W or by0 + bh >= self.H
+        if not self._near_prior(area, touches):
+            return self._miss(_IMPLAUSIBLE)
         cx0, cy0, _, _, wx0, wy0, wx1, wy1 = boxes.tolist()
         contrast = max(blob_contrast, 1e-6)
         cs, _ = cv2.findContours(body, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
         if not cs:
-            self.misses += 1
-            return False
+            return self._miss(_NO_MIDLINE)
         # a tip ray has left the fish when the profile falls into the noise
         noise = self.bg.noise
         outline = cs[0] if len(cs) == 1 else max(cs, key=cv2.contourArea)
@@ -239,12 +256,11 @@ class _Tracker:
                   float(max(0.1, 2.0 * noise / contrast)), float(max(0.1, 1.6 * noise / contrast)), solid, ox, oy)
         ok = K.midline_into(values, line, outline, *images)
         if not ok:
-            self.misses += 1
-            return False
-        # cut by the frame's border: the blob (grown down to the low threshold, so a
-        # faint fin leaving first counts) has pixels on the frame's outermost rows or
-        # columns. Within a pixel of them is not enough: a snout 2 px inside is whole
-        touches = bx0 <= 0 or by0 <= 0 or bx0 + bw >= self.W or by0 + bh >= self.H
+            return self._miss(_NO_MIDLINE)
+        # cut by the frame's border (`touches`): the blob (grown down to the low
+        # threshold, so a faint fin leaving first counts) has pixels on the frame's
+        # outermost rows or columns. Within a pixel of them is not enough: a snout 2 px
+        # inside is whole
         length_seen = float(values[_LENGTH])
         if touches and not self.cfg.refuse_at_border:
             self._remeasure_cut(values, line, outline, images, ox, oy, length_seen)
@@ -260,7 +276,9 @@ class _Tracker:
             self.velocity = (0.0, 0.0)
         self.last_centre = (cx, cy)
         self.last_bbox = (bx0, by0, bx0 + bw, by0 + bh)
+        self.last_contrast = blob_contrast
         self.misses = 0
+        self.reason = 0
         self._maybe_update_background(frame, bx0, by0, bw, bh)
         q_area = math.exp(-abs(math.log(area / self.area0)))
         q_contrast = float(min(1.0, blob_contrast / (10 * noise)))
@@ -273,6 +291,36 @@ class _Tracker:
         values[_QUALITY] = q_area * q_contrast * (0.7 if plausible_first else 1.0)
         values[_AREA] = area
         return True
+
+    def _miss(self, reason: int) -> bool:
+        self.misses += 1
+        self.reason = reason
+        return False
+
+    def _near_prior(self, area: float, touches: bool) -> bool:
+        """Whether a detection's area is within `_PRIOR_AREA_RANGE` of the fish acquired
+        over the clip (always, without one): a region far larger (glare, a wall, a merge)
+        or, clear of the edge, far smaller must not become the expected fish."""
+        if self.prior is None:
+            return True
+        ratio = area / self.prior.area_px
+        lo, hi = _PRIOR_AREA_RANGE
+        return ratio < hi and (touches or ratio > lo)
+
+    def resemblance(self) -> float:
+        """How alike the last detection and the acquired fish are (area, contrast), in [0, 1]."""
+        if self.prior is None or self.area0 is None or not np.isfinite(self.last_contrast):
+            return 0.0
+        return float(math.exp(-abs(math.log(self.areas.recent[-1] / self.prior.area_px)) / 0.3
+                              - abs(math.log(max(self.last_contrast, 1e-6) / max(self.prior.contrast, 1e-6))) / 0.6))
+
+    def reacquire_at(self, centre) -> None:
+        """Forget the track followed: the next frame is searched around `centre` (x, y px)."""
+        half = 0.5 * float(self.length0 or self.prior.length_px)
+        self.last_centre = (float(centre[0]), float(centre[1]))
+        self.last_bbox = (centre[0] - half, centre[1] - half, centre[0] + half, centre[1] + half)
+        self.velocity = (0.0, 0.0)
+        self.misses = 0
 
     def _select(self, frame):
         """The chosen fish's images in the search window, else in the whole frame; None if none.
@@ -307,6 +355,7 @@ class _Tracker:
                 _CONTRAST_QUANTILE, self._outline_fraction, _FAINT_HOLE_LEVEL)
             if found:
                 return window, diff, diffb, blob, boxes, memb, body, solid, chord_memb
+        self.reason = _IMPLAUSIBLE if blob[0] > 0 else _NO_CANDIDATE
         return None
 
     def _remeasure_cut(self, values, line, outline, images, ox, oy, length_seen: float) -> None:
@@ -528,8 +577,19 @@ def _as_uint8(frames):
         yield idx, frame
 
 
+def acquire(samples, background: Background, config: TrackConfig, indices=None) -> Acquisition | None:
+    """The fish chosen over the background's samples (`fishtrack.points.acquire.acquire_fish`),
+    at the thresholds of the tracker's first frame; None with ``config.acquire`` off."""
+    if not config.acquire:
+        return None
+    noise = background.noise
+    return acquire_fish(samples, background, high=config.high_sigma * noise, low=config.low_sigma * noise,
+                        min_area=config.min_area_px, indices=indices)
+
+
 def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = float("nan"),
-                  diagnostics: dict | None = None, background_frames=None, damaged=None) -> pd.DataFrame:
+                  diagnostics: dict | None = None, background_frames=None, damaged=None,
+                  background_indices=None) -> pd.DataFrame:
     """Head, mid and tail points of one fish in every frame.
 
     Parameters
@@ -551,6 +611,9 @@ def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = f
     damaged : container of int, optional
         Frame indices whose data is damaged (e.g. `fishtrack.video.reader.Video.damaged_frames`,
         filled as the frames are read): NaN points and quality 0, never tracked.
+    background_indices : sequence of int, optional
+        The frame indices of `background_frames`: where the fish chosen over them
+        (`acquire`) was is then checked against what the tracker follows.
 
     Returns
     -------
@@ -580,7 +643,9 @@ def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = f
         usable = [item for item in buffer if not (damaged and item[0] in damaged)] or buffer
         sample_idx = spread_indices(len(usable), config.background_samples)
         samples = np.stack([usable[i][1] for i in sample_idx])
+        background_indices = [usable[i][0] for i in sample_idx]
     bg = estimate_background(samples, inpaint_static=config.inpaint_static, register=config.register)
+    acquisition = acquire(samples, bg, config, background_indices)
     del samples
 
     def drain():
@@ -588,12 +653,15 @@ def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = f
             yield buffer.pop(0)
         yield from it
 
-    obs, n_border = observe_frames(drain(), bg, config, shape, damaged=damaged)
+    obs, n_border = observe_frames(drain(), bg, config, shape, damaged=damaged, acquisition=acquisition)
+    if acquisition is not None:
+        diag["acquisition"] = acquisition.report
     return points_from_observations(obs, background=bg, config=config, fps=fps, n_border=n_border,
                                     diagnostics=diag)
 
 
-def observe_frames(frames, background, config: TrackConfig, frame_shape, *, keep_from=None, damaged=None):
+def observe_frames(frames, background, config: TrackConfig, frame_shape, *, keep_from=None, damaged=None,
+                   acquisition: Acquisition | None = None):
     """Track frames in order and keep the per-frame measurements (no identity yet).
 
     The streaming half of `detect_points`, exposed so that chunks of a clip can be
@@ -613,6 +681,10 @@ def observe_frames(frames, background, config: TrackConfig, frame_shape, *, keep
         not returned.
     damaged : container of int, optional
         Frames not to track (damaged data): kept as rows without a fish.
+    acquisition : Acquisition, optional
+        The fish chosen over the whole clip (`acquire`): the tracker's first expected
+        size and contrast, a bound on what may become them, and at its anchor frames a
+        re-acquisition where the tracker follows something less like that fish.
 
     Returns
     -------
@@ -620,7 +692,8 @@ def observe_frames(frames, background, config: TrackConfig, frame_shape, *, keep
     the border: with ``config.refuse_at_border`` only; otherwise such frames are kept,
     with ``touches`` and the ``cut_*`` flags set)
     """
-    tracker = _Tracker(background, config, frame_shape)
+    tracker = _Tracker(background, config, frame_shape, acquisition)
+    anchors = tracker.prior.anchors if tracker.prior is not None else {}
     obs = Observations(int(config.n_midline_points))
     n_border = 0
     refuse = bool(config.refuse_at_border)
@@ -628,17 +701,38 @@ def observe_frames(frames, background, config: TrackConfig, frame_shape, *, keep
         values, line = obs.slot()
         if damaged and idx in damaged:  # a damaged frame neither counts nor moves the tracker's state
             if keep_from is None or idx >= keep_from:
-                obs.commit(idx, False)
+                obs.commit(idx, False, _DAMAGED)
             continue
         found = tracker.observe(frame, values, line)
+        if idx in anchors:
+            found = _check_anchor(tracker, frame, values, line, anchors[idx], found)
         border = found and refuse and values[_TOUCHES] > 0
         if keep_from is not None and idx < keep_from:
             continue
         # part of the fish may be outside the frame: refused (refuse_at_border), or kept
         # and decided point by point by `points_from_observations`
         n_border += int(border)
-        obs.commit(idx, found and not border)
+        obs.commit(idx, found and not border, _EDGE if border else tracker.reason)
     return obs, n_border
+
+
+def _check_anchor(tracker: _Tracker, frame, values, line, anchor, found: bool) -> bool:
+    """At a frame where the acquisition saw the fish at `anchor` ((x, y), resemblance):
+    when the tracker lost it or follows something farther than half a body length away
+    and less like the acquired fish, the frame is measured again around the anchor (a
+    wrong early choice, or a distractor followed, lasts at most until such a frame)."""
+    (ax, ay), anchor_resemblance = anchor
+    if found:
+        d = math.hypot(values[_CENTRE_X] - ax, values[_CENTRE_Y] - ay)
+        if d <= 0.5 * float(tracker.length0) or tracker.resemblance() >= anchor_resemblance - 0.1:
+            return found
+    kept = (values.copy(), line.copy(), tracker.__dict__.copy())
+    tracker.reacquire_at((ax, ay))
+    if tracker.observe(frame, values, line) or not found:
+        return tracker.reason == 0
+    values[:], line[:] = kept[0], kept[1]
+    tracker.__dict__.update(kept[2])
+    return found
 
 
 class _SnoutFirst:
@@ -752,17 +846,18 @@ def _runs(frames) -> list:
     return [[int(frames[a]), int(frames[b])] for a, b in zip(starts, ends)]
 
 
-def _judge_lengths(obs: Observations, cut, cut_mid, points, width, length, quality):
+def _judge_lengths(obs: Observations, cut, cut_mid, points, width, length, quality, reasons):
     """Frames of implausible length made missing, and quality scaled by length; in place.
 
     An implausible length (a merged or broken mask) makes the frame missing; so does a
     fish cut by the edge with less than 0.6 of its length in view (its tips are measured
-    on too short a body: a fin lobe taken for the tail tip). Returns the new quality and
+    on too short a body: a fin lobe taken for the tail tip); `reasons` says so. Returns the new quality and
     `cut_mid` grown by the cut frames whose widest chord is not the whole fish's width.
     """
     whole = np.isfinite(length) & ~cut
     lmed = np.nanmedian(length[whole]) if whole.any() else np.nanmedian(length)
     bad = np.isfinite(length) & ((length < 0.6 * lmed) | (length > 1.5 * lmed))
+    reasons[bad] = np.where(cut[bad], _EDGE, _BAD_LENGTH)
     for arr in points:
         arr[bad] = np.nan
     width[bad] = np.nan
@@ -780,6 +875,15 @@ def _judge_lengths(obs: Observations, cut, cut_mid, points, width, length, quali
         wmed = np.median(width[whole_w])
         cut_mid = cut_mid | (cut & ~(np.abs(np.log(np.where(width > 0, width, np.nan) / wmed)) <= 0.15))
     return quality, cut_mid
+
+
+def _missing_report(frames, reasons, no_point) -> dict:
+    """track.json's account of the frames without a point: how many for each reason
+    (`MISSING_REASONS`) and which, as [first, last] runs."""
+    codes = np.where(no_point, np.maximum(reasons, 1), 0)
+    present = [c for c in range(1, len(MISSING_REASONS)) if (codes == c).any()]
+    return {"n_frames_missing_by_reason": {MISSING_REASONS[c]: int((codes == c).sum()) for c in present},
+            "frames_missing_by_reason": {MISSING_REASONS[c]: _runs(frames[codes == c]) for c in present}}
 
 
 def points_from_observations(obs: Observations, *, background, config: TrackConfig = TrackConfig(),
@@ -805,8 +909,10 @@ def points_from_observations(obs: Observations, *, background, config: TrackConf
     cut_a, cut_b, cut_mid = (cut & (np.nan_to_num(obs.get(k), nan=1.0) > 0) for k in ("cut_a", "cut_b", "cut_mid"))
     evidence = np.where(found & ~cut, obs.get("evidence"), 0.0)
     quality = np.where(found, obs.get("quality"), 0.0)
+    reasons = obs.reasons[:n].copy()
     if np.isfinite(length).any():
-        quality, cut_mid = _judge_lengths(obs, cut, cut_mid, (end_a, end_b, mid, centre), width, length, quality)
+        quality, cut_mid = _judge_lengths(obs, cut, cut_mid, (end_a, end_b, mid, centre), width, length, quality,
+                                          reasons)
     # the body length that scales the identity's evidence: the whole fish's where known
     uncut_length = np.isfinite(length) & ~cut
     head_is_a = resolve_head_tail(end_a, end_b, centre, evidence,
@@ -850,7 +956,10 @@ def points_from_observations(obs: Observations, *, background, config: TrackConf
         "quality": np.clip(quality, 0.0, 1.0),
     })
     # without any point (a fish cut by the edge may keep its tail with its head NaN)
-    n_missing = int((~np.isfinite(np.hstack([head, mid, tail])).any(axis=1)).sum())
+    no_point = ~np.isfinite(np.hstack([head, mid, tail])).any(axis=1)
+    n_missing = int(no_point.sum())
+    # a fish cut by the edge with no point in view; any other measured frame left without one
+    reasons[no_point & (reasons == 0)] = np.where(cut, _EDGE, _NO_MIDLINE)[no_point & (reasons == 0)]
     diag.update(bg.to_dict())
     diag.update(background_method=bg.method, polarity=bg.to_dict()["polarity"], n_frames=n,
                 n_frames_missing=n_missing, n_frames_border=n_border,
@@ -858,5 +967,6 @@ def points_from_observations(obs: Observations, *, background, config: TrackConf
                 n_points_cut_by_edge={"head": int(head_cut.sum()), "mid": int(mid_cut.sum()),
                                       "tail": int(tail_cut.sum())},
                 frames_cut_by_edge=_runs(frames_arr[cut]),
+                **_missing_report(frames_arr, reasons, no_point),
                 body_length_px=float(np.nanmedian(length)) if np.isfinite(length).any() else float("nan"))
     return df[list(POINT_COLUMNS)]

@@ -132,6 +132,14 @@ class SynthScene:
         and bottom edges, ``camera_shift_px`` a sudden shift of the whole view (background
         and fish; the truth follows it) at ``camera_shift_at_s`` (default mid-clip) in
         direction ``camera_shift_angle_deg`` (image coordinates).
+        ``glare_px`` a bright glare band along the top edge of the tank (the light
+        reflected off the wall and the water's edge), ``glare_strength`` levels at its
+        brightest, dimming and brightening by the fraction ``glare_shimmer``; with
+        ``glare_s`` > 0 it lasts that long from the start and then fades (0.2 s), so that
+        the first frames hold a large bright region along the edge that the clip's
+        background has not. ``probe_px`` a thin moving rod (``probe_width_px``
+        wide, ``probe_contrast`` of the fish's contrast) entering from the bottom edge
+        and sweeping to and fro, a distractor that is no fish (the truth is the fish's).
     """
 
     # frame
@@ -213,6 +221,13 @@ class SynthScene:
     camera_shift_px: float = 0.0
     camera_shift_angle_deg: float = 35.0
     camera_shift_at_s: float | None = None
+    glare_px: float = 0.0
+    glare_strength: float = 90.0
+    glare_shimmer: float = 0.6
+    glare_s: float = 0.0
+    probe_px: float = 0.0
+    probe_width_px: float = 2.0
+    probe_contrast: float = 0.35
 
 
 #: Named scenes. 'straight' (the default) renders in well under a second.
@@ -244,6 +259,17 @@ PRESETS: dict[str, SynthScene] = {
     "from-model": SynthScene(path="arrays", width_px=400, height_px=300, n_frames=300, heading0_deg=0.0),
     # a fish holding station in a flow tank: beats in place against 0.25 m/s of water, drifting
     # forward at 2 mm/s (8 s: 16 beats, 0.016 m, 0.06 body lengths)
+    # the held-out robot footage's first failure class: a red robot in a blue tank with strong
+    # caustics and a bright shimmering glare band along the top edge, starting beside it
+    "glare-band": SynthScene(width_px=376, height_px=240, n_frames=60, fps=15.0, px_per_m=240.0,
+                             start_x_px=90.0, start_y_px=78.0, heading0_deg=-10.0, speed_m_per_s=0.25,
+                             ramp_s=0.2, background_rgb=(40, 80, 170), fish_rgb=(205, 45, 40), fin="truncated",
+                             fin_span_frac=1.1, caustics=0.35, noise_std=2.0, glare_px=45.0, glare_strength=70.0,
+                             glare_shimmer=0.2, glare_s=1.2),
+    # a faint thin probe sweeping in from the bottom edge beside a dark fish (larva_touch_probe.mov's class)
+    "probe": SynthScene(width_px=320, height_px=320, n_frames=75, px_per_m=320.0, start_x_px=110.0,
+                        start_y_px=190.0, heading0_deg=30.0, speed_m_per_s=0.15, probe_px=170.0,
+                        probe_width_px=2.5, probe_contrast=0.3, noise_std=2.0),
     "flume": SynthScene(n_frames=240, speed_m_per_s=0.002, ramp_s=0.0, flow_speed_m_per_s=0.25,
                         heading0_deg=-20.0, noise_std=2.0),
 }
@@ -369,7 +395,8 @@ def _check_signs_and_sizes(scene: SynthScene) -> None:
             _bad_option(scene, key, "a positive number")
     for key in ("noise_std", "gradient", "flicker", "blur_sigma_px", "caustics", "ramp_s", "still_s",
                 "margin_px", "fork_depth_bl", "speed_m_per_s", "n_reflections", "n_debris", "debris_radius_px",
-                "wall_px", "camera_shift_px", "flow_speed_m_per_s"):
+                "wall_px", "camera_shift_px", "flow_speed_m_per_s", "glare_px", "glare_strength", "glare_s", "probe_px",
+                "probe_width_px"):
         v = getattr(scene, key)
         if not (np.isfinite(v) and v >= 0):
             _bad_option(scene, key, "a number >= 0")
@@ -398,6 +425,10 @@ def _check_ranges(scene: SynthScene) -> None:
         _bad_option(scene, "fin_span_frac", "a number in [0, 3]")
     if not 0 <= scene.fin_alpha <= 1:
         _bad_option(scene, "fin_alpha", "an opacity in [0, 1]")
+    if not 0 <= scene.glare_shimmer <= 1:
+        _bad_option(scene, "glare_shimmer", "a fraction in [0, 1]")
+    if not 0 <= scene.probe_contrast <= 1:
+        _bad_option(scene, "probe_contrast", "a fraction of the fish's contrast in [0, 1]")
     if scene.ref_at is not None and not 0 <= scene.ref_at <= 1:
         _bad_option(scene, "ref_at", "a fraction of body length in [0, 1] or none")
 
@@ -1028,6 +1059,11 @@ def fish_coverage(scene: SynthScene, geo: Geometry | None = None, time_s: float 
     geo = geometry(scene) if geo is None else geo
     body_c = np.zeros((scene.height_px, scene.width_px))
     fin_c = np.zeros_like(body_c)
+    if scene.glare_px > 0:
+        img += _glare_levels(scene, still, time_s)[..., None]
+    if scene.probe_px > 0:
+        cover = _probe_coverage(scene, time_s)[..., None]
+        img += cover * scene.probe_contrast * (still.fish_rgb - sb) * light[..., None]
     patch = _fish_patch(scene, geo, time_s)
     if patch is not None:
         rows, cols, b, f = patch
@@ -1138,6 +1174,41 @@ def _caustic_pattern(scene: SynthScene, still: _StaticScene, time_s: float) -> n
     return (pat / 3.0) ** 2
 
 
+def _glare_levels(scene: SynthScene, still: _StaticScene, time_s: float) -> np.ndarray:
+    """The (H, W) light (levels) of the glare band along the top edge at `time_s`: full
+    within ``glare_px`` of the edge, fading over a third of that beyond, dimming and
+    brightening by ``glare_shimmer`` (deterministic: no draw from the scene's random stream,
+    so adding it changes no other option's frames)."""
+    depth = scene.glare_px
+    profile = np.clip(1.0 - (still.yy - depth) / (0.35 * depth), 0.0, 1.0)
+    # the band dims a little (sunlight on the wall) and, with `glare_s`, fades out over
+    # 0.2 s from then on: a large region that no background of the whole clip has
+    wave = math.cos(2 * np.pi * 0.3 * time_s)
+    on = 1.0 if scene.glare_s <= 0 else min(1.0, max(0.0, (scene.glare_s - time_s) / 0.2 + 1.0))
+    profile = profile * on
+    return (scene.glare_strength * profile * (1.0 + scene.glare_shimmer * wave)).astype(np.float32)
+
+
+def probe_segment_px(scene: SynthScene, time_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """The probe's base (on the bottom edge) and tip, (x, y) px each, at `time_s`: it
+    reaches ``probe_px`` into the frame from a third of the width, swinging +-25 degrees
+    about the vertical with a 3 s period and sliding in and out by a fifth of its length."""
+    W, H = scene.width_px, scene.height_px
+    base = np.array([W / 3.0, H + 2.0])
+    angle = math.radians(25.0) * math.sin(2 * np.pi * time_s / 3.0)
+    reach = scene.probe_px * (0.9 + 0.1 * math.sin(2 * np.pi * time_s / 1.7))
+    return base, base + reach * np.array([math.sin(angle), -math.cos(angle)])
+
+
+def _probe_coverage(scene: SynthScene, time_s: float) -> np.ndarray:
+    """The (H, W) coverage of the probe (a thin rod, `probe_segment_px`)."""
+    base, tip = probe_segment_px(scene, time_s)
+    d = (tip - base) / max(float(np.hypot(*(tip - base))), 1e-9)
+    n = np.array([-d[1], d[0]]) * 0.5 * scene.probe_width_px
+    poly = np.array([base + n, tip + n, tip - n, base - n])
+    return polygon_coverage(poly, x0=0, y0=0, width=scene.width_px, height=scene.height_px, supersample=4)
+
+
 def _exposure(scene: SynthScene, geo: Geometry, still: _StaticScene, time_s: float) -> np.ndarray:
     """The frame's light (H, W, 3 float32, levels) at one instant: the scene, caustics and the fish."""
     st, il, sb = still.layers if camera_offset_px(scene, time_s) == (0.0, 0.0) else still.shifted
@@ -1148,6 +1219,11 @@ def _exposure(scene: SynthScene, geo: Geometry, still: _StaticScene, time_s: flo
     else:
         light = il
         img = st.copy()
+    if scene.glare_px > 0:
+        img += _glare_levels(scene, still, time_s)[..., None]
+    if scene.probe_px > 0:
+        cover = _probe_coverage(scene, time_s)[..., None]
+        img += cover * scene.probe_contrast * (still.fish_rgb - sb) * light[..., None]
     patch = _fish_patch(scene, geo, time_s)
     if patch is not None:
         rows, cols, b, f = patch

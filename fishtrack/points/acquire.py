@@ -1,0 +1,172 @@
+"""Which object is the fish: chosen once over frames sampled across the whole clip.
+
+The streaming tracker (`fishtrack.points.tracker`) learns the fish's expected size and
+contrast from what it follows, and what it follows first was, before this step, the
+most massive component of the first frame. A large region that differs from the
+background in the first frames (glare along the tank's edge, a wall, a probe touching
+the fish) then set the size prior, and the real fish, far smaller, was refused in every
+later frame. `acquire_fish` decides before the stream starts, from the frames sampled
+for the background (spread over the whole clip):
+
+1. the candidates of every sample frame (`fishtrack.points.segment.find_blobs` on its
+   difference from the background, at the noise-based thresholds of the tracker's first
+   frame);
+2. those that cannot be the fish are set aside: larger than a plausible fish for the
+   frame (longer than `_MAX_LENGTH_FRAC` of the frame's larger side or more than
+   `_MAX_AREA_FRAC` of its area), or lying along the frame's edge (touching it along
+   more than half of their own long side: a fish cut by the edge touches it across its
+   width only);
+3. each remaining candidate is scored as the most fish-like *consistent* object:
+   ``log(1 + support) + log(min(1, elongation / 2)) + 0.5 log(contrast)``, where
+   support sums, over the other sample frames, how well that frame's best match
+   resembles it in area and contrast (an object seen at the same size in many frames
+   across the clip, not a transient);
+4. the winner's matches give the expected area, length and contrast (medians) and, in
+   each sample frame where it was matched, where the fish was (an anchor).
+
+The tracker starts from these priors and never lets a detection far from them define
+them (`_Tracker`), and at each anchored frame it re-acquires the fish there when it was
+following something else, so a wrong choice lasts at most until the next sample frame.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fishtrack.points.segment import Background, blob_contrast, difference_image, find_blobs
+
+__all__ = ["Acquisition", "acquire_fish"]
+
+_MAX_LENGTH_FRAC = 0.6  # longer than this fraction of the frame's larger side: not a fish
+_MAX_AREA_FRAC = 0.1  # more than this fraction of the frame's area: not a fish
+_EDGE_RUN_FRAC = 0.5  # touching the edge along more than this fraction of its long side: the edge's
+_MATCH_MIN = 0.35  # a sample frame's best match resembles the winner at least this much: an anchor
+_MAX_CANDIDATES = 8
+
+
+@dataclass
+class Acquisition:
+    """The fish chosen over the clip's sample frames.
+
+    ``area_px``, ``length_px``, ``contrast``: medians over the frames where it was
+    matched (NaN when nothing was chosen); ``anchors``: frame index -> ((x, y) centre px
+    of the match there, its resemblance to the chosen candidate in (0, 1]);
+    ``report``: counts for track.json.
+    """
+
+    area_px: float = float("nan")
+    length_px: float = float("nan")
+    contrast: float = float("nan")
+    anchors: dict = field(default_factory=dict)
+    report: dict = field(default_factory=dict)
+
+    @property
+    def found(self) -> bool:
+        return bool(np.isfinite(self.area_px))
+
+
+def _edge_run_px(blob, frame_h: int, frame_w: int) -> float:
+    """Length (px) of the longest stretch of `blob` on one of the frame's outermost rows or columns."""
+    m = blob.mask.astype(bool)
+    h, w = m.shape
+    runs = [0.0]
+    if blob.x0 <= 0:
+        runs.append(float(m[:, 0].sum()))
+    if blob.y0 <= 0:
+        runs.append(float(m[0, :].sum()))
+    if blob.x0 + w >= frame_w:
+        runs.append(float(m[:, -1].sum()))
+    if blob.y0 + h >= frame_h:
+        runs.append(float(m[-1, :].sum()))
+    return max(runs)
+
+
+def _frame_candidates(frame, background: Background, high: float, low: float, min_area: float):
+    """(features (k, 7): area, length, elongation, contrast, x, y, plausible; number set aside)."""
+    H, W = frame.shape[:2]
+    diff = difference_image(frame, background)
+    rows, n_aside = [], 0
+    for b in find_blobs(diff, high=high, low=low, min_area=int(min_area), frame_shape=(H, W),
+                        max_blobs=_MAX_CANDIDATES):
+        long_side = max(b.mask.shape)
+        huge = b.length_px > _MAX_LENGTH_FRAC * max(H, W) or b.area > _MAX_AREA_FRAC * H * W
+        along_edge = b.touches_border and _edge_run_px(b, H, W) > _EDGE_RUN_FRAC * long_side
+        plausible = not (huge or along_edge)
+        n_aside += int(not plausible)
+        rows.append((b.area, b.length_px, b.elongation, blob_contrast(b, diff, (0, 0)), b.centroid[0],
+                     b.centroid[1], float(plausible)))
+    return np.array(rows, float).reshape(-1, 7), n_aside
+
+
+def _resemblance(a, b) -> np.ndarray:
+    """How alike candidate `a` (7,) and candidates `b` (k, 7) are, in (0, 1]: area and contrast."""
+    d_area = np.abs(np.log(b[:, 0] / a[0]))
+    d_contrast = np.abs(np.log(np.maximum(b[:, 3], 1e-6) / max(a[3], 1e-6)))
+    return np.exp(-d_area / 0.3 - d_contrast / 0.6)
+
+
+def _best_matches(cand, frames_feats, self_frame: int):
+    """(support, per-frame (row, resemblance) of the best match) of one candidate."""
+    support, matches = 0.0, []
+    for j, feats in enumerate(frames_feats):
+        ok = feats[:, 6] > 0 if len(feats) else np.zeros(0, bool)
+        if not ok.any():
+            matches.append((-1, 0.0))
+            continue
+        r = np.where(ok, _resemblance(cand, feats), 0.0)
+        k = int(np.argmax(r))
+        matches.append((k, float(r[k])))
+        if j != self_frame:
+            support += float(r[k])
+    return support, matches
+
+
+def acquire_fish(samples, background: Background, *, high: float, low: float, min_area: float,
+                 indices=None) -> Acquisition:
+    """The most fish-like consistent object over `samples` (see the module's docstring).
+
+    Parameters
+    ----------
+    samples : array_like of shape (K, H, W[, 3]), uint8
+        Frames spread over the clip (the background's samples).
+    background : Background
+    high, low : float
+        Hysteresis thresholds (levels) of the candidates.
+    min_area : float
+        Smallest candidate, px.
+    indices : sequence of int, optional
+        The samples' frame indices (for the anchors); without them, no anchors.
+
+    Returns
+    -------
+    Acquisition (``found`` False when no sample frame holds a plausible candidate)
+    """
+    feats, n_aside = [], 0
+    for frame in samples:
+        f, aside = _frame_candidates(frame, background, high, low, min_area)
+        feats.append(f)
+        n_aside += aside
+    report = {"n_sample_frames": len(feats), "n_candidates": int(sum(len(f) for f in feats)),
+              "n_set_aside_large_or_along_edge": int(n_aside)}
+    best = (-math.inf, None, None)
+    for i, f in enumerate(feats):
+        for c in f[f[:, 6] > 0] if len(f) else ():
+            support, matches = _best_matches(c, feats, i)
+            score = math.log1p(support) + math.log(min(1.0, c[2] / 2.0)) + 0.5 * math.log(max(c[3], 1e-6))
+            if score > best[0]:
+                best = (score, c, matches)
+    if best[1] is None:
+        return Acquisition(report=dict(report, chosen=None))
+    _, _, matches = best
+    rows = [(j, k) for j, (k, r) in enumerate(matches) if k >= 0 and r >= _MATCH_MIN]
+    matched = np.array([feats[j][k] for j, k in rows])
+    anchors = {}
+    if indices is not None:
+        anchors = {int(indices[j]): ((float(feats[j][k][4]), float(feats[j][k][5])), matches[j][1])
+                   for j, k in rows}
+    area, length, contrast = (float(np.median(matched[:, c])) for c in (0, 1, 3))
+    report["chosen"] = {"area_px": round(area, 1), "length_px": round(length, 1), "contrast": round(contrast, 2),
+                        "n_sample_frames_matched": len(rows)}
+    return Acquisition(area_px=area, length_px=length, contrast=contrast, anchors=anchors, report=report)
