@@ -17,7 +17,7 @@ for the background (spread over the whole clip):
    more than half of their own long side: a fish cut by the edge touches it across its
    width only);
 3. each remaining candidate is scored as the most fish-like *consistent* object:
-   ``log(1 + support) + log(min(1, elongation / 2)) + 0.5 log(contrast)``, where
+   ``log(1 + support) + log(min(1, elongation / 2)) + 0.5 log(contrast) + 0.25 log(area)``, where
    support sums, over the other sample frames, how well that frame's best match
    resembles it in area and contrast (an object seen at the same size in many frames
    across the clip, not a transient);
@@ -39,8 +39,8 @@ from fishtrack.points.segment import Background, blob_contrast, difference_image
 
 __all__ = ["Acquisition", "acquire_fish"]
 
-_MAX_LENGTH_FRAC = 0.6  # longer than this fraction of the frame's larger side: not a fish
-_MAX_AREA_FRAC = 0.1  # more than this fraction of the frame's area: not a fish
+_MAX_LENGTH_FRAC = 0.9  # longer than this fraction of the frame's larger side: not a fish
+_MAX_AREA_FRAC = 0.2  # more than this fraction of the frame's area: not a fish (a trout close up: 0.08)
 _EDGE_RUN_FRAC = 0.5  # touching the edge along more than this fraction of its long side: the edge's
 _MATCH_MIN = 0.35  # a sample frame's best match resembles the winner at least this much: an anchor
 _MAX_CANDIDATES = 8
@@ -154,7 +154,8 @@ def acquire_fish(samples, background: Background, *, high: float, low: float, mi
     for i, f in enumerate(feats):
         for c in f[f[:, 6] > 0] if len(f) else ():
             support, matches = _best_matches(c, feats, i)
-            score = math.log1p(support) + math.log(min(1.0, c[2] / 2.0)) + 0.5 * math.log(max(c[3], 1e-6))
+            score = (math.log1p(support) + math.log(min(1.0, c[2] / 2.0)) + 0.5 * math.log(max(c[3], 1e-6))
+                     + 0.25 * math.log(c[0]))
             if score > best[0]:
                 best = (score, c, matches)
     if best[1] is None:
