@@ -11,12 +11,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from truth_checks import n_swaps
 
 from fishtrack.app import pipeline
 from fishtrack.config import SelectionConfig, TrackConfig
 from fishtrack.points.segment import estimate_background
-
-from truth_checks import n_swaps
 
 
 def _err(m, key):

@@ -1580,7 +1580,8 @@ def select_fish(diff, diffb, low, high, min_area, ox, oy, frame_h, frame_w, area
 
     Returns (found, blob, boxes, memb, body, solid, chord_memb): `blob` = (x0, y0 in the
     frame, width, height, area, centroid x, y in the frame, mass, contrast) of the
-    chosen component (when none is chosen, ``blob[0]`` is the number of candidates refused); `boxes` = its own box in the window, the mask's grown by 3 px
+    chosen component (when none is chosen, ``blob[0]`` is the number of candidates
+    refused); `boxes` = its own box in the window, the mask's grown by 3 px
     (x0, y0, x1, y1), then the room for a faint tail beyond it, grown by
     ``max(8, 0.45 * max(width, height))``; the images are `_fish_images` over the
     fish's own box.

@@ -64,6 +64,7 @@ class Acquisition:
 
     @property
     def found(self) -> bool:
+        """Whether a fish was chosen."""
         return bool(np.isfinite(self.area_px))
 
 

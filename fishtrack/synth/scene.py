@@ -1059,11 +1059,6 @@ def fish_coverage(scene: SynthScene, geo: Geometry | None = None, time_s: float 
     geo = geometry(scene) if geo is None else geo
     body_c = np.zeros((scene.height_px, scene.width_px))
     fin_c = np.zeros_like(body_c)
-    if scene.glare_px > 0:
-        img += _glare_levels(scene, still, time_s)[..., None]
-    if scene.probe_px > 0:
-        cover = _probe_coverage(scene, time_s)[..., None]
-        img += cover * scene.probe_contrast * (still.fish_rgb - sb) * light[..., None]
     patch = _fish_patch(scene, geo, time_s)
     if patch is not None:
         rows, cols, b, f = patch
