@@ -1,5 +1,9 @@
 """Which object is the fish, chosen over the whole clip (`fishtrack.points.acquire`).
 
+The 'probe' preset reproduces larva_touch_probe.mov's: a faint thin rod, more massive
+than the fish (longer, fainter), sweeping beside it; fishtrack 0.2 chose the rod in the
+first frame and followed it (its points 130 px from the fish, median).
+
 The 'glare-band' preset reproduces the held-out robot footage's first failure class: a
 red robot beside a bright glare band along the tank's top edge, which lasts the clip's
 first 1.2 s and then fades. The tracker that took the first frame's most massive
@@ -39,6 +43,16 @@ def test_glare_band_does_not_lock_the_fish_out(glare):
     assert n_swaps(pts, sv.truth) == 0
     true_length = np.median(np.hypot(sv.truth.head_x_px - sv.truth.tail_x_px, sv.truth.head_y_px - sv.truth.tail_y_px))
     assert abs(diag["body_length_px"] / true_length - 1) < 0.15
+
+
+def test_a_probe_is_not_taken_for_the_fish(synth_video):
+    sv = synth_video(preset="probe", seed=2)
+    pts = pipeline.track_points(sv.path, selection=SelectionConfig(), config=TrackConfig())
+    m = sv.truth.merge(pts, on="frame", suffixes=("_t", ""))
+    head, found = _err(m, "head"), np.isfinite(m.head_x_px.to_numpy())
+    assert found.mean() >= 0.8  # the fish touches the probe in the last frames: missing, not the probe
+    assert np.percentile(head[found], 95) < 2.0
+    assert n_swaps(pts, sv.truth) == 0
 
 
 def test_the_glare_band_is_set_aside(glare):

@@ -17,10 +17,13 @@ for the background (spread over the whole clip):
    more than half of their own long side: a fish cut by the edge touches it across its
    width only);
 3. each remaining candidate is scored as the most fish-like *consistent* object:
-   ``log(1 + support) + log(min(1, elongation / 2)) + 0.5 log(contrast) + 0.25 log(area)``, where
-   support sums, over the other sample frames, how well that frame's best match
-   resembles it in area and contrast (an object seen at the same size in many frames
-   across the clip, not a transient);
+   ``log(1 + support)`` plus the mean fish-likeness of its matches (weighted by how well
+   they match), where support sums, over the other sample frames, how well that frame's
+   best match resembles it in area and contrast (an object seen at the same size in many
+   frames across the clip, not a transient), and a candidate's fish-likeness is
+   ``log(min(1, elongation / 2, 10 / elongation)) + 0.5 log(contrast) + 0.25 log(area)``
+   (a fish is elongated, but not a rod: fish bodies have a sigma ratio of 3-8, a thin
+   probe 20; it stands out from the water more than a shadow, a probe or a caustic);
 4. the winner's matches give the expected area, length and contrast (medians) and, in
    each sample frame where it was matched, where the fish was (an anchor).
 
@@ -42,6 +45,7 @@ __all__ = ["Acquisition", "acquire_fish"]
 _MAX_LENGTH_FRAC = 0.9  # longer than this fraction of the frame's larger side: not a fish
 _MAX_AREA_FRAC = 0.2  # more than this fraction of the frame's area: not a fish (a trout close up: 0.08)
 _EDGE_RUN_FRAC = 0.5  # touching the edge along more than this fraction of its long side: the edge's
+_MAX_ELONGATION = 10.0  # more elongated (second moments' sigma ratio) than a fish body: a rod, a rim
 _MATCH_MIN = 0.35  # a sample frame's best match resembles the winner at least this much: an anchor
 _MAX_CANDIDATES = 8
 
@@ -108,6 +112,24 @@ def _resemblance(a, b) -> np.ndarray:
     return np.exp(-d_area / 0.3 - d_contrast / 0.6)
 
 
+def _fish_likeness(c) -> float:
+    """A candidate's shape, contrast and size score (see the module's docstring)."""
+    elongation = c[2]
+    shape = math.log(min(1.0, elongation / 2.0, _MAX_ELONGATION / elongation))
+    return shape + 0.5 * math.log(max(c[3], 1e-6)) + 0.25 * math.log(c[0])
+
+
+def _cluster_likeness(matches, likeness) -> float:
+    """The fish-likeness of a candidate's matches over the sample frames, weighted by
+    their resemblance (the object's, not one frame's: a single merge with a distractor
+    is not scored on its own shape)."""
+    pairs = [(likeness[j][k], r) for j, (k, r) in enumerate(matches) if k >= 0 and r >= _MATCH_MIN]
+    if not pairs:
+        return -math.inf
+    values, weights = np.array(pairs).T
+    return float(np.average(values, weights=weights))
+
+
 def _best_matches(cand, frames_feats, self_frame: int):
     """(support, per-frame (row, resemblance) of the best match) of one candidate."""
     support, matches = 0.0, []
@@ -151,12 +173,12 @@ def acquire_fish(samples, background: Background, *, high: float, low: float, mi
         n_aside += aside
     report = {"n_sample_frames": len(feats), "n_candidates": int(sum(len(f) for f in feats)),
               "n_set_aside_large_or_along_edge": int(n_aside)}
+    likeness = [np.array([_fish_likeness(c) for c in f]) for f in feats]
     best = (-math.inf, None, None)
     for i, f in enumerate(feats):
         for c in f[f[:, 6] > 0] if len(f) else ():
             support, matches = _best_matches(c, feats, i)
-            score = (math.log1p(support) + math.log(min(1.0, c[2] / 2.0)) + 0.5 * math.log(max(c[3], 1e-6))
-                     + 0.25 * math.log(c[0]))
+            score = _cluster_likeness(matches, likeness) + math.log1p(support)
             if score > best[0]:
                 best = (score, c, matches)
     if best[1] is None:

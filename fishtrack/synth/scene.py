@@ -138,8 +138,9 @@ class SynthScene:
         ``glare_s`` > 0 it lasts that long from the start and then fades (0.2 s), so that
         the first frames hold a large bright region along the edge that the clip's
         background has not. ``probe_px`` a thin moving rod (``probe_width_px``
-        wide, ``probe_contrast`` of the fish's contrast) entering from the bottom edge
-        and sweeping to and fro, a distractor that is no fish (the truth is the fish's).
+        wide, ``probe_contrast`` of the fish's contrast) reaching up from near the bottom
+        edge and sweeping to and fro, a distractor that is no fish (the truth is the
+        fish's).
     """
 
     # frame
@@ -267,9 +268,9 @@ PRESETS: dict[str, SynthScene] = {
                              fin_span_frac=1.1, caustics=0.35, noise_std=2.0, glare_px=45.0, glare_strength=70.0,
                              glare_shimmer=0.2, glare_s=1.2),
     # a faint thin probe sweeping in from the bottom edge beside a dark fish (larva_touch_probe.mov's class)
-    "probe": SynthScene(width_px=320, height_px=320, n_frames=75, px_per_m=320.0, start_x_px=110.0,
-                        start_y_px=190.0, heading0_deg=30.0, speed_m_per_s=0.15, probe_px=170.0,
-                        probe_width_px=2.5, probe_contrast=0.3, noise_std=2.0),
+    "probe": SynthScene(width_px=320, height_px=320, n_frames=75, px_per_m=320.0, start_x_px=70.0,
+                        start_y_px=230.0, heading0_deg=20.0, speed_m_per_s=0.15, probe_px=240.0,
+                        probe_width_px=12.0, probe_contrast=0.45, noise_std=2.0),
     "flume": SynthScene(n_frames=240, speed_m_per_s=0.002, ramp_s=0.0, flow_speed_m_per_s=0.25,
                         heading0_deg=-20.0, noise_std=2.0),
 }
@@ -1185,11 +1186,12 @@ def _glare_levels(scene: SynthScene, still: _StaticScene, time_s: float) -> np.n
 
 
 def probe_segment_px(scene: SynthScene, time_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """The probe's base (on the bottom edge) and tip, (x, y) px each, at `time_s`: it
-    reaches ``probe_px`` into the frame from a third of the width, swinging +-25 degrees
+    """The probe's base and tip, (x, y) px each, at `time_s`: it reaches ``probe_px`` up
+    from three quarters of the width, 12 px above the bottom edge (the holder beyond it out of
+    the light, as larva_touch_probe.mov's), swinging +-25 degrees
     about the vertical with a 3 s period and sliding in and out by a fifth of its length."""
     W, H = scene.width_px, scene.height_px
-    base = np.array([W / 3.0, H + 2.0])
+    base = np.array([0.75 * W, H - 12.0])
     angle = math.radians(25.0) * math.sin(2 * np.pi * time_s / 3.0)
     reach = scene.probe_px * (0.9 + 0.1 * math.sin(2 * np.pi * time_s / 1.7))
     return base, base + reach * np.array([math.sin(angle), -math.cos(angle)])
