@@ -185,8 +185,6 @@ class _Tracker:
         self.reason = 0  # why the last frame observed has no fish (`MISSING_REASONS`)
         self.last_contrast = float("nan")
         self.prior = acquisition if acquisition is not None and acquisition.found else None
-        if self.prior is not None:  # the fish chosen over the whole clip sets the first expectations
-            self._remember(self.prior.area_px, self.prior.length_px, self.prior.contrast)
 
     # expected fish: running medians, refreshed when a detection is added
     area0 = length0 = contrast0 = None
@@ -314,9 +312,13 @@ class _Tracker:
         return float(math.exp(-abs(math.log(self.areas.recent[-1] / self.prior.area_px)) / 0.3
                               - abs(math.log(max(self.last_contrast, 1e-6) / max(self.prior.contrast, 1e-6))) / 0.6))
 
+    def expected_length(self) -> float:
+        """The body length expected, px (the running median's, else the acquired fish's)."""
+        return float(self.length0 if self.length0 is not None else self.prior.length_px)
+
     def reacquire_at(self, centre) -> None:
         """Forget the track followed: the next frame is searched around `centre` (x, y px)."""
-        half = 0.5 * float(self.length0 or self.prior.length_px)
+        half = 0.5 * self.expected_length()
         self.last_centre = (float(centre[0]), float(centre[1]))
         self.last_bbox = (centre[0] - half, centre[1] - half, centre[0] + half, centre[1] + half)
         self.velocity = (0.0, 0.0)
@@ -337,7 +339,11 @@ class _Tracker:
                 x0, y0, x1, y1 = self.last_bbox
                 excl = (x0 - m, y0 - m, x1 + m, y1 + m)
             shift = frame_shift(frame, self.bg, exclude=excl)
-        if self.area0 is None:
+        if self.area0 is None and self.prior is not None:
+            # the first expected size is the fish chosen over the whole clip's; the running
+            # expectations start from the first detection, as without one
+            area0, length0 = float(self.prior.area_px), float(self.prior.length_px)
+        elif self.area0 is None:
             area0 = length0 = -1.0
         else:
             area0, length0 = float(self.area0), float(self.length0)
@@ -724,7 +730,7 @@ def _check_anchor(tracker: _Tracker, frame, values, line, anchor, found: bool) -
     (ax, ay), anchor_resemblance = anchor
     if found:
         d = math.hypot(values[_CENTRE_X] - ax, values[_CENTRE_Y] - ay)
-        if d <= 0.5 * float(tracker.length0) or tracker.resemblance() >= anchor_resemblance - 0.1:
+        if d <= 0.5 * tracker.expected_length() or tracker.resemblance() >= anchor_resemblance - 0.1:
             return found
     kept = (values.copy(), line.copy(), tracker.__dict__.copy())
     tracker.reacquire_at((ax, ay))
