@@ -105,11 +105,22 @@ def _frame_candidates(frame, background: Background, high: float, low: float, mi
     return np.array(rows, float).reshape(-1, 7), n_aside
 
 
-def _resemblance(a, b) -> np.ndarray:
-    """How alike candidate `a` (7,) and candidates `b` (k, 7) are, in (0, 1]: area and contrast."""
-    d_area = np.abs(np.log(b[:, 0] / a[0]))
-    d_contrast = np.abs(np.log(np.maximum(b[:, 3], 1e-6) / max(a[3], 1e-6)))
-    return np.exp(-d_area / 0.3 - d_contrast / 0.6)
+def _padded(feats):
+    """The sample frames' candidates in one (F, _MAX_CANDIDATES, 7) array, NaN where a frame has fewer."""
+    pad = np.full((len(feats), _MAX_CANDIDATES, 7), np.nan)
+    for j, f in enumerate(feats):
+        pad[j, :len(f)] = f[:_MAX_CANDIDATES]
+    return pad
+
+
+def _resemblance(cands, pad) -> np.ndarray:
+    """(P, F, K) how alike each candidate of `cands` (P, 7) and each plausible one of `pad`
+    are, in (0, 1] (0 for the implausible and empty slots): by area and contrast."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        d_area = np.abs(np.log(pad[None, :, :, 0] / cands[:, None, None, 0]))
+        d_contrast = np.abs(np.log(np.maximum(pad[None, :, :, 3], 1e-6) / np.maximum(cands[:, None, None, 3], 1e-6)))
+        r = np.exp(-d_area / 0.3 - d_contrast / 0.6)
+    return np.where(pad[None, :, :, 6] > 0, np.nan_to_num(r), 0.0)
 
 
 def _fish_likeness(c) -> float:
@@ -119,31 +130,22 @@ def _fish_likeness(c) -> float:
     return shape + 0.5 * math.log(max(c[3], 1e-6)) + 0.25 * math.log(c[0])
 
 
-def _cluster_likeness(matches, likeness) -> float:
-    """The fish-likeness of a candidate's matches over the sample frames, weighted by
-    their resemblance (the object's, not one frame's: a single merge with a distractor
-    is not scored on its own shape)."""
-    pairs = [(likeness[j][k], r) for j, (k, r) in enumerate(matches) if k >= 0 and r >= _MATCH_MIN]
-    if not pairs:
-        return -math.inf
-    values, weights = np.array(pairs).T
-    return float(np.average(values, weights=weights))
-
-
-def _best_matches(cand, frames_feats, self_frame: int):
-    """(support, per-frame (row, resemblance) of the best match) of one candidate."""
-    support, matches = 0.0, []
-    for j, feats in enumerate(frames_feats):
-        ok = feats[:, 6] > 0 if len(feats) else np.zeros(0, bool)
-        if not ok.any():
-            matches.append((-1, 0.0))
-            continue
-        r = np.where(ok, _resemblance(cand, feats), 0.0)
-        k = int(np.argmax(r))
-        matches.append((k, float(r[k])))
-        if j != self_frame:
-            support += float(r[k])
-    return support, matches
+def _scores(cands, frame_of, pad, likeness):
+    """(score (P,), best match row (P, F), its resemblance (P, F)) of the candidates `cands`
+    (P, 7), of the sample frames `frame_of` (P,): ``log(1 + support)`` (the best matches'
+    resemblance summed over the other frames) plus the mean fish-likeness of the matches
+    of at least `_MATCH_MIN`, weighted by their resemblance (the object's likeness, not
+    one frame's: a single merge with a distractor is not scored on its own shape)."""
+    r = _resemblance(cands, pad)
+    best_k = np.argmax(r, axis=2)
+    best_r = np.take_along_axis(r, best_k[..., None], axis=2)[..., 0]
+    support = best_r.sum(axis=1) - best_r[np.arange(len(cands)), frame_of]
+    weights = np.where(best_r >= _MATCH_MIN, best_r, 0.0)
+    values = likeness[np.arange(pad.shape[0])[None, :], best_k]
+    with np.errstate(invalid="ignore"):
+        mean_likeness = np.where(weights.sum(axis=1) > 0, (np.nan_to_num(values) * weights).sum(axis=1)
+                                 / np.maximum(weights.sum(axis=1), 1e-12), -np.inf)
+    return np.log1p(support) + mean_likeness, best_k, best_r
 
 
 def acquire_fish(samples, background: Background, *, high: float, low: float, min_area: float,
@@ -173,23 +175,22 @@ def acquire_fish(samples, background: Background, *, high: float, low: float, mi
         n_aside += aside
     report = {"n_sample_frames": len(feats), "n_candidates": int(sum(len(f) for f in feats)),
               "n_set_aside_large_or_along_edge": int(n_aside)}
-    likeness = [np.array([_fish_likeness(c) for c in f]) for f in feats]
-    best = (-math.inf, None, None)
-    for i, f in enumerate(feats):
-        for c in f[f[:, 6] > 0] if len(f) else ():
-            support, matches = _best_matches(c, feats, i)
-            score = _cluster_likeness(matches, likeness) + math.log1p(support)
-            if score > best[0]:
-                best = (score, c, matches)
-    if best[1] is None:
+    pad = _padded(feats)
+    plausible = pad[:, :, 6] > 0
+    if not plausible.any():
         return Acquisition(report=dict(report, chosen=None))
-    _, _, matches = best
-    rows = [(j, k) for j, (k, r) in enumerate(matches) if k >= 0 and r >= _MATCH_MIN]
-    matched = np.array([feats[j][k] for j, k in rows])
+    likeness = np.full(plausible.shape, np.nan)
+    for j, k in zip(*np.nonzero(np.isfinite(pad[:, :, 0]))):
+        likeness[j, k] = _fish_likeness(pad[j, k])
+    frame_of, slot = np.nonzero(plausible)
+    score, best_k, best_r = _scores(pad[frame_of, slot], frame_of, pad, likeness)
+    winner = int(np.argmax(score))
+    rows = [(j, int(best_k[winner, j]), float(best_r[winner, j])) for j in range(len(feats))
+            if best_r[winner, j] >= _MATCH_MIN]
+    matched = np.array([pad[j, k] for j, k, _ in rows])
     anchors = {}
     if indices is not None:
-        anchors = {int(indices[j]): ((float(feats[j][k][4]), float(feats[j][k][5])), matches[j][1])
-                   for j, k in rows}
+        anchors = {int(indices[j]): ((float(pad[j, k, 4]), float(pad[j, k, 5])), r) for j, k, r in rows}
     area, length, contrast = (float(np.median(matched[:, c])) for c in (0, 1, 3))
     report["chosen"] = {"area_px": round(area, 1), "length_px": round(length, 1), "contrast": round(contrast, 2),
                         "n_sample_frames_matched": len(rows)}
