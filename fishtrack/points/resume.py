@@ -42,7 +42,7 @@ def _observations(parts) -> Observations:
     """The rows of the checkpoint's parts, their midlines on disk as in the run that saved them."""
     n = sum(len(part["frames"]) for part in parts)
     obs = Observations(parts[0]["midlines"].shape[1], capacity=max(1024, n), spill=True)
-    for name in Observations.ARRAYS[:3]:
+    for name in (n for n in Observations.ARRAYS if n != "midlines"):
         getattr(obs, name)[:n] = np.concatenate([part[name] for part in parts])
     for part in parts:
         obs.midlines.extend(part["midlines"])
