@@ -440,7 +440,7 @@ def test_killed_batch_leaves_no_partial_trial_and_a_rerun_finishes_it(synth_vide
     for trial_dir in out.glob("k*"):                                 # a visible trial folder is complete
         marker = read_json(trial_dir / "done.json")
         assert set(marker["files"]) == {"points.csv", "kinematics.csv", "summary.json", "legacy.json",
-                                        "legacy_data.txt", "points_dlc.csv"}
+                                        "legacy_data.txt", "points_dlc.csv", "midlines.csv"}
 
     code, printed = _run_on_a_terminal([*cmd, "--workers", "2"])    # rerun, on a terminal
     assert code == 0, printed
