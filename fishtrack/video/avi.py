@@ -58,6 +58,26 @@ def avi_video_chunks(path) -> np.ndarray | None:
     return rows[np.argsort(rows[:, 0], kind="stable")]
 
 
+def _top_level(f, size: int):
+    """(movi tag position, idx1 data position and size) of an AVI's top-level chunks, read
+    chunk header by chunk header (never the data); None for an OpenDML file (its idx1, if
+    any, covers only the first RIFF segment) or a malformed top level."""
+    movi = idx1 = None
+    pos = 12
+    while pos + 8 <= size:
+        f.seek(pos)
+        head = f.read(12)
+        fourcc, length = head[:4], int.from_bytes(head[4:8], "little")
+        if fourcc == b"RIFF":  # a second RIFF segment: OpenDML
+            return None
+        if fourcc == b"LIST" and head[8:12] == b"movi":
+            movi = pos + 8
+        elif fourcc == b"idx1":
+            idx1 = (pos + 8, min(length, size - pos - 8))
+        pos += 8 + length + (length & 1)
+    return (movi, idx1) if movi is not None and idx1 is not None else None
+
+
 def avi_index_chunks(path) -> np.ndarray | None:
     """(offset, size) of every video chunk's data from the AVI's ``idx1`` index, empty ones too.
 
@@ -66,38 +86,43 @@ def avi_index_chunks(path) -> np.ndarray | None:
     their numbers; a walk of the ``movi`` list would lose its step there. The entries'
     offsets count from the ``movi`` tag (or, from some writers, from the file's start:
     whichever points at the first entries' own tags). None without a usable index (none at
-    all, e.g. a file cut short or an OpenDML file; or one that disagrees with most chunk
-    headers).
+    all, e.g. a file cut short; an OpenDML file; or one that disagrees with most of up to
+    64 chunk headers spread over the file). Reads the index and those headers only.
     """
     try:
         size = os.path.getsize(path)
         with open(path, "rb") as f:
-            data = f.read()
-    except OSError:
-        return None
-    movi = data.find(b"LIST", 12)
-    while movi >= 0 and data[movi + 8:movi + 12] != b"movi":
-        movi = data.find(b"LIST", movi + 4)
-    idx = data.rfind(b"idx1")
-    if movi < 0 or idx < 0 or idx + 8 > size:
-        return None
-    n = min(int.from_bytes(data[idx + 4:idx + 8], "little"), size - idx - 8) // 16
-    entries = np.frombuffer(data, np.uint8, count=16 * n, offset=idx + 8).reshape(n, 16)
-    tags = entries[:, :4].tobytes()
-    video = [i for i in range(n) if tags[4 * i + 2:4 * i + 4] in (b"dc", b"db")]
-    if not video:
-        return None
-    tag = tags[4 * video[0]:4 * video[0] + 4]
-    video = [i for i in video if tags[4 * i:4 * i + 2] == tag[:2]]
-    rows = entries[video, 8:16].copy().view("<u4").astype(np.int64)  # (offset, size)
-    # where the offsets count from: the base that puts the first entries on their own tags
-    base = max((movi + 8, 0), key=lambda b: sum(data[b + off:b + off + 4] == tag for off, _ in rows[:8].tolist()))
-    # an index that disagrees with most chunk headers is itself damaged (a damaged chunk
-    # header disagrees with a sound index: that is what the index is for)
-    agree = sum(data[base + off:base + off + 4] == tag
-                and int.from_bytes(data[base + off + 4:base + off + 8], "little") == length
-                for off, length in rows.tolist())
-    if agree <= len(rows) // 2:
+            if f.read(12)[8:12] != b"AVI ":
+                return None
+            top = _top_level(f, size)
+            if top is None:
+                return None
+            movi, (idx_pos, idx_size) = top
+            f.seek(idx_pos)
+            raw = f.read(idx_size // 16 * 16)
+            entries = np.frombuffer(raw, np.uint8).reshape(-1, 16)
+            tags = entries[:, :4].copy().view("S4").ravel()
+            video = np.flatnonzero(np.char.endswith(tags, b"dc") | np.char.endswith(tags, b"db"))
+            if not len(video):
+                return None
+            tag = bytes(tags[video[0]])
+            video = video[np.char.startswith(tags[video], tag[:2])]
+            rows = entries[video, 8:16].copy().view("<u4").astype(np.int64)  # (offset, size)
+
+            def header(at: int) -> tuple[bytes, int]:
+                f.seek(at)
+                h = f.read(8)
+                return h[:4], int.from_bytes(h[4:8], "little")
+
+            # where the offsets count from: the base that puts the first entries on their own tags
+            base = max((movi, 0), key=lambda b: sum(header(b + off)[0] == tag for off in rows[:8, 0].tolist()))
+            # an index that disagrees with most chunk headers is itself damaged (a damaged
+            # chunk header disagrees with a sound index: that is what the index is for)
+            probe = np.unique(np.linspace(0, len(rows) - 1, min(64, len(rows))).astype(int))
+            agree = sum(header(base + int(rows[k, 0])) == (tag, int(rows[k, 1])) for k in probe)
+            if agree <= len(probe) // 2:
+                return None
+    except (OSError, ValueError):
         return None
     rows[:, 0] += base + 8
     return rows[rows[:, 0] + rows[:, 1] <= size]
