@@ -422,8 +422,8 @@ class Video:
             self._cap.release()
             self._cap = None
 
-    def _chunk_table(self) -> list:
-        """The file's non-empty video chunks (the walk of `_check_frame`), read once; [] if none."""
+    def _chunk_table(self) -> np.ndarray:
+        """The file's non-empty video chunks (the walk of `_check_frame`), read once; empty if none."""
         if self._chunks is None and self._check_jpeg:
             chunks = avi_frame_chunks(self.source)
             self._chunks = chunks if chunks is not None else np.zeros((0, 2), np.int64)
