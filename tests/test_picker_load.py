@@ -55,10 +55,19 @@ def server(video, tmp_path):
 
 
 def request(srv, method, path, body=None, *, headers=None):
-    """(status, parsed JSON or text) of one request on its own connection."""
+    """(status, parsed JSON or text) of one request on its own connection.
+
+    A body over the server's limit is announced (Content-Length) but not sent: the server
+    answers from the headers and closes, so sending it would race that close."""
     conn = http.client.HTTPConnection("127.0.0.1", srv.port, timeout=30)
     hdrs = {"X-Fishtrack-Token": srv.token, "Content-Type": "application/json", **(headers or {})}
-    conn.request(method, path, body=body, headers=hdrs)
+    if body is not None and len(body) > 64 * 1024:
+        conn.putrequest(method, path)
+        for key, value in {**hdrs, "Content-Length": str(len(body))}.items():
+            conn.putheader(key, value)
+        conn.endheaders()
+    else:
+        conn.request(method, path, body=body, headers=hdrs)
     resp = conn.getresponse()
     text = resp.read()
     conn.close()
@@ -107,7 +116,7 @@ def test_1000_posts_from_8_threads_are_all_saved(server):
 
 
 @pytest.mark.parametrize("body, headers, status, message", [
-    (b"x" * (1 << 20), {}, 413, "expected at most"),  # 1 MB really sent
+    (b"x" * (1 << 20), {}, 413, "expected at most"),  # 1 MB announced
     (b'{"frame": 3, "record": {"head": [1, 2]', {}, 400, "not valid JSON"),
     (b"\xff\xfe\x00garbage", {}, 400, "not valid JSON"),
     (b"[1, 2, 3]", {}, 400, 'expected {"frame": F, "record": {...}}'),
