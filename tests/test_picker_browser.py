@@ -8,7 +8,6 @@ and assert that the points file holds the known pixel coordinates.
 from __future__ import annotations
 
 import os
-import shutil
 import signal
 import socket
 import subprocess
@@ -20,20 +19,15 @@ import cv2
 import numpy as np
 import pandas as pd
 import pytest
+from browsers import HAVE_BROWSER, SKIP_REASON, launched_chromium
 
 from fishtrack.config import SelectionConfig
 from fishtrack.picker.server import start_picker
 from fishtrack.video.reader import write_video
 
-CHROMIUM = os.environ.get("FISHTRACK_CHROMIUM") or shutil.which("chromium")
-try:
-    from playwright.sync_api import sync_playwright
-except ImportError:  # pragma: no cover
-    sync_playwright = None
-
 pytestmark = [
     pytest.mark.browser,
-    pytest.mark.skipif(not CHROMIUM or sync_playwright is None, reason="needs Debian's chromium and playwright"),
+    pytest.mark.skipif(not HAVE_BROWSER, reason=SKIP_REASON),
 ]
 
 W, H, N_FRAMES = 160, 120, 6
@@ -66,12 +60,7 @@ def video(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def browser():
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, args=[
-            "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
-            "--disable-sync", "--no-first-run"])
-        yield b
-        b.close()
+    yield from launched_chromium()
 
 
 @pytest.fixture()

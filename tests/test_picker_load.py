@@ -9,8 +9,6 @@ from __future__ import annotations
 import concurrent.futures
 import http.client
 import json
-import os
-import shutil
 import threading
 import time
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
@@ -19,18 +17,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from browsers import HAVE_BROWSER, SKIP_REASON, launched_chromium
 
 from fishtrack.config import SelectionConfig
 from fishtrack.picker.server import start_picker
 from fishtrack.video.reader import write_video
 
-CHROMIUM = os.environ.get("FISHTRACK_CHROMIUM") or shutil.which("chromium")
-try:
-    from playwright.sync_api import sync_playwright
-except ImportError:  # pragma: no cover
-    sync_playwright = None
-needs_browser = pytest.mark.skipif(not CHROMIUM or sync_playwright is None,
-                                   reason="needs Debian's chromium and playwright")
+needs_browser = pytest.mark.skipif(not HAVE_BROWSER, reason=SKIP_REASON)
 
 W, H, N_FRAMES = 160, 120, 250
 
@@ -158,14 +151,9 @@ def test_a_second_tab_is_refused_until_the_first_falls_silent(server):
 # -- a real browser --------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def browser():
-    if not CHROMIUM or sync_playwright is None:
-        pytest.skip("needs Debian's chromium and playwright")
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, args=[
-            "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
-            "--disable-sync", "--no-first-run"])
-        yield b
-        b.close()
+    if not HAVE_BROWSER:
+        pytest.skip(SKIP_REASON)
+    yield from launched_chromium()
 
 
 @pytest.fixture()
