@@ -303,6 +303,7 @@ class Video:
         self._chunk_file = None
         # MJPG AVI: frame k is chunk k of the file, decoded by libjpeg (`_first_by_chunk`)
         self._by_chunk = False
+        self._walked: np.ndarray | None = None  # the movi walk of `_first_by_chunk`, empty chunks too
         self._first_dropped: tuple[int, int] | None = None  # (frame, its chunk position) after a dropped one
         # MJPG read by chunk: a frame whose quantisation or Huffman tables alone changed
         self._tables = (_TableWatch("quantisation"), _TableWatch("Huffman"))
@@ -386,6 +387,7 @@ class Video:
         """
         # the index first: a damaged chunk header does not shift the frames after it
         indexed, walked = avi_index_chunks(self.source), avi_video_chunks(self.source)
+        self._walked = walked  # `_chunk_table` needs no second walk
         if not (self.grey or (indexed is not None and walked is not None and not np.array_equal(indexed, walked))):
             return None  # colour: FFmpeg decodes until a frame is damaged (`_switch_to_chunks`)
         all_chunks = indexed if indexed is not None else walked
@@ -425,7 +427,8 @@ class Video:
     def _chunk_table(self) -> np.ndarray:
         """The file's non-empty video chunks (the walk of `_check_frame`), read once; empty if none."""
         if self._chunks is None and self._check_jpeg:
-            chunks = avi_frame_chunks(self.source)
+            walked = self._walked if self._walked is not None else avi_video_chunks(self.source)
+            chunks = None if walked is None else walked[walked[:, 1] > 0]  # avi_frame_chunks
             self._chunks = chunks if chunks is not None else np.zeros((0, 2), np.int64)
             if len(self._chunks):
                 self._chunk_file = open(self.source, "rb")
