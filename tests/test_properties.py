@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
 from fishtrack.errors import PointsError
@@ -200,6 +200,7 @@ def _close(a, b, scale):
 
 @SLOW
 @given(swims, st.floats(-math.pi, math.pi), st.floats(-5, 5), st.floats(-5, 5))
+@example({"speed": 0.08, "beat_hz": 2.0, "tail_amp_m": 0.03, "curvature_per_m": 1.0}, 0.5, 1.0, -1.0)
 def test_moving_and_turning_the_scene_changes_nothing_but_the_heading(params, angle, dx, dy):
     world = swim(**params)
     kin, summary = analyse(world)
@@ -213,7 +214,12 @@ def test_moving_and_turning_the_scene_changes_nothing_but_the_heading(params, an
     np.testing.assert_allclose(turn[np.isfinite(turn)], 0, atol=1e-6)
     # and the truth of the swim is found: its beat frequency and direction of turning
     assert summary["tail_beat_hz"] == pytest.approx(params["beat_hz"], rel=0.03)
-    if params["curvature_per_m"]:
+    travelled_bl = params["speed"] * (len(world) - 1) / FPS / BODY_M
+    assume(abs(travelled_bl - 1.0) > 0.02)       # not on the threshold itself
+    if travelled_bl < 1.0:      # path figures need a body length of travel: NaN, with the reason
+        assert np.isnan(summary["mean_turn_rate_deg_per_s"])
+        assert "travelled" in summary["ci95_missing"]["turn_radius_bl"]
+    elif params["curvature_per_m"]:
         assert summary["mean_turn_rate_deg_per_s"] > 0
 
 
