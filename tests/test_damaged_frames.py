@@ -186,3 +186,78 @@ def test_jpeg_structure_checks():
     i = rst.index(b"\xff\xd1")
     rst[i + 1] = 0xD3                                                 # RST1 -> RST3: out of sequence
     assert "restart markers out of sequence" in jpeg_problem(bytes(rst))
+
+
+def _in_step_dc_change(jpeg: bytes) -> bytes | None:
+    """A copy of `jpeg` with one bit of its entropy-coded data flipped such that libjpeg
+    decodes it to the same luma up to some MCU and to luma shifted by one constant from
+    there to the end (a DC difference changed in step): found by trying every bit, judged
+    on the decoded pixels alone. None if no bit does that."""
+    sos = jpeg.index(b"\xff\xda")
+    start, end = sos + 2 + int.from_bytes(jpeg[sos + 2:sos + 4], "big"), jpeg.rindex(b"\xff\xd9")
+    intact = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_GRAYSCALE).astype(int)
+    h, w = intact.shape
+    for pos in range(start, end):
+        if jpeg[pos] == 0xFF or jpeg[pos - 1] == 0xFF:  # markers and stuffed bytes stay
+            continue
+        for bit in range(8):
+            changed = bytearray(jpeg)
+            changed[pos] ^= 1 << bit
+            if changed[pos] == 0xFF:
+                continue
+            decoded = cv2.imdecode(np.frombuffer(bytes(changed), np.uint8), cv2.IMREAD_GRAYSCALE)
+            if decoded is None:
+                continue
+            diff = decoded.astype(int) - intact
+            mcus = [diff[y:y + 16, x:x + 16] for y in range(0, h, 16) for x in range(0, w, 16)]
+            first = next((m for m, d in enumerate(mcus) if d.any()), None)
+            if first is None or not 1 <= first < len(mcus) - 6 or any(d.any() for d in mcus[:first]):
+                continue
+            tail = mcus[first + 1:]
+            shift = np.median(tail[-1])
+            uniform = [abs(np.median(d) - shift) <= 1 and np.abs(d - shift).mean() <= 1 for d in tail]
+            if abs(shift) >= 3 and np.mean(uniform) >= 0.9:
+                return bytes(changed)
+    return None
+
+
+def test_a_dc_difference_changed_in_step_is_flagged(synth_video, tmp_path):
+    """A bit flipped in a DC difference's value bits keeps the Huffman stream in step, and
+    libjpeg and FFmpeg decode the frame without a word: every later block is brighter or
+    darker by one constant. The frame is flagged, and no other."""
+    video = synth_video("straight", seed=4, options=TRACKABLE).path
+    data = bytearray(video.read_bytes())
+    offset, size = (int(v) for v in avi_frame_chunks(video)[12])
+    changed = _in_step_dc_change(bytes(data[offset:offset + size]))
+    assert changed is not None, "no in-step DC change found to test with"
+    data[offset:offset + size] = changed
+    path = tmp_path / "dc.avi"
+    path.write_bytes(bytes(data))
+    with open_video(path) as v:
+        assert sum(1 for _ in v.iter_frames()) == 24
+        assert list(v.damaged_frames) == [12]
+        assert "DC coefficients" in v.damaged_frames[12]
+
+
+def test_no_false_alarm_for_flicker_new_light_or_a_sudden_object(tmp_path):
+    """Real changes between frames are not damage: a frame 15 % brighter all over, light
+    that brightens the lower half from one frame on, and a dark disc in one frame only."""
+    rng = np.random.default_rng(3)
+    texture = cv2.GaussianBlur(rng.uniform(60, 200, (120, 160)), (0, 0), 6)
+    texture = (texture - texture.mean()) * 3 + 140
+    path = tmp_path / "changes.avi"
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 30, (160, 120))
+    for k in range(20):
+        frame = texture.copy()
+        cv2.circle(frame, (30 + 4 * k, 60), 9, 30, -1)  # a fish-like dark disc swimming right
+        if k == 8:
+            frame *= 1.15
+        if k >= 14:
+            frame[64:] += 12
+        if k == 11:
+            cv2.circle(frame, (120, 30), 12, 20, -1)
+        writer.write(cv2.cvtColor(np.clip(frame, 0, 255).astype(np.uint8), cv2.COLOR_GRAY2BGR))
+    writer.release()
+    with open_video(path) as v:
+        assert sum(1 for _ in v.iter_frames()) == 20
+        assert v.damaged_frames == {}

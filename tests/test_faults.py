@@ -293,16 +293,19 @@ def test_random_byte_corruption_never_crashes_or_lies(small_video, tmp_path, reg
             outcomes["complete"] += 1
     assert sum(outcomes.values()) == 30
     # Damage to a frame's JPEG is flagged when it breaks the marker structure or puts the
-    # Huffman stream out of step (tests/test_damaged_frames.py), or when the frame's
-    # quantisation or Huffman tables alone differ from those its neighbours and the clip
-    # keep. After a damaged frame the reader goes on by chunk, so no frame is shifted and
-    # every file is read to its end (FFmpeg stopped at some, and in 3 files every frame
-    # after a damaged one came one early). 9 of the 30 files still have an unflagged frame
-    # that differs from the intact one (a ratchet: it may only shrink): bytes changed in
-    # step with the code stream, and in these tiny 64x48 frames FFmpeg's per-frame Huffman
-    # tables, which no clip keeps. 9 with opencv 5.1's encoder and decoder, 12 with 4.11's
-    # (the oldest the suite runs on). Before 0.4.0: 14-16, of files read only up to the damage.
-    assert region == "header" or silent <= 12, silent
+    # Huffman stream out of step (tests/test_damaged_frames.py), when the frame's
+    # quantisation or Huffman tables alone differ from those the clip keeps and from its
+    # neighbours', or when its DC coefficients are shifted from one block on against its
+    # neighbours'. After a damaged frame the reader goes on by chunk, so no frame is
+    # shifted and every file is read to its end (FFmpeg stopped at some, and in 3 files
+    # every frame after a damaged one came one early). 5 of the 30 files still have an
+    # unflagged frame that differs from the intact one (a ratchet: it may only shrink):
+    # one 8x8 block's AC coefficient changed in step with the code stream, which decodes to
+    # plausible pixels. 5 with opencv 5.1's encoder and decoder, 9 with 4.11's (the oldest
+    # the suite runs on; one of them a whole frame's brightness shifted, which a DC check
+    # cannot tell from flicker). Before 0.5.0: 9 / 12; before 0.4.0: 14-16.
+    limit = 5 if int(cv2.__version__.split(".")[0]) >= 5 else 9
+    assert region == "header" or silent <= limit, silent
 
 
 def test_one_line_errors_for_unreadable_videos_on_the_command_line(tmp_path):

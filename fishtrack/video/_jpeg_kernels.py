@@ -47,7 +47,7 @@ def _fill(data, pos, buf, nbits):
 
 
 @cached_njit
-def check_scan(data, pos, lut, maxcode, valptr, mincode, huffval, mcu_comp, dc_tbl, ac_tbl, n_mcus, restart):
+def check_scan(data, pos, lut, maxcode, valptr, mincode, huffval, mcu_comp, dc_tbl, ac_tbl, n_mcus, restart, dc_out):
     """Walk one baseline scan of `data` from byte `pos` (just after the SOS segment).
 
     Parameters
@@ -61,6 +61,8 @@ def check_scan(data, pos, lut, maxcode, valptr, mincode, huffval, mcu_comp, dc_t
     mcu_comp : int64 array: the component of each block of an MCU
     dc_tbl, ac_tbl : int64 arrays: each component's DC table (0-3) and AC table (4-7)
     n_mcus : int, restart : int (the restart interval in MCUs, 0 for none)
+    dc_out : int32 array (n_mcus, len(mcu_comp)), filled with each block's DC coefficient
+        (quantised, after the prediction), or of size 0 for none
 
     Returns
     -------
@@ -163,6 +165,8 @@ def check_scan(data, pos, lut, maxcode, valptr, mincode, huffval, mcu_comp, dc_t
                     pred[c] += value
                     if pred[c] > 2047 or pred[c] < -2048:
                         return 5, mcu, pos
+                    if dc_out.size:
+                        dc_out[mcu, b] = pred[c]
     # after the last MCU: fewer than 8 padding ones, then a marker other than RSTn
     if not at_marker:
         pos, buf, nbits, at_marker = _fill(data, pos, buf, nbits)

@@ -16,10 +16,13 @@ frame's compressed bytes itself, read from the AVI (`fishtrack.video.avi.avi_fra
   the next scan's segments) right after the last MCU.
 
 A flipped or zeroed byte in the entropy-coded data almost always desynchronises the
-Huffman decoding, and that shows in one of these. Not checked: progressive,
-arithmetic-coded and lossless JPEG (their structure only), the values of quantisation
-tables and of coefficient bits that leave the code stream in step (such damage decodes
-to plausible pixels; no decoder can tell), and data after EOI (decoders ignore it).
+Huffman decoding, and that shows in one of these. A changed DC value bit that leaves the
+code stream in step shifts every later block by one constant: the scan walk keeps each
+block's DC coefficient (`jpeg_scan`), and `dc_step_problem` compares them with the
+neighbouring frames' (the reader does; changed tables it compares too). Not checked:
+progressive, arithmetic-coded and lossless JPEG (their structure only), AC coefficient
+bits that leave the code stream in step (one block's texture; such damage decodes to
+plausible pixels and no decoder can tell), and data after EOI (decoders ignore it).
 """
 from __future__ import annotations
 
@@ -215,8 +218,13 @@ def _end_of_image(raw: bytes, p: int) -> int:
     return end + 2
 
 
-def _check_image(data: np.ndarray, raw: bytes, p: int) -> int:
-    """Check the JPEG starting with SOI at `p`; return the position just after its EOI."""
+_NO_DC = np.zeros((0, 0), np.int32)
+
+
+def _check_image(data: np.ndarray, raw: bytes, p: int, dc_sink: list | None = None) -> int:
+    """Check the JPEG starting with SOI at `p`; return the position just after its EOI.
+
+    With `dc_sink`, each baseline scan's (mcu_comp, DC coefficients) is appended to it."""
     if raw[p:p + 2] != b"\xff\xd8":
         raise _Bad("no SOI marker at its start")
     p += 2
@@ -245,11 +253,18 @@ def _check_image(data: np.ndarray, raw: bytes, p: int) -> int:
                 raise _Bad("a scan before the SOF segment")
             if not deep:  # not a baseline frame: its scans are not walked
                 return _end_of_image(raw, p)
-            plan = _scan_plan(seg, frame, tables.with_defaults())
-            tb = tables
-            code, mcu, p = check_scan(data, p, tb.lut, tb.maxcode, tb.valptr, tb.mincode, tb.huffval, *plan, restart)
-            if code:
-                raise _Bad(f"{PROBLEMS[int(code)]} (in MCU {int(mcu)} of {int(plan[3])})")
+            p = _walk_scan(data, p, _scan_plan(seg, frame, tables.with_defaults()), tables, restart, dc_sink)
+
+
+def _walk_scan(data: np.ndarray, p: int, plan: tuple, tb: _Tables, restart: int, dc_sink: list | None) -> int:
+    """Walk the scan at `p` (`check_scan`); return the position of the marker after it."""
+    dc = _NO_DC if dc_sink is None else np.zeros((plan[3], len(plan[0])), np.int32)
+    code, mcu, p = check_scan(data, p, tb.lut, tb.maxcode, tb.valptr, tb.mincode, tb.huffval, *plan, restart, dc)
+    if dc_sink is not None:
+        dc_sink.append((plan[0], dc, restart))
+    if code:
+        raise _Bad(f"{PROBLEMS[int(code)]} (in MCU {int(mcu)} of {int(plan[3])})")
+    return p
 
 
 def jpeg_problem(raw: bytes) -> str | None:
@@ -258,15 +273,70 @@ def jpeg_problem(raw: bytes) -> str | None:
     A packet may hold two JPEGs (the two fields of interlaced MJPG); bytes after the last
     EOI are ignored when they are zeros (chunk padding) or not another SOI.
     """
+    return jpeg_scan(raw)[0]
+
+
+def jpeg_scan(raw: bytes) -> tuple[str | None, tuple | None]:
+    """(`jpeg_problem`, DC map) of `raw`: the DC map is (mcu_comp, dc, restart) of its first
+    baseline scan, ``dc[m, b]`` the quantised DC coefficient of block b of MCU m, whose
+    component is ``mcu_comp[b]``, and the restart interval in MCUs (0: none). None when the
+    JPEG is damaged or has no baseline scan."""
     data = np.frombuffer(raw, np.uint8)
-    p = 0
+    p, sink = 0, []
     try:
         while True:
-            p = _check_image(data, raw, p)
+            p = _check_image(data, raw, p, sink)
             if raw[p:p + 2] != b"\xff\xd8":
-                return None
+                return None, (sink[0] if sink else None)
     except _Bad as exc:
-        return str(exc)
+        return str(exc), None
+
+
+def dc_step_problem(before, this, after) -> str | None:
+    """Why a frame's DC map (`jpeg_scan`) shows a changed DC difference, or None.
+
+    JPEG codes each block's DC coefficient as the difference from the previous block of
+    its component, so a changed value bit that leaves the code stream in step shifts the
+    brightness (or a colour) of every later block up to the next restart marker, by the
+    same amount. Against the mean of its neighbours, such a frame is zero, then a constant
+    from one block to an interval's end, then zero again, while the neighbours agree with
+    each other there. A moving fish, changing light or caustics make no such box (flicker
+    shifts the whole frame: no part is left at zero). Frames whose maps differ in layout
+    are not compared.
+    """
+    comp, x, restart = this
+    if any(m[1].shape != x.shape or not np.array_equal(m[0], comp) for m in (before, after)):
+        return None
+    for c in np.unique(comp):
+        cols = comp == c
+        a, v, z = (m[1][:, cols].ravel().astype(np.float64) for m in (before, this, after))
+        box = _dc_box(v - (a + z) / 2, z - a, int(restart) * int(cols.sum()))
+        if box:
+            k, r, delta = box
+            return (f"the DC coefficients of component {int(c)} are shifted by {delta:+g} from block {k} to "
+                    f"{r - 1} of {len(v)}, against both neighbours (a changed DC difference that decodes in step)")
+    return None
+
+
+def _dc_box(excess: np.ndarray, drift: np.ndarray, interval: int):
+    """(first, end, shift) of a box of constant `excess` ending at a restart boundary, or None."""
+    n = len(excess)
+    if n < 8:
+        return None
+    jumps = np.abs(np.diff(excess))
+    starts = set((np.argsort(jumps)[-4:] + 1).tolist()) | ({0} if interval else set())
+    for k in sorted(starts):
+        end = n if not interval else min(n, (k // interval + 1) * interval)
+        inside, outside = excess[k:end], np.concatenate([excess[:k], excess[end:]])
+        if len(inside) < 4 or not len(outside):
+            continue
+        shift = float(np.median(inside) - np.median(outside))
+        tol = abs(shift) / 3
+        if abs(shift) < 2 or abs(np.median(outside)) > tol or abs(np.median(drift[k:end])) > tol:
+            continue
+        if np.mean(np.abs(inside - np.median(inside)) < tol) >= 0.8 and np.mean(np.abs(outside) < tol) >= 0.8:
+            return k, end, shift
+    return None
 
 
 def jpeg_tables(raw: bytes) -> tuple[bytes, bytes]:

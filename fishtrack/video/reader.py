@@ -55,6 +55,7 @@ import math
 import os
 import re
 import warnings
+from collections import Counter
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -308,6 +309,7 @@ class Video:
         # MJPG read by chunk: a frame whose quantisation or Huffman tables alone changed
         self._tables = (_TableWatch("quantisation"), _TableWatch("Huffman"))
         self._tables_cache: dict[int, tuple[bytes, bytes]] = {}
+        self._scan_cache: dict[int, tuple] = {}  # index -> jpeg_scan's (problem, DC map)
         if self._images is not None:
             self._init_images()
         else:
@@ -449,9 +451,52 @@ class Video:
         self._read_by_chunk(all_chunks)
         return True
 
+    def _frame_problem(self, index: int, raw: bytes | None = None) -> str | None:
+        """Why frame `index`'s JPEG is damaged (`raw`: its bytes, if already read), or None."""
+        return self._scan(index, raw)[0] or self._tables_problem(index) or self._dc_problem(index)
+
+    def _scan(self, index: int, raw: bytes | None = None) -> tuple:
+        """`jpeg_scan` of frame `index`'s chunk, cached: each frame is walked once, though its
+        neighbours' checks read it too."""
+        cached = self._scan_cache.get(index)
+        if cached is None:
+            from fishtrack.video.jpeg_check import jpeg_scan  # numba: only when needed
+
+            cached = jpeg_scan(raw if raw is not None else self._chunk_bytes(index))
+            if len(self._scan_cache) > 8:  # reading in order needs the last few only
+                self._scan_cache.pop(next(iter(self._scan_cache)))
+            self._scan_cache[index] = cached
+        return cached
+
+    def _dc_problem(self, index: int) -> str | None:
+        """Why frame `index`'s DC coefficients are shifted against its neighbours'
+        (`jpeg_check.dc_step_problem`), or None; a damaged neighbour is passed over."""
+        from fishtrack.video.jpeg_check import dc_step_problem
+
+        dc_map = self._scan(index)[1]
+        if dc_map is None:
+            return None
+        before, after = (self._intact_neighbours(index, step) for step in (-1, 1))
+        # one on each side, or (at a clip's end, or beside damage) two on one side
+        pair = (before[:1] + after[:1]) if before and after else (before or after)
+        return dc_step_problem(pair[0], dc_map, pair[1]) if len(pair) == 2 else None
+
+    def _intact_neighbours(self, index: int, step: int) -> list:
+        """The DC maps of the two nearest frames within 4 `step`s of `index` that are intact
+        and have the same quantisation tables (the DC maps' units), nearest first."""
+        quantisation = self._header_tables(index)[0]
+        maps = []
+        for k in range(index + step, index + 5 * step, step):
+            if 0 <= k < len(self._chunks) and len(maps) < 2:
+                problem, dc_map = self._scan(k)
+                if problem is None and dc_map is not None and self._header_tables(k)[0] == quantisation:
+                    maps.append(dc_map)
+        return maps
+
     def _tables_problem(self, index: int) -> str | None:
         """Why frame `index`'s tables alone are damaged (`_TableWatch`), or None."""
-        if not any(w.constant is not None for w in self._tables):
+        # the first and last frames have one neighbour (and an encoder may give its first frame tables of its own)
+        if not any(w.constant is not None for w in self._tables) or not 0 < index < len(self._chunks) - 1:
             return None
         before, tables, after = (self._header_tables(k) for k in (index - 1, index, index + 1))
         problems = [w.check(t, b, a) for w, t, b, a in zip(self._tables, tables, before, after)]
@@ -499,9 +544,7 @@ class Video:
         raw = self._chunk_bytes(index)
         frame = self._imdecode(raw)
         self._warn_dropped(index)
-        from fishtrack.video.jpeg_check import jpeg_problem  # numba: only when needed
-
-        problem = jpeg_problem(raw) or self._tables_problem(index)
+        problem = self._frame_problem(index, raw)
         if frame is None or (problem and frame.shape != self._first_shape):
             problem = problem or "libjpeg cannot decode it"
             frame = np.zeros(self._first_shape, np.uint8)  # a placeholder; the frame is damaged
@@ -748,14 +791,12 @@ class Video:
         not checked and pass)."""
         if not self._check_jpeg:
             return True
-        from fishtrack.video.jpeg_check import jpeg_problem  # numba: only when needed
-
         if not len(self._chunk_table()):
             self._check_jpeg = False
             return True
         if index >= len(self._chunks):
             return True
-        problem = jpeg_problem(self._chunk_bytes(index)) or self._tables_problem(index)
+        problem = self._frame_problem(index)
         if problem:
             self.damaged_frames[index] = problem
         return problem is None
@@ -932,11 +973,13 @@ class Video:
 class _TableWatch:
     """Flags a frame whose JPEG tables of one kind differ from those the clip keeps.
 
-    Only for a clip that keeps them (`constant`: the tables of all but 5 % (or one) of 50
-    frames spread over it, the usual case for a camera's MJPG; an encoder that changes its
-    quantisation with its rate control, or FFmpeg's optimised Huffman tables, keep none),
-    and only for a frame whose two neighbours have the clip's tables: one frame's tables
-    alone changed is a changed byte, which decodes in step to other pixels.
+    Only for a clip that keeps them (`constant`: the tables of at least 3/4 of 50 frames
+    spread over it, every other table among them seen once: the usual case for a camera's
+    MJPG. An encoder that changes its quantisation with its rate control comes back to
+    earlier tables, and FFmpeg's optimised Huffman tables differ frame by frame: such clips
+    keep none.) A frame is flagged when its tables differ from the clip's and from both its
+    neighbours': tables of one frame alone changed are changed bytes, which decode in step
+    to other pixels; an encoder that switches tables keeps the new ones for the next frame.
     """
 
     def __init__(self, kind: str):
@@ -945,16 +988,17 @@ class _TableWatch:
 
     def prime(self, sampled_tables: list[bytes]) -> None:
         if len(sampled_tables) >= 5:
-            common = max(set(sampled_tables), key=sampled_tables.count)
-            n = len(sampled_tables)
-            if sampled_tables.count(common) >= n - max(1, n // 20):  # a damaged one may be among them
+            counts = Counter(sampled_tables)
+            (common, n_common), *others = counts.most_common()
+            # damaged frames may be among the samples: each of their tables is a one-off
+            if 4 * n_common >= 3 * len(sampled_tables) and all(n == 1 for _, n in others):
                 self.constant = common
 
     def check(self, tables: bytes, before: bytes | None, after: bytes | None) -> str | None:
-        if self.constant is None or tables == self.constant or before != self.constant or after != self.constant:
+        if self.constant is None or tables == self.constant or tables in (before, after):
             return None
-        return (f"its {self.kind} tables differ from those of the frames before and after it, which the "
-                f"clip keeps (changed bytes that decode to other pixels)")
+        return (f"its {self.kind} tables differ from those the clip keeps and from its neighbours' "
+                f"(changed bytes that decode to other pixels)")
 
 
 def _avi_header_check(path) -> tuple[str | None, tuple[float, float] | None]:
