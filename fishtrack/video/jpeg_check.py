@@ -323,19 +323,31 @@ def _dc_box(excess: np.ndarray, drift: np.ndarray, interval: int):
     n = len(excess)
     if n < 8:
         return None
-    jumps = np.abs(np.diff(excess))
-    starts = set((np.argsort(jumps)[-4:] + 1).tolist()) | ({0} if interval else set())
-    for k in sorted(starts):
-        end = n if not interval else min(n, (k // interval + 1) * interval)
-        inside, outside = excess[k:end], np.concatenate([excess[:k], excess[end:]])
-        if len(inside) < 4 or not len(outside):
-            continue
-        shift = float(np.median(inside) - np.median(outside))
-        tol = abs(shift) / 3
-        if abs(shift) < 2 or abs(np.median(outside)) > tol or abs(np.median(drift[k:end])) > tol:
-            continue
-        if np.mean(np.abs(inside - np.median(inside)) < tol) >= 0.8 and np.mean(np.abs(outside) < tol) >= 0.8:
-            return k, end, shift
+    ends = np.append(np.arange(interval, n, interval), n) if interval else np.array([n])
+    ends = ends[ends >= 4]
+    # a box fills the last blocks before its end: most frames end every interval near zero
+    last = np.median(excess[ends[:, None] - np.arange(1, 5)], axis=1)
+    for end in ends[np.abs(last) >= 4 / 3].tolist():
+        first = end - interval if interval and end % interval == 0 else (n // interval * interval if interval else 0)
+        jumps = np.abs(np.diff(excess[first:end]))
+        starts = {first} | set((np.argsort(jumps)[-4:] + first + 1).tolist())
+        box = next((b for b in map(lambda k: _box_from(excess, drift, k, end), sorted(starts)) if b), None)
+        if box:
+            return box
+    return None
+
+
+def _box_from(excess: np.ndarray, drift: np.ndarray, k: int, end: int):
+    """(k, end, shift) if `excess` is one constant of at least 2 on [k, end) and zero elsewhere."""
+    inside, outside = excess[k:end], np.concatenate([excess[:k], excess[end:]])
+    if len(inside) < 4 or not len(outside):
+        return None
+    shift = float(np.median(inside))
+    tol = abs(shift) / 3
+    if abs(shift) < 2 or abs(np.median(drift[k:end])) > tol:
+        return None
+    if np.mean(np.abs(inside - shift) < tol) >= 0.8 and np.mean(np.abs(outside) < tol) >= 0.8:
+        return k, end, shift
     return None
 
 
