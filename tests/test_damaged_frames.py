@@ -5,6 +5,8 @@ damaged frame NaN points, names it in one warning and lists it in track.json."""
 from __future__ import annotations
 
 import hashlib
+import subprocess
+import sys
 import warnings
 from pathlib import Path
 
@@ -261,3 +263,18 @@ def test_no_false_alarm_for_flicker_new_light_or_a_sudden_object(tmp_path):
     with open_video(path) as v:
         assert sum(1 for _ in v.iter_frames()) == 20
         assert v.damaged_frames == {}
+
+
+def test_track_on_the_command_line_says_only_its_own_lines_about_damage(seeded, tmp_path):
+    """libjpeg complains about corrupt data on the process's stderr ("Corrupt JPEG data:
+    ..."), past Python: the damaged frames are named in fishtrack's one warning line only."""
+    _, variants = seeded
+    flagged = [path for path, _ in variants if not isinstance(r := _decode(path), str) and r[1]]
+    assert len(flagged) >= 3
+    for path in flagged[:3]:
+        run = subprocess.run([sys.executable, "-m", "fishtrack", "track", path, "--out", tmp_path / path.stem],
+                             capture_output=True, text=True, timeout=120)
+        assert run.returncode == 0, run.stderr
+        lines = [line for line in run.stderr.splitlines() if line.strip()]
+        assert all(line.startswith("fishtrack") for line in lines), (path.name, lines)
+        assert sum("damaged frame" in line for line in lines) == 1, lines

@@ -50,10 +50,12 @@ why); the tracker gives it NaN points. Other codecs are not checked.
 """
 from __future__ import annotations
 
+import contextlib
 import glob
 import math
 import os
 import re
+import sys
 import warnings
 from collections import Counter
 from collections.abc import Iterator
@@ -399,7 +401,7 @@ class Video:
         size = (int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)), int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)))
         self._chunks, self._chunk_file = chunks, open(self.source, "rb")
         # the frame size from the first frame libjpeg decodes (frame 0 itself may be damaged)
-        first = next((f for f in map(self._imdecode, map(self._chunk_bytes, range(min(10, len(chunks)))))
+        first = next((f for f in (self._imdecode(self._chunk_bytes(k), quiet=True) for k in range(min(10, len(chunks))))
                       if f is not None), None)
         if first is None or first.shape[:2] != size:
             self._chunks = None
@@ -529,10 +531,12 @@ class Video:
         self._chunk_file.seek(offset)
         return self._chunk_file.read(size)
 
-    def _imdecode(self, raw: bytes) -> np.ndarray | None:
-        """A JPEG decoded by libjpeg as this video's frames are (RGB, or grey luma); None if it does not decode."""
+    def _imdecode(self, raw: bytes, quiet: bool = False) -> np.ndarray | None:
+        """A JPEG decoded by libjpeg as this video's frames are (RGB, or grey luma); None if it
+        does not decode. `quiet`: libjpeg's own complaints about corrupt data are kept off stderr."""
         flags = (cv2.IMREAD_GRAYSCALE if self.grey else cv2.IMREAD_COLOR) | cv2.IMREAD_IGNORE_ORIENTATION
-        image = cv2.imdecode(np.frombuffer(raw, np.uint8), flags) if raw else None
+        with _native_stderr_silenced() if quiet else contextlib.nullcontext():
+            image = cv2.imdecode(np.frombuffer(raw, np.uint8), flags) if raw else None
         if image is None:
             return None
         return image if image.ndim == 2 else _to_rgb(image)
@@ -542,9 +546,9 @@ class Video:
         if index >= len(self._chunks):
             raise _EndOfStream(self._eof_message(index))
         raw = self._chunk_bytes(index)
-        frame = self._imdecode(raw)
-        self._warn_dropped(index)
         problem = self._frame_problem(index, raw)
+        frame = self._imdecode(raw, quiet=problem is not None)
+        self._warn_dropped(index)
         if frame is None or (problem and frame.shape != self._first_shape):
             problem = problem or "libjpeg cannot decode it"
             frame = np.zeros(self._first_shape, np.uint8)  # a placeholder; the frame is damaged
@@ -968,6 +972,27 @@ class Video:
             self.close()
         except Exception:
             pass
+
+
+@contextlib.contextmanager
+def _native_stderr_silenced():
+    """File descriptor 2 sent to the null device for the duration: libjpeg writes its
+    warnings about corrupt data ("Corrupt JPEG data: ...") straight there, past Python, and
+    fishtrack names a damaged frame in its own one line instead."""
+    try:
+        saved = os.dup(2)
+    except OSError:  # no stderr at all: nothing to keep quiet
+        yield
+        return
+    null = os.open(os.devnull, os.O_WRONLY)
+    try:
+        sys.stderr.flush()
+        os.dup2(null, 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(null)
 
 
 class _TableWatch:
