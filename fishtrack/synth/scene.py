@@ -140,7 +140,11 @@ class SynthScene:
         background has not. ``probe_px`` a thin moving rod (``probe_width_px``
         wide, ``probe_contrast`` of the fish's contrast) reaching up from near the bottom
         edge and sweeping to and fro, a distractor that is no fish (the truth is the
-        fish's).
+        fish's). ``shadow_px`` the fish's shadow on the tank floor: its silhouette
+        offset by that many px in direction ``shadow_angle_deg`` (image coordinates),
+        blurred by ``shadow_blur_px`` (Gaussian sigma), taking the fraction
+        ``shadow_strength`` of the floor's light (caustics included) where it is whole; it
+        follows the fish, under it (the truth is the fish's).
     """
 
     # frame
@@ -229,6 +233,10 @@ class SynthScene:
     probe_px: float = 0.0
     probe_width_px: float = 2.0
     probe_contrast: float = 0.35
+    shadow_px: float = 0.0
+    shadow_angle_deg: float = 60.0
+    shadow_blur_px: float = 2.0
+    shadow_strength: float = 0.45
 
 
 def every_kth(scene: SynthScene, k: int) -> SynthScene:
@@ -299,6 +307,15 @@ PRESETS: dict[str, SynthScene] = {
     "probe": SynthScene(width_px=320, height_px=320, n_frames=75, px_per_m=320.0, start_x_px=70.0,
                         start_y_px=230.0, heading0_deg=20.0, speed_m_per_s=0.15, probe_px=240.0,
                         probe_width_px=12.0, probe_contrast=0.45, noise_std=2.0),
+    # the held-out robot footage's third failure class: the robot's own shadow on the tank
+    # floor, half a body width beside it (lighter than the robot, of the water's colour,
+    # under the caustics), joined to it; the robot turns, so the shadow reaches out at
+    # the tail, the side and the snout in turn
+    "shadow": SynthScene(width_px=376, height_px=240, n_frames=90, px_per_m=240.0, path="arc", turn_radius_m=0.3,
+                         heading0_deg=180.0, start_x_px=230.0, start_y_px=70.0, speed_m_per_s=0.2, ramp_s=0.2,
+                         background_rgb=(40, 80, 170), fish_rgb=(205, 45, 40), fin="truncated", fin_span_frac=1.1,
+                         caustics=0.35, noise_std=2.0, shadow_px=6.0, shadow_angle_deg=60.0, shadow_blur_px=2.5,
+                         shadow_strength=0.6),
     "flume": SynthScene(n_frames=240, speed_m_per_s=0.002, ramp_s=0.0, flow_speed_m_per_s=0.25,
                         heading0_deg=-20.0, noise_std=2.0),
     # stills seconds apart, a short clip and a single still of the colour tank: every 25th
@@ -431,7 +448,7 @@ def _check_signs_and_sizes(scene: SynthScene) -> None:
     for key in ("noise_std", "gradient", "flicker", "blur_sigma_px", "caustics", "ramp_s", "still_s",
                 "margin_px", "fork_depth_bl", "speed_m_per_s", "n_reflections", "n_debris", "debris_radius_px",
                 "wall_px", "camera_shift_px", "flow_speed_m_per_s", "glare_px", "glare_strength", "glare_s", "probe_px",
-                "probe_width_px"):
+                "probe_width_px", "shadow_px", "shadow_blur_px"):
         v = getattr(scene, key)
         if not (np.isfinite(v) and v >= 0):
             _bad_option(scene, key, "a number >= 0")
@@ -464,6 +481,8 @@ def _check_ranges(scene: SynthScene) -> None:
         _bad_option(scene, "glare_shimmer", "a fraction in [0, 1]")
     if not 0 <= scene.probe_contrast <= 1:
         _bad_option(scene, "probe_contrast", "a fraction of the fish's contrast in [0, 1]")
+    if not 0 <= scene.shadow_strength <= 1:
+        _bad_option(scene, "shadow_strength", "a fraction of the floor's light in [0, 1]")
     if scene.ref_at is not None and not 0 <= scene.ref_at <= 1:
         _bad_option(scene, "ref_at", "a fraction of body length in [0, 1] or none")
 
@@ -1240,6 +1259,26 @@ def _probe_coverage(scene: SynthScene, time_s: float) -> np.ndarray:
     return polygon_coverage(poly, x0=0, y0=0, width=scene.width_px, height=scene.height_px, supersample=4)
 
 
+def _shadow_factor(scene: SynthScene, patch) -> np.ndarray | None:
+    """The (H, W) factor of the floor's light under the fish's shadow (1: no shadow): the
+    fish's coverage (`_fish_patch`, fin by its opacity) moved by ``shadow_px`` in direction
+    ``shadow_angle_deg``, blurred by ``shadow_blur_px``, times ``shadow_strength``, taken off
+    1. None when the fish is out of view."""
+    import cv2
+
+    if patch is None:
+        return None
+    rows, cols, b, f = patch
+    cover = np.zeros((scene.height_px, scene.width_px), np.float32)
+    cover[rows, cols] = np.maximum(b, f * scene.fin_alpha)
+    a = math.radians(scene.shadow_angle_deg)
+    move = np.float32([[1, 0, scene.shadow_px * math.cos(a)], [0, 1, scene.shadow_px * math.sin(a)]])
+    cover = cv2.warpAffine(cover, move, (scene.width_px, scene.height_px), flags=cv2.INTER_LINEAR)
+    if scene.shadow_blur_px > 0:
+        cover = cv2.GaussianBlur(cover, (0, 0), scene.shadow_blur_px)
+    return 1.0 - scene.shadow_strength * cover
+
+
 def _exposure(scene: SynthScene, geo: Geometry, still: _StaticScene, time_s: float) -> np.ndarray:
     """The frame's light (H, W, 3 float32, levels) at one instant: the scene, caustics and the fish."""
     st, il, sb = still.layers if camera_offset_px(scene, time_s) == (0.0, 0.0) else still.shifted
@@ -1256,11 +1295,14 @@ def _exposure(scene: SynthScene, geo: Geometry, still: _StaticScene, time_s: flo
         cover = _probe_coverage(scene, time_s)[..., None]
         img += cover * scene.probe_contrast * (still.fish_rgb - sb) * light[..., None]
     patch = _fish_patch(scene, geo, time_s)
+    shade = _shadow_factor(scene, patch) if scene.shadow_px > 0 and scene.shadow_strength > 0 else None
+    if shade is not None:
+        img *= shade[..., None]
     if patch is not None:
         rows, cols, b, f = patch
         b = b.astype(np.float32)[..., None]
         f = (f * scene.fin_alpha).astype(np.float32)[..., None]
-        under = sb[rows, cols]
+        under = sb[rows, cols] if shade is None else sb[rows, cols] * shade[rows, cols][..., None]
         # fin over the background, body over both: linear in the coverages
         delta = f * (still.fin_rgb - under) * (1 - b) + b * (still.fish_rgb - under)
         img[rows, cols] += delta * light[rows, cols][..., None]
