@@ -18,6 +18,10 @@ POINT_COLUMNS = (
     "source",  # 'auto' | 'manual'
     "quality",  # [0, 1]
 )
+#: Automatic points with ``quality`` below this are the doubtful ones: the picker marks them
+#: (its Q key jumps to the next) and the report counts them. `quality` is calibrated
+#: (`fishtrack.points.quality`): below this, most frames have a point off by more than 3 px.
+LOW_QUALITY = 0.5
 POINT_COORD_COLUMNS = tuple(f"{k}_{a}_px" for k in KEYPOINTS for a in ("x", "y"))
 POINT_SOURCES = ("auto", "manual")
 

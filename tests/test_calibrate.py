@@ -44,6 +44,18 @@ def test_low_quality_and_missing_widths_are_ignored():
     assert cal.px_per_m == pytest.approx(25.4 / 0.0508)
 
 
+def test_all_frames_count_when_none_reaches_the_quality_line(caplog):
+    """Hard footage may have every frame doubtful (quality is calibrated): the width
+    median is then taken over all frames, with a warning, not refused."""
+    df = points(6, quality=0.2)
+    df.loc[5, "width_px"] = 100.0
+    with caplog.at_level("WARNING"):
+        cal = compute_calibration(df)
+    assert cal.n_frames_used == 6
+    assert cal.px_per_m == pytest.approx(25.4 / 0.0508)
+    assert "no frame has quality >= 0.5" in caplog.text
+
+
 def test_body_length_from_head_mid_tail_polyline():
     # bent body: head-mid 30 px, mid-tail 50 px (a 3-4-5 triangle), so 80 px long
     df = points(5, head=(100, 50), mid=(70, 50), tail=(30, 80))

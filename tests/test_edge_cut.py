@@ -168,7 +168,11 @@ def test_refuse_at_border_gives_the_old_all_nan_frames(entering):
     cols = ["head_x_px", "head_y_px", "mid_x_px", "mid_y_px", "tail_x_px", "tail_y_px", "width_px"]
     assert old.loc[cut, cols].isna().all().all()
     assert (old.quality[cut] == 0).all()
-    pd.testing.assert_frame_equal(old.loc[~cut].reset_index(drop=True), new.loc[~cut].reset_index(drop=True))
+    # the same points; quality is judged against the clip (its medians, the neighbouring
+    # frames: `fishtrack.points.quality`), which the refused frames change a little
+    pd.testing.assert_frame_equal(old.loc[~cut].reset_index(drop=True), new.loc[~cut].reset_index(drop=True),
+                                  check_exact=False, atol=0.01, rtol=0.0)
+    assert old.loc[~cut, cols].equals(new.loc[~cut, cols])
     assert np.isfinite(new.loc[cut, "head_x_px"]).sum() >= 10
     # the frames truly partly out of view are exactly the refused ones (the fish touches)
     assert not cut[(m_old.in_view_frac.to_numpy() >= 0.999) & _inside(m_old, "tail", entering.scene, 6)

@@ -23,6 +23,7 @@ number of the trial. Here the width is the median over all good frames, and its 
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 from dataclasses import dataclass
 
@@ -31,12 +32,14 @@ import pandas as pd
 
 from fishtrack.config import CalibrationConfig
 from fishtrack.errors import OptionError, PointsError
-from fishtrack.schema import KEYPOINTS
+from fishtrack.schema import KEYPOINTS, LOW_QUALITY
 
 #: Calibration methods (``CalibrationConfig.method``).
 METHODS = ("body-width", "body-length", "scale", "ref-segment")
-#: Frames with ``quality`` below this do not count for the width / length median.
-MIN_QUALITY = 0.5
+#: Frames with ``quality`` below this do not count for the width / length median (the
+#: picker's and the report's low-quality line); when no frame reaches it, all count.
+MIN_QUALITY = LOW_QUALITY
+logger = logging.getLogger(__name__)
 FIELDS = (None, "top", "bottom")
 
 
@@ -132,6 +135,18 @@ def _width_in_square_units(points: pd.DataFrame, pixel_aspect: float, row_scale:
 def _good_frames(points: pd.DataFrame) -> np.ndarray:
     quality = points["quality"].to_numpy(float) if "quality" in points else np.full(len(points), np.nan)
     return ~(quality < MIN_QUALITY)  # NaN quality (manual points) counts as good
+
+
+def _chosen_frames(usable, good, *, source, method, what) -> np.ndarray:
+    """The usable frames of quality >= MIN_QUALITY; all usable ones when none reaches it
+    (quality is calibrated: on hard footage every frame may be doubtful, and the median
+    over all of them is still the best scale there is)."""
+    chosen = usable & good
+    if usable.any() and not chosen.any():
+        logger.warning("'%s': no frame has quality >= %g; calibrating by %s from all %d frames with %s",
+                       source, MIN_QUALITY, method, int(usable.sum()), what)
+        chosen = usable
+    return chosen
 
 
 def _robust_scale(per_frame: np.ndarray, reference_m: float):
@@ -234,7 +249,7 @@ def compute_calibration(points_df: pd.DataFrame, config: CalibrationConfig = Cal
                      + np.hypot(sq["mid"][0] - sq["tail"][0], sq["mid"][1] - sq["tail"][1]))
         what = "head, mid and tail points"
     usable = np.isfinite(per_frame) & (per_frame > 0)
-    chosen = usable & good
+    chosen = _chosen_frames(usable, good, source=source, method=method, what=what)
     if not chosen.any():
         # a PointsError (the data's fault) is not re-spelled by the CLI: name the options plainly
         hint = ("give a known scale (scale_px_per_m), a reference segment (ref_segment_px with ref_length_m), "

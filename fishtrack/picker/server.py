@@ -47,7 +47,6 @@ from fishtrack.config import SelectionConfig
 from fishtrack.errors import FishtrackError, OutputError, PointsError
 from fishtrack.io.tables import read_json, read_points_csv, write_json, write_points_csv
 from fishtrack.picker.state import (
-    LOW_QUALITY,
     SLOT_LABELS,
     SLOTS,
     FrameRecord,
@@ -58,6 +57,7 @@ from fishtrack.picker.state import (
 )
 from fishtrack.points.segment import estimate_background
 from fishtrack.points.tracker import detect_points
+from fishtrack.schema import LOW_QUALITY  # the report's low-quality line too
 from fishtrack.video.reader import open_video, rgb_to_gray, select_frames
 from fishtrack.video.sampling import spread_items
 

@@ -38,8 +38,6 @@ SLOT_LABELS = {
 #: Extra columns the picker writes after the contract's, so a session can resume
 #: with the very clicks it made (mid and width alone do not say where they were).
 WIDTH_COLUMNS = ("width1_x_px", "width1_y_px", "width2_x_px", "width2_y_px")
-#: Frames whose auto quality is below this are marked for the person.
-LOW_QUALITY = 0.5
 
 Point = tuple[float, float]
 

@@ -40,6 +40,7 @@ import pandas as pd
 from fishtrack.config import TrackConfig
 from fishtrack.points import _kernels as K
 from fishtrack.points.acquire import Acquisition, acquire_fish
+from fishtrack.points.quality import EDGE_MAX_QUALITY, frame_quality
 from fishtrack.points.segment import Background, choose_background, difference_image, frame_background, frame_shift
 from fishtrack.points.spill import SpilledMidlines
 from fishtrack.schema import POINT_COLUMNS
@@ -461,7 +462,6 @@ _CUT_A, _CUT_B, _CUT_MID = (Observations.COLUMNS[k] for k in ("cut_a", "cut_b", 
 _EDGE_MIN_PX = 6.0  # an end or the widest section this close to the fish's pixels on the edge is cut
 _EDGE_END_FRACTION = 0.5  # ...and an end within this fraction of the visible length of them
 _EDGE_CUT_WIDTH = 0.9  # the widest section is cut when the fish is this wide (x width) at the edge
-_EDGE_MAX_QUALITY = 0.5  # the quality of a frame with the fish cut by the edge is at most this
 
 
 def _edge_contact(diffb, low, window, box, frame_h, frame_w) -> np.ndarray:
@@ -955,7 +955,7 @@ def _runs(frames) -> list:
 
 
 def _judge_lengths(obs: Observations, cut, cut_mid, points, width, length, quality, reasons):
-    """Frames of implausible length made missing, and quality scaled by length; in place.
+    """Frames of implausible length made missing (quality 0); in place.
 
     An implausible length (a merged or broken mask) makes the frame missing; so does a
     fish cut by the edge with less than 0.6 of its length in view (its tips are measured
@@ -971,11 +971,7 @@ def _judge_lengths(obs: Observations, cut, cut_mid, points, width, length, quali
     width[bad] = np.nan
     quality[bad] = 0.0
     length[bad] = np.nan
-    ratio = np.where(np.isfinite(length), length, lmed) / lmed
-    quality = quality * np.where(np.isfinite(length), np.exp(-np.abs(np.log(ratio)) * 2), 0.0)
-    # a cut fish: scaled by the fraction of the body length in view, at most 0.5
-    quality[cut] = np.minimum(np.where(np.isfinite(length), obs.get("quality") * np.minimum(ratio, 1.0), 0.0),
-                              _EDGE_MAX_QUALITY)[cut]
+    quality[cut] = np.minimum(quality, EDGE_MAX_QUALITY)[cut]  # (calibrated later: `frame_quality`)
     # the widest chord of a cut fish that is not the whole fish's width is not its
     # widest section (a caudal fin wider than the peduncle cut in front of it)
     whole_w = whole & np.isfinite(width)
@@ -1069,6 +1065,8 @@ def points_from_observations(obs: Observations, *, background, config: TrackConf
         midlines.append(snout_first_midlines(obs, head_is_a, found & ~cut))
     quality[cut & ~np.isfinite(head).all(axis=1) & ~np.isfinite(mid).all(axis=1)
             & ~np.isfinite(tail).all(axis=1)] = 0.0
+    quality = frame_quality(np.where(quality > 0, obs.get("quality"), 0.0), length, width, obs.get("area"),
+                            (head, mid, tail), cut)
     df = pd.DataFrame({
         "frame": frames_arr,
         "time_s": frames_arr / float(fps) if fps and np.isfinite(fps) else np.full(n, np.nan),

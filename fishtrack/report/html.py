@@ -37,7 +37,7 @@ from fishtrack.io.tables import write_csv, write_text
 from fishtrack.io.trials import expand_trial_dirs, present_data_files, read_batch_failures, read_trial_dir
 from fishtrack.report import overlay as overlay_mod
 from fishtrack.report import plots as plotting
-from fishtrack.schema import KEYPOINTS, MODEL_SUMMARY_KEYS, SUMMARY_KEYS
+from fishtrack.schema import KEYPOINTS, LOW_QUALITY, MODEL_SUMMARY_KEYS, POINT_COORD_COLUMNS, SUMMARY_KEYS
 from fishtrack.video.sampling import spread_items
 
 # == units and descriptions of summary keys ==============================================
@@ -721,6 +721,29 @@ def _figure_html(entry: FigureEntry) -> str:
             f"<figcaption><b>{_esc(label)}.</b> {_esc(entry.caption)}</figcaption></figure>")
 
 
+def _quality_text(points) -> str:
+    """The header's account of the automatic points' quality: how many frames with points
+    are below `fishtrack.schema.LOW_QUALITY` (those the picker marks, its Q key; frames
+    without points are the missing ones), and how many fall in each tenth of the range;
+    "n/a" without automatic points."""
+    if points is None or "quality" not in points.columns:
+        return "n/a"
+    auto = points["source"].astype(str) == "auto" if "source" in points.columns else np.ones(len(points), bool)
+    coords = [c for c in POINT_COORD_COLUMNS if c in points.columns]
+    with_point = points[coords].apply(pd.to_numeric, errors="coerce").notna().any(axis=1)  # else: missing
+    q = pd.to_numeric(points["quality"][auto & with_point], errors="coerce").to_numpy(float)
+    q = q[np.isfinite(q)]
+    if not q.size:
+        return "n/a"
+    n_low = int((q < LOW_QUALITY).sum())
+    counts = np.bincount(np.clip((q * 10).astype(int), 0, 9), minlength=10)
+    bins = ", ".join(f"{i / 10:.1f}-{(i + 1) / 10:.1f}: {int(c)}" for i, c in enumerate(counts))
+    return (f"<span id=\"low-quality\" data-threshold=\"{LOW_QUALITY}\" data-n-low=\"{n_low}\" "
+            f"data-n=\"{q.size}\">{n_low} of {q.size} automatic frames with points ({100 * n_low / q.size:.1f} %) "
+            f"below {LOW_QUALITY:g}, the picker's low-quality mark (Q)</span><br><span class=\"meta\" "
+            f"id=\"quality-histogram\">frames by quality: {_esc(bins)}</span>")
+
+
 def _source_text(points) -> str:
     if points is None or "source" not in points.columns:
         return "n/a"
@@ -858,6 +881,7 @@ def write_trial_report(out_dir, *, points, kinematics, summary, config: dict, vi
         ("Frame rate", _esc(f"{format_value(summary.get('fps', vi.get('fps')))} frames/s")),
         ("Calibration", calib_text),
         ("Points source", _esc(_source_text(points))),
+        ("Point quality", _quality_text(points)),
         ("Missing frames", _esc(format_value(summary.get("n_frames_missing"))
                                 + (f" ({format_value(summary['n_frames_bridged'])} bridged by interpolation)"
                                    if summary.get("n_frames_bridged") else ""))),
