@@ -880,8 +880,7 @@ def write_trial_report(out_dir, *, points, kinematics, summary, config: dict, vi
         ("Frames used", _esc(frames_text)),
         ("Frame rate", _esc(f"{format_value(summary.get('fps', vi.get('fps')))} frames/s")),
         ("Calibration", calib_text),
-        ("Points source", _esc(_source_text(points))),
-        ("Point quality", _quality_text(points)),
+        ("Points source", _esc(_source_text(points))), ("Point quality", _quality_text(points)),
         ("Missing frames", _esc(format_value(summary.get("n_frames_missing"))
                                 + (f" ({format_value(summary['n_frames_bridged'])} bridged by interpolation)"
                                    if summary.get("n_frames_bridged") else ""))),
