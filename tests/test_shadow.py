@@ -57,3 +57,19 @@ def test_a_shadow_joined_to_the_fish_does_not_move_its_points(synth_video, seed)
     # the tail point never lands beyond the body, on the shadow
     assert (tail <= 3.0).mean() >= 0.95, f"tail within 3 px in {(tail <= 3.0).mean():.1%} of frames"
     assert abs(np.nanmedian(pts.width_px) / np.median(sv.truth.width_px) - 1) < 0.1  # the shadow is not body
+
+
+#: the same scene in grey: a dark fish on a light floor, its shadow at about half its contrast
+GREY = ("background_rgb=200,200,200", "fish_rgb=60,60,60", "shadow_strength=0.35")
+
+
+@pytest.mark.xfail(strict=True, reason="known limit (docs/tracking.md): in grey video a shadow at half the fish's "
+                                       "contrast joined to the snout carries the head onto it")
+def test_a_grey_shadow_at_half_the_contrast_does_not_move_the_head(synth_video):
+    """In grey there is no colour to tell the shadow from the fish: fishtrack 0.4 puts the
+    head on the shadow where it reaches beyond the snout (head within 3 px in 76 % of the
+    frames, 95th percentile 7.3 px, on seed 0)."""
+    sv = synth_video(preset="shadow", seed=0, options=GREY)
+    pts = pipeline.track_points(sv.path, selection=SelectionConfig(), config=TrackConfig())
+    head = _err(sv.truth.merge(pts, on="frame", suffixes=("_t", "")), "head")
+    assert np.nanpercentile(head, 95) <= 3.0
