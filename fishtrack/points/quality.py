@@ -46,6 +46,8 @@ QUALITY_FEATURES = ("detection", "length_dev", "width_dev", "area_dev", "jump", 
 #: Fitted by `benchmarks/quality_reliability.py --fit` (maximum likelihood, every coefficient
 #: but c0 kept >= 0 so that quality is monotone in each feature) on the frames of its
 #: synthetic suites, target: every point of the frame reported within 3 px of the truth.
+#: The fit gave length_dev and area_dev weight 0 (frames of implausible length are already
+#: missing); they stay, for a refit on other suites.
 QUALITY_COEFFICIENTS = (9.02, 4.83, 0.0, 4.13, 0.0, 2.68, 2.11, 2.86)
 
 #: The quality of a frame with the fish cut by the frame's edge is at most this: the
