@@ -165,7 +165,7 @@ def fit_coefficients(rows: pd.DataFrame) -> np.ndarray:
     frames = frames[(frames.detection > 0) & (frames.cut == 0)]
     x = np.column_stack([np.ones(len(frames)), np.log(np.maximum(frames.detection, 1e-6)), -frames.length_dev,
                          -frames.width_dev, -frames.area_dev, -np.log(np.maximum(frames.jump, 1.0)),
-                         -np.log1p(frames.spread_px), -np.log1p(frames.clip_spread_px)])
+                         -np.log1p(frames.spread_pct), -np.log1p(frames.clip_spread_pct)])
     y = frames.good.to_numpy(float)
     w = 1.0 / frames.groupby("suite").good.transform("size").to_numpy(float)
 

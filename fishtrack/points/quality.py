@@ -19,11 +19,12 @@ lower it as the frame looks less like the clip's fish:
     head, mid and tail, of the distance of the point from the mean of the frames before and
     after), in units of the clip's median of that distance plus 1 % of the body length: 1 is
     an ordinary frame, more a point that moved unlike its neighbours;
-``spread_px``, ``clip_spread_px``
+``spread_pct``, ``clip_spread_pct``
     how far the frame's head-mid and mid-tail distances are from the clip's medians (the
-    sum, px), and the clip's median of that: the points' scatter along the body, whatever
-    the fish's motion (stills far apart included); a clip tracked through heavy noise or
-    caustics scatters more, all its frames are less sure.
+    sum, in percent of the body length), and the clip's median of that: the points'
+    scatter along the body, whatever the fish's motion (stills far apart included); a clip
+    tracked through heavy noise or caustics scatters more, all its frames are less sure.
+    (A fish that bends much, a larva's C-bend, scatters too.)
 
 A fish cut by the frame's edge gets at most `EDGE_MAX_QUALITY` (its length and shape cannot
 be judged against the whole fish), and its visible length counts only when too long.
@@ -39,16 +40,16 @@ __all__ = ["QUALITY_FEATURES", "QUALITY_COEFFICIENTS", "EDGE_MAX_QUALITY", "qual
            "frame_quality"]
 
 #: the features `quality_features` gives, in the order of `QUALITY_COEFFICIENTS`' terms
-QUALITY_FEATURES = ("detection", "length_dev", "width_dev", "area_dev", "jump", "spread_px", "clip_spread_px", "cut")
+QUALITY_FEATURES = ("detection", "length_dev", "width_dev", "area_dev", "jump", "spread_pct", "clip_spread_pct", "cut")
 
 #: The logistic map: quality = 1 / (1 + exp(-z)), z = c0 + c1 log(detection) - c2 length_dev
-#: - c3 width_dev - c4 area_dev - c5 log(jump) - c6 log(1 + spread_px) - c7 log(1 + clip_spread_px).
+#: - c3 width_dev - c4 area_dev - c5 log(jump) - c6 log(1 + spread_pct) - c7 log(1 + clip_spread_pct).
 #: Fitted by `benchmarks/quality_reliability.py --fit` (maximum likelihood, every coefficient
 #: but c0 kept >= 0 so that quality is monotone in each feature) on the frames of its
 #: synthetic suites, target: every point of the frame reported within 3 px of the truth.
 #: The fit gave length_dev and area_dev weight 0 (frames of implausible length are already
 #: missing); they stay, for a refit on other suites.
-QUALITY_COEFFICIENTS = (9.02, 4.83, 0.0, 4.13, 0.0, 2.68, 2.11, 2.86)
+QUALITY_COEFFICIENTS = (8.19, 3.21, 0.0, 4.3, 0.0, 2.56, 2.29, 1.88)
 
 #: The quality of a frame with the fish cut by the frame's edge is at most this: the
 #: picker's and the report's low-quality line (`fishtrack.schema.LOW_QUALITY`), so such a
@@ -121,14 +122,14 @@ def quality_features(detection, length_px, width_px, area_px, points, cut) -> pd
     area_dev = _abs_log_ratio(area_px, medians[2])
     area_dev[cut & np.isfinite(area_px) & (area_px < medians[2])] = 0.0
     points = [np.asarray(p, float) for p in points]
-    spread = _spread_px(points)
+    spread = 100.0 * _spread_px(points) / (medians[0] if np.isfinite(medians[0]) and medians[0] > 0 else 100.0)
     measured = whole & np.isfinite(np.hstack(points)).all(axis=1)
     clip_spread = float(np.median(spread[measured])) if measured.any() else 0.0
     return pd.DataFrame({
         "detection": np.clip(np.nan_to_num(np.asarray(detection, float)), 0.0, 1.0),
         "length_dev": length_dev, "width_dev": _abs_log_ratio(width_px, medians[1]), "area_dev": area_dev,
         "jump": _jump_ratio(points, medians[0]),
-        "spread_px": np.where(cut, 0.0, spread), "clip_spread_px": np.full(len(cut), clip_spread),
+        "spread_pct": np.where(cut, 0.0, spread), "clip_spread_pct": np.full(len(cut), clip_spread),
         "cut": cut.astype(float),
     })
 
@@ -141,8 +142,8 @@ def calibrated_quality(features: pd.DataFrame) -> np.ndarray:
     z = (c0 + c1 * np.log(np.maximum(det, 1e-6)) - c2 * features["length_dev"].to_numpy(float)
          - c3 * features["width_dev"].to_numpy(float) - c4 * features["area_dev"].to_numpy(float)
          - c5 * np.log(np.maximum(features["jump"].to_numpy(float), 1.0))
-         - c6 * np.log1p(features["spread_px"].to_numpy(float))
-         - c7 * np.log1p(features["clip_spread_px"].to_numpy(float)))
+         - c6 * np.log1p(features["spread_pct"].to_numpy(float))
+         - c7 * np.log1p(features["clip_spread_pct"].to_numpy(float)))
     q = 1.0 / (1.0 + np.exp(-z))
     q = np.where(features["cut"].to_numpy(float) > 0, np.minimum(q, EDGE_MAX_QUALITY), q)
     return np.where(det > 0, q, 0.0)
