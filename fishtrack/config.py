@@ -228,11 +228,15 @@ class ReportConfig:
 
 @dataclass(frozen=True)
 class PointsConfig:
-    """How a points file from another tool is read (DeepLabCut, SLEAP, movement: `fishtrack.io.formats`)."""
+    """How a points file from another tool is read (DeepLabCut, SLEAP, movement, NWB, DLTdv, Tracker:
+    `fishtrack.io.formats`)."""
 
     bodyparts: str | None = None  # 'head=NAME,mid=NAME,tail=NAME' (default: found by name)
     min_likelihood: float | None = None  # points below it are missing (default 0.6, DeepLabCut's p-cutoff)
-    individual: str | None = None  # the animal (SLEAP: track) of a multi-animal file
+    individual: str | None = None  # the animal (SLEAP: track; NWB: PoseEstimation) of a multi-animal file
+    camera: int | None = None  # the camera of a multi-camera DLTdv file (1, 2, ...)
+    dltdv_origin: str | None = None  # DLTdv's (1, 1): 'top-left' (DLTdv8, default) or 'bottom-left' (DLTdv5-7)
+    image_size_px: str | None = None  # 'WIDTHxHEIGHT' of the video, for Tracker and bottom-left DLTdv files
 
 
 #: The sections of a run file (``--config RUN.toml``) and the options object each holds;

@@ -24,17 +24,19 @@ HAVE_TABLES = importlib.util.find_spec("tables") is not None
 HAVE_XARRAY = importlib.util.find_spec("xarray") is not None
 HAVE_H5PY = importlib.util.find_spec("h5py") is not None
 HAVE_SLEAP_IO = importlib.util.find_spec("sleap_io") is not None
+HAVE_NWB = importlib.util.find_spec("pynwb") is not None and importlib.util.find_spec("ndx_pose") is not None
+needs_nwb = pytest.mark.skipif(not HAVE_NWB, reason="needs pynwb and ndx-pose (fishtrack[nwb])")
 needs_h5py = pytest.mark.skipif(not HAVE_H5PY, reason="needs h5py (fishtrack[sleap])")
 needs_sleap_io = pytest.mark.skipif(not HAVE_SLEAP_IO, reason="needs sleap-io (fishtrack[sleap])")
 needs_tables = pytest.mark.skipif(not HAVE_TABLES, reason="needs PyTables (fishtrack[dlc])")
 needs_xarray = pytest.mark.skipif(not HAVE_XARRAY, reason="needs xarray and h5netcdf (fishtrack[movement])")
 SUFFIX = {"points": ".csv", "dlc-csv": ".csv", "dlc-h5": ".h5", "movement-nc": ".nc", "slp": ".slp",
-          "sleap-h5": ".analysis.h5"}
+          "sleap-h5": ".analysis.h5", "nwb": ".nwb"}
 
 
 def fmt_param(fmt):
     marks = {"dlc-h5": [needs_tables], "movement-nc": [needs_xarray], "slp": [needs_sleap_io],
-             "sleap-h5": [needs_h5py]}.get(fmt, [])
+             "sleap-h5": [needs_h5py], "nwb": [needs_nwb]}.get(fmt, [])
     return pytest.param(fmt, marks=marks, id=fmt)
 
 
@@ -90,6 +92,8 @@ def test_convert_every_pair(tmp_path, fmt_in, fmt_out):
         pytest.skip("needs sleap-io")
     if "sleap-h5" in (fmt_in, fmt_out) and not HAVE_H5PY:
         pytest.skip("needs h5py")
+    if "nwb" in (fmt_in, fmt_out) and not HAVE_NWB:
+        pytest.skip("needs pynwb and ndx-pose")
     pts = truth_points(step=3)
     src = write(pts, tmp_path / f"in{SUFFIX[fmt_in]}", fmt_in, fps=30.0)
     out, n = run_convert(src, out=tmp_path / f"out{SUFFIX[fmt_out]}", to=fmt_out, fps=30.0)
@@ -165,7 +169,8 @@ def test_movement_reads_the_dlc_h5(tmp_path):
 
 
 # == analyze reads them directly =================================================================
-@pytest.mark.parametrize("fmt", [fmt_param(f) for f in ("dlc-csv", "dlc-h5", "movement-nc", "slp", "sleap-h5")])
+@pytest.mark.parametrize("fmt", [fmt_param(f) for f in ("dlc-csv", "dlc-h5", "movement-nc", "slp", "sleap-h5",
+                                                         "nwb")])
 def test_analyze_reads_other_formats_like_points_csv(tmp_path, capsys, fmt):
     pts = read_points_csv(TRUTH)[list(POINT_COLUMNS)]
     pts["width_px"] = np.nan  # DeepLabCut files have none: calibrate by a known scale
@@ -352,14 +357,13 @@ def test_unknown_format(tmp_path, capsys):
     src = write_points_csv(truth_points(), tmp_path / "p.csv")
     err = bad(tmp_path, capsys, ["convert", src, "--out", tmp_path / "o.json"], code=2)
     assert "'" + str(tmp_path / "o.json") + "': cannot tell the format from the name ending '.json'" in err
-    assert "give --to with one of ['points', 'dlc-csv', 'dlc-h5', 'movement-nc', 'slp', 'sleap-h5']" in err
+    assert "give --to with one of ['points', 'dlc-csv', 'dlc-h5', 'movement-nc', 'slp', 'sleap-h5', 'nwb']" in err
     err = bad(tmp_path, capsys, ["convert", src, "--to", "xlsx", "--out", tmp_path / "o.x"], code=2)
     assert ("--to: unknown format 'xlsx'; expected one of ['points', 'dlc-csv', 'dlc-h5', 'movement-nc', 'slp', "
-            "'sleap-h5']") in err
-    slp = tmp_path / "in.nwb"
-    slp.write_bytes(b"\x89HDF")
-    err = bad(tmp_path, capsys, ["analyze", "--points", slp, "--fps", 30, "--out", tmp_path / "o"])
-    assert str(slp) in err and "NWB files are not supported yet" in err and "pynwb" in err
+            "'sleap-h5', 'nwb']") in err
+    for read_only in ("dltdv-csv", "tracker-csv"):
+        err = bad(tmp_path, capsys, ["convert", src, "--to", read_only, "--out", tmp_path / "o.csv"], code=2)
+        assert err.startswith(f"fishtrack convert: error: --to {read_only}: ") and "files are read only (fishtrack imports them); write one of [" in err
     assert not (tmp_path / "o.json").exists() and not (tmp_path / "o").exists()
 
 
@@ -400,7 +404,8 @@ def test_points_section_of_a_run_file(tmp_path, capsys):
     assert code == 0, err
     summary = json.loads((tmp_path / "a" / "summary.json").read_text())
     assert summary["config"]["points"] == {"bodyparts": "head=a,mid=b,tail=c", "min_likelihood": 0.0,
-                                           "individual": None}
+                                           "individual": None, "camera": None, "dltdv_origin": None,
+                                           "image_size_px": None}
     back = read_points_csv(tmp_path / "a" / "points.csv")
     assert_same_points(back, pts)  # min_likelihood 0: every point kept
     code, _, err = cli([*common, "--out", tmp_path / "b", "--config", tmp_path / "a" / "summary.json",

@@ -22,6 +22,7 @@ from fishtrack.config import (
 )
 from fishtrack.errors import PointsError, UsageError
 from fishtrack.io import dlc, formats
+from fishtrack.io.digitizers import parse_image_size
 from fishtrack.io.midlines import MIDLINES_FILE, read_midlines_csv, write_midlines_csv
 from fishtrack.io.tables import write_csv, write_json, write_text
 from fishtrack.kinematics import analysis as kin_mod
@@ -41,8 +42,9 @@ ANALYZE_OUTPUTS = ("points.csv", "kinematics.csv", "summary.json", "legacy.json"
                    "points_dlc.csv")
 
 
-def _analyze_read_points(points_path, bodypart_map=None, min_likelihood=None, individual=None):
-    """A points file in any readable format (points.csv, DeepLabCut CSV / H5, SLEAP, movement netCDF)."""
+def _analyze_read_points(points_path, bodypart_map=None, min_likelihood=None, individual=None, **more):
+    """A points file in any readable format (points.csv, DeepLabCut CSV / H5, SLEAP, movement netCDF, NWB,
+    DLTdv, Tracker); `more`: `formats.read_points_file`'s camera, dltdv_origin, image_size_px and fps."""
     fmt = formats.read_format(points_path)
     if fmt == "points":
         if bodypart_map:
@@ -51,7 +53,7 @@ def _analyze_read_points(points_path, bodypart_map=None, min_likelihood=None, in
         if individual is not None:
             warnings.warn(f"'{points_path}' is a fishtrack points CSV (one fish); --individual is ignored")
     points, fmt = formats.read_points_file(points_path, bodypart_map=bodypart_map, min_likelihood=min_likelihood,
-                                           individual=individual)
+                                           individual=individual, **more)
     return points, formats.SUMMARY_NAMES[fmt]
 
 
@@ -161,7 +163,11 @@ def _analyze_input(video, points_path, selection: SelectionConfig, calibration: 
         raise UsageError(f"'{video}' has no frame rate; give --fps")
     midlines, midlines_source = None, None
     if points_path is not None:
-        points, points_format = _analyze_read_points(points_path, **read_options)
+        size = read_options.get("image_size_px")
+        if size is None and video_info is not None:  # Tracker and DLTdv5-7 files need the frame size
+            size = (video_info.width, video_info.height)
+        points, points_format = _analyze_read_points(points_path, **{**read_options, "image_size_px": size},
+                                                     fps=fps)
         source = str(points_path)
         points = _analyze_select(points, selection, source)
         midlines, midlines_source = _midlines_beside(points_path, points)
@@ -220,6 +226,12 @@ def _analyze_legacy(points, *, fps: float, step: int, calibration: CalibrationCo
     if scale_source is not None:
         legacy["scaleFactor_source"] = scale_source
     return legacy
+
+
+def _image_size_text(image_size_px) -> str | None:
+    """`image_size_px` as run-file text ``WIDTHxHEIGHT``, None when not given."""
+    size = parse_image_size(image_size_px)
+    return None if size is None else f"{size[0]}x{size[1]}"
 
 
 def _bodyparts_text(bodypart_map) -> str | None:
@@ -291,7 +303,8 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
                 calibration: CalibrationConfig = CalibrationConfig(), bias=None, h1_m=None, h2_m=None,
                 params_path=None, make_report: bool = True, self_contained: bool = False,
                 smoothing: str = "auto", lateral_method: str = "auto", bodypart_map=None, min_likelihood=None,
-                individual=None, trial_name=None, progress: bool = False, kinematics_config=None,
+                individual=None, camera=None, dltdv_origin=None, image_size_px=None, trial_name=None,
+                progress: bool = False, kinematics_config=None,
                 heading_ref_deg=None, workers: int = 1, track_config: TrackConfig | None = None,
                 overlay: bool = False, resume: bool = True, checkpoint_every: int = 1000) -> Path:
     """Points -> calibration -> kinematics (+ legacy numbers, model comparison) -> files + report.
@@ -299,7 +312,8 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
     Points come from `points_path` (fishtrack points.csv, a DeepLabCut CSV or ``.h5``
     or a movement ``.nc``: see `fishtrack.io.formats`; bodyparts by name or
     `bodypart_map`, points below `min_likelihood` (default 0.6) missing, `individual`
-    picks the animal of a multi-animal file) or, without it, from tracking `video`
+    picks the animal of a multi-animal file; `camera`, `dltdv_origin` and `image_size_px`
+    (default: the video's) for DLTdv and Tracker files) or, without it, from tracking `video`
     (`track_points`). Without a video, ``selection.fps`` is required. Everything is
     computed and checked before the first file is written, and every file is written
     atomically, so a bad input leaves `out_dir` as it was.
@@ -333,7 +347,8 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
     with_model = bias is not None or h1_m is not None
     params = _analyze_model_params(params_path) if with_model else None
     read_options = {"bodypart_map": bodypart_map, "min_likelihood": dlc.check_min_likelihood(min_likelihood),
-                    "individual": individual}
+                    "individual": individual, "camera": camera, "dltdv_origin": dltdv_origin,
+                    "image_size_px": parse_image_size(image_size_px)}
     checkpoint = None
     if video is not None and points_path is None:
         checkpoint, workers = checkpoint_for(video, out_dir, selection=selection, config=track_config,
@@ -368,7 +383,8 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
                              overlay=overlay, heading_ref_deg=heading_ref_deg,
                              reading=PointsConfig(bodyparts=_bodyparts_text(bodypart_map),
                                                   min_likelihood=read_options["min_likelihood"],
-                                                  individual=individual))
+                                                  individual=individual, camera=camera, dltdv_origin=dltdv_origin,
+                                                  image_size_px=_image_size_text(image_size_px)))
     name = trial_name or Path(video if video is not None else points_path).stem
     summary = _analyze_summary(inp, cal=cal, kin_df=kin_df, kin_summary=kin_summary, legacy=legacy,
                                model_summary=model_summary, comparison=comparison, config=config, name=name,

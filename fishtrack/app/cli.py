@@ -207,7 +207,8 @@ def _points_reading(args) -> PointsConfig:
     """How points files of other tools are read: --config's [points], then the flags given."""
     base = _file_options(args).get("points", PointsConfig())
     return _overridden(args, base, {"bodyparts": "bodyparts", "min_likelihood": "min_likelihood",
-                                    "individual": "individual"})
+                                    "individual": "individual", "camera": "camera", "dltdv_origin": "dltdv_origin",
+                                    "image_size_px": "image_size"})
 
 
 def _add_config(p, sections: str):
@@ -361,6 +362,7 @@ def _cmd_analyze(args):
         params_path=model.params_path, make_report=report.make_report, self_contained=report.self_contained,
         kinematics_config=_kinematics(args), track_config=_file_options(args).get("track"),
         bodypart_map=reading.bodyparts, min_likelihood=reading.min_likelihood, individual=reading.individual,
+        camera=reading.camera, dltdv_origin=reading.dltdv_origin, image_size_px=reading.image_size_px,
         trial_name=args.trial_name, progress=_progress(args),
         heading_ref_deg=model.heading_ref_deg, workers=args.workers, overlay=report.overlay, resume=args.resume,
         checkpoint_every=args.checkpoint_every,
@@ -392,8 +394,8 @@ def _add_analyze(sub):
     p.add_argument("video", nargs="?", default=None)
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--points", default=None,
-                   help="points file: points.csv, DeepLabCut .csv / .h5, movement .nc or SLEAP .slp / .h5; "
-                        "default: track the video")
+                   help="points file: points.csv, DeepLabCut .csv / .h5, movement .nc, SLEAP .slp / .h5, NWB "
+                        ".nwb, DLTdv xypts.csv or a Tracker export; default: track the video")
     _add_points_reading(p)
     _add_selection(p)
     _add_calibration(p)
@@ -432,35 +434,46 @@ def _add_analyze(sub):
 
 
 def _add_points_reading(p):
-    g = p.add_argument_group("DeepLabCut, SLEAP and movement files")
+    g = p.add_argument_group("DeepLabCut, SLEAP, movement, NWB, DLTdv and Tracker files")
     g.add_argument("--bodyparts", "--map", dest="bodyparts", default=None, metavar="head=NAME,mid=NAME,tail=NAME",
                    help="bodypart (keypoint) names for head, mid and tail (default: found by name)")
     g.add_argument("--min-likelihood", type=float, default=None, metavar="P",
                    help="points with a lower likelihood are missing, 0..1 (default 0.6, DeepLabCut's p-cutoff)")
     g.add_argument("--individual", default=None, metavar="NAME",
-                   help="the animal (SLEAP: track) of a multi-animal file (needed when it has more than one)")
+                   help="the animal (SLEAP: track; NWB: PoseEstimation) of a multi-animal file (needed when it "
+                        "has more than one)")
+    g.add_argument("--camera", type=int, default=None, metavar="N",
+                   help="the camera of a multi-camera DLTdv xypts.csv (1, 2, ...)")
+    g.add_argument("--dltdv-origin", default=None, choices=("top-left", "bottom-left"),
+                   help="where a DLTdv file's (1, 1) is: top-left (DLTdv8, default) or bottom-left (DLTdv5-7)")
+    g.add_argument("--image-size", default=None, metavar="WIDTHxHEIGHT",
+                   help="the video's frame size in px, for Tracker exports and bottom-left DLTdv files (default: "
+                        "the video's)")
 
 
 def _cmd_convert(args):
     from fishtrack.app import convert as convert_app  # this command's stages only (start-up time)
 
+    reading = _points_reading(args)
     out, n_frames = convert_app.run_convert(args.input, out=args.out, to=args.to, fps=args.fps,
-                                            bodypart_map=args.bodyparts, min_likelihood=args.min_likelihood,
-                                            individual=args.individual, video=args.video)
+                                            bodypart_map=reading.bodyparts, min_likelihood=reading.min_likelihood,
+                                            individual=reading.individual, video=args.video, camera=reading.camera,
+                                            dltdv_origin=reading.dltdv_origin, image_size_px=reading.image_size_px)
     _say(args, f"fishtrack convert: wrote {out} ({n_frames} frames)")
 
 
 def _add_convert(sub):
     p = sub.add_parser("convert", help="convert points files: points.csv, DeepLabCut .csv / .h5, movement .nc, "
-                                       "SLEAP .slp / .h5")
+                                       "SLEAP .slp / .h5, NWB .nwb; DLTdv and Tracker files in")
     p.add_argument("input", metavar="IN", help="points.csv, DeepLabCut .csv / .h5, movement .nc, SLEAP .slp / "
-                                               "analysis .h5")
+                                               "analysis .h5, NWB .nwb, DLTdv xypts.csv, Tracker export")
     p.add_argument("--out", required=True, help="output file (.csv: points.csv, .h5: DeepLabCut, .analysis.h5: "
-                                                "SLEAP analysis, .slp: SLEAP labels, .nc: movement)")
+                                                "SLEAP analysis, .slp: SLEAP labels, .nc: movement, .nwb: NWB)")
     p.add_argument("--to", default=None, metavar="FORMAT",
-                   help="output format: points, dlc-csv, dlc-h5, movement-nc, slp or sleap-h5 (default: from the "
-                        "--out name)")
-    p.add_argument("--video", default=None, help="the video of the points, referred to by SLEAP outputs")
+                   help="output format: points, dlc-csv, dlc-h5, movement-nc, slp, sleap-h5 or nwb (default: from "
+                        "the --out name)")
+    p.add_argument("--video", default=None, help="the video of the points, referred to by SLEAP outputs (and whose "
+                                                 "frame size Tracker and DLTdv5-7 inputs need)")
     p.add_argument("--fps", type=float, default=None,
                    help="frame rate, for times (time_s, movement's time) when the input has none")
     _add_points_reading(p)
@@ -742,7 +755,8 @@ def _one_line(message) -> str:
 #: The command-line flag of each options-object field (or stage-function parameter) that
 #: stage code may name in an `OptionError` (fields without a flag are shown by name):
 #: SelectionConfig, CalibrationConfig, KinematicsConfig's flow, the points readers'
-#: `bodypart_map`, `min_likelihood` and `individual`, the format (`to`) of
+#: `bodypart_map`, `min_likelihood`, `individual`, `camera`, `dltdv_origin` and
+#: `image_size_px`, the format (`to`) of
 #: `fishtrack.io.formats`, synth's
 #: `parse_options(options)` and SynthScene's `trajectory` (given as ``--set``), and the
 #: summary report's `out`.
@@ -752,6 +766,7 @@ OPTION_FLAGS = {"workers": "--workers", "start": "--start", "end": "--end", "ste
                 "body_length_m": "--body-length-m", "pixel_aspect": "--pixel-aspect", "bodypart_map": "--bodyparts",
                 "options": "--set", "trajectory": "--set trajectory", "out": "--out",
                 "min_likelihood": "--min-likelihood", "individual": "--individual", "to": "--to",
+                "camera": "--camera", "dltdv_origin": "--dltdv-origin", "image_size_px": "--image-size",
                 "flow_speed_m_per_s": "--flow-speed-m-per-s", "flow_direction_deg": "--flow-direction-deg"}
 
 

@@ -1,4 +1,5 @@
-"""``fishtrack convert``: a points file from one format to another (points.csv, DeepLabCut, movement, SLEAP)."""
+"""``fishtrack convert``: a points file from one format to another (points.csv, DeepLabCut, movement, SLEAP,
+NWB; DLTdv and Tracker files as inputs only)."""
 from __future__ import annotations
 
 import math
@@ -7,8 +8,9 @@ from pathlib import Path
 import numpy as np
 
 from fishtrack.errors import OptionError, UsageError
-from fishtrack.io import dlc, sleap
-from fishtrack.io.formats import read_points_file, write_format, write_points_file
+from fishtrack.io import dlc, nwb, sleap
+from fishtrack.io.digitizers import parse_image_size
+from fishtrack.io.formats import read_format, read_points_file, write_format, write_points_file
 
 
 def frame_rate(points, fps=None):
@@ -29,28 +31,45 @@ def frame_rate(points, fps=None):
     return None
 
 
+def _video_size(video) -> tuple[int, int]:
+    from fishtrack.video.reader import open_video  # only when a digitizer file needs the frame size
+
+    with open_video(video) as v:
+        info = v.info(exact=False)
+    return int(info.width), int(info.height)
+
+
 def run_convert(in_path, *, out, to=None, fps=None, bodypart_map=None, min_likelihood=None,
-                individual=None, video=None) -> tuple[Path, int]:
+                individual=None, video=None, camera=None, dltdv_origin=None, image_size_px=None) -> tuple[Path, int]:
     """Read `in_path` (any readable format) and write it to `out` in format `to` (or by its name).
 
     ``time_s`` (and a movement file's ``time``) is frame / fps, with `fps` given, else the
     input's own rate when it has one (a movement file's ``fps``, or a points.csv's
     ``time_s``); without either, movement files count time in frames and points.csv has
     no times. The output format is checked before the input is read, and the output is
-    written atomically. SLEAP outputs refer to `video` (their frames' video). Returns
-    (the output path, the number of frames written).
+    written atomically. SLEAP outputs refer to `video` (their frames' video). DLTdv and
+    Tracker inputs take `camera`, `dltdv_origin` and `image_size_px` (default: `video`'s
+    frame size, when a Tracker or DLTdv5-7 file needs it). Returns (the output path, the
+    number of frames written).
     """
     out = Path(out)
     fmt = write_format(out, to)
     if fmt == "slp":
         sleap.sleap_io_module(out)  # the extra is there, before the input is read
+    if fmt == "nwb":
+        nwb.nwb_modules(out, "writing")
+    size = parse_image_size(image_size_px)
     if fps is not None and not (math.isfinite(fps) and fps > 0):
         raise OptionError(f"{{fps}} must be a positive number, but got {fps}", "fps")
     min_likelihood = dlc.check_min_likelihood(min_likelihood)
     if out.exists() and Path(in_path).exists() and out.resolve() == Path(in_path).resolve():
         raise UsageError(f"--out '{out}' is the input file; write the conversion to another file")
+    in_fmt = read_format(in_path)
+    if size is None and video is not None and in_fmt in ("tracker-csv", "dltdv-csv"):
+        size = _video_size(video)
     points, _ = read_points_file(in_path, bodypart_map=bodypart_map, min_likelihood=min_likelihood,
-                                 individual=individual, fps=fps)
+                                 individual=individual, fps=fps, camera=camera, dltdv_origin=dltdv_origin,
+                                 image_size_px=size)
     rate = frame_rate(points, fps)
     if rate is not None:
         points = points.copy()
