@@ -363,7 +363,8 @@ def test_unknown_format(tmp_path, capsys):
             "'sleap-h5', 'nwb']") in err
     for read_only in ("dltdv-csv", "tracker-csv"):
         err = bad(tmp_path, capsys, ["convert", src, "--to", read_only, "--out", tmp_path / "o.csv"], code=2)
-        assert err.startswith(f"fishtrack convert: error: --to {read_only}: ") and "files are read only (fishtrack imports them); write one of [" in err
+        assert err.startswith(f"fishtrack convert: error: --to {read_only}: ")
+        assert "files are read only (fishtrack imports them); write one of [" in err
     assert not (tmp_path / "o.json").exists() and not (tmp_path / "o").exists()
 
 

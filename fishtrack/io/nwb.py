@@ -146,6 +146,14 @@ def _choose_pose(poses: dict, individual, path: Path):
     return individual
 
 
+def _series_names(pose) -> list[str]:
+    """The series' names, in the skeleton's node order when it names the same (the file keeps them sorted)."""
+    names = [str(n) for n in pose.pose_estimation_series]
+    skeleton = getattr(pose, "skeleton", None)
+    nodes = [str(n) for n in skeleton.nodes[:]] if skeleton is not None else []
+    return nodes if sorted(nodes) == sorted(names) else names
+
+
 def _series_times(series) -> np.ndarray:
     if series.timestamps is not None:
         return np.asarray(series.timestamps[:], dtype=float)
@@ -223,7 +231,7 @@ def read_nwb(path, *, bodypart_map=None, min_likelihood: float = DEFAULT_MIN_LIK
         poses = _poses(nwb, ndx_pose, path)
         name = _choose_pose(poses, individual, path)
         module_name, pose = poses[name]
-        names = list(pose.pose_estimation_series)
+        names = _series_names(pose)
         chosen = choose_bodyparts({n: {"x": 0, "y": 1} for n in names}, names, bodypart_map, path)
         times, xy, confidence = _read_series(pose, chosen, path)
         frames = _frames(nwb.processing[module_name], name, pose, times, fps, path)
