@@ -249,3 +249,26 @@ def test_analyze_reads_dltdv_and_tracker_like_points_csv(tmp_path, capsys):
         a = pd.read_csv(tmp_path / "a" / "kinematics.csv")
         b = pd.read_csv(tmp_path / name / "kinematics.csv")
         pd.testing.assert_frame_equal(a, b, check_exact=False, atol=1e-9, rtol=1e-9)
+
+
+def test_image_size_from_the_video_or_the_run_file(tmp_path, capsys):
+    """analyze VIDEO --points EXPORT takes the frame size from the video; a run file's [points] gives it too."""
+    import json
+
+    arc = TRUTH.with_name("arc.truth.csv")
+    pts = read_points_csv(write_points_csv(read_points_csv(arc)[list(POINT_COLUMNS)], tmp_path / "points.csv"))
+    trk = tracker_export(tmp_path / "arc.txt", pts, names=("head", "mid", "tail"), with_frame=True)
+    common = ["--scale-px-per-m", 500, "--no-report", "-q"]
+    code, _, err = cli(["analyze", arc.with_name("arc.avi"), "--points", trk, "--out", tmp_path / "v", *common],
+                       capsys)
+    assert code == 0, err
+    assert_same_points(read_points_csv(tmp_path / "v" / "points.csv"), pts)
+    run = tmp_path / "run.toml"
+    run.write_text('[points]\nimage_size_px = "640x480"\n')
+    code, _, err = cli(["analyze", "--points", trk, "--fps", 30, "--config", run, "--out", tmp_path / "r", *common],
+                       capsys)
+    assert code == 0, err
+    assert_same_points(read_points_csv(tmp_path / "r" / "points.csv"), pts)
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert summary["config"]["points"]["image_size_px"] == "640x480"
+    assert summary["inputs"]["points_format"] == "tracker"

@@ -396,7 +396,7 @@ def _add_analyze(sub):
     p.add_argument("--points", default=None,
                    help="points file: points.csv, DeepLabCut .csv / .h5, movement .nc, SLEAP .slp / .h5, NWB "
                         ".nwb, DLTdv xypts.csv or a Tracker export; default: track the video")
-    _add_points_reading(p)
+    _add_points_reading(p, digitizers=True)
     _add_selection(p)
     _add_calibration(p)
     g = p.add_argument_group("model comparison")
@@ -433,8 +433,10 @@ def _add_analyze(sub):
     p.set_defaults(func=_cmd_analyze)
 
 
-def _add_points_reading(p):
-    g = p.add_argument_group("DeepLabCut, SLEAP, movement, NWB, DLTdv and Tracker files")
+def _add_points_reading(p, digitizers: bool = False):
+    """The options for reading other tools' points files (`digitizers`: also DLTdv's and Tracker's)."""
+    g = p.add_argument_group("DeepLabCut, SLEAP, movement, NWB, DLTdv and Tracker files" if digitizers
+                             else "DeepLabCut, SLEAP, movement and NWB files")
     g.add_argument("--bodyparts", "--map", dest="bodyparts", default=None, metavar="head=NAME,mid=NAME,tail=NAME",
                    help="bodypart (keypoint) names for head, mid and tail (default: found by name)")
     g.add_argument("--min-likelihood", type=float, default=None, metavar="P",
@@ -442,6 +444,8 @@ def _add_points_reading(p):
     g.add_argument("--individual", default=None, metavar="NAME",
                    help="the animal (SLEAP: track; NWB: PoseEstimation) of a multi-animal file (needed when it "
                         "has more than one)")
+    if not digitizers:
+        return
     g.add_argument("--camera", type=int, default=None, metavar="N",
                    help="the camera of a multi-camera DLTdv xypts.csv (1, 2, ...)")
     g.add_argument("--dltdv-origin", default=None, choices=("top-left", "bottom-left"),
@@ -475,8 +479,8 @@ def _add_convert(sub):
     p.add_argument("--video", default=None, help="the video of the points, referred to by SLEAP outputs (and whose "
                                                  "frame size Tracker and DLTdv5-7 inputs need)")
     p.add_argument("--fps", type=float, default=None,
-                   help="frame rate, for times (time_s, movement's time) when the input has none")
-    _add_points_reading(p)
+                   help="frame rate, for times (time_s, movement's time, NWB timestamps) when the input has none")
+    _add_points_reading(p, digitizers=True)
     _add_quiet(p)
     p.set_defaults(func=_cmd_convert)
 
