@@ -120,6 +120,8 @@ def test_a_file_written_by_another_tool(tmp_path, capsys):
     path = foreign_nwb(tmp_path / "dlc.nwb", series_of(pts, names=("snout", "spine", "fin")))
     err = bad(tmp_path, capsys, ["convert", path, "--out", tmp_path / "o.csv"])
     assert str(path) in err and "no bodypart for tail (the file has ['snout', 'spine', 'fin'])" in err
+    err = bad(tmp_path, capsys, ["convert", path, "--bodyparts", "tail=caudal", "--out", tmp_path / "o.csv"])
+    assert "the bodypart map's tail=caudal names no bodypart; the file has ['snout', 'spine', 'fin']" in err
     err = bad(tmp_path, capsys, ["convert", path, "--bodyparts", "tail=fin", "--out", tmp_path / "o.csv"])
     assert err == (f"fishtrack convert: error: '{path}': 'PoseEstimation' has times in seconds but no frame numbers "
                    f"or source video rate; give the frame rate (fps)")

@@ -48,8 +48,8 @@ def _analyze_read_points(points_path, bodypart_map=None, min_likelihood=None, in
     fmt = formats.read_format(points_path)
     if fmt == "points":
         if bodypart_map:
-            warnings.warn(f"--bodyparts applies to DeepLabCut, SLEAP and movement files only; '{points_path}' is a "
-                          f"fishtrack points CSV, so --bodyparts is ignored")
+            warnings.warn(f"--bodyparts applies to other tools' files only (DeepLabCut, SLEAP, movement, NWB, DLTdv, "
+                          f"Tracker); '{points_path}' is a fishtrack points CSV, so --bodyparts is ignored")
         if individual is not None:
             warnings.warn(f"'{points_path}' is a fishtrack points CSV (one fish); --individual is ignored")
     points, fmt = formats.read_points_file(points_path, bodypart_map=bodypart_map, min_likelihood=min_likelihood,
