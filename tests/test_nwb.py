@@ -75,6 +75,7 @@ def test_layout_as_ndx_pose_recommends(tmp_path):
         assert np.allclose(tail.confidence[:][present], pts["quality"][present])
         assert np.isnan(tail.confidence[:][~present]).all()
         assert list(module["PoseEstimation_frame"].data[:]) == list(frames)
+    assert list(pynwb.validate(path=str(path))) == []  # NWB's own schema validator, with ndx-pose's cached spec
     back = nwb_io.read_nwb(path)
     assert_same_points(back, pts)
     assert np.allclose(back["time_s"], frames / 30.0, rtol=0, atol=1e-12)
