@@ -43,14 +43,16 @@ FIGURES = (
     ("px_per_m", "px_per_m", 0.01, "rel"),
 )
 
-#: Scenes of the chain: the presets with exact truth, 8 s (16 beats) so the amplitudes
-#: average over many beats; 'biased' is the arc with bias 1 (H2 > H1).
-SCENES = {
-    "straight": dataclasses.replace(synth.get_preset("straight"), n_frames=240),
-    "arc": dataclasses.replace(synth.get_preset("arc"), n_frames=240),
-    "biased (arc, B = 1)": dataclasses.replace(synth.get_preset("arc"), n_frames=240, bias=1.0),
+#: Scenes of the chain: the presets with exact truth at 120 frames (4 s, 8 beats, at the
+#: presets' own scale, 380-430 px/m); 'biased' is the arc with bias 1 (H2 > H1). The
+#: s-curve only in the full run (its truth's H1 / H2 are the per-crest values of a drifting
+#: offset, see docs/accuracy.md).
+QUICK = {
+    "straight": dataclasses.replace(synth.get_preset("straight"), n_frames=120),
+    "arc": dataclasses.replace(synth.get_preset("arc"), n_frames=120),
+    "biased (arc, B = 1)": dataclasses.replace(synth.get_preset("arc"), n_frames=120, bias=1.0),
 }
-QUICK = {name: dataclasses.replace(s, n_frames=120) for name, s in SCENES.items()}
+SCENES = {**QUICK, "s-curve": dataclasses.replace(synth.get_preset("s-curve"), n_frames=120)}
 
 
 def true_figures(scene) -> dict:

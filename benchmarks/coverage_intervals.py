@@ -73,7 +73,7 @@ def main(n_seeds=200):
     rows = {}
     with Pool(2) as pool:
         for name, (kind, step, _, kw) in CASES.items():
-            tr = {k: v for k, v in truth(kind, **kw).items() if k in CI95_KEYS}
+            tr = {k: v for k, v in truth(kind, sample_hz=30.0 / step, **kw).items() if k in CI95_KEYS}
             if name in MODEL_CASES:
                 tr["model_rms_error_pct"] = model_truth(kind, step, kw)
             seeds = range(n_seeds if step > 1 else n_seeds // 2)  # 30 Hz costs 4x: half the seeds

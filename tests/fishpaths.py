@@ -87,23 +87,40 @@ def to_world(df):
     return pd.DataFrame(out)
 
 
-def truth(kind="straight", **kw):
-    """The figures of `fish` from its closed form: amplitudes, H1 / H2 (dense peaks of the axis offset), phase."""
+def truth(kind="straight", *, sample_hz=None, **kw):
+    """The figures of `fish` from its closed form: amplitudes, H1 / H2, phase.
+
+    H1 / H2 are the tail's peak deflections about the neutral axis line (through the mid,
+    towards the beat-free head), on a dense copy (1 kHz): the beat's own peaks (the offset
+    less the beat-free offset, the closed form with ``tail_amp=0``, at the crests and
+    troughs of ``sin(2 pi f t)``) about the beat-free offset's mean over the clip (its
+    samples at `sample_hz`; default: the dense record). On a steady path that is each
+    cycle's maximum / minimum. On the S-curve, where the offset drifts by more than the
+    beat, a cycle's own extremes would add the drift within the cycle, and the mean offset
+    depends on the clip's span: hence the samples' mean.
+    """
     kw = {k: v for k, v in kw.items() if k not in ("fps", "step", "noise_px", "seed", "rotate", "noise_corr")}
     t, pts = fish(kind, dense=True, **kw)
     beat_hz = kw.get("beat_hz", 2.0)
-    # the neutral axis: through the mid, towards the beat-free head (the path point D_HEAD ahead)
-    hx, hy = fish(kind, dense=True, **{**kw, "head_amp": 0.0})[1]["head"]
     mx, my = pts["mid"]
-    ux, uy = hx - mx, hy - my
-    norm = np.hypot(ux, uy)
-    off = (ux * (pts["tail"][1] - my) - uy * (pts["tail"][0] - mx)) / norm
-    period = int(round(1000 / beat_hz))
-    inner = off[period:len(off) - period]
-    cycles = inner[:len(inner) // period * period].reshape(-1, period)
+    ux, uy = fish(kind, dense=True, **{**kw, "head_amp": 0.0})[1]["head"]
+    ux, uy = ux - mx, uy - my
+
+    def offset(tail):
+        return (ux * (tail[1] - my) - uy * (tail[0] - mx)) / np.hypot(ux, uy)
+
+    off = offset(pts["tail"])
+    off_free = offset(fish(kind, dense=True, **{**kw, "tail_amp": 0.0})[1]["tail"])
+    period = 1.0 / beat_hz
+    crests = np.arange(0.25 * period, t[-1], period)
+    troughs = crests[crests + 0.5 * period <= t[-1]] + 0.5 * period
+    beat = off - off_free
+    samples = t if sample_hz is None else np.arange(0, t[-1], 1.0 / sample_hz)
+    mean_offset = float(np.interp(samples, t, off_free).mean())
     duration = kw.get("duration_s", 12.0)
     return {"tail_beat_hz": beat_hz, "tail_amplitude_m": kw.get("tail_amp", 0.03),
             "head_amplitude_m": kw.get("head_amp", 0.01), "head_tail_phase_deg": kw.get("phase_deg", 60.0),
-            "tail_h1_m": float(-cycles.min(axis=1).mean()), "tail_h2_m": float(cycles.max(axis=1).mean()),
+            "tail_h1_m": float(-np.interp(troughs, t, beat).mean()) - mean_offset,
+            "tail_h2_m": float(np.interp(crests, t, beat).mean()) + mean_offset,
             "mean_speed_m_per_s": kw.get("speed", 0.127) if duration else math.nan,
             "turn_radius_bl": kw.get("radius_bl", 2.0) if kind == "arc" else math.nan}

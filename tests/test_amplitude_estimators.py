@@ -46,7 +46,7 @@ def errors(s, tr):
 @pytest.mark.parametrize("step", [4, 1])
 @pytest.mark.parametrize("kind,kw", CASES)
 def test_exact_points_within_one_percent(kind, kw, step):
-    e = errors(analyse(kind, step, **kw), truth(kind, **kw))
+    e = errors(analyse(kind, step, **kw), truth(kind, sample_hz=30.0 / step, **kw))
     for key in ("tail_amplitude_m", "head_amplitude_m", "tail_h1_m", "tail_h2_m"):
         assert abs(e[key]) < 0.01, (key, e[key])
     assert abs(e["tail_beat_hz"]) < 0.005
@@ -54,9 +54,12 @@ def test_exact_points_within_one_percent(kind, kw, step):
 
 
 @pytest.mark.parametrize("step", [4, 1])
-def test_s_curve_amplitudes_within_one_percent(step):
-    e = errors(analyse("scurve", step), truth("scurve"))
-    assert abs(e["tail_amplitude_m"]) < 0.01 and abs(e["head_amplitude_m"]) < 0.01
+def test_s_curve_within_one_percent(step):
+    # H1 / H2 too: the offset's drift along the winding path (several amplitudes) is
+    # averaged over the whole clip, in the estimator as in the truth
+    e = errors(analyse("scurve", step), truth("scurve", sample_hz=30.0 / step))
+    for key in ("tail_amplitude_m", "head_amplitude_m", "tail_h1_m", "tail_h2_m"):
+        assert abs(e[key]) < 0.01, (key, e[key])
     assert abs(e["tail_beat_hz"]) < 0.005 and abs(e["head_tail_phase_deg"]) < 2
 
 
@@ -73,7 +76,7 @@ def test_sampled_peaks_are_kept_as_diagnostics_and_are_biased_at_7_5_hz():
 @pytest.mark.parametrize("kind,kw", [CASES[0], CASES[2]])
 def test_one_pixel_noise_within_three_percent(kind, kw, step):
     # 1 px Gaussian noise on every point, 8 seeds: each run within 3 %, the mean within 1 %
-    tr = truth(kind, **kw)
+    tr = truth(kind, sample_hz=30.0 / step, **kw)
     runs = [errors(analyse(kind, step, noise_px=1.0, seed=seed, **kw), tr) for seed in range(8)]
     for key in ("tail_amplitude_m", "tail_h1_m", "tail_h2_m"):
         values = np.array([r[key] for r in runs])
@@ -132,7 +135,7 @@ def test_noise_model_recovers_the_click_noise(corr):
 
 def _coverage(seeds, kind, step, **kw):
     """Share of seeds whose interval holds the truth, and the mean half-width over 1.96 x the estimates' spread."""
-    tr = truth(kind, **kw)
+    tr = truth(kind, sample_hz=30.0 / step, **kw)
     keys = [k for k in KIN_CI95_KEYS if math.isfinite(tr[k])]
     runs = [analyse(kind, step, noise_px=1.0, seed=seed, config=KinematicsConfig(), **kw) for seed in seeds]
     cover = {k: float(np.mean([r[f"{k}_ci95"][0] <= tr[k] <= r[f"{k}_ci95"][1] for r in runs])) for k in keys}

@@ -106,9 +106,11 @@ def beat_h1_h2(offset_beat, ref_offset, win: BeatWindow):
     `offset_beat` is the offset less its beat-free part `ref_offset`; the fitted beat at
     each window centre swings ``A`` to either side of its local offset
     ``c0 + ref_offset``, so H2 (left) = A + mean offset and H1 (right) = A - mean offset.
+    The mean offset is the beat-free offset's mean over the *whole* record (`ref_offset`
+    is fitted to the ends) plus the windows' mean residual offset ``c0``: on a winding
+    path the offset drifts by more than the beat, and its mean over the windows' centres
+    alone (half a window short of each end) would be that of a shorter clip.
     """
     amp, _, c = beat_amplitude(offset_beat, win)
-    half = win.m // 2
-    ref = np.asarray(ref_offset, float)[..., half:half + c.shape[-1]]
-    mean_offset = np.mean(c + ref, axis=-1)
+    mean_offset = np.mean(c, axis=-1) + np.mean(np.asarray(ref_offset, float), axis=-1)
     return amp - mean_offset, amp + mean_offset, amp
