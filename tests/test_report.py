@@ -383,6 +383,30 @@ def test_summary_trial_without_model_shows_na(tmp_path):
     assert "n/a" in (tmp_path / "S.html").read_text()
 
 
+def test_summary_report_shows_each_trials_intervals(tmp_path):
+    # two trials: one with intervals on H1, H2, the frequency and the radius, one without any
+    d = tmp_path / "with"
+    write_json(circle_summary(30, tail_h1_m_ci95=[0.0095, 0.0110], tail_h2_m_ci95=[0.0121, 0.0139],
+                              tail_beat_hz_ci95=[F_HZ - 0.01, F_HZ + 0.01], turn_radius_bl_ci95=[None, None]),
+               d / "summary.json")
+    plain = tmp_path / "plain"
+    write_json(circle_summary(30), plain / "summary.json")
+    out = tmp_path / "S.html"
+    report.write_summary_report([d, plain], out)
+    table = pd.read_csv(tmp_path / "S.csv").set_index("trial")
+    np.testing.assert_allclose(table.loc["with", ["tail_h1_m_ci95_low", "tail_h1_m_ci95_high"]], [0.0095, 0.0110])
+    np.testing.assert_allclose(table.loc["with", ["tail_h2_m_ci95_low", "tail_h2_m_ci95_high"]], [0.0121, 0.0139])
+    assert np.isnan(table.loc["with", "turn_radius_bl_ci95_low"]) and np.isnan(table.loc["plain", "tail_h1_m_ci95_low"])
+    assert "tail_h1_m_ci95_low" in table.columns and "bias_ci95_low" not in table.columns  # the bias has none
+    text = out.read_text(encoding="utf-8")
+    row = text[text.index('data-trial="with"'):]
+    row = row[:row.index("</tr>")]
+    assert 'data-col="tail_h1_m_ci95">0.0095 to 0.011</td>' in row
+    assert 'data-col="tail_h2_m_ci95">0.0121 to 0.0139</td>' in row
+    assert 'data-col="turn_radius_bl_ci95">n/a</td>' in row
+    assert text.count("<th>95 % interval</th>") == len(report.SUMMARY_INTERVAL_COLUMNS) >= 5
+
+
 def test_summary_report_bad_input(tmp_path):
     with pytest.raises(UsageError, match="at least one trial folder, but got none"):
         report.write_summary_report([], tmp_path / "S.html")

@@ -37,7 +37,7 @@ from fishtrack.io.tables import write_csv, write_text
 from fishtrack.io.trials import expand_trial_dirs, present_data_files, read_batch_failures, read_trial_dir
 from fishtrack.report import overlay as overlay_mod
 from fishtrack.report import plots as plotting
-from fishtrack.schema import KEYPOINTS, MODEL_SUMMARY_KEYS, SUMMARY_KEYS
+from fishtrack.schema import CI95_KEYS, KEYPOINTS, MODEL_SUMMARY_KEYS, SUMMARY_KEYS
 from fishtrack.video.sampling import spread_items
 
 # == units and descriptions of summary keys ==============================================
@@ -903,16 +903,51 @@ SUMMARY_TABLE_COLUMNS = (
 )
 
 
+#: The columns of the multi-trial table that have a 95 % interval (``<key>_ci95`` in summary.json).
+SUMMARY_INTERVAL_COLUMNS = tuple(c for c, _, _ in SUMMARY_TABLE_COLUMNS if c in CI95_KEYS)
+
+
+def _interval_bounds(summary: dict, key: str) -> tuple[float, float]:
+    """The (low, high) of `key`'s ``_ci95`` in a trial's summary (NaN, NaN when absent or not numbers)."""
+    interval = summary.get(f"{key}_ci95")
+    if not isinstance(interval, (list, tuple)) or len(interval) != 2:
+        return np.nan, np.nan
+    lo, hi = (_num(v) for v in interval)
+    return (np.nan, np.nan) if lo is None or hi is None else (lo, hi)
+
+
 def summary_table(trials) -> pd.DataFrame:
-    """One row per analysed trial: the columns of `SUMMARY_TABLE_COLUMNS` (NaN when absent)."""
+    """One row per analysed trial: the columns of `SUMMARY_TABLE_COLUMNS` (NaN when absent),
+    and for those with an interval (`SUMMARY_INTERVAL_COLUMNS`) ``<column>_ci95_low`` and
+    ``<column>_ci95_high`` (the trial's ``<key>_ci95``; NaN for an older summary without one)."""
     rows = []
     for trial in trials:
         row = {"trial": trial["name"]}
         for column, _, names in SUMMARY_TABLE_COLUMNS:
             value = _num(_lookup(trial["summary"], names))
             row[column] = np.nan if value is None else value
+            if column in SUMMARY_INTERVAL_COLUMNS:
+                row[f"{column}_ci95_low"], row[f"{column}_ci95_high"] = _interval_bounds(trial["summary"], column)
         rows.append(row)
-    return pd.DataFrame(rows, columns=["trial", *[c for c, _, _ in SUMMARY_TABLE_COLUMNS]])
+    columns = [c for col, _, _ in SUMMARY_TABLE_COLUMNS
+               for c in (col, *((f"{col}_ci95_low", f"{col}_ci95_high") if col in SUMMARY_INTERVAL_COLUMNS else ()))]
+    return pd.DataFrame(rows, columns=["trial", *columns])
+
+
+def _summary_cells(row) -> str:
+    """A trial's cells: each value, and beside those with an interval the interval ('n/a' without one)."""
+    cells = []
+    for c, _, _ in SUMMARY_TABLE_COLUMNS:
+        cells.append(f"<td class=\"value\" data-col=\"{c}\">{_esc(format_value(row[c]))}</td>")
+        if c in SUMMARY_INTERVAL_COLUMNS:
+            text = format_interval([row[f"{c}_ci95_low"], row[f"{c}_ci95_high"]])
+            cells.append(f"<td class=\"ci95 num\" data-col=\"{c}_ci95\">{_esc(text)}</td>")
+    return "".join(cells)
+
+
+def _summary_header() -> str:
+    return "".join(f"<th>{_esc(h)}</th>" + ("<th>95 % interval</th>" if c in SUMMARY_INTERVAL_COLUMNS else "")
+                   for c, h, _ in SUMMARY_TABLE_COLUMNS)
 
 
 def write_summary_report(trial_dirs, out, *, failures=None, dpi: int = 300) -> Path:
@@ -968,15 +1003,14 @@ def write_summary_report(trial_dirs, out, *, failures=None, dpi: int = 300) -> P
                          f"<figcaption><b>{title}.</b> {caption}</figcaption></figure>")
         figure_html = "<div class=\"figures\">" + "".join(parts) + "</div>"
 
-    head = "".join(f"<th>{_esc(h)}</th>" for _, h, _ in SUMMARY_TABLE_COLUMNS)
+    head = _summary_header()
     body_rows = []
     for trial, (_, row) in zip(ok, table.iterrows()):
         report = trial["path"] / "report.html"
         name = _esc(trial["name"])
         if report.is_file():
             name = f"<a href=\"{_esc(os.path.relpath(report, out.parent).replace(os.sep, '/'))}\">{name}</a>"
-        cells = "".join(f"<td class=\"value\" data-col=\"{c}\">{_esc(format_value(row[c]))}</td>"
-                        for c, _, _ in SUMMARY_TABLE_COLUMNS)
+        cells = _summary_cells(row)
         body_rows.append(f"<tr data-trial=\"{_esc(trial['name'])}\"><td>{name}</td>{cells}</tr>")
     table_html = (f"<table class=\"results\" id=\"trials\"><thead><tr><th>Trial</th>{head}</tr></thead>\n<tbody>\n"
                   + "\n".join(body_rows) + "\n</tbody></table>")
@@ -992,7 +1026,8 @@ def write_summary_report(trial_dirs, out, *, failures=None, dpi: int = 300) -> P
         f"{f', {len(failed)} failed' if failed else ''}</h1>\n"
         f"<p class=\"meta\">fishtrack {_esc(fishtrack.__version__)}, generated "
         f"{_esc(_dt.datetime.now(_dt.UTC).strftime('%Y-%m-%d %H:%M UTC'))}. Bias, H1 and H2 as the "
-        "thesis's Table 5.1; RMS error as its Table 5.2 (n/a: no model comparison ran).</p>\n"
+        "thesis's Table 5.1; RMS error as its Table 5.2 (n/a: no model comparison ran). 95 % interval: "
+        "the trial's <code>&lt;key&gt;_ci95</code> (n/a: none, e.g. a straight path's radius).</p>\n"
         f"<h2>Trials</h2>\n{table_html}\n<p><a href=\"{_esc(csv_rel)}\">{_esc(csv_path.name)}</a> (this table as CSV)"
         f"</p>\n{failed_html}\n<h2>Trajectories and headings</h2>\n{figure_html}\n"
     )
