@@ -4,8 +4,9 @@ Accuracy: relative errors against the exact truth of `fishtrack.synth.scene` sce
 keypoints, no video: this isolates the kinematics from the tracker), for each
 smoothing. Speed: seconds per clip of 1,000 and 20,000 frames, and frames per second.
 Intervals: on one core, the analysis with and without its 95 % intervals at 1,000 to
-20,000 frames, against tracking the same number of frames (the tracker's per-frame cost
-measured in the same run on a 640x480 synthetic clip). ``--intervals`` runs only that.
+20,000 frames, against tracking a 640x480 clip of as many frames, in the same run (the
+clip loops a rendered synthetic scene; tracking it is timed whole, background included).
+``--intervals`` runs only that.
 """
 import dataclasses
 import sys
@@ -47,7 +48,10 @@ def accuracy():
                 warnings.simplefilter("ignore")
                 kin, s = compute_kinematics(world, fps=scene.fps, body_length_m=scene.body_length_m,
                                             smoothing=smoothing)
-            cells = [f"{(s[k] / truth[k] - 1) * 100:+.2f} %" for k in KEYS]
+            # H1 / H2 in % of the tail amplitude (H1 is near 0 on a tight turn), the rest relative
+            amp = truth["tail_amplitude_m"]
+            cells = [f"{(s[k] - truth[k]) / amp * 100:+.2f} % of A" if k in ("tail_h1_m", "tail_h2_m")
+                     else f"{(s[k] / truth[k] - 1) * 100:+.2f} %" for k in KEYS]
             cells.append(f"{s['head_tail_phase_deg'] - truth['head_tail_phase_deg']:+.2f}")
             if scene.path == "arc":
                 r = abs(truth["turn_radius_m"])
@@ -77,48 +81,61 @@ def speed():
             print(f"| {n} | {smoothing} | {dt:.2f} | {n / dt:,.0f} |")
 
 
-def _tracking_s_per_frame(n_frames=300):
-    """Seconds per frame of `track_points` on a 640x480 synthetic clip (one core, background built once)."""
+def _looped_clip(path, n_frames, loop_frames=300):
+    """A 640x480 MJPG clip of `n_frames`: a rendered 'straight' scene's first `loop_frames`
+    frames over and over (the tracker's per-frame work is that of a real clip; rendering
+    20,000 frames would take minutes)."""
+    import itertools
+
+    from fishtrack.video.reader import write_video
+
+    scene = dataclasses.replace(synth.get_preset("straight"), n_frames=loop_frames, width_px=640, height_px=480,
+                                noise_std=2.0)
+    frames = [f for _, f in synth.render(scene, rng=np.random.default_rng(0))]
+    return write_video(path, itertools.islice(itertools.cycle(frames), n_frames), fps=scene.fps)
+
+
+def _tracking_s(path):
+    """Seconds of `track_points` on the whole clip at `path` (one core: the caller pins it)."""
+    from fishtrack.app import pipeline
+    from fishtrack.config import SelectionConfig
+
+    t0 = time.perf_counter()
+    pipeline.track_points(path, selection=SelectionConfig())
+    return time.perf_counter() - t0
+
+
+def interval_cost(lengths=(1000, 5000, 20000)):
+    """The analysis with its intervals against tracking a clip of the same length, one core, ratios in one run."""
+    import os
     import tempfile
     from pathlib import Path
 
     from fishtrack.app import pipeline
-    from fishtrack.config import SelectionConfig
-
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "clip.avi"
-        pipeline.run_synth(path, preset="straight", seed=0,
-                           options=[f"n_frames={n_frames}", "width_px=640", "height_px=480", "noise_std=2"])
-        pipeline.track_points(path, selection=SelectionConfig(end=19))  # one-off costs (kernels) first
-        t0 = time.perf_counter()
-        pipeline.track_points(path, selection=SelectionConfig())
-        return (time.perf_counter() - t0) / n_frames
-
-
-def interval_cost():
-    """The intervals' cost against the analysis without them and against tracking, as ratios in one run."""
-    import os
-
-    from fishtrack.config import KinematicsConfig
+    from fishtrack.config import KinematicsConfig, SelectionConfig
 
     os.sched_setaffinity(0, set(sorted(os.sched_getaffinity(0))[:1]))
     sys.path.insert(0, "tests")
     from test_kinematics import swim
 
-    track_s = _tracking_s_per_frame()
-    print(f"\ntracking: {track_s * 1e3:.1f} ms per frame (one core)\n")
-    print("| frames | analysis s | with intervals s | intervals' share | tracking s (same frames) "
-          "| analysis / tracking |")
+    print("\n| frames | analysis s | with intervals s | intervals' share | tracking s (a clip of as many frames) "
+          "| analysis with intervals / tracking |")
     print("|---|---|---|---|---|---|")
-    for n in (1000, 5000, 20000):
-        df = swim(n=n, radius=2.0)
-        times = []
-        for on in (False, True):
-            t0 = time.perf_counter()
-            compute_kinematics(df, fps=30.0, body_length_m=0.254, config=KinematicsConfig(intervals=on))
-            times.append(time.perf_counter() - t0)
-        print(f"| {n} | {times[0]:.2f} | {times[1]:.2f} | {1 - times[0] / times[1]:.0%} | {track_s * n:.0f} | "
-              f"{times[1] / (track_s * n):.3f} |")
+    with tempfile.TemporaryDirectory() as tmp:
+        warm = _looped_clip(Path(tmp) / "warm.avi", 30)
+        pipeline.track_points(warm, selection=SelectionConfig())  # one-off costs (kernels) first
+        for n in lengths:
+            clip = _looped_clip(Path(tmp) / f"clip{n}.avi", n)
+            track_s = _tracking_s(clip)
+            clip.unlink()
+            df = swim(n=n, radius=2.0)
+            times = []
+            for on in (False, True):
+                t0 = time.perf_counter()
+                compute_kinematics(df, fps=30.0, body_length_m=0.254, config=KinematicsConfig(intervals=on))
+                times.append(time.perf_counter() - t0)
+            print(f"| {n} | {times[0]:.2f} | {times[1]:.2f} | {1 - times[0] / times[1]:.0%} | {track_s:.1f} | "
+                  f"{times[1] / track_s:.2f} |", flush=True)
 
 
 if __name__ == "__main__":

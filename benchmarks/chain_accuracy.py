@@ -10,14 +10,12 @@ the analysis of the exact points with one keypoint replaced by the tracked one (
 mid, tail), and of the tracked points with the true scale (``scale_px_per_m``) instead
 of the one the tracked body width gives.
 
-``--quick`` runs only the short clips of ``tests/test_chain.py``; ``--markdown`` prints
-the tables only (for docs/accuracy.md).
+About 2 minutes (three 120-frame clips). docs/accuracy.md carries the tables.
 """
 from __future__ import annotations
 
 import dataclasses
 import math
-import sys
 import tempfile
 import warnings
 from pathlib import Path
@@ -44,15 +42,14 @@ FIGURES = (
 )
 
 #: Scenes of the chain: the presets with exact truth at 120 frames (4 s, 8 beats, at the
-#: presets' own scale, 380-430 px/m); 'biased' is the arc with bias 1 (H2 > H1). The
-#: s-curve only in the full run (its truth's H1 / H2 are the per-crest values of a drifting
-#: offset, see docs/accuracy.md).
-QUICK = {
+#: presets' own scale, 380-430 px/m); 'biased' is the arc with bias 1 (H2 > H1). (The
+#: s-curve is left out: its truth's H1 / H2, `synth.scene.axis_deflections`, average the
+#: drifting offset over a shorter span than the analysis, see docs/kinematics.md.)
+SCENES = {
     "straight": dataclasses.replace(synth.get_preset("straight"), n_frames=120),
     "arc": dataclasses.replace(synth.get_preset("arc"), n_frames=120),
     "biased (arc, B = 1)": dataclasses.replace(synth.get_preset("arc"), n_frames=120, bias=1.0),
 }
-SCENES = {**QUICK, "s-curve": dataclasses.replace(synth.get_preset("s-curve"), n_frames=120)}
 
 
 def true_figures(scene) -> dict:
@@ -221,7 +218,7 @@ def print_table(name, figs) -> None:
 
 
 def main() -> None:
-    scenes = QUICK if "--quick" in sys.argv else SCENES
+    scenes = SCENES
     with tempfile.TemporaryDirectory() as tmp:
         for name, scene in scenes.items():
             folder = Path(tmp) / name.split()[0]

@@ -77,6 +77,10 @@ SAMPLED_KEYS = ("tail_amplitude_sampled_m", "tail_h1_sampled_m", "tail_h2_sample
                 "mid_amplitude_sampled_m")  # the means of the sampled peaks (diagnostics)
 MIN_CI_RESAMPLES = 40  # fewer resamples cannot place a 2.5 % point
 MODULATED = True  # beat terms times tau in the swimming reference (see _harmonic_trend)
+# ... and times tau^2 at a few samples per beat: on a turn the beat's direction turns with the
+# path within the window (by up to +-0.5 rad over the 7.5 Hz window on an arc of 1 BL), which a
+# linear drift leaves partly in the trend: the lateral deflections came out 0.8 % large there
+MODULATION_ORDER = 2
 
 
 # == input checks, grid and gaps ========================================================
@@ -529,10 +533,11 @@ def _peaks(s, period_samples, edge_periods=PEAK_EDGE_PERIODS, *, detect=None):
 def _harmonic_trend(s, fs, f_hz, window_periods, *, degree=3, n_harmonics=2, modulated=MODULATED, full=False):
     """Trend of `s` (and its slope) with a periodic beat at `f_hz` removed.
 
-    At each sample, fit ``poly(tau) + sum_k (a_k + c_k tau) cos(k w tau) + (b_k + d_k tau)
-    sin(k w tau)`` by least squares over a window of `window_periods` periods (tau = time
-    from that sample; the ``tau`` terms, with `modulated`, absorb a beat whose amplitude
-    or direction drifts within the window, as on a changing turn); the trend is the
+    At each sample, fit ``poly(tau) + sum_k (a_k + c_k tau + e_k tau^2) cos(k w tau) + (b_k
+    + d_k tau + g_k tau^2) sin(k w tau)`` by least squares over a window of `window_periods`
+    periods (tau = time from that sample; the ``tau`` and ``tau^2`` terms, with `modulated`,
+    absorb a beat whose amplitude or direction drifts within the window, as on a turn,
+    where the beat's direction turns with the path); the trend is the
     polynomial's value, the slope its derivative at tau = 0. Harmonics above 0.45 fs are
     dropped (they would alias onto the trend). On uniform
     samples the interior estimate is a fixed linear filter; near the ends the window stops
@@ -548,7 +553,10 @@ def _harmonic_trend(s, fs, f_hz, window_periods, *, degree=3, n_harmonics=2, mod
     # harmonics above 0.45 of the sampling rate alias onto the trend: leave them out
     n_harmonics = max(1, min(n_harmonics, int(0.45 * fs / f_hz)))
     m = int(round(window_periods * fs / f_hz))
-    n_params = degree + 1 + 2 * n_harmonics * (2 if modulated else 1)
+    # the beat's drift to second order only at a few samples per beat (one harmonic): at 30 Hz
+    # it doubled the amplitudes' spread under point noise, for a bias of at most 0.4 %
+    order = (MODULATION_ORDER if n_harmonics == 1 else 1) if modulated else 0
+    n_params = degree + 1 + 2 * n_harmonics * (1 + order)
     m = max(m, n_params + 4)
     if m % 2 == 0:
         m += 1
@@ -561,8 +569,8 @@ def _harmonic_trend(s, fs, f_hz, window_periods, *, degree=3, n_harmonics=2, mod
         for k in range(1, n_harmonics + 1):
             c, s_ = np.cos(k * w * tau), np.sin(k * w * tau)
             cols += [c, s_]
-            if modulated:  # a beat whose amplitude or direction drifts within the window
-                cols += [tau / scale * c, tau / scale * s_]
+            for p in range(1, order + 1):  # a beat whose amplitude or direction drifts within the window
+                cols += [(tau / scale) ** p * c, (tau / scale) ** p * s_]
         return np.column_stack(cols)
 
     s = np.asarray(s, float)
