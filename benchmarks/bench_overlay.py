@@ -1,21 +1,26 @@
-"""Speed of `fishtrack overlay` against decoding alone, on a 640x480 MJPG AVI (or a clip given).
+"""Speed of `fishtrack overlay` against decoding alone, on synthetic MJPG AVIs (or clips given).
 
-Times, in the same run, best of ``--repeat`` interleaved runs:
+Times, in the same run, best of ``--repeat`` rounds, each round running every case once
+in turn (so a burst of load on the shared machine hits all cases alike):
 
 - ``decode``: ``Video.iter_frames()`` over the clip (the floor: fishtrack's frame-accurate read);
 - ``decode+draw``: plus `fishtrack.report.overlay.draw_points` on every frame;
-- ``overlay mp4v`` / ``overlay mjpg``: `fishtrack.app.overlay.run_overlay` end to end (decode,
-  draw, encode, atomic rename) to .mp4 and .avi.
+- ``overlay .mp4`` / ``overlay .avi``: `fishtrack.app.overlay.run_overlay` end to end (decode,
+  draw, encode, atomic rename), with ffmpeg (H.264 / MJPG, encoded in ffmpeg's process);
+- ``opencv .mp4`` / ``opencv .avi``: the same without ffmpeg (``FISHTRACK_FFMPEG`` naming
+  no program): OpenCV's mp4v / MJPG writer, the fallback.
 
 Points are a straight line of head / mid / tail on every frame. Run by hand (it is not a
-test): ``nice python benchmarks/bench_overlay.py [--frames 600] [--video CLIP]``. Prints
-frames per second and each time's ratio to decoding.
+test): ``nice python benchmarks/bench_overlay.py [--sizes 160x120,640x480] [--frames 600]
+[--video CLIP ...]``. Prints frames per second and each time's ratio to decoding.
 """
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +30,7 @@ from benchmarks.bench_decode import synthetic_frames
 from fishtrack.app.overlay import run_overlay
 from fishtrack.io.tables import write_points_csv
 from fishtrack.report.overlay import overlay_frames
+from fishtrack.video.ffmpeg_writer import FFMPEG_ENV
 from fishtrack.video.reader import open_video, write_video
 
 
@@ -43,39 +49,67 @@ def timed(fn) -> float:
     return time.perf_counter() - t0
 
 
+def without_ffmpeg(fn):
+    def run():
+        os.environ[FFMPEG_ENV] = "/nonexistent/ffmpeg"
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                fn()
+        finally:
+            del os.environ[FFMPEG_ENV]
+    return run
+
+
+def bench_clip(video: Path, tmp: Path, repeat: int, name: str) -> None:
+    with open_video(video) as v:
+        n = v.count_frames()
+        height, width = v.frame_shape[:2]
+    points = line_points(n, width, height)
+    points_csv = write_points_csv(points, tmp / "points.csv")
+
+    def decode():
+        with open_video(video) as v:
+            for _ in v.iter_frames():
+                pass
+
+    def draw():
+        with open_video(video) as v:
+            for _ in overlay_frames(v.iter_frames(), points, fps=v.fps, in_place=True):
+                pass
+
+    def overlay(suffix):
+        return lambda: run_overlay(video, points_path=points_csv, out=tmp / f"o{suffix}")
+
+    runs = {"decode": decode, "decode+draw": draw, "overlay .mp4": overlay(".mp4"), "overlay .avi": overlay(".avi"),
+            "opencv .mp4": without_ffmpeg(overlay(".mp4")), "opencv .avi": without_ffmpeg(overlay(".avi"))}
+    times = {case: [] for case in runs}
+    for _ in range(repeat):
+        for case, fn in runs.items():
+            times[case].append(timed(fn))
+    best = {case: min(seconds) for case, seconds in times.items()}
+    print(f"{name}: {n} frames of {width}x{height}")
+    for case, seconds in best.items():
+        print(f"  {case:>14}: {n / seconds:7.0f} frames/s  ({seconds / best['decode']:.2f} x decode)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--frames", type=int, default=600)
+    ap.add_argument("--sizes", default="160x120,640x480", help="synthetic clips' WIDTHxHEIGHT, comma-separated")
     ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--video", default=None, help="a clip to use instead of the synthetic one")
+    ap.add_argument("--video", nargs="*", default=[], help="clips to use instead of the synthetic ones")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        video = Path(args.video) if args.video else write_video(tmp / "clip.avi", synthetic_frames(args.frames, 640,
-                                                                                                   480), fps=30.0)
-        with open_video(video) as v:
-            n = v.count_frames()
-            height, width = v.frame_shape[:2]
-        points = line_points(n, width, height)
-        points_csv = write_points_csv(points, tmp / "points.csv")
-
-        def decode():
-            with open_video(video) as v:
-                for _ in v.iter_frames():
-                    pass
-
-        def draw():
-            with open_video(video) as v:
-                for _ in overlay_frames(v.iter_frames(), points, fps=v.fps):
-                    pass
-
-        runs = {"decode": decode, "decode+draw": draw,
-                "overlay mp4v": lambda: run_overlay(video, points_path=points_csv, out=tmp / "o.mp4"),
-                "overlay mjpg": lambda: run_overlay(video, points_path=points_csv, out=tmp / "o.avi")}
-        best = {name: min(timed(fn) for _ in range(args.repeat)) for name, fn in runs.items()}
-    print(f"{video.name if args.video else 'synthetic'}: {n} frames of {width}x{height}")
-    for name, seconds in best.items():
-        print(f"  {name:>14}: {n / seconds:7.0f} frames/s  ({seconds / best['decode']:.2f} x decode)")
+        clips = [(Path(v), Path(v).name) for v in args.video]
+        if not clips:
+            for size in args.sizes.split(","):
+                width, height = (int(s) for s in size.split("x"))
+                path = write_video(tmp / f"clip_{size}.avi", synthetic_frames(args.frames, width, height), fps=30.0)
+                clips.append((path, f"synthetic {size}"))
+        for video, name in clips:
+            bench_clip(video, tmp, args.repeat, name)
 
 
 if __name__ == "__main__":

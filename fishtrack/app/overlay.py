@@ -17,29 +17,56 @@ from fishtrack.errors import OutputError, PointsError, UsageError
 from fishtrack.io import dlc
 from fishtrack.io.formats import read_points_file
 from fishtrack.report.overlay import overlay_frames
+from fishtrack.video.ffmpeg_writer import ENCODERS, FFMPEG_ENV, ffmpeg_encoders, find_ffmpeg, write_video_ffmpeg
 from fishtrack.video.reader import can_write_video, open_video, write_video
 
-#: The codec written for each output name ending.
+#: The codec OpenCV's writer uses for each output name ending (without ffmpeg).
 OVERLAY_CODECS = {".mp4": "mp4v", ".m4v": "mp4v", ".mov": "mp4v", ".avi": "mjpg"}
+#: The ffmpeg encoders tried for each output name ending, best first.
+FFMPEG_ENCODERS = {".mp4": ("h264", "mpeg4"), ".m4v": ("h264", "mpeg4"), ".mov": ("h264", "mpeg4"),
+                   ".avi": ("mjpeg",)}
 
 
-def overlay_codec(out: Path) -> tuple[Path, str]:
-    """(path, codec) to write `out` with: mp4v for .mp4 / .m4v / .mov, MJPG for .avi.
+def overlay_codec(out: Path) -> tuple[Path, str, str | None]:
+    """(path, codec, ffmpeg) to write `out` with.
 
-    When this OpenCV cannot write mp4v, the video goes to ``out`` with the ending .avi
-    in MJPG instead, with a warning saying so.
+    With an ffmpeg (`find_ffmpeg`): H.264 (or MPEG-4 part 2 when that ffmpeg lacks
+    libx264) for .mp4 / .m4v / .mov, MJPG for .avi, encoded by ffmpeg beside the
+    decoding (`write_video_ffmpeg`). Without one, a warning, and OpenCV's writer: mp4v
+    for .mp4 / .m4v / .mov, MJPG for .avi; when this OpenCV cannot write mp4v either,
+    the video goes to ``out`` with the ending .avi in MJPG instead, with a warning.
     """
     suffix = out.suffix.lower()
     if suffix not in OVERLAY_CODECS:
         raise UsageError(f"--out '{out}': expected a video name ending in {', '.join(OVERLAY_CODECS)}, "
                          f"but got {suffix or '(none)'!r}")
+    ffmpeg = find_ffmpeg()
+    if ffmpeg is not None:
+        have = ffmpeg_encoders(ffmpeg)
+        for encoder in FFMPEG_ENCODERS[suffix]:
+            if ENCODERS[encoder][0] in have:
+                return out, encoder, ffmpeg
+    named = os.environ.get(FFMPEG_ENV)
+    where = f"{FFMPEG_ENV}={named!r}" if named else "ffmpeg on PATH"
+    why = "not found" if ffmpeg is None else f"has no {' or '.join(FFMPEG_ENCODERS[suffix])} encoder"
     codec = OVERLAY_CODECS[suffix]
+    warnings.warn(f"{where}: {why}; writing '{out}' with OpenCV's {codec} writer instead, about twice as slow "
+                  f"(install ffmpeg, or set {FFMPEG_ENV} to one)")
     if codec == "mp4v" and not can_write_video("mp4v", suffix):
         fallback = out.with_suffix(".avi")
         warnings.warn(f"this OpenCV cannot write MPEG-4 (mp4v) video; writing '{fallback}' (MJPG AVI) "
                       f"instead of '{out}'")
-        return fallback, "mjpg"
-    return out, codec
+        return fallback, "mjpg", None
+    return out, codec, None
+
+
+def prefetch_depth(frame_bytes: int) -> int:
+    """How many drawn frames may wait for the encoder: 64 MiB of them, 8 to 1024.
+
+    Enough for decoding to run on while ffmpeg starts (0.1-0.3 s), at small frame sizes
+    too, where that is hundreds of frames.
+    """
+    return int(min(1024, max(8, (64 << 20) // max(1, frame_bytes))))
 
 
 def check_writable(out: Path) -> None:
@@ -98,7 +125,7 @@ def run_overlay(video, *, points_path, out, selection: SelectionConfig = Selecti
         points, _ = read_points_file(points_path, bodypart_map=bodypart_map,
                                      min_likelihood=dlc.check_min_likelihood(min_likelihood), individual=individual)
     points = selected_points(points, selection, points_path)
-    path, codec = overlay_codec(out)
+    path, codec, ffmpeg = overlay_codec(out)
     with open_video(video, fps=selection.fps) as v:
         fps = v.fps
         if not (math.isfinite(fps) and fps > 0):
@@ -118,6 +145,11 @@ def run_overlay(video, *, points_path, out, selection: SelectionConfig = Selecti
                 n_written += 1
                 yield image
 
-        write_video(path, counted(overlay_frames(frames, points, fps=fps)), fps=fps / step, codec=codec,
-                    prefetch=8)
+        drawn = counted(overlay_frames(frames, points, fps=fps, in_place=True))
+        if ffmpeg is not None:
+            height, width = v.frame_shape[:2]
+            write_video_ffmpeg(path, drawn, fps=fps / step, encoder=codec, ffmpeg=ffmpeg, frame_size=(width, height),
+                               prefetch=prefetch_depth(width * height * 3))
+        else:
+            write_video(path, drawn, fps=fps / step, codec=codec, prefetch=8)
     return path, n_written

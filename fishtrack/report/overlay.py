@@ -62,7 +62,15 @@ def _label(frame_idx: int, row: dict | None, fps: float | None) -> str:
     return text + (f"  {source}" if isinstance(source, str) and source else "")
 
 
-def draw_points(frame: np.ndarray, row: dict | None, *, frame_idx: int, fps: float | None = None) -> np.ndarray:
+def _canvas(frame: np.ndarray, in_place: bool) -> np.ndarray:
+    if in_place and frame.ndim == 3 and frame.dtype == np.uint8 and frame.flags.c_contiguous and frame.flags.writeable:
+        return frame
+    return np.ascontiguousarray(frame if frame.ndim == 3 else np.repeat(frame[..., None], 3, axis=2),
+                                dtype=np.uint8).copy()
+
+
+def draw_points(frame: np.ndarray, row: dict | None, *, frame_idx: int, fps: float | None = None,
+                in_place: bool = False) -> np.ndarray:
     """`frame` (RGB or grey) as an RGB copy with `row`'s points drawn (module docstring).
 
     Parameters
@@ -75,9 +83,11 @@ def draw_points(frame: np.ndarray, row: dict | None, *, frame_idx: int, fps: flo
         Shown in the label.
     fps : float, optional
         With it, the label shows the time ``frame_idx / fps``.
+    in_place : bool
+        Draw on `frame` itself when it is an RGB ``uint8`` array that can be (no copy:
+        for frames nothing else holds, as a decode loop's), and return it.
     """
-    image = np.ascontiguousarray(frame if frame.ndim == 3 else np.repeat(frame[..., None], 3, axis=2),
-                                 dtype=np.uint8).copy()
+    image = _canvas(frame, in_place)
     radius = marker_radius_px(image.shape)
     if row is not None:
         xy = {k: (float(row.get(f"{k}_x_px", math.nan)), float(row.get(f"{k}_y_px", math.nan))) for k in KEYPOINTS}
@@ -103,11 +113,11 @@ def points_by_frame(points: pd.DataFrame) -> dict[int, dict]:
 
 
 def overlay_frames(frames: Iterable[tuple[int, np.ndarray]], points: pd.DataFrame, *,
-                   fps: float | None = None) -> Iterator[np.ndarray]:
+                   fps: float | None = None, in_place: bool = False) -> Iterator[np.ndarray]:
     """Each ``(frame_idx, frame)`` of `frames` with its points drawn (`draw_points`), in order."""
     rows = points_by_frame(points)
     for frame_idx, frame in frames:
-        yield draw_points(frame, rows.get(int(frame_idx)), frame_idx=int(frame_idx), fps=fps)
+        yield draw_points(frame, rows.get(int(frame_idx)), frame_idx=int(frame_idx), fps=fps, in_place=in_place)
 
 
 def preview_frames(video_path, points: pd.DataFrame, *, n_frames: int = 4) -> list[tuple[int, np.ndarray]]:
