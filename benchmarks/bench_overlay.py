@@ -5,10 +5,15 @@ in turn (so a burst of load on the shared machine hits all cases alike):
 
 - ``decode``: ``Video.iter_frames()`` over the clip (the floor: fishtrack's frame-accurate read);
 - ``decode+draw``: plus `fishtrack.report.overlay.draw_points` on every frame;
-- ``overlay .mp4`` / ``overlay .avi``: `fishtrack.app.overlay.run_overlay` end to end (decode,
-  draw, encode, atomic rename), with ffmpeg (H.264 / MJPG, encoded in ffmpeg's process);
-- ``opencv .mp4`` / ``opencv .avi``: the same without ffmpeg (``FISHTRACK_FFMPEG`` naming
-  no program): OpenCV's mp4v / MJPG writer, the fallback.
+- ``overlay .mp4``: `fishtrack.app.overlay.run_overlay` end to end (decode, draw, encode,
+  atomic rename), with ffmpeg (H.264, encoded in ffmpeg's process);
+- ``opencv .mp4``: the same without ffmpeg (``FISHTRACK_FFMPEG`` naming no program):
+  OpenCV's mp4v writer, the fallback;
+- ``overlay .avi``: to MJPG, OpenCV's writer.
+
+Each time comes with its CPU time (all threads, and ffmpeg's): wall time over decoding's
+is the figure that counts, CPU time shows what it would be on a busy machine (where
+no second core is free, the overlay cannot beat its own decoding plus encoding).
 
 Points are a straight line of head / mid / tail on every frame. Run by hand (it is not a
 test): ``nice python benchmarks/bench_overlay.py [--sizes 160x120,640x480] [--frames 600]
@@ -18,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import tempfile
 import time
 import warnings
@@ -43,10 +49,17 @@ def line_points(n_frames: int, width: int, height: int) -> pd.DataFrame:
                          "quality": 0.9})
 
 
-def timed(fn) -> float:
-    t0 = time.perf_counter()
+def cpu_s() -> float:
+    """CPU seconds of this process (all threads) and of its finished children (ffmpeg)."""
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + children.ru_utime + children.ru_stime
+
+
+def timed(fn) -> tuple[float, float]:
+    """(wall seconds, CPU seconds) of ``fn()``."""
+    t0, c0 = time.perf_counter(), cpu_s()
     fn()
-    return time.perf_counter() - t0
+    return time.perf_counter() - t0, cpu_s() - c0
 
 
 def without_ffmpeg(fn):
@@ -81,16 +94,18 @@ def bench_clip(video: Path, tmp: Path, repeat: int, name: str) -> None:
     def overlay(suffix):
         return lambda: run_overlay(video, points_path=points_csv, out=tmp / f"o{suffix}")
 
-    runs = {"decode": decode, "decode+draw": draw, "overlay .mp4": overlay(".mp4"), "overlay .avi": overlay(".avi"),
-            "opencv .mp4": without_ffmpeg(overlay(".mp4")), "opencv .avi": without_ffmpeg(overlay(".avi"))}
+    runs = {"decode": decode, "decode+draw": draw, "overlay .mp4": overlay(".mp4"),
+            "opencv .mp4": without_ffmpeg(overlay(".mp4")), "overlay .avi": overlay(".avi")}
     times = {case: [] for case in runs}
     for _ in range(repeat):
         for case, fn in runs.items():
             times[case].append(timed(fn))
-    best = {case: min(seconds) for case, seconds in times.items()}
-    print(f"{name}: {n} frames of {width}x{height}")
-    for case, seconds in best.items():
-        print(f"  {case:>14}: {n / seconds:7.0f} frames/s  ({seconds / best['decode']:.2f} x decode)")
+    best = {case: min(t) for case, t in times.items()}  # the fastest round by wall time
+    print(f"{name}: {n} frames of {width}x{height}; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+    wall0, cpu0 = best["decode"]
+    for case, (wall, cpu) in best.items():
+        print(f"  {case:>14}: {n / wall:7.0f} frames/s  wall {wall / wall0:.2f} x decode, CPU {cpu / cpu0:.2f} x "
+              f"decode's ({1e3 * cpu / n:.2f} ms a frame)")
 
 
 def main() -> None:

@@ -5,6 +5,7 @@ colour in the decoded overlay, and each frame's picture is matched against the s
 video's frames, so a frame drawn on the wrong picture shows.
 """
 import importlib.util
+import shutil
 
 import cv2
 import numpy as np
@@ -15,9 +16,18 @@ from fishtrack.io import formats
 from fishtrack.io.tables import write_points_csv
 from fishtrack.report.overlay import KEYPOINT_COLOURS, marker_radius_px
 from fishtrack.schema import KEYPOINTS, POINT_COLUMNS
+from fishtrack.video.ffmpeg_writer import FFMPEG_ENV, write_video_ffmpeg
 from fishtrack.video.reader import open_video
 
 needs_tables = pytest.mark.skipif(importlib.util.find_spec("tables") is None, reason="needs PyTables")
+needs_ffmpeg = pytest.mark.skipif(shutil.which("ffmpeg") is None, reason="needs ffmpeg on PATH")
+
+
+def fourcc(path) -> str:
+    cap = cv2.VideoCapture(str(path))
+    code = int(cap.get(cv2.CAP_PROP_FOURCC))
+    cap.release()
+    return "".join(chr((code >> 8 * i) & 0xFF) for i in range(4)).lower()
 
 
 def decode_all(path):
@@ -59,12 +69,22 @@ def truth_points(straight_video):
     return pts
 
 
-@pytest.mark.parametrize("suffix", [".mp4", ".avi"])
-def test_discs_sit_on_the_true_points(straight_video, truth_points, tmp_path, capsys, suffix):
+@pytest.mark.parametrize("suffix, writer, codec", [
+    pytest.param(".mp4", "ffmpeg", ("h264", "avc1"), marks=needs_ffmpeg),  # H.264 from an ffmpeg process
+    (".mp4", "opencv", ("fmp4", "mp4v")),  # no ffmpeg: OpenCV's MPEG-4 part 2 writer, with a warning
+    (".avi", "opencv", ("mjpg",)),
+])
+def test_discs_sit_on_the_true_points(straight_video, truth_points, tmp_path, capsys, monkeypatch, suffix, writer,
+                                      codec):
     points_csv = write_points_csv(truth_points, tmp_path / "points.csv")
     out = tmp_path / f"overlay{suffix}"
-    code, stdout, _ = cli(["overlay", straight_video.path, "--points", points_csv, "--out", out], capsys)
+    if writer == "opencv":
+        monkeypatch.setenv(FFMPEG_ENV, str(tmp_path / "no-such-ffmpeg"))
+    code, stdout, err = cli(["overlay", straight_video.path, "--points", points_csv, "--out", out], capsys)
     assert code == 0 and str(out) in stdout
+    assert fourcc(out) in codec
+    # the fallback says why and how to get the fast path; the .avi never needs ffmpeg
+    assert ("no-such-ffmpeg" in err and "not found" in err) == (suffix == ".mp4" and writer == "opencv"), err
     frames = decode_all(out)
     assert len(frames) == straight_video.scene.n_frames
     errors = []
@@ -105,10 +125,11 @@ def drawn_mask(shape, row, radius):
     return mask.astype(bool)
 
 
-def test_each_frame_is_its_own_picture_with_a_step(straight_video, truth_points, tmp_path, capsys):
+@pytest.mark.parametrize("suffix", [pytest.param(".mp4", marks=needs_ffmpeg), ".avi"])
+def test_each_frame_is_its_own_picture_with_a_step(straight_video, truth_points, tmp_path, capsys, suffix):
     """--start 5 --step 3: output frame i is source frame 5 + 3 i (its undrawn pixels match it best)."""
     points_csv = write_points_csv(truth_points, tmp_path / "points.csv")
-    out = tmp_path / "o.avi"
+    out = tmp_path / f"o{suffix}"
     code, _, _ = cli(["overlay", straight_video.path, "--points", points_csv, "--out", out, "--start", "5",
                       "--step", "3", "--end", "60"], capsys)
     assert code == 0
@@ -221,3 +242,71 @@ def test_analyze_overlay_needs_the_video(truth_points, tmp_path, capsys):
                        capsys)
     assert code == 2 and "--overlay" in err and "VIDEO" in err
     assert not (tmp_path / "t").exists()
+
+
+def fake_ffmpeg(tmp_path, body: str):
+    """An executable named as ffmpeg that lists the real ffmpeg's encoders, then runs `body` (sh)."""
+    script = tmp_path / "bad-ffmpeg"
+    script.write_text(f'#!/bin/sh\ncase "$*" in *-encoders*) exec {shutil.which("ffmpeg")} "$@";; esac\n{body}\n')
+    script.chmod(0o755)
+    return script
+
+
+@needs_ffmpeg
+@pytest.mark.parametrize("body", [
+    'echo "Unknown encoder: simulated failure" >&2; exit 1',  # fails before reading a frame
+    'head -c 100000 >/dev/null; echo "Conversion failed: simulated" >&2; exit 1',  # dies mid-stream
+    "cat >/dev/null; exit 0",  # reads everything, writes nothing
+])
+def test_failing_ffmpeg_is_one_line_error_and_keeps_the_old_file(straight_video, truth_points, tmp_path, capsys,
+                                                                 monkeypatch, body):
+    points_csv = write_points_csv(truth_points, tmp_path / "points.csv")
+    monkeypatch.setenv(FFMPEG_ENV, str(fake_ffmpeg(tmp_path, body)))
+    out = tmp_path / "o.mp4"
+    out.write_bytes(b"old")
+    code, _, err = cli(["overlay", straight_video.path, "--points", points_csv, "--out", out], capsys)
+    assert code == 1 and "ffmpeg could not write" in err and str(out) in err
+    assert len(err.strip().splitlines()) == 1, err
+    if "simulated" in body:
+        assert "simulated" in err
+    assert out.read_bytes() == b"old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad-ffmpeg", "o.mp4", "points.csv"]
+
+
+def disc_frames(n_frames, width, height, centre):
+    """Grey frames with a red disc of radius 6 at `centre` (x, y) on frame k + (k, 0)."""
+    for k in range(n_frames):
+        frame = np.full((height, width, 3), 120, np.uint8)
+        cv2.circle(frame, (int((centre[0] + k) * 16), int(centre[1] * 16)), 6 * 16, (255, 0, 0), -1, cv2.LINE_AA, 4)
+        yield frame
+
+
+@needs_ffmpeg
+def test_ffmpeg_writer_keeps_odd_sizes_and_positions(tmp_path):
+    """161x121 frames: written 162x122 (last column / row repeated), each disc where it was drawn, every frame."""
+    out = write_video_ffmpeg(tmp_path / "odd.mp4", disc_frames(12, 161, 121, (60.3, 50.6)), fps=25.0)
+    frames = decode_all(out)
+    assert len(frames) == 12 and frames[0].shape == (122, 162, 3)
+    assert cv2.VideoCapture(str(out)).get(cv2.CAP_PROP_FPS) == pytest.approx(25.0)
+    for k, frame in enumerate(frames):
+        found = disc_centroid(frame, 60.3 + k, 50.6, (255, 0, 0))
+        assert np.hypot(found[0] - 60.3 - k, found[1] - 50.6) < 0.3, (k, found)
+
+
+@needs_ffmpeg
+def test_interrupted_ffmpeg_write_leaves_nothing(tmp_path):
+    """Ctrl-C while frames come in: the interrupt goes through, ffmpeg is stopped, no file, no partial file."""
+    def interrupted():
+        yield from disc_frames(5, 64, 48, (20, 20))
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        write_video_ffmpeg(tmp_path / "o.mp4", interrupted(), fps=25.0, frame_size=(64, 48))
+    assert list(tmp_path.iterdir()) == []
+
+
+@needs_ffmpeg
+def test_ffmpeg_writer_refuses_a_wrong_frame_size(tmp_path):
+    with pytest.raises(Exception, match="are 64x48, but 80x60 was given"):
+        write_video_ffmpeg(tmp_path / "o.mp4", disc_frames(2, 64, 48, (20, 20)), fps=25.0, frame_size=(80, 60))
+    assert list(tmp_path.iterdir()) == []

@@ -18,28 +18,31 @@ from fishtrack.io import dlc
 from fishtrack.io.formats import read_points_file
 from fishtrack.report.overlay import overlay_frames
 from fishtrack.video.ffmpeg_writer import ENCODERS, FFMPEG_ENV, ffmpeg_encoders, find_ffmpeg, write_video_ffmpeg
-from fishtrack.video.reader import can_write_video, open_video, write_video
+from fishtrack.video.reader import can_write_video, open_video, prefetched, write_video
 
 #: The codec OpenCV's writer uses for each output name ending (without ffmpeg).
 OVERLAY_CODECS = {".mp4": "mp4v", ".m4v": "mp4v", ".mov": "mp4v", ".avi": "mjpg"}
-#: The ffmpeg encoders tried for each output name ending, best first.
-FFMPEG_ENCODERS = {".mp4": ("h264", "mpeg4"), ".m4v": ("h264", "mpeg4"), ".mov": ("h264", "mpeg4"),
-                   ".avi": ("mjpeg",)}
+#: The ffmpeg encoders tried for each output name ending, best first. An .avi stays with
+#: OpenCV's MJPG writer: ffmpeg's MJPG encoder is the same code, and costs a range conversion more.
+FFMPEG_ENCODERS = {".mp4": ("h264", "mpeg4"), ".m4v": ("h264", "mpeg4"), ".mov": ("h264", "mpeg4")}
 
 
 def overlay_codec(out: Path) -> tuple[Path, str, str | None]:
     """(path, codec, ffmpeg) to write `out` with.
 
-    With an ffmpeg (`find_ffmpeg`): H.264 (or MPEG-4 part 2 when that ffmpeg lacks
-    libx264) for .mp4 / .m4v / .mov, MJPG for .avi, encoded by ffmpeg beside the
-    decoding (`write_video_ffmpeg`). Without one, a warning, and OpenCV's writer: mp4v
-    for .mp4 / .m4v / .mov, MJPG for .avi; when this OpenCV cannot write mp4v either,
-    the video goes to ``out`` with the ending .avi in MJPG instead, with a warning.
+    .mp4 / .m4v / .mov with an ffmpeg (`find_ffmpeg`): H.264 (or MPEG-4 part 2 when
+    that ffmpeg lacks libx264), encoded by ffmpeg beside the decoding
+    (`write_video_ffmpeg`). Without one, a warning, and OpenCV's mp4v writer; when this
+    OpenCV cannot write mp4v either, the video goes to ``out`` with the ending .avi in
+    MJPG instead, with a warning. .avi: OpenCV's MJPG writer (ffmpeg is None).
     """
     suffix = out.suffix.lower()
     if suffix not in OVERLAY_CODECS:
         raise UsageError(f"--out '{out}': expected a video name ending in {', '.join(OVERLAY_CODECS)}, "
                          f"but got {suffix or '(none)'!r}")
+    codec = OVERLAY_CODECS[suffix]
+    if suffix not in FFMPEG_ENCODERS:
+        return out, codec, None
     ffmpeg = find_ffmpeg()
     if ffmpeg is not None:
         have = ffmpeg_encoders(ffmpeg)
@@ -49,8 +52,7 @@ def overlay_codec(out: Path) -> tuple[Path, str, str | None]:
     named = os.environ.get(FFMPEG_ENV)
     where = f"{FFMPEG_ENV}={named!r}" if named else "ffmpeg on PATH"
     why = "not found" if ffmpeg is None else f"has no {' or '.join(FFMPEG_ENCODERS[suffix])} encoder"
-    codec = OVERLAY_CODECS[suffix]
-    warnings.warn(f"{where}: {why}; writing '{out}' with OpenCV's {codec} writer instead, about twice as slow "
+    warnings.warn(f"{where}: {why}; writing '{out}' with OpenCV's {codec} writer instead, which is slower "
                   f"(install ffmpeg, or set {FFMPEG_ENV} to one)")
     if codec == "mp4v" and not can_write_video("mp4v", suffix):
         fallback = out.with_suffix(".avi")
@@ -61,7 +63,7 @@ def overlay_codec(out: Path) -> tuple[Path, str, str | None]:
 
 
 def prefetch_depth(frame_bytes: int) -> int:
-    """How many drawn frames may wait for the encoder: 64 MiB of them, 8 to 1024.
+    """How many decoded frames may wait to be drawn and encoded: 64 MiB of them, 8 to 1024.
 
     Enough for decoding to run on while ffmpeg starts (0.1-0.3 s), at small frame sizes
     too, where that is hundreds of frames.
@@ -145,11 +147,16 @@ def run_overlay(video, *, points_path, out, selection: SelectionConfig = Selecti
                 n_written += 1
                 yield image
 
-        drawn = counted(overlay_frames(frames, points, fps=fps, in_place=True))
         if ffmpeg is not None:
+            # decoding in a thread, drawing here, encoding in ffmpeg's process: three workers
             height, width = v.frame_shape[:2]
-            write_video_ffmpeg(path, drawn, fps=fps / step, encoder=codec, ffmpeg=ffmpeg, frame_size=(width, height),
-                               prefetch=prefetch_depth(width * height * 3))
+            decoded = prefetched(frames, prefetch_depth(width * height * 3))
+            try:
+                write_video_ffmpeg(path, counted(overlay_frames(decoded, points, fps=fps, in_place=True)),
+                                   fps=fps / step, encoder=codec, ffmpeg=ffmpeg, frame_size=(width, height))
+            finally:
+                decoded.close()  # stops the decoding thread before the video closes
         else:
+            drawn = counted(overlay_frames(frames, points, fps=fps, in_place=True))
             write_video(path, drawn, fps=fps / step, codec=codec, prefetch=8)
     return path, n_written

@@ -35,14 +35,15 @@ import cv2
 import numpy as np
 
 from fishtrack.errors import OutputError, UsageError, VideoError
+from fishtrack.video.reader import prefetched
 
 #: The environment variable naming the ffmpeg to run.
 FFMPEG_ENV = "FISHTRACK_FFMPEG"
 #: ffmpeg's encoder and output options for each encoder name: fast settings, as the
 #: overlay is for looking at (x264's ultrafast preset, constant quality 23: no B-frames).
 ENCODERS = {
-    "h264": ("libx264", ["-preset", "ultrafast", "-crf", "23", "-pix_fmt", "yuv420p"]),
-    "mpeg4": ("mpeg4", ["-q:v", "5", "-pix_fmt", "yuv420p"]),
+    "h264": ("libx264", ["-preset", "ultrafast", "-crf", "23", "-threads", "1", "-pix_fmt", "yuv420p"]),
+    "mpeg4": ("mpeg4", ["-q:v", "5", "-threads", "1", "-pix_fmt", "yuv420p"]),
     "mjpeg": ("mjpeg", ["-q:v", "3", "-pix_fmt", "yuvj420p"]),
 }
 _BT601 = ["-colorspace", "smpte170m", "-color_primaries", "smpte170m", "-color_trc", "smpte170m"]
@@ -143,8 +144,6 @@ def write_video_ffmpeg(path, frames, *, fps: float, encoder: str = "h264", ffmpe
         The frames' size, when known before the first frame: ffmpeg then starts (loading
         its libraries: 0.1-0.3 s) while the first frames are decoded.
     """
-    from fishtrack.video.reader import _prefetched
-
     path = Path(path)
     ffmpeg = ffmpeg or find_ffmpeg()
     if ffmpeg is None:
@@ -154,7 +153,7 @@ def write_video_ffmpeg(path, frames, *, fps: float, encoder: str = "h264", ffmpe
     except OSError as exc:
         raise OutputError(f"cannot write '{path}': {exc.strerror or exc}") from exc
     tmp = path.with_name(f".{path.stem}.partial{path.suffix}")
-    source = _prefetched(frames, prefetch) if prefetch > 0 else iter(frames)
+    source = prefetched(frames, prefetch) if prefetch > 0 else iter(frames)
     proc, n_written = None, 0
     with tempfile.TemporaryFile() as stderr:
         try:

@@ -1090,7 +1090,7 @@ def write_video(path, frames, *, fps: float, codec: str = "mjpg", is_color: bool
     tmp = path.with_name(f".{path.stem}.partial{path.suffix}")
     writer = None
     n = 0
-    source = _prefetched(frames, prefetch) if prefetch > 0 else iter(frames)
+    source = prefetched(frames, prefetch) if prefetch > 0 else iter(frames)
     try:
         for frame in source:
             if writer is None:
@@ -1118,7 +1118,7 @@ def write_video(path, frames, *, fps: float, codec: str = "mjpg", is_color: bool
     return path
 
 
-def _prefetched(frames, depth: int):
+def prefetched(frames, depth: int):
     """The items of `frames`, produced by a thread of their own up to `depth` ahead; its error re-raised here."""
     import queue
     import threading
