@@ -6,6 +6,7 @@ checkpoint (polled on disk) has passed a given share of the frames.
 """
 from __future__ import annotations
 
+import json
 import os
 import pickle
 import signal
@@ -88,7 +89,7 @@ def test_a_run_killed_at_30_and_70_percent_resumes_to_the_uninterrupted_points(l
     assert np.array_equal(frames, np.arange(len(frames))) and len(frames) >= 0.7 * N_FRAMES
     subprocess.run(cmd, env=ENV, check=True)
     assert (out / "points.csv").read_bytes() == (whole / "points.csv").read_bytes()
-    tracker = __import__("json").loads((out / "track.json").read_text())["tracker"]
+    tracker = json.loads((out / "track.json").read_text())["tracker"]
     assert tracker["resumed_from_frame"] >= 0.7 * N_FRAMES
     assert tracker["n_frames"] == N_FRAMES and tracker["n_frames_missing"] < 0.05 * N_FRAMES
     assert not (out / "track.checkpoint").exists()
@@ -199,3 +200,57 @@ def test_a_checkpoint_with_a_part_missing_is_a_one_line_error(straight_video, tm
     run = subprocess.run(_track_cmd(straight_video.path, out), env=ENV, capture_output=True, text=True)
     assert run.returncode == 1 and "part-00000.npz" in run.stderr and "--no-resume" in run.stderr
     assert len(run.stderr.strip().splitlines()) == 1, run.stderr
+
+
+def _chunk_saves(out: Path, chunk: int) -> int:
+    """Checkpoints the chunk `chunk` of a run in chunks has saved (0: none yet)."""
+    try:
+        with open(out / "track.checkpoint" / f"chunk-{chunk:02d}" / "state.pkl", "rb") as f:
+            return pickle.load(f)["n_parts"]
+    except (FileNotFoundError, EOFError):
+        return 0
+
+
+def _kill_group_when(cmd, out: Path, n_saves: int, limit_s: float = 180.0) -> None:
+    """Run `cmd` in a session of its own; SIGKILL it (and its chunk processes) as soon as
+    both chunks of its checkpoint have saved `n_saves` times."""
+    proc = subprocess.Popen(cmd, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+    t0 = time.monotonic()
+    try:
+        while min(_chunk_saves(out, 0), _chunk_saves(out, 1)) < n_saves:
+            assert proc.poll() is None, f"the run ended before it could be killed: {proc.stderr.read()!r}"
+            assert time.monotonic() - t0 < limit_s, "no checkpoint came"
+            time.sleep(0.005)
+        os.killpg(proc.pid, signal.SIGKILL)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+        proc.stderr.close()
+    assert proc.returncode == -signal.SIGKILL
+    assert not (out / "points.csv").exists()
+
+
+@pytest.mark.slow
+def test_a_run_in_two_chunks_killed_twice_resumes_to_the_uninterrupted_points(long_clip, tmp_path):
+    workers = ["--workers", "2"]
+    whole = tmp_path / "whole"
+    subprocess.run(_track_cmd(long_clip, whole, "--checkpoint-every", "0", *workers), env=ENV, check=True)
+    assert json.loads((whole / "track.json").read_text())["tracker"]["workers"] == 2
+    out = tmp_path / "killed"
+    cmd = _track_cmd(long_clip, out, "--checkpoint-every", str(EVERY), *workers)
+    per_chunk = N_FRAMES // 2 // EVERY
+    _kill_group_when(cmd, out, int(0.3 * per_chunk))
+    _kill_group_when(cmd, out, int(0.7 * per_chunk))
+    # the layout is the run's: one process (or other workers) cannot go on from it
+    other = subprocess.run(_track_cmd(long_clip, out, "--checkpoint-every", str(EVERY)), env=ENV,
+                           capture_output=True, text=True)
+    assert other.returncode == 2 and "--workers 2" in other.stderr and len(other.stderr.strip().splitlines()) == 1
+    subprocess.run(cmd, env=ENV, check=True)
+    assert (out / "points.csv").read_bytes() == (whole / "points.csv").read_bytes()
+    tracker = json.loads((out / "track.json").read_text())["tracker"]
+    assert tracker["workers"] == 2 and tracker["n_frames"] == N_FRAMES
+    # each chunk went on from well past its first frame (its own 70 % checkpoint)
+    firsts = [0, N_FRAMES // 2]
+    assert all(f - first >= 0.6 * N_FRAMES // 2 for f, first in zip(tracker["resumed_chunks_from_frames"], firsts))
+    assert not (out / "track.checkpoint").exists()

@@ -320,7 +320,7 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
     the analysed frames with their points drawn; ``overlay.avi``, MJPG, when OpenCV
     cannot write mp4v) and shows a few of its frames in the report.
 
-    Tracking a video with one worker saves checkpoints in ``out_dir/track.checkpoint``
+    Tracking a video (in one process or in chunks) saves checkpoints in ``out_dir/track.checkpoint``
     every `checkpoint_every` frames (0: never) and goes on from them when run again, as
     `fishtrack.app.track.run_track` does (`resume` False: start again); the folder is
     deleted once every output is written.

@@ -50,7 +50,8 @@ def track_checkpoint(video, out_dir, *, selection: SelectionConfig, config: Trac
 def checkpoint_for(video, out_dir, *, selection: SelectionConfig, config: TrackConfig, field, resume: bool,
                    checkpoint_every: int, workers: int, check_frames: bool = True):
     """(the run's `Checkpoint`, or None with `checkpoint_every` 0; the workers to track with:
-    1 when a checkpoint is there to go on from, which a one-process run saved)."""
+    1 when a checkpoint that a one-process run saved is there to go on from; a run in
+    chunks goes on from its own with the same `workers`)."""
     if int(checkpoint_every) < 0:
         raise UsageError(f"--checkpoint-every must be a number of frames >= 0 (0: no checkpoints), "
                          f"but got {checkpoint_every}")
@@ -58,7 +59,8 @@ def checkpoint_for(video, out_dir, *, selection: SelectionConfig, config: TrackC
         return None, workers
     checkpoint = track_checkpoint(video, out_dir, selection=selection, config=config, field=field,
                                   resume=resume, check_frames=check_frames)
-    return checkpoint, 1 if checkpoint.saved_key() is not None else workers
+    one_process = checkpoint.saved_key() is not None and checkpoint.saved_layout() is None
+    return checkpoint, 1 if one_process else workers
 
 
 def run_track(video, *, out_dir, selection: SelectionConfig = SelectionConfig(),
@@ -71,10 +73,11 @@ def run_track(video, *, out_dir, selection: SelectionConfig = SelectionConfig(),
     data is damaged (MJPG AVI) get NaN points too, are listed in ``damaged_frames`` and
     named in one warning.
 
-    With one worker, progress is saved every `checkpoint_every` frames (0: never) in
-    OUT/track.checkpoint (`track_checkpoint`); a run killed at any point and started again
-    with the same video and options goes on from the last checkpoint (in one process,
-    whatever `workers`) and writes the points an uninterrupted run would have. The folder
+    Progress is saved every `checkpoint_every` frames (0: never) in OUT/track.checkpoint
+    (`track_checkpoint`; with several workers, each chunk's own); a run killed at any
+    point and started again with the same video and options goes on from the last
+    checkpoint (a one-process run's in one process, whatever `workers`) and writes the
+    points an uninterrupted run would have. The folder
     is deleted once points.csv and track.json are written.
 
     `check_frames` False skips the damaged-frame check of MJPG frames (track.json's
@@ -90,7 +93,7 @@ def run_track(video, *, out_dir, selection: SelectionConfig = SelectionConfig(),
     midlines: list = []
     points = track_points(video, selection=selection, progress=progress, config=config,
                           field=calibration.field, diagnostics=diagnostics, workers=workers, midlines=midlines,
-                          checkpoint=checkpoint if workers == 1 else None,
+                          checkpoint=checkpoint,
                           checkpoint_every=int(checkpoint_every) or 1, check_frames=check_frames)
     diagnostics["frame_check"] = bool(check_frames)
     info = {"video": str(video), "tracker": diagnostics, "track_config": config_to_dict(config),

@@ -9,6 +9,10 @@ it, so a run killed at any instant (SIGKILL included) leaves the previous checkp
 the new one, never half of one. A part beyond the state's count (killed between the
 two writes) is ignored and written again.
 
+A run tracked in chunks by several processes records only its chunk layout in its
+``state.pkl`` (`Checkpoint.save_layout`); each chunk keeps a checkpoint of its own in a
+subfolder.
+
 The state file is a pickle: load only checkpoints this program wrote (it lives in the
 run's own output folder).
 """
@@ -82,6 +86,18 @@ class Checkpoint:
             raise OutputError(f"cannot read the checkpoint '{path}': {exc}; delete the folder "
                               f"'{self.directory}' (or run with --no-resume) to start again") from exc
 
+    def saved_layout(self) -> dict | None:
+        """The chunk layout recorded on disk by `save_layout` (None: none, e.g. a one-process run's)."""
+        saved = self._read_state()
+        return None if saved is None else saved.get("layout")
+
+    def save_layout(self, layout: dict) -> None:
+        """Record the chunk layout of a run tracked in chunks (its chunks save their own parts)."""
+        record = {"key": self.key, "n_parts": 0, "state": pickle.dumps(None), "layout": layout}
+        with atomic_path(self.directory / _STATE) as tmp:
+            with open(tmp, "wb") as f:
+                pickle.dump(record, f, protocol=pickle.HIGHEST_PROTOCOL)
+
     def load(self) -> tuple[list[dict], object] | None:
         """(the done parts, each a dict of arrays, in order; the state saved with the last),
         or None when there is no checkpoint. The caller compares `saved_key` first."""
@@ -118,6 +134,7 @@ class Checkpoint:
             try:
                 (self.directory / _STATE).unlink(missing_ok=True)  # first: a half-deleted folder is no checkpoint
                 shutil.rmtree(self.directory)
+                self.n_parts = 0
             except OSError as exc:
                 raise OutputError(f"cannot delete the checkpoint '{self.directory}': {exc.strerror or exc}") from exc
 

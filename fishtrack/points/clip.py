@@ -14,7 +14,7 @@ import numpy as np
 from tqdm import tqdm
 
 from fishtrack.config import SelectionConfig, TrackConfig
-from fishtrack.errors import OptionError, VideoError
+from fishtrack.errors import OptionError, UsageError, VideoError
 from fishtrack.points import parallel
 from fishtrack.points.resume import Checkpointer
 from fishtrack.points.segment import looks_colour
@@ -85,8 +85,10 @@ def track_clip(video_path, *, selection: SelectionConfig = SelectionConfig(), co
         Where the one-process run saves its progress every `checkpoint_every` frames
         and, when it holds a checkpoint, goes on from it (`fishtrack.points.resume`): the
         points are those of an uninterrupted run, exactly. The caller checks that the
-        checkpoint is this run's (``Checkpoint.saved_key``). Not used with ``workers`` > 1
-        nor for more than 8-bit frames (their scale is set from the first frame read).
+        checkpoint is this run's (``Checkpoint.saved_key``). With ``workers`` > 1, each
+        chunk saves and goes on from its own (`fishtrack.points.parallel`); a checkpoint
+        of a run in chunks is refused by a run in one process (`UsageError`). Not used
+        for more than 8-bit frames (their scale is set from the first frame read).
     checkpoint_every : int
         Frames between checkpoints.
     check_frames : bool
@@ -149,9 +151,13 @@ def track_clip(video_path, *, selection: SelectionConfig = SelectionConfig(), co
             points = parallel.track_chunked(video_path, frames_grid=grid, end=selection.end, fps=selection.fps,
                                             config=config, open_kwargs=open_kwargs,
                                             background_frames=background_frames, workers=workers,
-                                            diagnostics=diag, midlines=midlines, background_indices=background_indices)
+                                            diagnostics=diag, midlines=midlines, background_indices=background_indices,
+                                            checkpoint=checkpoint, checkpoint_every=checkpoint_every)
             if points is not None:
                 return _report_damaged(points, video_path, diag)
+            if checkpoint is not None:  # the chunks failed: one process, from the first frame
+                checkpoint.remove()
+        _refuse_chunk_checkpoint(checkpoint)
         eight_bit = bool(probe) and probe[0].dtype == np.uint8
         checkpointer = (Checkpointer(checkpoint, every_frames=checkpoint_every, step=int(selection.step or 1),
                                      damaged=v.damaged_frames) if checkpoint is not None and eight_bit else None)
@@ -168,6 +174,16 @@ def track_clip(video_path, *, selection: SelectionConfig = SelectionConfig(), co
         kept = set(points["frame"].tolist())
         diag["damaged_frames"] = sorted(k for k in v.damaged_frames if k in kept)
         return _report_damaged(points, video_path, diag)
+
+
+def _refuse_chunk_checkpoint(checkpoint) -> None:
+    """`UsageError` when `checkpoint` holds a run in chunks (`--workers` > 1), which one
+    process cannot go on from."""
+    layout = checkpoint.saved_layout() if checkpoint is not None else None
+    if layout is not None:
+        n = len(layout["chunks"])
+        raise UsageError(f"'{checkpoint.directory}' holds the checkpoint of a track in {n} chunks (--workers {n}); "
+                         f"give --workers {n} to go on from it, or --no-resume to start again (deleting it)")
 
 
 def _frames_from(v, selection: SelectionConfig, resume):
