@@ -12,7 +12,10 @@ A trial is written into ``OUT/.<trial>.partial/``; its completion marker ``done.
 only then is the folder renamed to ``OUT/<trial>/``. So ``OUT/<trial>/`` is always
 complete or absent, whenever the batch is killed. A rerun skips a trial whose marker
 matches the current input and options and is newer than the input (``force`` redoes
-it), and redoes the rest.
+it), and redoes the rest. A trial killed mid-way goes on from the tracking checkpoint
+its ``.partial`` folder holds (``track.checkpoint``, `fishtrack.app.track.track_checkpoint`),
+when that checkpoint is of the same video and options; everything else in the folder
+is emptied first (`_resumable_dir`).
 
 Faults
 ------
@@ -80,7 +83,8 @@ from fishtrack.app.manifest import (
     remove_tree,
     write_done_marker,
 )
-from fishtrack.config import CalibrationConfig, SelectionConfig, config_to_dict
+from fishtrack.app.track import CHECKPOINT_DIR, track_checkpoint
+from fishtrack.config import CalibrationConfig, SelectionConfig, TrackConfig, config_to_dict
 from fishtrack.errors import FishtrackError, OutputError, UsageError
 from fishtrack.io.tables import write_json
 from fishtrack.points import parallel
@@ -144,7 +148,8 @@ class TrialResult:
     ``status`` is ``'done'`` (analysed now), ``'skipped'`` (complete and up to date from
     an earlier run) or ``'failed'`` (``error`` holds the one-line reason; ``traceback``
     the developer's detail for unexpected errors, never shown to the user). ``workers``
-    is the processes the trial was given (see `plan_trial_workers`).
+    is the processes the trial was given (see `plan_trial_workers`); ``resumed`` whether
+    it went on from the checkpoint of an earlier, killed run.
     """
 
     name: str
@@ -156,6 +161,7 @@ class TrialResult:
     trial_dir: str | None = None
     traceback: str | None = None
     workers: int = 1
+    resumed: bool = False
 
     def to_dict(self) -> dict:
         """Return the result as plain JSON-ready values."""
@@ -433,13 +439,14 @@ def run_trial(trial: Trial, out_dir, *, timeout_s: float | None = DEFAULT_TIMEOU
     partial = out_dir / f".{trial.name}.partial"
     analyze = analyze or _default_analyze
     error = tb = None
+    resumed = False
     caught: list = []
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             with _deadline(timeout_s, hard_grace_s):
                 before = input_fingerprint(trial.video)
-                fresh_dir(partial)
+                resumed, workers = _resumable_dir(partial, trial, workers, default=analyze is _default_analyze)
                 extra = {"workers": int(workers)} if workers > 1 else {}
                 analyze(trial.video, out_dir=partial, selection=trial.selection, calibration=trial.calibration,
                         bias=trial.bias, make_report=make_report, trial_name=trial.name, progress=False, **extra)
@@ -481,8 +488,33 @@ def run_trial(trial: Trial, out_dir, *, timeout_s: float | None = DEFAULT_TIMEOU
     return TrialResult(
         name=trial.name, video=trial.video, status="failed" if error else "done", error=error,
         warnings=messages, elapsed_s=time.perf_counter() - started,
-        trial_dir=None if error else str(final), traceback=tb, workers=int(workers),
+        trial_dir=None if error else str(final), traceback=tb, workers=int(workers), resumed=resumed,
     )
+
+
+def _resumable_dir(partial: Path, trial: Trial, workers: int, *, default: bool) -> tuple[bool, int]:
+    """Empty `partial` for the trial, but for a tracking checkpoint the default analysis
+    (`default`) can go on from: same video and options. Returns (a checkpoint is kept, the
+    workers to run with: a checkpoint of a run in chunks needs its own number of them)."""
+    checkpoint_dir = partial / CHECKPOINT_DIR
+    if not default or not checkpoint_dir.is_dir():
+        fresh_dir(partial)
+        return False, workers
+    try:
+        checkpoint = track_checkpoint(trial.video, partial, selection=trial.selection, config=TrackConfig(),
+                                      field=trial.calibration.field)
+        layout = checkpoint.saved_layout()
+        kept = checkpoint.saved_key() is not None
+    except FishtrackError:  # another video or other options, or unreadable: start again
+        kept = False
+    if not kept:
+        fresh_dir(partial)
+        return False, workers
+    for path in partial.iterdir():
+        if path.name != CHECKPOINT_DIR:
+            remove_tree(path)
+    os.utime(partial)  # not idle: the folder of a trial at work (`_idle_s`)
+    return True, len(layout["chunks"]) if layout is not None else workers
 
 
 # == many trials ==================================================================================
@@ -868,6 +900,7 @@ def _run_trials_locked(trials, out_dir, *, workers, scheduler, force, timeout_s,
                     bar.write(f"{result.name}: FAILED: {result.error}")
                 else:
                     extra = f", {len(result.warnings)} warning(s)" if result.warnings else ""
+                    extra += ", resumed from its checkpoint" if result.resumed else ""
                     bar.write(f"{result.name}: done in {result.elapsed_s:.1f} s{extra}")
 
         if todo:
