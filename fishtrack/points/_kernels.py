@@ -1780,3 +1780,90 @@ def point_at_arc(lines, s, arc):
         out[r, 1] = np.interp(arc[r], s[r], lines[r, :, 1])
     return out
 
+
+
+# == the same identity steps over a clip read block by block ===============================
+@cached_njit
+def match_ends_compact(end_a, end_b, evidence, pos, body_len, flip_cost, hard_margin):
+    """`match_ends` over compact rows (the found frames only, at clip positions `pos`):
+    row 0 is the first found frame, or the last one of the previous block (already
+    matched, its cost ignored). The same steps, in the same order. Returns (swapped,
+    flip cost into each row)."""
+    m = end_a.shape[0]
+    swapped = np.zeros(m, np.bool_)
+    trans = np.zeros(m)
+    for k in range(1, m):
+        same = (np.hypot(end_a[k, 0] - end_a[k - 1, 0], end_a[k, 1] - end_a[k - 1, 1])
+                + np.hypot(end_b[k, 0] - end_b[k - 1, 0], end_b[k, 1] - end_b[k - 1, 1]))
+        cross = (np.hypot(end_a[k, 0] - end_b[k - 1, 0], end_a[k, 1] - end_b[k - 1, 1])
+                 + np.hypot(end_b[k, 0] - end_a[k - 1, 0], end_b[k, 1] - end_a[k - 1, 1]))
+        if cross < same:
+            for c in range(2):
+                end_a[k, c], end_b[k, c] = end_b[k, c], end_a[k, c]
+            evidence[k] = -evidence[k]
+            swapped[k] = True
+            same, cross = cross, same
+        margin = (cross - same) / body_len
+        gap = pos[k] - pos[k - 1]
+        if margin > hard_margin and gap <= 3:
+            trans[k] = np.inf
+        else:
+            trans[k] = flip_cost * min(max(margin / 1.0, 0.02), 1.0) / (1.0 + 0.2 * (gap - 1))
+    return swapped, trans
+
+
+@cached_njit
+def motion_log_odds_compact(centre, end_a, end_b, pos, body_len, first, stop, n_total, offset):
+    """`motion_log_odds` of compact rows ``first..stop-1`` (the found frames at clip
+    positions `pos`), whose neighbours two rows either side are in the arrays; row r is
+    found frame ``offset + r`` of the clip's `n_total`. The same steps, in the same order."""
+    out = np.zeros(stop - first)
+    for r in range(first, stop):
+        k = offset + r
+        lo_k, hi_k = max(0, k - 2), min(n_total - 1, k + 2)
+        if hi_k == lo_k:
+            continue
+        r0, r1 = lo_k - offset, hi_k - offset
+        t0, t1 = pos[r0], pos[r1]
+        vx = (centre[r1, 0] - centre[r0, 0]) / (t1 - t0)
+        vy = (centre[r1, 1] - centre[r0, 1]) / (t1 - t0)
+        ux, uy = end_a[r, 0] - end_b[r, 0], end_a[r, 1] - end_b[r, 1]
+        un = np.hypot(ux, uy)
+        if un <= 0:
+            continue
+        along = vx * (ux / un) + vy * (uy / un)
+        out[r - first] = min(max(along / (0.01 * body_len), -2.0), 2.0)
+    return out
+
+
+@cached_njit
+def viterbi_forward(cost0, cost1, trans, acc0, acc1, first_block):
+    """The forward half of `viterbi_two_state` over one block of rows, carrying the two
+    accumulated costs from the previous block (`first_block`: none, they start at row 0's
+    costs). Returns (back pointers (m, 2), acc0, acc1)."""
+    m = cost0.shape[0]
+    back = np.zeros((m, 2), np.int8)
+    start = 0
+    if first_block:
+        acc0, acc1 = cost0[0], cost1[0]
+        start = 1
+    for k in range(start, m):
+        stay0, flip0 = acc0, acc1 + trans[k]
+        stay1, flip1 = acc1, acc0 + trans[k]
+        back[k, 0] = 0 if stay0 <= flip0 else 1
+        back[k, 1] = 1 if stay1 <= flip1 else 0
+        acc0, acc1 = min(stay0, flip0) + cost0[k], min(stay1, flip1) + cost1[k]
+    return back, acc0, acc1
+
+
+@cached_njit
+def viterbi_backward(back, acc0, acc1):
+    """The backward half of `viterbi_two_state`: the states from all rows' back pointers."""
+    m = back.shape[0]
+    state = np.zeros(m, np.int8)
+    if m == 0:
+        return state
+    state[m - 1] = 0 if acc0 <= acc1 else 1
+    for k in range(m - 1, 0, -1):
+        state[k - 1] = back[k, state[k]]
+    return state

@@ -14,8 +14,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-
 from fishtrack.points.tracker import Observations
 
 __all__ = ["Checkpointer", "ResumeState"]
@@ -39,14 +37,10 @@ class ResumeState:
 
 
 def _observations(parts) -> Observations:
-    """The rows of the checkpoint's parts, their midlines on disk as in the run that saved them."""
-    n = sum(len(part["frames"]) for part in parts)
-    obs = Observations(parts[0]["midlines"].shape[1], capacity=max(1024, n), spill=True)
-    for name in (n for n in Observations.ARRAYS if n != "midlines"):
-        getattr(obs, name)[:n] = np.concatenate([part[name] for part in parts])
+    """The rows of the checkpoint's parts, on disk as in the run that saved them."""
+    obs = Observations(parts[0]["midlines"].shape[1], spill=True)
     for part in parts:
-        obs.midlines.extend(part["midlines"])
-    obs.n = n
+        obs.extend(part)
     return obs
 
 

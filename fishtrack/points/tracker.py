@@ -41,7 +41,8 @@ from fishtrack.config import TrackConfig
 from fishtrack.points import _kernels as K
 from fishtrack.points.acquire import Acquisition, acquire_fish
 from fishtrack.points.segment import Background, choose_background, difference_image, frame_background, frame_shift
-from fishtrack.points.spill import SpilledMidlines
+from fishtrack.points.spill import SpilledMidlines, SpilledRows
+from fishtrack.points.streaming import StreamingHeadTail, streaming_median
 from fishtrack.schema import POINT_COLUMNS
 from fishtrack.video.sampling import spread_indices
 
@@ -132,12 +133,17 @@ class Observations:
 
     def __init__(self, n_midline_points: int, capacity: int = 1024, *, spill: bool = False):
         self.n = 0
+        # spill: every row waits on disk, a block at a time in memory (a long clip's memory)
+        self.spilled = bool(spill)
+        if spill:
+            self.frames, self.found = SpilledRows((), np.int64), SpilledRows((), bool)
+            self.values, self.reasons = SpilledRows((self.N_VALUES,)), SpilledRows((), np.int8)
+            self.midlines = SpilledMidlines(n_midline_points)
+            return
         self.frames = np.empty(capacity, np.int64)
         self.found = np.zeros(capacity, bool)
         self.values = np.empty((capacity, self.N_VALUES))
-        # spill: the midlines, most of the bytes a frame, wait on disk (a long clip's memory)
-        self.midlines = (SpilledMidlines(n_midline_points) if spill
-                         else np.empty((capacity, n_midline_points, 2), np.float32))
+        self.midlines = np.empty((capacity, n_midline_points, 2), np.float32)
         self.reasons = np.zeros(capacity, np.int8)  # `MISSING_REASONS` code of each frame
 
     def __len__(self):
@@ -146,48 +152,75 @@ class Observations:
     def slot(self):
         """(values row, midline) of the next frame, to be written in place, then kept
         by `commit` (or overwritten by the next frame's)."""
-        spilled = isinstance(self.midlines, SpilledMidlines)
+        if self.spilled:
+            return self.values.next_row(), self.midlines.next_row()
         if self.n == len(self.frames):
             grown = len(self.frames) * 2
-            for name in (n for n in self.ARRAYS if not (spilled and n == "midlines")):  # spilled: on disk
+            for name in self.ARRAYS:
                 old = getattr(self, name)
                 new = np.zeros((grown,) + old.shape[1:], old.dtype)
                 new[:self.n] = old[:self.n]
                 setattr(self, name, new)
-        return self.values[self.n], self.midlines.next_row() if spilled else self.midlines[self.n]
+        return self.values[self.n], self.midlines[self.n]
 
     def commit(self, frame_idx: int, found: bool, reason: int = 0):
         """Keep the slot's row as frame `frame_idx`'s (NaN values when not `found`, for
         the `MISSING_REASONS` code `reason`)."""
+        if self.spilled:
+            if not found:
+                self.values.next_row()[:] = np.nan
+            for name, value in (("frames", frame_idx), ("found", found), ("reasons", 0 if found else reason)):
+                getattr(self, name).set_next(value)
+            for name in self.ARRAYS:
+                getattr(self, name).commit()
+            self.n += 1
+            return
         self.frames[self.n] = frame_idx
         self.found[self.n] = found
         self.reasons[self.n] = 0 if found else reason
         if not found:
             self.values[self.n] = np.nan
-        if isinstance(self.midlines, SpilledMidlines):
-            self.midlines.commit()
         self.n += 1
+
+    def extend(self, arrays: dict) -> None:
+        """Append rows given as arrays by name (`ARRAYS`; e.g. a checkpoint's part)."""
+        k = len(arrays["frames"])
+        if self.spilled:
+            for name in self.ARRAYS:
+                getattr(self, name).extend(arrays[name])
+        else:
+            for name in self.ARRAYS:
+                old = getattr(self, name)
+                new = np.zeros((self.n + k,) + old.shape[1:], old.dtype)
+                new[:self.n], new[self.n:] = old[:self.n], arrays[name]
+                setattr(self, name, new)
+        self.n += k
+
+    def rows(self, first: int, stop: int, names=ARRAYS) -> Observations:
+        """Rows first..stop-1 as an Observations of their own, in memory (only the arrays
+        `names`; the others None)."""
+        out = Observations.__new__(Observations)
+        out.n, out.spilled = max(0, stop - first), False
+        for name in self.ARRAYS:
+            setattr(out, name, np.asarray(getattr(self, name)[first:stop]).copy() if name in names else None)
+        return out
 
     def trimmed(self) -> Observations:
         """The same rows in arrays of their own length (to send to another process)."""
-        out = Observations.__new__(Observations)
-        out.n = self.n
-        for name in self.ARRAYS:
-            setattr(out, name, getattr(self, name)[:self.n].copy())
-        return out
+        return self.rows(0, self.n)
 
     @classmethod
     def concatenate(cls, parts) -> Observations:
         """The rows of `parts`, in order (chunks of one clip)."""
         out = cls.__new__(cls)
-        out.n = sum(p.n for p in parts)
+        out.n, out.spilled = sum(p.n for p in parts), False
         for name in cls.ARRAYS:
             setattr(out, name, np.concatenate([getattr(p, name)[:p.n] for p in parts]))
         return out
 
     def get(self, name: str) -> np.ndarray:
         """A copy of one field over the kept rows: (n, 2) for points, (n,) for numbers."""
-        return self.values[:self.n, self.COLUMNS[name]].copy()
+        return np.asarray(self.values[:self.n])[:, self.COLUMNS[name]].copy()
 
 
 class _Tracker:
@@ -954,16 +987,17 @@ def _runs(frames) -> list:
     return [[int(frames[a]), int(frames[b])] for a, b in zip(starts, ends)]
 
 
-def _judge_lengths(obs: Observations, cut, cut_mid, points, width, length, quality, reasons):
+def _judge_lengths(obs: Observations, cut, cut_mid, points, width, length, quality, reasons, lmed, wmed):
     """Frames of implausible length made missing, and quality scaled by length; in place.
+
+    `lmed` is the clip's median length (of the whole fish, else of all), `wmed` its
+    median width of the whole fish after this judgement (NaN: none); `_clip_medians`.
 
     An implausible length (a merged or broken mask) makes the frame missing; so does a
     fish cut by the edge with less than 0.6 of its length in view (its tips are measured
     on too short a body: a fin lobe taken for the tail tip); `reasons` says so. Returns the new quality and
     `cut_mid` grown by the cut frames whose widest chord is not the whole fish's width.
     """
-    whole = np.isfinite(length) & ~cut
-    lmed = np.nanmedian(length[whole]) if whole.any() else np.nanmedian(length)
     bad = np.isfinite(length) & ((length < 0.6 * lmed) | (length > 1.5 * lmed))
     reasons[bad] = np.where(cut[bad], _EDGE, _BAD_LENGTH)
     for arr in points:
@@ -978,9 +1012,7 @@ def _judge_lengths(obs: Observations, cut, cut_mid, points, width, length, quali
                               _EDGE_MAX_QUALITY)[cut]
     # the widest chord of a cut fish that is not the whole fish's width is not its
     # widest section (a caudal fin wider than the peduncle cut in front of it)
-    whole_w = whole & np.isfinite(width)
-    if whole_w.any():
-        wmed = np.median(width[whole_w])
+    if np.isfinite(wmed):
         cut_mid = cut_mid | (cut & ~(np.abs(np.log(np.where(width > 0, width, np.nan) / wmed)) <= 0.15))
     return quality, cut_mid
 
@@ -1007,50 +1039,134 @@ def _missing_report(frames, reasons, no_point) -> dict:
             "frames_missing_by_reason": {MISSING_REASONS[c]: _runs(frames[codes == c]) for c in present}}
 
 
-def points_from_observations(obs: Observations, *, background, config: TrackConfig = TrackConfig(),
-                             fps: float = float("nan"), n_border: int = 0,
-                             diagnostics: dict | None = None, midlines: list | None = None) -> pd.DataFrame:
-    """The clip-wide half of `detect_points`: points.csv rows from `observe_frames` output.
+#: frames of the clip a block of `points_from_observations` holds at once
+BLOCK_FRAMES = 8192
+_STAT_ARRAYS = ("frames", "found", "values", "reasons")  # what the clip-wide passes read (no midlines)
 
-    Implausible lengths are judged against the clip's median and head-tail identity is
-    decided by one Viterbi pass over all frames (`resolve_head_tail`), so measurements
-    joined from several chunks give the same decision as one pass. `midlines`, when
-    given, is appended with the frames' `Midlines` (snout first, as the points decide).
-    """
-    diag = diagnostics if diagnostics is not None else {}
-    bg = background
-    n = len(obs)
-    found = obs.found[:n]
-    frames_arr = obs.frames[:n].copy()
-    end_a, end_b, mid, centre = (obs.get(k) for k in ("end_a", "end_b", "mid", "centre"))
-    width, length = obs.get("width"), obs.get("length")
+
+class _Block(dict):
+    """The clip-wide step's arrays of one block of rows (attribute access)."""
+
+    __getattr__ = dict.__getitem__
+    __setattr__ = dict.__setitem__
+
+
+def _raw_block(sub: Observations) -> _Block:
+    """A block's arrays before any clip-wide decision."""
+    n = len(sub)
+    b = _Block(found=sub.found[:n], frames=sub.frames[:n].copy(), reasons=sub.reasons[:n].copy())
+    for k in ("end_a", "end_b", "mid", "centre", "width", "length"):
+        b[k] = sub.get(k)
     # the fish cut by the frame's edge (kept unless refuse_at_border): its shape says
     # nothing about which end is the head (a cut end is as blunt as a snout), and its
     # length is the visible part's, so neither enters the clip's typical length
-    cut = found & (np.nan_to_num(obs.get("touches")) > 0)
-    cut_a, cut_b, cut_mid = (cut & (np.nan_to_num(obs.get(k), nan=1.0) > 0) for k in ("cut_a", "cut_b", "cut_mid"))
-    evidence = np.where(found & ~cut, obs.get("evidence"), 0.0)
-    quality = np.where(found, obs.get("quality"), 0.0)
-    reasons = obs.reasons[:n].copy()
-    if np.isfinite(length).any():
-        quality, cut_mid = _judge_lengths(obs, cut, cut_mid, (end_a, end_b, mid, centre), width, length, quality,
-                                          reasons)
-    # the body length that scales the identity's evidence: the whole fish's where known
-    uncut_length = np.isfinite(length) & ~cut
-    head_is_a = resolve_head_tail(end_a, end_b, centre, evidence,
-                                  np.where(cut, np.nan, length) if uncut_length.any() else length,
-                                  flip_cost=config.flip_cost, motion_weight=config.motion_weight)
-    axis_a, axis_b = obs.get("axis_a"), obs.get("axis_b")
-    axis_a[~np.isfinite(end_a).all(axis=1)] = np.nan
-    axis_b[~np.isfinite(end_b).all(axis=1)] = np.nan
+    b.cut = b.found & (np.nan_to_num(sub.get("touches")) > 0)
+    b.cut_a, b.cut_b, b.cut_mid = (b.cut & (np.nan_to_num(sub.get(k), nan=1.0) > 0)
+                                   for k in ("cut_a", "cut_b", "cut_mid"))
+    b.evidence = np.where(b.found & ~b.cut, sub.get("evidence"), 0.0)
+    b.quality = np.where(b.found, sub.get("quality"), 0.0)
+    b.whole = np.isfinite(b.length) & ~b.cut
+    return b
+
+
+def _judged_block(sub: Observations, medians: dict) -> _Block:
+    """A block's arrays after the length judgement against the clip's `medians`."""
+    b = _raw_block(sub)
+    if medians["has_length"]:
+        b.quality, b.cut_mid = _judge_lengths(sub, b.cut, b.cut_mid, (b.end_a, b.end_b, b.mid, b.centre), b.width,
+                                              b.length, b.quality, b.reasons, medians["lmed"], medians["wmed"])
+    b.valid = np.isfinite(b.end_a).all(axis=1) & np.isfinite(b.end_b).all(axis=1)
+    return b
+
+
+def _block_rows(obs: Observations, size: int, names=_STAT_ARRAYS):
+    """(first row, Observations of rows first..first+size-1) over the clip, in order."""
+    for first in range(0, max(len(obs), 1), size):
+        yield first, obs.rows(first, min(first + size, len(obs)), names)
+
+
+def _clip_medians(obs: Observations, size: int) -> dict:
+    """The clip-wide figures the blocks are judged by, from streaming passes over the rows:
+    ``lmed`` (length of the whole fish, else of all), ``wmed`` (width of the whole fish
+    after the judgement), ``body_length_px`` (length after it), ``L`` (head-tail scale),
+    ``sparse`` (stills far apart), ``has_length``."""
+    def raw():
+        return (_raw_block(sub) for _, sub in _block_rows(obs, size))
+    n_whole = sum(int(b.whole.sum()) for b in raw())
+    has_length = any(np.isfinite(b.length).any() for b in raw())
+    lmed = streaming_median(lambda: (b.length[b.whole] if n_whole else b.length for b in raw()))
+    medians = {"has_length": has_length, "lmed": lmed, "wmed": float("nan")}
+
+    def judged():
+        return (_judged_block(sub, medians) for _, sub in _block_rows(obs, size))
+    wmed = streaming_median(lambda: (b.width[b.whole & np.isfinite(b.width)] for b in judged()))
+    body_length = streaming_median(lambda: (b.length for b in judged()))
+    uncut = any((np.isfinite(b.length) & ~b.cut).any() for b in judged())
+    L = streaming_median(lambda: ((np.where(b.cut, np.nan, b.length) if uncut else b.length)[b.valid]
+                                  for b in judged()))
+    L = L if np.isfinite(L) and L > 0 else 1.0
+    n_found = sum(int(b.valid.sum()) for b in judged())
+    sparse = n_found >= 2 and streaming_median(lambda: _moves(judged())) > _SPARSE_MOVE_BL * L
+    if n_found >= 2 and not all(np.isfinite(b.centre[b.valid]).all() for b in judged()):
+        sparse = False
+    medians.update(wmed=wmed, body_length_px=body_length, L=L, sparse=bool(sparse), n_found=n_found)
+    return medians
+
+
+def _moves(blocks):
+    """`_sparse_moves`' moves between consecutive found frames, block by block."""
+    last_pos, last_centre, first = None, None, 0
+    for b in blocks:
+        pos = first + np.flatnonzero(b.valid)
+        centre = b.centre[b.valid]
+        first += len(b.valid)
+        if last_pos is not None:
+            pos, centre = np.concatenate([[last_pos], pos]), np.vstack([last_centre[None], centre])
+        if len(pos):
+            last_pos, last_centre = pos[-1], centre[-1]
+        if len(pos) >= 2:
+            yield np.hypot(*np.diff(centre, axis=0).T) / np.diff(pos)
+
+
+def _head_is_a(obs: Observations, medians: dict, config: TrackConfig, size: int) -> np.ndarray:
+    """`resolve_head_tail` of the whole clip, from one streaming pass (`StreamingHeadTail`)."""
+    decider = StreamingHeadTail(body_len=medians["L"], flip_cost=config.flip_cost,
+                                motion_weight=config.motion_weight, hard_margin=0.5, sparse=medians["sparse"],
+                                n_found=medians["n_found"])
+    valid = np.zeros(len(obs), bool)
+    queue = []  # compact rows (pos, A, B, centre, ev) not yet added
+    for first, sub in _block_rows(obs, size):
+        b = _judged_block(sub, medians)
+        valid[first:first + len(sub)] = b.valid
+        v = b.valid
+        queue.append((first + np.flatnonzero(v), b.end_a[v], b.end_b[v], b.centre[v], b.evidence[v]))
+        rows = [np.concatenate(c) for c in zip(*queue)]
+        while len(rows[0]) >= size + 2:
+            decider.add(*(r[:size] for r in rows), rows[0][size:size + 2], rows[3][size:size + 2])
+            rows = [r[size:] for r in rows]
+        queue = [tuple(rows)]
+    rows = [np.concatenate(c) for c in zip(*queue)]
+    decider.add(*rows, np.zeros(0, np.int64), np.zeros((0, 2)))
+    head_is_a = np.ones(len(obs), bool)
+    head_is_a[valid] = decider.decide()
+    return head_is_a
+
+
+def _finish_block(sub: Observations, b: _Block, head_is_a, config: TrackConfig):
+    """Points (head, mid, tail, width, quality) of one block (with its margins), from its
+    judged arrays and the clip's identity: (the arrays by name, the snout-first midlines)."""
+    axis_a, axis_b = sub.get("axis_a"), sub.get("axis_b")
+    axis_a[~np.isfinite(b.end_a).all(axis=1)] = np.nan
+    axis_b[~np.isfinite(b.end_b).all(axis=1)] = np.nan
+    cut, cut_mid, mid, width = b.cut, b.cut_mid, b.mid, b.width
     # the snout on the body axis, the tail tip following the fin
     head = np.where(head_is_a[:, None], axis_a, axis_b)
-    tail = np.where(head_is_a[:, None], end_b, end_a)
-    strict_a, strict_b = obs.get("strict_a"), obs.get("strict_b")
+    tail = np.where(head_is_a[:, None], b.end_b, b.end_a)
+    strict_a, strict_b = sub.get("strict_a"), sub.get("strict_b")
     strict_tail = np.where(head_is_a[:, None], strict_b, strict_a)
     # the cut points of a fish cut by the edge are NaN, never a guess
-    head_cut = np.where(head_is_a, cut_a, cut_b) & np.isfinite(head).all(axis=1)
-    tail_cut = np.where(head_is_a, cut_b, cut_a) & np.isfinite(tail).all(axis=1)
+    head_cut = np.where(head_is_a, b.cut_a, b.cut_b) & np.isfinite(head).all(axis=1)
+    tail_cut = np.where(head_is_a, b.cut_b, b.cut_a) & np.isfinite(tail).all(axis=1)
     mid_cut = cut_mid & np.isfinite(mid).all(axis=1)
     head[head_cut] = np.nan
     tail[tail_cut] = np.nan
@@ -1059,38 +1175,140 @@ def points_from_observations(obs: Observations, *, background, config: TrackConf
     # the running medians along the body: the whole fish's frames among themselves, as
     # without cut frames; then each cut frame among all (its neighbours' typical places)
     window = config.mid_window_frames
-    steady_tail = _steady_tail(obs, tail, strict_tail, head, head_is_a, window, rows=~cut)
-    steady_mid = _steady_mid(obs, mid, head, head_is_a, window, rows=~cut)
+    steady_tail = _steady_tail(sub, tail, strict_tail, head, head_is_a, window, rows=~cut)
+    steady_mid = _steady_mid(sub, mid, head, head_is_a, window, rows=~cut)
     if cut.any():
-        steady_tail[cut] = _steady_tail(obs, tail, strict_tail, head, head_is_a, window)[cut]
-        steady_mid[cut] = _steady_mid(obs, mid, head, head_is_a, window)[cut]
+        steady_tail[cut] = _steady_tail(sub, tail, strict_tail, head, head_is_a, window)[cut]
+        steady_mid[cut] = _steady_mid(sub, mid, head, head_is_a, window)[cut]
     tail, mid = steady_tail, steady_mid
-    if midlines is not None:
-        midlines.append(snout_first_midlines(obs, head_is_a, found & ~cut))
+    lines = snout_first_midlines(sub, head_is_a, b.found & ~cut)
+    quality = b.quality
     quality[cut & ~np.isfinite(head).all(axis=1) & ~np.isfinite(mid).all(axis=1)
             & ~np.isfinite(tail).all(axis=1)] = 0.0
-    df = pd.DataFrame({
-        "frame": frames_arr,
-        "time_s": frames_arr / float(fps) if fps and np.isfinite(fps) else np.full(n, np.nan),
-        "head_x_px": head[:, 0], "head_y_px": head[:, 1],
-        "mid_x_px": mid[:, 0], "mid_y_px": mid[:, 1],
-        "tail_x_px": tail[:, 0], "tail_y_px": tail[:, 1],
-        "width_px": width,
-        "source": "auto",
-        "quality": np.clip(quality, 0.0, 1.0),
-    })
-    # without any point (a fish cut by the edge may keep its tail with its head NaN)
-    no_point = ~np.isfinite(np.hstack([head, mid, tail])).any(axis=1)
-    n_missing = int(no_point.sum())
-    # a fish cut by the edge with no point in view; any other measured frame left without one
-    reasons[no_point & (reasons == 0)] = np.where(cut, _EDGE, _NO_MIDLINE)[no_point & (reasons == 0)]
+    return dict(head=head, mid=mid, tail=tail, width=width, quality=quality, head_cut=head_cut,
+                tail_cut=tail_cut, mid_cut=mid_cut), lines
+
+
+class _Runs:
+    """[first, last] runs of consecutive frames, added block by block in order."""
+
+    def __init__(self):
+        self.runs = []
+
+    def add(self, frames) -> None:
+        for run in _runs(frames):
+            if self.runs and run[0] == self.runs[-1][1] + 1:
+                self.runs[-1][1] = run[1]
+            else:
+                self.runs.append(run)
+
+
+class _Report:
+    """track.json's counts and runs, added block by block (`_missing_report`, cut frames)."""
+
+    def __init__(self):
+        self.n_missing = self.n_cut = 0
+        self.n_points_cut = {"head": 0, "mid": 0, "tail": 0}
+        self.cut_runs = _Runs()
+        self.by_reason = {}  # code -> [count, _Runs]
+
+    def add(self, b: _Block, out: dict, no_point) -> None:
+        self.n_missing += int(no_point.sum())
+        self.n_cut += int(b.cut.sum())
+        for k in self.n_points_cut:
+            self.n_points_cut[k] += int(out[f"{k}_cut"].sum())
+        self.cut_runs.add(b.frames[b.cut])
+        codes = np.where(no_point, np.maximum(b.reasons, 1), 0)
+        for c in range(1, len(MISSING_REASONS)):
+            if (codes == c).any():
+                entry = self.by_reason.setdefault(c, [0, _Runs()])
+                entry[0] += int((codes == c).sum())
+                entry[1].add(b.frames[codes == c])
+
+    def to_dict(self) -> dict:
+        present = sorted(self.by_reason)
+        return {"n_frames_missing": self.n_missing,
+                "n_points_cut_by_edge": dict(self.n_points_cut),
+                "frames_cut_by_edge": self.cut_runs.runs,
+                "n_frames_missing_by_reason": {MISSING_REASONS[c]: self.by_reason[c][0] for c in present},
+                "frames_missing_by_reason": {MISSING_REASONS[c]: self.by_reason[c][1].runs for c in present}}
+
+
+def _point_blocks(obs: Observations, medians: dict, head_is_a, config: TrackConfig, fps: float, size: int, report):
+    """(points.csv rows, `Midlines`) of each block of `size` rows in order; each block is
+    read with `mid_window_frames` rows either side, so that its running medians are the
+    whole clip's. `report` (`_Report`) is added each block's counts."""
+    margin = max(1, int(config.mid_window_frames)) + 1
+    n = len(obs)
+    for first in range(0, max(n, 1), size):
+        stop = min(first + size, n)
+        lo, hi = max(0, first - margin), min(n, stop + margin)
+        sub = obs.rows(lo, hi)
+        b = _judged_block(sub, medians)
+        out, lines = _finish_block(sub, b, head_is_a[lo:hi], config)
+        keep = slice(first - lo, stop - lo)
+        b = _Block({k: v[keep] for k, v in b.items()})
+        out = {k: v[keep] for k, v in out.items()}
+        head, mid, tail = out["head"], out["mid"], out["tail"]
+        frames_arr = b.frames
+        df = pd.DataFrame({
+            "frame": frames_arr,
+            "time_s": frames_arr / float(fps) if fps and np.isfinite(fps) else np.full(len(frames_arr), np.nan),
+            "head_x_px": head[:, 0], "head_y_px": head[:, 1],
+            "mid_x_px": mid[:, 0], "mid_y_px": mid[:, 1],
+            "tail_x_px": tail[:, 0], "tail_y_px": tail[:, 1],
+            "width_px": out["width"],
+            "source": "auto",
+            "quality": np.clip(out["quality"], 0.0, 1.0),
+        })
+        # without any point (a fish cut by the edge may keep its tail with its head NaN)
+        no_point = ~np.isfinite(np.hstack([head, mid, tail])).any(axis=1)
+        # a fish cut by the edge with no point in view; any other measured frame left without one
+        fill = no_point & (b.reasons == 0)
+        b.reasons[fill] = np.where(b.cut, _EDGE, _NO_MIDLINE)[fill]
+        report.add(b, out, no_point)
+        yield df[list(POINT_COLUMNS)], Midlines(frame=lines.frame[keep], xy_px=lines.xy_px[keep])
+
+
+def iter_points(obs: Observations, *, background, config: TrackConfig = TrackConfig(), fps: float = float("nan"),
+                n_border: int = 0, diagnostics: dict | None = None, block_frames: int | None = None):
+    """`points_from_observations` block by block: yields (points.csv rows, `Midlines`) of
+    `block_frames` frames at a time, in order; `diagnostics` is filled once the last
+    block is out. Memory: a few blocks and 5 bytes a frame (the head-tail identity), however long the clip."""
+    size = max(1, int(BLOCK_FRAMES if block_frames is None else block_frames))
+    medians = _clip_medians(obs, size)
+    head_is_a = _head_is_a(obs, medians, config, size)
+    report = _Report()
+    yield from _point_blocks(obs, medians, head_is_a, config, fps, size, report)
+    diag = diagnostics if diagnostics is not None else {}
+    bg = background
+    counts = report.to_dict()
     diag.update(bg.to_dict())
-    diag.update(background_method=bg.method, polarity=bg.to_dict()["polarity"], n_frames=n,
-                n_frames_missing=n_missing, n_frames_border=n_border,
-                n_frames_cut_by_edge=n_border + int(cut.sum()),
-                n_points_cut_by_edge={"head": int(head_cut.sum()), "mid": int(mid_cut.sum()),
-                                      "tail": int(tail_cut.sum())},
-                frames_cut_by_edge=_runs(frames_arr[cut]),
-                **_missing_report(frames_arr, reasons, no_point),
-                body_length_px=float(np.nanmedian(length)) if np.isfinite(length).any() else float("nan"))
-    return df[list(POINT_COLUMNS)]
+    diag.update(background_method=bg.method, polarity=bg.to_dict()["polarity"], n_frames=len(obs),
+                n_frames_missing=counts["n_frames_missing"], n_frames_border=n_border,
+                n_frames_cut_by_edge=n_border + report.n_cut,
+                n_points_cut_by_edge=counts["n_points_cut_by_edge"], frames_cut_by_edge=counts["frames_cut_by_edge"],
+                n_frames_missing_by_reason=counts["n_frames_missing_by_reason"],
+                frames_missing_by_reason=counts["frames_missing_by_reason"],
+                body_length_px=medians["body_length_px"])
+
+
+def points_from_observations(obs: Observations, *, background, config: TrackConfig = TrackConfig(),
+                             fps: float = float("nan"), n_border: int = 0,
+                             diagnostics: dict | None = None, midlines: list | None = None,
+                             block_frames: int | None = None) -> pd.DataFrame:
+    """The clip-wide half of `detect_points`: points.csv rows from `observe_frames` output.
+
+    Implausible lengths are judged against the clip's median and head-tail identity is
+    decided by one Viterbi pass over all frames (`resolve_head_tail`), so measurements
+    joined from several chunks give the same decision as one pass. `midlines`, when
+    given, is appended with the frames' `Midlines` (snout first, as the points decide).
+    The clip is read `block_frames` rows at a time (`iter_points`; None: `BLOCK_FRAMES`):
+    the points do not depend on it, bit for bit.
+    """
+    parts = list(iter_points(obs, background=background, config=config, fps=fps, n_border=n_border,
+                             diagnostics=diagnostics, block_frames=block_frames))
+    if midlines is not None:
+        midlines.append(Midlines(frame=np.concatenate([m.frame for _, m in parts]),
+                                 xy_px=np.concatenate([m.xy_px for _, m in parts])))
+    return pd.concat([df for df, _ in parts], ignore_index=True) if len(parts) > 1 else parts[0][0]

@@ -1,0 +1,104 @@
+"""The clip-wide step read block by block (`points_from_observations` with `block_frames`)
+gives the points of one pass over the whole clip, bit for bit, and its streaming parts
+equal their whole-array counterparts: the exact median against ``np.nanmedian``, the
+streamed head-tail identity against `resolve_head_tail` over the whole clip's arrays."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from fishtrack.config import TrackConfig
+from fishtrack.points import streaming
+from fishtrack.points import tracker as T
+from fishtrack.points.segment import estimate_background
+from fishtrack.synth import scene as synth
+
+
+def _observed(preset: str, n_frames: int, **options):
+    scene = dataclasses.replace(synth.PRESETS[preset], n_frames=n_frames, **options)
+    frames = [(i, np.ascontiguousarray(f[..., 1])) for i, f in synth.render(scene, rng=np.random.default_rng(1))]
+    bg = estimate_background(np.stack([f for _, f in frames[::8]]))
+    config = TrackConfig()
+    obs, n_border = T.observe_frames(frames, bg, config, frames[0][1].shape)  # spilled: one process
+    return obs, bg, config, n_border
+
+
+@pytest.fixture(scope="module")
+def leaving():
+    """A fish swimming out of the frame: whole, cut by the edge, then gone."""
+    return _observed("leaving", 110)
+
+
+@pytest.fixture(scope="module")
+def arc():
+    return _observed("arc", 300, width_px=200, height_px=150)
+
+
+@pytest.mark.parametrize("clip", ["leaving", "arc"])
+def test_points_in_small_blocks_are_the_whole_clips(clip, request):
+    obs, bg, config, n_border = request.getfixturevalue(clip)
+    assert obs.spilled and len(obs) > 100
+    runs = {}
+    for size in (len(obs), 7, 33):  # one block, then many (blocks shorter than the running medians' window)
+        diag, lines = {}, []
+        pts = T.points_from_observations(obs, background=bg, config=config, fps=30.0, n_border=n_border,
+                                         diagnostics=diag, midlines=lines, block_frames=size)
+        runs[size] = pts, diag, lines[0]
+    whole, whole_diag, whole_lines = runs[len(obs)]
+    assert whole["head_x_px"].notna().sum() > 40
+    for size in (7, 33):
+        pts, diag, lines = runs[size]
+        assert pts.equals(whole), size
+        assert diag == whole_diag, size
+        np.testing.assert_array_equal(lines.xy_px, whole_lines.xy_px)
+        np.testing.assert_array_equal(lines.frame, whole_lines.frame)
+
+
+def test_leaving_clip_has_what_the_blocks_must_carry(leaving):
+    """The check above means something: cut frames and frames without a fish, in runs
+    that cross the blocks' seams."""
+    obs, bg, config, n_border = leaving
+    diag: dict = {}
+    T.points_from_observations(obs, background=bg, config=config, fps=30.0, diagnostics=diag, block_frames=7)
+    assert diag["n_frames_cut_by_edge"] > 7 and diag["n_frames_missing"] > 7
+    assert any(b - a >= 7 for a, b in diag["frames_cut_by_edge"])
+
+
+@pytest.mark.parametrize("clip", ["leaving", "arc"])
+def test_the_streamed_identity_is_resolve_head_tail_over_the_whole_clip(clip, request):
+    obs, bg, config, _ = request.getfixturevalue(clip)
+    medians = T._clip_medians(obs, 11)
+    b = T._judged_block(obs.rows(0, len(obs)), medians)
+    uncut = (np.isfinite(b.length) & ~b.cut).any()
+    whole = T.resolve_head_tail(b.end_a, b.end_b, b.centre, b.evidence,
+                                np.where(b.cut, np.nan, b.length) if uncut else b.length,
+                                flip_cost=config.flip_cost, motion_weight=config.motion_weight)
+    for size in (5, 11, 64):
+        np.testing.assert_array_equal(T._head_is_a(obs, medians, config, size), whole)
+
+
+def test_the_streamed_identity_of_stills_far_apart_is_the_whole_clips():
+    """Sparse stills: the ends matched on the body's orientation (`_sparse_moves`)."""
+    obs, bg, config, _ = _observed("sparse-stills", 30)
+    medians = T._clip_medians(obs, 4)
+    assert medians["sparse"]
+    b = T._judged_block(obs.rows(0, len(obs)), medians)
+    whole = T.resolve_head_tail(b.end_a, b.end_b, b.centre, b.evidence, np.where(b.cut, np.nan, b.length),
+                                flip_cost=config.flip_cost, motion_weight=config.motion_weight)
+    np.testing.assert_array_equal(T._head_is_a(obs, medians, config, 4), whole)
+
+
+@pytest.mark.parametrize("n", [0, 1, 2, 7, 1000, 1001])
+def test_the_streaming_median_is_nanmedian_exactly(monkeypatch, n):
+    monkeypatch.setattr(streaming, "_SORT_AT_MOST", 16)  # narrow the histogram over several passes
+    rng = np.random.default_rng(n)
+    values = np.round(rng.normal(100.0, 15.0, n), 1)  # ties
+    values[rng.random(n) < 0.1] = np.nan
+    blocks = [values[i:i + 97] for i in range(0, n, 97)]
+    got = streaming.streaming_median(lambda: iter(blocks))
+    expected = np.nanmedian(values) if np.isfinite(values).any() else np.nan
+    assert (np.isnan(got) and np.isnan(expected)) or got == expected
+    same = np.full(50, 3.25)
+    assert streaming.streaming_median(lambda: iter([same[:20], same[20:]])) == 3.25
