@@ -52,8 +52,8 @@ def overlay_codec(out: Path) -> tuple[Path, str, str | None]:
     named = os.environ.get(FFMPEG_ENV)
     where = f"{FFMPEG_ENV}={named!r}" if named else "ffmpeg on PATH"
     why = "not found" if ffmpeg is None else f"has no {' or '.join(FFMPEG_ENCODERS[suffix])} encoder"
-    warnings.warn(f"{where}: {why}; writing '{out}' with OpenCV's {codec} writer instead, which is slower "
-                  f"(install ffmpeg, or set {FFMPEG_ENV} to one)")
+    warnings.warn(f"{where}: {why}; writing '{out}' as MPEG-4 part 2 ({codec}, which browsers do not play) with "
+                  f"OpenCV's writer instead of H.264 (install ffmpeg, or set {FFMPEG_ENV} to one)")
     if codec == "mp4v" and not can_write_video("mp4v", suffix):
         fallback = out.with_suffix(".avi")
         warnings.warn(f"this OpenCV cannot write MPEG-4 (mp4v) video; writing '{fallback}' (MJPG AVI) "
