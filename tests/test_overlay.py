@@ -310,3 +310,22 @@ def test_ffmpeg_writer_refuses_a_wrong_frame_size(tmp_path):
     with pytest.raises(Exception, match="are 64x48, but 80x60 was given"):
         write_video_ffmpeg(tmp_path / "o.mp4", disc_frames(2, 64, 48, (20, 20)), fps=25.0, frame_size=(80, 60))
     assert list(tmp_path.iterdir()) == []
+
+
+@needs_ffmpeg
+def test_an_ffmpeg_without_libx264_writes_mpeg4(straight_video, truth_points, tmp_path, capsys, monkeypatch):
+    """An ffmpeg listing no libx264 (a real ffmpeg behind a script that hides it): MPEG-4 part 2, same frames."""
+    script = tmp_path / "ffmpeg-no-x264"
+    script.write_text(f'#!/bin/sh\ncase "$*" in *-encoders*) {shutil.which("ffmpeg")} "$@" | grep -v libx264; '
+                      f'exit 0;; esac\nexec {shutil.which("ffmpeg")} "$@"\n')
+    script.chmod(0o755)
+    monkeypatch.setenv(FFMPEG_ENV, str(script))
+    points_csv = write_points_csv(truth_points, tmp_path / "points.csv")
+    out = tmp_path / "o.mp4"
+    code, _, err = cli(["overlay", straight_video.path, "--points", points_csv, "--out", out], capsys)
+    assert code == 0 and "warning" not in err and fourcc(out) in ("fmp4", "mp4v")
+    frames = decode_all(out)
+    assert len(frames) == straight_video.scene.n_frames
+    row = truth_points.set_index("frame").loc[45]
+    found = disc_centroid(frames[45], row["head_x_px"], row["head_y_px"], KEYPOINT_COLOURS["head"])
+    assert np.hypot(found[0] - row["head_x_px"], found[1] - row["head_y_px"]) < 0.6

@@ -3,10 +3,8 @@
 `write_video_ffmpeg` converts each RGB frame to YUV 4:2:0 here (OpenCV's
 ``COLOR_RGB2YUV_I420``: BT.601, limited range, labelled so in the file, so players do not
 take HD frames for BT.709) and pipes it to ``ffmpeg``, which encodes while this process
-decodes and draws the next frames. OpenCV's own writer encodes in the calling thread, and
-its MPEG-4 encoder costs more than decoding a frame, so it alone set the overlay's pace.
-Converting here costs a third of what ffmpeg's own RGB conversion costs, and halves the
-bytes piped.
+decodes and draws the next frames. Converting here costs less than half of what
+ffmpeg's own RGB conversion costs (measured at 640x480), and halves the bytes piped.
 
 Chroma placement: OpenCV's conversion averages each 2x2 block, centred half a pixel
 from where FFmpeg's decoders (OpenCV's reader among them) put a 4:2:0 chroma sample, so
@@ -44,7 +42,6 @@ FFMPEG_ENV = "FISHTRACK_FFMPEG"
 ENCODERS = {
     "h264": ("libx264", ["-preset", "ultrafast", "-crf", "23", "-threads", "1", "-pix_fmt", "yuv420p"]),
     "mpeg4": ("mpeg4", ["-q:v", "5", "-threads", "1", "-pix_fmt", "yuv420p"]),
-    "mjpeg": ("mjpeg", ["-q:v", "3", "-pix_fmt", "yuvj420p"]),
 }
 _BT601 = ["-colorspace", "smpte170m", "-color_primaries", "smpte170m", "-color_trc", "smpte170m"]
 _PIPE_BYTES = 1 << 20  # a frame per pipe write instead of 64 KiB pieces
@@ -134,7 +131,7 @@ def write_video_ffmpeg(path, frames, *, fps: float, encoder: str = "h264", ffmpe
         Its ending chooses the container (.mp4, .avi, ...).
     frames : iterable of ndarray of shape (H, W, 3), uint8
     fps : float
-    encoder : {'h264', 'mpeg4', 'mjpeg'}
+    encoder : {'h264', 'mpeg4'}
     ffmpeg : str, optional
         The ffmpeg to run (default `find_ffmpeg`).
     prefetch : int
