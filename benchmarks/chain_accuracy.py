@@ -7,8 +7,11 @@ the exact points (the kinematics alone) and from the tracked points (the whole c
 
 Where the chain misses a target, the columns after the error say which stage costs it:
 the analysis of the exact points with one keypoint replaced by the tracked one (head,
-mid, tail), and of the tracked points with the true scale (``scale_px_per_m``) instead
-of the one the tracked body width gives.
+mid, tail), of the tracked points with the true scale (``scale_px_per_m``) instead
+of the one the tracked body width gives, and of the tracked points with the tracked
+head's measured offset from the true snout removed (its mean in the body frame; and also
+its beat-locked part across the body). Below each table: each tracked keypoint's error
+in the body frame (px).
 
 About 2 minutes (three 120-frame clips). docs/accuracy.md carries the tables.
 """
