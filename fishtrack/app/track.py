@@ -4,14 +4,18 @@ from __future__ import annotations
 import warnings
 from pathlib import Path
 
+import numpy as np
+import pandas as pd
+
 from fishtrack.config import CalibrationConfig, SelectionConfig, TrackConfig, config_to_dict, run_config_to_dict
 from fishtrack.errors import FishtrackError, UsageError
 from fishtrack.io.checkpoint import Checkpoint, file_fingerprint, key_differences
-from fishtrack.io.midlines import MIDLINES_FILE, write_midlines_csv
-from fishtrack.io.tables import write_json, write_points_csv
+from fishtrack.io.midlines import MIDLINES_FILE, midlines_table
+from fishtrack.io.tables import CsvStream, validate_points, write_json
 from fishtrack.kinematics.calibration import compute_calibration
 from fishtrack.picker.server import start_picker
 from fishtrack.points.clip import track_clip
+from fishtrack.schema import POINT_COLUMNS
 from fishtrack.version import __version__, git_commit, provenance
 
 track_points = track_clip  # the app's name for it since 0.1.0
@@ -90,11 +94,22 @@ def run_track(video, *, out_dir, selection: SelectionConfig = SelectionConfig(),
                                          resume=resume, checkpoint_every=checkpoint_every, workers=workers,
                                          check_frames=check_frames)
     diagnostics: dict = {}
-    midlines: list = []
-    points = track_points(video, selection=selection, progress=progress, config=config,
-                          field=calibration.field, diagnostics=diagnostics, workers=workers, midlines=midlines,
-                          checkpoint=checkpoint,
-                          checkpoint_every=int(checkpoint_every) or 1, check_frames=check_frames)
+    kept = _CalibrationColumns(calibration)
+    points_path = out_dir / "points.csv"
+    # points.csv and midlines.csv are written block by block as the frames are done (each
+    # appears whole, or not at all, at the end): memory does not grow with the clip
+    with CsvStream(points_path, validate=validate_points) as points_out, \
+            CsvStream(out_dir / MIDLINES_FILE, float_format="%.7g") as lines_out:
+        def sink(points, lines):
+            points_out.write(points)
+            lines_out.write(midlines_table(lines.frame, lines.xy_px, time_s=points["time_s"].to_numpy(float)))
+            kept.add(points)
+
+        track_points(video, selection=selection, progress=progress, config=config, field=calibration.field,
+                     diagnostics=diagnostics, workers=workers, checkpoint=checkpoint,
+                     checkpoint_every=int(checkpoint_every) or 1, check_frames=check_frames, sink=sink)
+        if not points_out.n_rows:
+            validate_points(pd.DataFrame(columns=list(POINT_COLUMNS)), points_path)  # the one-line error
     diagnostics["frame_check"] = bool(check_frames)
     info = {"video": str(video), "tracker": diagnostics, "track_config": config_to_dict(config),
             "selection": config_to_dict(selection),
@@ -102,22 +117,39 @@ def run_track(video, *, out_dir, selection: SelectionConfig = SelectionConfig(),
             "config": run_config_to_dict({"selection": selection, "calibration": calibration, "track": config}),
             **provenance()}
     try:
-        info["calibration"] = compute_calibration(points, calibration, source=str(video)).to_dict()
+        info["calibration"] = compute_calibration(kept.table(), calibration, source=str(video)).to_dict()
     except FishtrackError as exc:  # calibration is a summary here; the points stand on their own
         warnings.warn(f"'{video}': calibration could not be computed from the tracked points: {exc}")
-    path = write_points_csv(points, out_dir / "points.csv")
-    if midlines:
-        write_midlines_csv(midlines[0].frame, midlines[0].xy_px, out_dir / MIDLINES_FILE,
-                           time_s=points["time_s"].to_numpy(float))
     write_json(info, out_dir / "track.json")
     if checkpoint is not None:
         checkpoint.remove()
+    path = points_path
     # damaged frames have NaN points too, but were named in a warning of their own
     n_no_fish = diagnostics.get("n_frames_missing", 0) - len(diagnostics.get("damaged_frames", ()))
     if n_no_fish > 0:
         warnings.warn(f"'{video}': no fish found in {n_no_fish} of "
                       f"{diagnostics['n_frames']} frames (NaN points, quality 0)")
     return path
+
+
+class _CalibrationColumns:
+    """The points' columns `compute_calibration` reads for `calibration`, kept block by
+    block: width and quality (16 bytes a frame), and the points too when the width's
+    direction matters (non-square pixels, a field) or the body length is the scale."""
+
+    def __init__(self, calibration: CalibrationConfig):
+        square = float(calibration.pixel_aspect) == 1.0 and not calibration.field
+        self.names = ["width_px", "quality"]
+        if calibration.method == "body-length" or not square:
+            self.names += [c for c in POINT_COLUMNS if c.endswith("_px") and c != "width_px"]
+        self.parts = []
+
+    def add(self, points: pd.DataFrame) -> None:
+        self.parts.append(points[self.names].to_numpy(float))
+
+    def table(self) -> pd.DataFrame:
+        rows = np.concatenate(self.parts) if self.parts else np.zeros((0, len(self.names)))
+        return pd.DataFrame(rows, columns=self.names)
 
 
 def run_pick(video, *, points_path, selection: SelectionConfig = SelectionConfig(), port: int = 0,

@@ -128,6 +128,39 @@ def write_csv(df: pd.DataFrame, path, *, float_format: str = "%.6f") -> Path:
     return write_text(df.to_csv(index=False, float_format=float_format, na_rep=""), path)
 
 
+class CsvStream:
+    """A CSV written block by block, atomically: ``with CsvStream(path) as out: out.write(df)``
+    for each block in order (the header once); the file appears at `path` only when the
+    ``with`` block ends without an error. The bytes are those of `write_csv` of the
+    blocks joined."""
+
+    def __init__(self, path, *, float_format: str = "%.6f", validate=None):
+        self.path, self.float_format, self.validate = Path(path), float_format, validate
+        self._atomic = self._file = None
+        self._written = False
+        self.n_rows = 0
+
+    def __enter__(self):
+        self._atomic = atomic_write(self.path, "w", encoding="utf-8", newline="")
+        self._file = self._atomic.__enter__()
+        return self
+
+    def write(self, df: pd.DataFrame) -> None:
+        """Append one block's rows."""
+        if self.validate is not None:
+            df = self.validate(df, self.path)
+        try:
+            self._file.write(df.to_csv(index=False, header=not self._written, float_format=self.float_format,
+                                       na_rep=""))
+        except OSError as exc:
+            raise OutputError(f"cannot write '{self.path}': {exc.strerror or exc}") from exc
+        self._written = True
+        self.n_rows += len(df)
+
+    def __exit__(self, *exc_info):
+        return self._atomic.__exit__(*exc_info)
+
+
 def read_csv_file(path, *, what: str = "CSV", **read_kwargs) -> pd.DataFrame:
     """`pandas.read_csv` with one-line errors naming the file (`what` names the kind)."""
     path = Path(path)

@@ -47,7 +47,7 @@ def _background_sample_frames(video, selection: SelectionConfig, n_samples: int)
 def track_clip(video_path, *, selection: SelectionConfig = SelectionConfig(), config: TrackConfig | None = None,
                field: str | None = None, diagnostics: dict | None = None, workers: int = 1,
                progress: bool = False, midlines: list | None = None, checkpoint=None, checkpoint_every: int = 1000,
-               check_frames: bool = True):
+               check_frames: bool = True, sink=None):
     """Automatic head / mid / tail points of the selected frames of a video.
 
     Streams the video once (`fishtrack.points.tracker.detect_points`); memory does not grow
@@ -94,6 +94,10 @@ def track_clip(video_path, *, selection: SelectionConfig = SelectionConfig(), co
     check_frames : bool
         Check each MJPG frame's compressed data (default); False: damaged frames are not
         flagged (`fishtrack.video.reader.Video` ``check_frames``).
+    sink : callable, optional
+        ``sink(points, midlines)`` for each block of frames done, in order: nothing per
+        frame stays in memory, and the table returned is empty
+        (`fishtrack.points.tracker.points_from_observations`).
 
     Returns
     -------
@@ -152,7 +156,7 @@ def track_clip(video_path, *, selection: SelectionConfig = SelectionConfig(), co
                                             config=config, open_kwargs=open_kwargs,
                                             background_frames=background_frames, workers=workers,
                                             diagnostics=diag, midlines=midlines, background_indices=background_indices,
-                                            checkpoint=checkpoint, checkpoint_every=checkpoint_every)
+                                            checkpoint=checkpoint, checkpoint_every=checkpoint_every, sink=sink)
             if points is not None:
                 return _report_damaged(points, video_path, diag)
             if checkpoint is not None:  # the chunks failed: one process, from the first frame
@@ -170,10 +174,19 @@ def track_clip(video_path, *, selection: SelectionConfig = SelectionConfig(), co
         points = detect_points(frames, config=config, fps=v.fps, diagnostics=diag,
                                background_frames=background_frames, damaged=v.damaged_frames, resume=resume,
                                on_checkpoint=checkpointer, midlines=midlines,
-                               background_indices=background_indices)
-        kept = set(points["frame"].tolist())
-        diag["damaged_frames"] = sorted(k for k in v.damaged_frames if k in kept)
+                               background_indices=background_indices, sink=sink)
+        diag["damaged_frames"] = _damaged_kept(points, v.damaged_frames, diag, sink)
         return _report_damaged(points, video_path, diag)
+
+
+def _damaged_kept(points, damaged, diag: dict, sink) -> list:
+    """The damaged frames among the points' (with a `sink`, the points went there: those
+    the tracker recorded as damaged, every damaged frame it was given)."""
+    if sink is None:
+        kept = set(points["frame"].tolist())
+        return sorted(k for k in damaged if k in kept)
+    runs = diag.get("frames_missing_by_reason", {}).get("damaged", [])
+    return [k for first, last in runs for k in range(first, last + 1)]
 
 
 def _refuse_chunk_checkpoint(checkpoint) -> None:

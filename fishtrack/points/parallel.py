@@ -106,7 +106,7 @@ def _chunk_checkpoints(checkpoint, jobs) -> list:
 def track_chunked(video_path, *, frames_grid, end, fps, config: TrackConfig, open_kwargs: dict,
                   background_frames: np.ndarray, workers: int, diagnostics: dict | None = None,
                   midlines: list | None = None, background_indices=None, checkpoint=None,
-                  checkpoint_every: int = 1000):
+                  checkpoint_every: int = 1000, sink=None):
     """Points of the frames `frames_grid` (evenly stepped), tracked in `workers` processes.
 
     `end` is the selection's last frame (None: to the end of the stream), `fps` the
@@ -116,7 +116,8 @@ def track_chunked(video_path, *, frames_grid, end, fps, config: TrackConfig, ope
     expected frames, e.g. a truncated file whose container claims more frames, or when the
     process pool fails. `checkpoint`: where the chunks save their progress every
     `checkpoint_every` frames and go on from it (the module's docstring); a checkpoint of
-    another chunk layout is refused (`UsageError`).
+    another chunk layout is refused (`UsageError`). `sink`: as
+    `fishtrack.points.tracker.points_from_observations`'.
     """
     frames_grid = np.asarray(frames_grid)
     bg = choose_background(np.asarray(background_frames), inpaint_static=config.inpaint_static,
@@ -164,4 +165,4 @@ def track_chunked(video_path, *, frames_grid, end, fps, config: TrackConfig, ope
         diag["acquisition"] = acquisition.report
     diag["damaged_frames"] = sorted(set(obs.frames[:len(obs)].tolist()) & damaged)
     return points_from_observations(obs, background=bg, config=config, fps=video_fps, n_border=n_border,
-                                    diagnostics=diag, midlines=midlines)
+                                    diagnostics=diag, midlines=midlines, sink=sink)

@@ -698,7 +698,8 @@ def acquire(samples, background: Background, config: TrackConfig, indices=None) 
 
 def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = float("nan"),
                   diagnostics: dict | None = None, background_frames=None, damaged=None, resume=None,
-                  on_checkpoint=None, midlines: list | None = None, background_indices=None) -> pd.DataFrame:
+                  on_checkpoint=None, midlines: list | None = None, background_indices=None,
+                  sink=None) -> pd.DataFrame:
     """Head, mid and tail points of one fish in every frame.
 
     Parameters
@@ -730,6 +731,9 @@ def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = f
     background_indices : sequence of int, optional
         The frame indices of `background_frames`: where the fish chosen over them
         (`acquire`) was is then checked against what the tracker follows.
+    sink : callable, optional
+        ``sink(points, midlines)`` for each block of frames done, in order
+        (`points_from_observations`); the table returned is then empty.
 
     Returns
     -------
@@ -742,7 +746,7 @@ def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = f
         obs, n_border = observe_frames(it, None, config, None, damaged=damaged, resume=resume,
                                        on_checkpoint=on_checkpoint, fps=fps)
         return points_from_observations(obs, background=resume.tracker.bg, config=config, fps=fps,
-                                        n_border=n_border, diagnostics=diag, midlines=midlines)
+                                        n_border=n_border, diagnostics=diag, midlines=midlines, sink=sink)
     buffer = []
     buf_bytes = 0
     cap = max(1, int(config.warmup_frames)) if background_frames is None else 1
@@ -779,7 +783,7 @@ def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = f
     if acquisition is not None:
         diag["acquisition"] = acquisition.report
     return points_from_observations(obs, background=bg, config=config, fps=fps, n_border=n_border,
-                                    diagnostics=diag, midlines=midlines)
+                                    diagnostics=diag, midlines=midlines, sink=sink)
 
 
 def observe_frames(frames, background, config: TrackConfig, frame_shape, *, keep_from=None, damaged=None,
@@ -1296,7 +1300,7 @@ def iter_points(obs: Observations, *, background, config: TrackConfig = TrackCon
 def points_from_observations(obs: Observations, *, background, config: TrackConfig = TrackConfig(),
                              fps: float = float("nan"), n_border: int = 0,
                              diagnostics: dict | None = None, midlines: list | None = None,
-                             block_frames: int | None = None) -> pd.DataFrame:
+                             block_frames: int | None = None, sink=None) -> pd.DataFrame:
     """The clip-wide half of `detect_points`: points.csv rows from `observe_frames` output.
 
     Implausible lengths are judged against the clip's median and head-tail identity is
@@ -1304,10 +1308,19 @@ def points_from_observations(obs: Observations, *, background, config: TrackConf
     joined from several chunks give the same decision as one pass. `midlines`, when
     given, is appended with the frames' `Midlines` (snout first, as the points decide).
     The clip is read `block_frames` rows at a time (`iter_points`; None: `BLOCK_FRAMES`):
-    the points do not depend on it, bit for bit.
+    the points do not depend on it, bit for bit. With `sink`, each block's (points,
+    `Midlines`) go to ``sink(points, midlines)`` as they are done and nothing per frame
+    is kept: the table returned is empty (the points' columns), `midlines` not used.
     """
-    parts = list(iter_points(obs, background=background, config=config, fps=fps, n_border=n_border,
-                             diagnostics=diagnostics, block_frames=block_frames))
+    blocks = iter_points(obs, background=background, config=config, fps=fps, n_border=n_border,
+                         diagnostics=diagnostics, block_frames=block_frames)
+    if sink is not None:
+        empty = None
+        for df, lines in blocks:
+            sink(df, lines)
+            empty = df.iloc[:0] if empty is None else empty
+        return empty
+    parts = list(blocks)
     if midlines is not None:
         midlines.append(Midlines(frame=np.concatenate([m.frame for _, m in parts]),
                                  xy_px=np.concatenate([m.xy_px for _, m in parts])))
