@@ -102,3 +102,19 @@ def test_the_streaming_median_is_nanmedian_exactly(monkeypatch, n):
     assert (np.isnan(got) and np.isnan(expected)) or got == expected
     same = np.full(50, 3.25)
     assert streaming.streaming_median(lambda: iter([same[:20], same[20:]])) == 3.25
+
+
+def test_analyze_says_what_a_long_clip_needs(monkeypatch):
+    import types
+    import warnings
+
+    from fishtrack.app import analyze
+
+    monkeypatch.setattr(analyze, "ANALYZE_WARN_FRAMES", 1000)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        analyze._warn_memory(types.SimpleNamespace(points=range(1000), source="short.csv"))
+        analyze._warn_memory(types.SimpleNamespace(points=range(400_000), source="long.csv"))
+    assert len(caught) == 1
+    text = str(caught[0].message)
+    assert "'long.csv'" in text and "400000 frames" in text and "4.2 GB" in text and "\n" not in text

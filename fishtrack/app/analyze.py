@@ -287,6 +287,22 @@ def _analyze_summary(inp: _AnalyzeInput, *, cal, kin_df, kin_summary: dict, lega
     return summary
 
 
+#: memory `run_analyze` holds a frame (kinematics, model, intervals: all in memory),
+#: measured by peak RSS at 20,000 and 100,000 frames (docs/reliability.md)
+ANALYZE_BYTES_PER_FRAME = 10_500
+#: frames above which `run_analyze` says what it will need
+ANALYZE_WARN_FRAMES = 500_000
+
+
+def _warn_memory(inp) -> None:
+    """One warning line when the analysis of this many frames needs gigabytes of memory."""
+    n = len(inp.points)
+    if n > ANALYZE_WARN_FRAMES:
+        warnings.warn(f"'{inp.source}': analysing {n} frames holds about {ANALYZE_BYTES_PER_FRAME / 1000:.1f} KB a "
+                      f"frame in memory (kinematics, model, intervals), about {n * ANALYZE_BYTES_PER_FRAME / 1e9:.1f} "
+                      f"GB; `fishtrack track` alone runs in bounded memory")
+
+
 def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionConfig = SelectionConfig(),
                 calibration: CalibrationConfig = CalibrationConfig(), bias=None, h1_m=None, h2_m=None,
                 params_path=None, make_report: bool = True, self_contained: bool = False,
@@ -342,6 +358,7 @@ def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionCo
     inp = _analyze_input(video, points_path, selection, calibration, track_config, read_options, progress, workers,
                          checkpoint=checkpoint, checkpoint_every=int(checkpoint_every) or 1)
 
+    _warn_memory(inp)
     # -- analysis (nothing is written until all of it has worked) ---------------------------
     cal = calibrate.compute_calibration(inp.points, calibration, source=inp.source)
     world = calibrate.points_to_world(inp.points, cal)
