@@ -137,3 +137,19 @@ def test_the_streamed_quality_is_the_whole_clips():
         np.testing.assert_allclose(got["quality"], expected, rtol=0, atol=1e-12)
         assert got.drop(columns="quality").equals(df.drop(columns="quality"))
         np.testing.assert_array_equal(np.concatenate([x for _, x in out]), lines)
+
+
+def test_analyze_says_what_a_long_clip_needs(monkeypatch):
+    import types
+    import warnings
+
+    from fishtrack.app import analyze
+
+    monkeypatch.setattr(analyze, "ANALYZE_WARN_FRAMES", 1000)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        analyze._warn_memory(types.SimpleNamespace(points=range(1000), source="short.csv"))
+        analyze._warn_memory(types.SimpleNamespace(points=range(400_000), source="long.csv"))
+    assert len(caught) == 1
+    text = str(caught[0].message)
+    assert "'long.csv'" in text and "400000 frames" in text and "4.2 GB" in text and "\n" not in text
