@@ -191,10 +191,11 @@ def test_jpeg_structure_checks():
 
 
 def _in_step_dc_change(jpeg: bytes) -> bytes | None:
-    """A copy of `jpeg` with one bit of its entropy-coded data flipped such that libjpeg
-    decodes it to the same luma up to some MCU and to luma shifted by one constant from
-    there to the end (a DC difference changed in step): found by trying every bit, judged
-    on the decoded pixels alone. None if no bit does that."""
+    """A copy of `jpeg` with one bit of its entropy-coded data flipped such that its code
+    stream stays well formed (`jpeg_problem`) and libjpeg decodes it to the same luma up
+    to some MCU and to luma shifted by one constant from there to the end (a DC
+    difference changed in step): found by trying every bit, the shift judged on the
+    decoded pixels alone. None if no bit does that."""
     sos = jpeg.index(b"\xff\xda")
     start, end = sos + 2 + int.from_bytes(jpeg[sos + 2:sos + 4], "big"), jpeg.rindex(b"\xff\xd9")
     intact = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_GRAYSCALE).astype(int)
@@ -206,6 +207,9 @@ def _in_step_dc_change(jpeg: bytes) -> bytes | None:
             changed = bytearray(jpeg)
             changed[pos] ^= 1 << bit
             if changed[pos] == 0xFF:
+                continue
+            # in step: the code stream's structure still checks (else that check flags it)
+            if jpeg_problem(bytes(changed)) is not None:
                 continue
             decoded = cv2.imdecode(np.frombuffer(bytes(changed), np.uint8), cv2.IMREAD_GRAYSCALE)
             if decoded is None:
