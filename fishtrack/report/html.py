@@ -282,6 +282,23 @@ def _try(entry: FigureEntry, build) -> FigureEntry:
 
 
 # == background image of figure 1 =========================================================
+def _read_frames(video_path, picks, consume):
+    """``(consume(the images of frames `picks`, in order), None)``, or ``(None, why not)``
+    when there are no frames or the video cannot be read (warnings silenced: the report
+    draws what it can)."""
+    from fishtrack.video.reader import open_video
+
+    if not picks:
+        return None, "no frames"
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            with open_video(video_path) as video:
+                return consume(frame for _, frame in video.iter_frames(picks)), None
+    except (FishtrackError, OSError, ValueError, TypeError) as exc:
+        return None, f"the video could not be read ({exc})"
+
+
 def _composite_background(video_path, frames, *, n_frames: int = 6):
     """Up to `n_frames` frames spread over `frames`, composited into one image.
 
@@ -290,18 +307,10 @@ def _composite_background(video_path, frames, *, n_frames: int = 6):
     halfway to the background so the tracks over it stay visible. Returns
     ``(image, label)`` or ``(None, reason)``.
     """
-    from fishtrack.video.reader import open_video
-
     picks = spread_items((int(f) for f in frames), n_frames)
-    if not picks:
-        return None, "no frames"
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            with open_video(video_path) as video:
-                images = [frame for _, frame in video.iter_frames(picks)]
-    except (FishtrackError, OSError, ValueError) as exc:
-        return None, f"the video could not be read ({exc})"
+    images, failure = _read_frames(video_path, picks, list)
+    if failure:
+        return None, failure
     if not images:
         return None, "the video could not be read"
     stack = np.stack(images).astype(np.int16)
@@ -324,19 +333,13 @@ def _trajectory_map_background(video_path, frames, *, max_frames: int = 60, sigm
     `max_frames` frames spread over `frames`, saturated at 1 as MATLAB's ``imshow(K)``
     shows it. Returns ``(image, label)`` or ``(None, reason)``."""
     from fishtrack.legacy import edges
-    from fishtrack.video.reader import open_video, rgb_to_gray
+    from fishtrack.video.reader import rgb_to_gray
 
     picks = spread_items((int(f) for f in frames), max_frames)
-    if not picks:
-        return None, "no frames"
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            with open_video(video_path) as video:
-                total = edges.trajectory_map(edges.log_edges(rgb_to_gray(frame), sigma=sigma)[0]
-                                             for _, frame in video.iter_frames(picks))
-    except (FishtrackError, OSError, ValueError, TypeError) as exc:
-        return None, f"the video could not be read ({exc})"
+    total, failure = _read_frames(video_path, picks, lambda images: edges.trajectory_map(
+        edges.log_edges(rgb_to_gray(image), sigma=sigma)[0] for image in images))
+    if failure:
+        return None, failure
     if total is None:
         return None, "the video could not be read"
     return np.minimum(total, 1.0), f"the LoG trajectory map of {len(picks)} frames ({picks[0]} to {picks[-1]})"
