@@ -609,6 +609,18 @@ def _trial_linestyle(index: int) -> str:
     return ("-", "--", "-.", ":")[index % 4]
 
 
+def _trial_columns(trials, *columns):
+    """(name, the `columns`' values, the first row where all are finite) of each trial that
+    has the columns and such a row."""
+    for name, kinematics in trials:
+        if kinematics is None or not set(columns) <= set(kinematics.columns):
+            continue
+        values = [_values(kinematics, column) for column in columns]
+        ok = np.logical_and.reduce([np.isfinite(v) for v in values])
+        if ok.any():
+            yield name, values, int(np.flatnonzero(ok)[0])
+
+
 def plot_trial_trajectories(trials, *, from_origin: bool = True) -> Figure:
     """Mid-body trajectories of several trials on one figure.
 
@@ -623,14 +635,7 @@ def plot_trial_trajectories(trials, *, from_origin: bool = True) -> Figure:
     fig = _new_figure(FIGSIZE_SQUARE_IN)
     ax = fig.add_subplot()
     n_drawn = 0
-    for name, kinematics in trials:
-        if kinematics is None or not {"mid_x_m", "mid_y_m"} <= set(kinematics.columns):
-            continue
-        x, y = _values(kinematics, "mid_x_m"), _values(kinematics, "mid_y_m")
-        ok = np.isfinite(x) & np.isfinite(y)
-        if not ok.any():
-            continue
-        first = int(np.flatnonzero(ok)[0])
+    for name, (x, y), first in _trial_columns(trials, "mid_x_m", "mid_y_m"):
         if from_origin:
             x, y = x - x[first], y - y[first]
         line, = ax.plot(x, y, linewidth=1.8, label=str(name), linestyle=_trial_linestyle(n_drawn))
@@ -662,15 +667,10 @@ def plot_trial_headings(trials, *, from_start: bool = True) -> Figure:
     fig = _new_figure()
     ax = fig.add_subplot()
     n_drawn = 0
-    for name, kinematics in trials:
-        if kinematics is None or not {"time_s", "heading_rad"} <= set(kinematics.columns):
-            continue
-        t, heading = _values(kinematics, "time_s"), np.degrees(_values(kinematics, "heading_rad"))
-        ok = np.isfinite(heading)
-        if not ok.any():
-            continue
+    for name, (t, heading), first in _trial_columns(trials, "time_s", "heading_rad"):
+        heading = np.degrees(heading)
         if from_start:
-            heading = heading - heading[np.flatnonzero(ok)[0]]
+            heading = heading - heading[first]
         ax.plot(t, heading, linewidth=1.5, label=str(name), linestyle=_trial_linestyle(n_drawn))
         n_drawn += 1
     if n_drawn == 0:
