@@ -1676,23 +1676,28 @@ def match_ends(end_a, end_b, evidence, idx, body_len, flip_cost, hard_margin):
     trans = np.zeros(m)
     for k in range(1, m):
         t, p = idx[k], idx[k - 1]
-        same = (np.hypot(end_a[t, 0] - end_a[p, 0], end_a[t, 1] - end_a[p, 1])
-                + np.hypot(end_b[t, 0] - end_b[p, 0], end_b[t, 1] - end_b[p, 1]))
-        cross = (np.hypot(end_a[t, 0] - end_b[p, 0], end_a[t, 1] - end_b[p, 1])
-                 + np.hypot(end_b[t, 0] - end_a[p, 0], end_b[t, 1] - end_a[p, 1]))
-        if cross < same:
-            for c in range(2):
-                end_a[t, c], end_b[t, c] = end_b[t, c], end_a[t, c]
-            evidence[t] = -evidence[t]
-            swapped[t] = True
-            same, cross = cross, same
-        margin = (cross - same) / body_len
-        gap = t - p
-        if margin > hard_margin and gap <= 3:
-            trans[k] = np.inf
-        else:
-            trans[k] = flip_cost * min(max(margin / 1.0, 0.02), 1.0) / (1.0 + 0.2 * (gap - 1))
+        trans[k] = _pair_ends(end_a, end_b, evidence, swapped, t, p, t - p, body_len, flip_cost, hard_margin)
     return swapped, trans
+
+
+@njit(**_INNER)
+def _pair_ends(end_a, end_b, evidence, swapped, t, p, gap, body_len, flip_cost, hard_margin):
+    """Row `t` against row `p`, `gap` frames before it: swap t's ends (and the sign of its
+    evidence) where the crossed pairing is shorter; return the cost of a flip into t."""
+    same = (np.hypot(end_a[t, 0] - end_a[p, 0], end_a[t, 1] - end_a[p, 1])
+            + np.hypot(end_b[t, 0] - end_b[p, 0], end_b[t, 1] - end_b[p, 1]))
+    cross = (np.hypot(end_a[t, 0] - end_b[p, 0], end_a[t, 1] - end_b[p, 1])
+             + np.hypot(end_b[t, 0] - end_a[p, 0], end_b[t, 1] - end_a[p, 1]))
+    if cross < same:
+        for c in range(2):
+            end_a[t, c], end_b[t, c] = end_b[t, c], end_a[t, c]
+        evidence[t] = -evidence[t]
+        swapped[t] = True
+        same, cross = cross, same
+    margin = (cross - same) / body_len
+    if margin > hard_margin and gap <= 3:
+        return np.inf
+    return flip_cost * min(max(margin / 1.0, 0.02), 1.0) / (1.0 + 0.2 * (gap - 1))
 
 
 @cached_njit
@@ -1793,22 +1798,8 @@ def match_ends_compact(end_a, end_b, evidence, pos, body_len, flip_cost, hard_ma
     swapped = np.zeros(m, np.bool_)
     trans = np.zeros(m)
     for k in range(1, m):
-        same = (np.hypot(end_a[k, 0] - end_a[k - 1, 0], end_a[k, 1] - end_a[k - 1, 1])
-                + np.hypot(end_b[k, 0] - end_b[k - 1, 0], end_b[k, 1] - end_b[k - 1, 1]))
-        cross = (np.hypot(end_a[k, 0] - end_b[k - 1, 0], end_a[k, 1] - end_b[k - 1, 1])
-                 + np.hypot(end_b[k, 0] - end_a[k - 1, 0], end_b[k, 1] - end_a[k - 1, 1]))
-        if cross < same:
-            for c in range(2):
-                end_a[k, c], end_b[k, c] = end_b[k, c], end_a[k, c]
-            evidence[k] = -evidence[k]
-            swapped[k] = True
-            same, cross = cross, same
-        margin = (cross - same) / body_len
-        gap = pos[k] - pos[k - 1]
-        if margin > hard_margin and gap <= 3:
-            trans[k] = np.inf
-        else:
-            trans[k] = flip_cost * min(max(margin / 1.0, 0.02), 1.0) / (1.0 + 0.2 * (gap - 1))
+        trans[k] = _pair_ends(end_a, end_b, evidence, swapped, k, k - 1, pos[k] - pos[k - 1], body_len, flip_cost,
+                              hard_margin)
     return swapped, trans
 
 
