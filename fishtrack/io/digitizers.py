@@ -40,7 +40,7 @@ import pandas as pd
 
 from fishtrack.errors import OptionError, PointsError
 from fishtrack.io.dlc import DEFAULT_NAMES, parse_bodypart_map
-from fishtrack.io.tables import validate_points
+from fishtrack.io.tables import read_text_file, validate_points
 from fishtrack.schema import KEYPOINTS, POINT_COLUMNS
 
 #: DLTdv's xypts column names: point, camera, axis (X/Y, or U/V from DLTdv8 8.4).
@@ -105,17 +105,6 @@ def _delimiter(column_row: str):
         if len(cells) >= 3 and cells[0].strip() == "t" and "x" in [c.strip() for c in cells]:
             return delimiter
     return None
-
-
-def _read_text(path: Path, what: str) -> str:
-    try:
-        return path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise PointsError(f"no such file: '{path}'") from None
-    except (PermissionError, IsADirectoryError):
-        raise PointsError(f"cannot read '{path}': not a readable file") from None
-    except UnicodeDecodeError:
-        raise PointsError(f"'{path}' is not a text {what} file") from None
 
 
 def map_names(names: list[str], bodypart_map, path: Path, what: str) -> dict:
@@ -219,7 +208,7 @@ def read_dltdv_csv(path, *, bodypart_map=None, camera: int | None = None, origin
             raise OptionError(f"'{path}': DLTdv5-7 points (origin bottom-left) are flipped with the image height; "
                               f"give {{image_size_px}} WIDTHxHEIGHT or the video", "image_size_px")
         height = float(parse_image_size(image_size_px)[1])
-    rows = list(csv.reader(io.StringIO(_read_text(path, "DLTdv CSV"))))
+    rows = list(csv.reader(io.StringIO(read_text_file(path, "DLTdv CSV"))))
     if not rows or not rows[0]:
         raise PointsError(f"'{path}' is empty; expected a DLTdv xypts header row pt1_cam1_X, pt1_cam1_Y, ...")
     columns = _dltdv_columns(rows[0], path)
@@ -243,7 +232,7 @@ def read_dltdv_csv(path, *, bodypart_map=None, camera: int | None = None, origin
 # == Tracker ======================================================================================
 def _tracker_rows(path: Path):
     """(names row, column-name row, data rows, first data line, delimiter) of a Tracker export."""
-    lines = _read_text(path, "Tracker export").splitlines()
+    lines = read_text_file(path, "Tracker export").splitlines()
     start = 1 if lines and lines[0].strip().lower().startswith("#multi") else 0
     delimiter = _delimiter(lines[start + 1]) if len(lines) > start + 1 else None
     if delimiter is None:

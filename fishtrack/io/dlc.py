@@ -30,7 +30,7 @@ import numpy as np
 import pandas as pd
 
 from fishtrack.errors import OptionError, PointsError
-from fishtrack.io.tables import atomic_path, validate_points, write_text
+from fishtrack.io.tables import atomic_path, read_text_file, validate_points, write_text
 from fishtrack.schema import KEYPOINTS, POINT_COLUMNS
 
 #: Bodypart names recognised without a `bodypart_map` (lower case, in order of preference).
@@ -114,15 +114,7 @@ class _Table:
 
 def _read_csv_rows(path: Path) -> list[list[str]]:
     """The file's CSV rows, with one-line errors for a missing, unreadable or binary file."""
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise PointsError(f"no such file: '{path}'") from None
-    except (PermissionError, IsADirectoryError):
-        raise PointsError(f"cannot read '{path}': not a readable file") from None
-    except UnicodeDecodeError:
-        raise PointsError(f"'{path}' is not a text CSV file") from None
-    return list(csv.reader(io.StringIO(text)))
+    return list(csv.reader(io.StringIO(read_text_file(path, "CSV"))))
 
 
 def _header_names(names: list[str], path) -> list[str]:
@@ -200,19 +192,20 @@ def _h5_table(path: Path) -> _Table:
     return _Table(labels, columns, cells, None)
 
 
-def choose_individual(individuals: list[str], individual, path) -> str:
-    """The individual to read: `individual`, or the file's only one (``''`` in a single-animal file)."""
+def choose_individual(individuals: list[str], individual, path, what: str = "individuals") -> str:
+    """The individual to read: `individual`, or the file's only one (``''`` in a single-animal
+    file). `what` names the file's individuals in messages (e.g. PoseEstimation objects)."""
     if individuals == [""]:
         if individual is not None:
             warnings.warn(f"'{path}' is a single-animal file; the individual {individual!r} is ignored")
         return ""
     if individual is None:
         if len(individuals) > 1:
-            raise OptionError(f"'{path}' has {len(individuals)} individuals {individuals}; pick one with "
+            raise OptionError(f"'{path}' has {len(individuals)} {what} {individuals}; pick one with "
                               f"{{individual}} NAME", "individual")
         return individuals[0]
     if individual not in individuals:
-        raise OptionError(f"'{path}': {{individual}} {individual!r} is not in the file; it has the individuals "
+        raise OptionError(f"'{path}': {{individual}} {individual!r} is not in the file; it has the {what} "
                           f"{individuals}", "individual")
     return individual
 

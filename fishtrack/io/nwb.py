@@ -30,7 +30,13 @@ import numpy as np
 import pandas as pd
 
 from fishtrack.errors import OptionError, PointsError
-from fishtrack.io.dlc import DEFAULT_MIN_LIKELIHOOD, check_likelihoods, check_min_likelihood, choose_bodyparts
+from fishtrack.io.dlc import (
+    DEFAULT_MIN_LIKELIHOOD,
+    check_likelihoods,
+    check_min_likelihood,
+    choose_bodyparts,
+    choose_individual,
+)
 from fishtrack.io.tables import atomic_path, validate_points
 from fishtrack.schema import KEYPOINTS, POINT_COLUMNS
 
@@ -133,19 +139,6 @@ def _poses(nwb, ndx_pose, path: Path) -> dict:
                       f"the file has none (processing modules: {sorted(nwb.processing)})")
 
 
-def _choose_pose(poses: dict, individual, path: Path):
-    names = sorted(poses)
-    if individual is None:
-        if len(names) > 1:
-            raise OptionError(f"'{path}' has {len(names)} PoseEstimation objects {names}; pick one with "
-                              f"{{individual}} NAME", "individual")
-        return names[0]
-    if individual not in poses:
-        raise OptionError(f"'{path}': {{individual}} {individual!r} is not in the file; it has the "
-                          f"PoseEstimation objects {names}", "individual")
-    return individual
-
-
 def _series_names(pose) -> list[str]:
     """The series' names, in the skeleton's node order when it names the same (the file keeps them sorted)."""
     names = [str(n) for n in pose.pose_estimation_series]
@@ -229,7 +222,7 @@ def read_nwb(path, *, bodypart_map=None, min_likelihood: float = DEFAULT_MIN_LIK
     io, nwb = _open(path, pynwb)
     with io:
         poses = _poses(nwb, ndx_pose, path)
-        name = _choose_pose(poses, individual, path)
+        name = choose_individual(sorted(poses), individual, path, "PoseEstimation objects")
         module_name, pose = poses[name]
         names = _series_names(pose)
         chosen = choose_bodyparts({n: {"x": 0, "y": 1} for n in names}, names, bodypart_map, path)

@@ -109,6 +109,20 @@ def write_json(obj, path) -> Path:
     return write_text(json.dumps(_json_clean(obj), indent=2, allow_nan=False) + "\n", path)
 
 
+def read_text_file(path, what: str) -> str:
+    """A UTF-8 text file's text, with one-line PointsErrors for a missing, unreadable or
+    binary file (`what` names the kind of file expected)."""
+    path = Path(path)
+    try:
+        return path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise PointsError(f"no such file: '{path}'") from None
+    except (PermissionError, IsADirectoryError):
+        raise PointsError(f"cannot read '{path}': not a readable file") from None
+    except UnicodeDecodeError:
+        raise PointsError(f"'{path}' is not a text {what} file") from None
+
+
 def read_json(path) -> dict:
     """Read a JSON file, with one-line PointsErrors for a missing, unreadable or invalid file."""
     path = Path(path)
