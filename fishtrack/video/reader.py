@@ -256,6 +256,10 @@ _INTRA_ONLY_CODECS = frozenset({"MJPG", "RAW", "PNG", "MPNG", "FFV1", "HFYU", "F
                                 "RGBA", "I420", "YV12", "UYVY", "YUY2", "MJLS", "LJPG", "AVRP", "DVSD", "DV25"})
 
 
+# codecs without entropy coding: nothing for a decoder to find damaged
+_UNCOMPRESSED_CODECS = frozenset({"RAW", "DIB", "RGBA", "I420", "YV12", "UYVY", "YUY2", "Y800", "GREY"})
+
+
 class Video:
     """A video file or image sequence, read frame-accurately by 0-based index.
 
@@ -312,6 +316,7 @@ class Video:
         self._tables = (_TableWatch("quantisation"), _TableWatch("Huffman"))
         self._tables_cache: dict[int, tuple[bytes, bytes]] = {}
         self._scan_cache: dict[int, tuple] = {}  # index -> jpeg_scan's (problem, DC map)
+        self._av = None  # other compressed codecs: FFmpeg's damage signals through PyAV (`_av_damage`)
         if self._images is not None:
             self._init_images()
         else:
@@ -355,6 +360,7 @@ class Video:
         self._codec = ("".join(chr((fourcc >> 8 * i) & 0xFF) for i in range(4)).strip("\x00 ")
                        if fourcc else "raw")
         self._check_jpeg = self.check_frames and self._codec.upper() == "MJPG"
+        self._av = self._av_damage() if self.check_frames and not self._check_jpeg else None
         first = self._first_by_chunk(cap) if self._check_jpeg else None
         if first is not None:  # read by chunk: nothing decoded ahead to keep
             self._first_shape = first.shape
@@ -375,6 +381,19 @@ class Video:
         self._is_color = _is_color(first)
         self._pending = first  # keep the decoded first frame for the first read
         self.kind = "video"
+
+    def _av_damage(self):
+        """FFmpeg's damage signals through PyAV for a compressed codec other than MJPG
+        (`fishtrack.video.av_check`); without PyAV, one warning that frames go unchecked."""
+        if self._codec.upper() in _UNCOMPRESSED_CODECS:
+            return None
+        from fishtrack.video import av_check
+
+        if av_check.have_pyav():
+            return av_check.AvDamage(self.source)
+        warnings.warn(f"'{self.source}': its {self._codec} frames are not checked for damage (only MJPG "
+                      f"frames are, without PyAV); install fishtrack[av] to flag the frames FFmpeg finds damaged")
+        return None
 
     def _first_by_chunk(self, cap) -> np.ndarray | None:
         """Frame 0 of an MJPG AVI read by chunk: frame k is then always chunk k of the file.
@@ -778,6 +797,10 @@ class Video:
     def _checked_decoded(self, frame: np.ndarray, index: int) -> np.ndarray:
         """FFmpeg's frame `index`, checked; a damaged one switches the reading to chunks."""
         self._check_not_torn(index)
+        if self._av is not None:
+            problem = self._av.reason(index, frame)
+            if problem:
+                self.damaged_frames[index] = problem
         if not self._check_frame(index) and not self._cut_short and self._switch_to_chunks():
             return self._read_chunk(index)
         return self._checked(frame, index)
@@ -954,6 +977,8 @@ class Video:
 
     def close(self):
         """Release the decoder; closing twice is harmless."""
+        if getattr(self, "_av", None) is not None:
+            self._av.close()
         if self._cap is not None:
             self._cap.release()
             self._cap = None
