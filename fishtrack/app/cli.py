@@ -310,7 +310,7 @@ def _add_track(sub):
                    help="processes: long selections are split into this many chunks (default 1)")
     _add_resume(p)
     p.add_argument("--no-frame-check", dest="check_frames", action="store_false",
-                   help="do not check MJPG frames for damaged data (faster on small frames; a damaged "
+                   help="do not check frames for damaged data (MJPG; other codecs with PyAV) (faster; a damaged "
                         "frame then gets points from FFmpeg's concealed picture)")
     _add_config(p, "[selection], [calibration], [track]")
     _add_quiet(p)

@@ -46,7 +46,8 @@ AVI's frames are checked as they are read: the frame's JPEG is taken from the fi
 (`fishtrack.video.jpeg_check`, chunk ``k`` of the ``movi`` list is decoded frame ``k``)
 and its marker structure and Huffman code stream are walked. A damaged frame is still
 yielded (frame indices never shift) and recorded in `Video.damaged_frames` (index ->
-why); the tracker gives it NaN points. Other codecs are not checked.
+why); the tracker gives it NaN points. Other compressed codecs are checked through PyAV
+(`fishtrack.video.av_check`, FFmpeg's own damage signals), when it is installed.
 """
 from __future__ import annotations
 
@@ -281,7 +282,8 @@ class Video:
         Frames as one grey channel ``(H, W)`` (module docstring, "Grey footage"); for
         grey content only: a colour video's hue is lost.
     check_frames : bool
-        Check each MJPG frame's compressed data (`fishtrack.video.jpeg_check`; default).
+        Check each MJPG frame's compressed data (`fishtrack.video.jpeg_check`; default),
+        and other compressed codecs' frames through PyAV (`fishtrack.video.av_check`).
         False: damaged frames decode as FFmpeg conceals them, unflagged (faster, for
         small frames whose check costs a fair part of tracking them).
     """
