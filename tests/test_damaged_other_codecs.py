@@ -102,8 +102,9 @@ def test_ffmpeg_flags_damaged_h264_and_mpeg4_frames(tmp_path, codec, suffix, lim
         flagged_files += bool(damaged)
         assert all(isinstance(why, str) and why for why in damaged.values())
     # nearly every corruption changes a frame, and FFmpeg flags a frame in nearly every file
-    # (measured: 20 and 19 of 20 for both codecs); but not every changed frame
-    assert wrong_files + refused >= 18 and flagged_files + refused >= 18, (wrong_files, flagged_files, refused)
+    # (measured over 16 runs: 17-20 files each, H.264's varying with OpenCV's threaded
+    # concealment); but not every changed frame
+    assert wrong_files + refused >= 16 and flagged_files + refused >= 16, (wrong_files, flagged_files, refused)
     assert silent <= limit, silent
 
 
@@ -116,10 +117,12 @@ def test_damaged_mpeg4_frames_get_nan_points_and_a_track_json_entry(synth_video,
     damaged_path = tmp_path / "damaged.avi"
     for seed in range(100):  # the first corruption FFmpeg flags in a frame after the first
         damaged_path.write_bytes(_corrupt(bytes(data), seed))
-        with open_video(damaged_path) as v:
-            list(v.iter_frames())
-            flagged = sorted(v.damaged_frames)
-        if flagged and flagged[0] > 0 and len(flagged) < 24:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # e.g. a lost packet's timestamp gap
+            with open_video(damaged_path) as v:
+                n_frames = len(list(v.iter_frames()))
+                flagged = sorted(v.damaged_frames)
+        if flagged and flagged[0] > 0 and len(flagged) < n_frames:
             break
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -128,7 +131,7 @@ def test_damaged_mpeg4_frames_get_nan_points_and_a_track_json_entry(synth_video,
     assert sum("damaged frame" in m and f"'{damaged_path}'" in m for m in messages) == 1, messages
     assert read_json(tmp_path / "out" / "track.json")["tracker"]["damaged_frames"] == flagged
     points = read_points_csv(tmp_path / "out" / "points.csv")
-    assert list(points["frame"]) == list(range(24))
+    assert list(points["frame"]) == list(range(n_frames))  # 24, or 23 where both decoders lost a packet
     bad = points["frame"].isin(flagged)
     assert points.loc[bad, ["head_x_px", "mid_x_px", "tail_x_px"]].isna().all().all()
     assert (points.loc[bad, "quality"] == 0).all()
