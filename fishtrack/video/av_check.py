@@ -12,7 +12,7 @@ each frame's damage, or None:
 - it is predicted (a P or B frame) from a damaged frame: damage spreads to every frame
   up to the next intact key frame, which refreshes the whole picture;
 - OpenCV's decode of it differs from FFmpeg's (different concealment, or the two have
-  numbered the frames differently): intact frames of these codecs decode exactly alike;
+  numbered the frames differently): intact frames decode alike (`DISAGREE_LEVELS`);
 - FFmpeg has no frame there (the two disagree on the count).
 
 Limits, measured in ``tests/test_faults.py``: H.264 and MPEG-4 part 2 carry no checksums,
@@ -23,10 +23,15 @@ from __future__ import annotations
 
 import numpy as np
 
-#: Mean absolute difference (grey levels, on a 1-in-4 grid) above which OpenCV's and
-#: FFmpeg-through-PyAV's decodes of one frame are not the same picture. The two differ by
-#: their RGB conversion only (measured: at most 1 level on intact H.264 and MPEG-4 frames).
-DISAGREE_LEVELS = 3.0
+#: OpenCV's and FFmpeg-through-PyAV's decodes of one frame are not the same picture when,
+#: on a 1-in-4 grid, more than DISAGREE_FRACTION of the pixels differ by more than
+#: DISAGREE_LEVELS grey levels, or the mean difference exceeds DISAGREE_MEAN_LEVELS.
+#: Intact frames may differ by their RGB conversion only; measured: bit-identical on two
+#: real H.264 clips, a real FFV1 clip and synthetic H.264 / MPEG-4, with opencv 5.1 and 4.11
+#: beside PyAV 18.1.
+DISAGREE_LEVELS = 8
+DISAGREE_FRACTION = 0.001
+DISAGREE_MEAN_LEVELS = 3.0
 
 
 def have_pyav() -> bool:
@@ -123,4 +128,4 @@ def _disagree(frame: np.ndarray, av_frame) -> bool:
     if theirs.shape != frame.shape:
         return True
     diff = np.abs(frame[::4, ::4].astype(np.int16) - theirs[::4, ::4].astype(np.int16))
-    return float(diff.mean()) > DISAGREE_LEVELS
+    return float(diff.mean()) > DISAGREE_MEAN_LEVELS or float((diff > DISAGREE_LEVELS).mean()) > DISAGREE_FRACTION
