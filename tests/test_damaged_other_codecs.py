@@ -72,9 +72,9 @@ def _corrupt(data: bytes, seed: int) -> bytes:
 
 
 # (codec, suffix, files of 20 with a frame decoded differently from the intact one and not flagged)
-# Measured with PyAV 18.1 (FFmpeg 8.1) beside opencv 5.1, 5 runs each: MPEG-4 12 every run;
-# H.264 14-18, because OpenCV's FFmpeg decodes with several threads and conceals a damaged
-# H.264 stream differently from run to run. H.264 and MPEG-4 carry no checksums: a changed
+# Measured with PyAV 18.1 (FFmpeg 8.1) beside opencv 5.1 (and 4.11): MPEG-4 12 every run;
+# H.264 13-18 over 10 runs, because OpenCV's FFmpeg decodes with several threads and
+# conceals a damaged H.264 stream differently from run to run. H.264 and MPEG-4 carry no checksums: a changed
 # byte that leaves the bit stream valid decodes in step to other pixels, and FFmpeg neither
 # flags nor conceals anything there (a ratchet: it may only shrink).
 CODECS = [("mpeg4", ".avi", 12), ("h264", ".mp4", 18)]
