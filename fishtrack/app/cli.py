@@ -211,6 +211,13 @@ def _points_reading(args) -> PointsConfig:
                                     "image_size_px": "image_size"})
 
 
+def _points_reading_kwargs(reading: PointsConfig) -> dict:
+    """`reading` as the keyword arguments of `run_overlay` and `run_export_training`."""
+    return {"bodypart_map": reading.bodyparts, "min_likelihood": reading.min_likelihood,
+            "individual": reading.individual, "camera": reading.camera, "dltdv_origin": reading.dltdv_origin,
+            "image_size_px": reading.image_size_px}
+
+
 def _add_config(p, sections: str):
     p.add_argument("--config", default=None, metavar="RUN.toml",
                    help=f"options from a run file (sections {sections}), or an earlier run's summary.json / "
@@ -488,10 +495,10 @@ def _add_convert(sub):
 def _cmd_overlay(args):
     from fishtrack.app import overlay as overlay_app  # this command's stages only (start-up time)
 
+    reading = _points_reading(args)
     path, n_frames = overlay_app.run_overlay(args.video, points_path=args.points, out=args.out,
-                                             selection=_selection(args), bodypart_map=args.bodyparts,
-                                             min_likelihood=args.min_likelihood, individual=args.individual,
-                                             progress=_progress(args))
+                                             selection=_selection(args), progress=_progress(args),
+                                             **_points_reading_kwargs(reading))
     _say(args, f"fishtrack overlay: wrote {path} ({n_frames} frames)")
 
 
@@ -499,10 +506,11 @@ def _add_overlay(sub):
     p = sub.add_parser("overlay", help="the video with head, mid, tail and the body axis drawn -> OVERLAY.mp4")
     p.add_argument("video")
     p.add_argument("--points", required=True,
-                   help="points file: points.csv, DeepLabCut .csv / .h5 or movement .nc")
+                   help="points file: points.csv, DeepLabCut .csv / .h5, movement .nc, SLEAP .slp / analysis .h5, "
+                        "NWB .nwb, DLTdv xypts.csv or a Tracker export")
     p.add_argument("--out", required=True,
                    help="output video: .mp4 (MPEG-4; MJPG .avi instead when OpenCV lacks it) or .avi (MJPG)")
-    _add_points_reading(p)
+    _add_points_reading(p, digitizers=True)
     _add_selection(p)
     _add_quiet(p)
     p.set_defaults(func=_cmd_overlay)
@@ -513,8 +521,8 @@ def _cmd_export_training(args):
 
     out, n_frames = training.run_export_training(
         args.video, points_path=args.points, out=args.out, fmt=args.format, n=args.n, select=args.select,
-        min_quality=args.min_quality, scorer=args.scorer, selection=_selection(args), bodypart_map=args.bodyparts,
-        min_likelihood=args.min_likelihood, individual=args.individual, seed=args.seed)
+        min_quality=args.min_quality, scorer=args.scorer, selection=_selection(args), seed=args.seed,
+        **_points_reading_kwargs(_points_reading(args)))
     what = "DeepLabCut project (config.yaml, labeled-data/)" if args.format == "dlc" else "SLEAP labels.slp"
     _say(args, f"fishtrack export-training: wrote {out} ({what}, {n_frames} labelled frames)")
 
@@ -525,7 +533,8 @@ def _add_export_training(sub):
     p = sub.add_parser("export-training", help="a labelled training set for DeepLabCut or SLEAP from the points")
     p.add_argument("video")
     p.add_argument("--points", required=True,
-                   help="points file: points.csv, DeepLabCut .csv / .h5 or movement .nc")
+                   help="points file: points.csv, DeepLabCut .csv / .h5, movement .nc, SLEAP .slp / analysis .h5, "
+                        "NWB .nwb, DLTdv xypts.csv or a Tracker export")
     p.add_argument("--out", required=True, help="a new (or empty) folder for the training set")
     p.add_argument("--format", required=True, choices=("dlc", "sleap"),
                    help="dlc: a DeepLabCut project with labeled-data; sleap: labels.slp (needs fishtrack[sleap])")
@@ -538,7 +547,7 @@ def _add_export_training(sub):
                         f"{DEFAULT_MIN_QUALITY}); hand-picked points always count")
     p.add_argument("--scorer", default="fishtrack", help="DeepLabCut scorer name (default fishtrack)")
     p.add_argument("--seed", type=int, default=0, help="seed of the k-means selection (default 0)")
-    _add_points_reading(p)
+    _add_points_reading(p, digitizers=True)
     _add_selection(p)
     _add_quiet(p)
     p.set_defaults(func=_cmd_export_training)

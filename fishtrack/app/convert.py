@@ -39,6 +39,25 @@ def _video_size(video) -> tuple[int, int]:
     return int(info.width), int(info.height)
 
 
+def video_points(points_path, video, *, bodypart_map=None, min_likelihood=None, individual=None, camera=None,
+                 dltdv_origin=None, image_size_px=None):
+    """The points of `points_path` (any readable format) measured on the open `video` (a `Video`).
+
+    A Tracker export and a bottom-left DLTdv file are read with the video's frame size
+    (unless `image_size_px` is given), a Tracker export without a frame column with the
+    video's frame rate.
+    """
+    size = parse_image_size(image_size_px)
+    if size is None and read_format(points_path) in ("tracker-csv", "dltdv-csv"):
+        height, width = video.frame_shape[:2]
+        size = (int(width), int(height))
+    fps = video.fps if math.isfinite(video.fps) and video.fps > 0 else None
+    points, _ = read_points_file(points_path, bodypart_map=bodypart_map,
+                                 min_likelihood=dlc.check_min_likelihood(min_likelihood), individual=individual,
+                                 fps=fps, camera=camera, dltdv_origin=dltdv_origin, image_size_px=size)
+    return points
+
+
 def run_convert(in_path, *, out, to=None, fps=None, bodypart_map=None, min_likelihood=None,
                 individual=None, video=None, camera=None, dltdv_origin=None, image_size_px=None) -> tuple[Path, int]:
     """Read `in_path` (any readable format) and write it to `out` in format `to` (or by its name).

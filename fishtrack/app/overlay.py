@@ -5,6 +5,8 @@ frame, as everywhere in fishtrack), so each point sits on the frame it was measu
 """
 from __future__ import annotations
 
+import functools
+import itertools
 import math
 import os
 import warnings
@@ -12,10 +14,10 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from fishtrack.app.convert import video_points
 from fishtrack.config import SelectionConfig
 from fishtrack.errors import OutputError, PointsError, UsageError
 from fishtrack.io import dlc
-from fishtrack.io.formats import read_points_file
 from fishtrack.report.overlay import overlay_frames
 from fishtrack.video.ffmpeg_writer import ENCODERS, FFMPEG_ENV, ffmpeg_encoders, find_ffmpeg, write_video_ffmpeg
 from fishtrack.video.reader import can_write_video, open_video, prefetched, write_video
@@ -25,6 +27,9 @@ OVERLAY_CODECS = {".mp4": "mp4v", ".m4v": "mp4v", ".mov": "mp4v", ".avi": "mjpg"
 #: The ffmpeg encoders tried for each output name ending, best first. An .avi stays with
 #: OpenCV's MJPG writer: ffmpeg's MJPG encoder is the same code, and costs a range conversion more.
 FFMPEG_ENCODERS = {".mp4": ("h264", "mpeg4"), ".m4v": ("h264", "mpeg4"), ".mov": ("h264", "mpeg4")}
+#: How far below fishtrack's priority ffmpeg runs, so the decoding thread, which sets the
+#: pace, is never the one that waits for a core (`write_video_ffmpeg`'s ``nice``).
+FFMPEG_NICE = 0
 
 
 def overlay_codec(out: Path) -> tuple[Path, str, str | None]:
@@ -99,42 +104,64 @@ def selected_points(points, selection: SelectionConfig, source):
     return points.loc[keep].reset_index(drop=True)
 
 
-def _checked_frames(frames, last_points_frame: int, points_source, video_source):
-    """`frames` as they come; at their end, an error if the points go past the video's last frame."""
-    last = -1
-    for frame_idx, frame in frames:
-        last = frame_idx
-        yield frame_idx, frame
-    if last_points_frame > last:
+def _drawn(decoded, load_points, *, fps, points_source, video_source):
+    """The ``(frame_idx, frame)`` of `decoded` as frames with their points drawn, in place.
+
+    The first frame is asked for before the points are read (`load_points`), so the
+    decoding (a thread) and ffmpeg (already started) run while they are; after the last
+    frame, an error if the points go past the video's last decoded frame.
+    """
+    try:
+        first = next(decoded, None)
+    except Exception:
+        load_points()  # an error in the points (none in the selection, ...) is the one to name
+        raise
+    points = load_points()
+    last_decoded = -1
+
+    def frames():
+        nonlocal last_decoded
+        for frame_idx, frame in itertools.chain([first] if first is not None else [], decoded):
+            last_decoded = frame_idx
+            yield frame_idx, frame
+
+    yield from overlay_frames(frames(), points, fps=fps, in_place=True)
+    last_points_frame = int(points["frame"].max())
+    if last_points_frame > last_decoded:
         raise PointsError(f"'{points_source}' has points on frame {last_points_frame}, but the selection of "
-                          f"'{video_source}' ends at frame {last}; expected the points of this video")
+                          f"'{video_source}' ends at frame {last_decoded}; expected the points of this video")
 
 
 def run_overlay(video, *, points_path, out, selection: SelectionConfig = SelectionConfig(), bodypart_map=None,
-                min_likelihood=None, individual=None, points=None, progress: bool = False) -> tuple[Path, int]:
+                min_likelihood=None, individual=None, points=None, progress: bool = False, camera=None,
+                dltdv_origin=None, image_size_px=None) -> tuple[Path, int]:
     """Write `out`: the selected frames of `video` with the points of `points_path` drawn.
 
-    Points may be any readable points file (`fishtrack.io.formats`), or a points table
-    given as `points` (then `points_path` only names it in messages). The video has the
-    source's frame rate divided by ``selection.step``, so it plays in real time. It is
-    written atomically (nothing at `out` until the last frame is in). Returns (the path
+    Points may be any readable points file (`fishtrack.io.formats`; see `video_points`
+    for `camera`, `dltdv_origin`, `image_size_px`), or a points table given as `points`
+    (then `points_path` only names it in messages). The video has the source's frame
+    rate divided by ``selection.step``, so it plays in real time. It is written
+    atomically (nothing at `out` until the last frame is in). Returns (the path
     written, which ends in .avi when mp4v could not be written: see `overlay_codec`;
     the number of frames).
     """
     out = Path(out)
     check_writable(out)
-    if points is None:
-        points, _ = read_points_file(points_path, bodypart_map=bodypart_map,
-                                     min_likelihood=dlc.check_min_likelihood(min_likelihood), individual=individual)
-    points = selected_points(points, selection, points_path)
+    dlc.check_min_likelihood(min_likelihood)
+    step = selection.step or 1
     path, codec, ffmpeg = overlay_codec(out)
     with open_video(video, fps=selection.fps) as v:
         fps = v.fps
         if not (math.isfinite(fps) and fps > 0):
             raise UsageError(f"'{video}' has no frame rate; give --fps")
-        step = selection.step or 1
+
+        def load_points():
+            table = points if points is not None else video_points(
+                points_path, v, bodypart_map=bodypart_map, min_likelihood=min_likelihood, individual=individual,
+                camera=camera, dltdv_origin=dltdv_origin, image_size_px=image_size_px)
+            return selected_points(table, selection, points_path)
+
         frames = v.iter_frames(start=selection.start or 0, end=selection.end, step=step)
-        frames = _checked_frames(frames, int(points["frame"].max()), points_path, video)
         if progress:
             end = v.info(exact=False).n_frames - 1 if selection.end is None else selection.end
             frames = tqdm(frames, desc="overlay", unit="frame", leave=False,
@@ -147,16 +174,17 @@ def run_overlay(video, *, points_path, out, selection: SelectionConfig = Selecti
                 n_written += 1
                 yield image
 
+        height, width = v.frame_shape[:2]
+        draw = functools.partial(_drawn, load_points=load_points, fps=fps, points_source=points_path,
+                                 video_source=video)
         if ffmpeg is not None:
             # decoding in a thread, drawing here, encoding in ffmpeg's process: three workers
-            height, width = v.frame_shape[:2]
             decoded = prefetched(frames, prefetch_depth(width * height * 3))
             try:
-                write_video_ffmpeg(path, counted(overlay_frames(decoded, points, fps=fps, in_place=True)),
-                                   fps=fps / step, encoder=codec, ffmpeg=ffmpeg, frame_size=(width, height))
+                write_video_ffmpeg(path, counted(draw(decoded)), fps=fps / step, encoder=codec, ffmpeg=ffmpeg,
+                                   frame_size=(width, height), nice=FFMPEG_NICE)
             finally:
                 decoded.close()  # stops the decoding thread before the video closes
         else:
-            drawn = counted(overlay_frames(frames, points, fps=fps, in_place=True))
-            write_video(path, drawn, fps=fps / step, codec=codec, prefetch=8)
+            write_video(path, counted(draw(iter(frames))), fps=fps / step, codec=codec, prefetch=8)
     return path, n_written

@@ -23,10 +23,10 @@ import cv2
 import numpy as np
 from scipy.cluster.vq import kmeans2
 
+from fishtrack.app.convert import video_points
 from fishtrack.config import SelectionConfig
 from fishtrack.errors import OutputError, PointsError, UsageError
 from fishtrack.io import dlc, sleap, training
-from fishtrack.io.formats import read_points_file
 from fishtrack.io.tables import write_text
 from fishtrack.schema import POINT_COORD_COLUMNS
 from fishtrack.video.reader import open_video, rgb_to_gray, write_image
@@ -144,20 +144,25 @@ def _move_into_place(tmp: Path, out: Path) -> None:
 def run_export_training(video, *, points_path, out, fmt: str = "dlc", n: int = 200, select: str = "uniform",
                         min_quality: float = DEFAULT_MIN_QUALITY, scorer: str = "fishtrack",
                         selection: SelectionConfig = SelectionConfig(), bodypart_map=None, min_likelihood=None,
-                        individual=None, seed: int = 0) -> tuple[Path, int]:
+                        individual=None, seed: int = 0, camera=None, dltdv_origin=None,
+                        image_size_px=None) -> tuple[Path, int]:
     """Write a training set for `fmt` into the new folder `out` (module docstring); return (`out`, frames).
 
     The folder is built beside `out` under a temporary name and renamed when complete,
     so a failure leaves nothing behind. ``dlc``: a DeepLabCut project (`fishtrack.io.training`);
-    ``sleap``: ``out/labels.slp`` referring to `video`.
+    ``sleap``: ``out/labels.slp`` referring to `video`. The points are read as
+    `fishtrack.app.convert.video_points` reads them (a Tracker or DLTdv5-7 file with the
+    video's frame size).
     """
     out = Path(out)
     _check_export_options(out, fmt, n, select, min_quality)
-    points, _ = read_points_file(points_path, bodypart_map=bodypart_map,
-                                 min_likelihood=dlc.check_min_likelihood(min_likelihood), individual=individual)
-    points = confirmed_points(points, min_quality=min_quality, source=points_path)
+    dlc.check_min_likelihood(min_likelihood)
     video_path = Path(video)
     with open_video(video, fps=selection.fps) as v:
+        points = video_points(points_path, v, bodypart_map=bodypart_map, min_likelihood=min_likelihood,
+                              individual=individual, camera=camera, dltdv_origin=dltdv_origin,
+                              image_size_px=image_size_px)
+        points = confirmed_points(points, min_quality=min_quality, source=points_path)
         frames = choose_frames(points, n, select, video=v, seed=seed)
         if len(frames) < n:
             warnings.warn(f"'{points_path}' has {len(frames)} frames with confirmed points, fewer than --n {n}; "

@@ -33,14 +33,16 @@ _UMASK = _read_umask()
 
 
 @contextlib.contextmanager
-def atomic_path(path):
+def atomic_path(path, suffix: str = ".tmp"):
     """A temporary path beside `path` for a library that writes files by name (PyTables,
-    netCDF); on success it is renamed over `path`, on any error removed, `path` left as it was.
+    netCDF, an ffmpeg process); on success it is renamed over `path`, on any error removed,
+    `path` left as it was. The temporary name ends in `suffix` (for a writer that picks
+    the format by the name's ending); it exists, empty, when handed over.
     """
     path = Path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
         os.close(fd)
         os.chmod(tmp, 0o666 & ~_UMASK)
     except OSError as exc:
