@@ -30,6 +30,9 @@ FFMPEG_ENCODERS = {".mp4": ("h264", "mpeg4"), ".m4v": ("h264", "mpeg4"), ".mov":
 #: How far below fishtrack's priority ffmpeg runs, so the decoding thread, which sets the
 #: pace, is never the one that waits for a core (`write_video_ffmpeg`'s ``nice``).
 FFMPEG_NICE = 0
+#: Decoded frames handed from the decoding thread at a time: one queue hand-over (two lock
+#: round trips, the GIL taken by both threads) per batch instead of per frame.
+HANDOVER_FRAMES = 8
 
 
 def overlay_codec(out: Path) -> tuple[Path, str, str | None]:
@@ -74,6 +77,18 @@ def prefetch_depth(frame_bytes: int) -> int:
     too, where that is hundreds of frames.
     """
     return int(min(1024, max(8, (64 << 20) // max(1, frame_bytes))))
+
+
+def batched(items, size: int):
+    """The items in lists of `size` (the last one shorter)."""
+    batch = []
+    for item in items:
+        batch.append(item)
+        if len(batch) == size:
+            yield batch
+            batch = []
+    if batch:
+        yield batch
 
 
 def check_writable(out: Path) -> None:
@@ -179,10 +194,11 @@ def run_overlay(video, *, points_path, out, selection: SelectionConfig = Selecti
                                  video_source=video)
         if ffmpeg is not None:
             # decoding in a thread, drawing here, encoding in ffmpeg's process: three workers
-            decoded = prefetched(frames, prefetch_depth(width * height * 3))
+            decoded = prefetched(batched(frames, HANDOVER_FRAMES),
+                                 max(1, prefetch_depth(width * height * 3) // HANDOVER_FRAMES))
             try:
-                write_video_ffmpeg(path, counted(draw(decoded)), fps=fps / step, encoder=codec, ffmpeg=ffmpeg,
-                                   frame_size=(width, height), nice=FFMPEG_NICE)
+                write_video_ffmpeg(path, counted(draw(itertools.chain.from_iterable(decoded))), fps=fps / step,
+                                   encoder=codec, ffmpeg=ffmpeg, frame_size=(width, height), nice=FFMPEG_NICE)
             finally:
                 decoded.close()  # stops the decoding thread before the video closes
         else:
