@@ -1,7 +1,8 @@
 """Speed of `fishtrack overlay` against decoding alone, on synthetic MJPG AVIs (or clips given).
 
 Times, in the same run, best of ``--repeat`` rounds, each round running every case once
-in turn (so a burst of load on the shared machine hits all cases alike):
+in turn (so a burst of load on the shared machine hits all cases alike), after a warm-up
+(one decode, and the ``ffmpeg -encoders`` query a process makes once):
 
 - ``decode``: ``Video.iter_frames()`` over the clip (the floor: fishtrack's frame-accurate read);
 - ``decode+draw``: plus `fishtrack.report.overlay.draw_points` on every frame;
@@ -11,9 +12,10 @@ in turn (so a burst of load on the shared machine hits all cases alike):
   OpenCV's mp4v writer, the fallback;
 - ``overlay .avi``: to MJPG, OpenCV's writer.
 
-Each time comes with its CPU time (all threads, and ffmpeg's): wall time over decoding's
-is the figure that counts, CPU time shows what it would be on a busy machine (where
-no second core is free, the overlay cannot beat its own decoding plus encoding).
+Each time comes with its CPU time (all threads, and ffmpeg's, also shown alone): wall
+time over decoding's is the figure that counts, CPU time shows what it would be on a
+busy machine (where no second core is free, the overlay cannot beat its own decoding
+plus encoding). The load average is printed before and after each clip's rounds.
 
 Points are a straight line of head / mid / tail on every frame. Run by hand (it is not a
 test): ``nice python benchmarks/bench_overlay.py [--sizes 160x120,640x480] [--frames 600]
@@ -36,7 +38,7 @@ from benchmarks.bench_decode import synthetic_frames
 from fishtrack.app.overlay import run_overlay
 from fishtrack.io.tables import write_points_csv
 from fishtrack.report.overlay import overlay_frames
-from fishtrack.video.ffmpeg_writer import FFMPEG_ENV
+from fishtrack.video.ffmpeg_writer import FFMPEG_ENV, ffmpeg_encoders, find_ffmpeg
 from fishtrack.video.reader import open_video, write_video
 
 
@@ -49,17 +51,18 @@ def line_points(n_frames: int, width: int, height: int) -> pd.DataFrame:
                          "quality": 0.9})
 
 
-def cpu_s() -> float:
+def cpu_s() -> tuple[float, float]:
     """CPU seconds of this process (all threads) and of its finished children (ffmpeg)."""
     children = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return time.process_time() + children.ru_utime + children.ru_stime
+    return time.process_time(), children.ru_utime + children.ru_stime
 
 
-def timed(fn) -> tuple[float, float]:
-    """(wall seconds, CPU seconds) of ``fn()``."""
-    t0, c0 = time.perf_counter(), cpu_s()
+def timed(fn) -> tuple[float, float, float]:
+    """(wall seconds, CPU seconds, of which ffmpeg's) of ``fn()``."""
+    t0, (own0, child0) = time.perf_counter(), cpu_s()
     fn()
-    return time.perf_counter() - t0, cpu_s() - c0
+    own, child = cpu_s()
+    return time.perf_counter() - t0, own - own0 + child - child0, child - child0
 
 
 def without_ffmpeg(fn):
@@ -97,15 +100,20 @@ def bench_clip(video: Path, tmp: Path, repeat: int, name: str) -> None:
     runs = {"decode": decode, "decode+draw": draw, "overlay .mp4": overlay(".mp4"),
             "opencv .mp4": without_ffmpeg(overlay(".mp4")), "overlay .avi": overlay(".avi")}
     times = {case: [] for case in runs}
+    decode()  # warm: the frame check's compiled kernels load on first use
+    if find_ffmpeg():
+        ffmpeg_encoders(find_ffmpeg())  # warm: asked once a process (`overlay_codec`)
+    load_before = os.getloadavg()[0]
     for _ in range(repeat):
         for case, fn in runs.items():
             times[case].append(timed(fn))
     best = {case: min(t) for case, t in times.items()}  # the fastest round by wall time
-    print(f"{name}: {n} frames of {width}x{height}; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
-    wall0, cpu0 = best["decode"]
-    for case, (wall, cpu) in best.items():
+    print(f"{name}: {n} frames of {width}x{height}; load average {load_before:.1f} before, "
+          f"{os.getloadavg()[0]:.1f} after, on {os.cpu_count()} cores")
+    wall0, cpu0, _ = best["decode"]
+    for case, (wall, cpu, child) in best.items():
         print(f"  {case:>14}: {n / wall:7.0f} frames/s  wall {wall / wall0:.2f} x decode, CPU {cpu / cpu0:.2f} x "
-              f"decode's ({1e3 * cpu / n:.2f} ms a frame)")
+              f"decode's ({1e3 * cpu / n:.2f} ms a frame" + (f", ffmpeg {1e3 * child / n:.2f})" if child else ")"))
 
 
 def main() -> None:
