@@ -27,9 +27,6 @@ OVERLAY_CODECS = {".mp4": "mp4v", ".m4v": "mp4v", ".mov": "mp4v", ".avi": "mjpg"
 #: The ffmpeg encoders tried for each output name ending, best first. An .avi stays with
 #: OpenCV's MJPG writer: ffmpeg's MJPG encoder is the same code, and costs a range conversion more.
 FFMPEG_ENCODERS = {".mp4": ("h264", "mpeg4"), ".m4v": ("h264", "mpeg4"), ".mov": ("h264", "mpeg4")}
-#: How far below fishtrack's priority ffmpeg runs, so the decoding thread, which sets the
-#: pace, is never the one that waits for a core (`write_video_ffmpeg`'s ``nice``).
-FFMPEG_NICE = 0
 #: Decoded frames handed from the decoding thread at a time: one queue hand-over (two lock
 #: round trips, the GIL taken by both threads) per batch instead of per frame.
 HANDOVER_FRAMES = 8
@@ -198,7 +195,7 @@ def run_overlay(video, *, points_path, out, selection: SelectionConfig = Selecti
                                  max(1, prefetch_depth(width * height * 3) // HANDOVER_FRAMES))
             try:
                 write_video_ffmpeg(path, counted(draw(itertools.chain.from_iterable(decoded))), fps=fps / step,
-                                   encoder=codec, ffmpeg=ffmpeg, frame_size=(width, height), nice=FFMPEG_NICE)
+                                   encoder=codec, ffmpeg=ffmpeg, frame_size=(width, height))
             finally:
                 decoded.close()  # stops the decoding thread before the video closes
         else:

@@ -85,11 +85,10 @@ def _even(frame: np.ndarray) -> np.ndarray:
     return frame
 
 
-def yuv420_frame(frame: np.ndarray, conversion: int = cv2.COLOR_RGB2YUV_I420) -> np.ndarray:
-    """An even-sized RGB ``uint8`` frame (BGR with ``cv2.COLOR_BGR2YUV_I420``) as planar YUV 4:2:0
-    (``yuv420p``) bytes, chroma placed as FFmpeg does."""
+def yuv420_frame(frame: np.ndarray) -> np.ndarray:
+    """An even-sized RGB ``uint8`` frame as planar YUV 4:2:0 (``yuv420p``) bytes, chroma placed as FFmpeg does."""
     height, width = frame.shape[:2]
-    yuv = cv2.cvtColor(frame, conversion)
+    yuv = cv2.cvtColor(frame, cv2.COLOR_RGB2YUV_I420)
     for plane in yuv[height:].reshape(2, height // 2, width // 2):
         cv2.filter2D(plane, -1, _CHROMA_SHIFT, dst=plane, anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)
     return yuv
@@ -111,26 +110,16 @@ def _failure(path: Path, stderr, returncode) -> VideoError:
     return VideoError(f"ffmpeg could not write '{path}': {said}")
 
 
-def _start(ffmpeg: str, tmp: Path, frame_size, fps: float, encoder: str, stderr, nice: int) -> subprocess.Popen:
+def _start(ffmpeg: str, tmp: Path, frame_size, fps: float, encoder: str, stderr) -> subprocess.Popen:
     width, height = (int(n) + int(n) % 2 for n in frame_size)
     proc = subprocess.Popen(ffmpeg_command(ffmpeg, tmp, width=width, height=height, fps=fps, encoder=encoder),
                             stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=stderr)
-    if nice > 0:
-        _lower_priority(proc.pid, nice)
     _enlarge_pipe(proc.stdin)
     return proc
 
 
-def _lower_priority(pid: int, nice: int) -> None:
-    try:
-        os.setpriority(os.PRIO_PROCESS, pid, min(19, os.getpriority(os.PRIO_PROCESS, 0) + nice))
-    except (AttributeError, OSError):
-        pass  # not POSIX, or ffmpeg has already exited: it runs (or ran) at this process's priority
-
-
 def write_video_ffmpeg(path, frames, *, fps: float, encoder: str = "h264", ffmpeg: str | None = None,
-                       prefetch: int = 0, frame_size: tuple[int, int] | None = None, bgr: bool = False,
-                       nice: int = 0) -> Path:
+                       prefetch: int = 0, frame_size: tuple[int, int] | None = None) -> Path:
     """Write RGB ``uint8`` frames to `path` with an ``ffmpeg`` process (module docstring).
 
     Written atomically (`fishtrack.io.tables.atomic_path`): under a temporary name
@@ -152,29 +141,23 @@ def write_video_ffmpeg(path, frames, *, fps: float, encoder: str = "h264", ffmpe
     frame_size : (width, height), optional
         The frames' size, when known before the first frame: ffmpeg then starts (loading
         its libraries: 0.1-0.3 s) while the first frames are decoded.
-    bgr : bool
-        The frames are in OpenCV's BGR order instead of RGB.
-    nice : int
-        Run ffmpeg this much below this process's priority (``nice``): where the cores are
-        shared, the thread that makes the frames gets the CPU first.
     """
     path = Path(path)
     ffmpeg = ffmpeg or find_ffmpeg()
     if ffmpeg is None:
         raise VideoError(f"cannot write '{path}': ffmpeg was not found (install it, or set {FFMPEG_ENV})")
     source = prefetched(frames, prefetch) if prefetch > 0 else iter(frames)
-    start = functools.partial(_start, ffmpeg, fps=fps, encoder=encoder, nice=nice)
+    start = functools.partial(_start, ffmpeg, fps=fps, encoder=encoder)
     try:
         with tempfile.TemporaryFile() as stderr, atomic_path(path, suffix=f".partial{path.suffix}") as tmp:
-            _encode(path, tmp, source, start, stderr, frame_size, cv2.COLOR_BGR2YUV_I420 if bgr
-                    else cv2.COLOR_RGB2YUV_I420)
+            _encode(path, tmp, source, start, stderr, frame_size)
     finally:
         if hasattr(source, "close"):
             source.close()  # stops a prefetching thread
     return path
 
 
-def _encode(path: Path, tmp: Path, source, start, stderr, frame_size, conversion: int) -> None:
+def _encode(path: Path, tmp: Path, source, start, stderr, frame_size) -> None:
     """Pipe the frames of `source` to an ffmpeg writing `tmp`; return when it has written it."""
     proc, n_written = None, 0
     try:
@@ -189,7 +172,7 @@ def _encode(path: Path, tmp: Path, source, start, stderr, frame_size, conversion
             frame = _even(np.ascontiguousarray(frame, dtype=np.uint8))
             n_written += 1
             try:
-                proc.stdin.write(yuv420_frame(frame, conversion).data)
+                proc.stdin.write(yuv420_frame(frame).data)
             except (BrokenPipeError, ValueError):  # ffmpeg stopped reading
                 raise _failure(path, stderr, proc.wait()) from None
         if n_written == 0:
