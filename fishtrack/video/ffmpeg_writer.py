@@ -32,7 +32,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from fishtrack.errors import OutputError, UsageError, VideoError
+from fishtrack.errors import UsageError, VideoError
+from fishtrack.io.tables import atomic_path
 from fishtrack.video.reader import prefetched
 
 #: The environment variable naming the ffmpeg to run.
@@ -121,7 +122,7 @@ def write_video_ffmpeg(path, frames, *, fps: float, encoder: str = "h264", ffmpe
                        prefetch: int = 0, frame_size: tuple[int, int] | None = None) -> Path:
     """Write RGB ``uint8`` frames to `path` with an ``ffmpeg`` process (module docstring).
 
-    Written atomically, as `fishtrack.video.reader.write_video`: under a temporary name
+    Written atomically (`fishtrack.io.tables.atomic_path`): under a temporary name
     beside `path`, renamed when ffmpeg has finished; on an error or an interrupt, ffmpeg
     is stopped and nothing is left at `path`.
 
@@ -145,44 +146,44 @@ def write_video_ffmpeg(path, frames, *, fps: float, encoder: str = "h264", ffmpe
     ffmpeg = ffmpeg or find_ffmpeg()
     if ffmpeg is None:
         raise VideoError(f"cannot write '{path}': ffmpeg was not found (install it, or set {FFMPEG_ENV})")
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OutputError(f"cannot write '{path}': {exc.strerror or exc}") from exc
-    tmp = path.with_name(f".{path.stem}.partial{path.suffix}")
     source = prefetched(frames, prefetch) if prefetch > 0 else iter(frames)
-    proc, n_written = None, 0
-    with tempfile.TemporaryFile() as stderr:
-        try:
-            if frame_size is not None:
-                proc = _start(ffmpeg, tmp, frame_size, fps, encoder, stderr)
-            for frame in source:
-                if proc is None:
-                    proc = _start(ffmpeg, tmp, frame.shape[1::-1], fps, encoder, stderr)
-                elif n_written == 0 and frame_size is not None and tuple(frame_size) != frame.shape[1::-1]:
-                    raise VideoError(f"cannot write '{path}': its frames are {frame.shape[1]}x{frame.shape[0]}, "
-                                     f"but {frame_size[0]}x{frame_size[1]} was given")
-                frame = _even(np.ascontiguousarray(frame, dtype=np.uint8))
-                n_written += 1
-                try:
-                    proc.stdin.write(yuv420_frame(frame).data)
-                except (BrokenPipeError, ValueError):  # ffmpeg stopped reading
-                    raise _failure(path, stderr, proc.wait()) from None
-            if n_written == 0:
-                raise VideoError(f"no frames to write to '{path}'")
-            try:
-                proc.stdin.close()
-            except BrokenPipeError:
-                pass
-            if proc.wait() != 0 or not tmp.exists():
-                raise _failure(path, stderr, proc.returncode)
-            os.replace(tmp, path)
-        finally:
-            if hasattr(source, "close"):
-                source.close()  # stops a prefetching thread
-            if proc is not None and proc.poll() is None:
-                proc.kill()
-                proc.wait()
-            if tmp.exists():
-                tmp.unlink()
+    start = functools.partial(_start, ffmpeg, fps=fps, encoder=encoder)
+    try:
+        with tempfile.TemporaryFile() as stderr, atomic_path(path, suffix=f".partial{path.suffix}") as tmp:
+            _encode(path, tmp, source, start, stderr, frame_size)
+    finally:
+        if hasattr(source, "close"):
+            source.close()  # stops a prefetching thread
     return path
+
+
+def _encode(path: Path, tmp: Path, source, start, stderr, frame_size) -> None:
+    """Pipe the frames of `source` to an ffmpeg writing `tmp`; return when it has written it."""
+    proc, n_written = None, 0
+    try:
+        if frame_size is not None:
+            proc = start(tmp, frame_size, stderr=stderr)
+        for frame in source:
+            if proc is None:
+                proc = start(tmp, frame.shape[1::-1], stderr=stderr)
+            elif n_written == 0 and frame_size is not None and tuple(frame_size) != frame.shape[1::-1]:
+                raise VideoError(f"cannot write '{path}': its frames are {frame.shape[1]}x{frame.shape[0]}, "
+                                 f"but {frame_size[0]}x{frame_size[1]} was given")
+            frame = _even(np.ascontiguousarray(frame, dtype=np.uint8))
+            n_written += 1
+            try:
+                proc.stdin.write(yuv420_frame(frame).data)
+            except (BrokenPipeError, ValueError):  # ffmpeg stopped reading
+                raise _failure(path, stderr, proc.wait()) from None
+        if n_written == 0:
+            raise VideoError(f"no frames to write to '{path}'")
+        try:
+            proc.stdin.close()
+        except BrokenPipeError:
+            pass
+        if proc.wait() != 0 or tmp.stat().st_size == 0:  # (the temporary file exists from the start)
+            raise _failure(path, stderr, proc.returncode)
+    finally:
+        if proc is not None and proc.poll() is None:
+            proc.kill()
+            proc.wait()
