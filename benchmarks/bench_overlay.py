@@ -4,8 +4,11 @@ Times, in the same run, best of ``--repeat`` rounds, each round running every ca
 in turn (so a burst of load on the shared machine hits all cases alike), after a warm-up
 (one decode, and the ``ffmpeg -encoders`` query a process makes once):
 
-- ``decode``: ``Video.iter_frames()`` over the clip (the floor: fishtrack's frame-accurate read);
-- ``decode+draw``: plus `fishtrack.report.overlay.draw_points` on every frame;
+- ``decode``: ``Video.iter_frames()`` over the clip (fishtrack's frame-accurate read, with
+  its damaged-frame check, as ``track`` reads: the reference);
+- ``decode, no check``: the same without the check (``check_frames=False``), as the
+  overlay reads (the floor);
+- ``decode+draw``: the floor plus `fishtrack.report.overlay.draw_points` on every frame;
 - ``overlay .mp4``: `fishtrack.app.overlay.run_overlay` end to end (decode, draw, encode,
   atomic rename), with ffmpeg (H.264, encoded in ffmpeg's process);
 - ``opencv .mp4``: the same without ffmpeg (``FISHTRACK_FFMPEG`` naming no program):
@@ -24,6 +27,7 @@ test): ``nice python benchmarks/bench_overlay.py [--sizes 160x120,640x480] [--fr
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import resource
 import tempfile
@@ -84,21 +88,22 @@ def bench_clip(video: Path, tmp: Path, repeat: int, name: str) -> None:
     points = line_points(n, width, height)
     points_csv = write_points_csv(points, tmp / "points.csv")
 
-    def decode():
-        with open_video(video) as v:
+    def decode(check_frames=True):
+        with open_video(video, check_frames=check_frames) as v:
             for _ in v.iter_frames():
                 pass
 
     def draw():
-        with open_video(video) as v:
+        with open_video(video, check_frames=False) as v:
             for _ in overlay_frames(v.iter_frames(), points, fps=v.fps, in_place=True):
                 pass
 
     def overlay(suffix):
         return lambda: run_overlay(video, points_path=points_csv, out=tmp / f"o{suffix}")
 
-    runs = {"decode": decode, "decode+draw": draw, "overlay .mp4": overlay(".mp4"),
-            "opencv .mp4": without_ffmpeg(overlay(".mp4")), "overlay .avi": overlay(".avi")}
+    runs = {"decode": decode, "decode, no check": functools.partial(decode, False), "decode+draw": draw,
+            "overlay .mp4": overlay(".mp4"), "opencv .mp4": without_ffmpeg(overlay(".mp4")),
+            "overlay .avi": overlay(".avi")}
     times = {case: [] for case in runs}
     decode()  # warm: the frame check's compiled kernels load on first use
     if find_ffmpeg():

@@ -2,6 +2,10 @@
 
 The frames are the video's own, decoded in order (frame ``k`` is the ``k``-th decoded
 frame, as everywhere in fishtrack), so each point sits on the frame it was measured in.
+They are drawn as decoded, without the reader's damaged-frame check
+(`fishtrack.video.reader.Video` ``check_frames``): the check speaks at tracking time
+(the frames in ``track.json`` ``damaged_frames`` have no points to draw), and here it
+would cost half of the decoding at 640x480 MJPG, and a second decode of other codecs.
 """
 from __future__ import annotations
 
@@ -162,7 +166,7 @@ def run_overlay(video, *, points_path, out, selection: SelectionConfig = Selecti
     dlc.check_min_likelihood(min_likelihood)
     step = selection.step or 1
     path, codec, ffmpeg = overlay_codec(out)
-    with open_video(video, fps=selection.fps) as v:
+    with open_video(video, fps=selection.fps, check_frames=False) as v:
         fps = v.fps
         if not (math.isfinite(fps) and fps > 0):
             raise UsageError(f"'{video}' has no frame rate; give --fps")
