@@ -7,7 +7,8 @@ the exact points (the kinematics alone) and from the tracked points (the whole c
 
 Where the chain misses a target, the columns after the error say which stage costs it:
 the analysis of the exact points with one keypoint replaced by the tracked one (head,
-mid, tail), of the tracked points with the true scale (``scale_px_per_m``) instead
+mid, tail) or the head by the tracker's snout model applied to the exact midline
+(`axis_model_head`), of the tracked points with the true scale (``scale_px_per_m``) instead
 of the one the tracked body width gives, and of the tracked points with the tracked
 head's measured offset from the true snout removed (its mean in the body frame; and also
 its beat-locked part across the body). Below each table: each tracked keypoint's error
@@ -99,6 +100,27 @@ def body_frame(truth):
     return forward, left
 
 
+def axis_model_head(scene, exact, lo: float = 0.04, hi: float = 0.25):
+    """The exact points with the head replaced by the tracker's snout model applied to the
+    exact midline: a quadratic in arc length through the midline over `lo`-`hi` of the
+    body length, extrapolated to the snout (`fishtrack.points._kernels.end_tips`' axis
+    tip, whose ray crosses the snout there). What the tracker's head would be with perfect
+    midline stations: the part of the head's error its model costs."""
+    geo = synth.geometry(scene)
+    s_m = np.linspace(0.0, scene.body_length_m, 401)
+    sel = (s_m >= lo * scene.body_length_m) & (s_m <= hi * scene.body_length_m)
+    out = exact.copy()
+    for k in range(len(out)):
+        t = float(out["time_s"].iloc[k])
+        x, y, _ = synth._midline_world(scene, geo, t, s_m=s_m)
+        px, py = synth._to_px(scene, geo, x, y, t)
+        centre = s_m[sel].mean()
+        for axis, v in (("x", px), ("y", py)):
+            coef = np.polyfit(s_m[sel] - centre, v[sel], 2)
+            out.loc[out.index[k], f"head_{axis}_px"] = np.polyval(coef, -centre)
+    return out
+
+
 def keypoint_offsets(tracked, truth, keypoint: str, beat_hz: float) -> dict:
     """The tracked keypoint's error in the body frame (px): mean along and across the body,
     and the part of the across error locked to the beat (a sinusoid at the beat frequency).
@@ -166,6 +188,7 @@ def variant_figures(scene, tracked, exact) -> dict:
         "exact": analyse(exact, scene),
         "tracked": analyse(tracked, scene),
         **{f"{k} tracked": analyse(hybrid(exact, tracked, k), scene) for k in ("head", "mid", "tail")},
+        "head: the tracker's snout model on the exact midline": analyse(axis_model_head(scene, exact), scene),
         "tracked, true scale": analyse(tracked, scene, scale_px_per_m=truth["px_per_m"]),
         "head's mean offset removed": analyse(offset_removed(tracked, offsets["head"], "head", locked=False), scene),
         "head's mean and beat-locked offset removed": analyse(
@@ -186,7 +209,8 @@ def _fmt_err(err, kind, target):
     return text if abs(err) <= target else f"**{text}**"
 
 
-VARIANTS = ("head tracked", "mid tracked", "tail tracked", "tracked, true scale", "head's mean offset removed",
+VARIANTS = ("head tracked", "head: the tracker's snout model on the exact midline", "mid tracked",
+            "tail tracked", "tracked, true scale", "head's mean offset removed",
             "head's mean and beat-locked offset removed")
 
 
