@@ -177,14 +177,18 @@ def test_model_error_interval_needs_the_noise_model():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("kind,step,kw", [("arc", 4, {"radius_bl": 2.0}), ("straight", 1, {})])
+@pytest.mark.parametrize("kind,step,kw", [("arc", 4, {"radius_bl": 2.0}), ("straight", 1, {}),
+                                         ("arc", 4, {"radius_bl": 2.0, "noise_corr": 0.6})])
 def test_interval_coverage_200_seeds(kind, step, kw):
+    # the AR(1) case (lag-1 correlation 0.6, a tracker's drifting error): the turn's radius
+    # held the truth in 89.5 % of seeds while the intervals took the clip's noise model as
+    # known; with its uncertainty carried (`intervals.noise_models`), 94.5 %
     cover, _ = _coverage(range(200), kind, step, **kw)
     # a known shortfall, kept in sight: at 3.75 samples per beat the tail amplitude's
     # interval is 0.92 of the estimates' spread wide and held the truth in 179 of 200 seeds
     # (89.5 %; 91.0 % before the beat's drift was fitted to second order there, which took a
     # 0.8 % bias off the deflections on tight turns). Every other figure: 90-98 %.
-    low = {"tail_amplitude_m": 0.88} if step == 4 else {}
+    low = {"tail_amplitude_m": 0.88} if step == 4 and not kw.get("noise_corr") else {}
     assert all(low.get(k, 0.90) <= c <= 0.98 for k, c in cover.items()), cover
 
 

@@ -5,7 +5,8 @@ cubic + harmonic (amplitude-modulated) regression over the swimming reference's 
 (`analysis._harmonic_trend` with the beat kept); without one, the trajectory fit. The
 fit is a linear filter, so the residuals are a filtered copy of the point noise, and
 `noise_model` reads the noise off them through that filter: AR(1) Gaussian noise,
-isotropic, correlated across keypoints at equal times. (Resampling the residuals
+isotropic, correlated across keypoints at equal times; `noise_models` spreads that model
+over the resamples as its estimate is spread. (Resampling the residuals
 themselves under-covers: the fit absorbs the noise near the beat frequency and the
 trend, the part that moves the figures most.) Fresh noise of that model, drawn in the
 frame of the mean body axis (so a rotated image gives the same intervals), is added to
@@ -37,6 +38,7 @@ MAX_BATCH_SAMPLES = 400_000  # resamples x samples per batch (memory)
 
 
 RHO_GRID = np.linspace(0.0, 0.9, 91)  # lag-1 correlations of the point noise tried (tracker errors drift)
+N_NOISE_MODELS = 20  # re-estimates of the noise model whose spread the resamples carry (`noise_models`)
 
 
 def _residual_model(t, xy, fs, beat_hz, window_periods, fits, method, cutoff_hz):
@@ -267,15 +269,43 @@ def _mean_axis_angle(xy):
     return math.atan2(float(np.nanmean(xy["head"][1] - xy["mid"][1])), float(np.nanmean(xy["head"][0] - xy["mid"][0])))
 
 
-def _draws(st, fit, cov, rho, *, n_resamples, seed):
-    """The figures of `_replicate` on `n_resamples` noisy copies of `fit` ({key: (B,)}) and on `fit` itself."""
+def noise_models(st, fit, column, cov, rho, rng):
+    """Noise models for the resamples, [(cov, rho), ...]: the clip's, reflected about its
+    re-estimates on `N_NOISE_MODELS` noisy copies of the fit (``theta - (theta_b - mean theta_b)``).
+
+    The clip's model is itself an estimate: over 90 samples an AR(1) noise's lag-1
+    correlation comes out within +-0.12 (s.d.) of the truth, and the spread of a turn's
+    radius grows steeply with that correlation. Drawing each resample's noise from a model
+    spread as the estimate is spread carries that uncertainty into the intervals. Without
+    a tail beat (a trajectory fit that is not one linear filter over the resamples) the
+    clip's model alone is used.
+    """
+    if not np.isfinite(st["prov_beat_hz"]):
+        return [(cov, rho)]
+    n = fit.shape[-1]
+    copies = fit[:, None, :] + draw_point_noise(rng, cov, rho, N_NOISE_MODELS, n, _mean_axis_angle(st["xy"]))
+    refit, _ = an._harmonic_trend(copies, st["fs"], st["prov_beat_hz"], st["window_periods"], full=True)
+    # about the re-estimates' own mean: the copies' residuals also hold the fit's filtered
+    # noise, so only their spread is used
+    est = [noise_model(copies[:, b], refit[:, b], column) for b in range(N_NOISE_MODELS)]
+    scales = np.array([max(float(np.trace(c)), 1e-300) for c, _ in est])
+    rhos = np.array([r for _, r in est])
+    return [(cov * float(scales.mean() / sc), float(np.clip(rho - (r - rhos.mean()), 0.0, RHO_GRID[-1])))
+            for sc, r in zip(scales, rhos)]
+
+
+def _draws(st, fit, models, *, n_resamples, seed):
+    """The figures of `_replicate` on `n_resamples` noisy copies of `fit` ({key: (B,)}) and on `fit` itself,
+    the noise of resample ``i`` drawn from ``models[i % len(models)]``."""
     n = fit.shape[-1]
     rng = np.random.default_rng(seed)
     angle = _mean_axis_angle(st["xy"])
     batch = max(1, MAX_BATCH_SAMPLES // n)
     draws = {}
     for lo in range(0, n_resamples, batch):
-        noise = draw_point_noise(rng, cov, rho, min(batch, n_resamples - lo), n, angle)
+        rows = np.arange(lo, min(lo + batch, n_resamples)) % len(models)
+        noise = np.concatenate([draw_point_noise(rng, *models[k], int(np.sum(rows == k)), n, angle)
+                                for k in range(len(models)) if np.any(rows == k)], axis=1)
         for key, values in _replicate(st, _as_points(fit[:, None, :] + noise)).items():
             draws.setdefault(key, []).append(np.asarray(values, float))
     noise_free = _replicate(st, _as_points(fit[:, None, :]))
@@ -312,7 +342,8 @@ def summary_intervals(st: dict, summary: dict, *, n_resamples: int, seed: int) -
     fit, column = _residual_model(st["t"], st["xy"], st["fs"], st["prov_beat_hz"], st["window_periods"], st["fits"],
                                   st["method"], st["cutoff_hz"])
     cov, rho = noise_model(data, fit, column)
-    draws, at_fit = _draws(st, fit, cov, rho, n_resamples=n_resamples, seed=seed)
+    models = noise_models(st, fit, column, cov, rho, np.random.default_rng([seed, 1]))
+    draws, at_fit = _draws(st, fit, models, n_resamples=n_resamples, seed=seed)
     out, missing = {}, {}
     for key in CI95_KEYS:
         if key == "model_rms_error_pct":
