@@ -80,6 +80,30 @@ def test_the_streamed_identity_is_resolve_head_tail_over_the_whole_clip(clip, re
         np.testing.assert_array_equal(T._head_is_a(obs, medians, config, size), whole)
 
 
+@pytest.mark.parametrize("back_rows", [1, 2, 7, 1000])
+def test_the_backward_pass_in_blocks_is_the_whole_arrays(monkeypatch, back_rows):
+    """`StreamingHeadTail.decide` reads its back pointers from disk `_BACK_ROWS` rows at a
+    time, from the last block: the states of one backward pass over all of them."""
+    from fishtrack.points import _kernels as K
+
+    rng = np.random.default_rng(3)
+    n = 500
+    back = rng.integers(0, 2, (n, 2)).astype(np.int8)  # random pointers: the path switches often
+    swaps = rng.random(n) < 0.3
+    acc = (2.5, 1.5)
+    want_state = K.viterbi_backward(back, *acc)
+    assert 0 < want_state.sum() < n - 1 and (np.diff(want_state) != 0).sum() > 50
+    want = np.where(swaps, want_state != 0, want_state == 0)
+    monkeypatch.setattr(streaming, "_BACK_ROWS", back_rows)
+    decider = streaming.StreamingHeadTail(body_len=10, flip_cost=1, motion_weight=1, hard_margin=0.5, sparse=False,
+                                          n_found=n)
+    for a in range(0, n, 64):  # as `add` keeps them, block by block
+        decider.backs.extend(back[a:a + 64])
+        decider.swaps.extend(swaps[a:a + 64])
+    decider.done, decider.acc = n, acc
+    np.testing.assert_array_equal(decider.decide(), want)
+
+
 def test_the_streamed_identity_of_stills_far_apart_is_the_whole_clips():
     """Sparse stills: the ends matched on the body's orientation (`_sparse_moves`)."""
     obs, bg, config, _ = _observed("sparse-stills", 30)
@@ -149,7 +173,58 @@ def test_analyze_says_what_a_long_clip_needs(monkeypatch):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         analyze._warn_memory(types.SimpleNamespace(points=range(1000), source="short.csv"))
-        analyze._warn_memory(types.SimpleNamespace(points=range(400_000), source="long.csv"))
-    assert len(caught) == 1
-    text = str(caught[0].message)
-    assert "'long.csv'" in text and "400000 frames" in text and "4.2 GB" in text and "\n" not in text
+        analyze._warn_memory(types.SimpleNamespace(points=range(400_000), source="long.csv"), available=2e9)
+        analyze._warn_memory(types.SimpleNamespace(points=range(400_000), source="long.csv"), available=64e9)
+    assert len(caught) == 2
+    short, ample = (str(w.message) for w in caught)
+    # 279 MB + 400,000 x 10.3 KB = 4.40 GB
+    assert "'long.csv'" in short and "400000 frames" in short and "4.4 GB" in short and "\n" not in short
+    assert "more than the 2.0 GB available" in short and "--start/--end" in short
+    assert "of the 64.0 GB available" in ample and "--start" not in ample
+
+
+def _points_table(rng, n, quality_hi=1.0, width_nan=0.1):
+    width = rng.normal(12.0, 1.5, n)
+    width[rng.random(n) < width_nan] = np.nan
+    width[rng.random(n) < 0.05] = 0.0  # not usable either
+    quality = rng.uniform(0.0, quality_hi, n)
+    quality[rng.random(n) < 0.05] = np.nan  # counts as good
+    table = pd.DataFrame({c: rng.normal(50, 5, n) for c in ("head_x_px", "head_y_px", "mid_x_px", "mid_y_px",
+                                                             "tail_x_px", "tail_y_px")})
+    return table.assign(width_px=width, quality=quality)
+
+
+@pytest.mark.parametrize("case", ["mixed", "first-unusable", "none-good", "good-late", "none-usable"])
+def test_the_widths_track_keeps_calibrate_as_the_whole_table(case):
+    """`run_track` keeps only the widths the body-width calibration can choose: the
+    calibration (scale, spread, quartiles, frames used, first-frame scale) or its error is
+    the whole table's."""
+    from fishtrack.app.track import _CalibrationColumns
+    from fishtrack.config import CalibrationConfig
+    from fishtrack.errors import PointsError
+    from fishtrack.kinematics.calibration import compute_calibration
+
+    rng = np.random.default_rng(len(case))
+    table = _points_table(rng, 300, quality_hi=0.45 if case == "none-good" else 1.0)
+    if case == "none-good":
+        table["quality"] = table["quality"].fillna(0.2)  # the fallback: every usable width
+    if case == "first-unusable":
+        table.loc[0, "width_px"] = np.nan
+    if case == "good-late":  # low quality, then good frames from the middle of a block on
+        table["quality"] = np.where(np.arange(300) < 150, 0.2, 0.9)
+    if case == "none-usable":
+        table["width_px"] = np.nan
+    kept = _CalibrationColumns(CalibrationConfig())
+    assert kept.widths_only
+    for a in range(0, 300, 64):
+        kept.add(table.iloc[a:a + 64])
+    assert len(kept.table()) < 300 or case == "none-usable"
+
+    def calibration(points):
+        try:
+            return compute_calibration(points, CalibrationConfig(), source="p.csv").to_dict()
+        except PointsError as exc:
+            return str(exc)
+    want = calibration(table)
+    assert isinstance(want, str) == (case == "none-usable")
+    assert calibration(kept.table()) == want

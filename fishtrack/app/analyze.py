@@ -299,20 +299,41 @@ def _analyze_summary(inp: _AnalyzeInput, *, cal, kin_df, kin_summary: dict, lega
     return summary
 
 
-#: memory `run_analyze` holds a frame (kinematics, model, intervals: all in memory),
-#: measured by peak RSS at 20,000 and 100,000 frames (docs/reliability.md)
-ANALYZE_BYTES_PER_FRAME = 10_500
+#: memory `run_analyze` needs: a fixed part and a part per frame (kinematics, model,
+#: intervals: all in memory), from its peak RSS at 20,000 and 100,000 frames
+#: (484 and 1,306 MB, docs/reliability.md)
+ANALYZE_BASE_BYTES = 279_000_000
+ANALYZE_BYTES_PER_FRAME = 10_300
 #: frames above which `run_analyze` says what it will need
 ANALYZE_WARN_FRAMES = 500_000
 
 
-def _warn_memory(inp) -> None:
-    """One warning line when the analysis of this many frames needs gigabytes of memory."""
+def _available_bytes() -> float | None:
+    """The memory the system can still give (``MemAvailable``, Linux), or None."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def _warn_memory(inp, available=None) -> None:
+    """One warning line when the analysis of this many frames needs gigabytes of memory:
+    how much, and whether the system has it (`available` bytes; default `_available_bytes`)."""
     n = len(inp.points)
-    if n > ANALYZE_WARN_FRAMES:
-        warnings.warn(f"'{inp.source}': analysing {n} frames holds about {ANALYZE_BYTES_PER_FRAME / 1000:.1f} KB a "
-                      f"frame in memory (kinematics, model, intervals), about {n * ANALYZE_BYTES_PER_FRAME / 1e9:.1f} "
-                      f"GB; `fishtrack track` alone runs in bounded memory")
+    if n <= ANALYZE_WARN_FRAMES:
+        return
+    need = ANALYZE_BASE_BYTES + n * ANALYZE_BYTES_PER_FRAME
+    available = _available_bytes() if available is None else available
+    fits = ("" if available is None else f", more than the {available / 1e9:.1f} GB available: analyse it in parts "
+            f"(--start/--end)" if need > available else f" of the {available / 1e9:.1f} GB available")
+    warnings.warn(f"'{inp.source}': analysing {n} frames needs about {need / 1e9:.1f} GB of memory "
+                  f"({ANALYZE_BASE_BYTES / 1e6:.0f} MB and {ANALYZE_BYTES_PER_FRAME / 1000:.1f} KB a frame: the "
+                  f"kinematics, model and intervals are held whole){fits}; `fishtrack track` alone runs in "
+                  f"bounded memory")
 
 
 def run_analyze(video=None, *, out_dir, points_path=None, selection: SelectionConfig = SelectionConfig(),

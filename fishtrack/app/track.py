@@ -12,7 +12,7 @@ from fishtrack.errors import FishtrackError, UsageError
 from fishtrack.io.checkpoint import Checkpoint, file_fingerprint, key_differences
 from fishtrack.io.midlines import MIDLINES_FILE, midlines_table
 from fishtrack.io.tables import CsvStream, validate_points, write_json
-from fishtrack.kinematics.calibration import compute_calibration
+from fishtrack.kinematics.calibration import MIN_QUALITY, compute_calibration
 from fishtrack.picker.server import start_picker
 from fishtrack.points.clip import track_clip
 from fishtrack.schema import POINT_COLUMNS
@@ -133,23 +133,55 @@ def run_track(video, *, out_dir, selection: SelectionConfig = SelectionConfig(),
 
 
 class _CalibrationColumns:
-    """The points' columns `compute_calibration` reads for `calibration`, kept block by
-    block: width and quality (16 bytes a frame), and the points too when the width's
-    direction matters (non-square pixels, a field) or the body length is the scale."""
+    """The points' columns `compute_calibration` reads for `calibration`, kept block by block.
+
+    With square pixels, no field and the body width as the scale (the default), only the
+    widths the calibration can choose are kept, 8 bytes each: those of quality >= its
+    `MIN_QUALITY` (or NaN), and those of lower quality only while no such frame was seen
+    (its fallback), with the first row (its first-frame scale). Their median and
+    quartiles are those of all the rows. Otherwise the width, quality and points of
+    every row (16 to 64 bytes a frame).
+    """
 
     def __init__(self, calibration: CalibrationConfig):
         square = float(calibration.pixel_aspect) == 1.0 and not calibration.field
+        self.widths_only = square and calibration.method == "body-width"
         self.names = ["width_px", "quality"]
         if calibration.method == "body-length" or not square:
             self.names += [c for c in POINT_COLUMNS if c.endswith("_px") and c != "width_px"]
-        self.parts = []
+        self.parts, self.low_parts = [], []  # widths_only: widths of good / of low-quality frames
+        self.first, self.n_rows = None, 0
 
     def add(self, points: pd.DataFrame) -> None:
-        self.parts.append(points[self.names].to_numpy(float))
+        if not self.widths_only:
+            self.parts.append(points[self.names].to_numpy(float))
+            return
+        width, quality = points["width_px"].to_numpy(float), points["quality"].to_numpy(float)
+        if self.first is None and len(points):
+            self.first = (width[0], quality[0])
+            width, quality = width[1:], quality[1:]
+        self.n_rows += len(points)
+        usable = np.isfinite(width) & (width > 0)
+        good = ~(quality < MIN_QUALITY)
+        if (usable & good).any():
+            self.parts.append(width[usable & good])
+            self.low_parts = []  # the fallback is never taken now
+        elif not self.parts:
+            self.low_parts.append(width[usable])
 
     def table(self) -> pd.DataFrame:
-        rows = np.concatenate(self.parts) if self.parts else np.zeros((0, len(self.names)))
-        return pd.DataFrame(rows, columns=self.names)
+        if not self.widths_only:
+            rows = np.concatenate(self.parts) if self.parts else np.zeros((0, len(self.names)))
+            return pd.DataFrame(rows, columns=self.names)
+        if self.first is None:
+            return pd.DataFrame({"width_px": np.zeros(0), "quality": np.zeros(0)})
+        good = bool(self.parts)
+        width = np.concatenate([[self.first[0]], *(self.parts if good else self.low_parts)])
+        if len(width) == 1 and not (np.isfinite(width[0]) and width[0] > 0):
+            width = np.full(self.n_rows, np.nan)  # none usable: the error names every row
+        quality = np.full(len(width), 1.0 if good else 0.0)
+        quality[0] = self.first[1]
+        return pd.DataFrame({"width_px": width, "quality": quality})
 
 
 def run_pick(video, *, points_path, selection: SelectionConfig = SelectionConfig(), port: int = 0,

@@ -136,6 +136,8 @@ def track_clip(video_path, *, selection: SelectionConfig = SelectionConfig(), co
         if pick and not jpeg and probe:
             background_frames = np.stack([np.ascontiguousarray(f[..., 1]) for f in probe] if grey else probe)
             background_indices = list(pick)
+    # the first reader's chunk table (16 bytes a frame) goes before the second reads its own
+    del v
     if grey:
         open_kwargs["grey"] = True
     diag = diagnostics if diagnostics is not None else {}

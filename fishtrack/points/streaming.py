@@ -6,19 +6,22 @@ narrowing a histogram over passes until few enough candidates are left to sort.
 `StreamingHeadTail` is `fishtrack.points.tracker.resolve_head_tail` over found frames that
 come in blocks (compact rows: clip position, both ends, centre, shape evidence): the same
 kernels' steps in the same order, the end matching carried from the last row of the
-previous block, the Viterbi's forward costs carried and its back pointers kept (2 bytes a
-found frame) for the backward pass at the end.
+previous block, the Viterbi's forward costs carried and its back pointers and end swaps
+kept on disk (`fishtrack.points.spill.SpilledRows`, 3 bytes a found frame) for the
+backward pass at the end, block by block from the last.
 """
 from __future__ import annotations
 
 import numpy as np
 
 from fishtrack.points import _kernels as K
+from fishtrack.points.spill import SpilledRows
 
 __all__ = ["streaming_median", "StreamingHeadTail"]
 
 _N_BINS = 4096
 _SORT_AT_MOST = 65536  # candidates sorted at once
+_BACK_ROWS = 65536  # back pointers read back at once
 
 
 def _finite(blocks):
@@ -95,7 +98,7 @@ class StreamingHeadTail:
         self.last = None  # the last row added: (pos, A, B, centre, ev) after matching (A, B as matched)
         self.history = None  # the two rows before the block: (pos, centre)
         self.acc = (0.0, 0.0)
-        self.backs, self.swaps = [], []
+        self.backs, self.swaps = SpilledRows((2,), np.int8), SpilledRows((), bool)
 
     def add(self, pos, end_a, end_b, centre, evidence, lookahead_pos, lookahead_centre) -> None:
         """One block of found frames, in order (arrays of m rows), and the (up to) two found
@@ -129,8 +132,8 @@ class StreamingHeadTail:
         back, acc0, acc1 = K.viterbi_forward(cost0, cost1, np.ascontiguousarray(trans), self.acc[0], self.acc[1],
                                              self.done == 0)
         self.acc = (acc0, acc1)
-        self.backs.append(back)
-        self.swaps.append(swapped)
+        self.backs.extend(back)
+        self.swaps.extend(swapped)
         self.done += m
 
     def _motion(self, pos, centre, A, B, lookahead_pos, lookahead_centre):
@@ -154,7 +157,15 @@ class StreamingHeadTail:
         """Whether end A (as given) is the head, for every found frame added, in order."""
         if not self.done:
             return np.ones(0, bool)
-        back = np.concatenate(self.backs)
-        a_head = K.viterbi_backward(back, self.acc[0], self.acc[1]) == 0
-        swapped = np.concatenate(self.swaps)
-        return np.where(swapped, ~a_head, a_head)
+        a_head = np.empty(self.done, bool)
+        acc0, acc1 = self.acc
+        for lo in range((self.done - 1) // _BACK_ROWS * _BACK_ROWS, -1, -_BACK_ROWS):
+            hi = min(lo + _BACK_ROWS, self.done)
+            # the same backward steps block by block: a later block's first state fixes
+            # this block's last (costs (0, 1) or (1, 0) start the kernel on that state)
+            state = K.viterbi_backward(self.backs[lo:hi], acc0, acc1)
+            if lo:
+                before = int(self.backs[lo][state[0]])
+                acc0, acc1 = (0.0, 1.0) if before == 0 else (1.0, 0.0)
+            a_head[lo:hi] = np.where(self.swaps[lo:hi], state != 0, state == 0)
+        return a_head
