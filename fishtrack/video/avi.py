@@ -12,7 +12,8 @@ import numpy as np
 
 
 def _rows(flat: array.array) -> np.ndarray:
-    return np.frombuffer(flat, np.int64).reshape(-1, 2).copy() if flat else np.zeros((0, 2), np.int64)
+    # a view of the array's own buffer (it keeps `flat` alive): no second copy of the table
+    return np.frombuffer(flat, np.int64).reshape(-1, 2) if flat else np.zeros((0, 2), np.int64)
 
 
 def avi_frame_chunks(path) -> np.ndarray | None:
@@ -55,7 +56,9 @@ def avi_video_chunks(path) -> np.ndarray | None:
     except (OSError, ValueError):
         return None
     rows = _rows(chunks)
-    return rows[np.argsort(rows[:, 0], kind="stable")]
+    if len(rows) > 1 and (np.diff(rows[:, 0]) < 0).any():  # segments walked out of file order
+        rows = rows[np.argsort(rows[:, 0], kind="stable")]
+    return rows
 
 
 def _top_level(f, size: int):
@@ -108,6 +111,7 @@ def avi_index_chunks(path) -> np.ndarray | None:
             tag = bytes(tags[video[0]])
             video = video[np.char.startswith(tags[video], tag[:2])]
             rows = entries[video, 8:16].copy().view("<u4").astype(np.int64)  # (offset, size)
+            del raw, entries, tags, video  # 16 + 4 + 8 B an entry, not needed past here
 
             def header(at: int) -> tuple[bytes, int]:
                 f.seek(at)
@@ -125,4 +129,5 @@ def avi_index_chunks(path) -> np.ndarray | None:
     except (OSError, ValueError):
         return None
     rows[:, 0] += base + 8
-    return rows[rows[:, 0] + rows[:, 1] <= size]
+    whole = rows[:, 0] + rows[:, 1] <= size
+    return rows if whole.all() else rows[whole]

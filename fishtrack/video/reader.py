@@ -416,6 +416,7 @@ class Video:
         if not (self.grey or (indexed is not None and walked is not None and not np.array_equal(indexed, walked))):
             return None  # colour: FFmpeg decodes until a frame is damaged (`_switch_to_chunks`)
         all_chunks = indexed if indexed is not None else walked
+        self._walked = indexed = walked = None  # read by chunk: `_read_by_chunk`'s table is the one kept
         if all_chunks is None or not (all_chunks[:, 1] > 0).any():
             return None
         chunks = all_chunks[all_chunks[:, 1] > 0]
@@ -430,12 +431,14 @@ class Video:
             self._chunk_file = None
             return None
         self._jpeg_luma = self.grey  # "grey, JPEG luma"
-        self._read_by_chunk(all_chunks)
+        self._read_by_chunk(all_chunks, chunks)
         return first
 
-    def _read_by_chunk(self, all_chunks) -> None:
-        """From now on, frame k is the k-th non-empty chunk of `all_chunks`, decoded by libjpeg."""
-        self._chunks = all_chunks[all_chunks[:, 1] > 0]
+    def _read_by_chunk(self, all_chunks, chunks=None) -> None:
+        """From now on, frame k is the k-th non-empty chunk of `all_chunks` (`chunks`, when
+        already picked out), decoded by libjpeg."""
+        self._chunks = chunks if chunks is not None else all_chunks[all_chunks[:, 1] > 0]
+        self._walked = None  # `_chunks` is the table from here on (16 B a frame held once)
         if self._chunk_file is None:
             self._chunk_file = open(self.source, "rb")
         self._by_chunk = True
@@ -455,6 +458,7 @@ class Video:
             walked = self._walked if self._walked is not None else avi_video_chunks(self.source)
             chunks = None if walked is None else walked[walked[:, 1] > 0]  # avi_frame_chunks
             self._chunks = chunks if chunks is not None else np.zeros((0, 2), np.int64)
+            self._walked = None
             if len(self._chunks):
                 self._chunk_file = open(self.source, "rb")
                 self._prime_table_watch()
@@ -890,8 +894,10 @@ class Video:
             if self._images is None and self._container_n_frames > n:
                 self._warn_short_stream(None)
         if frames is not None:
-            frames = list(frames)
-            if any(b <= a for a, b in zip(frames, frames[1:])):
+            if not isinstance(frames, range):  # a range stays one: a list costs 36 B a frame
+                frames = list(frames)
+            if (frames.step < 1 and len(frames) > 1) if isinstance(frames, range) else \
+                    any(b <= a for a, b in zip(frames, frames[1:])):
                 raise ValueError("frame indices must be strictly increasing")
             for index in frames:
                 try:
