@@ -124,7 +124,13 @@ def _frame_reason(av_frame, tainted):
 
 def _disagree(frame: np.ndarray, av_frame) -> bool:
     """Whether OpenCV's `frame` and PyAV's `av_frame` are different pictures."""
-    theirs = av_frame.to_ndarray(format="gray" if frame.ndim == 2 else "rgb24")
+    fmt = "gray" if frame.ndim == 2 else "rgb24"
+    try:
+        # swscale in this thread: its thread pool (FFmpeg 7+) hangs in a process forked after
+        # the pool started, as the --workers chunks are
+        theirs = av_frame.to_ndarray(format=fmt, threads=1)
+    except TypeError:  # PyAV before `threads` (its FFmpeg's swscale has no threads)
+        theirs = av_frame.to_ndarray(format=fmt)
     if theirs.shape != frame.shape:
         return True
     diff = np.abs(frame[::4, ::4].astype(np.int16) - theirs[::4, ::4].astype(np.int16))
