@@ -16,20 +16,12 @@ labels are read back with fishtrack's DeepLabCut reader.
 """
 import numpy as np
 import pytest
-from test_overlay import decode_all, disc_centroid
+from test_overlay import cli, decode_all, disc_errors_px
 
-from fishtrack.app.cli import main
 from fishtrack.io import dlc
-from fishtrack.report.overlay import KEYPOINT_COLOURS
 from fishtrack.schema import KEYPOINTS, POINT_COLUMNS, POINT_COORD_COLUMNS
 
 FPS = 30.0  # the synthetic clip's frame rate
-
-
-def cli(argv, capsys):
-    code = main([str(a) for a in argv])
-    captured = capsys.readouterr()
-    return code, captured.out, captured.err
 
 
 @pytest.fixture(scope="module")
@@ -78,13 +70,7 @@ def test_overlay_draws_digitized_points_where_they_are(straight_video, truth, tm
     assert code == 0, err
     frames = decode_all(out)
     assert len(frames) == straight_video.scene.n_frames
-    errors = []
-    for row in truth.iloc[::9].itertuples():
-        for k in KEYPOINTS:
-            x, y = getattr(row, f"{k}_x_px"), getattr(row, f"{k}_y_px")
-            found = disc_centroid(frames[row.frame], x, y, KEYPOINT_COLOURS[k])
-            assert found is not None, (row.frame, k)
-            errors.append(np.hypot(found[0] - x, found[1] - y))
+    errors = disc_errors_px(frames, truth.iloc[::9])
     assert max(errors) < 0.6, max(errors)
 
 

@@ -56,6 +56,19 @@ def disc_centroid(image, x, y, colour, half=9):
     return (xs * weight).sum() / weight.sum() + max(0, x0), (ys * weight).sum() / weight.sum() + max(0, y0)
 
 
+def disc_errors_px(frames, points):
+    """Distance (px) from each point of `points` to the centroid of its keypoint's disc,
+    found by colour in ``frames[frame]`` (a disc that is not there fails the test)."""
+    errors = []
+    for row in points.itertuples():
+        for k in KEYPOINTS:
+            x, y = getattr(row, f"{k}_x_px"), getattr(row, f"{k}_y_px")
+            found = disc_centroid(frames[row.frame], x, y, KEYPOINT_COLOURS[k])
+            assert found is not None, (row.frame, k)
+            errors.append(np.hypot(found[0] - x, found[1] - y))
+    return errors
+
+
 def cli(argv, capsys):
     code = main([str(a) for a in argv])
     captured = capsys.readouterr()
@@ -87,13 +100,7 @@ def test_discs_sit_on_the_true_points(straight_video, truth_points, tmp_path, ca
     assert ("no-such-ffmpeg" in err and "not found" in err) == (suffix == ".mp4" and writer == "opencv"), err
     frames = decode_all(out)
     assert len(frames) == straight_video.scene.n_frames
-    errors = []
-    for row in truth_points.iloc[::7].itertuples():
-        for k in KEYPOINTS:
-            x, y = getattr(row, f"{k}_x_px"), getattr(row, f"{k}_y_px")
-            found = disc_centroid(frames[row.frame], x, y, KEYPOINT_COLOURS[k])
-            assert found is not None, (row.frame, k)
-            errors.append(np.hypot(found[0] - x, found[1] - y))
+    errors = disc_errors_px(frames, truth_points.iloc[::7])
     assert max(errors) < 0.6, max(errors)
 
 
