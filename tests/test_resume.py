@@ -203,23 +203,36 @@ def test_a_checkpoint_with_a_part_missing_is_a_one_line_error(straight_video, tm
     assert len(run.stderr.strip().splitlines()) == 1, run.stderr
 
 
-def _chunk_saves(out: Path, chunk: int) -> int:
-    """Checkpoints the chunk `chunk` of a run in chunks has saved (0: none yet)."""
+def _chunk_state(out: Path, chunk: int) -> dict:
+    """The checkpoint record of chunk `chunk` of a run in chunks ({}: none yet)."""
     try:
         with open(out / "track.checkpoint" / f"chunk-{chunk:02d}" / "state.pkl", "rb") as f:
-            return pickle.load(f)["n_parts"]
+            return pickle.load(f)
     except (FileNotFoundError, EOFError):
-        return 0
+        return {}
 
 
-def _kill_group_when(cmd, out: Path, n_saves: int, limit_s: float = 180.0) -> None:
+def _chunk_saves(out: Path, chunk: int) -> int:
+    """Checkpoints the chunk `chunk` of a run in chunks has saved (0: none yet)."""
+    return _chunk_state(out, chunk).get("n_parts", 0)
+
+
+def _last_chunk_done(out: Path) -> bool:
+    """Whether the second (last) chunk's checkpoint holds all its frames, to the clip's end."""
+    record = _chunk_state(out, 1)
+    return bool(record.get("n_parts")) and pickle.loads(record["state"])["next_frame"] >= N_FRAMES
+
+
+def _kill_group_when(cmd, out: Path, ready, limit_s: float = 180.0) -> bool:
     """Run `cmd` in a session of its own; SIGKILL it (and its chunk processes) as soon as
-    both chunks of its checkpoint have saved `n_saves` times."""
+    ``ready()`` holds. False when the run ended first (then it completed)."""
     proc = subprocess.Popen(cmd, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
     t0 = time.monotonic()
     try:
-        while min(_chunk_saves(out, 0), _chunk_saves(out, 1)) < n_saves:
-            assert proc.poll() is None, f"the run ended before it could be killed: {proc.stderr.read()!r}"
+        while not ready():
+            if proc.poll() is not None:
+                assert proc.returncode == 0, proc.stderr.read()
+                return False
             assert time.monotonic() - t0 < limit_s, "no checkpoint came"
             time.sleep(0.005)
         os.killpg(proc.pid, signal.SIGKILL)
@@ -230,10 +243,15 @@ def _kill_group_when(cmd, out: Path, n_saves: int, limit_s: float = 180.0) -> No
         proc.stderr.close()
     assert proc.returncode == -signal.SIGKILL
     assert not (out / "points.csv").exists()
+    return True
+
+
+def _saved_both(out: Path, n_saves: int):
+    return lambda: min(_chunk_saves(out, 0), _chunk_saves(out, 1)) >= n_saves
 
 
 @pytest.mark.slow
-def test_a_run_in_two_chunks_killed_twice_resumes_to_the_uninterrupted_points(long_clip, tmp_path):
+def test_a_run_in_two_chunks_killed_three_times_resumes_to_the_uninterrupted_points(long_clip, tmp_path):
     workers = ["--workers", "2"]
     whole = tmp_path / "whole"
     subprocess.run(_track_cmd(long_clip, whole, "--checkpoint-every", "0", *workers), env=ENV, check=True)
@@ -241,22 +259,41 @@ def test_a_run_in_two_chunks_killed_twice_resumes_to_the_uninterrupted_points(lo
     out = tmp_path / "killed"
     cmd = _track_cmd(long_clip, out, "--checkpoint-every", str(EVERY), *workers)
     per_chunk = N_FRAMES // 2 // EVERY
-    _kill_group_when(cmd, out, int(0.3 * per_chunk))
-    _kill_group_when(cmd, out, int(0.7 * per_chunk))
+    assert _kill_group_when(cmd, out, _saved_both(out, int(0.3 * per_chunk)))
+    assert _kill_group_when(cmd, out, _saved_both(out, int(0.7 * per_chunk)))
     # the layout is the run's: one process (or other workers) cannot go on from it
     other = subprocess.run(_track_cmd(long_clip, out, "--checkpoint-every", str(EVERY)), env=ENV,
                            capture_output=True, text=True)
     assert other.returncode == 2 and "--workers 2" in other.stderr and len(other.stderr.strip().splitlines()) == 1
-    subprocess.run(cmd, env=ENV, check=True)
-    # the points exactly; the calibrated quality to 1e-5: a clean clone's run
-    # gives 0.885345 for 0.885347 in the last frame after the resume, every time (not yet
-    # traced; a warm environment gives the same bytes; docs/reliability.md)
+    # killed once more after the last chunk's last save (before the first chunk or the
+    # parent is done): that chunk goes on from past the clip's last frame, i.e. nothing left
+    # (it had been an error, and the run fell back to one process, from the first frame)
+    killed_after_the_last_chunk = _kill_group_when(cmd, out, lambda: _last_chunk_done(out))
+    final = subprocess.run(cmd, env=ENV, capture_output=True, text=True) if killed_after_the_last_chunk else None
+    assert final is None or (final.returncode == 0 and "processes failed" not in final.stderr), final.stderr
+    tracker = json.loads((out / "track.json").read_text())["tracker"]
+    assert tracker["workers"] == 2 and tracker["n_frames"] == N_FRAMES
+    # the points exactly; the calibrated quality to 1e-5 (docs/reliability.md)
     got, want = (pd.read_csv(d / "points.csv", keep_default_na=True) for d in (out, whole))
     pd.testing.assert_frame_equal(got.drop(columns="quality"), want.drop(columns="quality"), check_exact=True)
     np.testing.assert_allclose(got["quality"], want["quality"], rtol=0, atol=1e-5)
-    tracker = json.loads((out / "track.json").read_text())["tracker"]
-    assert tracker["workers"] == 2 and tracker["n_frames"] == N_FRAMES
-    # each chunk went on from well past its first frame (its own 70 % checkpoint)
-    firsts = [0, N_FRAMES // 2]
-    assert all(f - first >= 0.6 * N_FRAMES // 2 for f, first in zip(tracker["resumed_chunks_from_frames"], firsts))
+    # each chunk went on from well past its first frame (its own 70 % checkpoint), the
+    # last one from past the clip's end
+    resumed = tracker["resumed_chunks_from_frames"]
+    assert resumed[0] >= 0.6 * N_FRAMES // 2
+    assert resumed[1] >= N_FRAMES // 2 + 0.6 * N_FRAMES // 2
+    assert resumed[1] == N_FRAMES or not killed_after_the_last_chunk
     assert not (out / "track.checkpoint").exists()
+
+
+def test_a_chunk_done_before_the_kill_has_no_frames_left(long_clip):
+    """The last chunk's end is the stream's (None): its checkpoint past the last frame
+    leaves nothing to decode; a checkpoint short of it goes on at its next frame."""
+    from fishtrack.points.resume import frames_after
+    from fishtrack.video.reader import open_video
+
+    with open_video(long_clip) as v:
+        assert list(frames_after(v, N_FRAMES, end=None)) == []
+        assert list(frames_after(v, 11, end=10)) == []
+        assert [k for k, _ in frames_after(v, N_FRAMES - 3, end=None)] == [N_FRAMES - 3, N_FRAMES - 2, N_FRAMES - 1]
+        assert [k for k, _ in frames_after(v, 4, end=9, step=2)] == [4, 6, 8]

@@ -16,7 +16,7 @@ from tqdm import tqdm
 from fishtrack.config import SelectionConfig, TrackConfig
 from fishtrack.errors import OptionError, UsageError, VideoError
 from fishtrack.points import parallel
-from fishtrack.points.resume import Checkpointer
+from fishtrack.points.resume import Checkpointer, frames_after
 from fishtrack.points.segment import looks_colour
 from fishtrack.points.tracker import detect_points
 from fishtrack.video.reader import open_video
@@ -171,7 +171,8 @@ def track_clip(video_path, *, selection: SelectionConfig = SelectionConfig(), co
         if resume is not None:
             v.damaged_frames.update(resume.damaged)
             diag["resumed_from_frame"] = resume.next_frame
-        frames = _frames_from(v, selection, resume)
+        frames = (v.iter_frames(start=selection.start, end=selection.end, step=selection.step) if resume is None
+                  else frames_after(v, resume.next_frame, end=selection.end, step=selection.step))
         frames = tqdm(frames, desc="track", unit="frame", leave=False, disable=not progress)
         points = detect_points(frames, config=config, fps=v.fps, diagnostics=diag,
                                background_frames=background_frames, damaged=v.damaged_frames, resume=resume,
@@ -199,21 +200,6 @@ def _refuse_chunk_checkpoint(checkpoint) -> None:
         n = len(layout["chunks"])
         raise UsageError(f"'{checkpoint.directory}' holds the checkpoint of a track in {n} chunks (--workers {n}); "
                          f"give --workers {n} to go on from it, or --no-resume to start again (deleting it)")
-
-
-def _frames_from(v, selection: SelectionConfig, resume):
-    """The selected frames, from the checkpoint's next frame when resuming (none when the
-    checkpoint was taken after the selection's last frame)."""
-    if resume is None:
-        yield from v.iter_frames(start=selection.start, end=selection.end, step=selection.step)
-        return
-    if selection.end is not None and resume.next_frame > int(selection.end):
-        return
-    try:
-        yield from v.iter_frames(start=resume.next_frame, end=selection.end, step=selection.step)
-    except OptionError as exc:
-        if "start" not in exc.options:  # the checkpoint came after the last frame: nothing left
-            raise
 
 
 def _report_damaged(points, video_path, diagnostics: dict | None):

@@ -33,7 +33,7 @@ import numpy as np
 from fishtrack.config import TrackConfig
 from fishtrack.errors import UsageError
 from fishtrack.io.checkpoint import Checkpoint
-from fishtrack.points.resume import Checkpointer
+from fishtrack.points.resume import Checkpointer, frames_after
 from fishtrack.points.segment import choose_background
 from fishtrack.points.tracker import Observations, _as_uint8, acquire, observe_frames, points_from_observations
 from fishtrack.video.reader import open_video
@@ -50,12 +50,11 @@ def _die_with_parent() -> None:
 
 
 def _chunk_frames(v, warm_start, end, step, resume):
-    """The chunk's frames, from its checkpoint's next frame when resuming (none past `end`)."""
+    """The chunk's frames, from its checkpoint's next frame when resuming (none when the
+    chunk was done: the last chunk's end is the stream's, None)."""
     if resume is None:
         return v.iter_frames(start=warm_start, end=end, step=step)
-    if end is not None and resume.next_frame > int(end):
-        return iter(())
-    return v.iter_frames(start=resume.next_frame, end=end, step=step)
+    return frames_after(v, resume.next_frame, end=end, step=step)
 
 
 def _track_chunk(video_path, open_kwargs, fps, warm_start, first, end, step, background, config, frame_shape,
@@ -114,7 +113,7 @@ def track_chunked(video_path, *, frames_grid, end, fps, config: TrackConfig, ope
     does (field, grey); `midlines` as `fishtrack.points.tracker.detect_points`'. Returns
     None (the caller then runs one process) when the chunks do not join up into the
     expected frames, e.g. a truncated file whose container claims more frames, or when the
-    process pool fails. `checkpoint`: where the chunks save their progress every
+    process pool fails (with a warning naming the failure). `checkpoint`: where the chunks save their progress every
     `checkpoint_every` frames and go on from it (the module's docstring); a checkpoint of
     another chunk layout is refused (`UsageError`). `sink`: as
     `fishtrack.points.tracker.points_from_observations`'.
@@ -140,7 +139,10 @@ def track_chunked(video_path, *, frames_grid, end, fps, config: TrackConfig, ope
         with concurrent.futures.ProcessPoolExecutor(max_workers=len(jobs), mp_context=ctx,
                                                     initializer=_die_with_parent) as pool:
             results = list(pool.map(_track_chunk, *zip(*jobs)))
-    except Exception:  # noqa: BLE001 - any failure of the parallel path: the one-process path decides
+    except Exception as exc:  # noqa: BLE001 - any failure of the parallel path: the one-process path decides
+        # said, not silent: the one-process run differs slightly (the chunks' running state)
+        warnings.warn(f"'{video_path}': tracking in {len(jobs)} processes failed ({type(exc).__name__}: {exc}); "
+                      f"tracking in one process" + (", from the first frame" if checkpoint is not None else ""))
         return None
     parts, n_border, messages, damaged = [], 0, [], set()
     diag = diagnostics if diagnostics is not None else {}

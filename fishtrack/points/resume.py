@@ -14,9 +14,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from fishtrack.errors import OptionError
 from fishtrack.points.tracker import Observations
 
-__all__ = ["Checkpointer", "ResumeState"]
+__all__ = ["Checkpointer", "ResumeState", "frames_after"]
 
 
 @dataclass
@@ -34,6 +35,19 @@ class ResumeState:
     n_border: int
     next_frame: int
     damaged: dict
+
+
+def frames_after(video, next_frame: int, *, end=None, step: int = 1):
+    """``(index, frame)`` of a selection (`end` inclusive, None: to the stream's end; `step`)
+    from a checkpoint's `next_frame` on; none when the checkpoint was taken after the
+    selection's or the video's last frame (a run, or a chunk, killed after its last save)."""
+    if end is not None and int(next_frame) > int(end):
+        return
+    try:
+        yield from video.iter_frames(start=int(next_frame), end=end, step=step)
+    except OptionError as exc:
+        if "start" not in exc.options:  # only "the start is past the last frame" means done
+            raise
 
 
 def _observations(parts) -> Observations:
