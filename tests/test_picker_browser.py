@@ -12,7 +12,6 @@ import signal
 import socket
 import subprocess
 import sys
-import threading
 from pathlib import Path
 
 import cv2
@@ -20,9 +19,9 @@ import numpy as np
 import pandas as pd
 import pytest
 from browsers import HAVE_BROWSER, SKIP_REASON, launched_chromium
+from servers import picker_serving
 
 from fishtrack.config import SelectionConfig
-from fishtrack.picker.server import start_picker
 from fishtrack.video.reader import write_video
 
 pytestmark = [
@@ -77,12 +76,8 @@ def page(browser):
 
 @pytest.fixture()
 def thread_server(video, tmp_path):
-    srv = start_picker(video, tmp_path / "points.csv", selection=SelectionConfig(), port=0)
-    thread = threading.Thread(target=srv.serve, daemon=True)
-    thread.start()
-    yield srv
-    srv.shutdown()
-    thread.join(5)
+    with picker_serving(video, tmp_path / "points.csv") as srv:
+        yield srv
 
 
 # -- helpers --------------------------------------------------------------------------------------
@@ -315,10 +310,7 @@ def test_killed_server_loses_nothing_and_a_restart_resumes(page, video, tmp_path
 def test_accept_drag_copy_delete_and_next_unlabelled_on_a_tracked_fish(page, lossless_video, tmp_path):
     """Space accepts the tracker's proposal, dragging a proposal corrects it, C copies the
     previous frame, Delete clears a point, N jumps to the next frame without all points."""
-    srv = start_picker(lossless_video.path, tmp_path / "p.csv", selection=SelectionConfig(step=6), port=0)
-    thread = threading.Thread(target=srv.serve, daemon=True)
-    thread.start()
-    try:
+    with picker_serving(lossless_video.path, tmp_path / "p.csv", SelectionConfig(step=6)) as srv:
         open_page(page, srv.url)
         page.wait_for_function("() => window.fishtrackPicker.S.autoStatus === 'done'", timeout=60000)
         auto = page.evaluate("() => Object.fromEntries([...window.fishtrackPicker.S.auto])")
@@ -362,9 +354,6 @@ def test_accept_drag_copy_delete_and_next_unlabelled_on_a_tracked_fish(page, los
         assert np.isnan(df.loc[12, "tail_x_px"])  # deleted
         assert (df.loc[[0, 6, 12], "source"] == "manual").all()
         assert label(page, "progress") == "2 / 10 frames done"
-    finally:
-        srv.shutdown()
-        thread.join(5)
 
 
 def test_rows_of_an_automatic_file_show_low_quality_marks_and_q_goes_there(page, video, tmp_path):
@@ -379,10 +368,7 @@ def test_rows_of_an_automatic_file_show_low_quality_marks_and_q_goes_there(page,
                      "tail_y_px": t["tail"][1], "width_px": 12.0, "source": "auto",
                      "quality": 0.2 if k in (2, 4) else 0.9})
     pd.DataFrame(rows).to_csv(points, index=False)
-    srv = start_picker(video, points, selection=SelectionConfig(), port=0)
-    thread = threading.Thread(target=srv.serve, daemon=True)
-    thread.start()
-    try:
+    with picker_serving(video, points) as srv:
         open_page(page, srv.url)
         classes = [page.locator(f"#strip > div:nth-child({i + 1})").get_attribute("class") for i in range(N_FRAMES)]
         assert ["low" in c for c in classes] == [False, False, True, False, True, False]
@@ -402,6 +388,3 @@ def test_rows_of_an_automatic_file_show_low_quality_marks_and_q_goes_there(page,
         assert (df.drop(index=2)["source"] == "auto").all()  # untouched rows keep their source and quality
         assert df.loc[4, "quality"] == 0.2
         assert label(page, "progress") == "1 / 6 frames done"
-    finally:
-        srv.shutdown()
-        thread.join(5)

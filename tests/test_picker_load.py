@@ -18,9 +18,8 @@ import numpy as np
 import pandas as pd
 import pytest
 from browsers import HAVE_BROWSER, SKIP_REASON, launched_chromium
+from servers import picker_serving
 
-from fishtrack.config import SelectionConfig
-from fishtrack.picker.server import start_picker
 from fishtrack.video.reader import write_video
 
 needs_browser = pytest.mark.skipif(not HAVE_BROWSER, reason=SKIP_REASON)
@@ -39,12 +38,8 @@ def video(tmp_path_factory) -> Path:
 
 @pytest.fixture()
 def server(video, tmp_path):
-    srv = start_picker(video, tmp_path / "points.csv", selection=SelectionConfig(), port=0)
-    thread = threading.Thread(target=srv.serve, daemon=True)
-    thread.start()
-    yield srv
-    srv.shutdown()
-    thread.join(5)
+    with picker_serving(video, tmp_path / "points.csv") as srv:
+        yield srv
 
 
 def request(srv, method, path, body=None, *, headers=None):

@@ -8,7 +8,6 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import urllib.error
 import urllib.request
 from pathlib import Path
@@ -17,6 +16,7 @@ import cv2
 import numpy as np
 import pandas as pd
 import pytest
+from servers import picker_serving
 
 from fishtrack.app import pipeline
 from fishtrack.config import SelectionConfig
@@ -44,12 +44,8 @@ def video(tmp_path_factory) -> Path:
 
 @pytest.fixture()
 def server(video, tmp_path):
-    srv = start_picker(video, tmp_path / "points.csv", selection=SelectionConfig(step=2), port=0)
-    thread = threading.Thread(target=srv.serve, daemon=True)
-    thread.start()
-    yield srv
-    srv.shutdown()
-    thread.join(5)
+    with picker_serving(video, tmp_path / "points.csv", SelectionConfig(step=2)) as srv:
+        yield srv
 
 
 def get(srv, path, *, token=True, headers=None):
@@ -239,10 +235,7 @@ def test_auto_proposals_come_from_the_tracker_and_mark_low_quality(lossless_vide
     """On a synthetic fish with exact truth: proposals near the true points, qualities in [0, 1]."""
     import time
 
-    srv = start_picker(lossless_video.path, tmp_path / "p.csv", selection=SelectionConfig(step=6), port=0)
-    thread = threading.Thread(target=srv.serve, daemon=True)
-    thread.start()
-    try:
+    with picker_serving(lossless_video.path, tmp_path / "p.csv", SelectionConfig(step=6)) as srv:
         get(srv, "/api/session")  # starts the proposals
         deadline = time.monotonic() + 60
         while json.loads(get(srv, "/api/state")[2])["auto_status"] == "running" and time.monotonic() < deadline:
@@ -265,9 +258,6 @@ def test_auto_proposals_come_from_the_tracker_and_mark_low_quality(lossless_vide
         assist = json.loads(get(srv, "/api/assist/6")[2])
         assert assist["auto"] == state["auto"]["6"]
         assert state["done"] == 0  # proposals are not points until a person accepts them
-    finally:
-        srv.shutdown()
-        thread.join(5)
 
 
 def test_analyze_uses_the_picked_points(lossless_video, tmp_path):
@@ -275,10 +265,7 @@ def test_analyze_uses_the_picked_points(lossless_video, tmp_path):
     from fishtrack.picker.state import width_points_from
 
     points = tmp_path / "picked.csv"
-    srv = start_picker(lossless_video.path, points, selection=SelectionConfig(step=2), port=0)
-    thread = threading.Thread(target=srv.serve, daemon=True)
-    thread.start()
-    try:
+    with picker_serving(lossless_video.path, points, SelectionConfig(step=2)) as srv:
         truth = lossless_video.truth.set_index("frame")
         for f in srv.session.state.frames:
             t = truth.loc[f]
@@ -287,9 +274,6 @@ def test_analyze_uses_the_picked_points(lossless_video, tmp_path):
             code, _ = post(srv, {"frame": f, "record": {"width1": list(w1), "width2": list(w2),
                                                          "head": list(head), "tail": list(tail)}})
             assert code == 200
-    finally:
-        srv.shutdown()
-        thread.join(5)
     pipeline.run_analyze(lossless_video.path, out_dir=tmp_path / "out", points_path=points,
                          selection=SelectionConfig(step=2), make_report=False)
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())

@@ -9,17 +9,16 @@ from __future__ import annotations
 
 import json
 import shutil
-import threading
 import urllib.request
 from html.parser import HTMLParser
 
 import numpy as np
 import pandas as pd
 import pytest
+from servers import picker_serving
 
 from fishtrack.app import pipeline
 from fishtrack.config import SelectionConfig, TrackConfig
-from fishtrack.picker.server import start_picker
 
 KEYS = ("head", "mid", "tail")
 #: short clips of several presets (45 frames each), the fish in view throughout
@@ -120,14 +119,8 @@ def test_the_picker_and_the_report_mark_the_same_frames(synth_video, tmp_path):
     assert span.attrs is not None, "the report has no low-quality count"
     points = tmp_path / "picked.csv"
     shutil.copy(trial / "points.csv", points)
-    srv = start_picker(sv.path, points, selection=SelectionConfig(), port=0)
-    thread = threading.Thread(target=srv.serve, daemon=True)
-    thread.start()
-    try:
+    with picker_serving(sv.path, points) as srv:
         session, state = _get_json(srv, "/api/session"), _get_json(srv, "/api/state")
-    finally:
-        srv.shutdown()
-        thread.join(5)
     line = session["low_quality"]
     marked = [r for r in state["records"].values() if r["source"] == "auto" and r["quality"] < line]
     assert float(span.attrs["data-threshold"]) == line
