@@ -16,7 +16,8 @@ labels are read back with fishtrack's DeepLabCut reader.
 """
 import numpy as np
 import pytest
-from test_overlay import cli, decode_all, disc_errors_px
+from clirun import cli
+from test_overlay import decode_all, disc_errors_px
 
 from fishtrack.io import dlc
 from fishtrack.schema import KEYPOINTS, POINT_COLUMNS, POINT_COORD_COLUMNS

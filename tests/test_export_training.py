@@ -5,8 +5,8 @@ import importlib.util
 import cv2
 import numpy as np
 import pytest
+from clirun import cli
 
-from fishtrack.app.cli import main
 from fishtrack.io import dlc
 from fishtrack.io.tables import write_points_csv
 from fishtrack.schema import POINT_COLUMNS, POINT_COORD_COLUMNS
@@ -14,12 +14,6 @@ from fishtrack.video.reader import open_video
 
 HAVE_SLEAP_IO = importlib.util.find_spec("sleap_io") is not None
 needs_tables = pytest.mark.skipif(importlib.util.find_spec("tables") is None, reason="needs PyTables")
-
-
-def cli(argv, capsys):
-    code = main([str(a) for a in argv])
-    captured = capsys.readouterr()
-    return code, captured.out, captured.err
 
 
 @pytest.fixture(scope="module")

@@ -10,8 +10,8 @@ import shutil
 import cv2
 import numpy as np
 import pytest
+from clirun import cli
 
-from fishtrack.app.cli import main
 from fishtrack.io import formats
 from fishtrack.io.tables import write_points_csv
 from fishtrack.report.overlay import KEYPOINT_COLOURS, marker_radius_px
@@ -67,12 +67,6 @@ def disc_errors_px(frames, points):
             assert found is not None, (row.frame, k)
             errors.append(np.hypot(found[0] - x, found[1] - y))
     return errors
-
-
-def cli(argv, capsys):
-    code = main([str(a) for a in argv])
-    captured = capsys.readouterr()
-    return code, captured.out, captured.err
 
 
 @pytest.fixture(scope="module")
