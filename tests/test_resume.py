@@ -155,24 +155,57 @@ class _CrashAfter(Checkpoint):
             raise KeyboardInterrupt
 
 
-@pytest.mark.parametrize("selection, every, crash_after", [
-    (SelectionConfig(), 30, 2),  # 90 frames: dies after frame 59, goes on from 60
-    (SelectionConfig(), 30, 3),  # dies after the last frame's checkpoint: nothing left to track
-    (SelectionConfig(start=3, end=80, step=2), 13, 3),  # on the selection's grid; 3 saves reach its end
+@pytest.fixture(scope="module")
+def straight_16_bit(straight_video, tmp_path_factory) -> Path:
+    """The straight clip as a folder of 16-bit grey PNGs holding 12-bit data (x 16), the
+    darkest levels brightened so that the first frame's 99.9th percentile sets a scale
+    other than 1/16."""
+    import cv2
+
+    from fishtrack.video.reader import open_video
+
+    folder = tmp_path_factory.mktemp("straight_16_bit")
+    with open_video(straight_video.path) as v:
+        for k, frame in v.iter_frames():
+            grey = cv2.cvtColor(frame, cv2.COLOR_RGB2GRAY) if frame.ndim == 3 else frame
+            cv2.imwrite(str(folder / f"frame_{k:04d}.png"), grey.astype(np.uint16) * 12 + 300)
+    return folder
+
+
+@pytest.mark.parametrize("selection, every, crash_after, bits", [
+    (SelectionConfig(), 30, 2, 8),  # 90 frames: dies after frame 59, goes on from 60
+    (SelectionConfig(), 30, 3, 8),  # dies after the last frame's checkpoint: nothing left to track
+    (SelectionConfig(start=3, end=80, step=2), 13, 3, 8),  # on the selection's grid; 3 saves reach its end
+    (SelectionConfig(fps=30), 30, 2, 16),  # 16-bit images: the resumed run scales them as the first did
+    (SelectionConfig(start=3, end=80, step=2, fps=30), 13, 2, 16),
 ])
-def test_track_clip_goes_on_from_a_checkpoint_exactly(straight_video, tmp_path, selection, every, crash_after):
+def test_track_clip_goes_on_from_a_checkpoint_exactly(straight_video, straight_16_bit, tmp_path, selection, every,
+                                                       crash_after, bits):
     from fishtrack.points.clip import track_clip
 
-    whole = track_clip(straight_video.path, selection=selection)
+    source = straight_video.path if bits == 8 else straight_16_bit
+    whole = track_clip(source, selection=selection)
     with pytest.raises(KeyboardInterrupt):
-        track_clip(straight_video.path, selection=selection, checkpoint_every=every,
+        track_clip(source, selection=selection, checkpoint_every=every,
                    checkpoint=_CrashAfter(tmp_path / "cp", {}, crash_after))
     diag: dict = {}
-    resumed = track_clip(straight_video.path, selection=selection, checkpoint=Checkpoint(tmp_path / "cp", {}),
+    resumed = track_clip(source, selection=selection, checkpoint=Checkpoint(tmp_path / "cp", {}),
                          checkpoint_every=every, diagnostics=diag)
     grid = list(range(int(selection.start or 0), int(selection.end or 89) + 1, int(selection.step or 1)))
     assert diag["resumed_from_frame"] == grid[every * crash_after - 1] + int(selection.step or 1)
     assert resumed.equals(whole) and resumed["frame"].tolist() == grid
+
+
+def test_a_16_bit_image_sequence_is_tracked_on_its_truth(straight_video, straight_16_bit):
+    """The background samples are scaled to 8 bits as the frames are (they were not: the
+    fish was found in none of the frames)."""
+    from fishtrack.points.clip import track_clip
+
+    pts = track_clip(straight_16_bit, selection=SelectionConfig(fps=30)).set_index("frame")
+    truth = straight_video.truth.set_index("frame").loc[pts.index]
+    for key in ("head", "tail"):
+        err_px = np.hypot(pts[f"{key}_x_px"] - truth[f"{key}_x_px"], pts[f"{key}_y_px"] - truth[f"{key}_y_px"])
+        assert err_px.notna().all() and err_px.median() < 1.0, (key, err_px.describe())
 
 
 @pytest.mark.slow

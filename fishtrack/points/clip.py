@@ -18,7 +18,7 @@ from fishtrack.errors import OptionError, UsageError, VideoError
 from fishtrack.points import parallel
 from fishtrack.points.resume import Checkpointer, frames_after
 from fishtrack.points.segment import looks_colour
-from fishtrack.points.tracker import detect_points
+from fishtrack.points.tracker import detect_points, eight_bit_scale, frames_as_uint8, to_uint8
 from fishtrack.video.reader import open_video
 from fishtrack.video.sampling import spread_indices
 
@@ -71,7 +71,7 @@ def track_clip(video_path, *, selection: SelectionConfig = SelectionConfig(), co
     workers : int
         Processes. With more than one (and a selection of at least
         ``workers * parallel.MIN_CHUNK_FRAMES`` frames, background mode 'clip', 8-bit
-        video), the selected frames are split into `workers` contiguous chunks, each
+        frames), the selected frames are split into `workers` contiguous chunks, each
         tracked in its own process from its own start frame (frame-exact decoding, never
         a seek), with the one background model of the clip
         (`fishtrack.points.parallel.track_chunked`). 1 (default) is one process.
@@ -87,8 +87,7 @@ def track_clip(video_path, *, selection: SelectionConfig = SelectionConfig(), co
         points are those of an uninterrupted run, exactly. The caller checks that the
         checkpoint is this run's (``Checkpoint.saved_key``). With ``workers`` > 1, each
         chunk saves and goes on from its own (`fishtrack.points.parallel`); a checkpoint
-        of a run in chunks is refused by a run in one process (`UsageError`). Not used
-        for more than 8-bit frames (their scale is set from the first frame read).
+        of a run in chunks is refused by a run in one process (`UsageError`).
     checkpoint_every : int
         Frames between checkpoints.
     check_frames : bool
@@ -152,7 +151,8 @@ def track_clip(video_path, *, selection: SelectionConfig = SelectionConfig(), co
             kept = [(k, f) for k, f in zip(pick, samples) if k not in v.damaged_frames] or list(zip(pick, samples))
             background_frames = np.stack([f for _, f in kept]) if kept else None
             background_indices = [k for k, _ in kept]
-        if (workers > 1 and background_frames is not None and background_frames.dtype == np.uint8
+        scale, background_frames = _in_eight_bits(v, selection, probe, background_frames)
+        if (workers > 1 and background_frames is not None and scale is None
                 and len(grid) >= workers * parallel.MIN_CHUNK_FRAMES):
             points = parallel.track_chunked(video_path, frames_grid=grid, end=selection.end, fps=selection.fps,
                                             config=config, open_kwargs=open_kwargs,
@@ -164,22 +164,34 @@ def track_clip(video_path, *, selection: SelectionConfig = SelectionConfig(), co
             if checkpoint is not None:  # the chunks failed: one process, from the first frame
                 checkpoint.remove()
         _refuse_chunk_checkpoint(checkpoint)
-        eight_bit = bool(probe) and probe[0].dtype == np.uint8
         checkpointer = (Checkpointer(checkpoint, every_frames=checkpoint_every, step=int(selection.step or 1),
-                                     damaged=v.damaged_frames) if checkpoint is not None and eight_bit else None)
+                                     damaged=v.damaged_frames) if checkpoint is not None else None)
         resume = checkpointer.resume() if checkpointer is not None else None
         if resume is not None:
             v.damaged_frames.update(resume.damaged)
             diag["resumed_from_frame"] = resume.next_frame
         frames = (v.iter_frames(start=selection.start, end=selection.end, step=selection.step) if resume is None
                   else frames_after(v, resume.next_frame, end=selection.end, step=selection.step))
-        frames = tqdm(frames, desc="track", unit="frame", leave=False, disable=not progress)
+        frames = tqdm(frames_as_uint8(frames, scale), desc="track", unit="frame", leave=False, disable=not progress)
         points = detect_points(frames, config=config, fps=v.fps, diagnostics=diag,
                                background_frames=background_frames, damaged=v.damaged_frames, resume=resume,
                                on_checkpoint=checkpointer, midlines=midlines,
                                background_indices=background_indices, sink=sink)
         diag["damaged_frames"] = _damaged_kept(points, v.damaged_frames, diag, sink)
         return _report_damaged(points, video_path, diag)
+
+
+def _in_eight_bits(v, selection: SelectionConfig, probe: list, background_frames):
+    """(the clip's 8-bit scale, None for 8-bit frames; the background samples in 8 bits).
+
+    Frames of more than 8 bits (image sequences) get one factor for the whole clip, from
+    its first selected frame (`fishtrack.points.tracker.eight_bit_scale`): the background
+    samples and every frame alike, and a resumed run the same one.
+    """
+    if not probe or probe[0].dtype == np.uint8:
+        return None, background_frames
+    scale = eight_bit_scale(v.read_frame(int(selection.start or 0)))
+    return scale, (to_uint8(background_frames, scale) if background_frames is not None else None)
 
 
 def _damaged_kept(points, damaged, diag: dict, sink) -> list:

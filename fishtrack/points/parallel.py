@@ -35,7 +35,7 @@ from fishtrack.errors import UsageError
 from fishtrack.io.checkpoint import Checkpoint
 from fishtrack.points.resume import Checkpointer, frames_after
 from fishtrack.points.segment import choose_background
-from fishtrack.points.tracker import Observations, _as_uint8, acquire, observe_frames, points_from_observations
+from fishtrack.points.tracker import Observations, acquire, frames_as_uint8, observe_frames, points_from_observations
 from fishtrack.video.reader import open_video
 
 MIN_CHUNK_FRAMES = 200  # shorter chunks do not pay for the extra processes and warm-up
@@ -75,7 +75,7 @@ def _track_chunk(video_path, open_kwargs, fps, warm_start, first, end, step, bac
             resume = checkpointer.resume() if checkpointer is not None else None
             if resume is not None:
                 v.damaged_frames.update(resume.damaged)
-            frames = _as_uint8(_chunk_frames(v, warm_start, end, step, resume))
+            frames = frames_as_uint8(_chunk_frames(v, warm_start, end, step, resume))
             obs, n_border = observe_frames(frames, background, config, frame_shape, keep_from=first,
                                            damaged=v.damaged_frames, fps=v.fps, acquisition=acquisition,
                                            resume=resume, on_checkpoint=checkpointer)

@@ -672,17 +672,27 @@ def _sparse_moves(centre, idx, body_len: float) -> bool:
     return bool(np.median(moves) > _SPARSE_MOVE_BL * body_len)
 
 
-def _as_uint8(frames):
-    """8-bit frames: 16-bit (or float) image sequences are scaled by one factor for the
-    whole clip, set from the first frame's 99.9th percentile (12-bit data in 16-bit
-    containers included). The thresholds are in 8-bit levels."""
-    scale = None
+def eight_bit_scale(frame: np.ndarray) -> float:
+    """The factor that takes a more-than-8-bit frame's 99.9th percentile to 255 (12-bit
+    data in 16-bit containers included): one factor for the whole clip, set from its first
+    selected frame. The thresholds are in 8-bit levels."""
+    top = float(np.percentile(frame, 99.9))
+    return 255.0 / top if top > 0 else 1.0
+
+
+def to_uint8(image: np.ndarray, scale: float) -> np.ndarray:
+    """`image` (a frame or a stack of them, more than 8 bits) times `scale`, in 8 bits."""
+    return np.clip(np.asarray(image).astype(np.float32) * scale, 0, 255).astype(np.uint8)
+
+
+def frames_as_uint8(frames, scale: float | None = None):
+    """``(index, frame)`` in 8 bits: frames of more bits times `scale` (None: the first
+    such frame's `eight_bit_scale`)."""
     for idx, frame in frames:
         if frame.dtype != np.uint8:
             if scale is None:
-                top = float(np.percentile(frame, 99.9))
-                scale = 255.0 / top if top > 0 else 1.0
-            frame = np.clip(frame.astype(np.float32) * scale, 0, 255).astype(np.uint8)
+                scale = eight_bit_scale(frame)
+            frame = to_uint8(frame, scale)
         yield idx, frame
 
 
@@ -740,7 +750,7 @@ def detect_points(frames, *, config: TrackConfig = TrackConfig(), fps: float = f
     DataFrame with the points.csv columns (`fishtrack.schema.POINT_COLUMNS`), one row
     per frame; ``source`` = 'auto', NaN points and quality 0 where no fish was found.
     """
-    it = _as_uint8(iter(frames))
+    it = frames_as_uint8(iter(frames))
     diag = diagnostics if diagnostics is not None else {}
     if resume is not None:
         obs, n_border = observe_frames(it, None, config, None, damaged=damaged, resume=resume,
