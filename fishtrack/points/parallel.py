@@ -113,9 +113,9 @@ def track_chunked(video_path, *, frames_grid, end, fps, config: TrackConfig, ope
     does (field, grey); `midlines` as `fishtrack.points.tracker.detect_points`'. Returns
     None (the caller then runs one process) when the chunks do not join up into the
     expected frames, e.g. a truncated file whose container claims more frames, or when the
-    process pool fails (with a warning naming the failure). `checkpoint`: where the chunks save their progress every
-    `checkpoint_every` frames and go on from it (the module's docstring); a checkpoint of
-    another chunk layout is refused (`UsageError`). `sink`: as
+    process pool fails (with a warning naming the failure). `checkpoint`: where the chunks
+    save their progress every `checkpoint_every` frames and go on from it (the module's
+    docstring); a checkpoint of another chunk layout is refused (`UsageError`). `sink`: as
     `fishtrack.points.tracker.points_from_observations`'.
     """
     frames_grid = np.asarray(frames_grid)
