@@ -31,6 +31,7 @@ def avi_frame_chunks(path) -> np.ndarray | None:
 def avi_video_chunks(path) -> np.ndarray | None:
     """`avi_frame_chunks` with the empty chunks too (size 0: frames the capture dropped)."""
     chunks = array.array("q")  # offset, size, offset, size, ...
+    in_order, last = True, -1  # segments walked out of file order are sorted (no np.diff: 8 B a frame)
     try:
         size = os.path.getsize(path)
         with open(path, "rb") as f:
@@ -52,11 +53,12 @@ def avi_video_chunks(path) -> np.ndarray | None:
                     elif fourcc[2:4] in (b"dc", b"db") and pos + 8 + length <= size \
                             and fourcc[:2] == (stream := stream or fourcc[:2]):  # the first video stream's
                         chunks.extend((pos + 8, length))
+                        in_order, last = in_order and pos > last, pos
                     pos += 8 + length + (length & 1)
     except (OSError, ValueError):
         return None
     rows = _rows(chunks)
-    if len(rows) > 1 and (np.diff(rows[:, 0]) < 0).any():  # segments walked out of file order
+    if not in_order:
         rows = rows[np.argsort(rows[:, 0], kind="stable")]
     return rows
 
@@ -101,17 +103,9 @@ def avi_index_chunks(path) -> np.ndarray | None:
             if top is None:
                 return None
             movi, (idx_pos, idx_size) = top
-            f.seek(idx_pos)
-            raw = f.read(idx_size // 16 * 16)
-            entries = np.frombuffer(raw, np.uint8).reshape(-1, 16)
-            tags = entries[:, :4].copy().view("S4").ravel()
-            video = np.flatnonzero(np.char.endswith(tags, b"dc") | np.char.endswith(tags, b"db"))
-            if not len(video):
+            rows, tag = _index_video_rows(f, idx_pos, idx_size)
+            if tag is None:
                 return None
-            tag = bytes(tags[video[0]])
-            video = video[np.char.startswith(tags[video], tag[:2])]
-            rows = entries[video, 8:16].copy().view("<u4").astype(np.int64)  # (offset, size)
-            del raw, entries, tags, video  # 16 + 4 + 8 B an entry, not needed past here
 
             def header(at: int) -> tuple[bytes, int]:
                 f.seek(at)
@@ -129,5 +123,35 @@ def avi_index_chunks(path) -> np.ndarray | None:
     except (OSError, ValueError):
         return None
     rows[:, 0] += base + 8
-    whole = rows[:, 0] + rows[:, 1] <= size
-    return rows if whole.all() else rows[whole]
+    # checked a block at a time: no 8 B a frame of temporaries
+    if any((rows[k:k + _BLOCK_ENTRIES].sum(axis=1) > size).any() for k in range(0, len(rows), _BLOCK_ENTRIES)):
+        rows = rows[rows[:, 0] + rows[:, 1] <= size]
+    return rows
+
+
+_BLOCK_ENTRIES = 65536  # idx1 entries read at a time (1 MiB)
+
+
+def _index_video_rows(f, idx_pos: int, idx_size: int) -> tuple[np.ndarray, bytes | None]:
+    """(offset, size) rows of the first video stream's ``idx1`` entries, and that stream's
+    tag (None: no video entry), read a block at a time: the whole index at once, with its
+    tags and masks, took 45 B a frame on top of the 16 of the table."""
+    n_entries = idx_size // 16
+    rows = np.empty((n_entries, 2), np.int64)  # at most this; pages never written are never resident
+    n_rows, tag, f_pos = 0, None, idx_pos
+    for first in range(0, n_entries, _BLOCK_ENTRIES):
+        count = min(_BLOCK_ENTRIES, n_entries - first)
+        f.seek(f_pos)
+        raw = f.read(count * 16)
+        f_pos += count * 16
+        entries = np.frombuffer(raw, np.uint8)[:len(raw) // 16 * 16].reshape(-1, 16)
+        video = (entries[:, 2] == ord("d")) & ((entries[:, 3] == ord("c")) | (entries[:, 3] == ord("b")))
+        if tag is None and video.any():
+            tag = bytes(entries[np.argmax(video), :4])
+        if tag is not None:
+            video &= (entries[:, 0] == tag[0]) & (entries[:, 1] == tag[1])
+            picked = entries[video, 8:16].copy().view("<u4")
+            rows[n_rows:n_rows + len(picked)] = picked
+            n_rows += len(picked)
+    rows.resize((n_rows, 2), refcheck=False)  # in place: the unused rows are given back
+    return rows, tag

@@ -363,15 +363,17 @@ class Video:
                        if fourcc else "raw")
         self._check_jpeg = self.check_frames and self._codec.upper() == "MJPG"
         self._av = self._av_damage() if self.check_frames and not self._check_jpeg else None
-        first = self._first_by_chunk(cap) if self._check_jpeg else None
+        first = self._first_by_chunk() if self._check_jpeg else None
         if first is not None:  # read by chunk: nothing decoded ahead to keep
             self._first_shape = first.shape
             self._is_color = _is_color(first)
             self._pending = None
             self.kind = "video"
             return
+        if self._cap is None:  # released while the chunk tables were read
+            self._open_capture()
         if self.grey and self._codec.upper() == "MJPG":
-            first = self._first_jpeg_luma(cap)
+            first = self._first_jpeg_luma(self._cap)
         else:
             first = self._decode_next()
         if first is None:
@@ -397,7 +399,7 @@ class Video:
                       f"frames are, without PyAV); install fishtrack[av] to flag the frames FFmpeg finds damaged")
         return None
 
-    def _first_by_chunk(self, cap) -> np.ndarray | None:
+    def _first_by_chunk(self) -> np.ndarray | None:
         """Frame 0 of an MJPG AVI read by chunk: frame k is then always chunk k of the file.
 
         FFmpeg's decoder drops a packet it cannot decode and hands on the next one, so that
@@ -408,8 +410,12 @@ class Video:
         damaged (`damaged_frames`), the next is still the next. Only when libjpeg decodes
         frame 0 to the container's frame size (not an MJPG without Huffman tables, or with two
         fields in one packet: those go through FFmpeg's decoder); None otherwise. (The first
-        of the first ten frames that libjpeg decodes sets the frame size.)
+        of the first ten frames that libjpeg decodes sets the frame size.) The capture is
+        released first: its demuxer's index (24 B a packet) and the chunk tables (16 B a
+        frame each) are never held at once; a caller that needs it again opens it anew.
         """
+        size = (int(self._cap.get(cv2.CAP_PROP_FRAME_HEIGHT)), int(self._cap.get(cv2.CAP_PROP_FRAME_WIDTH)))
+        self._release_capture()
         # the index first: a damaged chunk header does not shift the frames after it
         indexed, walked = avi_index_chunks(self.source), avi_video_chunks(self.source)
         self._walked = walked  # `_chunk_table` needs no second walk
@@ -419,8 +425,7 @@ class Video:
         self._walked = indexed = walked = None  # read by chunk: `_read_by_chunk`'s table is the one kept
         if all_chunks is None or not (all_chunks[:, 1] > 0).any():
             return None
-        chunks = all_chunks[all_chunks[:, 1] > 0]
-        size = (int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)), int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)))
+        chunks = _non_empty(all_chunks)
         self._chunks, self._chunk_file = chunks, open(self.source, "rb")
         # the frame size from the first frame libjpeg decodes (frame 0 itself may be damaged)
         first = next((f for f in (self._imdecode(self._chunk_bytes(k), quiet=True) for k in range(min(10, len(chunks))))
@@ -437,7 +442,7 @@ class Video:
     def _read_by_chunk(self, all_chunks, chunks=None) -> None:
         """From now on, frame k is the k-th non-empty chunk of `all_chunks` (`chunks`, when
         already picked out), decoded by libjpeg."""
-        self._chunks = chunks if chunks is not None else all_chunks[all_chunks[:, 1] > 0]
+        self._chunks = chunks if chunks is not None else _non_empty(all_chunks)
         self._walked = None  # `_chunks` is the table from here on (16 B a frame held once)
         if self._chunk_file is None:
             self._chunk_file = open(self.source, "rb")
@@ -445,18 +450,27 @@ class Video:
         self._prime_table_watch()
         self._exact_n_frames = len(self._chunks)
         # an empty chunk is a frame the capture dropped: the frames after it are late
-        positions = np.flatnonzero(all_chunks[:, 1] > 0)
-        late = np.flatnonzero(positions != np.arange(len(positions)))
-        self._first_dropped = (int(late[0]), int(positions[late[0]])) if len(late) else None
+        # (1 B a frame of masks: positions of the non-empty chunks would take 8)
+        dropped, self._first_dropped = all_chunks[:, 1] == 0, None
+        if dropped.any():
+            first = int(np.argmax(dropped))
+            kept_after = ~dropped[first:]
+            if kept_after.any():
+                self._first_dropped = (first, first + int(np.argmax(kept_after)))
+        self._release_capture()
+
+    def _release_capture(self) -> None:
+        """Close the FFmpeg capture (reading opens it again from frame 0 when needed)."""
         if self._cap is not None:
             self._cap.release()
             self._cap = None
+            self._pending = None
 
     def _chunk_table(self) -> np.ndarray:
         """The file's non-empty video chunks (the walk of `_check_frame`), read once; empty if none."""
         if self._chunks is None and self._check_jpeg:
             walked = self._walked if self._walked is not None else avi_video_chunks(self.source)
-            chunks = None if walked is None else walked[walked[:, 1] > 0]  # avi_frame_chunks
+            chunks = None if walked is None else _non_empty(walked)  # avi_frame_chunks
             self._chunks = chunks if chunks is not None else np.zeros((0, 2), np.int64)
             self._walked = None
             if len(self._chunks):
@@ -929,6 +943,9 @@ class Video:
         seekable = (self._images is None and not self._cut_short and len(indices) > 1
                     and self._codec.upper() in _INTRA_ONLY_CODECS and not self._jpeg_luma)
         if seekable:
+            # one capture at a time: each holds its demuxer's index, 24 B a packet (reading
+            # on opens the stream's own capture again, from frame 0)
+            self._release_capture()
             cap = cv2.VideoCapture(self.source, cv2.CAP_FFMPEG)
             out = []
             try:
@@ -1104,6 +1121,12 @@ def _avi_cut_short(path) -> bool:
         return False
     return (len(head) == 12 and head[:4] == b"RIFF" and head[8:12] == b"AVI "
             and int.from_bytes(head[4:8], "little") + 8 > size)
+
+
+def _non_empty(chunks: np.ndarray) -> np.ndarray:
+    """The rows of a chunk table with data: the table itself when none is empty (no copy)."""
+    has_data = chunks[:, 1] > 0
+    return chunks if has_data.all() else chunks[has_data]
 
 
 def _is_color(frame: np.ndarray) -> bool:
