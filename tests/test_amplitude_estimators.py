@@ -15,6 +15,7 @@ from fishpaths import BL, PX_PER_M, points_px, to_world, truth
 from fishtrack.config import KinematicsConfig
 from fishtrack.errors import UsageError
 from fishtrack.kinematics.analysis import compute_kinematics
+from fishtrack.kinematics.intervals import _basic_interval
 from fishtrack.model.compare import compare_with_model
 from fishtrack.model.error_interval import rms_error_interval
 from fishtrack.schema import CI95_KEYS
@@ -184,15 +185,26 @@ def test_interval_coverage_200_seeds(kind, step, kw):
     # held the truth in 89.5 % of seeds while the intervals took the clip's noise model as
     # known; with its uncertainty carried (`intervals.noise_models`), 94.5 %
     cover, _ = _coverage(range(200), kind, step, **kw)
-    # a known shortfall, kept in sight: at 3.75 samples per beat the tail amplitude's
-    # interval is 0.92 of the estimates' spread wide and held the truth in 179 of 200 seeds
-    # (89.5 %; 91.0 % before the beat's drift was fitted to second order there, which took a
-    # 0.8 % bias off the deflections on tight turns). Every other figure: 90-98 %.
-    low = {"tail_amplitude_m": 0.88} if step == 4 and not kw.get("noise_corr") else {}
-    assert all(low.get(k, 0.90) <= c <= 0.98 for k, c in cover.items()), cover
+    # the tail amplitude at 3.75 samples per beat (white noise) held the truth in 178 of 200
+    # seeds while the interval's ends were numpy's default percentiles of the 200 resamples
+    # (pulled inwards: 94.0 % for exactly normal resamples); these seeds' estimates also
+    # happen to spread 5 % more than the estimator's do (docs/accuracy.md)
+    assert all(0.90 <= c <= 0.98 for c in cover.values()), cover
 
 
 @pytest.mark.parametrize("bad", [0, 10, 39, 2.5])
 def test_too_few_resamples_is_a_usage_error(bad):
     with pytest.raises(UsageError, match=r"ci_resamples must be a whole number of at least 40.*but got"):
         analyse("straight", 4, config=KinematicsConfig(ci_resamples=bad))
+
+
+
+@pytest.mark.parametrize("normal", [True, False])
+def test_interval_ends_hold_95_percent_of_normal_resamples(normal):
+    # 200 resamples from N(0, 1) about a noise-free figure of 0, the estimate a fresh N(0, 1)
+    # draw (the truth 0): a true 95 % interval holds 0 in 95 % of 20,000 trials (s.e.
+    # 0.15 %). numpy's default percentiles of 200 resamples hold it in 94.0 % of these
+    rng = np.random.default_rng(7)
+    held = [lo <= 0.0 <= hi for lo, hi in (_basic_interval(float(rng.standard_normal()), rng.standard_normal(200), 0.0,
+                                                           normal=normal) for _ in range(20_000))]
+    assert 0.945 <= np.mean(held) <= 0.956, np.mean(held)

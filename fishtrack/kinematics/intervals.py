@@ -15,9 +15,10 @@ on all resamples at once (references, body axis, deflections, neutral axis, the 
 beat, the phase, the mid path's length at each resample's own automatic cut-off, the
 turning circle). The frequency and the circle are updated by one Gauss-Newton step from
 the clip's estimate; the references and the fitted beat use the clip's beat frequency.
-The interval is the basic bootstrap's: the clip's estimate less the 97.5 / 2.5 %
-deviations of the resamples from the noise-free fit's figure, so that the estimator's
-bias under noise is taken out as well.
+The interval is the basic bootstrap's: the clip's estimate less the deviations of the
+resamples from the noise-free fit's figure (less their mean, +- 1.96 of their standard
+deviation; the turn radius, whose resamples skew, less their 97.5 / 2.5 % points), so
+that the estimator's bias under noise is taken out as well.
 """
 from __future__ import annotations
 
@@ -38,6 +39,13 @@ MAX_BATCH_SAMPLES = 400_000  # resamples x samples per batch (memory)
 
 
 RHO_GRID = np.linspace(0.0, 0.9, 91)  # lag-1 correlations of the point noise tried (tracker errors drift)
+# The interval's ends from the resamples' mean and spread (normal form) rather than their
+# 2.5 / 97.5 % points: at B = 200 the percentiles' ends scatter 6.6 % of the half-width from
+# clip to clip (the spread's, 5.0 %), and numpy's default ones sit inwards (they hold 94.1 %
+# for normal resamples; this form 94.8 %). The figures' resamples are near-symmetric (mean
+# skewness within +-0.15 on the test trajectories); a radius, 1 / curvature, is not on a
+# gentle turn, and keeps the percentiles.
+SKEWED_KEYS = ("turn_radius_bl",)
 N_NOISE_MODELS = 20  # re-estimates of the noise model whose spread the resamples carry (`noise_models`)
 
 
@@ -318,16 +326,22 @@ def _as_points(rows):
     return {k: (rows[2 * i], rows[2 * i + 1]) for i, k in enumerate(KEYPOINTS)}
 
 
-def _basic_interval(est, values, at_fit, *, angle=False):
-    """The basic bootstrap interval: the estimate less the 97.5 / 2.5 % deviations of the resamples from the fit's.
+def _basic_interval(est, values, at_fit, *, angle=False, normal=True):
+    """The basic bootstrap interval: the estimate less the deviations of the resamples from the fit's.
 
     The resamples stand to the fit (their noise-free truth) as the clip's estimate stands to
     the unknown truth, so their deviations carry the estimator's bias as well as its spread.
+    With `normal`, the estimate less their mean, +- 1.96 of their standard deviation;
+    otherwise less their 97.5 / 2.5 % points, the (B + 1) p-th of B ordered (Davison &
+    Hinkley 1997, eq. 5.8), whose expected level is p.
     """
     dev = values - at_fit
     if angle:
         dev = (dev + 180.0) % 360.0 - 180.0
-    lo_q, hi_q = np.percentile(dev, [2.5, 97.5])
+    if normal:
+        centre, half = est - float(np.mean(dev)), 1.96 * float(np.std(dev, ddof=1))
+        return [centre - half, centre + half]
+    lo_q, hi_q = np.percentile(dev, [2.5, 97.5], method="weibull")
     return [float(est - hi_q), float(est - lo_q)]
 
 
@@ -354,7 +368,8 @@ def summary_intervals(st: dict, summary: dict, *, n_resamples: int, seed: int) -
         if reason:
             out[f"{key}_ci95"], missing[key] = [math.nan, math.nan], reason
             continue
-        out[f"{key}_ci95"] = _basic_interval(est, values, at_fit[key], angle=key == "head_tail_phase_deg")
+        out[f"{key}_ci95"] = _basic_interval(est, values, at_fit[key], angle=key == "head_tail_phase_deg",
+                                             normal=key not in SKEWED_KEYS)
     out.update({f"{k}_noise_m": float(math.sqrt(max(cov[i, i], 0.0))) for i, k in enumerate(KEYPOINTS)})
     out["noise_lag1_corr"] = rho
     out["ci95_missing"] = missing
