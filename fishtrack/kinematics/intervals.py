@@ -42,7 +42,7 @@ RHO_GRID = np.linspace(0.0, 0.9, 91)  # lag-1 correlations of the point noise tr
 # The interval's ends from the resamples' mean and spread (normal form) rather than their
 # 2.5 / 97.5 % points: at B = 200 the percentiles' ends scatter 6.6 % of the half-width from
 # clip to clip (the spread's, 5.0 %), and numpy's default ones sit inwards (they hold 94.1 %
-# for normal resamples; this form 94.8 %). The figures' resamples are near-symmetric (mean
+# for normal resamples; this form 94.7-94.8 %). The figures' resamples are near-symmetric (mean
 # skewness within +-0.15 on the test trajectories); a radius, 1 / curvature, is not on a
 # gentle turn, and keeps the percentiles.
 SKEWED_KEYS = ("turn_radius_bl",)
