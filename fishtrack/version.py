@@ -10,7 +10,7 @@ import functools
 import subprocess
 from pathlib import Path
 
-__version__ = "0.6.0"
+__version__ = "0.7.0"
 
 _PACKAGE_DIR = Path(__file__).resolve().parent
 
