@@ -157,9 +157,8 @@ class _CrashAfter(Checkpoint):
 
 @pytest.fixture(scope="module")
 def straight_16_bit(straight_video, tmp_path_factory) -> Path:
-    """The straight clip as a folder of 16-bit grey PNGs holding 12-bit data (x 16), the
-    darkest levels brightened so that the first frame's 99.9th percentile sets a scale
-    other than 1/16."""
+    """The straight clip as a folder of 16-bit grey PNGs holding 12-bit data (8-bit levels
+    x 12 + 300: the first frame's 99.9th percentile sets a scale that no power of two undoes)."""
     import cv2
 
     from fishtrack.video.reader import open_video
