@@ -1004,9 +1004,7 @@ class Video:
         """Release the decoder; closing twice is harmless."""
         if getattr(self, "_av", None) is not None:
             self._av.close()
-        if self._cap is not None:
-            self._cap.release()
-            self._cap = None
+        self._release_capture()
         if self._chunk_file is not None:
             self._chunk_file.close()
             self._chunk_file = None
